@@ -1,0 +1,112 @@
+#define_import_path caustic::bvh
+
+#import caustic::math::F32_MAX
+#import caustic::scene::{bvh_nodes, prim_geometry, prim_info, PRIM_TRIANGLE}
+#import caustic::geometry::triangle::intersect_triangle
+#import caustic::geometry::sphere::{Affine, intersect_sphere}
+
+// Binary BVH (obvhs PLOC build, see src/bvh.rs) traversed with a short stack,
+// testing both children at their parent and descending into the nearer first.
+const STACK_SIZE: u32 = 64u;
+const NO_HIT: u32 = 0xffffffffu;
+
+struct Hit {
+    t: f32,
+    prim: u32,
+    // Barycentrics (b1, b2) of a triangle hit; unused for spheres.
+    bary: vec2f,
+}
+
+// Reciprocal direction with zeros replaced by a tiny value, so the slab test
+// never computes 0 * inf.
+fn safe_inverse(d: vec3f) -> vec3f {
+    let tiny = vec3f(1e-30);
+    let s = select(vec3f(-1.0), vec3f(1.0), d >= vec3f(0.0));
+    return 1.0 / select(d, s * tiny, abs(d) < tiny);
+}
+
+// Entry distance of the ray into the box, or F32_MAX if it misses before t_max.
+// The exit distance is widened by 2 gamma(3) as in Ize, "Robust BVH Ray
+// Traversal", so rounding never culls a box the ray grazes.
+fn ray_box(o: vec3f, inv_d: vec3f, bmin: vec3f, bmax: vec3f, t_max: f32) -> f32 {
+    let t0 = (bmin - o) * inv_d;
+    let t1 = (bmax - o) * inv_d;
+    let tn = min(t0, t1);
+    let tf = max(t0, t1);
+    let t_enter = max(max(tn.x, tn.y), max(tn.z, 0.0));
+    let t_exit = min(min(tf.x, tf.y), min(tf.z, t_max)) * 1.0000004;
+    return select(F32_MAX, t_enter, t_enter <= t_exit);
+}
+
+// (t, b1, b2) of the primitive's nearest hit in (0, t_max), t < 0 for a miss.
+fn intersect_prim(prim: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
+    let g0 = prim_geometry[3u * prim];
+    let g1 = prim_geometry[3u * prim + 1u];
+    let g2 = prim_geometry[3u * prim + 2u];
+    if (prim_info[prim].kind == PRIM_TRIANGLE) {
+        return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max);
+    }
+    return vec3f(intersect_sphere(o, d, Affine(g0, g1, g2), t_max), 0.0, 0.0);
+}
+
+// Walks the tree; with `any_hit` it returns at the first hit (shadow rays).
+fn traverse(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
+    var hit = Hit(t_max, NO_HIT, vec2f(0.0));
+    let inv_d = safe_inverse(d);
+    var stack: array<u32, STACK_SIZE>;
+    var sp = 0u;
+    let root = bvh_nodes[0];
+    if (ray_box(o, inv_d, root.bmin, root.bmax, hit.t) == F32_MAX) {
+        return hit;
+    }
+    var node = 0u;
+    loop {
+        let n = bvh_nodes[node];
+        if (n.prim_count > 0u) {
+            for (var i = 0u; i < n.prim_count; i++) {
+                let prim = n.first + i;
+                let r = intersect_prim(prim, o, d, hit.t);
+                if (r.x > 0.0) {
+                    hit = Hit(r.x, prim, r.yz);
+                    if (any_hit) {
+                        return hit;
+                    }
+                }
+            }
+        } else {
+            let left = n.first;
+            let right = n.first + 1u;
+            let a = bvh_nodes[left];
+            let b = bvh_nodes[right];
+            let ta = ray_box(o, inv_d, a.bmin, a.bmax, hit.t);
+            let tb = ray_box(o, inv_d, b.bmin, b.bmax, hit.t);
+            if (ta != F32_MAX || tb != F32_MAX) {
+                if (ta != F32_MAX && tb != F32_MAX) {
+                    // Visit the nearer child now, the other later.
+                    if (sp < STACK_SIZE) {
+                        stack[sp] = select(left, right, ta <= tb);
+                        sp++;
+                    }
+                    node = select(right, left, ta <= tb);
+                } else {
+                    node = select(right, left, ta != F32_MAX);
+                }
+                continue;
+            }
+        }
+        if (sp == 0u) {
+            break;
+        }
+        sp--;
+        node = stack[sp];
+    }
+    return hit;
+}
+
+fn trace_closest(o: vec3f, d: vec3f, t_max: f32) -> Hit {
+    return traverse(o, d, t_max, false);
+}
+
+fn trace_occluded(o: vec3f, d: vec3f, t_max: f32) -> bool {
+    return traverse(o, d, t_max, true).prim != NO_HIT;
+}

@@ -1,0 +1,43 @@
+#define_import_path caustic::film
+
+#import caustic::math::any_non_finite
+
+// Progressive accumulation, read back by src/film.rs: per pixel the running sum
+// of radiance (w = number of samples) and of its square (for variance).
+const STAT_NON_FINITE: u32 = 0u;
+const STAT_RAYS: u32 = 1u;
+
+@group(1) @binding(0) var<storage, read_write> film_sum: array<vec4f>;
+@group(1) @binding(1) var<storage, read_write> film_sum_sq: array<vec4f>;
+@group(1) @binding(2) var<storage, read_write> film_stats: array<atomic<u32>, 4>;
+
+struct PixelAccumulator {
+    sum: vec3f,
+    sum_sq: vec3f,
+    count: u32,
+    non_finite: u32,
+}
+
+fn accumulator_new() -> PixelAccumulator {
+    return PixelAccumulator(vec3f(0.0), vec3f(0.0), 0u, 0u);
+}
+
+// A NaN or Inf sample is dropped and counted: one is a bug, and the tests fail on it.
+fn accumulator_add(acc: ptr<function, PixelAccumulator>, radiance: vec3f) {
+    if (any_non_finite(radiance)) {
+        (*acc).non_finite += 1u;
+        return;
+    }
+    (*acc).sum += radiance;
+    (*acc).sum_sq += radiance * radiance;
+    (*acc).count += 1u;
+}
+
+fn film_commit(pixel: u32, acc: PixelAccumulator, rays: u32) {
+    film_sum[pixel] += vec4f(acc.sum, f32(acc.count));
+    film_sum_sq[pixel] += vec4f(acc.sum_sq, 0.0);
+    if (acc.non_finite > 0u) {
+        atomicAdd(&film_stats[STAT_NON_FINITE], acc.non_finite);
+    }
+    atomicAdd(&film_stats[STAT_RAYS], rays);
+}

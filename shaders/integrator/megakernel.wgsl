@@ -1,0 +1,169 @@
+// Megakernel path tracer: one invocation traces whole paths for one pixel,
+// `samples_per_pass` of them, and adds them to the film.
+// Shader defs: NEXT_EVENT_ESTIMATION (light sampling + MIS; off when the scene
+// has no area lights or for the BSDF-sampling-only reference).
+
+#import caustic::math::{F32_MAX, max_component, power_heuristic}
+#import caustic::rng::{Rng, rng_init, next_f32, next_2d}
+#import caustic::camera::{Camera, camera_ray}
+#import caustic::environment::{Environment, environment_radiance}
+#import caustic::scene::materials
+#import caustic::material::Material
+#import caustic::bvh::{trace_closest, trace_occluded, NO_HIT}
+#import caustic::surface::{SurfaceHit, surface_at}
+#import caustic::bsdf::{bsdf_eval, bsdf_sample, bsdf_is_delta}
+#import caustic::lights::{sample_light, light_pdf_area}
+#import caustic::geometry::offset::offset_ray_origin
+#import caustic::film::{PixelAccumulator, accumulator_new, accumulator_add, film_commit}
+
+struct FrameParams {
+    camera: Camera,
+    environment: Environment,
+    width: u32,
+    height: u32,
+    // The pass covers rows [band_start, band_start + band_rows).
+    band_start: u32,
+    band_rows: u32,
+    // Index of the first sample of this pass in every pixel of the band.
+    sample_offset: u32,
+    samples_per_pass: u32,
+    seed: u32,
+    // Largest number of scattering events on a path (1 = direct lighting).
+    max_depth: u32,
+    light_count: u32,
+    // Russian roulette starts after this many scattering events.
+    rr_start: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(2) @binding(0) var<uniform> frame: FrameParams;
+
+var<private> rays_traced: u32;
+
+// Geometric normal turned towards direction w, for spawning rays along w.
+fn towards(ng: vec3f, w: vec3f) -> vec3f {
+    return select(-ng, ng, dot(ng, w) >= 0.0);
+}
+
+#ifdef NEXT_EVENT_ESTIMATION
+// Direct light from one area-light sample, MIS-weighted against BSDF sampling.
+fn direct_light(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>) -> vec3f {
+    let u_pick = next_f32(rng);
+    let ls = sample_light(u_pick, next_2d(rng), frame.light_count);
+    let to_light = ls.p - s.p;
+    let dist2 = dot(to_light, to_light);
+    if (dist2 <= 0.0) {
+        return vec3f(0.0);
+    }
+    let wi = to_light * inverseSqrt(dist2);
+    let cos_light = -dot(ls.n, wi);
+    if (cos_light <= 0.0) {
+        return vec3f(0.0);
+    }
+    let fe = bsdf_eval(m, wo, wi, s.ng, s.ns);
+    if (fe.w <= 0.0) {
+        return vec3f(0.0);
+    }
+    let origin = offset_ray_origin(s.p, towards(s.ng, wi));
+    let target_point = offset_ray_origin(ls.p, ls.n);
+    rays_traced += 1u;
+    if (trace_occluded(origin, target_point - origin, 1.0)) {
+        return vec3f(0.0);
+    }
+    let pdf_light = ls.pdf_area * dist2 / cos_light;
+    return fe.xyz * ls.radiance * (power_heuristic(pdf_light, fe.w) / pdf_light);
+}
+#endif
+
+fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> vec3f {
+    let lens_u = next_2d(rng);
+    let ray = camera_ray(frame.camera, film, lens_u);
+    var o = ray.o;
+    var d = ray.d;
+    var radiance = vec3f(0.0);
+    var throughput = vec3f(1.0);
+    var eta_scale = 1.0;
+    // Solid-angle pdf of the direction d was sampled with (F32_MAX: delta/camera).
+    var prev_pdf = F32_MAX;
+    var depth = 0u;
+    loop {
+        let hit = trace_closest(o, d, F32_MAX);
+        rays_traced += 1u;
+        if (hit.prim == NO_HIT) {
+            // The environment is not light-sampled yet, so BSDF sampling gets weight 1.
+            radiance += throughput * environment_radiance(frame.environment, d);
+            break;
+        }
+        let s = surface_at(hit, o, d);
+        let m = materials[s.material];
+        let wo = -d;
+        // Emitters are one-sided: they emit towards their front (ng) side only.
+        let cos_emit = dot(s.ng, wo);
+        if (cos_emit > 0.0 && max_component(m.emission) > 0.0) {
+            var w = 1.0;
+#ifdef NEXT_EVENT_ESTIMATION
+            if (prev_pdf < F32_MAX) {
+                let dist = hit.t;
+                let pdf_light = light_pdf_area(hit.prim, s.p_obj) * dist * dist / cos_emit;
+                w = power_heuristic(prev_pdf, pdf_light);
+            }
+#endif
+            radiance += throughput * m.emission * w;
+        }
+        if (depth >= frame.max_depth) {
+            break;
+        }
+#ifdef NEXT_EVENT_ESTIMATION
+        if (!bsdf_is_delta(m)) {
+            radiance += throughput * direct_light(s, m, wo, rng);
+        }
+#endif
+        let u_lobe = next_f32(rng);
+        let bs = bsdf_sample(m, wo, s.ng, s.ns, next_2d(rng), u_lobe);
+        if (bs.pdf <= 0.0) {
+            break;
+        }
+        throughput *= bs.weight;
+        eta_scale *= bs.eta_scale;
+        prev_pdf = bs.pdf;
+        depth += 1u;
+        // Unbiased Russian roulette on the throughput without the 1/eta^2 factor.
+        if (depth >= frame.rr_start) {
+            let survive = min(max_component(throughput * eta_scale), 1.0);
+            let u_rr = next_f32(rng);
+            if (survive < 1.0) {
+                if (u_rr >= max(survive, 0.05)) {
+                    break;
+                }
+                throughput /= max(survive, 0.05);
+            }
+        }
+        if (max_component(throughput) <= 0.0) {
+            break;
+        }
+        o = offset_ray_origin(s.p, towards(s.ng, bs.wi));
+        d = bs.wi;
+    }
+    return radiance;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn render(@builtin(global_invocation_id) id: vec3u) {
+    let x = id.x;
+    let y = frame.band_start + id.y;
+    if (x >= frame.width || id.y >= frame.band_rows || y >= frame.height) {
+        return;
+    }
+    let pixel = y * frame.width + x;
+    rays_traced = 0u;
+    var acc = accumulator_new();
+    for (var i = 0u; i < frame.samples_per_pass; i++) {
+        var rng = rng_init(pixel, frame.sample_offset + i, frame.seed);
+        // Box filter: uniform jitter inside the pixel.
+        let jitter = next_2d(&rng);
+        let film = (vec2f(f32(x), f32(y)) + jitter) / vec2f(f32(frame.width), f32(frame.height));
+        accumulator_add(&acc, trace_path(film, &rng));
+    }
+    film_commit(pixel, acc, rays_traced);
+}

@@ -1,0 +1,70 @@
+#define_import_path caustic::lights
+
+#import caustic::scene::{lights, prim_geometry, prim_info, materials, PRIM_TRIANGLE}
+#import caustic::sampling::{uniform_sphere, uniform_triangle}
+#import caustic::geometry::triangle::{triangle_normal_area2, triangle_point}
+#import caustic::geometry::sphere::{Affine, affine_inverse_point, sphere_normal_unnormalized, sphere_pdf_area}
+
+// Area lights: every emissive triangle or sphere, picked by emitted power from
+// the CDF built in src/gpu/layout.rs, then sampled uniformly by area.
+struct LightSample {
+    p: vec3f,
+    // Unit normal on the emitting side.
+    n: vec3f,
+    // Area-measure pdf including the probability of picking this light.
+    pdf_area: f32,
+    radiance: vec3f,
+}
+
+// Index of the first light whose inclusive CDF exceeds u.
+fn pick_light(u: f32, count: u32) -> u32 {
+    var lo = 0u;
+    var hi = count - 1u;
+    while (lo < hi) {
+        let mid = (lo + hi) / 2u;
+        if (lights[mid].cdf > u) {
+            hi = mid;
+        } else {
+            lo = mid + 1u;
+        }
+    }
+    return lo;
+}
+
+fn prim_affine(prim: u32) -> Affine {
+    return Affine(prim_geometry[3u * prim], prim_geometry[3u * prim + 1u], prim_geometry[3u * prim + 2u]);
+}
+
+fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
+    let prim = lights[pick_light(u_pick, count)].prim;
+    let info = prim_info[prim];
+    let radiance = materials[info.material].emission;
+    if (info.kind == PRIM_TRIANGLE) {
+        let p0 = prim_geometry[3u * prim].xyz;
+        let p1 = prim_geometry[3u * prim + 1u].xyz;
+        let p2 = prim_geometry[3u * prim + 2u].xyz;
+        let na = triangle_normal_area2(p0, p1, p2);
+        let area2 = length(na);
+        let p = triangle_point(p0, p1, p2, uniform_triangle(u));
+        return LightSample(p, na / area2, info.light_pmf * 2.0 / area2, radiance);
+    }
+    let m = prim_affine(prim);
+    let p_obj = uniform_sphere(u);
+    let p = affine_inverse_point(m, p_obj);
+    let n = normalize(sphere_normal_unnormalized(m, p_obj));
+    return LightSample(p, n, info.light_pmf * sphere_pdf_area(m, p_obj), radiance);
+}
+
+// Area-measure pdf with which sample_light would have produced point p of
+// `prim` (for MIS when a BSDF-sampled ray hits an emitter). `p_obj` is the
+// object-space point for spheres and ignored for triangles.
+fn light_pdf_area(prim: u32, p_obj: vec3f) -> f32 {
+    let info = prim_info[prim];
+    if (info.kind == PRIM_TRIANGLE) {
+        let p0 = prim_geometry[3u * prim].xyz;
+        let p1 = prim_geometry[3u * prim + 1u].xyz;
+        let p2 = prim_geometry[3u * prim + 2u].xyz;
+        return info.light_pmf * 2.0 / length(triangle_normal_area2(p0, p1, p2));
+    }
+    return info.light_pmf * sphere_pdf_area(prim_affine(prim), p_obj);
+}

@@ -1,0 +1,17 @@
+#define_import_path caustic::material
+
+// One definition shared by the BSDFs, the lights and src/gpu/layout.rs.
+const MAT_DIFFUSE: u32 = 0u;
+// Perfect mirror tinted by `base`.
+const MAT_MIRROR: u32 = 1u;
+// Perfect mirror with Schlick Fresnel, F0 = `base` (glTF metallic 1, roughness 0).
+const MAT_MIRROR_SCHLICK: u32 = 2u;
+// Smooth dielectric with exact Fresnel; `base` tints both lobes.
+const MAT_DIELECTRIC: u32 = 3u;
+
+struct Material {
+    base: vec3f,
+    kind: u32,
+    emission: vec3f,
+    ior: f32,
+}

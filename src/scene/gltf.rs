@@ -1,0 +1,250 @@
+//! glTF 2.0 (.gltf / .glb) geometry, cameras and materials. Materials map onto
+//! caustic's BSDFs where the mapping is exact (docs/scene-format.md lists the
+//! cases); anything else is approximated with a warning naming the material
+//! until the metallic-roughness BRDF lands.
+
+use super::shapes::transform_mesh;
+use super::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
+use anyhow::{Context, Result, bail};
+use glam::{DMat4, DVec3, Mat4, Vec3};
+use gltf::mesh::Mode;
+use std::path::Path;
+
+/// Extensions whose meaning this loader honours (the rest are reported).
+const SUPPORTED_EXTENSIONS: &[&str] = &[
+    "KHR_materials_specular",
+    "KHR_materials_emissive_strength",
+    "KHR_materials_ior",
+    "KHR_materials_transmission",
+    "KHR_materials_volume",
+];
+
+/// Parses glTF JSON or GLB bytes; `base_dir` resolves external buffers.
+pub fn parse(bytes: &[u8], base_dir: &Path) -> Result<Scene> {
+    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).context("invalid glTF")?;
+    let mut warnings = Vec::new();
+    for ext in document.extensions_required() {
+        if !SUPPORTED_EXTENSIONS.contains(&ext) {
+            bail!("the file requires the unsupported extension {ext}");
+        }
+    }
+    let unsupported: Vec<&str> = document
+        .extensions_used()
+        .filter(|e| !SUPPORTED_EXTENSIONS.contains(e))
+        .collect();
+    if !unsupported.is_empty() {
+        warnings.push(format!("ignored glTF extensions: {}", unsupported.join(", ")));
+    }
+    let buffers =
+        gltf::import_buffers(&document, Some(base_dir), blob).context("cannot load buffers")?;
+
+    let mut materials: Vec<Material> = document
+        .materials()
+        .map(|m| material(&m, &mut warnings))
+        .collect();
+    // Primitives without a material get the glTF default material.
+    let default_material = materials.len();
+    materials.push(Material {
+        name: "(glTF default)".into(),
+        bsdf: Bsdf::Diffuse { albedo: Vec3::ONE },
+        emission: Vec3::ZERO,
+    });
+
+    let scene = document
+        .default_scene()
+        .or_else(|| document.scenes().next())
+        .context("the file has no scene")?;
+    let mut shapes = Vec::new();
+    let mut camera = None;
+    let mut stack: Vec<(gltf::Node, DMat4)> = scene
+        .nodes()
+        .rev()
+        .map(|n| (n, DMat4::IDENTITY))
+        .collect();
+    let mut skipped_modes = Vec::new();
+    // Depth-first, in document order: "the first camera" is well defined.
+    while let Some((node, parent)) = stack.pop() {
+        let local = Mat4::from_cols_array_2d(&node.transform().matrix()).as_dmat4();
+        let world = parent * local;
+        if camera.is_none()
+            && let Some(cam) = node.camera()
+        {
+            camera = Some(node_camera(&cam, &world, &mut warnings));
+        }
+        if let Some(mesh) = node.mesh() {
+            for prim in mesh.primitives() {
+                let material = prim.material().index().unwrap_or(default_material);
+                match primitive_mesh(&prim, &buffers, material) {
+                    Ok(Some(m)) => shapes.push(Shape::Mesh(transform_mesh(m, &world))),
+                    Ok(None) => skipped_modes.push(mesh.name().unwrap_or("(unnamed)").to_owned()),
+                    Err(e) => {
+                        return Err(e.context(format!(
+                            "mesh `{}` primitive {}",
+                            mesh.name().unwrap_or("(unnamed)"),
+                            prim.index()
+                        )));
+                    }
+                }
+            }
+        }
+        for child in node.children().collect::<Vec<_>>().into_iter().rev() {
+            stack.push((child, world));
+        }
+    }
+    if !skipped_modes.is_empty() {
+        skipped_modes.dedup();
+        warnings.push(format!(
+            "skipped point and line primitives of meshes: {}",
+            skipped_modes.join(", ")
+        ));
+    }
+
+    let mut out = Scene {
+        camera: Camera::look_at(DVec3::Z, DVec3::ZERO, DVec3::Y, 40.0),
+        settings: SceneSettings::default(),
+        materials,
+        shapes,
+        environment: Environment::None,
+        warnings,
+    };
+    out.camera = match camera {
+        Some(c) => c,
+        None => {
+            out.warnings
+                .push("the file has no camera: framing the scene's bounds".into());
+            frame_bounds(&out)
+        }
+    };
+    Ok(out)
+}
+
+fn node_camera(cam: &gltf::Camera, world: &DMat4, warnings: &mut Vec<String>) -> Camera {
+    let vfov = match cam.projection() {
+        gltf::camera::Projection::Perspective(p) => (p.yfov() as f64).to_degrees(),
+        gltf::camera::Projection::Orthographic(_) => {
+            warnings.push(format!(
+                "camera `{}` is orthographic: rendered as a 40 degree perspective camera",
+                cam.name().unwrap_or("(unnamed)")
+            ));
+            40.0
+        }
+    };
+    // glTF cameras look down their local -Z with +Y up.
+    let position = world.transform_point3(DVec3::ZERO);
+    let forward = world.transform_vector3(-DVec3::Z).normalize();
+    let up = world.transform_vector3(DVec3::Y).normalize();
+    Camera {
+        position,
+        forward,
+        up,
+        vfov_degrees: vfov,
+        aperture_radius: 0.0,
+        focus_distance: 1.0,
+    }
+}
+
+/// A camera on +Z looking at the bounds' centre from far enough to see them whole.
+fn frame_bounds(scene: &Scene) -> Camera {
+    let (lo, hi) = scene.bounds().unwrap_or((-DVec3::ONE, DVec3::ONE));
+    let center = (lo + hi) * 0.5;
+    let radius = ((hi - lo).length() * 0.5).max(1e-6);
+    let vfov = 40.0f64;
+    let distance = radius / (vfov.to_radians() * 0.5).sin();
+    Camera::look_at(center + DVec3::Z * distance, center, DVec3::Y, vfov)
+}
+
+fn primitive_mesh(
+    prim: &gltf::Primitive,
+    buffers: &[gltf::buffer::Data],
+    material: usize,
+) -> Result<Option<Mesh>> {
+    let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.0.as_slice()));
+    let positions: Vec<DVec3> = reader
+        .read_positions()
+        .context("no POSITION attribute")?
+        .map(|p| Vec3::from(p).as_dvec3())
+        .collect();
+    if positions.iter().any(|p| !p.is_finite()) {
+        bail!("non-finite vertex position");
+    }
+    let normals: Option<Vec<DVec3>> = reader
+        .read_normals()
+        .map(|n| n.map(|v| Vec3::from(v).as_dvec3()).collect());
+    let indices: Vec<u32> = match reader.read_indices() {
+        Some(i) => i.into_u32().collect(),
+        None => (0..positions.len() as u32).collect(),
+    };
+    if let Some(bad) = indices.iter().find(|&&i| i as usize >= positions.len()) {
+        bail!("index {bad} out of range ({} vertices)", positions.len());
+    }
+    let triangles: Vec<[u32; 3]> = match prim.mode() {
+        Mode::Triangles => indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+        // Strips alternate winding so every triangle keeps the first one's orientation.
+        Mode::TriangleStrip => (2..indices.len())
+            .map(|i| {
+                let (a, b, c) = (indices[i - 2], indices[i - 1], indices[i]);
+                if i % 2 == 0 { [a, b, c] } else { [b, a, c] }
+            })
+            .collect(),
+        Mode::TriangleFan => (2..indices.len())
+            .map(|i| [indices[0], indices[i - 1], indices[i]])
+            .collect(),
+        Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip => return Ok(None),
+    };
+    let normals = normals.filter(|n| n.len() == positions.len() && n.iter().all(|v| v.is_finite()));
+    Ok(Some(Mesh {
+        positions,
+        normals,
+        triangles,
+        material,
+    }))
+}
+
+fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
+    let name = m
+        .name()
+        .map(str::to_owned)
+        .unwrap_or_else(|| format!("material {}", m.index().unwrap_or(0)));
+    let pbr = m.pbr_metallic_roughness();
+    let base = Vec3::from_slice(&pbr.base_color_factor()[..3]);
+    let metallic = pbr.metallic_factor();
+    let roughness = pbr.roughness_factor();
+    let specular = m.specular().map_or(1.0, |s| s.specular_factor());
+    let transmission = m.transmission().map_or(0.0, |t| t.transmission_factor());
+    let has_volume = m.volume().is_some_and(|v| v.thickness_factor() > 0.0);
+    let ior = m.ior().unwrap_or(1.5);
+    let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
+
+    let bsdf = if transmission >= 1.0 && roughness == 0.0 && has_volume && metallic == 0.0 {
+        Bsdf::Dielectric {
+            ior: ior.max(1.0),
+            tint: base,
+        }
+    } else if metallic == 1.0 && roughness == 0.0 {
+        Bsdf::MirrorSchlick { f0: base }
+    } else if metallic == 0.0 && specular == 0.0 && transmission == 0.0 {
+        Bsdf::Diffuse { albedo: base }
+    } else {
+        let approx = if metallic >= 0.5 && roughness < 0.2 {
+            Bsdf::MirrorSchlick { f0: base }
+        } else {
+            Bsdf::Diffuse { albedo: base }
+        };
+        warnings.push(format!(
+            "material `{name}` (metallic {metallic}, roughness {roughness}, transmission {transmission}) is approximated as {} until the glTF PBR BRDF lands",
+            match approx {
+                Bsdf::MirrorSchlick { .. } => "a smooth mirror",
+                _ => "Lambertian",
+            }
+        ));
+        approx
+    };
+    if pbr.base_color_texture().is_some() || m.emissive_texture().is_some() {
+        warnings.push(format!("material `{name}`: textures are ignored for now"));
+    }
+    Material {
+        name,
+        bsdf,
+        emission: if emission.is_finite() { emission.max(Vec3::ZERO) } else { Vec3::ZERO },
+    }
+}

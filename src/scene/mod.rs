@@ -1,0 +1,162 @@
+//! The format-agnostic scene: what every loader produces and the GPU scene is
+//! built from. It knows nothing of wgpu. Geometry is kept in world space in f64
+//! so that `gpu::layout` can rebase it to the camera before converting to f32.
+
+mod cis565;
+mod gltf;
+mod load;
+mod native;
+mod obj;
+mod ply;
+mod shapes;
+pub use shapes::sphere_bounds;
+
+pub use load::{SceneFormat, load_scene, load_scene_from_str};
+
+use glam::{DMat4, DVec3, Vec3};
+
+/// A camera looking from `position` along `forward`, with `up` fixing the roll.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    pub position: DVec3,
+    pub forward: DVec3,
+    pub up: DVec3,
+    /// Full vertical field of view, degrees.
+    pub vfov_degrees: f64,
+    /// Thin-lens aperture radius in scene units; 0 is a pinhole.
+    pub aperture_radius: f64,
+    /// Distance along `forward` of the plane in focus (thin lens only).
+    pub focus_distance: f64,
+}
+
+impl Camera {
+    pub fn look_at(position: DVec3, target: DVec3, up: DVec3, vfov_degrees: f64) -> Self {
+        Camera {
+            position,
+            forward: (target - position).normalize(),
+            up,
+            vfov_degrees,
+            aperture_radius: 0.0,
+            focus_distance: (target - position).length(),
+        }
+    }
+}
+
+/// How a surface scatters light. Any material may also emit.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Bsdf {
+    Diffuse { albedo: Vec3 },
+    /// Perfect mirror whose reflectance is `tint` at every angle.
+    Mirror { tint: Vec3 },
+    /// Perfect mirror with Schlick Fresnel from normal-incidence reflectance `f0`.
+    MirrorSchlick { f0: Vec3 },
+    /// Smooth dielectric with exact Fresnel; `tint` multiplies both lobes.
+    Dielectric { ior: f32, tint: Vec3 },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Material {
+    pub name: String,
+    pub bsdf: Bsdf,
+    /// Emitted radiance, towards the front side (counter-clockwise winding,
+    /// sphere outside) only.
+    pub emission: Vec3,
+}
+
+/// A triangle mesh in world space.
+#[derive(Clone, Debug, Default)]
+pub struct Mesh {
+    pub positions: Vec<DVec3>,
+    /// Per-vertex shading normals, if the source had them.
+    pub normals: Option<Vec<DVec3>>,
+    pub triangles: Vec<[u32; 3]>,
+    pub material: usize,
+}
+
+#[derive(Clone, Debug)]
+pub enum Shape {
+    /// The unit sphere placed by `object_to_world` (ellipsoids allowed).
+    Sphere {
+        object_to_world: DMat4,
+        material: usize,
+    },
+    Mesh(Mesh),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Environment {
+    None,
+    Constant(Vec3),
+}
+
+/// Render settings a scene file may carry; the CLI overrides them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SceneSettings {
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    pub spp: Option<u32>,
+    pub max_depth: Option<u32>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub camera: Camera,
+    pub settings: SceneSettings,
+    pub materials: Vec<Material>,
+    pub shapes: Vec<Shape>,
+    pub environment: Environment,
+    /// What the loader approximated or skipped, one sentence each.
+    pub warnings: Vec<String>,
+}
+
+impl Scene {
+    pub fn triangle_count(&self) -> usize {
+        self.shapes
+            .iter()
+            .map(|s| match s {
+                Shape::Mesh(m) => m.triangles.len(),
+                Shape::Sphere { .. } => 0,
+            })
+            .sum()
+    }
+
+    /// World-space bounds of all geometry, or None for an empty scene.
+    pub fn bounds(&self) -> Option<(DVec3, DVec3)> {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for shape in &self.shapes {
+            match shape {
+                Shape::Mesh(m) => {
+                    for p in &m.positions {
+                        lo = lo.min(*p);
+                        hi = hi.max(*p);
+                    }
+                }
+                Shape::Sphere {
+                    object_to_world, ..
+                } => {
+                    let (a, b) = shapes::sphere_bounds(object_to_world);
+                    lo = lo.min(a);
+                    hi = hi.max(b);
+                }
+            }
+        }
+        (lo.x <= hi.x).then_some((lo, hi))
+    }
+
+    /// The same scene moved rigidly by `offset`, camera included.
+    pub fn translated(&self, offset: DVec3) -> Scene {
+        let mut out = self.clone();
+        out.camera.position += offset;
+        let t = DMat4::from_translation(offset);
+        for shape in &mut out.shapes {
+            match shape {
+                Shape::Mesh(m) => m.positions.iter_mut().for_each(|p| *p += offset),
+                Shape::Sphere {
+                    object_to_world, ..
+                } => *object_to_world = t * *object_to_world,
+            }
+        }
+        out
+    }
+}

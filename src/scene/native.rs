@@ -1,0 +1,342 @@
+//! caustic's own JSON scene format; see docs/scene-format.md and
+//! scenes/caustic-scene.schema.json.
+
+use super::shapes::{cube, quad, transform_mesh, trs_degrees};
+use super::{Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape, obj, ply};
+use anyhow::{Context, Result, bail};
+use glam::{DMat4, DVec3, Vec3};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    camera: CameraDef,
+    #[serde(default)]
+    render: RenderDef,
+    #[serde(default)]
+    environment: Option<EnvironmentDef>,
+    materials: BTreeMap<String, MaterialDef>,
+    shapes: Vec<ShapeDef>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraDef {
+    position: [f64; 3],
+    look_at: [f64; 3],
+    #[serde(default = "default_up")]
+    up: [f64; 3],
+    /// Full vertical field of view in degrees.
+    vfov: f64,
+    #[serde(default)]
+    aperture_radius: f64,
+    /// Defaults to the distance to `look_at`.
+    focus_distance: Option<f64>,
+}
+
+fn default_up() -> [f64; 3] {
+    [0.0, 1.0, 0.0]
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RenderDef {
+    width: Option<u32>,
+    height: Option<u32>,
+    spp: Option<u32>,
+    max_depth: Option<u32>,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+enum EnvironmentDef {
+    None,
+    Constant { color: [f32; 3] },
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+enum MaterialDef {
+    Diffuse {
+        albedo: [f32; 3],
+        #[serde(default)]
+        emission: [f32; 3],
+    },
+    Mirror {
+        #[serde(default = "white")]
+        tint: [f32; 3],
+    },
+    Dielectric {
+        ior: f32,
+        #[serde(default = "white")]
+        tint: [f32; 3],
+    },
+    /// Shorthand for a black diffuse surface that emits.
+    Emissive { emission: [f32; 3] },
+}
+
+fn white() -> [f32; 3] {
+    [1.0; 3]
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct TransformDef {
+    matrix: Option<[f64; 16]>,
+    #[serde(default)]
+    translate: [f64; 3],
+    #[serde(default)]
+    rotate: [f64; 3],
+    scale: Option<[f64; 3]>,
+}
+
+impl TransformDef {
+    fn to_matrix(&self) -> Result<DMat4> {
+        if let Some(m) = self.matrix {
+            if self.translate != [0.0; 3] || self.rotate != [0.0; 3] || self.scale.is_some() {
+                bail!("give either `matrix` or translate/rotate/scale, not both");
+            }
+            // Row-major in the file, as one reads a matrix.
+            return Ok(DMat4::from_cols_array(&m).transpose());
+        }
+        Ok(trs_degrees(
+            self.translate.into(),
+            self.rotate.into(),
+            self.scale.unwrap_or([1.0; 3]).into(),
+        ))
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+enum ShapeDef {
+    Sphere {
+        #[serde(default)]
+        center: [f64; 3],
+        #[serde(default = "one")]
+        radius: f64,
+        material: String,
+        #[serde(default)]
+        transform: TransformDef,
+    },
+    Cube {
+        material: String,
+        #[serde(default)]
+        transform: TransformDef,
+    },
+    Quad {
+        corner: [f64; 3],
+        edge_u: [f64; 3],
+        edge_v: [f64; 3],
+        material: String,
+        #[serde(default)]
+        transform: TransformDef,
+    },
+    Mesh {
+        /// OBJ or PLY, relative to the scene file.
+        file: String,
+        /// One material for the whole mesh; without it, each OBJ group's
+        /// `usemtl` name must name a scene material.
+        material: Option<String>,
+        #[serde(default)]
+        transform: TransformDef,
+    },
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// Parses a native scene; `base_dir` resolves mesh files.
+pub fn parse(text: &str, base_dir: &Path) -> Result<Scene> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    let file: File = serde_path_to_error::deserialize(de)
+        .map_err(|e| anyhow::anyhow!("at `{}`: {}", e.path(), e.inner()))?;
+
+    let names: Vec<&String> = file.materials.keys().collect();
+    let mut materials = Vec::with_capacity(names.len());
+    for (name, def) in &file.materials {
+        materials.push(material(name, def).with_context(|| format!("materials.{name}"))?);
+    }
+    let lookup = |name: &str, field: &str| -> Result<usize> {
+        names.iter().position(|n| *n == name).with_context(|| {
+            format!(
+                "{field}: unknown material `{name}` (defined: {})",
+                names
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })
+    };
+
+    let mut shapes = Vec::new();
+    for (i, def) in file.shapes.iter().enumerate() {
+        let at = format!("shapes[{i}]");
+        match def {
+            ShapeDef::Sphere {
+                center,
+                radius,
+                material,
+                transform,
+            } => {
+                if !(*radius > 0.0) {
+                    bail!("{at}.radius must be positive, got {radius}");
+                }
+                let local = DMat4::from_translation((*center).into())
+                    * DMat4::from_scale(DVec3::splat(*radius));
+                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))? * local;
+                check_invertible(&m, &at)?;
+                shapes.push(Shape::Sphere {
+                    object_to_world: m,
+                    material: lookup(material, &format!("{at}.material"))?,
+                });
+            }
+            ShapeDef::Cube {
+                material,
+                transform,
+            } => {
+                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))?;
+                check_invertible(&m, &at)?;
+                let mat = lookup(material, &format!("{at}.material"))?;
+                shapes.push(Shape::Mesh(cube(&m, mat)));
+            }
+            ShapeDef::Quad {
+                corner,
+                edge_u,
+                edge_v,
+                material,
+                transform,
+            } => {
+                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))?;
+                let mat = lookup(material, &format!("{at}.material"))?;
+                let q = quad((*corner).into(), (*edge_u).into(), (*edge_v).into(), mat);
+                shapes.push(Shape::Mesh(transform_mesh(q, &m)));
+            }
+            ShapeDef::Mesh {
+                file: mesh_file,
+                material,
+                transform,
+            } => {
+                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))?;
+                let path = base_dir.join(mesh_file);
+                let fixed = match material {
+                    Some(name) => Some(lookup(name, &format!("{at}.material"))?),
+                    None => None,
+                };
+                let meshes = load_mesh_file(&path, fixed, &|group: &str| {
+                    lookup(group, &format!("{at}: usemtl in {}", path.display()))
+                })
+                .with_context(|| format!("{at}.file"))?;
+                shapes.extend(
+                    meshes
+                        .into_iter()
+                        .map(|mesh| Shape::Mesh(transform_mesh(mesh, &m))),
+                );
+            }
+        }
+    }
+
+    let c = &file.camera;
+    if !(c.vfov > 0.0 && c.vfov < 180.0) {
+        bail!("camera.vfov must be in (0, 180) degrees, got {}", c.vfov);
+    }
+    let mut camera = Camera::look_at(c.position.into(), c.look_at.into(), c.up.into(), c.vfov);
+    if !camera.forward.is_finite() {
+        bail!("camera.look_at must differ from camera.position");
+    }
+    camera.aperture_radius = c.aperture_radius;
+    if let Some(f) = c.focus_distance {
+        if !(f > 0.0) {
+            bail!("camera.focus_distance must be positive, got {f}");
+        }
+        camera.focus_distance = f;
+    }
+    let environment = match file.environment {
+        None | Some(EnvironmentDef::None) => Environment::None,
+        Some(EnvironmentDef::Constant { color }) => Environment::Constant(color.into()),
+    };
+    let r = file.render;
+    Ok(Scene {
+        camera,
+        settings: SceneSettings {
+            width: r.width,
+            height: r.height,
+            spp: r.spp,
+            max_depth: r.max_depth,
+        },
+        materials,
+        shapes,
+        environment,
+        warnings: Vec::new(),
+    })
+}
+
+fn check_invertible(m: &DMat4, at: &str) -> Result<()> {
+    let det = m.determinant();
+    if !(det.abs() > 0.0 && det.is_finite()) {
+        bail!("{at}.transform is singular (determinant {det})");
+    }
+    Ok(())
+}
+
+fn material(name: &str, def: &MaterialDef) -> Result<Material> {
+    let v = Vec3::from;
+    let (bsdf, emission) = match def {
+        MaterialDef::Diffuse { albedo, emission } => (Bsdf::Diffuse { albedo: v(*albedo) }, v(*emission)),
+        MaterialDef::Mirror { tint } => (Bsdf::Mirror { tint: v(*tint) }, Vec3::ZERO),
+        MaterialDef::Dielectric { ior, tint } => {
+            if !(*ior >= 1.0) {
+                bail!("ior must be at least 1, got {ior}");
+            }
+            (Bsdf::Dielectric { ior: *ior, tint: v(*tint) }, Vec3::ZERO)
+        }
+        MaterialDef::Emissive { emission } => (Bsdf::Diffuse { albedo: Vec3::ZERO }, v(*emission)),
+    };
+    let m = Material {
+        name: name.to_owned(),
+        bsdf,
+        emission,
+    };
+    validate_material(&m)?;
+    Ok(m)
+}
+
+/// Rejects negative or non-finite colours, which would put NaN on the film.
+pub(super) fn validate_material(m: &Material) -> Result<()> {
+    let colour = match &m.bsdf {
+        Bsdf::Diffuse { albedo } => *albedo,
+        Bsdf::Mirror { tint } | Bsdf::Dielectric { tint, .. } => *tint,
+        Bsdf::MirrorSchlick { f0 } => *f0,
+    };
+    for (what, c) in [("colour", colour), ("emission", m.emission)] {
+        if !c.is_finite() || c.min_element() < 0.0 {
+            bail!("material `{}`: {what} {c} must be finite and non-negative", m.name);
+        }
+    }
+    Ok(())
+}
+
+/// Meshes of an OBJ (one per group) or PLY file, in file coordinates.
+fn load_mesh_file(
+    path: &Path,
+    fixed_material: Option<usize>,
+    by_name: &dyn Fn(&str) -> Result<usize>,
+) -> Result<Vec<super::Mesh>> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("obj") => obj::load(path, fixed_material, by_name),
+        Some("ply") => {
+            let material = fixed_material
+                .with_context(|| format!("{}: a PLY mesh needs `material`", path.display()))?;
+            Ok(vec![ply::load(path, material)?])
+        }
+        _ => bail!("{}: mesh files must be .obj or .ply", path.display()),
+    }
+}
