@@ -10,9 +10,9 @@ struct Camera {
     right: vec3f,
     focus_distance: f32,
     up: vec3f,
-    _pad0: f32,
+    _pad_a: f32,
     forward: vec3f,
-    _pad1: f32,
+    _pad_b: f32,
 }
 
 struct Ray {

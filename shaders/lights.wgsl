@@ -2,7 +2,7 @@
 
 #import caustic::scene::{lights, prim_geometry, prim_info, materials, PRIM_TRIANGLE}
 #import caustic::sampling::{uniform_sphere, uniform_triangle}
-#import caustic::geometry::triangle::{triangle_normal_area2, triangle_point}
+#import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}
 #import caustic::geometry::sphere::{Affine, affine_inverse_point, sphere_normal_unnormalized, sphere_pdf_area}
 
 // Area lights: every emissive triangle or sphere, picked by emitted power from
@@ -43,7 +43,7 @@ fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
         let p0 = prim_geometry[3u * prim].xyz;
         let p1 = prim_geometry[3u * prim + 1u].xyz;
         let p2 = prim_geometry[3u * prim + 2u].xyz;
-        let na = triangle_normal_area2(p0, p1, p2);
+        let na = triangle_edge_cross(p0, p1, p2);
         let area2 = length(na);
         let p = triangle_point(p0, p1, p2, uniform_triangle(u));
         return LightSample(p, na / area2, info.light_pmf * 2.0 / area2, radiance);
@@ -64,7 +64,7 @@ fn light_pdf_area(prim: u32, p_obj: vec3f) -> f32 {
         let p0 = prim_geometry[3u * prim].xyz;
         let p1 = prim_geometry[3u * prim + 1u].xyz;
         let p2 = prim_geometry[3u * prim + 2u].xyz;
-        return info.light_pmf * 2.0 / length(triangle_normal_area2(p0, p1, p2));
+        return info.light_pmf * 2.0 / length(triangle_edge_cross(p0, p1, p2));
     }
     return info.light_pmf * sphere_pdf_area(prim_affine(prim), p_obj);
 }

@@ -2,7 +2,7 @@
 
 #import caustic::scene::{prim_geometry, prim_info, vertex_normals, PRIM_TRIANGLE, NO_VERTEX_NORMALS}
 #import caustic::bvh::Hit
-#import caustic::geometry::triangle::{triangle_normal_area2, triangle_point}
+#import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}
 #import caustic::geometry::sphere::{Affine, affine_inverse_point, sphere_normal_unnormalized, sphere_object_point}
 
 // Everything shading needs about a ray's hit.
@@ -25,7 +25,7 @@ fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
     if (info.kind == PRIM_TRIANGLE) {
         // Barycentric interpolation is more accurate than o + t d far from o.
         let p = triangle_point(g0.xyz, g1.xyz, g2.xyz, hit.bary);
-        let ng = normalize(triangle_normal_area2(g0.xyz, g1.xyz, g2.xyz));
+        let ng = normalize(triangle_edge_cross(g0.xyz, g1.xyz, g2.xyz));
         var ns = ng;
         if (info.normals != NO_VERTEX_NORMALS) {
             let n0 = vertex_normals[info.normals].xyz;

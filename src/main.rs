@@ -1,1 +1,181 @@
-fn main() {}
+//! The `caustic` command line.
+
+use anyhow::{Context, Result, bail};
+use caustic::gpu::{AdapterChoice, GpuContext};
+use caustic::integrator::IntegratorKind;
+use caustic::output::Tonemap;
+use caustic::render::{RenderJob, RenderSettings};
+use caustic::scene::{self, Scene};
+use clap::{Args, Parser, Subcommand};
+use glam::Vec3;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+/// The scene rendered when none is given (scenes/cornell_box.json).
+const DEFAULT_SCENE: &str = include_str!("../scenes/cornell_box.json");
+
+#[derive(Parser)]
+#[command(name = "caustic", version, about = "A GPU path tracer and render server on wgpu")]
+struct Cli {
+    /// GPU adapter: auto, gpu, cpu (lavapipe), gl, or part of an adapter's name.
+    #[arg(long, env = "CAUSTIC_ADAPTER", default_value = "auto", global = true)]
+    adapter: AdapterChoice,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene (native JSON, CIS 565 JSON, glTF or GLB) to PNG and/or EXR.
+    Render(RenderArgs),
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Scene file; the embedded Cornell box when omitted.
+    scene: Option<PathBuf>,
+    /// Samples per pixel [scene file, else 64].
+    #[arg(long)]
+    spp: Option<u32>,
+    /// Image width [scene file, else 512].
+    #[arg(long)]
+    width: Option<u32>,
+    /// Image height [scene file, else 512].
+    #[arg(long)]
+    height: Option<u32>,
+    /// Largest number of scattering events on a path; 1 is direct lighting only [scene file, else 32].
+    #[arg(long)]
+    max_depth: Option<u32>,
+    /// Seed of the sample streams: the same seed gives the same image.
+    #[arg(long, default_value_t = 0)]
+    seed: u32,
+    /// Constant environment radiance "R,G,B", replacing the scene's.
+    #[arg(long, value_parser = parse_rgb)]
+    env_color: Option<Vec3>,
+    #[arg(long, value_enum, default_value_t = IntegratorKind::Megakernel)]
+    integrator: IntegratorKind,
+    /// Sample BSDFs only: no next-event estimation (a reference for MIS).
+    #[arg(long)]
+    no_nee: bool,
+    /// PNG output (sRGB after exposure and tonemapping).
+    #[arg(short, long, default_value = "out.png")]
+    output: PathBuf,
+    /// Linear HDR EXR output.
+    #[arg(long)]
+    exr: Option<PathBuf>,
+    /// Exposure in stops applied before tonemapping the PNG.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    exposure: f32,
+    #[arg(long, value_enum, default_value_t = Tonemap::Aces)]
+    tonemap: Tonemap,
+}
+
+fn parse_rgb(s: &str) -> Result<Vec3, String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!("expected R,G,B (three numbers), got {s:?}"));
+    }
+    let mut v = [0.0f32; 3];
+    for (dst, p) in v.iter_mut().zip(&parts) {
+        *dst = p.trim().parse().map_err(|_| format!("{p:?} is not a number"))?;
+        if !dst.is_finite() || *dst < 0.0 {
+            return Err(format!("{p:?} must be finite and non-negative"));
+        }
+    }
+    Ok(Vec3::from_array(v))
+}
+
+fn load(path: Option<&Path>) -> Result<Scene> {
+    let scene = match path {
+        Some(p) => scene::load_scene(p)?.0,
+        None => scene::load_scene_from_str(DEFAULT_SCENE, Path::new("."))
+            .context("the embedded default scene")?
+            .0,
+    };
+    for w in &scene.warnings {
+        tracing::warn!("{w}");
+    }
+    Ok(scene)
+}
+
+fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
+    let scene = load(args.scene.as_deref())?;
+    let mut settings = RenderSettings::for_scene(&scene);
+    settings.width = args.width.unwrap_or(settings.width);
+    settings.height = args.height.unwrap_or(settings.height);
+    settings.spp = args.spp.unwrap_or(settings.spp);
+    settings.max_depth = args.max_depth.unwrap_or(settings.max_depth);
+    settings.seed = args.seed;
+    settings.integrator = args.integrator;
+    settings.next_event_estimation = !args.no_nee;
+    settings.environment = args.env_color;
+    for (name, v) in [("--width", settings.width), ("--height", settings.height), ("--spp", settings.spp), ("--max-depth", settings.max_depth)] {
+        if v == 0 {
+            bail!("{name} must be at least 1");
+        }
+    }
+
+    let ctx = GpuContext::new(adapter)?;
+    let mut job = RenderJob::new(&ctx, &scene, settings.clone())?;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(settings.spp as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} spp  {elapsed} (eta {eta})  {msg}")
+                .expect("valid template"),
+        );
+        bar
+    });
+    let stats = job.run(&ctx, |p| {
+        if let Some(bar) = &bar {
+            bar.set_position(p.spp_done as u64);
+            let secs = p.elapsed.as_secs_f64().max(1e-9);
+            bar.set_message(format!("{:.1} Mrays/s", p.rays as f64 / secs / 1e6));
+        }
+    })?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    if stats.non_finite > 0 {
+        tracing::error!(count = stats.non_finite, "non-finite samples were dropped: this is a bug");
+    }
+    let image = job.snapshot(&ctx)?.mean();
+    image.write_png(&args.output, args.exposure, args.tonemap)?;
+    if let Some(exr) = &args.exr {
+        image.write_exr(exr)?;
+    }
+    let seconds = stats.elapsed.as_secs_f64();
+    let pixels = settings.width as f64 * settings.height as f64;
+    let summary = serde_json::json!({
+        "spp": stats.spp,
+        "width": settings.width,
+        "height": settings.height,
+        "seconds": seconds,
+        "samples_per_second": pixels * stats.spp as f64 / seconds,
+        "rays": stats.rays,
+        "mrays_per_second": stats.rays as f64 / seconds / 1e6,
+        "adapter": ctx.adapter_name(),
+        "non_finite": stats.non_finite,
+        "passes": stats.passes,
+        "bvh_build_ms": stats.bvh_build_time.as_secs_f64() * 1e3,
+        "pipeline_ms": stats.pipeline_time.as_secs_f64() * 1e3,
+    });
+    println!("{summary}");
+    Ok(())
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "caustic=info,wgpu=error,naga=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(args) => render(&cli.adapter, args),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

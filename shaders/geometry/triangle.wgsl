@@ -31,7 +31,7 @@ fn intersect_triangle(o: vec3f, d: vec3f, p0: vec3f, p1: vec3f, p2: vec3f, t_max
 
 // Unnormalised geometric normal; its direction is the front (emitting) side,
 // given by counter-clockwise winding. Its length is twice the area.
-fn triangle_normal_area2(p0: vec3f, p1: vec3f, p2: vec3f) -> vec3f {
+fn triangle_edge_cross(p0: vec3f, p1: vec3f, p2: vec3f) -> vec3f {
     return cross(p1 - p0, p2 - p0);
 }
 
@@ -41,5 +41,5 @@ fn triangle_point(p0: vec3f, p1: vec3f, p2: vec3f, b: vec2f) -> vec3f {
 
 // Area-measure pdf of uniform area sampling.
 fn triangle_pdf_area(p0: vec3f, p1: vec3f, p2: vec3f) -> f32 {
-    return 2.0 / length(triangle_normal_area2(p0, p1, p2));
+    return 2.0 / length(triangle_edge_cross(p0, p1, p2));
 }

@@ -5,8 +5,8 @@
 
 #import caustic::math::{F32_MAX, max_component, power_heuristic}
 #import caustic::rng::{Rng, rng_init, next_f32, next_2d}
-#import caustic::camera::{Camera, camera_ray}
-#import caustic::environment::{Environment, environment_radiance}
+#import caustic::camera::camera_ray
+#import caustic::environment::environment_radiance
 #import caustic::scene::materials
 #import caustic::material::Material
 #import caustic::bvh::{trace_closest, trace_occluded, NO_HIT}
@@ -15,29 +15,7 @@
 #import caustic::lights::{sample_light, light_pdf_area}
 #import caustic::geometry::offset::offset_ray_origin
 #import caustic::film::{PixelAccumulator, accumulator_new, accumulator_add, film_commit}
-
-struct FrameParams {
-    camera: Camera,
-    environment: Environment,
-    width: u32,
-    height: u32,
-    // The pass covers rows [band_start, band_start + band_rows).
-    band_start: u32,
-    band_rows: u32,
-    // Index of the first sample of this pass in every pixel of the band.
-    sample_offset: u32,
-    samples_per_pass: u32,
-    seed: u32,
-    // Largest number of scattering events on a path (1 = direct lighting).
-    max_depth: u32,
-    light_count: u32,
-    // Russian roulette starts after this many scattering events.
-    rr_start: u32,
-    _pad0: u32,
-    _pad1: u32,
-}
-
-@group(2) @binding(0) var<uniform> frame: FrameParams;
+#import caustic::frame::frame
 
 var<private> rays_traced: u32;
 

@@ -56,11 +56,8 @@ pub fn parse(bytes: &[u8], base_dir: &Path) -> Result<Scene> {
         .context("the file has no scene")?;
     let mut shapes = Vec::new();
     let mut camera = None;
-    let mut stack: Vec<(gltf::Node, DMat4)> = scene
-        .nodes()
-        .rev()
-        .map(|n| (n, DMat4::IDENTITY))
-        .collect();
+    let mut stack: Vec<(gltf::Node, DMat4)> = scene.nodes().map(|n| (n, DMat4::IDENTITY)).collect();
+    stack.reverse();
     let mut skipped_modes = Vec::new();
     // Depth-first, in document order: "the first camera" is well defined.
     while let Some((node, parent)) = stack.pop() {

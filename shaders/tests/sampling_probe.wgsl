@@ -1,0 +1,50 @@
+// Test kernels: run the renderer's own sampling routines many times and write
+// the samples out, so that src/gpu/probe.rs (and the chi-square tests in
+// tests/) can check their distributions on the CPU.
+
+#import caustic::rng::{rng_init, next_f32, next_2d}
+#import caustic::material::Material
+#import caustic::bsdf::bsdf_sample
+#import caustic::lights::sample_light
+
+struct ProbeParams {
+    material: Material,
+    wo: vec3f,
+    count: u32,
+    ng: vec3f,
+    seed: u32,
+    ns: vec3f,
+    light_count: u32,
+}
+
+@group(1) @binding(0) var<uniform> probe: ProbeParams;
+// Two vec4 per sample.
+@group(1) @binding(1) var<storage, read_write> probe_out: array<vec4f>;
+
+// (wi, pdf) and (weight, eta_scale) of one BSDF sample.
+@compute @workgroup_size(64, 1, 1)
+fn probe_bsdf(@builtin(global_invocation_id) id: vec3u) {
+    let i = id.x;
+    if (i >= probe.count) {
+        return;
+    }
+    var rng = rng_init(i, 0u, probe.seed);
+    let u_lobe = next_f32(&rng);
+    let s = bsdf_sample(probe.material, probe.wo, probe.ng, probe.ns, next_2d(&rng), u_lobe);
+    probe_out[2u * i] = vec4f(s.wi, s.pdf);
+    probe_out[2u * i + 1u] = vec4f(s.weight, s.eta_scale);
+}
+
+// (p, pdf_area) and (n, 0) of one light sample.
+@compute @workgroup_size(64, 1, 1)
+fn probe_lights(@builtin(global_invocation_id) id: vec3u) {
+    let i = id.x;
+    if (i >= probe.count) {
+        return;
+    }
+    var rng = rng_init(i, 0u, probe.seed);
+    let u_pick = next_f32(&rng);
+    let ls = sample_light(u_pick, next_2d(&rng), probe.light_count);
+    probe_out[2u * i] = vec4f(ls.p, ls.pdf_area);
+    probe_out[2u * i + 1u] = vec4f(ls.n, 0.0);
+}

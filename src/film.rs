@@ -1,0 +1,156 @@
+//! The film: per-pixel running sums of radiance and of its square on the GPU
+//! (shaders/film/accumulate.wgsl), plus counters of rays and of non-finite
+//! samples. Readable at any time as a mean image with per-pixel variance.
+
+use crate::gpu::GpuContext;
+use crate::gpu::bindings::bind_buffers;
+use crate::gpu::readback::read_buffers;
+use crate::output::Image;
+use anyhow::Result;
+use bytemuck::pod_collect_to_vec;
+
+const STAT_WORDS: u64 = 4;
+const STAT_NON_FINITE: usize = 0;
+const STAT_RAYS: usize = 1;
+
+pub struct Film {
+    pub width: u32,
+    pub height: u32,
+    sum: wgpu::Buffer,
+    sum_sq: wgpu::Buffer,
+    stats: wgpu::Buffer,
+    pub bind_group: wgpu::BindGroup,
+}
+
+/// Counters since the last `take_stats`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FilmStats {
+    pub rays: u64,
+    pub non_finite: u64,
+}
+
+/// A CPU copy of the accumulation.
+#[derive(Clone, Debug)]
+pub struct FilmSnapshot {
+    pub width: u32,
+    pub height: u32,
+    /// Sum of radiance per pixel; `w` is the number of samples.
+    pub sum: Vec<[f32; 4]>,
+    pub sum_sq: Vec<[f32; 4]>,
+}
+
+impl FilmSnapshot {
+    /// The estimate: mean radiance per pixel (black where no sample landed).
+    pub fn mean(&self) -> Image {
+        let pixels = self
+            .sum
+            .iter()
+            .map(|s| {
+                let n = s[3].max(1.0);
+                [s[0] / n, s[1] / n, s[2] / n]
+            })
+            .collect();
+        Image::new(self.width, self.height, pixels)
+    }
+
+    /// Per-pixel variance of the mean (sample variance / n), per channel.
+    pub fn variance_of_mean(&self) -> Image {
+        let pixels = self
+            .sum
+            .iter()
+            .zip(&self.sum_sq)
+            .map(|(s, q)| {
+                let n = s[3] as f64;
+                if n < 2.0 {
+                    return [0.0; 3];
+                }
+                std::array::from_fn(|c| {
+                    let mean = s[c] as f64 / n;
+                    let var = ((q[c] as f64 - n * mean * mean) / (n - 1.0)).max(0.0);
+                    (var / n) as f32
+                })
+            })
+            .collect();
+        Image::new(self.width, self.height, pixels)
+    }
+
+    /// Fewest samples any pixel has.
+    pub fn min_samples(&self) -> u32 {
+        self.sum.iter().map(|s| s[3] as u32).min().unwrap_or(0)
+    }
+}
+
+impl Film {
+    pub fn new(ctx: &GpuContext, width: u32, height: u32) -> Result<Self> {
+        let bytes = width as u64 * height as u64 * 16;
+        if bytes > ctx.limits.max_storage_buffer_binding_size {
+            anyhow::bail!(
+                "a {width}x{height} film needs {} MiB per buffer, more than the {} MiB {} binds",
+                bytes >> 20,
+                ctx.limits.max_storage_buffer_binding_size >> 20,
+                ctx.adapter_name()
+            );
+        }
+        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+        let buffer = |label: &str, size: u64| {
+            ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let sum = buffer("film sum", bytes);
+        let sum_sq = buffer("film sum of squares", bytes);
+        let stats = buffer("film stats", STAT_WORDS * 4);
+        let bind_group = bind_buffers(&ctx.device, "film", &ctx.layouts.film, &[&sum, &sum_sq, &stats]);
+        Ok(Film {
+            width,
+            height,
+            sum,
+            sum_sq,
+            stats,
+            bind_group,
+        })
+    }
+
+    pub fn pixel_count(&self) -> u64 {
+        self.width as u64 * self.height as u64
+    }
+
+    /// Records a reset of the counters into `encoder` (after reading them).
+    pub fn clear_stats(&self, encoder: &mut wgpu::CommandEncoder) {
+        encoder.clear_buffer(&self.stats, 0, None);
+    }
+
+    /// Records a reset of the whole film into `encoder`.
+    pub fn clear(&self, encoder: &mut wgpu::CommandEncoder) {
+        encoder.clear_buffer(&self.sum, 0, None);
+        encoder.clear_buffer(&self.sum_sq, 0, None);
+        encoder.clear_buffer(&self.stats, 0, None);
+    }
+
+    /// Reads the counters (waiting for submitted work) and resets them.
+    pub fn take_stats(&self, ctx: &GpuContext) -> Result<FilmStats> {
+        let data = read_buffers(ctx, &[(&self.stats, STAT_WORDS * 4)])?;
+        let words: Vec<u32> = pod_collect_to_vec(&data[0]);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.clear_stats(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        Ok(FilmStats {
+            rays: words[STAT_RAYS] as u64,
+            non_finite: words[STAT_NON_FINITE] as u64,
+        })
+    }
+
+    pub fn snapshot(&self, ctx: &GpuContext) -> Result<FilmSnapshot> {
+        let bytes = self.pixel_count() * 16;
+        let data = read_buffers(ctx, &[(&self.sum, bytes), (&self.sum_sq, bytes)])?;
+        Ok(FilmSnapshot {
+            width: self.width,
+            height: self.height,
+            sum: pod_collect_to_vec(&data[0]),
+            sum_sq: pod_collect_to_vec(&data[1]),
+        })
+    }
+}

@@ -1,0 +1,212 @@
+//! Adapter selection and device creation.
+//!
+//! Ranking: a real GPU through Vulkan, then a CPU Vulkan (lavapipe), then GL.
+//! `--adapter` / `CAUSTIC_ADAPTER` overrides it with `gpu`, `cpu`, `gl` or a
+//! substring of the adapter's name.
+
+use crate::gpu::bindings::BindGroupLayouts;
+use anyhow::{Context, Result, bail};
+use std::fmt;
+use std::str::FromStr;
+
+/// Storage buffers one kernel binds at most (scene 6, film 3, plus headroom
+/// for the probe kernels' output).
+pub const REQUIRED_STORAGE_BUFFERS: u32 = 10;
+/// Below this a scene of any interest does not fit one binding.
+pub const REQUIRED_STORAGE_BINDING_SIZE: u64 = 16 << 20;
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum AdapterChoice {
+    #[default]
+    Auto,
+    Gpu,
+    Cpu,
+    Gl,
+    /// Case-insensitive substring of the adapter name.
+    Name(String),
+}
+
+impl FromStr for AdapterChoice {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(match s.to_ascii_lowercase().as_str() {
+            "" | "auto" => AdapterChoice::Auto,
+            "gpu" => AdapterChoice::Gpu,
+            "cpu" => AdapterChoice::Cpu,
+            "gl" => AdapterChoice::Gl,
+            _ => AdapterChoice::Name(s.to_string()),
+        })
+    }
+}
+
+impl fmt::Display for AdapterChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            AdapterChoice::Auto => write!(f, "auto"),
+            AdapterChoice::Gpu => write!(f, "gpu"),
+            AdapterChoice::Cpu => write!(f, "cpu"),
+            AdapterChoice::Gl => write!(f, "gl"),
+            AdapterChoice::Name(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+    pub features: wgpu::Features,
+    pub layouts: BindGroupLayouts,
+}
+
+/// Lower is better.
+fn rank(info: &wgpu::AdapterInfo) -> u32 {
+    use wgpu::{Backend, DeviceType};
+    match (info.backend, info.device_type) {
+        (Backend::Vulkan, DeviceType::DiscreteGpu) => 0,
+        (Backend::Vulkan, DeviceType::IntegratedGpu | DeviceType::VirtualGpu) => 1,
+        (Backend::Vulkan, DeviceType::Cpu) => 2,
+        (Backend::Vulkan, DeviceType::Other) => 3,
+        (Backend::Gl, DeviceType::Cpu) => 5,
+        (Backend::Gl, _) => 4,
+        _ => 6,
+    }
+}
+
+fn matches(choice: &AdapterChoice, info: &wgpu::AdapterInfo) -> bool {
+    use wgpu::{Backend, DeviceType};
+    match choice {
+        AdapterChoice::Auto => true,
+        AdapterChoice::Gpu => {
+            info.backend == Backend::Vulkan && !matches!(info.device_type, DeviceType::Cpu)
+        }
+        AdapterChoice::Cpu => info.backend == Backend::Vulkan && info.device_type == DeviceType::Cpu,
+        AdapterChoice::Gl => info.backend == Backend::Gl,
+        AdapterChoice::Name(n) => info.name.to_lowercase().contains(&n.to_lowercase()),
+    }
+}
+
+fn describe(info: &wgpu::AdapterInfo) -> String {
+    format!("{} ({:?}, {:?}, driver {} {})", info.name, info.backend, info.device_type, info.driver, info.driver_info)
+}
+
+/// Why this adapter cannot run caustic, if it cannot.
+fn unusable(adapter: &wgpu::Adapter) -> Option<String> {
+    let limits = adapter.limits();
+    let downlevel = adapter.get_downlevel_capabilities();
+    if !downlevel.flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
+        return Some("it has no compute shaders".into());
+    }
+    if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {
+        return Some(format!(
+            "it offers {} storage buffers per shader stage, caustic needs {REQUIRED_STORAGE_BUFFERS}",
+            limits.max_storage_buffers_per_shader_stage
+        ));
+    }
+    if limits.max_storage_buffer_binding_size < REQUIRED_STORAGE_BINDING_SIZE {
+        return Some(format!(
+            "its storage bindings hold {} bytes, caustic needs {REQUIRED_STORAGE_BINDING_SIZE}",
+            limits.max_storage_buffer_binding_size
+        ));
+    }
+    None
+}
+
+impl GpuContext {
+    pub fn new(choice: &AdapterChoice) -> Result<Self> {
+        pollster::block_on(Self::new_async(choice))
+    }
+
+    pub async fn new_async(choice: &AdapterChoice) -> Result<Self> {
+        // GL is only probed when no Vulkan adapter will do (or when asked for):
+        // initialising EGL on a headless machine logs spurious driver errors.
+        let mut rejected = Vec::new();
+        let mut chosen = None;
+        for backends in [wgpu::Backends::VULKAN, wgpu::Backends::GL] {
+            if *choice == AdapterChoice::Gl && backends != wgpu::Backends::GL {
+                continue;
+            }
+            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+            desc.backends = backends;
+            let instance = wgpu::Instance::new(desc);
+            let mut candidates: Vec<(u32, wgpu::Adapter)> = Vec::new();
+            for adapter in instance.enumerate_adapters(backends).await {
+                let info = adapter.get_info();
+                if !matches(choice, &info) {
+                    continue;
+                }
+                match unusable(&adapter) {
+                    Some(why) => rejected.push(format!("{}: {why}", describe(&info))),
+                    None => candidates.push((rank(&info), adapter)),
+                }
+            }
+            candidates.sort_by_key(|(r, _)| *r);
+            if let Some((_, adapter)) = candidates.into_iter().next() {
+                chosen = Some(adapter);
+                break;
+            }
+        }
+        let Some(adapter) = chosen else {
+            let mut msg = format!(
+                "no usable adapter matches --adapter {choice}; install a GPU driver or Mesa's \
+                 lavapipe (Debian: apt-get install mesa-vulkan-drivers)"
+            );
+            for r in &rejected {
+                msg.push_str(&format!("\n  rejected {r}"));
+            }
+            bail!(msg);
+        };
+        let info = adapter.get_info();
+        let offered = adapter.limits();
+        let limits = wgpu::Limits {
+            max_storage_buffers_per_shader_stage: offered.max_storage_buffers_per_shader_stage,
+            max_storage_buffer_binding_size: offered.max_storage_buffer_binding_size,
+            max_buffer_size: offered.max_buffer_size,
+            max_compute_workgroups_per_dimension: offered.max_compute_workgroups_per_dimension,
+            ..wgpu::Limits::downlevel_defaults()
+        };
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("caustic"),
+                required_features: features,
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .with_context(|| format!("creating a device on {}", describe(&info)))?;
+        tracing::info!(
+            adapter = %describe(&info),
+            storage_binding_mib = limits.max_storage_buffer_binding_size >> 20,
+            max_buffer_mib = limits.max_buffer_size >> 20,
+            storage_buffers = limits.max_storage_buffers_per_shader_stage,
+            timestamps = features.contains(wgpu::Features::TIMESTAMP_QUERY),
+            "GPU ready"
+        );
+        let layouts = BindGroupLayouts::new(&device);
+        Ok(GpuContext {
+            device,
+            queue,
+            info,
+            limits,
+            features,
+            layouts,
+        })
+    }
+
+    /// "name (backend)" for logs and result files.
+    pub fn adapter_name(&self) -> String {
+        format!("{} ({:?})", self.info.name, self.info.backend)
+    }
+
+    /// Blocks until the GPU has finished all submitted work.
+    pub fn wait_idle(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .context("waiting for the GPU")?;
+        Ok(())
+    }
+}

@@ -1,0 +1,12 @@
+//! Everything that talks to wgpu: the device, shader composition, the scene's
+//! GPU buffers and the test kernels.
+
+pub mod bindings;
+pub mod context;
+pub mod layout;
+pub mod probe;
+pub mod readback;
+pub mod scene;
+pub mod shaders;
+
+pub use context::{AdapterChoice, GpuContext};

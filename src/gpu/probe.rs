@@ -1,0 +1,147 @@
+//! Test kernels (shaders/tests/sampling_probe.wgsl) that run the shaders'
+//! sampling routines and return the raw samples, for the statistical tests.
+
+use crate::gpu::GpuContext;
+use crate::gpu::bindings::{storage_entry, uniform_entry};
+use crate::gpu::layout::GpuMaterial;
+use crate::gpu::readback::read_buffers;
+use crate::gpu::scene::GpuScene;
+use crate::gpu::shaders::{SAMPLING_PROBE, compute_pipeline};
+use anyhow::Result;
+use bytemuck::{Pod, Zeroable};
+use glam::Vec3;
+use wgpu::util::DeviceExt;
+
+/// `ProbeParams` in the probe shader.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct ProbeParams {
+    material: GpuMaterial,
+    wo: [f32; 3],
+    count: u32,
+    ng: [f32; 3],
+    seed: u32,
+    ns: [f32; 3],
+    light_count: u32,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct BsdfProbeSample {
+    pub wi: Vec3,
+    pub pdf: f32,
+    pub weight: Vec3,
+    pub eta_scale: f32,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct LightProbeSample {
+    pub p: Vec3,
+    pub pdf_area: f32,
+    pub n: Vec3,
+}
+
+pub struct Probe {
+    layout: wgpu::BindGroupLayout,
+    bsdf: wgpu::ComputePipeline,
+    lights: wgpu::ComputePipeline,
+}
+
+impl Probe {
+    pub fn new(ctx: &GpuContext) -> Result<Self> {
+        let layout = ctx.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("probe"),
+            entries: &[uniform_entry(0), storage_entry(1, false)],
+        });
+        let pipeline_layout = ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("probe"),
+            bind_group_layouts: &[Some(&ctx.layouts.scene), Some(&layout)],
+            immediate_size: 0,
+        });
+        let bsdf = compute_pipeline(&ctx.device, &SAMPLING_PROBE, &[], "probe_bsdf", &pipeline_layout)?;
+        let lights = compute_pipeline(&ctx.device, &SAMPLING_PROBE, &[], "probe_lights", &pipeline_layout)?;
+        Ok(Probe { layout, bsdf, lights })
+    }
+
+    fn run(&self, ctx: &GpuContext, pipeline: &wgpu::ComputePipeline, scene: &GpuScene, params: ProbeParams) -> Result<Vec<[f32; 4]>> {
+        let uniform = ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("probe params"),
+            contents: bytemuck::bytes_of(&params),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let size = params.count as u64 * 32;
+        let out = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("probe out"),
+            size,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let group = crate::gpu::bindings::bind_buffers(&ctx.device, "probe", &self.layout, &[&uniform, &out]);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, &scene.bind_group, &[]);
+            pass.set_bind_group(1, &group, &[]);
+            pass.dispatch_workgroups(params.count.div_ceil(64), 1, 1);
+        }
+        ctx.queue.submit([encoder.finish()]);
+        let data = read_buffers(ctx, &[(&out, size)])?;
+        Ok(bytemuck::pod_collect_to_vec(&data[0]))
+    }
+
+    /// `count` samples of `bsdf_sample(material, wo, ng, ns, ...)`.
+    pub fn sample_bsdf(
+        &self,
+        ctx: &GpuContext,
+        scene: &GpuScene,
+        material: GpuMaterial,
+        wo: Vec3,
+        ng: Vec3,
+        ns: Vec3,
+        count: u32,
+        seed: u32,
+    ) -> Result<Vec<BsdfProbeSample>> {
+        let params = ProbeParams {
+            material,
+            wo: wo.to_array(),
+            count,
+            ng: ng.to_array(),
+            seed,
+            ns: ns.to_array(),
+            light_count: scene.light_count,
+        };
+        let raw = self.run(ctx, &self.bsdf, scene, params)?;
+        Ok(raw
+            .chunks_exact(2)
+            .map(|c| BsdfProbeSample {
+                wi: Vec3::new(c[0][0], c[0][1], c[0][2]),
+                pdf: c[0][3],
+                weight: Vec3::new(c[1][0], c[1][1], c[1][2]),
+                eta_scale: c[1][3],
+            })
+            .collect())
+    }
+
+    /// `count` samples of `sample_light` over the scene's lights.
+    pub fn sample_lights(&self, ctx: &GpuContext, scene: &GpuScene, count: u32, seed: u32) -> Result<Vec<LightProbeSample>> {
+        anyhow::ensure!(scene.light_count > 0, "the scene has no lights to sample");
+        let params = ProbeParams {
+            material: GpuMaterial::zeroed(),
+            wo: [0.0; 3],
+            count,
+            ng: [0.0; 3],
+            seed,
+            ns: [0.0; 3],
+            light_count: scene.light_count,
+        };
+        let raw = self.run(ctx, &self.lights, scene, params)?;
+        Ok(raw
+            .chunks_exact(2)
+            .map(|c| LightProbeSample {
+                p: Vec3::new(c[0][0], c[0][1], c[0][2]),
+                pdf_area: c[0][3],
+                n: Vec3::new(c[1][0], c[1][1], c[1][2]),
+            })
+            .collect())
+    }
+}

@@ -1,0 +1,44 @@
+//! Copying GPU buffers back to the CPU.
+
+use crate::gpu::GpuContext;
+use anyhow::{Context, Result, anyhow};
+
+/// Copies `size` bytes from the start of each source buffer (which need
+/// COPY_SRC) and returns their contents, with one wait for the GPU.
+pub fn read_buffers(ctx: &GpuContext, sources: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>> {
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    let staging: Vec<wgpu::Buffer> = sources
+        .iter()
+        .map(|&(src, size)| {
+            let dst = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            });
+            encoder.copy_buffer_to_buffer(src, 0, &dst, 0, size);
+            dst
+        })
+        .collect();
+    ctx.queue.submit([encoder.finish()]);
+    let (tx, rx) = std::sync::mpsc::channel();
+    for (i, buf) in staging.iter().enumerate() {
+        let tx = tx.clone();
+        buf.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send((i, r));
+        });
+    }
+    drop(tx);
+    ctx.wait_idle()?;
+    for (i, r) in rx.iter() {
+        r.map_err(|e| anyhow!("mapping readback buffer {i}: {e}"))?;
+    }
+    staging
+        .iter()
+        .map(|b| {
+            let data = b.get_mapped_range(..).context("reading a mapped buffer")?.to_vec();
+            b.unmap();
+            Ok(data)
+        })
+        .collect()
+}

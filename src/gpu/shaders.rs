@@ -1,0 +1,110 @@
+//! WGSL composition with naga_oil: the modules under shaders/ are embedded in
+//! the binary, imported by their `#define_import_path`, and each kernel is
+//! compiled with the shader defs (`#ifdef`) that specialise it to a scene.
+
+use anyhow::{Result, anyhow};
+use naga_oil::compose::{
+    ComposableModuleDescriptor, Composer, NagaModuleDescriptor, ShaderDefValue, ShaderLanguage,
+    ShaderType,
+};
+use std::borrow::Cow;
+use std::collections::HashMap;
+
+macro_rules! shader {
+    ($path:literal) => {
+        ($path, include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $path)))
+    };
+}
+
+/// Importable modules, each after the modules it imports.
+const MODULES: &[(&str, &str)] = &[
+    shader!("common/math.wgsl"),
+    shader!("common/rng.wgsl"),
+    shader!("common/sampling.wgsl"),
+    shader!("geometry/triangle.wgsl"),
+    shader!("geometry/sphere.wgsl"),
+    shader!("geometry/offset.wgsl"),
+    shader!("material.wgsl"),
+    shader!("scene.wgsl"),
+    shader!("camera.wgsl"),
+    shader!("environment.wgsl"),
+    shader!("bvh.wgsl"),
+    shader!("surface.wgsl"),
+    shader!("bsdf/lambert.wgsl"),
+    shader!("bsdf/mirror.wgsl"),
+    shader!("bsdf/dielectric.wgsl"),
+    shader!("bsdf/bsdf.wgsl"),
+    shader!("lights.wgsl"),
+    shader!("film/accumulate.wgsl"),
+    shader!("integrator/frame.wgsl"),
+];
+
+/// A kernel's top-level WGSL file (it has entry points, no import path).
+pub struct KernelSource {
+    pub path: &'static str,
+    pub source: &'static str,
+}
+
+pub const MEGAKERNEL: KernelSource = kernel("integrator/megakernel.wgsl", include_str!("../../shaders/integrator/megakernel.wgsl"));
+pub const SAMPLING_PROBE: KernelSource = kernel("tests/sampling_probe.wgsl", include_str!("../../shaders/tests/sampling_probe.wgsl"));
+
+const fn kernel(path: &'static str, source: &'static str) -> KernelSource {
+    KernelSource { path, source }
+}
+
+/// Composes `kernel` with the given defs into a validated naga module.
+pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Module> {
+    let shader_defs: HashMap<String, ShaderDefValue> =
+        defs.iter().map(|d| (d.to_string(), ShaderDefValue::Bool(true))).collect();
+    let mut composer = Composer::default();
+    for (path, source) in MODULES {
+        let added = composer.add_composable_module(ComposableModuleDescriptor {
+            source,
+            file_path: path,
+            language: ShaderLanguage::Wgsl,
+            as_name: None,
+            additional_imports: &[],
+            shader_defs: HashMap::new(),
+        });
+        if let Err(e) = added {
+            return Err(anyhow!("shader module {path}: {}", e.emit_to_string(&composer)));
+        }
+    }
+    let made = composer.make_naga_module(NagaModuleDescriptor {
+        source: kernel.source,
+        file_path: kernel.path,
+        shader_type: ShaderType::Wgsl,
+        shader_defs,
+        additional_imports: &[],
+    });
+    made.map_err(|e| anyhow!("shader {}: {}", kernel.path, e.emit_to_string(&composer)))
+}
+
+/// Compiles `kernel` to a compute pipeline, turning wgpu validation errors
+/// into a Result instead of a panic.
+pub fn compute_pipeline(
+    device: &wgpu::Device,
+    kernel: &KernelSource,
+    defs: &[&str],
+    entry_point: &str,
+    layout: &wgpu::PipelineLayout,
+) -> Result<wgpu::ComputePipeline> {
+    let module = compose(kernel, defs)?;
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(kernel.path),
+        source: wgpu::ShaderSource::Naga(Cow::Owned(module)),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(entry_point),
+        layout: Some(layout),
+        module: &shader,
+        entry_point: Some(entry_point),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    if let Some(err) = pollster::block_on(scope.pop()) {
+        return Err(anyhow!("compiling {} ({entry_point}, defs {defs:?}): {err}", kernel.path));
+    }
+    Ok(pipeline)
+}

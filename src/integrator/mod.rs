@@ -1,0 +1,79 @@
+//! Integrators: GPU programs that add a pass of path samples to the film.
+//! They share every BSDF, light, camera and sampler routine under shaders/ and
+//! differ only in how the work is scheduled. Today: the megakernel.
+
+pub mod megakernel;
+
+use crate::film::Film;
+use crate::gpu::GpuContext;
+use crate::gpu::layout::GpuCamera;
+use crate::gpu::scene::GpuScene;
+use anyhow::Result;
+use bytemuck::{Pod, Zeroable};
+
+pub use megakernel::Megakernel;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IntegratorKind {
+    #[default]
+    Megakernel,
+}
+
+/// `FrameParams` in shaders/integrator/frame.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct GpuFrameParams {
+    pub camera: GpuCamera,
+    pub environment: [f32; 4],
+    pub width: u32,
+    pub height: u32,
+    pub band_start: u32,
+    pub band_rows: u32,
+    pub sample_offset: u32,
+    pub samples_per_pass: u32,
+    pub seed: u32,
+    pub max_depth: u32,
+    pub light_count: u32,
+    pub rr_start: u32,
+    pub _pad: [u32; 2],
+}
+
+/// What a kernel is specialised for (its shader defs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct KernelVariant {
+    /// Next-event estimation with MIS; only worth compiling when the scene has
+    /// area lights.
+    pub next_event_estimation: bool,
+}
+
+impl KernelVariant {
+    pub fn shader_defs(&self) -> Vec<&'static str> {
+        let mut defs = Vec::new();
+        if self.next_event_estimation {
+            defs.push("NEXT_EVENT_ESTIMATION");
+        }
+        defs
+    }
+}
+
+/// One pass: rows `[band_start, band_start + band_rows)`, samples
+/// `[sample_offset, sample_offset + samples)` of each of their pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Pass {
+    pub band_start: u32,
+    pub band_rows: u32,
+    pub sample_offset: u32,
+    pub samples: u32,
+}
+
+pub trait Integrator {
+    /// Records one pass into `encoder`; `frame` holds its `GpuFrameParams`.
+    fn encode_pass(&self, encoder: &mut wgpu::CommandEncoder, scene: &GpuScene, film: &Film, frame: &wgpu::BindGroup, pass: &Pass);
+}
+
+pub fn create(ctx: &GpuContext, kind: IntegratorKind, variant: KernelVariant) -> Result<Box<dyn Integrator + Send>> {
+    match kind {
+        IntegratorKind::Megakernel => Ok(Box::new(Megakernel::new(ctx, variant)?)),
+    }
+}

@@ -1,0 +1,150 @@
+//! Images leaving the renderer: linear HDR EXR, and PNG after exposure, a
+//! tonemapper and the sRGB transfer curve.
+//!
+//! Tonemappers, applied to `radiance * 2^exposure`:
+//! - `clamp`: each channel clipped to [0, 1] (exact for values that fit, the
+//!   choice for comparisons and furnace images);
+//! - `aces`: Narkowicz's 2015 fit of the ACES filmic curve,
+//!   `x (2.51 x + 0.03) / (x (2.43 x + 0.59) + 0.14)` per channel on `0.6 x`,
+//!   which rolls highlights off smoothly instead of clipping them.
+
+use anyhow::{Context, Result, bail};
+use std::path::Path;
+
+/// Linear RGB radiance, row-major from the top-left pixel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<[f32; 3]>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Tonemap {
+    Clamp,
+    #[default]
+    Aces,
+}
+
+impl Image {
+    pub fn new(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Self {
+        assert_eq!(pixels.len(), width as usize * height as usize);
+        Image { width, height, pixels }
+    }
+
+    /// Mean of each channel over the image.
+    pub fn mean_rgb(&self) -> [f64; 3] {
+        let mut acc = [0.0f64; 3];
+        for p in &self.pixels {
+            for c in 0..3 {
+                acc[c] += p[c] as f64;
+            }
+        }
+        acc.map(|a| a / self.pixels.len().max(1) as f64)
+    }
+
+    pub fn to_srgb8(&self, exposure: f32, tonemap: Tonemap) -> image::RgbImage {
+        let scale = exposure.exp2();
+        let mut out = image::RgbImage::new(self.width, self.height);
+        for (dst, src) in out.pixels_mut().zip(&self.pixels) {
+            *dst = image::Rgb(src.map(|v| {
+                let x = (v * scale).max(0.0);
+                let mapped = match tonemap {
+                    Tonemap::Clamp => x.min(1.0),
+                    Tonemap::Aces => aces(x),
+                };
+                (linear_to_srgb(mapped) * 255.0 + 0.5) as u8
+            }));
+        }
+        out
+    }
+
+    pub fn write_png(&self, path: &Path, exposure: f32, tonemap: Tonemap) -> Result<()> {
+        self.to_srgb8(exposure, tonemap)
+            .save_with_format(path, image::ImageFormat::Png)
+            .with_context(|| format!("writing {}", path.display()))
+    }
+
+    pub fn write_exr(&self, path: &Path) -> Result<()> {
+        let data: Vec<f32> = self.pixels.iter().flatten().copied().collect();
+        let img = image::Rgb32FImage::from_raw(self.width, self.height, data).expect("pixel count matches size");
+        img.save_with_format(path, image::ImageFormat::OpenExr)
+            .with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// Reads an RGB(A) EXR as linear radiance (alpha dropped).
+    pub fn read_exr(path: &Path) -> Result<Image> {
+        let img = image::ImageReader::open(path)
+            .with_context(|| format!("opening {}", path.display()))?
+            .with_guessed_format()?
+            .decode()
+            .with_context(|| format!("decoding {}", path.display()))?;
+        if img.color().channel_count() < 3 {
+            bail!("{}: expected an RGB image", path.display());
+        }
+        let rgb = img.to_rgb32f();
+        let pixels = rgb.pixels().map(|p| p.0).collect();
+        Ok(Image::new(rgb.width(), rgb.height(), pixels))
+    }
+}
+
+fn aces(x: f32) -> f32 {
+    let x = 0.6 * x;
+    (x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14)).clamp(0.0, 1.0)
+}
+
+pub fn linear_to_srgb(x: f32) -> f32 {
+    if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Relative MSE of `image` against `reference`, pbrt/Mitsuba style:
+/// mean over pixels and channels of (x - r)^2 / (r^2 + eps).
+pub fn rel_mse(image: &Image, reference: &Image, eps: f64) -> f64 {
+    assert_eq!((image.width, image.height), (reference.width, reference.height), "image sizes differ");
+    let mut acc = 0.0;
+    for (a, b) in image.pixels.iter().zip(&reference.pixels) {
+        for c in 0..3 {
+            let (x, r) = (a[c] as f64, b[c] as f64);
+            acc += (x - r) * (x - r) / (r * r + eps);
+        }
+    }
+    acc / (3.0 * image.pixels.len() as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn srgb_curve_is_continuous_and_maps_endpoints() {
+        assert_eq!(linear_to_srgb(0.0), 0.0);
+        assert!((linear_to_srgb(1.0) - 1.0).abs() < 1e-6);
+        let a = 12.92 * 0.003_130_8;
+        let b = 1.055 * 0.003_130_8f32.powf(1.0 / 2.4) - 0.055;
+        assert!((a - b).abs() < 1e-4);
+    }
+
+    #[test]
+    fn aces_is_monotone_and_bounded() {
+        let mut prev = 0.0;
+        for i in 1..1000 {
+            let y = aces(i as f32 * 0.05);
+            assert!(y >= prev && y <= 1.0);
+            prev = y;
+        }
+    }
+
+    #[test]
+    fn exr_round_trips_linear_values() {
+        let dir = std::env::temp_dir().join(format!("caustic-exr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.exr");
+        let img = Image::new(2, 1, vec![[0.25, 1.5, 100.0], [0.0, 1e-3, 7.0]]);
+        img.write_exr(&path).unwrap();
+        assert_eq!(Image::read_exr(&path).unwrap(), img);
+    }
+}

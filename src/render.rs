@@ -1,0 +1,342 @@
+//! A render job: a scene on the GPU, a film, an integrator, and the schedule
+//! that cuts the work into passes short enough that no dispatch runs for
+//! seconds (bands of rows at low sample rates, whole-image batches of samples
+//! when the GPU is fast). Every pixel's sample `i` uses the RNG stream
+//! (pixel, i, seed), so the image does not depend on how passes were cut.
+
+use crate::film::{Film, FilmSnapshot};
+use crate::gpu::GpuContext;
+use crate::gpu::bindings::bind_buffers;
+use crate::gpu::layout::{self, GpuCamera, SceneLayout};
+use crate::gpu::scene::GpuScene;
+use crate::integrator::{self, GpuFrameParams, Integrator, IntegratorKind, KernelVariant, Pass};
+use crate::scene::{Environment, Scene};
+use anyhow::Result;
+use glam::Vec3;
+use std::time::{Duration, Instant};
+
+pub const DEFAULT_WIDTH: u32 = 512;
+pub const DEFAULT_HEIGHT: u32 = 512;
+pub const DEFAULT_SPP: u32 = 64;
+pub const DEFAULT_MAX_DEPTH: u32 = 32;
+/// Russian roulette starts after this many scattering events.
+pub const DEFAULT_RR_START: u32 = 3;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderSettings {
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    pub max_depth: u32,
+    pub seed: u32,
+    pub integrator: IntegratorKind,
+    /// Next-event estimation with MIS (used only where the scene has lights).
+    pub next_event_estimation: bool,
+    pub rr_start: u32,
+    /// Overrides the scene's environment with a constant colour.
+    pub environment: Option<Vec3>,
+    /// Wall time one pass aims for.
+    pub pass_target: Duration,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            width: DEFAULT_WIDTH,
+            height: DEFAULT_HEIGHT,
+            spp: DEFAULT_SPP,
+            max_depth: DEFAULT_MAX_DEPTH,
+            seed: 0,
+            integrator: IntegratorKind::Megakernel,
+            next_event_estimation: true,
+            rr_start: DEFAULT_RR_START,
+            environment: None,
+            pass_target: Duration::from_millis(40),
+        }
+    }
+}
+
+impl RenderSettings {
+    /// Defaults, then the scene file's settings.
+    pub fn for_scene(scene: &Scene) -> Self {
+        let d = RenderSettings::default();
+        let s = &scene.settings;
+        RenderSettings {
+            width: s.width.unwrap_or(d.width),
+            height: s.height.unwrap_or(d.height),
+            spp: s.spp.unwrap_or(d.spp),
+            max_depth: s.max_depth.unwrap_or(d.max_depth),
+            ..d
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Progress {
+    pub spp_done: u32,
+    pub spp_target: u32,
+    pub elapsed: Duration,
+    pub rays: u64,
+}
+
+#[derive(Clone, Debug)]
+pub struct RenderStats {
+    pub spp: u32,
+    pub elapsed: Duration,
+    pub rays: u64,
+    pub non_finite: u64,
+    pub passes: u32,
+    pub bvh_build_time: Duration,
+    pub pipeline_time: Duration,
+    pub scene_bytes: u64,
+}
+
+/// Splits (rows x samples) work into passes of about `pass_target` each.
+#[derive(Clone, Debug)]
+struct Schedule {
+    height: u32,
+    spp_target: u32,
+    /// Samples every pixel has.
+    spp_done: u32,
+    /// Rows of the current sample round that have it already.
+    rows_done: u32,
+    /// Row-samples per pass, adapted to the measured speed.
+    work: f64,
+}
+
+impl Schedule {
+    fn new(width: u32, height: u32, spp_target: u32) -> Self {
+        // A first pass of about 64k pixel-samples is short anywhere.
+        let work = (65_536.0 / width as f64).clamp(1.0, height as f64);
+        Schedule {
+            height,
+            spp_target,
+            spp_done: 0,
+            rows_done: 0,
+            work,
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.spp_done >= self.spp_target
+    }
+
+    fn next(&self) -> Pass {
+        let h = self.height as f64;
+        if self.rows_done == 0 && self.work >= h {
+            let samples = ((self.work / h) as u32).clamp(1, self.spp_target - self.spp_done);
+            return Pass {
+                band_start: 0,
+                band_rows: self.height,
+                sample_offset: self.spp_done,
+                samples,
+            };
+        }
+        let rows = (self.work as u32).clamp(1, self.height - self.rows_done);
+        Pass {
+            band_start: self.rows_done,
+            band_rows: rows,
+            sample_offset: self.spp_done,
+            samples: 1,
+        }
+    }
+
+    fn record(&mut self, pass: &Pass, elapsed: Duration, target: Duration) {
+        self.rows_done += pass.band_rows;
+        if self.rows_done >= self.height {
+            self.rows_done = 0;
+            self.spp_done += pass.samples;
+        }
+        let units = pass.band_rows as f64 * pass.samples as f64;
+        let seconds = elapsed.as_secs_f64().max(1e-4);
+        let ideal = units * target.as_secs_f64() / seconds;
+        // Grow cautiously (a slow pass hangs the GPU), shrink at once.
+        self.work = ideal.min(self.work * 4.0).max(1.0);
+    }
+}
+
+pub struct RenderJob {
+    pub settings: RenderSettings,
+    scene: GpuScene,
+    film: Film,
+    integrator: Box<dyn Integrator + Send>,
+    frame_buffer: wgpu::Buffer,
+    frame_group: wgpu::BindGroup,
+    params: GpuFrameParams,
+    schedule: Schedule,
+    started: Option<Instant>,
+    elapsed: Duration,
+    rays: u64,
+    non_finite: u64,
+    passes: u32,
+    bvh_build_time: Duration,
+    pipeline_time: Duration,
+}
+
+impl RenderJob {
+    pub fn new(ctx: &GpuContext, scene: &Scene, settings: RenderSettings) -> Result<Self> {
+        let layout = layout::build(scene)?;
+        Self::from_layout(ctx, scene, &layout, settings)
+    }
+
+    pub fn from_layout(ctx: &GpuContext, scene: &Scene, layout: &SceneLayout, settings: RenderSettings) -> Result<Self> {
+        anyhow::ensure!(settings.width > 0 && settings.height > 0, "image size must be positive");
+        anyhow::ensure!(settings.spp > 0, "spp must be positive");
+        anyhow::ensure!(settings.max_depth > 0, "max depth must be at least 1");
+        let gpu_scene = GpuScene::upload(ctx, layout)?;
+        let film = Film::new(ctx, settings.width, settings.height)?;
+        let variant = KernelVariant {
+            next_event_estimation: settings.next_event_estimation && gpu_scene.light_count > 0,
+        };
+        let t = Instant::now();
+        let integrator = integrator::create(ctx, settings.integrator, variant)?;
+        let pipeline_time = t.elapsed();
+        let environment = settings.environment.unwrap_or(match scene.environment {
+            Environment::None => Vec3::ZERO,
+            Environment::Constant(c) => c,
+        });
+        let aspect = settings.width as f64 / settings.height as f64;
+        let params = GpuFrameParams {
+            camera: GpuCamera::new(&scene.camera, layout.origin, aspect),
+            environment: environment.extend(0.0).to_array(),
+            width: settings.width,
+            height: settings.height,
+            band_start: 0,
+            band_rows: 0,
+            sample_offset: 0,
+            samples_per_pass: 0,
+            seed: settings.seed,
+            max_depth: settings.max_depth,
+            light_count: gpu_scene.light_count,
+            rr_start: settings.rr_start,
+            _pad: [0; 2],
+        };
+        let frame_buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame params"),
+            size: std::mem::size_of::<GpuFrameParams>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let frame_group = bind_buffers(&ctx.device, "frame", &ctx.layouts.frame, &[&frame_buffer]);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        film.clear(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        Ok(RenderJob {
+            schedule: Schedule::new(settings.width, settings.height, settings.spp),
+            settings,
+            scene: gpu_scene,
+            film,
+            integrator,
+            frame_buffer,
+            frame_group,
+            params,
+            started: None,
+            elapsed: Duration::ZERO,
+            rays: 0,
+            non_finite: 0,
+            passes: 0,
+            bvh_build_time: layout.bvh_build_time,
+            pipeline_time,
+        })
+    }
+
+    pub fn finished(&self) -> bool {
+        self.schedule.finished()
+    }
+
+    /// Runs one pass and waits for it. Returns the progress after it.
+    pub fn step(&mut self, ctx: &GpuContext) -> Result<Progress> {
+        if self.finished() {
+            return Ok(self.progress());
+        }
+        let start = Instant::now();
+        self.started.get_or_insert(start);
+        let pass = self.schedule.next();
+        self.params.band_start = pass.band_start;
+        self.params.band_rows = pass.band_rows;
+        self.params.sample_offset = pass.sample_offset;
+        self.params.samples_per_pass = pass.samples;
+        ctx.queue.write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&self.params));
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.integrator
+            .encode_pass(&mut encoder, &self.scene, &self.film, &self.frame_group, &pass);
+        ctx.queue.submit([encoder.finish()]);
+        let stats = self.film.take_stats(ctx)?;
+        let took = start.elapsed();
+        self.rays += stats.rays;
+        if stats.non_finite > 0 {
+            tracing::warn!(count = stats.non_finite, "non-finite samples dropped");
+        }
+        self.non_finite += stats.non_finite;
+        self.passes += 1;
+        self.elapsed += took;
+        self.schedule.record(&pass, took, self.settings.pass_target);
+        Ok(self.progress())
+    }
+
+    pub fn progress(&self) -> Progress {
+        Progress {
+            spp_done: self.schedule.spp_done,
+            spp_target: self.schedule.spp_target,
+            elapsed: self.elapsed,
+            rays: self.rays,
+        }
+    }
+
+    pub fn stats(&self) -> RenderStats {
+        RenderStats {
+            spp: self.schedule.spp_done,
+            elapsed: self.elapsed,
+            rays: self.rays,
+            non_finite: self.non_finite,
+            passes: self.passes,
+            bvh_build_time: self.bvh_build_time,
+            pipeline_time: self.pipeline_time,
+            scene_bytes: self.scene.memory_bytes,
+        }
+    }
+
+    pub fn snapshot(&self, ctx: &GpuContext) -> Result<FilmSnapshot> {
+        self.film.snapshot(ctx)
+    }
+
+    /// Runs passes until the target spp, reporting progress after each.
+    pub fn run(&mut self, ctx: &GpuContext, mut on_progress: impl FnMut(&Progress)) -> Result<RenderStats> {
+        while !self.finished() {
+            let p = self.step(ctx)?;
+            on_progress(&p);
+        }
+        Ok(self.stats())
+    }
+}
+
+/// Renders `scene` to completion: the convenience entry point of the CLI and tests.
+pub fn render(ctx: &GpuContext, scene: &Scene, settings: RenderSettings) -> Result<(FilmSnapshot, RenderStats)> {
+    let mut job = RenderJob::new(ctx, scene, settings)?;
+    let stats = job.run(ctx, |_| {})?;
+    Ok((job.snapshot(ctx)?, stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_covers_every_row_sample_exactly_once() {
+        let (w, h, spp) = (37, 23, 9);
+        let mut s = Schedule::new(w, h, spp);
+        let mut count = vec![0u32; h as usize];
+        let mut elapsed = 1u64;
+        while !s.finished() {
+            let p = s.next();
+            for r in p.band_start..p.band_start + p.band_rows {
+                assert_eq!(count[r as usize], p.sample_offset, "row {r} gets samples in order");
+                count[r as usize] += p.samples;
+            }
+            // Alternate fast and slow passes to exercise both pass shapes.
+            elapsed = if elapsed == 1 { 200 } else { 1 };
+            s.record(&p, Duration::from_millis(elapsed), Duration::from_millis(40));
+        }
+        assert!(count.iter().all(|&c| c == spp));
+    }
+}
