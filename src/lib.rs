@@ -8,6 +8,7 @@ pub mod bvh;
 pub mod film;
 pub mod gpu;
 pub mod integrator;
+pub mod metrics;
 pub mod output;
 pub mod render;
 pub mod scene;

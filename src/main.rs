@@ -3,7 +3,8 @@
 use anyhow::{Context, Result, bail};
 use caustic::gpu::{AdapterChoice, GpuContext};
 use caustic::integrator::IntegratorKind;
-use caustic::output::Tonemap;
+use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
+use caustic::output::{Image, Tonemap};
 use caustic::render::{RenderJob, RenderSettings};
 use caustic::scene::{self, Scene};
 use clap::{Args, Parser, Subcommand};
@@ -28,6 +29,11 @@ struct Cli {
 enum Command {
     /// Render a scene (native JSON, CIS 565 JSON, glTF or GLB) to PNG and/or EXR.
     Render(RenderArgs),
+    /// Compare an EXR with a reference EXR: relMSE and per-channel mean ratios, as JSON.
+    Compare {
+        image: PathBuf,
+        reference: PathBuf,
+    },
 }
 
 #[derive(Args)]
@@ -43,7 +49,7 @@ struct RenderArgs {
     /// Image height [scene file, else 512].
     #[arg(long)]
     height: Option<u32>,
-    /// Largest number of scattering events on a path; 1 is direct lighting only [scene file, else 32].
+    /// Largest number of scattering events on a path: 0 shows emitters only, 1 is direct lighting [scene file, else 32].
     #[arg(long)]
     max_depth: Option<u32>,
     /// Seed of the sample streams: the same seed gives the same image.
@@ -54,6 +60,9 @@ struct RenderArgs {
     env_color: Option<Vec3>,
     #[arg(long, value_enum, default_value_t = IntegratorKind::Megakernel)]
     integrator: IntegratorKind,
+    /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
+    #[arg(long, default_value_t = caustic::render::DEFAULT_RR_START)]
+    rr_start: u32,
     /// Sample BSDFs only: no next-event estimation (a reference for MIS).
     #[arg(long)]
     no_nee: bool,
@@ -108,8 +117,9 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     settings.seed = args.seed;
     settings.integrator = args.integrator;
     settings.next_event_estimation = !args.no_nee;
+    settings.rr_start = args.rr_start;
     settings.environment = args.env_color;
-    for (name, v) in [("--width", settings.width), ("--height", settings.height), ("--spp", settings.spp), ("--max-depth", settings.max_depth)] {
+    for (name, v) in [("--width", settings.width), ("--height", settings.height), ("--spp", settings.spp)] {
         if v == 0 {
             bail!("{name} must be at least 1");
         }
@@ -163,6 +173,31 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     Ok(())
 }
 
+fn compare(image: &Path, reference: &Path) -> Result<()> {
+    let a = Image::read_exr(image)?;
+    let r = Image::read_exr(reference)?;
+    if (a.width, a.height) != (r.width, r.height) {
+        bail!(
+            "{} is {}x{} but {} is {}x{}",
+            image.display(),
+            a.width,
+            a.height,
+            reference.display(),
+            r.width,
+            r.height
+        );
+    }
+    let (ma, mr) = (a.mean_rgb(), r.mean_rgb());
+    let summary = serde_json::json!({
+        "rel_mse": rel_mse(&a, &r, REL_MSE_EPSILON),
+        "mean_rgb": ma,
+        "reference_mean_rgb": mr,
+        "mean_ratio": [ma[0] / mr[0], ma[1] / mr[1], ma[2] / mr[2]],
+    });
+    println!("{summary}");
+    Ok(())
+}
+
 fn main() {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -173,6 +208,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render(&cli.adapter, args),
+        Command::Compare { image, reference } => compare(&image, &reference),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

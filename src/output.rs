@@ -101,20 +101,6 @@ pub fn linear_to_srgb(x: f32) -> f32 {
     }
 }
 
-/// Relative MSE of `image` against `reference`, pbrt/Mitsuba style:
-/// mean over pixels and channels of (x - r)^2 / (r^2 + eps).
-pub fn rel_mse(image: &Image, reference: &Image, eps: f64) -> f64 {
-    assert_eq!((image.width, image.height), (reference.width, reference.height), "image sizes differ");
-    let mut acc = 0.0;
-    for (a, b) in image.pixels.iter().zip(&reference.pixels) {
-        for c in 0..3 {
-            let (x, r) = (a[c] as f64, b[c] as f64);
-            acc += (x - r) * (x - r) / (r * r + eps);
-        }
-    }
-    acc / (3.0 * image.pixels.len() as f64)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -20,7 +20,7 @@ pub const DEFAULT_HEIGHT: u32 = 512;
 pub const DEFAULT_SPP: u32 = 64;
 pub const DEFAULT_MAX_DEPTH: u32 = 32;
 /// Russian roulette starts after this many scattering events.
-pub const DEFAULT_RR_START: u32 = 3;
+pub const DEFAULT_RR_START: u32 = 5;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
@@ -182,7 +182,6 @@ impl RenderJob {
     pub fn from_layout(ctx: &GpuContext, scene: &Scene, layout: &SceneLayout, settings: RenderSettings) -> Result<Self> {
         anyhow::ensure!(settings.width > 0 && settings.height > 0, "image size must be positive");
         anyhow::ensure!(settings.spp > 0, "spp must be positive");
-        anyhow::ensure!(settings.max_depth > 0, "max depth must be at least 1");
         let gpu_scene = GpuScene::upload(ctx, layout)?;
         let film = Film::new(ctx, settings.width, settings.height)?;
         let variant = KernelVariant {

@@ -1,0 +1,148 @@
+//! White furnace tests and a closed scene with an analytic answer.
+
+use crate::common::{grand_mean, native, render_checked, settings};
+use caustic::render::RenderSettings;
+
+fn furnace_sphere(material: &str) -> String {
+    format!(
+        r#"{{
+        "camera": {{ "position": [0, 0, 4], "look_at": [0, 0, 0], "vfov": 40 }},
+        "environment": {{ "type": "constant", "color": [1, 1, 1] }},
+        "materials": {{ "m": {material} }},
+        "shapes": [ {{ "type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "m" }} ]
+    }}"#
+    )
+}
+
+/// Whether all of pixel (x, y) of a `size`^2 image sees the unit sphere at
+/// distance 4 (`Some(true)`), none of it (`Some(false)`), or part of it.
+fn coverage(x: u32, y: u32, size: u32) -> Option<bool> {
+    let tan_half = 20f64.to_radians().tan();
+    let cos_limit = (1.0f64 - 1.0 / 16.0).sqrt();
+    let inside = |fx: f64, fy: f64| {
+        let (u, v) = ((2.0 * fx / size as f64 - 1.0) * tan_half, (1.0 - 2.0 * fy / size as f64) * tan_half);
+        1.0 / (1.0 + u * u + v * v).sqrt() > cos_limit
+    };
+    let corners = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].map(|(dx, dy)| inside(x as f64 + dx, y as f64 + dy));
+    if corners.iter().all(|&c| c) {
+        Some(true)
+    } else if corners.iter().all(|&c| !c) {
+        Some(false)
+    } else {
+        None
+    }
+}
+
+fn furnace(albedo: f32) {
+    let scene = native(&furnace_sphere(&format!(r#"{{ "type": "diffuse", "albedo": [{albedo}, {albedo}, {albedo}] }}"#)));
+    let size = 48;
+    let (film, _) = render_checked(&scene, settings(size, size, 8));
+    let image = film.mean();
+    // A convex diffuse object under radiance 1 reflects exactly its albedo:
+    // every bounced ray escapes, so each sample is `albedo` (or 1 on a miss).
+    let (mut inner, mut outer) = (0, 0);
+    for y in 0..size {
+        for x in 0..size {
+            let p = image.pixels[(y * size + x) as usize];
+            let expected = match coverage(x, y, size) {
+                Some(true) => {
+                    inner += 1;
+                    albedo
+                }
+                Some(false) => {
+                    outer += 1;
+                    1.0
+                }
+                None => {
+                    assert!(p.iter().all(|&c| (albedo - 1e-5..=1.0 + 1e-5).contains(&c)), "edge pixel ({x},{y}) = {p:?}");
+                    continue;
+                }
+            };
+            for c in p {
+                assert!((c - expected).abs() < 1e-5, "pixel ({x},{y}) = {p:?}, expected {expected}");
+            }
+        }
+    }
+    assert!(inner > 200 && outer > 200, "the test covers both sphere and background");
+}
+
+#[test]
+fn white_furnace_diffuse_albedo_one_is_uniformly_one() {
+    furnace(1.0);
+}
+
+#[test]
+fn white_furnace_diffuse_albedo_point_eight_reflects_its_albedo() {
+    furnace(0.8);
+}
+
+#[test]
+fn glass_sphere_in_the_furnace_is_invisible() {
+    let scene = native(&furnace_sphere(r#"{ "type": "dielectric", "ior": 1.5 }"#));
+    let s = RenderSettings {
+        max_depth: 64,
+        ..settings(48, 48, 16)
+    };
+    let (film, _) = render_checked(&scene, s);
+    let image = film.mean();
+    // Every path ends in the environment with throughput exactly 1 (the
+    // 1/eta^2 of entering cancels on leaving); only paths cut at max depth
+    // lose energy, and those are rare.
+    let off: Vec<_> = image.pixels.iter().filter(|p| p.iter().any(|c| (c - 1.0).abs() > 1e-3)).collect();
+    assert!(off.len() * 100 <= image.pixels.len(), "{} pixels differ from 1: {:?}", off.len(), &off[..off.len().min(5)]);
+    let (m, _) = grand_mean(&film);
+    assert!((m - 1.0).abs() < 2e-3, "mean {m}");
+}
+
+/// The inside of a closed box whose walls all emit radiance E (towards the
+/// inside) and reflect with albedo a: every path vertex sees E, so with at
+/// most D scattering events L = E (1 + a + ... + a^D) everywhere.
+fn emitting_box(nee: bool, rr_start: u32) {
+    let (e, a, depth) = (0.5f64, 0.6f64, 6u32);
+    let wall = |corner: [i32; 3], u: [i32; 3], v: [i32; 3]| {
+        format!(r#"{{ "type": "quad", "corner": {corner:?}, "edge_u": {u:?}, "edge_v": {v:?}, "material": "wall" }}"#)
+    };
+    // Each quad's front (edge_u x edge_v) faces the inside of [-1, 1]^3.
+    let walls = [
+        wall([-1, -1, -1], [0, 0, 2], [2, 0, 0]),
+        wall([-1, 1, -1], [2, 0, 0], [0, 0, 2]),
+        wall([-1, -1, -1], [2, 0, 0], [0, 2, 0]),
+        wall([-1, -1, 1], [0, 2, 0], [2, 0, 0]),
+        wall([-1, -1, -1], [0, 2, 0], [0, 0, 2]),
+        wall([1, -1, -1], [0, 0, 2], [0, 2, 0]),
+    ]
+    .join(",");
+    let scene = native(&format!(
+        r#"{{
+        "camera": {{ "position": [0.2, -0.1, 0.5], "look_at": [0, 0, -1], "vfov": 70 }},
+        "materials": {{ "wall": {{ "type": "diffuse", "albedo": [{a}, {a}, {a}], "emission": [{e}, {e}, {e}] }} }},
+        "shapes": [ {walls} ]
+    }}"#
+    ));
+    let s = RenderSettings {
+        max_depth: depth,
+        next_event_estimation: nee,
+        rr_start,
+        ..settings(32, 32, 16)
+    };
+    let (film, _) = render_checked(&scene, s);
+    let expected = e * (1.0 - a.powi(depth as i32 + 1)) / (1.0 - a);
+    let (m, se) = grand_mean(&film);
+    assert!((m - expected).abs() <= 4.0 * se + 1e-5, "mean {m} +- {se}, expected {expected} (nee {nee}, rr from {rr_start})");
+    assert!((m - expected).abs() < 0.01 * expected, "mean {m}, expected {expected}");
+}
+
+#[test]
+fn emitting_box_matches_the_geometric_series_with_bsdf_sampling() {
+    emitting_box(false, 100);
+}
+
+#[test]
+fn emitting_box_matches_the_geometric_series_with_nee_and_mis() {
+    emitting_box(true, 100);
+}
+
+#[test]
+fn emitting_box_stays_unbiased_under_russian_roulette() {
+    emitting_box(true, 1);
+}

@@ -1,0 +1,9 @@
+//! GPU tests: they render for real on whatever adapter caustic picks
+//! (lavapipe in CI; `CAUSTIC_ADAPTER` chooses another). One binary, so one
+//! device is shared, and a lock runs one render at a time.
+
+mod common;
+mod furnace;
+mod reference;
+mod robustness;
+mod sampling;

@@ -1,0 +1,69 @@
+//! Against the shared Mitsuba 3 references, and NEE against BSDF sampling.
+
+use crate::common::{load, render_checked, repo, settings, shared};
+use caustic::metrics::{REL_MSE_EPSILON, block_z_test, rel_mse};
+use caustic::output::Image;
+use caustic::render::RenderSettings;
+
+/// The reference's own noise, `est_relmse_self` in its JSON, and its spp.
+fn reference_noise(name: &str) -> (f64, f64) {
+    let text = std::fs::read_to_string(shared(&format!("refs/{name}.json"))).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    (json["est_relmse_self"].as_f64().unwrap(), json["spp"].as_f64().unwrap())
+}
+
+/// Renders `scene_path` at the reference's full 512x512 and checks it.
+///
+/// The bound: for independent unbiased estimates, E[relMSE(ours, ref)] =
+/// relMSE(ours) + relMSE(ref) (bias adds its square). The reference renderer's
+/// relMSE falls as c/spp with c = est_relmse_self * spp_ref, so at our spp s
+/// it would reach c/s. We require relMSE(ours, ref) <= 1.1 c/s + est_relmse_self:
+/// our noise no worse than the reference renderer's at the same spp, with 10%
+/// for the spread of a relMSE estimate over 512^2 heavy-tailed pixels (two
+/// seeds measured 3% apart). The mean of each channel must match within 1%.
+fn matches_cornell_lambert(scene_path: &std::path::Path) {
+    let spp = 16;
+    let scene = load(scene_path);
+    let (film, _) = render_checked(&scene, settings(512, 512, spp));
+    let image = film.mean();
+    let reference = Image::read_exr(&shared("refs/cornell_lambert.exr")).unwrap();
+    let (ours, theirs) = (image.mean_rgb(), reference.mean_rgb());
+    for c in 0..3 {
+        let ratio = ours[c] / theirs[c];
+        assert!((ratio - 1.0).abs() < 0.01, "channel {c}: mean {} vs reference {} (ratio {ratio})", ours[c], theirs[c]);
+    }
+    let (self_noise, ref_spp) = reference_noise("cornell_lambert");
+    let bound = 1.1 * self_noise * ref_spp / spp as f64 + self_noise;
+    let err = rel_mse(&image, &reference, REL_MSE_EPSILON);
+    assert!(err <= bound, "relMSE {err} exceeds {bound} at {spp} spp");
+}
+
+#[test]
+fn cornell_lambert_glb_matches_the_reference() {
+    matches_cornell_lambert(&shared("scenes/cornell_lambert.glb"));
+}
+
+#[test]
+fn cornell_lambert_native_twin_matches_the_reference() {
+    matches_cornell_lambert(&repo("scenes/cornell_lambert.json"));
+}
+
+/// NEE with MIS and pure BSDF sampling are two estimators of the same
+/// integral: their images must agree within noise, block by block.
+#[test]
+fn next_event_estimation_and_bsdf_sampling_converge_to_the_same_image() {
+    let scene = load(&repo("scenes/cornell_lambert.json"));
+    let nee = RenderSettings {
+        seed: 1,
+        ..settings(48, 48, 64)
+    };
+    let bsdf_only = RenderSettings {
+        seed: 2,
+        next_event_estimation: false,
+        ..settings(48, 48, 512)
+    };
+    let (a, _) = render_checked(&scene, nee);
+    let (b, _) = render_checked(&scene, bsdf_only);
+    let z = block_z_test(&a, &b, 8, 0.01);
+    assert!(z.passed(), "{z:?}");
+}
