@@ -105,7 +105,10 @@ mod tests {
                     let prim = bvh.order[slot as usize] as usize;
                     seen[prim] += 1;
                     let b = boxes[prim];
-                    assert!(Vec3A::from(n.min).cmple(b.min).all() && Vec3A::from(n.max).cmpge(b.max).all());
+                    assert!(
+                        Vec3A::from(n.min).cmple(b.min).all()
+                            && Vec3A::from(n.max).cmpge(b.max).all()
+                    );
                 }
             } else {
                 stack.extend([n.first as usize, n.first as usize + 1]);

@@ -91,7 +91,9 @@ impl Film {
                 ctx.adapter_name()
             );
         }
-        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+        let usage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST;
         let buffer = |label: &str, size: u64| {
             ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -103,7 +105,12 @@ impl Film {
         let sum = buffer("film sum", bytes);
         let sum_sq = buffer("film sum of squares", bytes);
         let stats = buffer("film stats", STAT_WORDS * 4);
-        let bind_group = bind_buffers(&ctx.device, "film", &ctx.layouts.film, &[&sum, &sum_sq, &stats]);
+        let bind_group = bind_buffers(
+            &ctx.device,
+            "film",
+            &ctx.layouts.film,
+            &[&sum, &sum_sq, &stats],
+        );
         Ok(Film {
             width,
             height,

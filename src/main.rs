@@ -16,7 +16,11 @@ use std::path::{Path, PathBuf};
 const DEFAULT_SCENE: &str = include_str!("../scenes/cornell_box.json");
 
 #[derive(Parser)]
-#[command(name = "caustic", version, about = "A GPU path tracer and render server on wgpu")]
+#[command(
+    name = "caustic",
+    version,
+    about = "A GPU path tracer and render server on wgpu"
+)]
 struct Cli {
     /// GPU adapter: auto, gpu, cpu (lavapipe), gl, or part of an adapter's name.
     #[arg(long, env = "CAUSTIC_ADAPTER", default_value = "auto", global = true)]
@@ -30,10 +34,7 @@ enum Command {
     /// Render a scene (native JSON, CIS 565 JSON, glTF or GLB) to PNG and/or EXR.
     Render(RenderArgs),
     /// Compare an EXR with a reference EXR: relMSE and per-channel mean ratios, as JSON.
-    Compare {
-        image: PathBuf,
-        reference: PathBuf,
-    },
+    Compare { image: PathBuf, reference: PathBuf },
 }
 
 #[derive(Args)]
@@ -86,7 +87,10 @@ fn parse_rgb(s: &str) -> Result<Vec3, String> {
     }
     let mut v = [0.0f32; 3];
     for (dst, p) in v.iter_mut().zip(&parts) {
-        *dst = p.trim().parse().map_err(|_| format!("{p:?} is not a number"))?;
+        *dst = p
+            .trim()
+            .parse()
+            .map_err(|_| format!("{p:?} is not a number"))?;
         if !dst.is_finite() || *dst < 0.0 {
             return Err(format!("{p:?} must be finite and non-negative"));
         }
@@ -97,9 +101,11 @@ fn parse_rgb(s: &str) -> Result<Vec3, String> {
 fn load(path: Option<&Path>) -> Result<Scene> {
     let scene = match path {
         Some(p) => scene::load_scene(p)?.0,
-        None => scene::load_scene_from_str(DEFAULT_SCENE, Path::new("."))
-            .context("the embedded default scene")?
-            .0,
+        None => {
+            scene::load_scene_from_str(DEFAULT_SCENE, Path::new("."))
+                .context("the embedded default scene")?
+                .0
+        }
     };
     for w in &scene.warnings {
         tracing::warn!("{w}");
@@ -119,7 +125,11 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     settings.next_event_estimation = !args.no_nee;
     settings.rr_start = args.rr_start;
     settings.environment = args.env_color;
-    for (name, v) in [("--width", settings.width), ("--height", settings.height), ("--spp", settings.spp)] {
+    for (name, v) in [
+        ("--width", settings.width),
+        ("--height", settings.height),
+        ("--spp", settings.spp),
+    ] {
         if v == 0 {
             bail!("{name} must be at least 1");
         }
@@ -130,8 +140,10 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     let bar = std::io::stderr().is_terminal().then(|| {
         let bar = indicatif::ProgressBar::new(settings.spp as u64);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} spp  {elapsed} (eta {eta})  {msg}")
-                .expect("valid template"),
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} spp  {elapsed} (eta {eta})  {msg}",
+            )
+            .expect("valid template"),
         );
         bar
     });
@@ -146,7 +158,10 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         bar.finish_and_clear();
     }
     if stats.non_finite > 0 {
-        tracing::error!(count = stats.non_finite, "non-finite samples were dropped: this is a bug");
+        tracing::error!(
+            count = stats.non_finite,
+            "non-finite samples were dropped: this is a bug"
+        );
     }
     let image = job.snapshot(&ctx)?.mean();
     image.write_png(&args.output, args.exposure, args.tonemap)?;
@@ -201,7 +216,8 @@ fn compare(image: &Path, reference: &Path) -> Result<()> {
 fn main() {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "caustic=info,wgpu=error,naga=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "caustic=info,wgpu=error,naga=warn".into()),
         )
         .with_writer(std::io::stderr)
         .init();

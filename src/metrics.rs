@@ -9,7 +9,11 @@ pub const REL_MSE_EPSILON: f64 = 1e-2;
 /// Relative MSE of `image` against `reference`:
 /// mean over pixels and channels of (x - r)^2 / (r^2 + eps).
 pub fn rel_mse(image: &Image, reference: &Image, eps: f64) -> f64 {
-    assert_eq!((image.width, image.height), (reference.width, reference.height), "image sizes differ");
+    assert_eq!(
+        (image.width, image.height),
+        (reference.width, reference.height),
+        "image sizes differ"
+    );
     let mut acc = 0.0;
     for (a, b) in image.pixels.iter().zip(&reference.pixels) {
         for c in 0..3 {
@@ -43,7 +47,11 @@ impl BlockZTest {
 /// its standard error from both renders' per-pixel second moments. The
 /// per-test level is Sidak-corrected so the whole comparison has level `alpha`.
 pub fn block_z_test(a: &FilmSnapshot, b: &FilmSnapshot, block: u32, alpha: f64) -> BlockZTest {
-    assert_eq!((a.width, a.height), (b.width, b.height), "image sizes differ");
+    assert_eq!(
+        (a.width, a.height),
+        (b.width, b.height),
+        "image sizes differ"
+    );
     let (ma, va) = (a.mean(), a.variance_of_mean());
     let (mb, vb) = (b.mean(), b.variance_of_mean());
     let bx = a.width.div_ceil(block);
@@ -88,15 +96,42 @@ pub fn block_z_test(a: &FilmSnapshot, b: &FilmSnapshot, block: u32, alpha: f64) 
 }
 
 /// Quantile of the standard normal distribution (Acklam's rational
-/// approximation, relative error below 1.2e-9).
+/// approximation, relative error below 1.2e-9). Coefficients as published.
+#[allow(clippy::excessive_precision)]
 pub fn normal_quantile(p: f64) -> f64 {
     assert!(p > 0.0 && p < 1.0, "p must be in (0, 1)");
-    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
-    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
-    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
-    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383577518672690e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
     let tail = |q: f64| {
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     };
     if p < 0.02425 {
         tail((-2.0 * p.ln()).sqrt())
@@ -124,9 +159,19 @@ mod tests {
     #[test]
     fn identical_renders_pass_and_shifted_ones_fail() {
         let n = 16 * 16;
-        let sum: Vec<[f32; 4]> = (0..n).map(|i| [i as f32 % 7.0 * 10.0, 10.0, 10.0, 10.0]).collect();
-        let sum_sq: Vec<[f32; 4]> = sum.iter().map(|s| [s[0] * s[0] / 10.0 + 10.0, 20.0, 20.0, 0.0]).collect();
-        let a = FilmSnapshot { width: 16, height: 16, sum, sum_sq };
+        let sum: Vec<[f32; 4]> = (0..n)
+            .map(|i| [i as f32 % 7.0 * 10.0, 10.0, 10.0, 10.0])
+            .collect();
+        let sum_sq: Vec<[f32; 4]> = sum
+            .iter()
+            .map(|s| [s[0] * s[0] / 10.0 + 10.0, 20.0, 20.0, 0.0])
+            .collect();
+        let a = FilmSnapshot {
+            width: 16,
+            height: 16,
+            sum,
+            sum_sq,
+        };
         assert!(block_z_test(&a, &a, 8, 0.01).passed());
         let mut b = a.clone();
         b.sum.iter_mut().for_each(|s| s[1] += 5.0);

@@ -29,7 +29,11 @@ pub enum Tonemap {
 impl Image {
     pub fn new(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Self {
         assert_eq!(pixels.len(), width as usize * height as usize);
-        Image { width, height, pixels }
+        Image {
+            width,
+            height,
+            pixels,
+        }
     }
 
     /// Mean of each channel over the image.
@@ -67,7 +71,8 @@ impl Image {
 
     pub fn write_exr(&self, path: &Path) -> Result<()> {
         let data: Vec<f32> = self.pixels.iter().flatten().copied().collect();
-        let img = image::Rgb32FImage::from_raw(self.width, self.height, data).expect("pixel count matches size");
+        let img = image::Rgb32FImage::from_raw(self.width, self.height, data)
+            .expect("pixel count matches size");
         img.save_with_format(path, image::ImageFormat::OpenExr)
             .with_context(|| format!("writing {}", path.display()))
     }

@@ -179,8 +179,16 @@ impl RenderJob {
         Self::from_layout(ctx, scene, &layout, settings)
     }
 
-    pub fn from_layout(ctx: &GpuContext, scene: &Scene, layout: &SceneLayout, settings: RenderSettings) -> Result<Self> {
-        anyhow::ensure!(settings.width > 0 && settings.height > 0, "image size must be positive");
+    pub fn from_layout(
+        ctx: &GpuContext,
+        scene: &Scene,
+        layout: &SceneLayout,
+        settings: RenderSettings,
+    ) -> Result<Self> {
+        anyhow::ensure!(
+            settings.width > 0 && settings.height > 0,
+            "image size must be positive"
+        );
         anyhow::ensure!(settings.spp > 0, "spp must be positive");
         let gpu_scene = GpuScene::upload(ctx, layout)?;
         let film = Film::new(ctx, settings.width, settings.height)?;
@@ -255,10 +263,16 @@ impl RenderJob {
         self.params.band_rows = pass.band_rows;
         self.params.sample_offset = pass.sample_offset;
         self.params.samples_per_pass = pass.samples;
-        ctx.queue.write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&self.params));
+        ctx.queue
+            .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&self.params));
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        self.integrator
-            .encode_pass(&mut encoder, &self.scene, &self.film, &self.frame_group, &pass);
+        self.integrator.encode_pass(
+            &mut encoder,
+            &self.scene,
+            &self.film,
+            &self.frame_group,
+            &pass,
+        );
         ctx.queue.submit([encoder.finish()]);
         let stats = self.film.take_stats(ctx)?;
         let took = start.elapsed();
@@ -300,7 +314,11 @@ impl RenderJob {
     }
 
     /// Runs passes until the target spp, reporting progress after each.
-    pub fn run(&mut self, ctx: &GpuContext, mut on_progress: impl FnMut(&Progress)) -> Result<RenderStats> {
+    pub fn run(
+        &mut self,
+        ctx: &GpuContext,
+        mut on_progress: impl FnMut(&Progress),
+    ) -> Result<RenderStats> {
         while !self.finished() {
             let p = self.step(ctx)?;
             on_progress(&p);
@@ -310,7 +328,11 @@ impl RenderJob {
 }
 
 /// Renders `scene` to completion: the convenience entry point of the CLI and tests.
-pub fn render(ctx: &GpuContext, scene: &Scene, settings: RenderSettings) -> Result<(FilmSnapshot, RenderStats)> {
+pub fn render(
+    ctx: &GpuContext,
+    scene: &Scene,
+    settings: RenderSettings,
+) -> Result<(FilmSnapshot, RenderStats)> {
     let mut job = RenderJob::new(ctx, scene, settings)?;
     let stats = job.run(ctx, |_| {})?;
     Ok((job.snapshot(ctx)?, stats))
@@ -329,12 +351,19 @@ mod tests {
         while !s.finished() {
             let p = s.next();
             for r in p.band_start..p.band_start + p.band_rows {
-                assert_eq!(count[r as usize], p.sample_offset, "row {r} gets samples in order");
+                assert_eq!(
+                    count[r as usize], p.sample_offset,
+                    "row {r} gets samples in order"
+                );
                 count[r as usize] += p.samples;
             }
             // Alternate fast and slow passes to exercise both pass shapes.
             elapsed = if elapsed == 1 { 200 } else { 1 };
-            s.record(&p, Duration::from_millis(elapsed), Duration::from_millis(40));
+            s.record(
+                &p,
+                Duration::from_millis(elapsed),
+                Duration::from_millis(40),
+            );
         }
         assert!(count.iter().all(|&c| c == spp));
     }

@@ -67,8 +67,12 @@ impl BindGroupLayouts {
                 entries,
             })
         };
-        let scene: Vec<_> = (0..SCENE_BINDINGS).map(|b| storage_entry(b, true)).collect();
-        let film: Vec<_> = (0..FILM_BINDINGS).map(|b| storage_entry(b, false)).collect();
+        let scene: Vec<_> = (0..SCENE_BINDINGS)
+            .map(|b| storage_entry(b, true))
+            .collect();
+        let film: Vec<_> = (0..FILM_BINDINGS)
+            .map(|b| storage_entry(b, false))
+            .collect();
         BindGroupLayouts {
             scene: layout("scene", &scene),
             film: layout("film", &film),
@@ -78,8 +82,14 @@ impl BindGroupLayouts {
 
     /// The pipeline layout of a kernel that binds scene, film and frame, plus
     /// any extra groups after them.
-    pub fn pipeline_layout(&self, device: &wgpu::Device, label: &str, extra: &[&wgpu::BindGroupLayout]) -> wgpu::PipelineLayout {
-        let mut groups: Vec<Option<&wgpu::BindGroupLayout>> = vec![Some(&self.scene), Some(&self.film), Some(&self.frame)];
+    pub fn pipeline_layout(
+        &self,
+        device: &wgpu::Device,
+        label: &str,
+        extra: &[&wgpu::BindGroupLayout],
+    ) -> wgpu::PipelineLayout {
+        let mut groups: Vec<Option<&wgpu::BindGroupLayout>> =
+            vec![Some(&self.scene), Some(&self.film), Some(&self.frame)];
         groups.extend(extra.iter().map(|l| Some(*l)));
         device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some(label),

@@ -81,21 +81,29 @@ fn matches(choice: &AdapterChoice, info: &wgpu::AdapterInfo) -> bool {
         AdapterChoice::Gpu => {
             info.backend == Backend::Vulkan && !matches!(info.device_type, DeviceType::Cpu)
         }
-        AdapterChoice::Cpu => info.backend == Backend::Vulkan && info.device_type == DeviceType::Cpu,
+        AdapterChoice::Cpu => {
+            info.backend == Backend::Vulkan && info.device_type == DeviceType::Cpu
+        }
         AdapterChoice::Gl => info.backend == Backend::Gl,
         AdapterChoice::Name(n) => info.name.to_lowercase().contains(&n.to_lowercase()),
     }
 }
 
 fn describe(info: &wgpu::AdapterInfo) -> String {
-    format!("{} ({:?}, {:?}, driver {} {})", info.name, info.backend, info.device_type, info.driver, info.driver_info)
+    format!(
+        "{} ({:?}, {:?}, driver {} {})",
+        info.name, info.backend, info.device_type, info.driver, info.driver_info
+    )
 }
 
 /// Why this adapter cannot run caustic, if it cannot.
 fn unusable(adapter: &wgpu::Adapter) -> Option<String> {
     let limits = adapter.limits();
     let downlevel = adapter.get_downlevel_capabilities();
-    if !downlevel.flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
+    if !downlevel
+        .flags
+        .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
+    {
         return Some("it has no compute shaders".into());
     }
     if limits.max_storage_buffers_per_shader_stage < REQUIRED_STORAGE_BUFFERS {

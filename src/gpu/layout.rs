@@ -162,7 +162,11 @@ pub fn build(scene: &Scene) -> Result<SceneLayout> {
     for shape in &scene.shapes {
         match shape {
             Shape::Mesh(mesh) => {
-                let rebased: Vec<Vec3> = mesh.positions.iter().map(|p| (*p - origin).as_vec3()).collect();
+                let rebased: Vec<Vec3> = mesh
+                    .positions
+                    .iter()
+                    .map(|p| (*p - origin).as_vec3())
+                    .collect();
                 for t in &mesh.triangles {
                     let [a, b, c] = t.map(|i| rebased[i as usize]);
                     // Area from the f64 positions: the f32 ones may have collapsed.

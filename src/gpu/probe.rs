@@ -25,6 +25,15 @@ struct ProbeParams {
     light_count: u32,
 }
 
+/// Where a BSDF is sampled: outgoing direction, geometric and shading normals.
+#[derive(Clone, Copy, Debug)]
+pub struct BsdfQuery {
+    pub material: GpuMaterial,
+    pub wo: Vec3,
+    pub ng: Vec3,
+    pub ns: Vec3,
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct BsdfProbeSample {
     pub wi: Vec3,
@@ -48,26 +57,54 @@ pub struct Probe {
 
 impl Probe {
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let layout = ctx.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("probe"),
-            entries: &[uniform_entry(0), storage_entry(1, false)],
-        });
-        let pipeline_layout = ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("probe"),
-            bind_group_layouts: &[Some(&ctx.layouts.scene), Some(&layout)],
-            immediate_size: 0,
-        });
-        let bsdf = compute_pipeline(&ctx.device, &SAMPLING_PROBE, &[], "probe_bsdf", &pipeline_layout)?;
-        let lights = compute_pipeline(&ctx.device, &SAMPLING_PROBE, &[], "probe_lights", &pipeline_layout)?;
-        Ok(Probe { layout, bsdf, lights })
+        let layout = ctx
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("probe"),
+                entries: &[uniform_entry(0), storage_entry(1, false)],
+            });
+        let pipeline_layout = ctx
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("probe"),
+                bind_group_layouts: &[Some(&ctx.layouts.scene), Some(&layout)],
+                immediate_size: 0,
+            });
+        let bsdf = compute_pipeline(
+            &ctx.device,
+            &SAMPLING_PROBE,
+            &[],
+            "probe_bsdf",
+            &pipeline_layout,
+        )?;
+        let lights = compute_pipeline(
+            &ctx.device,
+            &SAMPLING_PROBE,
+            &[],
+            "probe_lights",
+            &pipeline_layout,
+        )?;
+        Ok(Probe {
+            layout,
+            bsdf,
+            lights,
+        })
     }
 
-    fn run(&self, ctx: &GpuContext, pipeline: &wgpu::ComputePipeline, scene: &GpuScene, params: ProbeParams) -> Result<Vec<[f32; 4]>> {
-        let uniform = ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("probe params"),
-            contents: bytemuck::bytes_of(&params),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
+    fn run(
+        &self,
+        ctx: &GpuContext,
+        pipeline: &wgpu::ComputePipeline,
+        scene: &GpuScene,
+        params: ProbeParams,
+    ) -> Result<Vec<[f32; 4]>> {
+        let uniform = ctx
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("probe params"),
+                contents: bytemuck::bytes_of(&params),
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
         let size = params.count as u64 * 32;
         let out = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("probe out"),
@@ -75,7 +112,12 @@ impl Probe {
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-        let group = crate::gpu::bindings::bind_buffers(&ctx.device, "probe", &self.layout, &[&uniform, &out]);
+        let group = crate::gpu::bindings::bind_buffers(
+            &ctx.device,
+            "probe",
+            &self.layout,
+            &[&uniform, &out],
+        );
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
@@ -94,20 +136,17 @@ impl Probe {
         &self,
         ctx: &GpuContext,
         scene: &GpuScene,
-        material: GpuMaterial,
-        wo: Vec3,
-        ng: Vec3,
-        ns: Vec3,
+        query: &BsdfQuery,
         count: u32,
         seed: u32,
     ) -> Result<Vec<BsdfProbeSample>> {
         let params = ProbeParams {
-            material,
-            wo: wo.to_array(),
+            material: query.material,
+            wo: query.wo.to_array(),
             count,
-            ng: ng.to_array(),
+            ng: query.ng.to_array(),
             seed,
-            ns: ns.to_array(),
+            ns: query.ns.to_array(),
             light_count: scene.light_count,
         };
         let raw = self.run(ctx, &self.bsdf, scene, params)?;
@@ -123,7 +162,13 @@ impl Probe {
     }
 
     /// `count` samples of `sample_light` over the scene's lights.
-    pub fn sample_lights(&self, ctx: &GpuContext, scene: &GpuScene, count: u32, seed: u32) -> Result<Vec<LightProbeSample>> {
+    pub fn sample_lights(
+        &self,
+        ctx: &GpuContext,
+        scene: &GpuScene,
+        count: u32,
+        seed: u32,
+    ) -> Result<Vec<LightProbeSample>> {
         anyhow::ensure!(scene.light_count > 0, "the scene has no lights to sample");
         let params = ProbeParams {
             material: GpuMaterial::zeroed(),

@@ -36,7 +36,10 @@ pub fn read_buffers(ctx: &GpuContext, sources: &[(&wgpu::Buffer, u64)]) -> Resul
     staging
         .iter()
         .map(|b| {
-            let data = b.get_mapped_range(..).context("reading a mapped buffer")?.to_vec();
+            let data = b
+                .get_mapped_range(..)
+                .context("reading a mapped buffer")?
+                .to_vec();
             b.unmap();
             Ok(data)
         })

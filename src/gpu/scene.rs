@@ -39,11 +39,12 @@ impl GpuScene {
         let buffers: Vec<wgpu::Buffer> = parts
             .iter()
             .map(|(name, bytes)| {
-                ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some(name),
-                    contents: bytes,
-                    usage: wgpu::BufferUsages::STORAGE,
-                })
+                ctx.device
+                    .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some(name),
+                        contents: bytes,
+                        usage: wgpu::BufferUsages::STORAGE,
+                    })
             })
             .collect();
         let refs: Vec<&wgpu::Buffer> = buffers.iter().collect();
@@ -61,7 +62,8 @@ impl GpuScene {
 /// The light table, padded to one entry when the scene has no lights
 /// (wgpu rejects empty bindings; `light_count` stays 0).
 fn lights_bytes(layout: &SceneLayout) -> &[u8] {
-    const EMPTY: [crate::gpu::layout::GpuLight; 1] = [crate::gpu::layout::GpuLight { cdf: 1.0, prim: 0 }];
+    const EMPTY: [crate::gpu::layout::GpuLight; 1] =
+        [crate::gpu::layout::GpuLight { cdf: 1.0, prim: 0 }];
     if layout.lights.is_empty() {
         bytemuck::cast_slice(&EMPTY)
     } else {

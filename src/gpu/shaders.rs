@@ -12,7 +12,10 @@ use std::collections::HashMap;
 
 macro_rules! shader {
     ($path:literal) => {
-        ($path, include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $path)))
+        (
+            $path,
+            include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $path)),
+        )
     };
 }
 
@@ -45,8 +48,14 @@ pub struct KernelSource {
     pub source: &'static str,
 }
 
-pub const MEGAKERNEL: KernelSource = kernel("integrator/megakernel.wgsl", include_str!("../../shaders/integrator/megakernel.wgsl"));
-pub const SAMPLING_PROBE: KernelSource = kernel("tests/sampling_probe.wgsl", include_str!("../../shaders/tests/sampling_probe.wgsl"));
+pub const MEGAKERNEL: KernelSource = kernel(
+    "integrator/megakernel.wgsl",
+    include_str!("../../shaders/integrator/megakernel.wgsl"),
+);
+pub const SAMPLING_PROBE: KernelSource = kernel(
+    "tests/sampling_probe.wgsl",
+    include_str!("../../shaders/tests/sampling_probe.wgsl"),
+);
 
 const fn kernel(path: &'static str, source: &'static str) -> KernelSource {
     KernelSource { path, source }
@@ -54,8 +63,10 @@ const fn kernel(path: &'static str, source: &'static str) -> KernelSource {
 
 /// Composes `kernel` with the given defs into a validated naga module.
 pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Module> {
-    let shader_defs: HashMap<String, ShaderDefValue> =
-        defs.iter().map(|d| (d.to_string(), ShaderDefValue::Bool(true))).collect();
+    let shader_defs: HashMap<String, ShaderDefValue> = defs
+        .iter()
+        .map(|d| (d.to_string(), ShaderDefValue::Bool(true)))
+        .collect();
     let mut composer = Composer::default();
     for (path, source) in MODULES {
         let added = composer.add_composable_module(ComposableModuleDescriptor {
@@ -67,7 +78,10 @@ pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Modul
             shader_defs: HashMap::new(),
         });
         if let Err(e) = added {
-            return Err(anyhow!("shader module {path}: {}", e.emit_to_string(&composer)));
+            return Err(anyhow!(
+                "shader module {path}: {}",
+                e.emit_to_string(&composer)
+            ));
         }
     }
     let made = composer.make_naga_module(NagaModuleDescriptor {
@@ -104,7 +118,10 @@ pub fn compute_pipeline(
         cache: None,
     });
     if let Some(err) = pollster::block_on(scope.pop()) {
-        return Err(anyhow!("compiling {} ({entry_point}, defs {defs:?}): {err}", kernel.path));
+        return Err(anyhow!(
+            "compiling {} ({entry_point}, defs {defs:?}): {err}",
+            kernel.path
+        ));
     }
     Ok(pipeline)
 }

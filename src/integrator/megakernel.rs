@@ -18,13 +18,26 @@ pub struct Megakernel {
 impl Megakernel {
     pub fn new(ctx: &GpuContext, variant: KernelVariant) -> Result<Self> {
         let layout = ctx.layouts.pipeline_layout(&ctx.device, "megakernel", &[]);
-        let pipeline = compute_pipeline(&ctx.device, &MEGAKERNEL, &variant.shader_defs(), "render", &layout)?;
+        let pipeline = compute_pipeline(
+            &ctx.device,
+            &MEGAKERNEL,
+            &variant.shader_defs(),
+            "render",
+            &layout,
+        )?;
         Ok(Megakernel { pipeline })
     }
 }
 
 impl Integrator for Megakernel {
-    fn encode_pass(&self, encoder: &mut wgpu::CommandEncoder, scene: &GpuScene, film: &Film, frame: &wgpu::BindGroup, pass: &Pass) {
+    fn encode_pass(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        film: &Film,
+        frame: &wgpu::BindGroup,
+        pass: &Pass,
+    ) {
         let mut cpass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("megakernel"),
             timestamp_writes: None,

@@ -13,7 +13,17 @@ use bytemuck::{Pod, Zeroable};
 
 pub use megakernel::Megakernel;
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum IntegratorKind {
     #[default]
@@ -69,10 +79,21 @@ pub struct Pass {
 
 pub trait Integrator {
     /// Records one pass into `encoder`; `frame` holds its `GpuFrameParams`.
-    fn encode_pass(&self, encoder: &mut wgpu::CommandEncoder, scene: &GpuScene, film: &Film, frame: &wgpu::BindGroup, pass: &Pass);
+    fn encode_pass(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        film: &Film,
+        frame: &wgpu::BindGroup,
+        pass: &Pass,
+    );
 }
 
-pub fn create(ctx: &GpuContext, kind: IntegratorKind, variant: KernelVariant) -> Result<Box<dyn Integrator + Send>> {
+pub fn create(
+    ctx: &GpuContext,
+    kind: IntegratorKind,
+    variant: KernelVariant,
+) -> Result<Box<dyn Integrator + Send>> {
     match kind {
         IntegratorKind::Megakernel => Ok(Box::new(Megakernel::new(ctx, variant)?)),
     }

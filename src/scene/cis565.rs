@@ -38,7 +38,10 @@ pub fn parse(root: &Value) -> Result<Scene> {
     }
     let fovy = number(cam, "FOVY", "Camera")?;
     if !(fovy > 0.0 && fovy < 90.0) {
-        bail!("{}: must be in (0, 90) degrees (a half-angle), got {fovy}", at("FOVY"));
+        bail!(
+            "{}: must be in (0, 90) degrees (a half-angle), got {fovy}",
+            at("FOVY")
+        );
     }
     let iterations = optional_int(cam, "ITERATIONS", "Camera")?;
     let depth = optional_int(cam, "DEPTH", "Camera")?;
@@ -106,12 +109,7 @@ pub fn parse(root: &Value) -> Result<Scene> {
     })
 }
 
-fn material(
-    name: &str,
-    def: &Value,
-    at: &str,
-    warnings: &mut Vec<String>,
-) -> Result<Material> {
+fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<String>) -> Result<Material> {
     let def = def
         .as_object()
         .with_context(|| format!("{at}: expected an object"))?;

@@ -33,7 +33,10 @@ pub fn parse(bytes: &[u8], base_dir: &Path) -> Result<Scene> {
         .filter(|e| !SUPPORTED_EXTENSIONS.contains(e))
         .collect();
     if !unsupported.is_empty() {
-        warnings.push(format!("ignored glTF extensions: {}", unsupported.join(", ")));
+        warnings.push(format!(
+            "ignored glTF extensions: {}",
+            unsupported.join(", ")
+        ));
     }
     let buffers =
         gltf::import_buffers(&document, Some(base_dir), blob).context("cannot load buffers")?;
@@ -175,7 +178,10 @@ fn primitive_mesh(
         bail!("index {bad} out of range ({} vertices)", positions.len());
     }
     let triangles: Vec<[u32; 3]> = match prim.mode() {
-        Mode::Triangles => indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+        Mode::Triangles => indices
+            .chunks_exact(3)
+            .map(|t| [t[0], t[1], t[2]])
+            .collect(),
         // Strips alternate winding so every triangle keeps the first one's orientation.
         Mode::TriangleStrip => (2..indices.len())
             .map(|i| {
@@ -242,6 +248,10 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
     Material {
         name,
         bsdf,
-        emission: if emission.is_finite() { emission.max(Vec3::ZERO) } else { Vec3::ZERO },
+        emission: if emission.is_finite() {
+            emission.max(Vec3::ZERO)
+        } else {
+            Vec3::ZERO
+        },
     }
 }

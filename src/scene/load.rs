@@ -29,7 +29,10 @@ fn load_scene_from_bytes(bytes: &[u8], base_dir: &Path) -> Result<(Scene, SceneF
     }
     let text = std::str::from_utf8(bytes).context("not UTF-8 text, and not a GLB file")?;
     let root: serde_json::Value = serde_json::from_str(text).context("invalid JSON")?;
-    if root.get("asset").is_some_and(|a| a.get("version").is_some()) {
+    if root
+        .get("asset")
+        .is_some_and(|a| a.get("version").is_some())
+    {
         return Ok((gltf::parse(bytes, base_dir)?, SceneFormat::Gltf));
     }
     if cis565::detect(&root) {

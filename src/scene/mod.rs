@@ -45,13 +45,22 @@ impl Camera {
 /// How a surface scatters light. Any material may also emit.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Bsdf {
-    Diffuse { albedo: Vec3 },
+    Diffuse {
+        albedo: Vec3,
+    },
     /// Perfect mirror whose reflectance is `tint` at every angle.
-    Mirror { tint: Vec3 },
+    Mirror {
+        tint: Vec3,
+    },
     /// Perfect mirror with Schlick Fresnel from normal-incidence reflectance `f0`.
-    MirrorSchlick { f0: Vec3 },
+    MirrorSchlick {
+        f0: Vec3,
+    },
     /// Smooth dielectric with exact Fresnel; `tint` multiplies both lobes.
-    Dielectric { ior: f32, tint: Vec3 },
+    Dielectric {
+        ior: f32,
+        tint: Vec3,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]

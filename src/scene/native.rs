@@ -188,7 +188,10 @@ pub fn parse(text: &str, base_dir: &Path) -> Result<Scene> {
                 }
                 let local = DMat4::from_translation((*center).into())
                     * DMat4::from_scale(DVec3::splat(*radius));
-                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))? * local;
+                let m = transform
+                    .to_matrix()
+                    .with_context(|| format!("{at}.transform"))?
+                    * local;
                 check_invertible(&m, &at)?;
                 shapes.push(Shape::Sphere {
                     object_to_world: m,
@@ -199,7 +202,9 @@ pub fn parse(text: &str, base_dir: &Path) -> Result<Scene> {
                 material,
                 transform,
             } => {
-                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))?;
+                let m = transform
+                    .to_matrix()
+                    .with_context(|| format!("{at}.transform"))?;
                 check_invertible(&m, &at)?;
                 let mat = lookup(material, &format!("{at}.material"))?;
                 shapes.push(Shape::Mesh(cube(&m, mat)));
@@ -211,7 +216,9 @@ pub fn parse(text: &str, base_dir: &Path) -> Result<Scene> {
                 material,
                 transform,
             } => {
-                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))?;
+                let m = transform
+                    .to_matrix()
+                    .with_context(|| format!("{at}.transform"))?;
                 let mat = lookup(material, &format!("{at}.material"))?;
                 let q = quad((*corner).into(), (*edge_u).into(), (*edge_v).into(), mat);
                 shapes.push(Shape::Mesh(transform_mesh(q, &m)));
@@ -221,7 +228,9 @@ pub fn parse(text: &str, base_dir: &Path) -> Result<Scene> {
                 material,
                 transform,
             } => {
-                let m = transform.to_matrix().with_context(|| format!("{at}.transform"))?;
+                let m = transform
+                    .to_matrix()
+                    .with_context(|| format!("{at}.transform"))?;
                 let path = base_dir.join(mesh_file);
                 let fixed = match material {
                     Some(name) => Some(lookup(name, &format!("{at}.material"))?),
@@ -286,13 +295,21 @@ fn check_invertible(m: &DMat4, at: &str) -> Result<()> {
 fn material(name: &str, def: &MaterialDef) -> Result<Material> {
     let v = Vec3::from;
     let (bsdf, emission) = match def {
-        MaterialDef::Diffuse { albedo, emission } => (Bsdf::Diffuse { albedo: v(*albedo) }, v(*emission)),
+        MaterialDef::Diffuse { albedo, emission } => {
+            (Bsdf::Diffuse { albedo: v(*albedo) }, v(*emission))
+        }
         MaterialDef::Mirror { tint } => (Bsdf::Mirror { tint: v(*tint) }, Vec3::ZERO),
         MaterialDef::Dielectric { ior, tint } => {
             if !(*ior >= 1.0) {
                 bail!("ior must be at least 1, got {ior}");
             }
-            (Bsdf::Dielectric { ior: *ior, tint: v(*tint) }, Vec3::ZERO)
+            (
+                Bsdf::Dielectric {
+                    ior: *ior,
+                    tint: v(*tint),
+                },
+                Vec3::ZERO,
+            )
         }
         MaterialDef::Emissive { emission } => (Bsdf::Diffuse { albedo: Vec3::ZERO }, v(*emission)),
     };
@@ -314,7 +331,10 @@ pub(super) fn validate_material(m: &Material) -> Result<()> {
     };
     for (what, c) in [("colour", colour), ("emission", m.emission)] {
         if !c.is_finite() || c.min_element() < 0.0 {
-            bail!("material `{}`: {what} {c} must be finite and non-negative", m.name);
+            bail!(
+                "material `{}`: {what} {c} must be finite and non-negative",
+                m.name
+            );
         }
     }
     Ok(())

@@ -17,8 +17,8 @@ pub fn load(
     fixed_material: Option<usize>,
     by_name: &dyn Fn(&str) -> Result<usize>,
 ) -> Result<Vec<Mesh>> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     parse(&text, fixed_material, by_name).with_context(|| path.display().to_string())
 }
 
@@ -49,7 +49,9 @@ fn parse(
     for (number, raw) in text.lines().enumerate() {
         let line = raw.split('#').next().unwrap_or("").trim();
         let mut words = line.split_whitespace();
-        let Some(keyword) = words.next() else { continue };
+        let Some(keyword) = words.next() else {
+            continue;
+        };
         let at = || format!("line {}", number + 1);
         match keyword {
             "v" | "vn" => {
@@ -80,7 +82,10 @@ fn parse(
             }
             "f" => {
                 let material = material.with_context(|| {
-                    format!("{}: face before any `usemtl`, and the mesh has no `material`", at())
+                    format!(
+                        "{}: face before any `usemtl`, and the mesh has no `material`",
+                        at()
+                    )
                 })?;
                 let builder = current.get_or_insert_with(|| new_builder(material));
                 let mut corners = Vec::new();
@@ -107,7 +112,10 @@ fn parse(
                     bail!("{}: a face needs at least three vertices", at());
                 }
                 for i in 1..corners.len() - 1 {
-                    builder.mesh.triangles.push([corners[0], corners[i], corners[i + 1]]);
+                    builder
+                        .mesh
+                        .triangles
+                        .push([corners[0], corners[i], corners[i + 1]]);
                 }
             }
             _ => {}
@@ -116,9 +124,11 @@ fn parse(
     finished.extend(current.map(|b| b.mesh));
     for mesh in &mut finished {
         // Vertices without a normal in a mesh that has some: fall back to flat.
-        if mesh.normals.as_ref().is_some_and(|n| {
-            n.len() != mesh.positions.len() || n.iter().any(|v| *v == DVec3::ZERO)
-        }) {
+        if mesh
+            .normals
+            .as_ref()
+            .is_some_and(|n| n.len() != mesh.positions.len() || n.contains(&DVec3::ZERO))
+        {
             mesh.normals = None;
         }
     }
@@ -155,7 +165,8 @@ mod tests {
 
     #[test]
     fn splits_by_usemtl_and_triangulates_polygons() {
-        let text = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nusemtl a\nf 1 2 3 4\nusemtl b\nf -4 -3 -2\n";
+        let text =
+            "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nusemtl a\nf 1 2 3 4\nusemtl b\nf -4 -3 -2\n";
         let meshes = parse(text, None, &named).unwrap();
         assert_eq!(meshes.len(), 2);
         assert_eq!(meshes[0].material, 0);

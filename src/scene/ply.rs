@@ -71,7 +71,10 @@ fn parse(payload: &ply_rs_bw::ply::Payload<DefaultElement>, material: usize) -> 
         if list.len() < 3 {
             bail!("face {i}: needs at least three vertices");
         }
-        if let Some(bad) = list.iter().find(|&&j| j < 0 || j as usize >= positions.len()) {
+        if let Some(bad) = list
+            .iter()
+            .find(|&&j| j < 0 || j as usize >= positions.len())
+        {
             bail!("face {i}: vertex index {bad} out of range");
         }
         for k in 1..list.len() - 1 {

@@ -9,8 +9,14 @@ use std::sync::{Mutex, MutexGuard, OnceLock};
 pub fn gpu() -> MutexGuard<'static, GpuContext> {
     static GPU: OnceLock<Mutex<GpuContext>> = OnceLock::new();
     GPU.get_or_init(|| {
-        let choice: AdapterChoice = std::env::var("CAUSTIC_ADAPTER").unwrap_or_default().parse().unwrap();
-        Mutex::new(GpuContext::new(&choice).expect("a GPU adapter (install mesa-vulkan-drivers for lavapipe)"))
+        let choice: AdapterChoice = std::env::var("CAUSTIC_ADAPTER")
+            .unwrap_or_default()
+            .parse()
+            .unwrap();
+        Mutex::new(
+            GpuContext::new(&choice)
+                .expect("a GPU adapter (install mesa-vulkan-drivers for lavapipe)"),
+        )
     })
     .lock()
     .unwrap_or_else(|poisoned| poisoned.into_inner())
@@ -30,7 +36,9 @@ pub fn shared(path: &str) -> PathBuf {
 
 /// A native JSON scene given inline, resolving files against scenes/.
 pub fn native(json: &str) -> Scene {
-    load_scene_from_str(json, &repo("scenes")).expect("valid test scene").0
+    load_scene_from_str(json, &repo("scenes"))
+        .expect("valid test scene")
+        .0
 }
 
 pub fn load(path: &Path) -> Scene {
@@ -51,7 +59,11 @@ pub fn render_checked(scene: &Scene, settings: RenderSettings) -> (FilmSnapshot,
     let ctx = gpu();
     let (snapshot, stats) = render(&ctx, scene, settings).unwrap_or_else(|e| panic!("{e:#}"));
     assert_eq!(stats.non_finite, 0, "non-finite samples reached the film");
-    assert_eq!(snapshot.min_samples(), stats.spp, "every pixel got every sample");
+    assert_eq!(
+        snapshot.min_samples(),
+        stats.spp,
+        "every pixel got every sample"
+    );
     (snapshot, stats)
 }
 
@@ -61,10 +73,20 @@ pub fn grand_mean(snapshot: &FilmSnapshot) -> (f64, f64) {
     let mean = snapshot.mean();
     let var = snapshot.variance_of_mean();
     let n = mean.pixels.len() as f64;
-    let m: f64 = mean.pixels.iter().map(|p| (p[0] + p[1] + p[2]) as f64 / 3.0).sum::<f64>() / n;
+    let m: f64 = mean
+        .pixels
+        .iter()
+        .map(|p| (p[0] + p[1] + p[2]) as f64 / 3.0)
+        .sum::<f64>()
+        / n;
     // Channels of one pixel are correlated: bound the channel mean's variance
     // by the mean of the channel variances (Cauchy-Schwarz).
-    let v: f64 = var.pixels.iter().map(|p| (p[0] + p[1] + p[2]) as f64 / 3.0).sum::<f64>() / (n * n);
+    let v: f64 = var
+        .pixels
+        .iter()
+        .map(|p| (p[0] + p[1] + p[2]) as f64 / 3.0)
+        .sum::<f64>()
+        / (n * n);
     (m, v.sqrt())
 }
 

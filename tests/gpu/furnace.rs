@@ -20,10 +20,14 @@ fn coverage(x: u32, y: u32, size: u32) -> Option<bool> {
     let tan_half = 20f64.to_radians().tan();
     let cos_limit = (1.0f64 - 1.0 / 16.0).sqrt();
     let inside = |fx: f64, fy: f64| {
-        let (u, v) = ((2.0 * fx / size as f64 - 1.0) * tan_half, (1.0 - 2.0 * fy / size as f64) * tan_half);
+        let (u, v) = (
+            (2.0 * fx / size as f64 - 1.0) * tan_half,
+            (1.0 - 2.0 * fy / size as f64) * tan_half,
+        );
         1.0 / (1.0 + u * u + v * v).sqrt() > cos_limit
     };
-    let corners = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].map(|(dx, dy)| inside(x as f64 + dx, y as f64 + dy));
+    let corners = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
+        .map(|(dx, dy)| inside(x as f64 + dx, y as f64 + dy));
     if corners.iter().all(|&c| c) {
         Some(true)
     } else if corners.iter().all(|&c| !c) {
@@ -34,7 +38,9 @@ fn coverage(x: u32, y: u32, size: u32) -> Option<bool> {
 }
 
 fn furnace(albedo: f32) {
-    let scene = native(&furnace_sphere(&format!(r#"{{ "type": "diffuse", "albedo": [{albedo}, {albedo}, {albedo}] }}"#)));
+    let scene = native(&furnace_sphere(&format!(
+        r#"{{ "type": "diffuse", "albedo": [{albedo}, {albedo}, {albedo}] }}"#
+    )));
     let size = 48;
     let (film, _) = render_checked(&scene, settings(size, size, 8));
     let image = film.mean();
@@ -54,16 +60,25 @@ fn furnace(albedo: f32) {
                     1.0
                 }
                 None => {
-                    assert!(p.iter().all(|&c| (albedo - 1e-5..=1.0 + 1e-5).contains(&c)), "edge pixel ({x},{y}) = {p:?}");
+                    assert!(
+                        p.iter().all(|&c| (albedo - 1e-5..=1.0 + 1e-5).contains(&c)),
+                        "edge pixel ({x},{y}) = {p:?}"
+                    );
                     continue;
                 }
             };
             for c in p {
-                assert!((c - expected).abs() < 1e-5, "pixel ({x},{y}) = {p:?}, expected {expected}");
+                assert!(
+                    (c - expected).abs() < 1e-5,
+                    "pixel ({x},{y}) = {p:?}, expected {expected}"
+                );
             }
         }
     }
-    assert!(inner > 200 && outer > 200, "the test covers both sphere and background");
+    assert!(
+        inner > 200 && outer > 200,
+        "the test covers both sphere and background"
+    );
 }
 
 #[test]
@@ -88,8 +103,17 @@ fn glass_sphere_in_the_furnace_is_invisible() {
     // Every path ends in the environment with throughput exactly 1 (the
     // 1/eta^2 of entering cancels on leaving); only paths cut at max depth
     // lose energy, and those are rare.
-    let off: Vec<_> = image.pixels.iter().filter(|p| p.iter().any(|c| (c - 1.0).abs() > 1e-3)).collect();
-    assert!(off.len() * 100 <= image.pixels.len(), "{} pixels differ from 1: {:?}", off.len(), &off[..off.len().min(5)]);
+    let off: Vec<_> = image
+        .pixels
+        .iter()
+        .filter(|p| p.iter().any(|c| (c - 1.0).abs() > 1e-3))
+        .collect();
+    assert!(
+        off.len() * 100 <= image.pixels.len(),
+        "{} pixels differ from 1: {:?}",
+        off.len(),
+        &off[..off.len().min(5)]
+    );
     let (m, _) = grand_mean(&film);
     assert!((m - 1.0).abs() < 2e-3, "mean {m}");
 }
@@ -100,7 +124,9 @@ fn glass_sphere_in_the_furnace_is_invisible() {
 fn emitting_box(nee: bool, rr_start: u32) {
     let (e, a, depth) = (0.5f64, 0.6f64, 6u32);
     let wall = |corner: [i32; 3], u: [i32; 3], v: [i32; 3]| {
-        format!(r#"{{ "type": "quad", "corner": {corner:?}, "edge_u": {u:?}, "edge_v": {v:?}, "material": "wall" }}"#)
+        format!(
+            r#"{{ "type": "quad", "corner": {corner:?}, "edge_u": {u:?}, "edge_v": {v:?}, "material": "wall" }}"#
+        )
     };
     // Each quad's front (edge_u x edge_v) faces the inside of [-1, 1]^3.
     let walls = [
@@ -128,8 +154,14 @@ fn emitting_box(nee: bool, rr_start: u32) {
     let (film, _) = render_checked(&scene, s);
     let expected = e * (1.0 - a.powi(depth as i32 + 1)) / (1.0 - a);
     let (m, se) = grand_mean(&film);
-    assert!((m - expected).abs() <= 4.0 * se + 1e-5, "mean {m} +- {se}, expected {expected} (nee {nee}, rr from {rr_start})");
-    assert!((m - expected).abs() < 0.01 * expected, "mean {m}, expected {expected}");
+    assert!(
+        (m - expected).abs() <= 4.0 * se + 1e-5,
+        "mean {m} +- {se}, expected {expected} (nee {nee}, rr from {rr_start})"
+    );
+    assert!(
+        (m - expected).abs() < 0.01 * expected,
+        "mean {m}, expected {expected}"
+    );
 }
 
 #[test]

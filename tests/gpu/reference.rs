@@ -9,7 +9,10 @@ use caustic::render::RenderSettings;
 fn reference_noise(name: &str) -> (f64, f64) {
     let text = std::fs::read_to_string(shared(&format!("refs/{name}.json"))).unwrap();
     let json: serde_json::Value = serde_json::from_str(&text).unwrap();
-    (json["est_relmse_self"].as_f64().unwrap(), json["spp"].as_f64().unwrap())
+    (
+        json["est_relmse_self"].as_f64().unwrap(),
+        json["spp"].as_f64().unwrap(),
+    )
 }
 
 /// Renders `scene_path` at the reference's full 512x512 and checks it.
@@ -30,7 +33,12 @@ fn matches_cornell_lambert(scene_path: &std::path::Path) {
     let (ours, theirs) = (image.mean_rgb(), reference.mean_rgb());
     for c in 0..3 {
         let ratio = ours[c] / theirs[c];
-        assert!((ratio - 1.0).abs() < 0.01, "channel {c}: mean {} vs reference {} (ratio {ratio})", ours[c], theirs[c]);
+        assert!(
+            (ratio - 1.0).abs() < 0.01,
+            "channel {c}: mean {} vs reference {} (ratio {ratio})",
+            ours[c],
+            theirs[c]
+        );
     }
     let (self_noise, ref_spp) = reference_noise("cornell_lambert");
     let bound = 1.1 * self_noise * ref_spp / spp as f64 + self_noise;

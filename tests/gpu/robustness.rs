@@ -21,7 +21,10 @@ fn a_scene_translated_by_1e5_renders_the_same_image() {
     let other_seed = render_checked(&scene, at(1)).0.mean();
     let shift = rel_mse(&moved, &original, REL_MSE_EPSILON);
     let noise = rel_mse(&other_seed, &original, REL_MSE_EPSILON);
-    assert!(shift <= noise, "translation changed the image by relMSE {shift}, two seeds differ by {noise}");
+    assert!(
+        shift <= noise,
+        "translation changed the image by relMSE {shift}, two seeds differ by {noise}"
+    );
 }
 
 #[test]
@@ -37,8 +40,14 @@ fn a_fixed_seed_gives_the_same_image_and_another_seed_does_not() {
     // Passes are cut by measured time, so two runs may group samples
     // differently and round differently: equal up to f32 summation order.
     let close = |x: &[[f32; 4]], y: &[[f32; 4]]| {
-        x.iter().flatten().zip(y.iter().flatten()).all(|(p, q)| (p - q).abs() <= 1e-5 * p.abs().max(1.0))
+        x.iter()
+            .flatten()
+            .zip(y.iter().flatten())
+            .all(|(p, q)| (p - q).abs() <= 1e-5 * p.abs().max(1.0))
     };
-    assert!(close(&a.sum, &b.sum) && close(&a.sum_sq, &b.sum_sq), "same seed, different image");
+    assert!(
+        close(&a.sum, &b.sum) && close(&a.sum_sq, &b.sum_sq),
+        "same seed, different image"
+    );
     assert!(!close(&a.sum, &c.sum), "another seed gave the same image");
 }

@@ -3,7 +3,7 @@
 
 use crate::common::{chi_square, chi_square_p_value, gpu};
 use caustic::gpu::layout::{self, gpu_material};
-use caustic::gpu::probe::Probe;
+use caustic::gpu::probe::{BsdfQuery, Probe};
 use caustic::gpu::scene::GpuScene;
 use caustic::scene::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
 use glam::{DMat4, DVec3, Vec3};
@@ -12,7 +12,11 @@ use std::f64::consts::PI;
 /// Each test's own significance level; a correct sampler fails one test in 10^4 runs.
 const ALPHA: f64 = 1e-4;
 
-const TRIANGLE: [DVec3; 3] = [DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0), DVec3::new(0.0, 1.0, 0.0)];
+const TRIANGLE: [DVec3; 3] = [
+    DVec3::ZERO,
+    DVec3::new(2.0, 0.0, 0.0),
+    DVec3::new(0.0, 1.0, 0.0),
+];
 const SPHERE_CENTER: DVec3 = DVec3::new(5.0, 0.0, 0.0);
 const SPHERE_RADIUS: f64 = 0.5;
 
@@ -36,7 +40,8 @@ fn light_scene() -> Scene {
                 material: 0,
             }),
             Shape::Sphere {
-                object_to_world: DMat4::from_translation(SPHERE_CENTER) * DMat4::from_scale(DVec3::splat(SPHERE_RADIUS)),
+                object_to_world: DMat4::from_translation(SPHERE_CENTER)
+                    * DMat4::from_scale(DVec3::splat(SPHERE_RADIUS)),
                 material: 1,
             },
         ],
@@ -48,7 +53,10 @@ fn light_scene() -> Scene {
 fn assert_fits(name: &str, observed: &[f64], expected: &[f64]) {
     let (stat, dof) = chi_square(observed, expected);
     let p = chi_square_p_value(stat, dof);
-    assert!(p > ALPHA, "{name}: chi-square {stat:.1} with {dof} dof, p = {p:.2e}");
+    assert!(
+        p > ALPHA,
+        "{name}: chi-square {stat:.1} with {dof} dof, p = {p:.2e}"
+    );
 }
 
 #[test]
@@ -87,9 +95,17 @@ fn light_sampling_picks_by_power_and_is_uniform_by_area() {
         if on_sphere {
             let q = (p - SPHERE_CENTER) / SPHERE_RADIUS;
             let expected_n = q.as_vec3();
-            assert!((s.n - expected_n).length() < 1e-3, "sphere normal {:?} at {q:?}", s.n);
+            assert!(
+                (s.n - expected_n).length() < 1e-3,
+                "sphere normal {:?} at {q:?}",
+                s.n
+            );
             let pdf = (1.0 - pmf_triangle) / (4.0 * PI * SPHERE_RADIUS * SPHERE_RADIUS);
-            assert!((s.pdf_area as f64 / pdf - 1.0).abs() < 1e-3, "sphere pdf {} vs {pdf}", s.pdf_area);
+            assert!(
+                (s.pdf_area as f64 / pdf - 1.0).abs() < 1e-3,
+                "sphere pdf {} vs {pdf}",
+                s.pdf_area
+            );
             let zi = (((q.z + 1.0) / 2.0 * n as f64) as usize).min(n - 1);
             let phi = q.y.atan2(q.x) + PI;
             let pi = ((phi / (2.0 * PI) * n as f64) as usize).min(n - 1);
@@ -97,13 +113,24 @@ fn light_sampling_picks_by_power_and_is_uniform_by_area() {
         } else {
             assert!(p.z.abs() < 1e-5, "triangle sample off its plane: {p:?}");
             assert!((s.n - Vec3::Z).length() < 1e-5, "triangle normal {:?}", s.n);
-            assert!((s.pdf_area as f64 / pmf_triangle - 1.0).abs() < 1e-3, "triangle pdf {}", s.pdf_area);
+            assert!(
+                (s.pdf_area as f64 / pmf_triangle - 1.0).abs() < 1e-3,
+                "triangle pdf {}",
+                s.pdf_area
+            );
             let (b1, b2) = (p.x / 2.0, p.y);
-            assert!(b1 >= -1e-6 && b2 >= -1e-6 && b1 + b2 <= 1.0 + 1e-6, "outside the triangle: {p:?}");
+            assert!(
+                b1 >= -1e-6 && b2 >= -1e-6 && b1 + b2 <= 1.0 + 1e-6,
+                "outside the triangle: {p:?}"
+            );
             let i = ((b1 * n as f64) as usize).min(n - 1);
             let j = ((b2 * n as f64) as usize).min(n - 1);
             // A sample on the diagonal's rounding edge may fall one cell over.
-            let cell = if i + j > n - 1 { (j * n + n - 1 - j).min(j * n + i) } else { j * n + i };
+            let cell = if i + j > n - 1 {
+                (j * n + n - 1 - j).min(j * n + i)
+            } else {
+                j * n + i
+            };
             observed[cell] += 1.0;
         }
     }
@@ -120,7 +147,20 @@ fn lambertian_sampling_is_cosine_distributed_with_a_matching_pdf() {
     let albedo = Vec3::new(0.9, 0.5, 0.2);
     let material = gpu_material(&Bsdf::Diffuse { albedo }, Vec3::ZERO);
     let count = 256_000;
-    let samples = probe.sample_bsdf(&ctx, &scene, material, wo, n, n, count, 5).unwrap();
+    let samples = probe
+        .sample_bsdf(
+            &ctx,
+            &scene,
+            &BsdfQuery {
+                material,
+                wo,
+                ng: n,
+                ns: n,
+            },
+            count,
+            5,
+        )
+        .unwrap();
     let t = n.any_orthonormal_vector();
     let b = n.cross(t);
     let bins = 16usize;
@@ -128,7 +168,11 @@ fn lambertian_sampling_is_cosine_distributed_with_a_matching_pdf() {
     for s in &samples {
         let cos = s.wi.dot(n) as f64;
         assert!(cos > 0.0, "direction below the surface: {:?}", s.wi);
-        assert!((s.pdf as f64 / (cos / PI) - 1.0).abs() < 1e-3, "pdf {} at cos {cos}", s.pdf);
+        assert!(
+            (s.pdf as f64 / (cos / PI) - 1.0).abs() < 1e-3,
+            "pdf {} at cos {cos}",
+            s.pdf
+        );
         assert!((s.weight - albedo).length() < 1e-4, "weight {:?}", s.weight);
         // cos^2 theta and phi are both uniform under cosine sampling.
         let u = ((cos * cos * bins as f64) as usize).min(bins - 1);
@@ -157,11 +201,24 @@ fn dielectric_reflects_with_the_fresnel_probability_and_refracts_by_snell() {
     let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
     let probe = Probe::new(&ctx).unwrap();
     let ior = 1.5f64;
-    let material = gpu_material(&Bsdf::Dielectric { ior: ior as f32, tint: Vec3::ONE }, Vec3::ZERO);
+    let material = gpu_material(
+        &Bsdf::Dielectric {
+            ior: ior as f32,
+            tint: Vec3::ONE,
+        },
+        Vec3::ZERO,
+    );
     let ng = Vec3::Z;
     // (cos theta_i, entering): outside at normal, oblique and grazing
     // incidence; inside below the critical angle (cos 0.745) and beyond it.
-    let cases: [(f64, bool); 6] = [(1.0, true), (0.5, true), (0.1, true), (0.95, false), (0.76, false), (0.5, false)];
+    let cases: [(f64, bool); 6] = [
+        (1.0, true),
+        (0.5, true),
+        (0.1, true),
+        (0.95, false),
+        (0.76, false),
+        (0.5, false),
+    ];
     let count = 100_000u32;
     let per_test = 1.0 - (1.0 - 0.01f64).powf(1.0 / cases.len() as f64);
     let z_limit = caustic::metrics::normal_quantile(1.0 - per_test / 2.0);
@@ -171,21 +228,46 @@ fn dielectric_reflects_with_the_fresnel_probability_and_refracts_by_snell() {
         let wo = Vec3::new(sin_i as f32, 0.0, (side * cos_i) as f32).normalize();
         let eta = if entering { ior } else { 1.0 / ior };
         let f = fresnel_exact(cos_i, eta);
-        let samples = probe.sample_bsdf(&ctx, &scene, material, wo, ng, ng, count, 100 + k as u32).unwrap();
+        let samples = probe
+            .sample_bsdf(
+                &ctx,
+                &scene,
+                &BsdfQuery {
+                    material,
+                    wo,
+                    ng,
+                    ns: ng,
+                },
+                count,
+                100 + k as u32,
+            )
+            .unwrap();
         let mut reflected = 0u32;
         for s in &samples {
             assert_eq!(s.pdf, f32::MAX, "a delta lobe has the delta pdf marker");
             if (s.wi.z as f64) * side > 0.0 {
                 reflected += 1;
-                assert!((s.wi - Vec3::new(-wo.x, -wo.y, wo.z)).length() < 1e-5, "mirror direction {:?}", s.wi);
+                assert!(
+                    (s.wi - Vec3::new(-wo.x, -wo.y, wo.z)).length() < 1e-5,
+                    "mirror direction {:?}",
+                    s.wi
+                );
                 assert!((s.weight - Vec3::ONE).length() < 1e-5 && s.eta_scale == 1.0);
             } else {
                 // Snell: sin_t = sin_i / eta, on the far side, in the plane of incidence.
                 let sin_t = (s.wi.x as f64).hypot(s.wi.y as f64);
-                assert!((sin_t - sin_i / eta).abs() < 1e-4, "sin_t {sin_t}, expected {}", sin_i / eta);
+                assert!(
+                    (sin_t - sin_i / eta).abs() < 1e-4,
+                    "sin_t {sin_t}, expected {}",
+                    sin_i / eta
+                );
                 assert!(s.wi.x <= 0.0 && s.wi.y.abs() < 1e-5);
                 let w = 1.0 / (eta * eta);
-                assert!((s.weight.x as f64 - w).abs() < 1e-4, "refraction weight {:?}, expected {w}", s.weight);
+                assert!(
+                    (s.weight.x as f64 - w).abs() < 1e-4,
+                    "refraction weight {:?}, expected {w}",
+                    s.weight
+                );
                 assert!((s.eta_scale as f64 - eta * eta).abs() < 1e-4);
             }
         }
@@ -195,6 +277,9 @@ fn dielectric_reflects_with_the_fresnel_probability_and_refracts_by_snell() {
             continue;
         }
         let z = (reflected as f64 - n * f) / (n * f * (1.0 - f)).sqrt();
-        assert!(z.abs() < z_limit, "cos {cos_i} entering {entering}: reflected {reflected} of {count}, Fresnel {f}, z = {z:.2}");
+        assert!(
+            z.abs() < z_limit,
+            "cos {cos_i} entering {entering}: reflected {reflected} of {count}, Fresnel {f}, z = {z:.2}"
+        );
     }
 }

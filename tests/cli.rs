@@ -1,0 +1,126 @@
+//! The `caustic` binary end to end: a real render, its JSON summary, and the
+//! messages bad input gets.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn caustic(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_caustic"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the caustic binary runs")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("caustic-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn render_writes_png_and_exr_and_prints_one_json_summary() {
+    let dir = temp_dir("render");
+    let (png, exr) = (dir.join("out.png"), dir.join("out.exr"));
+    let out = caustic(&[
+        "render",
+        "scenes/cornell_cis565.json",
+        "--spp",
+        "2",
+        "--width",
+        "24",
+        "--height",
+        "16",
+        "--max-depth",
+        "3",
+        "-o",
+        png.to_str().unwrap(),
+        "--exr",
+        exr.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 1, "one JSON line on stdout: {stdout:?}");
+    let summary: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
+    for key in [
+        "spp",
+        "width",
+        "height",
+        "seconds",
+        "samples_per_second",
+        "rays",
+        "mrays_per_second",
+        "adapter",
+    ] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
+    }
+    assert_eq!(
+        (
+            summary["spp"].as_u64(),
+            summary["width"].as_u64(),
+            summary["height"].as_u64()
+        ),
+        (Some(2), Some(24), Some(16))
+    );
+    assert!(summary["rays"].as_u64().unwrap() >= 2 * 24 * 16);
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (24, 16));
+    let hdr = caustic::output::Image::read_exr(&exr).unwrap();
+    assert!(
+        hdr.mean_rgb().iter().all(|&c| c > 0.0 && c.is_finite()),
+        "the box is lit"
+    );
+}
+
+#[test]
+fn the_default_scene_renders_without_arguments_but_the_output() {
+    let dir = temp_dir("default");
+    let png = dir.join("default.png");
+    let out = caustic(&[
+        "render",
+        "--spp",
+        "1",
+        "--width",
+        "16",
+        "--height",
+        "16",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(png.exists());
+}
+
+#[test]
+fn bad_input_fails_with_a_message_naming_the_file_and_field() {
+    let dir = temp_dir("bad");
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, r#"{"camera": {"position": [0,0,1], "look_at": [0,0,0], "vfov": 40}, "materials": {}, "shapes": [{"type": "sphere", "material": "nope"}]}"#).unwrap();
+    let cases: [(Vec<&str>, &[&str]); 5] = [
+        (vec!["render", bad.to_str().unwrap()], &["bad.json", "nope"]),
+        (
+            vec!["render", "does/not/exist.json"],
+            &["does/not/exist.json"],
+        ),
+        (vec!["render", "--env-color", "1,2"], &["R,G,B"]),
+        (vec!["render", "--spp", "0"], &["--spp"]),
+        (
+            vec!["render", "--adapter", "no-such-gpu-anywhere", "--spp", "1"],
+            &["no usable adapter", "no-such-gpu-anywhere"],
+        ),
+    ];
+    for (args, needles) in cases {
+        let out = caustic(&args);
+        assert!(!out.status.success(), "{args:?} should fail");
+        let err = stderr(&out);
+        for n in needles {
+            assert!(err.contains(n), "{args:?}: stderr {err:?} lacks {n:?}");
+        }
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+}

@@ -1,0 +1,198 @@
+//! Scene loading without a GPU: every shipped scene, the CIS 565 format's
+//! semantics, and bad input that must fail with a message naming the field.
+
+use caustic::scene::{Bsdf, SceneFormat, Shape, load_scene, load_scene_from_str};
+use std::path::Path;
+
+fn repo(p: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+fn load_str(json: &str) -> anyhow::Result<caustic::scene::Scene> {
+    load_scene_from_str(json, &repo("scenes")).map(|(s, _)| s)
+}
+
+fn error_of(json: &str) -> String {
+    match load_str(json) {
+        Ok(_) => panic!("expected an error for {json}"),
+        Err(e) => format!("{e:#}"),
+    }
+}
+
+#[test]
+fn every_shipped_scene_loads_in_its_format() {
+    let expected = [
+        ("cornell_box.json", SceneFormat::Native),
+        ("cornell_lambert.json", SceneFormat::Native),
+        ("cornell_cis565.json", SceneFormat::Cis565),
+        ("furnace.json", SceneFormat::Native),
+    ];
+    for (file, format) in expected {
+        let (scene, got) =
+            load_scene(&repo("scenes").join(file)).unwrap_or_else(|e| panic!("{file}: {e:#}"));
+        assert_eq!(got, format, "{file}");
+        assert!(!scene.shapes.is_empty(), "{file} has shapes");
+    }
+    let shared = repo("../shared/scenes/cornell_lambert.glb");
+    assert!(
+        shared.exists(),
+        "shared test data missing: {}",
+        shared.display()
+    );
+    let (glb, format) = load_scene(&shared).unwrap();
+    assert_eq!(format, SceneFormat::Gltf);
+    let (twin, _) = load_scene(&repo("scenes/cornell_lambert.json")).unwrap();
+    assert_eq!(glb.triangle_count(), twin.triangle_count());
+    assert_eq!(
+        glb.camera.vfov_degrees.round(),
+        twin.camera.vfov_degrees.round()
+    );
+}
+
+const CIS565: &str = r#"{
+  "Materials": {
+    "light": { "TYPE": "Emitting", "RGB": [1.0, 0.5, 0.25], "EMITTANCE": 4.0 },
+    "white": { "TYPE": "Diffuse", "RGB": [0.8, 0.8, 0.8] },
+    "mirror": { "TYPE": "Specular", "RGB": [0.9, 0.9, 0.9], "SPECRGB": [0.5, 0.6, 0.7] },
+    "glass": { "TYPE": "Refractive", "RGB": [1, 1, 1], "IOR": 1.5 }
+  },
+  "Camera": { "RES": [320, 240], "FOVY": 22.5, "ITERATIONS": 100, "DEPTH": 8, "FILE": "x",
+              "EYE": [0, 5, 10], "LOOKAT": [0, 5, 0], "UP": [0, 1, 0] },
+  "Objects": [
+    { "TYPE": "sphere", "MATERIAL": "glass", "TRANS": [1, 2, 3], "ROTAT": [0, 0, 0], "SCALE": [2, 2, 2] },
+    { "TYPE": "cube", "MATERIAL": "light", "TRANS": [0, 10, 0], "ROTAT": [0, 0, 90], "SCALE": [3, 0.3, 3] }
+  ]
+}"#;
+
+#[test]
+fn cis565_scenes_follow_the_base_code_semantics() {
+    let (scene, format) = load_scene_from_str(CIS565, Path::new(".")).unwrap();
+    assert_eq!(format, SceneFormat::Cis565);
+    // FOVY is the half-angle.
+    assert_eq!(scene.camera.vfov_degrees, 45.0);
+    assert_eq!(
+        (scene.settings.width, scene.settings.height),
+        (Some(320), Some(240))
+    );
+    assert_eq!(scene.settings.spp, Some(100));
+    // DEPTH counts path segments: 8 segments are 7 scattering events.
+    assert_eq!(scene.settings.max_depth, Some(7));
+    let light = scene.materials.iter().find(|m| m.name == "light").unwrap();
+    assert_eq!(light.emission.to_array(), [4.0, 2.0, 1.0]);
+    let mirror = scene.materials.iter().find(|m| m.name == "mirror").unwrap();
+    assert_eq!(
+        mirror.bsdf,
+        Bsdf::Mirror {
+            tint: glam::Vec3::new(0.5, 0.6, 0.7)
+        }
+    );
+    // The base code's sphere has radius 0.5: SCALE 2 gives radius 1.
+    let Shape::Sphere {
+        object_to_world, ..
+    } = &scene.shapes[0]
+    else {
+        panic!("sphere first")
+    };
+    let (lo, hi) = caustic::scene::sphere_bounds(object_to_world);
+    assert!(
+        (lo - glam::DVec3::new(0.0, 1.0, 2.0)).length() < 1e-12
+            && (hi - glam::DVec3::new(2.0, 3.0, 4.0)).length() < 1e-12
+    );
+    // The unit cube [-0.5, 0.5]^3, rotated 90 degrees about z, then scaled (3, 0.3, 3) first.
+    let Shape::Mesh(cube) = &scene.shapes[1] else {
+        panic!("cube second")
+    };
+    let (mut lo, mut hi) = (glam::DVec3::splat(f64::MAX), glam::DVec3::splat(f64::MIN));
+    for p in &cube.positions {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    assert!(
+        (hi - lo - glam::DVec3::new(0.3, 3.0, 3.0)).length() < 1e-9,
+        "extent {:?}",
+        hi - lo
+    );
+}
+
+#[test]
+fn cis565_bad_input_names_the_field() {
+    let cases = [
+        (
+            CIS565.replace("\"Refractive\"", "\"Glossy\""),
+            "Materials.glass.TYPE",
+        ),
+        (
+            CIS565.replace("\"MATERIAL\": \"glass\"", "\"MATERIAL\": \"nope\""),
+            "Objects[0].MATERIAL",
+        ),
+        (
+            CIS565.replace("\"TYPE\": \"sphere\"", "\"TYPE\": \"torus\""),
+            "Objects[0].TYPE",
+        ),
+        (
+            CIS565.replace("\"FOVY\": 22.5", "\"FOVY\": 120"),
+            "Camera.FOVY",
+        ),
+        (
+            CIS565.replace("\"RES\": [320, 240]", "\"RES\": [320]"),
+            "Camera.RES",
+        ),
+        (
+            CIS565.replace("\"IOR\": 1.5", "\"IOR\": 0.5"),
+            "Materials.glass.IOR",
+        ),
+        (
+            CIS565.replace("\"SCALE\": [2, 2, 2]", "\"SCALE\": [2, 0, 2]"),
+            "Objects[0].SCALE",
+        ),
+        (
+            CIS565.replace("\"EMITTANCE\": 4.0", "\"EMITTANCE\": \"bright\""),
+            "Materials.light.EMITTANCE",
+        ),
+    ];
+    for (json, field) in cases {
+        let err = error_of(&json);
+        assert!(err.contains(field), "error {err:?} does not name {field}");
+    }
+}
+
+const NATIVE: &str = r#"{
+  "camera": { "position": [0, 0, 5], "look_at": [0, 0, 0], "vfov": 40 },
+  "materials": { "m": { "type": "diffuse", "albedo": [0.5, 0.5, 0.5] } },
+  "shapes": [ { "type": "sphere", "radius": 1, "material": "m" } ]
+}"#;
+
+#[test]
+fn native_bad_input_names_the_field() {
+    let cases = [
+        (
+            NATIVE.replace("\"vfov\": 40", "\"vfov\": 40, \"zoom\": 2"),
+            "zoom",
+        ),
+        (
+            NATIVE.replace("\"material\": \"m\"", "\"material\": \"x\""),
+            "x",
+        ),
+        (NATIVE.replace("\"diffuse\"", "\"velvet\""), "velvet"),
+        (
+            NATIVE.replace("[0.5, 0.5, 0.5]", "[0.5, 0.5]"),
+            "materials.m",
+        ),
+        (
+            NATIVE.replace(
+                "\"type\": \"sphere\", \"radius\": 1",
+                "\"type\": \"mesh\", \"file\": \"missing.obj\"",
+            ),
+            "missing.obj",
+        ),
+        (NATIVE.replace("\"radius\": 1", "\"radius\": -1"), "radius"),
+        ("{ not json".to_string(), "JSON"),
+    ];
+    for (json, needle) in cases {
+        let err = error_of(&json);
+        assert!(
+            err.contains(needle),
+            "error {err:?} does not mention {needle}"
+        );
+    }
+}
