@@ -150,6 +150,18 @@ impl Film {
         })
     }
 
+    /// The current estimate only (half the readback of `snapshot`).
+    pub fn mean(&self, ctx: &GpuContext) -> Result<Image> {
+        let data = read_buffers(ctx, &[(&self.sum, self.pixel_count() * 16)])?;
+        let snapshot = FilmSnapshot {
+            width: self.width,
+            height: self.height,
+            sum: pod_collect_to_vec(&data[0]),
+            sum_sq: Vec::new(),
+        };
+        Ok(snapshot.mean())
+    }
+
     pub fn snapshot(&self, ctx: &GpuContext) -> Result<FilmSnapshot> {
         let bytes = self.pixel_count() * 16;
         let data = read_buffers(ctx, &[(&self.sum, bytes), (&self.sum_sq, bytes)])?;

@@ -26,15 +26,48 @@ struct Cli {
     #[arg(long, env = "CAUSTIC_ADAPTER", default_value = "auto", global = true)]
     adapter: AdapterChoice,
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the REST/WebSocket API and the web viewer (the default command).
+    Serve(ServeArgs),
     /// Render a scene (native JSON, CIS 565 JSON, glTF or GLB) to PNG and/or EXR.
     Render(RenderArgs),
     /// Compare an EXR with a reference EXR: relMSE and per-channel mean ratios, as JSON.
     Compare { image: PathBuf, reference: PathBuf },
+}
+
+#[derive(Args)]
+struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "CAUSTIC_ADDR", default_value = "127.0.0.1:8080")]
+    addr: Option<std::net::SocketAddr>,
+    /// Where finished jobs are kept [default: the user's data dir, else ./caustic-data].
+    #[arg(long, env = "CAUSTIC_DATA_DIR")]
+    data_dir: Option<PathBuf>,
+    /// Largest accepted upload.
+    #[arg(long, env = "CAUSTIC_MAX_UPLOAD_MB", default_value_t = 512)]
+    max_upload_mb: usize,
+    /// Require this bearer token on /api/ routes.
+    #[arg(long, env = "CAUSTIC_TOKEN")]
+    token: Option<String>,
+    /// Largest accepted image width and height.
+    #[arg(long, env = "CAUSTIC_MAX_RESOLUTION", default_value_t = 8192)]
+    max_resolution: u32,
+    /// Largest accepted samples per pixel.
+    #[arg(long, env = "CAUSTIC_MAX_SPP", default_value_t = 1 << 20)]
+    max_spp: u32,
+    /// Largest accepted triangle count.
+    #[arg(long, env = "CAUSTIC_MAX_TRIANGLES", default_value_t = 20_000_000)]
+    max_triangles: usize,
+    /// Jobs that render at once, sharing the GPU pass by pass.
+    #[arg(long, env = "CAUSTIC_MAX_RUNNING", default_value_t = 4)]
+    max_running: usize,
+    /// Do not start rendering the embedded default scene.
+    #[arg(long)]
+    no_default_scene: bool,
 }
 
 #[derive(Args)]
@@ -213,6 +246,41 @@ fn compare(image: &Path, reference: &Path) -> Result<()> {
     Ok(())
 }
 
+/// `$XDG_DATA_HOME/caustic` or `~/.local/share/caustic`, else `./caustic-data`.
+fn default_data_dir() -> PathBuf {
+    let base = std::env::var_os("XDG_DATA_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")));
+    match base {
+        Some(b) => b.join("caustic"),
+        None => PathBuf::from("caustic-data"),
+    }
+}
+
+fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
+    let addr = args
+        .addr
+        .unwrap_or_else(|| "127.0.0.1:8080".parse().expect("valid address"));
+    let config = caustic::server::ServeConfig {
+        data_dir: args.data_dir.unwrap_or_else(default_data_dir),
+        max_upload_bytes: args.max_upload_mb << 20,
+        token: args.token.filter(|t| !t.is_empty()),
+        adapter: adapter.clone(),
+        limits: caustic::server::Limits {
+            max_width: args.max_resolution,
+            max_height: args.max_resolution,
+            max_spp: args.max_spp,
+            max_triangles: args.max_triangles,
+        },
+        max_running: args.max_running.max(1),
+        initial_scene: (!args.no_default_scene).then(|| DEFAULT_SCENE.to_string()),
+        ..Default::default()
+    };
+    tracing::info!(data_dir = %config.data_dir.display(), "starting the server");
+    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    runtime.block_on(caustic::server::serve(config, addr))
+}
+
 fn main() {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -223,8 +291,17 @@ fn main() {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Render(args) => render(&cli.adapter, args),
-        Command::Compare { image, reference } => compare(&image, &reference),
+        None => {
+            // No subcommand means `serve` with its defaults (and any global flags).
+            let with_serve = std::env::args().chain(["serve".to_string()]);
+            match Cli::parse_from(with_serve).command {
+                Some(Command::Serve(args)) => serve(&cli.adapter, args),
+                _ => unreachable!("`serve` was appended"),
+            }
+        }
+        Some(Command::Serve(args)) => serve(&cli.adapter, args),
+        Some(Command::Render(args)) => render(&cli.adapter, args),
+        Some(Command::Compare { image, reference }) => compare(&image, &reference),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

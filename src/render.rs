@@ -313,6 +313,16 @@ impl RenderJob {
         self.film.snapshot(ctx)
     }
 
+    /// The current mean image.
+    pub fn mean(&self, ctx: &GpuContext) -> Result<crate::output::Image> {
+        self.film.mean(ctx)
+    }
+
+    /// Ends the job at the samples every pixel has now (a time limit was hit).
+    pub fn stop_early(&mut self) {
+        self.schedule.spp_target = self.schedule.spp_done.max(1).min(self.schedule.spp_target);
+    }
+
     /// Runs passes until the target spp, reporting progress after each.
     pub fn run(
         &mut self,

@@ -3,12 +3,13 @@
 //! cases); anything else is approximated with a warning naming the material
 //! until the metallic-roughness BRDF lands.
 
+use super::assets::{Assets, confined_path};
 use super::shapes::transform_mesh;
 use super::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
 use anyhow::{Context, Result, bail};
+use base64::Engine;
 use glam::{DMat4, DVec3, Mat4, Vec3};
 use gltf::mesh::Mode;
-use std::path::Path;
 
 /// Extensions whose meaning this loader honours (the rest are reported).
 const SUPPORTED_EXTENSIONS: &[&str] = &[
@@ -19,8 +20,8 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_volume",
 ];
 
-/// Parses glTF JSON or GLB bytes; `base_dir` resolves external buffers.
-pub fn parse(bytes: &[u8], base_dir: &Path) -> Result<Scene> {
+/// Parses glTF JSON or GLB bytes; `assets` provides external buffers.
+pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).context("invalid glTF")?;
     let mut warnings = Vec::new();
     for ext in document.extensions_required() {
@@ -38,8 +39,7 @@ pub fn parse(bytes: &[u8], base_dir: &Path) -> Result<Scene> {
             unsupported.join(", ")
         ));
     }
-    let buffers =
-        gltf::import_buffers(&document, Some(base_dir), blob).context("cannot load buffers")?;
+    let buffers = load_buffers(&document, blob, assets)?;
 
     let mut materials: Vec<Material> = document
         .materials()
@@ -155,10 +155,10 @@ fn frame_bounds(scene: &Scene) -> Camera {
 
 fn primitive_mesh(
     prim: &gltf::Primitive,
-    buffers: &[gltf::buffer::Data],
+    buffers: &[Vec<u8>],
     material: usize,
 ) -> Result<Option<Mesh>> {
-    let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.0.as_slice()));
+    let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
     let positions: Vec<DVec3> = reader
         .read_positions()
         .context("no POSITION attribute")?
@@ -254,4 +254,45 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
             Vec3::ZERO
         },
     }
+}
+
+/// The bytes of every buffer: the GLB's binary chunk, `data:` URIs, or files
+/// beside the scene (confined to its folder).
+fn load_buffers(
+    document: &gltf::Document,
+    mut blob: Option<Vec<u8>>,
+    assets: &dyn Assets,
+) -> Result<Vec<Vec<u8>>> {
+    let mut out = Vec::new();
+    for buffer in document.buffers() {
+        let at = format!("buffers[{}]", buffer.index());
+        let data = match buffer.source() {
+            gltf::buffer::Source::Bin => blob
+                .take()
+                .with_context(|| format!("{at}: the GLB has no binary chunk"))?,
+            gltf::buffer::Source::Uri(uri) => read_uri(uri, assets).with_context(|| at.clone())?,
+        };
+        if data.len() < buffer.length() {
+            bail!(
+                "{at}: holds {} bytes, the file declares {}",
+                data.len(),
+                buffer.length()
+            );
+        }
+        out.push(data);
+    }
+    Ok(out)
+}
+
+/// A glTF URI: an embedded base64 `data:` URI, or a relative file reference.
+pub(super) fn read_uri(uri: &str, assets: &dyn Assets) -> Result<Vec<u8>> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let (_, payload) = rest
+            .split_once(";base64,")
+            .context("only base64 data: URIs are supported")?;
+        return base64::engine::general_purpose::STANDARD
+            .decode(payload)
+            .context("invalid base64 in a data: URI");
+    }
+    assets.read(&confined_path(uri)?)
 }

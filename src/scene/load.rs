@@ -1,5 +1,6 @@
 //! Format detection and the one entry point every front end uses.
 
+use super::assets::{Assets, Directory};
 use super::{Scene, cis565, gltf, native};
 use anyhow::{Context, Result, bail};
 use std::path::Path;
@@ -15,17 +16,19 @@ pub enum SceneFormat {
 /// Errors name the file and the offending element.
 pub fn load_scene(path: &Path) -> Result<(Scene, SceneFormat)> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let base = path.parent().unwrap_or(Path::new("."));
-    load_scene_from_bytes(&bytes, base).with_context(|| format!("{}", path.display()))
+    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    load_scene_from_bytes(&bytes, &Directory(base)).with_context(|| format!("{}", path.display()))
 }
 
+/// A scene given as text, its files relative to `base_dir`.
 pub fn load_scene_from_str(text: &str, base_dir: &Path) -> Result<(Scene, SceneFormat)> {
-    load_scene_from_bytes(text.as_bytes(), base_dir)
+    load_scene_from_bytes(text.as_bytes(), &Directory(base_dir.to_path_buf()))
 }
 
-fn load_scene_from_bytes(bytes: &[u8], base_dir: &Path) -> Result<(Scene, SceneFormat)> {
+/// A scene file's bytes in any format, its external files from `assets`.
+pub fn load_scene_from_bytes(bytes: &[u8], assets: &dyn Assets) -> Result<(Scene, SceneFormat)> {
     if bytes.starts_with(b"glTF") {
-        return Ok((gltf::parse(bytes, base_dir)?, SceneFormat::Gltf));
+        return Ok((gltf::parse(bytes, assets)?, SceneFormat::Gltf));
     }
     let text = std::str::from_utf8(bytes).context("not UTF-8 text, and not a GLB file")?;
     let root: serde_json::Value = serde_json::from_str(text).context("invalid JSON")?;
@@ -33,13 +36,13 @@ fn load_scene_from_bytes(bytes: &[u8], base_dir: &Path) -> Result<(Scene, SceneF
         .get("asset")
         .is_some_and(|a| a.get("version").is_some())
     {
-        return Ok((gltf::parse(bytes, base_dir)?, SceneFormat::Gltf));
+        return Ok((gltf::parse(bytes, assets)?, SceneFormat::Gltf));
     }
     if cis565::detect(&root) {
         return Ok((cis565::parse(&root)?, SceneFormat::Cis565));
     }
     if root.get("camera").is_some() && root.get("shapes").is_some() {
-        return Ok((native::parse(text, base_dir)?, SceneFormat::Native));
+        return Ok((native::parse(text, assets)?, SceneFormat::Native));
     }
     bail!(
         "unrecognised scene: expected caustic JSON (camera, shapes), CIS 565 JSON (Materials, Camera, Objects) or glTF"

@@ -2,6 +2,7 @@
 //! built from. It knows nothing of wgpu. Geometry is kept in world space in f64
 //! so that `gpu::layout` can rebase it to the camera before converting to f32.
 
+pub mod assets;
 mod cis565;
 mod gltf;
 mod load;
@@ -11,7 +12,7 @@ mod ply;
 mod shapes;
 pub use shapes::sphere_bounds;
 
-pub use load::{SceneFormat, load_scene, load_scene_from_str};
+pub use load::{SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str};
 
 use glam::{DMat4, DVec3, Vec3};
 

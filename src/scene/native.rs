@@ -1,6 +1,7 @@
 //! caustic's own JSON scene format; see docs/scene-format.md and
 //! scenes/caustic-scene.schema.json.
 
+use super::assets::Assets;
 use super::shapes::{cube, quad, transform_mesh, trs_degrees};
 use super::{Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape, obj, ply};
 use anyhow::{Context, Result, bail};
@@ -149,8 +150,8 @@ fn one() -> f64 {
     1.0
 }
 
-/// Parses a native scene; `base_dir` resolves mesh files.
-pub fn parse(text: &str, base_dir: &Path) -> Result<Scene> {
+/// Parses a native scene; `assets` provides its mesh files.
+pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
     let de = &mut serde_json::Deserializer::from_str(text);
     let file: File = serde_path_to_error::deserialize(de)
         .map_err(|e| anyhow::anyhow!("at `{}`: {}", e.path(), e.inner()))?;
@@ -231,13 +232,12 @@ pub fn parse(text: &str, base_dir: &Path) -> Result<Scene> {
                 let m = transform
                     .to_matrix()
                     .with_context(|| format!("{at}.transform"))?;
-                let path = base_dir.join(mesh_file);
                 let fixed = match material {
                     Some(name) => Some(lookup(name, &format!("{at}.material"))?),
                     None => None,
                 };
-                let meshes = load_mesh_file(&path, fixed, &|group: &str| {
-                    lookup(group, &format!("{at}: usemtl in {}", path.display()))
+                let meshes = load_mesh_file(assets, mesh_file, fixed, &|group: &str| {
+                    lookup(group, &format!("{at}: usemtl in {mesh_file}"))
                 })
                 .with_context(|| format!("{at}.file"))?;
                 shapes.extend(
@@ -342,21 +342,22 @@ pub(super) fn validate_material(m: &Material) -> Result<()> {
 
 /// Meshes of an OBJ (one per group) or PLY file, in file coordinates.
 fn load_mesh_file(
-    path: &Path,
+    assets: &dyn Assets,
+    name: &str,
     fixed_material: Option<usize>,
     by_name: &dyn Fn(&str) -> Result<usize>,
 ) -> Result<Vec<super::Mesh>> {
-    let ext = path
+    let ext = Path::new(name)
         .extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
     match ext.as_deref() {
-        Some("obj") => obj::load(path, fixed_material, by_name),
+        Some("obj") => obj::load(&assets.read(name)?, name, fixed_material, by_name),
         Some("ply") => {
-            let material = fixed_material
-                .with_context(|| format!("{}: a PLY mesh needs `material`", path.display()))?;
-            Ok(vec![ply::load(path, material)?])
+            let material =
+                fixed_material.with_context(|| format!("{name}: a PLY mesh needs `material`"))?;
+            Ok(vec![ply::load(&assets.read(name)?, name, material)?])
         }
-        _ => bail!("{}: mesh files must be .obj or .ply", path.display()),
+        _ => bail!("{name}: mesh files must be .obj or .ply"),
     }
 }

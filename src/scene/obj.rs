@@ -8,18 +8,17 @@ use super::Mesh;
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use std::collections::HashMap;
-use std::path::Path;
 
-/// Meshes of the file, one per `usemtl` run. Each gets `fixed_material`, or
-/// else the scene material named by its `usemtl`.
+/// Meshes of the file `name`, one per `usemtl` run. Each gets
+/// `fixed_material`, or else the scene material named by its `usemtl`.
 pub fn load(
-    path: &Path,
+    bytes: &[u8],
+    name: &str,
     fixed_material: Option<usize>,
     by_name: &dyn Fn(&str) -> Result<usize>,
 ) -> Result<Vec<Mesh>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    parse(&text, fixed_material, by_name).with_context(|| path.display().to_string())
+    let text = std::str::from_utf8(bytes).with_context(|| format!("{name}: not UTF-8 text"))?;
+    parse(text, fixed_material, by_name).with_context(|| name.to_owned())
 }
 
 struct Builder {
@@ -28,7 +27,7 @@ struct Builder {
     vertices: HashMap<(usize, Option<usize>), u32>,
 }
 
-fn parse(
+pub fn parse(
     text: &str,
     fixed_material: Option<usize>,
     by_name: &dyn Fn(&str) -> Result<usize>,

@@ -7,16 +7,14 @@ use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use ply_rs_bw::parser::Parser;
 use ply_rs_bw::ply::{DefaultElement, Property};
-use std::path::Path;
 
-pub fn load(path: &Path, material: usize) -> Result<Mesh> {
-    let file =
-        std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    let mut reader = std::io::BufReader::new(file);
+/// The mesh of the PLY file `name` with contents `bytes`.
+pub fn load(bytes: &[u8], name: &str, material: usize) -> Result<Mesh> {
+    let mut reader = std::io::Cursor::new(bytes);
     let ply = Parser::<DefaultElement>::new()
         .read_ply(&mut reader)
-        .with_context(|| format!("{}: invalid PLY", path.display()))?;
-    parse(&ply.payload, material).with_context(|| path.display().to_string())
+        .with_context(|| format!("{name}: invalid PLY"))?;
+    parse(&ply.payload, material).with_context(|| name.to_owned())
 }
 
 fn scalar(e: &DefaultElement, key: &str) -> Option<f64> {

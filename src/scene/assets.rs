@@ -1,0 +1,121 @@
+//! Where a scene's external files (meshes, glTF buffers) come from. The CLI
+//! reads them from the scene's folder; the server only from the parts the
+//! client uploaded with the scene, so a posted scene can never make the
+//! server read a path of its choosing.
+
+use anyhow::{Result, bail};
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+pub trait Assets: Send + Sync {
+    /// The bytes of `name`, a path relative to the scene file.
+    fn read(&self, name: &str) -> Result<Vec<u8>>;
+}
+
+/// Files relative to a folder on disk (the scene file's).
+pub struct Directory(pub PathBuf);
+
+impl Assets for Directory {
+    fn read(&self, name: &str) -> Result<Vec<u8>> {
+        let path = self.0.join(name);
+        std::fs::read(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
+    }
+}
+
+/// Uploaded files by their relative name; nothing else exists.
+#[derive(Default)]
+pub struct Uploads(pub HashMap<String, Vec<u8>>);
+
+impl Assets for Uploads {
+    fn read(&self, name: &str) -> Result<Vec<u8>> {
+        let key = confined_path(name)?;
+        match self.0.get(&key) {
+            Some(bytes) => Ok(bytes.clone()),
+            None => bail!("`{name}` was not uploaded with the scene"),
+        }
+    }
+}
+
+/// `name` as a normalised relative path that stays inside the scene's folder:
+/// no absolute paths, no `..` climbing out, no URL schemes, percent-escapes
+/// decoded (glTF URIs are URI references).
+pub fn confined_path(name: &str) -> Result<String> {
+    let decoded = percent_decode(name)?;
+    if decoded.is_empty() {
+        bail!("empty file name");
+    }
+    if decoded.contains(':') || decoded.starts_with('/') || decoded.starts_with('\\') {
+        bail!("`{name}`: only relative paths inside the scene's folder are allowed");
+    }
+    let mut parts: Vec<&str> = Vec::new();
+    for part in decoded.split(['/', '\\']) {
+        match part {
+            "" | "." => {}
+            ".." => {
+                if parts.pop().is_none() {
+                    bail!("`{name}` points outside the scene's folder");
+                }
+            }
+            p => parts.push(p),
+        }
+    }
+    if parts.is_empty() {
+        bail!("`{name}` names no file");
+    }
+    Ok(parts.join("/"))
+}
+
+fn percent_decode(s: &str) -> Result<String> {
+    let bytes = s.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%' {
+            let hex = s
+                .get(i + 1..i + 3)
+                .and_then(|h| u8::from_str_radix(h, 16).ok());
+            match hex {
+                Some(b) => out.push(b),
+                None => bail!("`{s}`: bad percent-escape"),
+            }
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).map_err(|_| anyhow::anyhow!("`{s}` is not UTF-8"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn confined_paths_stay_inside_the_scene_folder() {
+        assert_eq!(confined_path("a/b/../c.bin").unwrap(), "a/c.bin");
+        assert_eq!(confined_path("./my%20mesh.obj").unwrap(), "my mesh.obj");
+        for bad in [
+            "../x.bin",
+            "a/../../x",
+            "/etc/passwd",
+            "C:\\x",
+            "http://h/x",
+            "file:///x",
+            "%2e%2e/x",
+            "",
+            "a/..",
+        ] {
+            assert!(confined_path(bad).is_err(), "{bad:?} accepted");
+        }
+    }
+
+    #[test]
+    fn uploads_serve_only_what_was_uploaded() {
+        let mut u = Uploads::default();
+        u.0.insert("mesh.obj".into(), b"v 0 0 0".to_vec());
+        assert!(u.read("./mesh.obj").is_ok());
+        assert!(u.read("other.obj").is_err());
+        assert!(u.read("../mesh.obj").is_err());
+    }
+}

@@ -1,0 +1,491 @@
+//! REST handlers of `/api/v1`: submitting, listing, reading and cancelling jobs.
+
+use super::error::{ApiError, ErrorBody};
+use super::jobs::{Job, JobInfo, JobSettings, JobState, new_job_id, unix_seconds};
+use super::worker::{Command, Submission};
+use super::{App, persist};
+use crate::gpu::layout;
+use crate::output::Tonemap;
+use crate::render::RenderSettings;
+use crate::scene::assets::{Uploads, confined_path};
+use crate::scene::{SceneFormat, load_scene_from_bytes};
+use axum::Json;
+use axum::body::{Body, Bytes};
+use axum::extract::{FromRequest, Multipart, Path, Request, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use std::sync::Arc;
+use std::time::{Duration, SystemTime};
+
+/// The parts of a submission before validation.
+struct Upload {
+    scene: Vec<u8>,
+    settings: Option<serde_json::Value>,
+    files: Uploads,
+}
+
+#[utoipa::path(post, path = "/api/v1/jobs", tag = "jobs",
+    request_body(description = "application/json `{\"scene\": {...}, \"settings\": {...}}`, or multipart/form-data with a `scene` file part (.json, .gltf, .glb), optional `settings` JSON part and a .gltf's external files as parts named by their relative URI"),
+    responses(
+        (status = 201, description = "Job created (Location header)", body = JobInfo),
+        (status = 400, description = "Malformed JSON, multipart or GLB", body = ErrorBody),
+        (status = 413, description = "Upload over --max-upload-mb", body = ErrorBody),
+        (status = 415, description = "Neither JSON nor multipart", body = ErrorBody),
+        (status = 422, description = "Invalid scene or settings; `field` names the culprit", body = ErrorBody),
+        (status = 503, description = "Queue full or no GPU session", body = ErrorBody)))]
+pub async fn create_job(
+    State(app): State<Arc<App>>,
+    request: Request,
+) -> Result<Response, ApiError> {
+    if let Some(why) = app.status.failure.lock().unwrap().clone() {
+        return Err(ApiError::unavailable(format!("no GPU session: {why}")));
+    }
+    if app.registry.queue_len() >= app.config.max_queue {
+        return Err(ApiError::unavailable(format!(
+            "the queue is full ({} jobs waiting)",
+            app.config.max_queue
+        )));
+    }
+    let content_type = request
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let upload = if content_type.starts_with("application/json") {
+        json_upload(&app, request).await?
+    } else if content_type.starts_with("multipart/form-data") {
+        multipart_upload(&app, request).await?
+    } else {
+        return Err(ApiError::unsupported_media_type(format!(
+            "send application/json or multipart/form-data, not `{content_type}`"
+        )));
+    };
+    let job_settings: JobSettings = match upload.settings {
+        None => JobSettings::default(),
+        Some(v) => serde_path_to_error::deserialize(v).map_err(|e| {
+            let field = format!("settings.{}", e.path());
+            ApiError::invalid(format!("{field}: {}", e.inner())).with_field(field)
+        })?,
+    };
+    check_limits(&app, &job_settings)?;
+    let limits = app.config.limits.clone();
+    let prepared = tokio::task::spawn_blocking(move || -> Result<_, ApiError> {
+        let (scene, format) =
+            load_scene_from_bytes(&upload.scene, &upload.files).map_err(scene_error)?;
+        let mut settings = RenderSettings::for_scene(&scene);
+        apply(&mut settings, &job_settings);
+        check_render(&limits, &settings)?;
+        if scene.triangle_count() > limits.max_triangles {
+            return Err(ApiError::invalid(format!(
+                "the scene has {} triangles, the server accepts at most {}",
+                scene.triangle_count(),
+                limits.max_triangles
+            ))
+            .with_field("scene"));
+        }
+        let layout = layout::build(&scene)
+            .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("scene"))?;
+        Ok((scene, format, settings, job_settings, layout))
+    })
+    .await
+    .map_err(|e| ApiError::internal(format!("scene preparation panicked: {e}")))??;
+    let (scene, format, settings, job_settings, layout) = prepared;
+
+    let info = JobInfo {
+        id: new_job_id(),
+        state: JobState::Queued,
+        queue_position: None,
+        width: settings.width,
+        height: settings.height,
+        spp_done: 0,
+        spp_target: settings.spp,
+        elapsed_ms: 0,
+        samples_per_second: 0.0,
+        scene_format: format_name(format).into(),
+        error: None,
+        warnings: scene.warnings.clone(),
+        created: unix_seconds(SystemTime::now()),
+        settings: job_settings.clone(),
+    };
+    let job = Job::new(info);
+    let id = job.id();
+    app.registry.insert(job.clone());
+    app.registry.enqueue(id.clone());
+    let submission = Submission {
+        job: job.clone(),
+        scene,
+        layout,
+        settings,
+        time_limit: job_settings.time_limit_s.map(Duration::from_secs_f64),
+        tile_size: job_settings.tile_size.unwrap_or(64),
+        stream_interval: Duration::from_millis(job_settings.stream_interval_ms.unwrap_or(250)),
+    };
+    app.send(Command::Submit(Box::new(submission)))?;
+    tracing::info!(job = %id, format = format_name(format), "job queued");
+    let location = format!("/api/v1/jobs/{id}");
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        Json(app.registry.info(&job)),
+    )
+        .into_response())
+}
+
+fn format_name(f: SceneFormat) -> &'static str {
+    match f {
+        SceneFormat::Native => "caustic",
+        SceneFormat::Cis565 => "cis565",
+        SceneFormat::Gltf => "gltf",
+    }
+}
+
+/// A scene that fails to load: malformed containers are 400, the rest 422.
+fn scene_error(e: anyhow::Error) -> ApiError {
+    let message = format!("{e:#}");
+    let malformed = ["invalid JSON", "not UTF-8 text", "invalid glTF"]
+        .iter()
+        .any(|m| message.contains(m));
+    if malformed {
+        ApiError::bad_request(message).with_field("scene")
+    } else {
+        ApiError::invalid(message).with_field("scene")
+    }
+}
+
+fn apply(settings: &mut RenderSettings, s: &JobSettings) {
+    settings.width = s.width.unwrap_or(settings.width);
+    settings.height = s.height.unwrap_or(settings.height);
+    settings.spp = s.spp.unwrap_or(settings.spp);
+    settings.max_depth = s.max_depth.unwrap_or(settings.max_depth);
+    settings.seed = s.seed.unwrap_or(settings.seed);
+    settings.integrator = s.integrator.unwrap_or(settings.integrator);
+}
+
+/// Configurable ceilings on what one job may ask for.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    pub max_width: u32,
+    pub max_height: u32,
+    pub max_spp: u32,
+    pub max_triangles: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_width: 8192,
+            max_height: 8192,
+            max_spp: 1 << 20,
+            max_triangles: 20_000_000,
+        }
+    }
+}
+
+fn check_limits(app: &App, s: &JobSettings) -> Result<(), ApiError> {
+    let bad = |field: &str, message: String| {
+        Err(ApiError::invalid(format!("settings.{field}: {message}"))
+            .with_field(format!("settings.{field}")))
+    };
+    if let Some(t) = s.time_limit_s
+        && !(t > 0.0 && t.is_finite())
+    {
+        return bad(
+            "time_limit_s",
+            format!("must be a positive number of seconds, got {t}"),
+        );
+    }
+    if let Some(t) = s.tile_size
+        && !(16..=1024).contains(&t)
+    {
+        return bad("tile_size", format!("must be 16..=1024, got {t}"));
+    }
+    if let Some(ms) = s.stream_interval_ms
+        && !(10..=60_000).contains(&ms)
+    {
+        return bad(
+            "stream_interval_ms",
+            format!("must be 10..=60000, got {ms}"),
+        );
+    }
+    let _ = app;
+    Ok(())
+}
+
+fn check_render(limits: &Limits, s: &RenderSettings) -> Result<(), ApiError> {
+    let bad = |field: &str, message: String| {
+        Err(ApiError::invalid(format!("settings.{field}: {message}"))
+            .with_field(format!("settings.{field}")))
+    };
+    if !(1..=limits.max_width).contains(&s.width) {
+        return bad(
+            "width",
+            format!("must be 1..={}, got {}", limits.max_width, s.width),
+        );
+    }
+    if !(1..=limits.max_height).contains(&s.height) {
+        return bad(
+            "height",
+            format!("must be 1..={}, got {}", limits.max_height, s.height),
+        );
+    }
+    if !(1..=limits.max_spp).contains(&s.spp) {
+        return bad(
+            "spp",
+            format!("must be 1..={}, got {}", limits.max_spp, s.spp),
+        );
+    }
+    if s.max_depth > 1024 {
+        return bad(
+            "max_depth",
+            format!("must be at most 1024, got {}", s.max_depth),
+        );
+    }
+    Ok(())
+}
+
+async fn json_upload(app: &App, request: Request) -> Result<Upload, ApiError> {
+    let bytes = read_body(app, request.into_body()).await?;
+    let value: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|e| ApiError::bad_request(format!("malformed JSON: {e}")))?;
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Body {
+        scene: serde_json::Value,
+        settings: Option<serde_json::Value>,
+    }
+    let body: Body = serde_path_to_error::deserialize(value).map_err(|e| {
+        let field = e.path().to_string();
+        ApiError::invalid(format!("request body: {}", e.inner())).with_field(field)
+    })?;
+    if !body.scene.is_object() {
+        return Err(
+            ApiError::invalid("`scene` must be a JSON object (native or CIS 565 scene)")
+                .with_field("scene"),
+        );
+    }
+    Ok(Upload {
+        scene: serde_json::to_vec(&body.scene).expect("re-serialising JSON"),
+        settings: body.settings,
+        files: Uploads::default(),
+    })
+}
+
+async fn read_body(app: &App, body: Body) -> Result<Bytes, ApiError> {
+    axum::body::to_bytes(body, app.config.max_upload_bytes)
+        .await
+        .map_err(|e| too_large_or_bad(app, &e.to_string(), e.into_inner()))
+}
+
+fn too_large_or_bad(
+    app: &App,
+    message: &str,
+    source: Box<dyn std::error::Error + Send + Sync>,
+) -> ApiError {
+    let mut e: Option<&(dyn std::error::Error + 'static)> = Some(source.as_ref());
+    while let Some(err) = e {
+        if err.to_string().contains("length limit exceeded") {
+            return ApiError::too_large(format!(
+                "the upload exceeds {} MiB",
+                app.config.max_upload_bytes >> 20
+            ));
+        }
+        e = err.source();
+    }
+    ApiError::bad_request(format!("reading the request body: {message}"))
+}
+
+async fn multipart_upload(app: &App, request: Request) -> Result<Upload, ApiError> {
+    let mut multipart = Multipart::from_request(request, &())
+        .await
+        .map_err(|e| ApiError::bad_request(format!("malformed multipart: {e}")))?;
+    let mut scene = None;
+    let mut settings = None;
+    let mut files = Uploads::default();
+    loop {
+        let field = match multipart.next_field().await {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) => return Err(multipart_error(app, e)),
+        };
+        let name = field.name().unwrap_or("").to_owned();
+        let bytes = field.bytes().await.map_err(|e| multipart_error(app, e))?;
+        match name.as_str() {
+            "scene" => scene = Some(bytes.to_vec()),
+            "settings" => {
+                let v = serde_json::from_slice(&bytes).map_err(|e| {
+                    ApiError::bad_request(format!("the settings part is malformed JSON: {e}"))
+                        .with_field("settings")
+                })?;
+                settings = Some(v);
+            }
+            "" => return Err(ApiError::bad_request("a multipart part has no name")),
+            other => {
+                let key = confined_path(other).map_err(|e| {
+                    ApiError::invalid(format!("part `{other}`: {e:#}")).with_field(other.to_owned())
+                })?;
+                files.0.insert(key, bytes.to_vec());
+            }
+        }
+    }
+    let scene = scene.ok_or_else(|| {
+        ApiError::invalid("the multipart body has no `scene` part").with_field("scene")
+    })?;
+    Ok(Upload {
+        scene,
+        settings,
+        files,
+    })
+}
+
+fn multipart_error(app: &App, e: axum::extract::multipart::MultipartError) -> ApiError {
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::too_large(format!(
+            "the upload exceeds {} MiB",
+            app.config.max_upload_bytes >> 20
+        ))
+    } else {
+        ApiError::bad_request(format!("malformed multipart: {}", e.body_text()))
+    }
+}
+
+fn job_or_404(app: &App, id: &str) -> Result<Arc<Job>, ApiError> {
+    app.registry
+        .get(id)
+        .ok_or_else(|| ApiError::not_found(format!("no job `{id}`")))
+}
+
+#[utoipa::path(get, path = "/api/v1/jobs", tag = "jobs", responses((status = 200, body = [JobInfo])))]
+pub async fn list_jobs(State(app): State<Arc<App>>) -> Json<Vec<JobInfo>> {
+    Json(app.registry.list())
+}
+
+#[utoipa::path(get, path = "/api/v1/jobs/{id}", tag = "jobs",
+    responses((status = 200, body = JobInfo), (status = 404, body = ErrorBody)))]
+pub async fn get_job(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+) -> Result<Json<JobInfo>, ApiError> {
+    let job = job_or_404(&app, &id)?;
+    Ok(Json(app.registry.info(&job)))
+}
+
+#[utoipa::path(delete, path = "/api/v1/jobs/{id}", tag = "jobs",
+    responses((status = 200, description = "Cancelled (or already finished)", body = JobInfo), (status = 404, body = ErrorBody)))]
+pub async fn cancel_job(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+) -> Result<Json<JobInfo>, ApiError> {
+    let job = job_or_404(&app, &id)?;
+    if !job.state().is_terminal() {
+        job.update(|i| i.state = JobState::Cancelled, None);
+        app.registry.dequeue(&id);
+        app.send(Command::Cancel(id))?;
+    }
+    Ok(Json(app.registry.info(&job)))
+}
+
+enum ImageKind {
+    Png,
+    Exr,
+}
+
+async fn image(app: &App, id: &str, kind: ImageKind) -> Result<Response, ApiError> {
+    let job = job_or_404(app, id)?;
+    match job.state() {
+        JobState::Failed => {
+            return Err(ApiError::conflict(format!(
+                "job `{id}` failed: it has no image"
+            )));
+        }
+        JobState::Cancelled if job.frame().is_none() => {
+            return Err(ApiError::conflict(format!(
+                "job `{id}` was cancelled before its first image"
+            )));
+        }
+        _ => {}
+    }
+    let (file, mime) = match kind {
+        ImageKind::Png => (persist::PNG, "image/png"),
+        ImageKind::Exr => (persist::EXR, "image/x-exr"),
+    };
+    let dir = job.result_dir.lock().unwrap().clone();
+    let bytes = match (dir, job.frame()) {
+        (Some(dir), _) => tokio::fs::read(dir.join(file))
+            .await
+            .map_err(|e| ApiError::internal(format!("reading the result: {e}")))?,
+        (None, Some(frame)) => tokio::task::spawn_blocking(move || encode(&frame.image, kind))
+            .await
+            .map_err(|e| ApiError::internal(e.to_string()))??,
+        (None, None) => {
+            return Err(ApiError::conflict(format!(
+                "job `{id}` has no image yet (it is queued)"
+            )));
+        }
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, mime),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        bytes,
+    )
+        .into_response())
+}
+
+fn encode(image: &crate::output::Image, kind: ImageKind) -> Result<Vec<u8>, ApiError> {
+    match kind {
+        ImageKind::Png => Ok(super::jobs::encode_png_fast(
+            &image.to_srgb8(0.0, Tonemap::Aces),
+        )),
+        ImageKind::Exr => {
+            let data: Vec<f32> = image.pixels.iter().flatten().copied().collect();
+            let img = image::Rgb32FImage::from_raw(image.width, image.height, data)
+                .expect("size matches");
+            let mut out = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut out, image::ImageFormat::OpenExr)
+                .map_err(|e| ApiError::internal(format!("encoding EXR: {e}")))?;
+            Ok(out.into_inner())
+        }
+    }
+}
+
+#[utoipa::path(get, path = "/api/v1/jobs/{id}/image.png", tag = "jobs",
+    responses((status = 200, description = "Current accumulation, tonemapped sRGB", content_type = "image/png"),
+              (status = 404, body = ErrorBody), (status = 409, description = "Failed, or no image yet", body = ErrorBody)))]
+pub async fn image_png(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    image(&app, &id, ImageKind::Png).await
+}
+
+#[utoipa::path(get, path = "/api/v1/jobs/{id}/image.exr", tag = "jobs",
+    responses((status = 200, description = "Current accumulation, linear radiance", content_type = "image/x-exr"),
+              (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+pub async fn image_exr(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    image(&app, &id, ImageKind::Exr).await
+}
+
+/// Bearer token check for `/api/` routes (header, or `?token=` for browsers' WebSockets).
+pub fn authorized(expected: &str, headers: &HeaderMap, query: Option<&str>) -> bool {
+    let header_ok = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .is_some_and(|t| constant_time_eq(t.as_bytes(), expected.as_bytes()));
+    let query_ok = query.is_some_and(|q| {
+        q.split('&')
+            .filter_map(|kv| kv.split_once('='))
+            .any(|(k, v)| k == "token" && constant_time_eq(v.as_bytes(), expected.as_bytes()))
+    });
+    header_ok || query_ok
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}

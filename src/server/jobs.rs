@@ -1,0 +1,334 @@
+//! Jobs as the API sees them: settings, state, progress, and the registry the
+//! HTTP handlers and the render worker share.
+
+use crate::integrator::IntegratorKind;
+use crate::output::Image;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, VecDeque};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::SystemTime;
+use tokio::sync::watch;
+
+pub type JobId = String;
+
+/// `settings` of a job. Every key is optional; unknown keys are rejected.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct JobSettings {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub width: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub height: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spp: Option<u32>,
+    /// The job ends at whichever of `spp` and this comes first.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_limit_s: Option<f64>,
+    /// Largest number of scattering events (as the CLI's --max-depth).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_depth: Option<u32>,
+    #[schema(value_type = Option<String>, example = "megakernel")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub integrator: Option<IntegratorKind>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u32>,
+    /// Edge of the square PNG tiles streamed over the WebSocket (default 64).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tile_size: Option<u32>,
+    /// Least time between two streamed versions of the image (default 250).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stream_interval_ms: Option<u64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobState {
+    Queued,
+    Running,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+impl JobState {
+    pub fn is_terminal(self) -> bool {
+        matches!(
+            self,
+            JobState::Done | JobState::Failed | JobState::Cancelled
+        )
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobState::Queued => "queued",
+            JobState::Running => "running",
+            JobState::Done => "done",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
+}
+
+/// The job JSON of the API.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct JobInfo {
+    pub id: JobId,
+    pub state: JobState,
+    /// 1-based place in the queue while queued.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub queue_position: Option<usize>,
+    pub width: u32,
+    pub height: u32,
+    pub spp_done: u32,
+    pub spp_target: u32,
+    pub elapsed_ms: u64,
+    pub samples_per_second: f64,
+    pub scene_format: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// What the scene loader approximated or skipped.
+    pub warnings: Vec<String>,
+    /// Seconds since the Unix epoch.
+    pub created: f64,
+    pub settings: JobSettings,
+}
+
+/// The accumulated image as last published, with which tiles changed when.
+#[derive(Debug)]
+pub struct Frame {
+    pub image: Image,
+    pub spp: u32,
+    pub tile_size: u32,
+    /// Per tile (row-major), the publication number of the frame that last changed it.
+    pub tile_versions: Vec<u64>,
+    /// PNG of each tile, encoded once on first request and shared by viewers.
+    encoded: Vec<OnceLock<Vec<u8>>>,
+}
+
+impl Frame {
+    /// `tile_versions` holds, per tile, the publication number that last changed it.
+    pub fn new(image: Image, spp: u32, tile_size: u32, tile_versions: Vec<u64>) -> Self {
+        let encoded = (0..tile_versions.len()).map(|_| OnceLock::new()).collect();
+        Frame {
+            image,
+            spp,
+            tile_size,
+            tile_versions,
+            encoded,
+        }
+    }
+
+    /// A frame whose tiles are all new (an image loaded from disk).
+    pub fn whole(image: Image, spp: u32, tile_size: u32) -> Self {
+        let tiles = (image.width.div_ceil(tile_size) * image.height.div_ceil(tile_size)) as usize;
+        Frame::new(image, spp, tile_size, vec![1; tiles])
+    }
+
+    pub fn tile_count(&self) -> usize {
+        self.tile_versions.len()
+    }
+
+    /// The tonemapped sRGB PNG of tile `index`, with fast compression.
+    pub fn tile_png(&self, index: usize) -> &[u8] {
+        self.encoded[index].get_or_init(|| {
+            let (x, y, w, h) = self.tile_rect(index);
+            let mut pixels = Vec::with_capacity((w * h) as usize);
+            for row in y..y + h {
+                let start = (row * self.image.width + x) as usize;
+                pixels.extend_from_slice(&self.image.pixels[start..start + w as usize]);
+            }
+            let rgb = Image::new(w, h, pixels).to_srgb8(0.0, crate::output::Tonemap::Aces);
+            encode_png_fast(&rgb)
+        })
+    }
+
+    pub fn tiles_x(&self) -> u32 {
+        self.image.width.div_ceil(self.tile_size)
+    }
+
+    /// (x, y, w, h) of tile `index`.
+    pub fn tile_rect(&self, index: usize) -> (u32, u32, u32, u32) {
+        let tx = index as u32 % self.tiles_x();
+        let ty = index as u32 / self.tiles_x();
+        let (x, y) = (tx * self.tile_size, ty * self.tile_size);
+        (
+            x,
+            y,
+            self.tile_size.min(self.image.width - x),
+            self.tile_size.min(self.image.height - y),
+        )
+    }
+}
+
+/// What WebSocket viewers watch: state and progress with the newest frame.
+#[derive(Clone, Debug)]
+pub struct JobView {
+    pub info: JobInfo,
+    pub frame: Option<Arc<Frame>>,
+}
+
+/// One job, shared between the handlers and the worker.
+pub struct Job {
+    info: Mutex<JobInfo>,
+    view: watch::Sender<Arc<JobView>>,
+    /// Where the finished job's files are, once written.
+    pub result_dir: Mutex<Option<PathBuf>>,
+}
+
+impl Job {
+    pub fn new(info: JobInfo) -> Arc<Job> {
+        let (view, _) = watch::channel(Arc::new(JobView {
+            info: info.clone(),
+            frame: None,
+        }));
+        Arc::new(Job {
+            info: Mutex::new(info),
+            view,
+            result_dir: Mutex::new(None),
+        })
+    }
+
+    pub fn id(&self) -> JobId {
+        self.info.lock().unwrap().id.clone()
+    }
+
+    pub fn info(&self) -> JobInfo {
+        self.info.lock().unwrap().clone()
+    }
+
+    pub fn state(&self) -> JobState {
+        self.info.lock().unwrap().state
+    }
+
+    pub fn subscribe(&self) -> watch::Receiver<Arc<JobView>> {
+        self.view.subscribe()
+    }
+
+    pub fn frame(&self) -> Option<Arc<Frame>> {
+        self.view.borrow().frame.clone()
+    }
+
+    /// Changes the job's info and publishes it, with a new frame if given.
+    pub fn update(&self, change: impl FnOnce(&mut JobInfo), frame: Option<Arc<Frame>>) {
+        let info = {
+            let mut info = self.info.lock().unwrap();
+            change(&mut info);
+            info.clone()
+        };
+        self.view.send_modify(|v| {
+            let frame = frame.or_else(|| v.frame.clone());
+            *v = Arc::new(JobView { info, frame });
+        });
+    }
+}
+
+/// All jobs by id, and the queue order.
+#[derive(Default)]
+pub struct Registry {
+    jobs: Mutex<BTreeMap<JobId, Arc<Job>>>,
+    queue: Mutex<VecDeque<JobId>>,
+}
+
+impl Registry {
+    pub fn insert(&self, job: Arc<Job>) {
+        self.jobs.lock().unwrap().insert(job.id(), job);
+    }
+
+    pub fn get(&self, id: &str) -> Option<Arc<Job>> {
+        self.jobs.lock().unwrap().get(id).cloned()
+    }
+
+    /// All jobs, oldest first.
+    pub fn list(&self) -> Vec<JobInfo> {
+        let mut infos: Vec<JobInfo> = self
+            .jobs
+            .lock()
+            .unwrap()
+            .values()
+            .map(|j| self.with_position(j.info()))
+            .collect();
+        infos.sort_by(|a, b| a.created.total_cmp(&b.created).then(a.id.cmp(&b.id)));
+        infos
+    }
+
+    pub fn info(&self, job: &Job) -> JobInfo {
+        self.with_position(job.info())
+    }
+
+    fn with_position(&self, mut info: JobInfo) -> JobInfo {
+        if info.state == JobState::Queued {
+            info.queue_position = self
+                .queue
+                .lock()
+                .unwrap()
+                .iter()
+                .position(|id| *id == info.id)
+                .map(|p| p + 1);
+        }
+        info
+    }
+
+    pub fn enqueue(&self, id: JobId) {
+        self.queue.lock().unwrap().push_back(id);
+    }
+
+    pub fn dequeue(&self, id: &str) {
+        self.queue.lock().unwrap().retain(|q| q != id);
+    }
+
+    pub fn queue_len(&self) -> usize {
+        self.queue.lock().unwrap().len()
+    }
+
+    pub fn count_by_state(&self) -> BTreeMap<&'static str, usize> {
+        let mut counts: BTreeMap<&'static str, usize> = [
+            JobState::Queued,
+            JobState::Running,
+            JobState::Done,
+            JobState::Failed,
+            JobState::Cancelled,
+        ]
+        .iter()
+        .map(|s| (s.as_str(), 0))
+        .collect();
+        for job in self.jobs.lock().unwrap().values() {
+            *counts.entry(job.state().as_str()).or_default() += 1;
+        }
+        counts
+    }
+}
+
+/// A new, unique, URL-safe job id (time-ordered).
+pub fn new_job_id() -> JobId {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let micros = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_micros() as u64;
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    format!("{micros:012x}{:04x}", n & 0xffff)
+}
+
+pub fn unix_seconds(t: SystemTime) -> f64 {
+    t.duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_secs_f64()
+}
+
+/// PNG with the fastest compression: for streaming, where latency matters more than bytes.
+pub fn encode_png_fast(rgb: &image::RgbImage) -> Vec<u8> {
+    use image::ImageEncoder;
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    let mut out = Vec::new();
+    PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
+        .write_image(
+            rgb.as_raw(),
+            rgb.width(),
+            rgb.height(),
+            image::ExtendedColorType::Rgb8,
+        )
+        .expect("encoding PNG into memory");
+    out
+}

@@ -1,0 +1,153 @@
+//! `GET /api/v1/jobs/{id}/stream`: the WebSocket of a job's progressive image.
+//!
+//! Text messages are JSON events (`progress`, `state`, `error`); binary ones
+//! are tiles: a u32 little-endian length N, N bytes of JSON header
+//! `{"job","x","y","w","h","spp","seq","denoised"}`, then the tile's PNG. A
+//! viewer gets every tile on connecting, then only tiles that changed since
+//! its last copy. It always reads the newest frame (a `watch` channel), so a
+//! slow viewer skips stale versions and never holds up the renderer.
+
+use super::App;
+use super::jobs::{Frame, Job, JobView};
+use super::persist;
+use axum::extract::ws::{Message, WebSocket};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>) {
+    app.viewers.fetch_add(1, Ordering::Relaxed);
+    let mut rx = job.subscribe();
+    let mut sent_versions: Vec<u64> = Vec::new();
+    let mut sent_state = None;
+    // A finished job restored from disk has no frame in memory: stream its file.
+    let stored = match job.frame() {
+        Some(_) => None,
+        None => stored_frame(&job).await,
+    };
+    loop {
+        let view: Arc<JobView> = rx.borrow_and_update().clone();
+        if send_view(
+            &mut socket,
+            &app,
+            &view,
+            stored.as_ref(),
+            &mut sent_versions,
+            &mut sent_state,
+        )
+        .await
+        .is_err()
+        {
+            break;
+        }
+        if view.info.state.is_terminal() {
+            let _ = socket.send(Message::Close(None)).await;
+            break;
+        }
+        tokio::select! {
+            changed = rx.changed() => if changed.is_err() { break },
+            incoming = socket.recv() => match incoming {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(_)) => {}
+            },
+        }
+    }
+    app.viewers.fetch_sub(1, Ordering::Relaxed);
+}
+
+async fn stored_frame(job: &Job) -> Option<Arc<Frame>> {
+    let dir = job.result_dir.lock().unwrap().clone()?;
+    let info = job.info();
+    let tile = info.settings.tile_size.unwrap_or(64);
+    tokio::task::spawn_blocking(move || {
+        let image = crate::output::Image::read_exr(&dir.join(persist::EXR)).ok()?;
+        Some(Arc::new(Frame::whole(image, info.spp_done, tile)))
+    })
+    .await
+    .ok()
+    .flatten()
+}
+
+async fn send_view(
+    socket: &mut WebSocket,
+    app: &App,
+    view: &JobView,
+    stored: Option<&Arc<Frame>>,
+    sent_versions: &mut Vec<u64>,
+    sent_state: &mut Option<super::jobs::JobState>,
+) -> Result<(), axum::Error> {
+    let info = &view.info;
+    let progress = serde_json::json!({
+        "type": "progress",
+        "job": info.id,
+        "state": info.state,
+        "spp_done": info.spp_done,
+        "spp_target": info.spp_target,
+        "elapsed_ms": info.elapsed_ms,
+        "samples_per_second": info.samples_per_second,
+    });
+    send_text(socket, app, progress.to_string()).await?;
+    if let Some(frame) = view.frame.as_ref().or(stored) {
+        if sent_versions.len() != frame.tile_count() {
+            *sent_versions = vec![0; frame.tile_count()];
+        }
+        let stale: Vec<usize> = (0..frame.tile_count())
+            .filter(|&t| frame.tile_versions[t] > sent_versions[t])
+            .collect();
+        let frame_for_encoding = frame.clone();
+        let job_id = info.id.clone();
+        // PNG encoding happens here, on the blocking pool: never on the render thread.
+        let messages = tokio::task::spawn_blocking(move || {
+            stale
+                .iter()
+                .map(|&t| (t, tile_message(&job_id, &frame_for_encoding, t)))
+                .collect::<Vec<_>>()
+        })
+        .await
+        .map_err(axum::Error::new)?;
+        for (t, bytes) in messages {
+            app.bytes_streamed
+                .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+            socket.send(Message::Binary(bytes.into())).await?;
+            sent_versions[t] = frame.tile_versions[t];
+        }
+    }
+    if *sent_state != Some(info.state) {
+        let mut event = serde_json::json!({ "type": "state", "job": info.id, "state": info.state });
+        if let Some(e) = &info.error {
+            event["error"] = e.clone().into();
+        }
+        send_text(socket, app, event.to_string()).await?;
+        if let Some(e) = &info.error {
+            send_text(
+                socket,
+                app,
+                serde_json::json!({ "type": "error", "job": info.id, "message": e }).to_string(),
+            )
+            .await?;
+        }
+        *sent_state = Some(info.state);
+    }
+    Ok(())
+}
+
+async fn send_text(socket: &mut WebSocket, app: &App, text: String) -> Result<(), axum::Error> {
+    app.bytes_streamed
+        .fetch_add(text.len() as u64, Ordering::Relaxed);
+    socket.send(Message::Text(text.into())).await
+}
+
+/// A binary tile message: length-prefixed JSON header, then the PNG.
+pub fn tile_message(job: &str, frame: &Frame, tile: usize) -> Vec<u8> {
+    let (x, y, w, h) = frame.tile_rect(tile);
+    let header = serde_json::json!({
+        "job": job, "x": x, "y": y, "w": w, "h": h,
+        "spp": frame.spp, "seq": frame.tile_versions[tile], "denoised": false,
+    })
+    .to_string();
+    let png = frame.tile_png(tile);
+    let mut out = Vec::with_capacity(4 + header.len() + png.len());
+    out.extend_from_slice(&(header.len() as u32).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    out.extend_from_slice(png);
+    out
+}

@@ -1,0 +1,332 @@
+//! The render worker: one thread per GPU session owns the wgpu device and the
+//! jobs' GPU resources. The async side sends it commands and never waits on
+//! the GPU. Running jobs share the GPU in time slices of whole passes (round
+//! robin); the rest wait in a bounded queue.
+
+use super::jobs::{Frame, Job, JobState, Registry};
+use super::persist;
+use crate::gpu::layout::SceneLayout;
+use crate::gpu::{AdapterChoice, GpuContext};
+use crate::render::{RenderJob, RenderSettings};
+use crate::scene::Scene;
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A job ready to render: its scene is parsed and its BVH built.
+pub struct Submission {
+    pub job: Arc<Job>,
+    pub scene: Scene,
+    pub layout: SceneLayout,
+    pub settings: RenderSettings,
+    pub time_limit: Option<Duration>,
+    pub tile_size: u32,
+    pub stream_interval: Duration,
+}
+
+pub enum Command {
+    Submit(Box<Submission>),
+    Cancel(String),
+    Shutdown,
+}
+
+/// What the HTTP side can read about the GPU session.
+#[derive(Default)]
+pub struct SessionStatus {
+    pub ready: AtomicBool,
+    pub adapter: Mutex<Option<String>>,
+    pub failure: Mutex<Option<String>>,
+    /// Pixel-samples completed by all jobs.
+    pub samples_total: AtomicU64,
+}
+
+struct Active {
+    job: Arc<Job>,
+    render: RenderJob,
+    time_limit: Option<Duration>,
+    tile_size: u32,
+    stream_interval: Duration,
+    last_publish: Option<Instant>,
+    last_image: Option<Arc<Frame>>,
+    seq: u64,
+}
+
+pub struct WorkerConfig {
+    pub adapter: AdapterChoice,
+    pub max_running: usize,
+    pub data_dir: PathBuf,
+}
+
+pub fn spawn(
+    config: WorkerConfig,
+    registry: Arc<Registry>,
+    status: Arc<SessionStatus>,
+    commands: Receiver<Command>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::Builder::new()
+        .name("caustic-render".into())
+        .spawn(move || {
+            let ctx = match GpuContext::new(&config.adapter) {
+                Ok(ctx) => ctx,
+                Err(e) => {
+                    tracing::error!("GPU session failed: {e:#}");
+                    *status.failure.lock().unwrap() = Some(format!("{e:#}"));
+                    fail_all(commands, &registry, &format!("no GPU session: {e:#}"));
+                    return;
+                }
+            };
+            tracing::info!(adapter = %ctx.adapter_name(), "render worker ready");
+            *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
+            status.ready.store(true, Ordering::SeqCst);
+            Worker {
+                ctx,
+                config,
+                registry,
+                status,
+                pending: VecDeque::new(),
+                running: VecDeque::new(),
+            }
+            .run(commands);
+        })
+        .expect("spawning the render thread")
+}
+
+/// Without a GPU every job fails at once, with the reason.
+fn fail_all(commands: Receiver<Command>, registry: &Registry, why: &str) {
+    for command in commands {
+        match command {
+            Command::Submit(s) => {
+                registry.dequeue(&s.job.id());
+                s.job.update(
+                    |i| {
+                        i.state = JobState::Failed;
+                        i.error = Some(why.to_owned());
+                    },
+                    None,
+                );
+            }
+            Command::Cancel(_) => {}
+            Command::Shutdown => return,
+        }
+    }
+}
+
+struct Worker {
+    ctx: GpuContext,
+    config: WorkerConfig,
+    registry: Arc<Registry>,
+    status: Arc<SessionStatus>,
+    pending: VecDeque<Box<Submission>>,
+    running: VecDeque<Active>,
+}
+
+impl Worker {
+    fn run(mut self, commands: Receiver<Command>) {
+        loop {
+            // Block only when there is nothing to render.
+            let command = if self.running.is_empty() && self.pending.is_empty() {
+                match commands.recv() {
+                    Ok(c) => Some(c),
+                    Err(_) => return,
+                }
+            } else {
+                match commands.recv_timeout(Duration::ZERO) {
+                    Ok(c) => Some(c),
+                    Err(RecvTimeoutError::Timeout) => None,
+                    Err(RecvTimeoutError::Disconnected) => return,
+                }
+            };
+            match command {
+                Some(Command::Submit(s)) => self.pending.push_back(s),
+                Some(Command::Cancel(id)) => self.cancel(&id),
+                Some(Command::Shutdown) => {
+                    tracing::info!(running = self.running.len(), "render worker stopping");
+                    return;
+                }
+                None => {}
+            }
+            self.start_pending();
+            self.render_one_pass();
+        }
+    }
+
+    fn cancel(&mut self, id: &str) {
+        let before = self.pending.len() + self.running.len();
+        self.pending.retain(|s| s.job.id() != id);
+        self.running.retain(|a| a.job.id() != id);
+        if self.pending.len() + self.running.len() < before {
+            self.registry.dequeue(id);
+            tracing::info!(job = id, "cancelled");
+        }
+    }
+
+    fn start_pending(&mut self) {
+        while self.running.len() < self.config.max_running {
+            let Some(s) = self.pending.pop_front() else {
+                return;
+            };
+            if s.job.state() == JobState::Cancelled {
+                continue;
+            }
+            self.registry.dequeue(&s.job.id());
+            match RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone()) {
+                Ok(render) => {
+                    s.job.update(|i| i.state = JobState::Running, None);
+                    self.running.push_back(Active {
+                        job: s.job.clone(),
+                        render,
+                        time_limit: s.time_limit,
+                        tile_size: s.tile_size,
+                        stream_interval: s.stream_interval,
+                        last_publish: None,
+                        last_image: None,
+                        seq: 0,
+                    });
+                }
+                Err(e) => fail(&s.job, &format!("{e:#}")),
+            }
+        }
+    }
+
+    fn render_one_pass(&mut self) {
+        let Some(mut active) = self.running.pop_front() else {
+            return;
+        };
+        let before = active.render.progress();
+        let step = active.render.step(&self.ctx);
+        let progress = match step {
+            Ok(p) => p,
+            Err(e) => {
+                fail(&active.job, &format!("{e:#}"));
+                return;
+            }
+        };
+        let pixels = active.render.settings.width as u64 * active.render.settings.height as u64;
+        let new_samples = (progress.spp_done - before.spp_done) as u64 * pixels;
+        self.status
+            .samples_total
+            .fetch_add(new_samples, Ordering::Relaxed);
+        if let Some(limit) = active.time_limit
+            && progress.elapsed >= limit
+        {
+            active.render.stop_early();
+        }
+        let finished = active.render.finished();
+        let due = active
+            .last_publish
+            .is_none_or(|t| t.elapsed() >= active.stream_interval);
+        if due || finished {
+            if let Err(e) = publish(&self.ctx, &mut active) {
+                fail(&active.job, &format!("{e:#}"));
+                return;
+            }
+        } else {
+            update_progress(&active);
+        }
+        if finished {
+            self.finish(active);
+        } else {
+            self.running.push_back(active);
+        }
+    }
+
+    fn finish(&self, active: Active) {
+        let job = active.job;
+        let frame = active.last_image.expect("published before finishing");
+        let dir = self.config.data_dir.clone();
+        // Encoding and writing run off the render thread; the job is `done`
+        // once its files exist, so a restart can always serve it.
+        std::thread::spawn(move || match persist::save(&dir, &job, &frame) {
+            Ok(path) => {
+                *job.result_dir.lock().unwrap() = Some(path);
+                job.update(|i| i.state = JobState::Done, None);
+            }
+            Err(e) => fail(&job, &format!("saving the result: {e:#}")),
+        });
+    }
+}
+
+fn fail(job: &Job, message: &str) {
+    tracing::warn!(job = %job.id(), "job failed: {message}");
+    job.update(
+        |i| {
+            i.state = JobState::Failed;
+            i.error = Some(message.to_owned());
+        },
+        None,
+    );
+}
+
+fn update_progress(active: &Active) {
+    let p = active.render.progress();
+    active.job.update(
+        |i| {
+            set_progress(
+                i,
+                &p,
+                active.render.settings.width,
+                active.render.settings.height,
+            )
+        },
+        None,
+    );
+}
+
+fn set_progress(
+    info: &mut super::jobs::JobInfo,
+    p: &crate::render::Progress,
+    width: u32,
+    height: u32,
+) {
+    info.spp_done = p.spp_done;
+    info.spp_target = p.spp_target;
+    info.elapsed_ms = p.elapsed.as_millis() as u64;
+    let secs = p.elapsed.as_secs_f64();
+    info.samples_per_second = if secs > 0.0 {
+        p.spp_done as f64 * width as f64 * height as f64 / secs
+    } else {
+        0.0
+    };
+}
+
+/// Reads the image back, marks the tiles that changed, and publishes it.
+fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
+    let image = active.render.mean(ctx)?;
+    active.seq += 1;
+    let seq = active.seq;
+    let tile = active.tile_size;
+    let (tx, ty) = (image.width.div_ceil(tile), image.height.div_ceil(tile));
+    let previous = active.last_image.as_ref();
+    let mut versions = Vec::with_capacity((tx * ty) as usize);
+    for t in 0..tx * ty {
+        let (x0, y0) = ((t % tx) * tile, (t / tx) * tile);
+        let changed = match previous {
+            None => true,
+            Some(prev) => (y0..(y0 + tile).min(image.height)).any(|y| {
+                let row = (y * image.width) as usize;
+                let (a, b) = (
+                    row + x0 as usize,
+                    row + (x0 + tile).min(image.width) as usize,
+                );
+                image.pixels[a..b] != prev.image.pixels[a..b]
+            }),
+        };
+        versions.push(if changed {
+            seq
+        } else {
+            previous.map_or(seq, |p| p.tile_versions[t as usize])
+        });
+    }
+    let progress = active.render.progress();
+    let frame = Arc::new(Frame::new(image, progress.spp_done, tile, versions));
+    active.last_image = Some(frame.clone());
+    active.last_publish = Some(Instant::now());
+    let (w, h) = (active.render.settings.width, active.render.settings.height);
+    active
+        .job
+        .update(|i| set_progress(i, &progress, w, h), Some(frame));
+    Ok(())
+}
