@@ -378,8 +378,7 @@ pub async fn cancel_job(
     Path(id): Path<String>,
 ) -> Result<Json<JobInfo>, ApiError> {
     let job = job_or_404(&app, &id)?;
-    if !job.state().is_terminal() {
-        job.update(|i| i.state = JobState::Cancelled, None);
+    if job.set_state(JobState::Cancelled, None) {
         app.registry.dequeue(&id);
         app.send(Command::Cancel(id))?;
     }

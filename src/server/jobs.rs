@@ -209,6 +209,23 @@ impl Job {
         self.view.borrow().frame.clone()
     }
 
+    /// Moves the job to `state` unless it has already ended (a cancelled job
+    /// stays cancelled even if its last pass completes). Returns whether it moved.
+    pub fn set_state(&self, state: JobState, error: Option<String>) -> bool {
+        let mut moved = false;
+        self.update(
+            |i| {
+                if !i.state.is_terminal() {
+                    i.state = state;
+                    i.error = error;
+                    moved = true;
+                }
+            },
+            None,
+        );
+        moved
+    }
+
     /// Changes the job's info and publishes it, with a new frame if given.
     pub fn update(&self, change: impl FnOnce(&mut JobInfo), frame: Option<Arc<Frame>>) {
         let info = {

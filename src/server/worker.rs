@@ -100,13 +100,7 @@ fn fail_all(commands: Receiver<Command>, registry: &Registry, why: &str) {
         match command {
             Command::Submit(s) => {
                 registry.dequeue(&s.job.id());
-                s.job.update(
-                    |i| {
-                        i.state = JobState::Failed;
-                        i.error = Some(why.to_owned());
-                    },
-                    None,
-                );
+                s.job.set_state(JobState::Failed, Some(why.to_owned()));
             }
             Command::Cancel(_) => {}
             Command::Shutdown => return,
@@ -174,7 +168,7 @@ impl Worker {
             self.registry.dequeue(&s.job.id());
             match RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone()) {
                 Ok(render) => {
-                    s.job.update(|i| i.state = JobState::Running, None);
+                    s.job.set_state(JobState::Running, None);
                     self.running.push_back(Active {
                         job: s.job.clone(),
                         render,
@@ -242,7 +236,7 @@ impl Worker {
         std::thread::spawn(move || match persist::save(&dir, &job, &frame) {
             Ok(path) => {
                 *job.result_dir.lock().unwrap() = Some(path);
-                job.update(|i| i.state = JobState::Done, None);
+                job.set_state(JobState::Done, None);
             }
             Err(e) => fail(&job, &format!("saving the result: {e:#}")),
         });
@@ -251,13 +245,7 @@ impl Worker {
 
 fn fail(job: &Job, message: &str) {
     tracing::warn!(job = %job.id(), "job failed: {message}");
-    job.update(
-        |i| {
-            i.state = JobState::Failed;
-            i.error = Some(message.to_owned());
-        },
-        None,
-    );
+    job.set_state(JobState::Failed, Some(message.to_owned()));
 }
 
 fn update_progress(active: &Active) {

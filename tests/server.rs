@@ -1,0 +1,639 @@
+//! The server end to end on a random local port, with real HTTP and
+//! WebSocket clients; renders on lavapipe in CI.
+
+use caustic::server::{ServeConfig, Server};
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio_tungstenite::tungstenite::Message;
+
+/// One server at a time: each owns a GPU device, and lavapipe shares two cores.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+fn shared(p: &str) -> PathBuf {
+    let path = repo("../shared").join(p);
+    assert!(
+        path.exists(),
+        "shared test data missing: {}",
+        path.display()
+    );
+    path
+}
+
+fn data_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("caustic-server-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+async fn start(config: ServeConfig) -> Server {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    Server::start(config, listener).await.unwrap()
+}
+
+fn config(name: &str) -> ServeConfig {
+    ServeConfig {
+        data_dir: data_dir(name),
+        ..Default::default()
+    }
+}
+
+fn small_scene() -> Value {
+    serde_json::from_str(&std::fs::read_to_string(repo("scenes/cornell_box.json")).unwrap())
+        .unwrap()
+}
+
+struct Client {
+    http: reqwest::Client,
+    base: String,
+    token: Option<String>,
+}
+
+impl Client {
+    fn new(server: &Server) -> Self {
+        Client {
+            http: reqwest::Client::new(),
+            base: format!("http://{}", server.addr),
+            token: None,
+        }
+    }
+
+    fn get(&self, path: &str) -> reqwest::RequestBuilder {
+        let r = self.http.get(format!("{}{path}", self.base));
+        match &self.token {
+            Some(t) => r.bearer_auth(t),
+            None => r,
+        }
+    }
+
+    async fn submit(&self, scene: Value, settings: Value) -> Value {
+        let r = self
+            .post_json(json!({ "scene": scene, "settings": settings }))
+            .await;
+        assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
+        r.json().await.unwrap()
+    }
+
+    async fn post_json(&self, body: Value) -> reqwest::Response {
+        let mut r = self
+            .http
+            .post(format!("{}/api/v1/jobs", self.base))
+            .json(&body);
+        if let Some(t) = &self.token {
+            r = r.bearer_auth(t);
+        }
+        r.send().await.unwrap()
+    }
+
+    async fn job(&self, id: &str) -> Value {
+        self.get(&format!("/api/v1/jobs/{id}"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap()
+    }
+
+    async fn wait_for(&self, id: &str, state: &str) -> Value {
+        for _ in 0..1200 {
+            let job = self.job(id).await;
+            if job["state"] == state {
+                return job;
+            }
+            assert!(
+                !["failed", "cancelled", "done"].contains(&job["state"].as_str().unwrap()),
+                "job ended as {job}"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        panic!("job {id} never reached {state}");
+    }
+
+    async fn png(&self, id: &str) -> image::RgbImage {
+        let r = self
+            .get(&format!("/api/v1/jobs/{id}/image.png"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        image::load_from_memory(&r.bytes().await.unwrap())
+            .unwrap()
+            .to_rgb8()
+    }
+}
+
+/// Everything a viewer received until the job ended.
+#[derive(Default)]
+struct Watched {
+    canvas: Option<image::RgbImage>,
+    tiles: usize,
+    progress_events: usize,
+    states: Vec<String>,
+    tiles_after_done: usize,
+}
+
+async fn watch(server: &Server, id: &str, width: u32, height: u32, token: Option<&str>) -> Watched {
+    let q = token.map(|t| format!("?token={t}")).unwrap_or_default();
+    let url = format!("ws://{}/api/v1/jobs/{id}/stream{q}", server.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(url)
+        .await
+        .expect("WebSocket connects");
+    let mut seen = Watched {
+        canvas: Some(image::RgbImage::new(width, height)),
+        ..Default::default()
+    };
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(120);
+    while let Ok(Some(msg)) = tokio::time::timeout_at(deadline, ws.next()).await {
+        match msg.expect("a WebSocket message") {
+            Message::Binary(bytes) => {
+                let n = u32::from_le_bytes(bytes[..4].try_into().unwrap()) as usize;
+                let header: Value = serde_json::from_slice(&bytes[4..4 + n]).unwrap();
+                assert_eq!(header["job"], id);
+                assert_eq!(header["denoised"], false);
+                let tile = image::load_from_memory(&bytes[4 + n..]).unwrap().to_rgb8();
+                let (x, y) = (
+                    header["x"].as_u64().unwrap() as i64,
+                    header["y"].as_u64().unwrap() as i64,
+                );
+                assert_eq!(
+                    (tile.width() as u64, tile.height() as u64),
+                    (header["w"].as_u64().unwrap(), header["h"].as_u64().unwrap())
+                );
+                image::imageops::replace(seen.canvas.as_mut().unwrap(), &tile, x, y);
+                seen.tiles += 1;
+                if seen.states.last().is_some_and(|s| s == "done") {
+                    seen.tiles_after_done += 1;
+                }
+            }
+            Message::Text(text) => {
+                let event: Value = serde_json::from_str(&text).unwrap();
+                match event["type"].as_str().unwrap() {
+                    "progress" => seen.progress_events += 1,
+                    "state" => seen
+                        .states
+                        .push(event["state"].as_str().unwrap().to_owned()),
+                    "error" => {}
+                    other => panic!("unknown event type {other}"),
+                }
+            }
+            Message::Close(_) => break,
+            _ => {}
+        }
+    }
+    seen
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tiles_streamed_over_the_websocket_assemble_into_the_final_image() {
+    let _serial = SERIAL.lock().await;
+    let server = start(config("stream")).await;
+    let client = Client::new(&server);
+    let job = client
+        .submit(
+            small_scene(),
+            json!({"width": 40, "height": 24, "spp": 6, "tile_size": 16, "stream_interval_ms": 10}),
+        )
+        .await;
+    let id = job["id"].as_str().unwrap();
+    let watched = watch(&server, id, 40, 24, None).await;
+    assert_eq!(
+        watched.states.last().map(String::as_str),
+        Some("done"),
+        "states {:?}",
+        watched.states
+    );
+    assert_eq!(
+        watched.tiles_after_done, 0,
+        "the final tiles come before the done event"
+    );
+    assert!(
+        watched.tiles >= 6,
+        "at least every tile once (3 x 2 tiles), got {}",
+        watched.tiles
+    );
+    assert!(watched.progress_events >= 1);
+    let final_image = client.png(id).await;
+    assert_eq!(
+        watched.canvas.unwrap(),
+        final_image,
+        "the assembled tiles equal image.png"
+    );
+    let done = client.job(id).await;
+    assert_eq!(
+        (done["spp_done"].as_u64(), done["spp_target"].as_u64()),
+        (Some(6), Some(6))
+    );
+
+    // A viewer that connects after the end still gets the whole image.
+    let late = watch(&server, id, 40, 24, None).await;
+    assert_eq!(late.tiles, 6);
+    assert_eq!(late.canvas.unwrap(), final_image);
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_glb_upload_renders_and_its_exr_is_linear_radiance() {
+    let _serial = SERIAL.lock().await;
+    let server = start(config("glb")).await;
+    let client = Client::new(&server);
+    let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
+    let form = reqwest::multipart::Form::new()
+        .part(
+            "scene",
+            reqwest::multipart::Part::bytes(glb).file_name("cornell_lambert.glb"),
+        )
+        .text("settings", r#"{"width": 32, "height": 32, "spp": 4}"#);
+    let r = client
+        .http
+        .post(format!("{}/api/v1/jobs", client.base))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let location = r.headers()["location"].to_str().unwrap().to_owned();
+    let job: Value = r.json().await.unwrap();
+    assert_eq!(
+        location,
+        format!("/api/v1/jobs/{}", job["id"].as_str().unwrap())
+    );
+    assert_eq!(job["scene_format"], "gltf");
+    let id = job["id"].as_str().unwrap();
+    client.wait_for(id, "done").await;
+    let exr = client
+        .get(&format!("/api/v1/jobs/{id}/image.exr"))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let img = image::load_from_memory_with_format(&exr, image::ImageFormat::OpenExr)
+        .unwrap()
+        .to_rgb32f();
+    let mean: f32 = img.pixels().map(|p| p.0[0]).sum::<f32>() / (32.0 * 32.0);
+    assert!(mean > 0.2 && mean < 1.0, "mean red {mean}");
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancelled_jobs_stop_and_the_server_keeps_rendering_others() {
+    let _serial = SERIAL.lock().await;
+    let server = start(config("cancel")).await;
+    let client = Client::new(&server);
+    let long = client
+        .submit(
+            small_scene(),
+            json!({"width": 64, "height": 64, "spp": 1000000}),
+        )
+        .await;
+    let id = long["id"].as_str().unwrap();
+    client.wait_for(id, "running").await;
+    let r = client
+        .http
+        .delete(format!("{}/api/v1/jobs/{id}", client.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(client.job(id).await["state"], "cancelled");
+    let short = client
+        .submit(small_scene(), json!({"width": 16, "height": 16, "spp": 2}))
+        .await;
+    client.wait_for(short["id"].as_str().unwrap(), "done").await;
+    assert_eq!(client.job(id).await["state"], "cancelled");
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_server_serves_finished_jobs_from_its_data_dir() {
+    let _serial = SERIAL.lock().await;
+    let cfg = config("restart");
+    let server = start(cfg.clone()).await;
+    let client = Client::new(&server);
+    let job = client
+        .submit(small_scene(), json!({"width": 24, "height": 24, "spp": 3}))
+        .await;
+    let id = job["id"].as_str().unwrap().to_owned();
+    client.wait_for(&id, "done").await;
+    let before = client.png(&id).await;
+    server.stop().await.unwrap();
+
+    let server = start(cfg).await;
+    let client = Client::new(&server);
+    let jobs: Vec<Value> = client
+        .get("/api/v1/jobs")
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let restored = jobs
+        .iter()
+        .find(|j| j["id"] == id)
+        .expect("the finished job is listed after a restart");
+    assert_eq!(restored["state"], "done");
+    assert_eq!(restored["spp_done"], 3);
+    assert_eq!(client.png(&id).await, before);
+    let watched = watch(&server, &id, 24, 24, None).await;
+    assert_eq!(watched.states, vec!["done"]);
+    assert!(watched.tiles >= 1);
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
+    let _serial = SERIAL.lock().await;
+    let server = start(ServeConfig {
+        max_upload_bytes: 1 << 20,
+        ..config("bad")
+    })
+    .await;
+    let client = Client::new(&server);
+    let url = format!("{}/api/v1/jobs", client.base);
+    let post_raw = |ct: &'static str, body: Vec<u8>| {
+        client
+            .http
+            .post(&url)
+            .header("content-type", ct)
+            .body(body)
+            .send()
+    };
+
+    let expect = |status: u16, r: &reqwest::Response, what: &str| {
+        assert_eq!(r.status().as_u16(), status, "{what}")
+    };
+    let error_of = |v: Value| v["error"].clone();
+
+    let r = post_raw("application/json", b"{\"scene\": ".to_vec())
+        .await
+        .unwrap();
+    expect(400, &r, "malformed JSON");
+    assert_eq!(error_of(r.json().await.unwrap())["code"], "bad_request");
+
+    let r = post_raw(
+        "application/json",
+        br#"{"scene": {"camera": {"position": [NaN, 0, 0]}}}"#.to_vec(),
+    )
+    .await
+    .unwrap();
+    expect(400, &r, "NaN is not JSON");
+
+    let r = post_raw("text/plain", b"hello".to_vec()).await.unwrap();
+    expect(415, &r, "wrong content type");
+
+    let r = post_raw("application/json", vec![b' '; 2 << 20])
+        .await
+        .unwrap();
+    expect(413, &r, "oversized JSON");
+    assert_eq!(
+        error_of(r.json().await.unwrap())["code"],
+        "payload_too_large"
+    );
+
+    let big = reqwest::multipart::Form::new().part(
+        "scene",
+        reqwest::multipart::Part::bytes(vec![0u8; 2 << 20]).file_name("x.glb"),
+    );
+    let r = client.http.post(&url).multipart(big).send().await.unwrap();
+    expect(413, &r, "oversized multipart");
+
+    let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
+    let truncated = reqwest::multipart::Form::new().part(
+        "scene",
+        reqwest::multipart::Part::bytes(glb[..glb.len() / 2].to_vec()).file_name("t.glb"),
+    );
+    let r = client
+        .http
+        .post(&url)
+        .multipart(truncated)
+        .send()
+        .await
+        .unwrap();
+    expect(400, &r, "truncated GLB");
+
+    let escaping = json!({
+        "asset": {"version": "2.0"},
+        "buffers": [{"uri": "../../etc/passwd", "byteLength": 12}],
+    });
+    let form = reqwest::multipart::Form::new().part(
+        "scene",
+        reqwest::multipart::Part::bytes(serde_json::to_vec(&escaping).unwrap()).file_name("s.gltf"),
+    );
+    let r = client.http.post(&url).multipart(form).send().await.unwrap();
+    expect(422, &r, "a glTF URI escaping the upload");
+    let body: Value = r.json().await.unwrap();
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("outside"),
+        "{body}"
+    );
+
+    let mut scene = small_scene();
+    scene["shapes"][0]["type"] = json!("mesh");
+    scene["shapes"][0]["file"] = json!("/etc/passwd.obj");
+    let r = client.post_json(json!({"scene": scene})).await;
+    expect(422, &r, "a native scene naming a server path");
+
+    let r = client
+        .post_json(json!({"scene": small_scene(), "settings": {"width": 100000}}))
+        .await;
+    expect(422, &r, "absurd resolution");
+    assert_eq!(error_of(r.json().await.unwrap())["field"], "settings.width");
+
+    let r = client
+        .post_json(json!({"scene": small_scene(), "settings": {"frobnicate": 1}}))
+        .await;
+    expect(422, &r, "unknown settings key");
+    let e = error_of(r.json().await.unwrap());
+    assert!(e["message"].as_str().unwrap().contains("frobnicate"), "{e}");
+
+    let r = client
+        .post_json(json!({"scene": small_scene(), "extra": 1}))
+        .await;
+    expect(422, &r, "unknown top-level key");
+
+    let mut scene = small_scene();
+    scene["materials"]["white"]["albedo"] = json!([0.5, -1.0, 0.5]);
+    let r = client.post_json(json!({"scene": scene})).await;
+    expect(422, &r, "negative albedo");
+
+    let r = client.get("/api/v1/jobs/nope").send().await.unwrap();
+    expect(404, &r, "unknown job");
+    assert_eq!(error_of(r.json().await.unwrap())["code"], "not_found");
+
+    // Valid, but its film does not fit the device: the job fails alone.
+    let huge = client
+        .submit(
+            small_scene(),
+            json!({"width": 8192, "height": 8192, "spp": 1}),
+        )
+        .await;
+    let huge_id = huge["id"].as_str().unwrap();
+    for _ in 0..400 {
+        if client.job(huge_id).await["state"] != "queued"
+            && client.job(huge_id).await["state"] != "running"
+        {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let failed = client.job(huge_id).await;
+    assert_eq!(failed["state"], "failed", "{failed}");
+    assert!(
+        failed["error"].as_str().unwrap().contains("MiB"),
+        "{failed}"
+    );
+    let r = client
+        .get(&format!("/api/v1/jobs/{huge_id}/image.png"))
+        .send()
+        .await
+        .unwrap();
+    expect(409, &r, "image of a failed job");
+
+    let ok = client
+        .submit(small_scene(), json!({"width": 16, "height": 16, "spp": 2}))
+        .await;
+    client.wait_for(ok["id"].as_str().unwrap(), "done").await;
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_token_guards_the_api_but_not_health_or_the_viewer() {
+    let _serial = SERIAL.lock().await;
+    let server = start(ServeConfig {
+        token: Some("s3cret".into()),
+        ..config("token")
+    })
+    .await;
+    let mut client = Client::new(&server);
+    let r = client.get("/api/v1/jobs").send().await.unwrap();
+    assert_eq!(r.status(), 401);
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "unauthorized");
+    for open in ["/healthz", "/metrics", "/", "/app.js"] {
+        assert_eq!(
+            client.get(open).send().await.unwrap().status(),
+            200,
+            "{open}"
+        );
+    }
+    // Ready once the worker has its GPU device; never behind the token.
+    let mut ready = false;
+    for _ in 0..200 {
+        let r = client.get("/readyz").send().await.unwrap();
+        assert_ne!(r.status(), 401);
+        let body: Value = r.json().await.unwrap();
+        if body["ready"] == true {
+            assert!(body["adapter"].is_string());
+            ready = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(ready, "the GPU session never became ready");
+    let ws = tokio_tungstenite::connect_async(format!("ws://{}/api/v1/jobs/x/stream", server.addr))
+        .await;
+    assert!(ws.is_err(), "a WebSocket without the token is refused");
+    client.token = Some("s3cret".into());
+    let job = client
+        .submit(small_scene(), json!({"width": 16, "height": 16, "spp": 2}))
+        .await;
+    let id = job["id"].as_str().unwrap();
+    let watched = watch(&server, id, 16, 16, Some("s3cret")).await;
+    assert_eq!(watched.states.last().map(String::as_str), Some("done"));
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_viewers_and_four_jobs_all_complete() {
+    let _serial = SERIAL.lock().await;
+    let server = start(config("concurrency")).await;
+    let client = Client::new(&server);
+    let mut ids = Vec::new();
+    for seed in 0..4 {
+        let job = client
+            .submit(small_scene(), json!({"width": 32, "height": 32, "spp": 8, "seed": seed, "tile_size": 16, "stream_interval_ms": 20}))
+            .await;
+        ids.push(job["id"].as_str().unwrap().to_owned());
+    }
+    let viewers: Vec<_> = (0..20)
+        .map(|i| {
+            let id = ids[i % 4].clone();
+            let addr = server.addr;
+            tokio::spawn(async move { count_tiles_and_states(addr, &id).await })
+        })
+        .collect();
+    for v in viewers {
+        let w = v.await.unwrap();
+        assert_eq!(
+            w.states.last().map(String::as_str),
+            Some("done"),
+            "a viewer saw {:?}",
+            w.states
+        );
+        assert!(w.tiles >= 4, "each viewer gets every tile");
+    }
+    for id in &ids {
+        assert_eq!(client.job(id).await["state"], "done");
+        let final_image = client.png(id).await;
+        assert_eq!((final_image.width(), final_image.height()), (32, 32));
+    }
+    let metrics = client
+        .get("/metrics")
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains("caustic_jobs{state=\"done\"} 4"),
+        "{metrics}"
+    );
+    let openapi: Value = client
+        .get("/api/v1/openapi.json")
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        openapi["paths"]["/api/v1/jobs/{id}/stream"].is_object(),
+        "OpenAPI lists the stream"
+    );
+    server.stop().await.unwrap();
+}
+
+/// A lighter viewer for the concurrency test: counts tiles, records states.
+async fn count_tiles_and_states(addr: std::net::SocketAddr, id: &str) -> Watched {
+    let url = format!("ws://{addr}/api/v1/jobs/{id}/stream");
+    let (mut ws, _) = tokio_tungstenite::connect_async(url)
+        .await
+        .expect("WebSocket connects");
+    let mut seen = Watched::default();
+    while let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(120), ws.next()).await {
+        match msg {
+            Message::Binary(_) => seen.tiles += 1,
+            Message::Text(t) => {
+                let e: Value = serde_json::from_str(&t).unwrap();
+                if e["type"] == "state" {
+                    seen.states.push(e["state"].as_str().unwrap().to_owned());
+                }
+            }
+            Message::Close(_) => break,
+            _ => {}
+        }
+    }
+    seen
+}
