@@ -8,13 +8,16 @@ cd "$(dirname "$0")/.."
 need_apt=()
 [ -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || [ -e /usr/share/vulkan/icd.d/lvp_icd.json ] || need_apt+=(mesa-vulkan-drivers)
 ldconfig -p 2>/dev/null | grep -q libvulkan.so.1 || need_apt+=(libvulkan1)
+# The browser test drives headless Chromium.
+command -v chromium >/dev/null || need_apt+=(chromium)
+command -v curl >/dev/null || need_apt+=(curl)
 if [ ${#need_apt[@]} -gt 0 ]; then
     if [ "$(id -u)" -ne 0 ]; then
         echo "scripts/test.sh: please install ${need_apt[*]} (needs root)" >&2
         exit 1
     fi
     apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need_apt[@]}"
 fi
 
 if [ ! -d ../shared/scenes ]; then
@@ -23,3 +26,7 @@ if [ ! -d ../shared/scenes ]; then
 fi
 
 cargo test --locked "$@"
+
+# The container recipe, run natively (no Docker engine here): same build, same
+# start-up, health check and one render through the API.
+./scripts/container-smoke.sh

@@ -35,6 +35,11 @@ enum Command {
     Serve(ServeArgs),
     /// Render a scene (native JSON, CIS 565 JSON, glTF or GLB) to PNG and/or EXR.
     Render(RenderArgs),
+    /// Exit 0 when a server answers GET /healthz (the container's HEALTHCHECK).
+    Healthcheck {
+        #[arg(long, env = "CAUSTIC_ADDR", default_value = "127.0.0.1:8080")]
+        addr: std::net::SocketAddr,
+    },
     /// Compare an EXR with a reference EXR: relMSE and per-channel mean ratios, as JSON.
     Compare { image: PathBuf, reference: PathBuf },
 }
@@ -246,6 +251,25 @@ fn compare(image: &Path, reference: &Path) -> Result<()> {
     Ok(())
 }
 
+fn healthcheck(addr: std::net::SocketAddr) -> Result<()> {
+    use std::io::{Read, Write};
+    // A wildcard listen address is reached through loopback.
+    let target = match addr.ip().is_unspecified() {
+        true => std::net::SocketAddr::new(std::net::Ipv4Addr::LOCALHOST.into(), addr.port()),
+        false => addr,
+    };
+    let timeout = std::time::Duration::from_secs(3);
+    let mut stream = std::net::TcpStream::connect_timeout(&target, timeout).with_context(|| format!("connecting to {target}"))?;
+    stream.set_read_timeout(Some(timeout))?;
+    write!(stream, "GET /healthz HTTP/1.0\r\nHost: {target}\r\n\r\n")?;
+    let mut reply = String::new();
+    stream.read_to_string(&mut reply)?;
+    if !reply.starts_with("HTTP/1.0 200") && !reply.starts_with("HTTP/1.1 200") {
+        bail!("{target}/healthz answered: {}", reply.lines().next().unwrap_or(""));
+    }
+    Ok(())
+}
+
 /// `$XDG_DATA_HOME/caustic` or `~/.local/share/caustic`, else `./caustic-data`.
 fn default_data_dir() -> PathBuf {
     let base = std::env::var_os("XDG_DATA_HOME")
@@ -302,6 +326,7 @@ fn main() {
         Some(Command::Serve(args)) => serve(&cli.adapter, args),
         Some(Command::Render(args)) => render(&cli.adapter, args),
         Some(Command::Compare { image, reference }) => compare(&image, &reference),
+        Some(Command::Healthcheck { addr }) => healthcheck(addr),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

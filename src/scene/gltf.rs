@@ -20,6 +20,8 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_volume",
 ];
 
+pub const UNLIT_WARNING: &str = "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
+
 /// Parses glTF JSON or GLB bytes; `assets` provides external buffers.
 pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).context("invalid glTF")?;
@@ -99,12 +101,24 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         ));
     }
 
+    // glTF carries no environment; a file without any emitter would render
+    // black, so it gets the neutral lighting glTF viewers default to.
+    let emits = |s: &Shape| match s {
+        Shape::Mesh(m) => materials[m.material].emission.max_element() > 0.0,
+        Shape::Sphere { material, .. } => materials[*material].emission.max_element() > 0.0,
+    };
+    let environment = if shapes.iter().any(emits) {
+        Environment::None
+    } else {
+        warnings.push(UNLIT_WARNING.to_owned());
+        Environment::Constant(Vec3::ONE)
+    };
     let mut out = Scene {
         camera: Camera::look_at(DVec3::Z, DVec3::ZERO, DVec3::Y, 40.0),
         settings: SceneSettings::default(),
         materials,
         shapes,
-        environment: Environment::None,
+        environment,
         warnings,
     };
     out.camera = match camera {
