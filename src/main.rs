@@ -259,13 +259,17 @@ fn healthcheck(addr: std::net::SocketAddr) -> Result<()> {
         false => addr,
     };
     let timeout = std::time::Duration::from_secs(3);
-    let mut stream = std::net::TcpStream::connect_timeout(&target, timeout).with_context(|| format!("connecting to {target}"))?;
+    let mut stream = std::net::TcpStream::connect_timeout(&target, timeout)
+        .with_context(|| format!("connecting to {target}"))?;
     stream.set_read_timeout(Some(timeout))?;
     write!(stream, "GET /healthz HTTP/1.0\r\nHost: {target}\r\n\r\n")?;
     let mut reply = String::new();
     stream.read_to_string(&mut reply)?;
     if !reply.starts_with("HTTP/1.0 200") && !reply.starts_with("HTTP/1.1 200") {
-        bail!("{target}/healthz answered: {}", reply.lines().next().unwrap_or(""));
+        bail!(
+            "{target}/healthz answered: {}",
+            reply.lines().next().unwrap_or("")
+        );
     }
     Ok(())
 }

@@ -11,7 +11,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use tokio_tungstenite::tungstenite::Message;
 
-type Socket = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 struct Browser {
     child: Child,
@@ -30,12 +31,28 @@ impl Browser {
     async fn launch(profile: &Path) -> Browser {
         let binary = ["chromium", "chromium-browser", "google-chrome"]
             .into_iter()
-            .find(|b| Command::new(b).arg("--version").stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok())
-            .expect("headless Chromium is required (apt-get install chromium; scripts/test.sh does it)");
+            .find(|b| {
+                Command::new(b)
+                    .arg("--version")
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .status()
+                    .is_ok()
+            })
+            .expect(
+                "headless Chromium is required (apt-get install chromium; scripts/test.sh does it)",
+            );
         let _ = std::fs::remove_dir_all(profile);
         std::fs::create_dir_all(profile).unwrap();
         let child = Command::new(binary)
-            .args(["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run", "--remote-debugging-port=0"])
+            .args([
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-dev-shm-usage",
+                "--no-first-run",
+                "--remote-debugging-port=0",
+            ])
             .arg(format!("--user-data-dir={}", profile.display()))
             .arg("about:blank")
             .stdout(Stdio::null())
@@ -47,7 +64,10 @@ impl Browser {
         let mut port = None;
         for _ in 0..300 {
             if let Ok(text) = std::fs::read_to_string(&port_file)
-                && let Some(p) = text.lines().next().and_then(|l| l.trim().parse::<u16>().ok())
+                && let Some(p) = text
+                    .lines()
+                    .next()
+                    .and_then(|l| l.trim().parse::<u16>().ok())
             {
                 port = Some(p);
                 break;
@@ -55,10 +75,25 @@ impl Browser {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
         let port = port.expect("Chromium did not open its DevTools port");
-        let targets: Vec<Value> = reqwest::get(format!("http://127.0.0.1:{port}/json/list")).await.unwrap().json().await.unwrap();
-        let page = targets.iter().find(|t| t["type"] == "page").expect("a page target");
-        let (socket, _) = tokio_tungstenite::connect_async(page["webSocketDebuggerUrl"].as_str().unwrap()).await.unwrap();
-        Browser { child, socket, next_id: 1 }
+        let targets: Vec<Value> = reqwest::get(format!("http://127.0.0.1:{port}/json/list"))
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let page = targets
+            .iter()
+            .find(|t| t["type"] == "page")
+            .expect("a page target");
+        let (socket, _) =
+            tokio_tungstenite::connect_async(page["webSocketDebuggerUrl"].as_str().unwrap())
+                .await
+                .unwrap();
+        Browser {
+            child,
+            socket,
+            next_id: 1,
+        }
     }
 
     /// Sends a DevTools command and returns its result.
@@ -68,7 +103,11 @@ impl Browser {
         let msg = json!({ "id": id, "method": method, "params": params }).to_string();
         self.socket.send(Message::Text(msg.into())).await.unwrap();
         loop {
-            let reply = tokio::time::timeout(Duration::from_secs(30), self.socket.next()).await.expect("DevTools replies").unwrap().unwrap();
+            let reply = tokio::time::timeout(Duration::from_secs(30), self.socket.next())
+                .await
+                .expect("DevTools replies")
+                .unwrap()
+                .unwrap();
             if let Message::Text(text) = reply {
                 let v: Value = serde_json::from_str(&text).unwrap();
                 if v["id"] == id {
@@ -80,7 +119,12 @@ impl Browser {
     }
 
     async fn eval(&mut self, expression: &str) -> Value {
-        let r = self.call("Runtime.evaluate", json!({ "expression": expression, "returnByValue": true, "awaitPromise": true })).await;
+        let r = self
+            .call(
+                "Runtime.evaluate",
+                json!({ "expression": expression, "returnByValue": true, "awaitPromise": true }),
+            )
+            .await;
         assert!(r.get("exceptionDetails").is_none(), "{expression}: {r}");
         r["result"]["value"].clone()
     }
@@ -99,12 +143,18 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
     )
     .await
     .unwrap();
-    let glb: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/gltf/BoxTextured/BoxTextured.glb");
+    let glb: PathBuf =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/gltf/BoxTextured/BoxTextured.glb");
     assert!(glb.exists(), "shared test data missing: {}", glb.display());
 
     let mut browser = Browser::launch(&dir.join("profile")).await;
     browser.call("Page.enable", json!({})).await;
-    browser.call("Page.navigate", json!({ "url": format!("http://{}/", server.addr) })).await;
+    browser
+        .call(
+            "Page.navigate",
+            json!({ "url": format!("http://{}/", server.addr) }),
+        )
+        .await;
     for _ in 0..100 {
         if browser.eval("document.readyState").await == "complete" {
             break;
@@ -115,7 +165,10 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
 
     let document = browser.call("DOM.getDocument", json!({})).await;
     let input = browser
-        .call("DOM.querySelector", json!({ "nodeId": document["root"]["nodeId"], "selector": "#file" }))
+        .call(
+            "DOM.querySelector",
+            json!({ "nodeId": document["root"]["nodeId"], "selector": "#file" }),
+        )
         .await;
     browser
         .call("DOM.setFileInputFiles", json!({ "nodeId": input["nodeId"], "files": [glb.canonicalize().unwrap().to_str().unwrap()] }))
@@ -141,7 +194,10 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
             )
             .await;
         assert_eq!(last["error"], "", "the viewer shows an error: {last}");
-        if last["progress"].as_f64() == Some(1.0) && last["tiles"].as_u64() > Some(0) && last["lit"].as_f64() > Some(0.0) {
+        if last["progress"].as_f64() == Some(1.0)
+            && last["tiles"].as_u64() > Some(0)
+            && last["lit"].as_f64() > Some(0.0)
+        {
             finished = true;
             break;
         }

@@ -20,7 +20,8 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_volume",
 ];
 
-pub const UNLIT_WARNING: &str = "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
+pub const UNLIT_WARNING: &str =
+    "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
 
 /// Parses glTF JSON or GLB bytes; `assets` provides external buffers.
 pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
