@@ -8,10 +8,20 @@ const MAT_MIRROR: u32 = 1u;
 const MAT_MIRROR_SCHLICK: u32 = 2u;
 // Smooth dielectric with exact Fresnel; `base` tints both lobes.
 const MAT_DIELECTRIC: u32 = 3u;
+// The glTF 2.0 metallic-roughness BRDF (bsdf/gltf_pbr.wgsl).
+const MAT_GLTF_PBR: u32 = 4u;
 
 struct Material {
     base: vec3f,
     kind: u32,
     emission: vec3f,
     ior: f32,
+    // KHR_materials_specular: colour and weight of the dielectric layer.
+    specular_color: vec3f,
+    specular: f32,
+    metallic: f32,
+    // GGX alpha = perceptual roughness squared.
+    alpha: f32,
+    _pad_a: f32,
+    _pad_b: f32,
 }

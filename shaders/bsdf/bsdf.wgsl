@@ -1,7 +1,8 @@
 #define_import_path caustic::bsdf
 
-#import caustic::math::F32_MAX
-#import caustic::material::{Material, MAT_DIFFUSE, MAT_MIRROR, MAT_MIRROR_SCHLICK, MAT_DIELECTRIC}
+#import caustic::math::{F32_MAX, frame_from_normal, frame_to_world}
+#import caustic::material::{Material, MAT_DIFFUSE, MAT_MIRROR, MAT_MIRROR_SCHLICK, MAT_DIELECTRIC, MAT_GLTF_PBR}
+#import caustic::bsdf::gltf_pbr::{gltf_eval, gltf_sample, gltf_is_delta}
 #import caustic::bsdf::lambert::{lambert_eval, lambert_sample_direction}
 #import caustic::bsdf::mirror::{reflect_about, fresnel_schlick}
 #import caustic::bsdf::dielectric::{fresnel_dielectric, refract_direction}
@@ -20,8 +21,17 @@ struct BsdfSample {
     eta_scale: f32,
 }
 
+// True when every lobe is a delta: next-event estimation cannot help.
 fn bsdf_is_delta(m: Material) -> bool {
+    if (m.kind == MAT_GLTF_PBR) {
+        return gltf_is_delta(m);
+    }
     return m.kind != MAT_DIFFUSE;
+}
+
+fn to_local(n: vec3f, w: vec3f) -> vec3f {
+    let f = frame_from_normal(n);
+    return vec3f(dot(w, f.t), dot(w, f.b), dot(w, f.n));
 }
 
 // Shading normal flipped onto the side of wo given by the geometric normal.
@@ -34,7 +44,7 @@ fn oriented_normal(wo: vec3f, ng: vec3f, ns: vec3f) -> vec3f {
 
 // (f * |cos|, pdf) for non-delta lobes; delta lobes evaluate to zero.
 fn bsdf_eval(m: Material, wo: vec3f, wi: vec3f, ng: vec3f, ns: vec3f) -> vec4f {
-    if (m.kind != MAT_DIFFUSE) {
+    if (m.kind != MAT_DIFFUSE && m.kind != MAT_GLTF_PBR) {
         return vec4f(0.0);
     }
     // Reflection only: wi must leave on the same geometric side as wo, or light
@@ -42,7 +52,11 @@ fn bsdf_eval(m: Material, wo: vec3f, wi: vec3f, ng: vec3f, ns: vec3f) -> vec4f {
     if (dot(wo, ng) * dot(wi, ng) <= 0.0) {
         return vec4f(0.0);
     }
-    return lambert_eval(m.base, oriented_normal(wo, ng, ns), wi);
+    let n = oriented_normal(wo, ng, ns);
+    if (m.kind == MAT_GLTF_PBR) {
+        return gltf_eval(m, to_local(n, wo), to_local(n, wi));
+    }
+    return lambert_eval(m.base, n, wi);
 }
 
 fn bsdf_sample(m: Material, wo: vec3f, ng: vec3f, ns: vec3f, u: vec2f, u_lobe: f32) -> BsdfSample {
@@ -55,6 +69,15 @@ fn bsdf_sample(m: Material, wo: vec3f, ng: vec3f, ns: vec3f, u: vec2f, u_lobe: f
                 return BsdfSample(wi, vec3f(0.0), 0.0, 1.0);
             }
             return BsdfSample(wi, e.xyz / e.w, e.w, 1.0);
+        }
+        case MAT_GLTF_PBR: {
+            let f = frame_from_normal(n);
+            let ls = gltf_sample(m, vec3f(dot(wo, f.t), dot(wo, f.b), dot(wo, f.n)), u, u_lobe);
+            let wi = frame_to_world(f, ls.wi);
+            if (ls.pdf <= 0.0 || dot(wo, ng) * dot(wi, ng) <= 0.0) {
+                return BsdfSample(wi, vec3f(0.0), 0.0, 1.0);
+            }
+            return BsdfSample(wi, ls.weight, ls.pdf, 1.0);
         }
         case MAT_MIRROR: {
             return BsdfSample(reflect_about(wo, n), m.base, F32_MAX, 1.0);

@@ -4,7 +4,7 @@
 
 #import caustic::rng::{rng_init, next_f32, next_2d}
 #import caustic::material::Material
-#import caustic::bsdf::bsdf_sample
+#import caustic::bsdf::{bsdf_sample, bsdf_eval}
 #import caustic::lights::sample_light
 
 struct ProbeParams {
@@ -47,4 +47,15 @@ fn probe_lights(@builtin(global_invocation_id) id: vec3u) {
     let ls = sample_light(u_pick, next_2d(&rng), probe.light_count);
     probe_out[2u * i] = vec4f(ls.p, ls.pdf_area);
     probe_out[2u * i + 1u] = vec4f(ls.n, 0.0);
+}
+
+// bsdf_eval at the direction written in probe_out[2i]: (f * cos, pdf) into probe_out[2i + 1].
+@compute @workgroup_size(64, 1, 1)
+fn probe_bsdf_eval(@builtin(global_invocation_id) id: vec3u) {
+    let i = id.x;
+    if (i >= probe.count) {
+        return;
+    }
+    let wi = probe_out[2u * i].xyz;
+    probe_out[2u * i + 1u] = bsdf_eval(probe.material, probe.wo, wi, probe.ng, probe.ns);
 }

@@ -40,6 +40,7 @@ pub const MAT_DIFFUSE: u32 = 0;
 pub const MAT_MIRROR: u32 = 1;
 pub const MAT_MIRROR_SCHLICK: u32 = 2;
 pub const MAT_DIELECTRIC: u32 = 3;
+pub const MAT_GLTF_PBR: u32 = 4;
 
 /// `Material` in shaders/material.wgsl.
 #[repr(C)]
@@ -49,6 +50,11 @@ pub struct GpuMaterial {
     pub kind: u32,
     pub emission: [f32; 3],
     pub ior: f32,
+    pub specular_color: [f32; 3],
+    pub specular: f32,
+    pub metallic: f32,
+    pub alpha: f32,
+    pub _pad: [f32; 2],
 }
 
 /// `LightEntry` in shaders/scene.wgsl.
@@ -122,17 +128,29 @@ impl SceneLayout {
 }
 
 pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
-    let (base, kind, ior) = match *bsdf {
-        Bsdf::Diffuse { albedo } => (albedo, MAT_DIFFUSE, 1.0),
-        Bsdf::Mirror { tint } => (tint, MAT_MIRROR, 1.0),
-        Bsdf::MirrorSchlick { f0 } => (f0, MAT_MIRROR_SCHLICK, 1.0),
-        Bsdf::Dielectric { ior, tint } => (tint, MAT_DIELECTRIC, ior),
-    };
-    GpuMaterial {
+    let simple = |base: Vec3, kind: u32, ior: f32| GpuMaterial {
         base: base.to_array(),
         kind,
         emission: emission.to_array(),
         ior,
+        specular_color: [1.0; 3],
+        specular: 1.0,
+        metallic: 0.0,
+        alpha: 1.0,
+        _pad: [0.0; 2],
+    };
+    match *bsdf {
+        Bsdf::Diffuse { albedo } => simple(albedo, MAT_DIFFUSE, 1.0),
+        Bsdf::Mirror { tint } => simple(tint, MAT_MIRROR, 1.0),
+        Bsdf::MirrorSchlick { f0 } => simple(f0, MAT_MIRROR_SCHLICK, 1.0),
+        Bsdf::Dielectric { ior, tint } => simple(tint, MAT_DIELECTRIC, ior),
+        Bsdf::GltfPbr(p) => GpuMaterial {
+            specular_color: p.specular_color.to_array(),
+            specular: p.specular,
+            metallic: p.metallic,
+            alpha: p.roughness * p.roughness,
+            ..simple(p.base_color, MAT_GLTF_PBR, p.ior)
+        },
     }
 }
 

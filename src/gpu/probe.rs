@@ -52,6 +52,7 @@ pub struct LightProbeSample {
 pub struct Probe {
     layout: wgpu::BindGroupLayout,
     bsdf: wgpu::ComputePipeline,
+    bsdf_eval: wgpu::ComputePipeline,
     lights: wgpu::ComputePipeline,
 }
 
@@ -77,6 +78,13 @@ impl Probe {
             "probe_bsdf",
             &pipeline_layout,
         )?;
+        let bsdf_eval = compute_pipeline(
+            &ctx.device,
+            &SAMPLING_PROBE,
+            &[],
+            "probe_bsdf_eval",
+            &pipeline_layout,
+        )?;
         let lights = compute_pipeline(
             &ctx.device,
             &SAMPLING_PROBE,
@@ -87,16 +95,20 @@ impl Probe {
         Ok(Probe {
             layout,
             bsdf,
+            bsdf_eval,
             lights,
         })
     }
 
+    /// Runs `pipeline` over `params.count` items; `input` (two vec4 per item)
+    /// initialises the output buffer.
     fn run(
         &self,
         ctx: &GpuContext,
         pipeline: &wgpu::ComputePipeline,
         scene: &GpuScene,
         params: ProbeParams,
+        input: Option<&[[f32; 4]]>,
     ) -> Result<Vec<[f32; 4]>> {
         let uniform = ctx
             .device
@@ -109,9 +121,14 @@ impl Probe {
         let out = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("probe out"),
             size,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
+        if let Some(input) = input {
+            ctx.queue.write_buffer(&out, 0, bytemuck::cast_slice(input));
+        }
         let group = crate::gpu::bindings::bind_buffers(
             &ctx.device,
             "probe",
@@ -149,7 +166,7 @@ impl Probe {
             ns: query.ns.to_array(),
             light_count: scene.light_count,
         };
-        let raw = self.run(ctx, &self.bsdf, scene, params)?;
+        let raw = self.run(ctx, &self.bsdf, scene, params, None)?;
         Ok(raw
             .chunks_exact(2)
             .map(|c| BsdfProbeSample {
@@ -158,6 +175,34 @@ impl Probe {
                 weight: Vec3::new(c[1][0], c[1][1], c[1][2]),
                 eta_scale: c[1][3],
             })
+            .collect())
+    }
+
+    /// `bsdf_eval(material, wo, wi, ng, ns)` = (f * cos, pdf) for each `wi`.
+    pub fn eval_bsdf(
+        &self,
+        ctx: &GpuContext,
+        scene: &GpuScene,
+        query: &BsdfQuery,
+        directions: &[Vec3],
+    ) -> Result<Vec<(Vec3, f32)>> {
+        let params = ProbeParams {
+            material: query.material,
+            wo: query.wo.to_array(),
+            count: directions.len() as u32,
+            ng: query.ng.to_array(),
+            seed: 0,
+            ns: query.ns.to_array(),
+            light_count: scene.light_count,
+        };
+        let input: Vec<[f32; 4]> = directions
+            .iter()
+            .flat_map(|d| [d.extend(0.0).to_array(), [0.0; 4]])
+            .collect();
+        let raw = self.run(ctx, &self.bsdf_eval, scene, params, Some(&input))?;
+        Ok(raw
+            .chunks_exact(2)
+            .map(|c| (Vec3::new(c[1][0], c[1][1], c[1][2]), c[1][3]))
             .collect())
     }
 
@@ -179,7 +224,7 @@ impl Probe {
             ns: [0.0; 3],
             light_count: scene.light_count,
         };
-        let raw = self.run(ctx, &self.lights, scene, params)?;
+        let raw = self.run(ctx, &self.lights, scene, params, None)?;
         Ok(raw
             .chunks_exact(2)
             .map(|c| LightProbeSample {

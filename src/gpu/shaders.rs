@@ -36,6 +36,8 @@ const MODULES: &[(&str, &str)] = &[
     shader!("bsdf/lambert.wgsl"),
     shader!("bsdf/mirror.wgsl"),
     shader!("bsdf/dielectric.wgsl"),
+    shader!("bsdf/ggx.wgsl"),
+    shader!("bsdf/gltf_pbr.wgsl"),
     shader!("bsdf/bsdf.wgsl"),
     shader!("lights.wgsl"),
     shader!("film/accumulate.wgsl"),

@@ -5,7 +5,7 @@
 
 use super::assets::{Assets, confined_path};
 use super::shapes::transform_mesh;
-use super::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
+use super::{Bsdf, Camera, Environment, GltfPbr, Material, Mesh, Scene, SceneSettings, Shape};
 use anyhow::{Context, Result, bail};
 use base64::Engine;
 use glam::{DMat4, DVec3, Mat4, Vec3};
@@ -233,6 +233,9 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
     let ior = m.ior().unwrap_or(1.5);
     let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
 
+    let specular_color = m
+        .specular()
+        .map_or(Vec3::ONE, |s| Vec3::from(s.specular_color_factor()));
     let bsdf = if transmission >= 1.0 && roughness == 0.0 && has_volume && metallic == 0.0 {
         Bsdf::Dielectric {
             ior: ior.max(1.0),
@@ -243,19 +246,20 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
     } else if metallic == 0.0 && specular == 0.0 && transmission == 0.0 {
         Bsdf::Diffuse { albedo: base }
     } else {
-        let approx = if metallic >= 0.5 && roughness < 0.2 {
-            Bsdf::MirrorSchlick { f0: base }
-        } else {
-            Bsdf::Diffuse { albedo: base }
-        };
-        warnings.push(format!(
-            "material `{name}` (metallic {metallic}, roughness {roughness}, transmission {transmission}) is approximated as {} until the glTF PBR BRDF lands",
-            match approx {
-                Bsdf::MirrorSchlick { .. } => "a smooth mirror",
-                _ => "Lambertian",
-            }
-        ));
-        approx
+        if transmission > 0.0 {
+            warnings.push(format!(
+                "material `{name}`: transmission {transmission} (rough or thin-walled) is rendered opaque for now"
+            ));
+        }
+        Bsdf::GltfPbr(GltfPbr {
+            base_color: base.clamp(Vec3::ZERO, Vec3::ONE),
+            metallic: metallic.clamp(0.0, 1.0),
+            roughness: roughness.clamp(0.0, 1.0),
+            // ior 0 is glTF's "no dielectric Fresnel" limit; F0 = 1 there.
+            ior: if ior == 0.0 { f32::MAX } else { ior.max(1.0) },
+            specular: specular.clamp(0.0, 1.0),
+            specular_color: specular_color.max(Vec3::ZERO),
+        })
     };
     if pbr.base_color_texture().is_some() || m.emissive_texture().is_some() {
         warnings.push(format!("material `{name}`: textures are ignored for now"));

@@ -62,6 +62,22 @@ pub enum Bsdf {
         ior: f32,
         tint: Vec3,
     },
+    /// The glTF 2.0 metallic-roughness BRDF (GGX specular over Lambert).
+    GltfPbr(GltfPbr),
+}
+
+/// Parameters of the glTF metallic-roughness BRDF, with KHR_materials_ior
+/// and KHR_materials_specular.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GltfPbr {
+    pub base_color: Vec3,
+    pub metallic: f32,
+    /// Perceptual roughness (GGX alpha is its square).
+    pub roughness: f32,
+    pub ior: f32,
+    /// Weight of the dielectric specular layer (specularFactor).
+    pub specular: f32,
+    pub specular_color: Vec3,
 }
 
 #[derive(Clone, Debug, PartialEq)]

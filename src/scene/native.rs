@@ -76,6 +76,28 @@ enum MaterialDef {
     },
     /// Shorthand for a black diffuse surface that emits.
     Emissive { emission: [f32; 3] },
+    /// The glTF metallic-roughness BRDF.
+    Pbr {
+        base_color: [f32; 3],
+        #[serde(default)]
+        metallic: f32,
+        #[serde(default = "one_f32")]
+        roughness: f32,
+        #[serde(default = "default_ior")]
+        ior: f32,
+        #[serde(default = "one_f32")]
+        specular: f32,
+        #[serde(default)]
+        emission: [f32; 3],
+    },
+}
+
+fn one_f32() -> f32 {
+    1.0
+}
+
+fn default_ior() -> f32 {
+    1.5
 }
 
 fn white() -> [f32; 3] {
@@ -312,6 +334,24 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
             )
         }
         MaterialDef::Emissive { emission } => (Bsdf::Diffuse { albedo: Vec3::ZERO }, v(*emission)),
+        MaterialDef::Pbr {
+            base_color,
+            metallic,
+            roughness,
+            ior,
+            specular,
+            emission,
+        } => (
+            Bsdf::GltfPbr(super::GltfPbr {
+                base_color: v(*base_color),
+                metallic: *metallic,
+                roughness: *roughness,
+                ior: *ior,
+                specular: *specular,
+                specular_color: Vec3::ONE,
+            }),
+            v(*emission),
+        ),
     };
     let m = Material {
         name: name.to_owned(),
@@ -328,6 +368,20 @@ pub(super) fn validate_material(m: &Material) -> Result<()> {
         Bsdf::Diffuse { albedo } => *albedo,
         Bsdf::Mirror { tint } | Bsdf::Dielectric { tint, .. } => *tint,
         Bsdf::MirrorSchlick { f0 } => *f0,
+        Bsdf::GltfPbr(p) => {
+            let scalars = [p.metallic, p.roughness, p.specular];
+            if scalars.iter().any(|v| !(0.0..=1.0).contains(v))
+                || !(p.ior >= 1.0)
+                || !p.specular_color.is_finite()
+                || p.specular_color.min_element() < 0.0
+            {
+                bail!(
+                    "material `{}`: metallic, roughness and specular must be in [0, 1], ior at least 1",
+                    m.name
+                );
+            }
+            p.base_color
+        }
     };
     for (what, c) in [("colour", colour), ("emission", m.emission)] {
         if !c.is_finite() || c.min_element() < 0.0 {

@@ -15,7 +15,7 @@ fn reference_noise(name: &str) -> (f64, f64) {
     )
 }
 
-/// Renders `scene_path` at the reference's full 512x512 and checks it.
+/// Renders `scene_path` at the reference's full 512x512 and checks it against `refs/{name}.exr`.
 ///
 /// The bound: for independent unbiased estimates, E[relMSE(ours, ref)] =
 /// relMSE(ours) + relMSE(ref) (bias adds its square). The reference renderer's
@@ -24,12 +24,11 @@ fn reference_noise(name: &str) -> (f64, f64) {
 /// our noise no worse than the reference renderer's at the same spp, with 10%
 /// for the spread of a relMSE estimate over 512^2 heavy-tailed pixels (two
 /// seeds measured 3% apart). The mean of each channel must match within 1%.
-fn matches_cornell_lambert(scene_path: &std::path::Path) {
-    let spp = 16;
+fn matches_reference(scene_path: &std::path::Path, name: &str, spp: u32) -> Image {
     let scene = load(scene_path);
     let (film, _) = render_checked(&scene, settings(512, 512, spp));
     let image = film.mean();
-    let reference = Image::read_exr(&shared("refs/cornell_lambert.exr")).unwrap();
+    let reference = Image::read_exr(&shared(&format!("refs/{name}.exr"))).unwrap();
     let (ours, theirs) = (image.mean_rgb(), reference.mean_rgb());
     for c in 0..3 {
         let ratio = ours[c] / theirs[c];
@@ -40,20 +39,59 @@ fn matches_cornell_lambert(scene_path: &std::path::Path) {
             theirs[c]
         );
     }
-    let (self_noise, ref_spp) = reference_noise("cornell_lambert");
+    let (self_noise, ref_spp) = reference_noise(name);
     let bound = 1.1 * self_noise * ref_spp / spp as f64 + self_noise;
     let err = rel_mse(&image, &reference, REL_MSE_EPSILON);
-    assert!(err <= bound, "relMSE {err} exceeds {bound} at {spp} spp");
+    assert!(
+        err <= bound,
+        "{name}: relMSE {err} exceeds {bound} at {spp} spp"
+    );
+    image
 }
 
 #[test]
 fn cornell_lambert_glb_matches_the_reference() {
-    matches_cornell_lambert(&shared("scenes/cornell_lambert.glb"));
+    matches_reference(&shared("scenes/cornell_lambert.glb"), "cornell_lambert", 16);
 }
 
 #[test]
 fn cornell_lambert_native_twin_matches_the_reference() {
-    matches_cornell_lambert(&repo("scenes/cornell_lambert.json"));
+    matches_reference(&repo("scenes/cornell_lambert.json"), "cornell_lambert", 16);
+}
+
+/// The same box with glTF metallic-roughness materials: Lambert under the
+/// 4% GGX dielectric layer at roughness 1 (the reference's exact glTF BRDF).
+#[test]
+fn cornell_with_the_gltf_brdf_matches_the_reference() {
+    matches_reference(&shared("scenes/cornell.glb"), "cornell", 16);
+}
+
+/// A glTF sphere (albedo 0.8 with the 4% specular layer) in a white furnace:
+/// the answer varies with angle, about 0.780 at the centre and 0.790 at the rim.
+#[test]
+fn gltf_furnace_matches_the_reference() {
+    let image = matches_reference(&shared("scenes/furnace_gltf.glb"), "furnace_gltf", 8);
+    // The centre of the sphere (a 32x32 block, 8k samples) against the
+    // reference's same block: within 1%, and below the albedo of 0.8.
+    let reference = Image::read_exr(&shared("refs/furnace_gltf.exr")).unwrap();
+    let block = |img: &Image| {
+        let mut sum = 0.0;
+        for y in 240..272 {
+            for x in 240..272 {
+                sum += img.pixels[y * 512 + x][0] as f64;
+            }
+        }
+        sum / 1024.0
+    };
+    let (ours, theirs) = (block(&image), block(&reference));
+    assert!(
+        (ours / theirs - 1.0).abs() < 0.01,
+        "centre {ours} vs reference {theirs}"
+    );
+    assert!(
+        ours < 0.8,
+        "the specular layer takes energy from the diffuse base: {ours}"
+    );
 }
 
 /// NEE with MIS and pure BSDF sampling are two estimators of the same

@@ -283,3 +283,124 @@ fn dielectric_reflects_with_the_fresnel_probability_and_refracts_by_snell() {
         );
     }
 }
+
+/// The glTF BRDF's sampler (GGX visible normals + cosine, mixed by a Fresnel
+/// estimate) against its own pdf, integrated per bin from `bsdf_eval`; the
+/// samples' weights against f cos / pdf.
+#[test]
+fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
+    let ctx = gpu();
+    let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
+    let probe = Probe::new(&ctx).unwrap();
+    let n = Vec3::Z;
+    for (k, &(metallic, roughness, cos_o)) in
+        [(0.0f32, 0.5f32, 0.7f32), (0.6, 0.3, 0.35), (1.0, 0.7, 0.9)]
+            .iter()
+            .enumerate()
+    {
+        let material = gpu_material(
+            &Bsdf::GltfPbr(caustic::scene::GltfPbr {
+                base_color: Vec3::new(0.8, 0.5, 0.3),
+                metallic,
+                roughness,
+                ior: 1.5,
+                specular: 1.0,
+                specular_color: Vec3::ONE,
+            }),
+            Vec3::ZERO,
+        );
+        let wo = Vec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o);
+        let query = BsdfQuery {
+            material,
+            wo,
+            ng: n,
+            ns: n,
+        };
+        let count = 200_000u32;
+        let samples = probe
+            .sample_bsdf(&ctx, &scene, &query, count, 40 + k as u32)
+            .unwrap();
+        let (bins_t, bins_p) = (16usize, 32usize);
+        // Bin 0..bins_t*bins_p over (cos theta, phi); the last bin: failed samples.
+        let mut observed = vec![0.0; bins_t * bins_p + 1];
+        let valid: Vec<_> = samples.iter().filter(|s| s.pdf > 0.0).collect();
+        observed[bins_t * bins_p] = (samples.len() - valid.len()) as f64;
+        for s in &valid {
+            let cos = s.wi.z as f64;
+            assert!(cos > 0.0, "sample below the surface with pdf {}", s.pdf);
+            let t = ((cos * bins_t as f64) as usize).min(bins_t - 1);
+            let phi = (s.wi.y as f64).atan2(s.wi.x as f64) + PI;
+            let p = ((phi / (2.0 * PI) * bins_p as f64) as usize).min(bins_p - 1);
+            observed[t * bins_p + p] += 1.0;
+        }
+        // Each sample's pdf and weight agree with eval at its direction.
+        let some: Vec<Vec3> = valid.iter().take(2000).map(|s| s.wi).collect();
+        let evals = probe.eval_bsdf(&ctx, &scene, &query, &some).unwrap();
+        for (s, (f_cos, pdf)) in valid.iter().zip(&evals) {
+            assert!(
+                (s.pdf / pdf - 1.0).abs() < 2e-3,
+                "sample pdf {} vs eval pdf {pdf}",
+                s.pdf
+            );
+            let w = *f_cos / *pdf;
+            assert!(
+                (s.weight - w).length() <= 2e-3 * w.length().max(1e-3),
+                "weight {:?} vs f cos / pdf {w:?}",
+                s.weight
+            );
+        }
+        // Expected counts: the pdf integrated over each bin on a sub-grid.
+        let sub = 6usize;
+        let mut dirs = Vec::with_capacity(bins_t * bins_p * sub * sub);
+        for t in 0..bins_t * sub {
+            for p in 0..bins_p * sub {
+                let cos = (t as f64 + 0.5) / (bins_t * sub) as f64;
+                let phi = (p as f64 + 0.5) / (bins_p * sub) as f64 * 2.0 * PI - PI;
+                let sin = (1.0 - cos * cos).sqrt();
+                dirs.push(Vec3::new(
+                    (sin * phi.cos()) as f32,
+                    (sin * phi.sin()) as f32,
+                    cos as f32,
+                ));
+            }
+        }
+        let pdfs = probe.eval_bsdf(&ctx, &scene, &query, &dirs).unwrap();
+        let cell = (1.0 / (bins_t * sub) as f64) * (2.0 * PI / (bins_p * sub) as f64);
+        let mut expected = vec![0.0; bins_t * bins_p + 1];
+        for (i, (_, pdf)) in pdfs.iter().enumerate() {
+            let (t, p) = (i / (bins_p * sub) / sub, (i % (bins_p * sub)) / sub);
+            expected[t * bins_p + p] += *pdf as f64 * cell * count as f64;
+        }
+        let total: f64 = expected.iter().sum();
+        expected[bins_t * bins_p] = (count as f64 - total).max(0.0);
+        let (observed, expected) = pool_small_bins(&observed, &expected);
+        assert_fits(
+            &format!("glTF BRDF metallic {metallic} roughness {roughness}"),
+            &observed,
+            &expected,
+        );
+    }
+}
+
+/// Merges bins expected to hold fewer than 5 samples into one, as chi-square needs.
+fn pool_small_bins(observed: &[f64], expected: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let (mut o, mut e) = (Vec::new(), Vec::new());
+    let (mut po, mut pe) = (0.0, 0.0);
+    for (&a, &b) in observed.iter().zip(expected) {
+        if b < 5.0 {
+            po += a;
+            pe += b;
+        } else {
+            o.push(a);
+            e.push(b);
+        }
+    }
+    if pe >= 5.0 {
+        o.push(po);
+        e.push(pe);
+    } else if let (Some(lo), Some(le)) = (o.last_mut(), e.last_mut()) {
+        *lo += po;
+        *le += pe;
+    }
+    (o, e)
+}
