@@ -39,3 +39,6 @@ struct LightEntry {
 @group(0) @binding(3) var<storage, read> vertex_normals: array<vec4f>;
 @group(0) @binding(4) var<storage, read> materials: array<Material>;
 @group(0) @binding(5) var<storage, read> lights: array<LightEntry>;
+// The environment map's texels (rgb) and sampling CDFs (see environment.wgsl).
+@group(0) @binding(6) var<storage, read> env_texels: array<vec4f>;
+@group(0) @binding(7) var<storage, read> env_cdf: array<f32>;

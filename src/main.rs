@@ -97,6 +97,15 @@ struct RenderArgs {
     /// Constant environment radiance "R,G,B", replacing the scene's.
     #[arg(long, value_parser = parse_rgb)]
     env_color: Option<Vec3>,
+    /// Equirectangular environment map (.hdr or .exr), replacing the scene's environment.
+    #[arg(long)]
+    env_map: Option<PathBuf>,
+    /// Multiplier of the environment map.
+    #[arg(long, default_value_t = 1.0)]
+    env_intensity: f32,
+    /// Turn of the environment map about +y, degrees.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    env_rotation: f32,
     #[arg(long, value_enum, default_value_t = IntegratorKind::Megakernel)]
     integrator: IntegratorKind,
     /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
@@ -152,7 +161,18 @@ fn load(path: Option<&Path>) -> Result<Scene> {
 }
 
 fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
-    let scene = load(args.scene.as_deref())?;
+    let mut scene = load(args.scene.as_deref())?;
+    if let Some(path) = &args.env_map {
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let mut map = scene::EnvironmentMap::decode(&bytes, &path.display().to_string())?;
+        if !(args.env_intensity >= 0.0 && args.env_intensity.is_finite()) {
+            bail!("--env-intensity must be finite and non-negative");
+        }
+        map.intensity = args.env_intensity;
+        map.rotation_degrees = args.env_rotation;
+        scene.environment = scene::Environment::Map(map);
+    }
     let mut settings = RenderSettings::for_scene(&scene);
     settings.width = args.width.unwrap_or(settings.width);
     settings.height = args.height.unwrap_or(settings.height);

@@ -9,7 +9,9 @@ use crate::gpu::GpuContext;
 use crate::gpu::bindings::bind_buffers;
 use crate::gpu::layout::{self, GpuCamera, SceneLayout};
 use crate::gpu::scene::GpuScene;
-use crate::integrator::{self, GpuFrameParams, Integrator, IntegratorKind, KernelVariant, Pass};
+use crate::integrator::{
+    self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, KernelVariant, Pass,
+};
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
 use glam::Vec3;
@@ -192,20 +194,25 @@ impl RenderJob {
         anyhow::ensure!(settings.spp > 0, "spp must be positive");
         let gpu_scene = GpuScene::upload(ctx, layout)?;
         let film = Film::new(ctx, settings.width, settings.height)?;
+        let environment = match (&settings.environment, &scene.environment) {
+            (Some(c), _) => GpuEnvironment::constant(*c),
+            (None, Environment::None) => GpuEnvironment::constant(Vec3::ZERO),
+            (None, Environment::Constant(c)) => GpuEnvironment::constant(*c),
+            (None, Environment::Map(map)) => {
+                GpuEnvironment::map(map, settings.next_event_estimation)
+            }
+        };
         let variant = KernelVariant {
-            next_event_estimation: settings.next_event_estimation && gpu_scene.light_count > 0,
+            next_event_estimation: settings.next_event_estimation
+                && (gpu_scene.light_count > 0 || environment.sampled == 1),
         };
         let t = Instant::now();
         let integrator = integrator::create(ctx, settings.integrator, variant)?;
         let pipeline_time = t.elapsed();
-        let environment = settings.environment.unwrap_or(match scene.environment {
-            Environment::None => Vec3::ZERO,
-            Environment::Constant(c) => c,
-        });
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
             camera: GpuCamera::new(&scene.camera, layout.origin, aspect),
-            environment: environment.extend(0.0).to_array(),
+            environment,
             width: settings.width,
             height: settings.height,
             band_start: 0,

@@ -6,7 +6,7 @@
 #import caustic::math::{F32_MAX, max_component, power_heuristic}
 #import caustic::rng::{Rng, rng_init, next_f32, next_2d}
 #import caustic::camera::camera_ray
-#import caustic::environment::environment_radiance
+#import caustic::environment::{environment_radiance, sample_environment, environment_pdf}
 #import caustic::scene::materials
 #import caustic::material::Material
 #import caustic::bvh::{trace_closest, trace_occluded, NO_HIT}
@@ -24,11 +24,39 @@ fn towards(ng: vec3f, w: vec3f) -> vec3f {
     return select(-ng, ng, dot(ng, w) >= 0.0);
 }
 
+// Probability that next-event estimation samples the environment map rather
+// than an area light: all of it without area lights, half with both.
+fn environment_pick_probability() -> f32 {
+    if (frame.environment.sampled == 0u) {
+        return 0.0;
+    }
+    return select(0.5, 1.0, frame.light_count == 0u);
+}
+
 #ifdef NEXT_EVENT_ESTIMATION
-// Direct light from one area-light sample, MIS-weighted against BSDF sampling.
+// Direct light from one light sample (an area light or the environment
+// map), MIS-weighted against BSDF sampling.
 fn direct_light(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>) -> vec3f {
+    let p_env = environment_pick_probability();
     let u_pick = next_f32(rng);
-    let ls = sample_light(u_pick, next_2d(rng), frame.light_count);
+    let u = next_2d(rng);
+    if (u_pick < p_env) {
+        let es = sample_environment(frame.environment, u);
+        let pdf_env = p_env * es.pdf;
+        if (pdf_env <= 0.0) {
+            return vec3f(0.0);
+        }
+        let fe = bsdf_eval(m, wo, es.dir, s.ng, s.ns);
+        if (fe.w <= 0.0) {
+            return vec3f(0.0);
+        }
+        rays_traced += 1u;
+        if (trace_occluded(offset_ray_origin(s.p, towards(s.ng, es.dir)), es.dir, F32_MAX)) {
+            return vec3f(0.0);
+        }
+        return fe.xyz * es.radiance * (power_heuristic(pdf_env, fe.w) / pdf_env);
+    }
+    let ls = sample_light((u_pick - p_env) / (1.0 - p_env), u, frame.light_count);
     let to_light = ls.p - s.p;
     let dist2 = dot(to_light, to_light);
     if (dist2 <= 0.0) {
@@ -49,7 +77,7 @@ fn direct_light(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>) 
     if (trace_occluded(origin, target_point - origin, 1.0)) {
         return vec3f(0.0);
     }
-    let pdf_light = ls.pdf_area * dist2 / cos_light;
+    let pdf_light = (1.0 - p_env) * ls.pdf_area * dist2 / cos_light;
     return fe.xyz * ls.radiance * (power_heuristic(pdf_light, fe.w) / pdf_light);
 }
 #endif
@@ -69,8 +97,14 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> vec3f {
         let hit = trace_closest(o, d, F32_MAX);
         rays_traced += 1u;
         if (hit.prim == NO_HIT) {
-            // The environment is not light-sampled yet, so BSDF sampling gets weight 1.
-            radiance += throughput * environment_radiance(frame.environment, d);
+            var w = 1.0;
+#ifdef NEXT_EVENT_ESTIMATION
+            let p_env = environment_pick_probability();
+            if (p_env > 0.0 && prev_pdf < F32_MAX) {
+                w = power_heuristic(prev_pdf, p_env * environment_pdf(frame.environment, d));
+            }
+#endif
+            radiance += throughput * environment_radiance(frame.environment, d) * w;
             break;
         }
         let s = surface_at(hit, o, d);
@@ -83,7 +117,7 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> vec3f {
 #ifdef NEXT_EVENT_ESTIMATION
             if (prev_pdf < F32_MAX) {
                 let dist = hit.t;
-                let pdf_light = light_pdf_area(hit.prim, s.p_obj) * dist * dist / cos_emit;
+                let pdf_light = (1.0 - environment_pick_probability()) * light_pdf_area(hit.prim, s.p_obj) * dist * dist / cos_emit;
                 w = power_heuristic(prev_pdf, pdf_light);
             }
 #endif

@@ -6,6 +6,7 @@
 #import caustic::material::Material
 #import caustic::bsdf::{bsdf_sample, bsdf_eval}
 #import caustic::lights::sample_light
+#import caustic::environment::{Environment, sample_environment, environment_pdf}
 
 struct ProbeParams {
     material: Material,
@@ -15,6 +16,7 @@ struct ProbeParams {
     seed: u32,
     ns: vec3f,
     light_count: u32,
+    environment: Environment,
 }
 
 @group(1) @binding(0) var<uniform> probe: ProbeParams;
@@ -58,4 +60,17 @@ fn probe_bsdf_eval(@builtin(global_invocation_id) id: vec3u) {
     }
     let wi = probe_out[2u * i].xyz;
     probe_out[2u * i + 1u] = bsdf_eval(probe.material, probe.wo, wi, probe.ng, probe.ns);
+}
+
+// (dir, pdf) and (radiance, environment_pdf(dir)) of one environment sample.
+@compute @workgroup_size(64, 1, 1)
+fn probe_environment(@builtin(global_invocation_id) id: vec3u) {
+    let i = id.x;
+    if (i >= probe.count) {
+        return;
+    }
+    var rng = rng_init(i, 0u, probe.seed);
+    let es = sample_environment(probe.environment, next_2d(&rng));
+    probe_out[2u * i] = vec4f(es.dir, es.pdf);
+    probe_out[2u * i + 1u] = vec4f(es.radiance, environment_pdf(probe.environment, es.dir));
 }

@@ -5,7 +5,7 @@
 //! scene far from the origin keeps full precision near the viewer.
 
 use crate::bvh;
-use crate::scene::{Bsdf, Camera, Scene, Shape};
+use crate::scene::{Bsdf, Camera, Environment, EnvironmentMap, Scene, Shape};
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat4, DVec3, Vec3, Vec3A};
@@ -115,6 +115,10 @@ pub struct SceneLayout {
     pub triangle_count: usize,
     pub sphere_count: usize,
     pub bvh_build_time: Duration,
+    /// Environment map texels (rgb, padded) and sampling CDFs; one zero
+    /// element each without a map.
+    pub env_texels: Vec<[f32; 4]>,
+    pub env_cdf: Vec<f32>,
 }
 
 impl SceneLayout {
@@ -298,7 +302,13 @@ pub fn build(scene: &Scene) -> Result<SceneLayout> {
     if materials.is_empty() {
         materials.push(GpuMaterial::zeroed());
     }
+    let (env_texels, env_cdf) = match &scene.environment {
+        Environment::Map(map) => environment_distribution(map),
+        _ => (vec![[0.0; 4]], vec![1.0]),
+    };
     Ok(SceneLayout {
+        env_texels,
+        env_cdf,
         nodes: tree.nodes,
         geometry,
         info,
@@ -322,4 +332,49 @@ fn ellipsoid_area(m: &DMat4) -> f64 {
     let p = 1.6075;
     let mean = ((a * b).powf(p) + (a * c).powf(p) + (b * c).powf(p)) / 3.0;
     4.0 * std::f64::consts::PI * mean.powf(1.0 / p)
+}
+
+/// The map's texels and the piecewise-constant distribution that samples
+/// them in proportion to max(rgb) * sin(theta) (the solid angle of a texel
+/// row), as shaders/environment.wgsl reads it: the marginal CDF over rows,
+/// then every row's conditional CDF, all inclusive and ending at exactly 1.
+pub fn environment_distribution(map: &EnvironmentMap) -> (Vec<[f32; 4]>, Vec<f32>) {
+    let (w, h) = (map.width as usize, map.height as usize);
+    let texels: Vec<[f32; 4]> = map.texels.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+    let mut cdf = vec![0.0f32; h + w * h];
+    let mut row_weights = vec![0.0f64; h];
+    for y in 0..h {
+        let sin_theta = (std::f64::consts::PI * (y as f64 + 0.5) / h as f64).sin();
+        let row = &map.texels[y * w..(y + 1) * w];
+        let weights: Vec<f64> = row
+            .iter()
+            .map(|t| t.iter().copied().fold(0.0f32, f32::max) as f64 * sin_theta)
+            .collect();
+        let total: f64 = weights.iter().sum();
+        row_weights[y] = total;
+        let conditional = &mut cdf[h + y * w..h + (y + 1) * w];
+        let mut running = 0.0;
+        for (x, wgt) in weights.iter().enumerate() {
+            // A black row is sampled uniformly; it is never picked anyway.
+            running += if total > 0.0 {
+                wgt / total
+            } else {
+                1.0 / w as f64
+            };
+            conditional[x] = running as f32;
+        }
+        conditional[w - 1] = 1.0;
+    }
+    let total: f64 = row_weights.iter().sum();
+    let mut running = 0.0;
+    for y in 0..h {
+        running += if total > 0.0 {
+            row_weights[y] / total
+        } else {
+            1.0 / h as f64
+        };
+        cdf[y] = running as f32;
+    }
+    cdf[h - 1] = 1.0;
+    (texels, cdf)
 }

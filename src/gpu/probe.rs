@@ -7,6 +7,8 @@ use crate::gpu::layout::GpuMaterial;
 use crate::gpu::readback::read_buffers;
 use crate::gpu::scene::GpuScene;
 use crate::gpu::shaders::{SAMPLING_PROBE, compute_pipeline};
+use crate::integrator::GpuEnvironment;
+use crate::scene::EnvironmentMap;
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
@@ -23,6 +25,7 @@ struct ProbeParams {
     seed: u32,
     ns: [f32; 3],
     light_count: u32,
+    environment: GpuEnvironment,
 }
 
 /// Where a BSDF is sampled: outgoing direction, geometric and shading normals.
@@ -54,6 +57,7 @@ pub struct Probe {
     bsdf: wgpu::ComputePipeline,
     bsdf_eval: wgpu::ComputePipeline,
     lights: wgpu::ComputePipeline,
+    environment: wgpu::ComputePipeline,
 }
 
 impl Probe {
@@ -92,11 +96,19 @@ impl Probe {
             "probe_lights",
             &pipeline_layout,
         )?;
+        let environment = compute_pipeline(
+            &ctx.device,
+            &SAMPLING_PROBE,
+            &[],
+            "probe_environment",
+            &pipeline_layout,
+        )?;
         Ok(Probe {
             layout,
             bsdf,
             bsdf_eval,
             lights,
+            environment,
         })
     }
 
@@ -165,6 +177,7 @@ impl Probe {
             seed,
             ns: query.ns.to_array(),
             light_count: scene.light_count,
+            environment: GpuEnvironment::zeroed(),
         };
         let raw = self.run(ctx, &self.bsdf, scene, params, None)?;
         Ok(raw
@@ -194,6 +207,7 @@ impl Probe {
             seed: 0,
             ns: query.ns.to_array(),
             light_count: scene.light_count,
+            environment: GpuEnvironment::zeroed(),
         };
         let input: Vec<[f32; 4]> = directions
             .iter()
@@ -203,6 +217,40 @@ impl Probe {
         Ok(raw
             .chunks_exact(2)
             .map(|c| (Vec3::new(c[1][0], c[1][1], c[1][2]), c[1][3]))
+            .collect())
+    }
+
+    /// `count` samples of the scene's environment map: (direction, pdf,
+    /// radiance, environment_pdf(direction)).
+    pub fn sample_environment(
+        &self,
+        ctx: &GpuContext,
+        scene: &GpuScene,
+        map: &EnvironmentMap,
+        count: u32,
+        seed: u32,
+    ) -> Result<Vec<(Vec3, f32, Vec3, f32)>> {
+        let params = ProbeParams {
+            material: GpuMaterial::zeroed(),
+            wo: [0.0; 3],
+            count,
+            ng: [0.0; 3],
+            seed,
+            ns: [0.0; 3],
+            light_count: scene.light_count,
+            environment: GpuEnvironment::map(map, true),
+        };
+        let raw = self.run(ctx, &self.environment, scene, params, None)?;
+        Ok(raw
+            .chunks_exact(2)
+            .map(|c| {
+                (
+                    Vec3::new(c[0][0], c[0][1], c[0][2]),
+                    c[0][3],
+                    Vec3::new(c[1][0], c[1][1], c[1][2]),
+                    c[1][3],
+                )
+            })
             .collect())
     }
 
@@ -223,6 +271,7 @@ impl Probe {
             seed,
             ns: [0.0; 3],
             light_count: scene.light_count,
+            environment: GpuEnvironment::zeroed(),
         };
         let raw = self.run(ctx, &self.lights, scene, params, None)?;
         Ok(raw

@@ -17,13 +17,18 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, layout: &SceneLayout) -> Result<Self> {
-        let parts: [(&str, &[u8]); 6] = [
+        let parts: [(&str, &[u8]); 8] = [
             ("BVH nodes", bytemuck::cast_slice(&layout.nodes)),
             ("primitive geometry", bytemuck::cast_slice(&layout.geometry)),
             ("primitive info", bytemuck::cast_slice(&layout.info)),
             ("vertex normals", bytemuck::cast_slice(&layout.normals)),
             ("materials", bytemuck::cast_slice(&layout.materials)),
             ("lights", lights_bytes(layout)),
+            (
+                "environment texels",
+                bytemuck::cast_slice(&layout.env_texels),
+            ),
+            ("environment CDFs", bytemuck::cast_slice(&layout.env_cdf)),
         ];
         let max = ctx.limits.max_storage_buffer_binding_size;
         for (name, bytes) in &parts {

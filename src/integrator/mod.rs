@@ -35,7 +35,7 @@ pub enum IntegratorKind {
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 pub struct GpuFrameParams {
     pub camera: GpuCamera,
-    pub environment: [f32; 4],
+    pub environment: GpuEnvironment,
     pub width: u32,
     pub height: u32,
     pub band_start: u32,
@@ -47,6 +47,47 @@ pub struct GpuFrameParams {
     pub light_count: u32,
     pub rr_start: u32,
     pub _pad: [u32; 2],
+}
+
+pub const ENV_CONSTANT: u32 = 0;
+pub const ENV_MAP: u32 = 1;
+
+/// `Environment` in shaders/environment.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct GpuEnvironment {
+    pub color: [f32; 3],
+    pub kind: u32,
+    pub rotation: f32,
+    pub width: u32,
+    pub height: u32,
+    pub sampled: u32,
+}
+
+impl GpuEnvironment {
+    pub fn constant(color: glam::Vec3) -> Self {
+        GpuEnvironment {
+            color: color.to_array(),
+            kind: ENV_CONSTANT,
+            rotation: 0.0,
+            width: 0,
+            height: 0,
+            sampled: 0,
+        }
+    }
+
+    /// The map's parameters; its texels and CDFs are in the scene buffers.
+    /// `sampled`: light-sample it in next-event estimation.
+    pub fn map(map: &crate::scene::EnvironmentMap, sampled: bool) -> Self {
+        GpuEnvironment {
+            color: [map.intensity; 3],
+            kind: ENV_MAP,
+            rotation: map.rotation_degrees.to_radians(),
+            width: map.width,
+            height: map.height,
+            sampled: sampled as u32,
+        }
+    }
 }
 
 /// What a kernel is specialised for (its shader defs).

@@ -4,6 +4,8 @@
 
 pub mod assets;
 mod cis565;
+mod environment;
+pub use environment::EnvironmentMap;
 mod gltf;
 mod load;
 mod native;
@@ -113,6 +115,7 @@ pub enum Shape {
 pub enum Environment {
     None,
     Constant(Vec3),
+    Map(EnvironmentMap),
 }
 
 /// Render settings a scene file may carry; the CLI overrides them.

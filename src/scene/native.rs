@@ -54,7 +54,18 @@ struct RenderDef {
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 enum EnvironmentDef {
     None,
-    Constant { color: [f32; 3] },
+    Constant {
+        color: [f32; 3],
+    },
+    /// An equirectangular .hdr or .exr file relative to the scene.
+    Map {
+        file: String,
+        #[serde(default = "one_f32")]
+        intensity: f32,
+        /// Degrees about +y.
+        #[serde(default)]
+        rotation: f32,
+    },
 }
 
 #[derive(Deserialize)]
@@ -288,7 +299,28 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
     }
     let environment = match file.environment {
         None | Some(EnvironmentDef::None) => Environment::None,
-        Some(EnvironmentDef::Constant { color }) => Environment::Constant(color.into()),
+        Some(EnvironmentDef::Constant { color }) => {
+            let c = Vec3::from(color);
+            if !c.is_finite() || c.min_element() < 0.0 {
+                bail!("environment.color must be finite and non-negative");
+            }
+            Environment::Constant(c)
+        }
+        Some(EnvironmentDef::Map {
+            file,
+            intensity,
+            rotation,
+        }) => {
+            if !(intensity >= 0.0 && intensity.is_finite()) || !rotation.is_finite() {
+                bail!("environment: intensity must be finite and non-negative, rotation finite");
+            }
+            let bytes = assets.read(&file).context("environment.file")?;
+            let mut map =
+                super::EnvironmentMap::decode(&bytes, &file).context("environment.file")?;
+            map.intensity = intensity;
+            map.rotation_degrees = rotation;
+            Environment::Map(map)
+        }
     };
     let r = file.render;
     Ok(Scene {
