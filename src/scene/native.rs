@@ -311,7 +311,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
             intensity,
             rotation,
         }) => {
-            if !(intensity >= 0.0 && intensity.is_finite()) || !rotation.is_finite() {
+            if !(intensity >= 0.0 && intensity.is_finite() && rotation.is_finite()) {
                 bail!("environment: intensity must be finite and non-negative, rotation finite");
             }
             let bytes = assets.read(&file).context("environment.file")?;
