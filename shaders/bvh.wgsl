@@ -1,7 +1,7 @@
 #define_import_path caustic::bvh
 
 #import caustic::math::F32_MAX
-#import caustic::scene::{bvh_nodes, prim_geometry, prim_info, PRIM_TRIANGLE}
+#import caustic::scene::{bvh_nodes, prim_geometry, prim_info, PRIM_TRIANGLE, PRIM_KIND_MASK}
 #import caustic::geometry::triangle::intersect_triangle
 #import caustic::geometry::sphere::{Affine, intersect_sphere}
 
@@ -43,7 +43,7 @@ fn intersect_prim(prim: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
     let g0 = prim_geometry[3u * prim];
     let g1 = prim_geometry[3u * prim + 1u];
     let g2 = prim_geometry[3u * prim + 2u];
-    if (prim_info[prim].kind == PRIM_TRIANGLE) {
+    if ((prim_info[prim].kind & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
         return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max);
     }
     return vec3f(intersect_sphere(o, d, Affine(g0, g1, g2), t_max), 0.0, 0.0);

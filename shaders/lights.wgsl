@@ -1,6 +1,9 @@
 #define_import_path caustic::lights
 
-#import caustic::scene::{lights, prim_geometry, prim_info, materials, PRIM_TRIANGLE}
+#import caustic::scene::{lights, prim_geometry, prim_info, materials, PRIM_TRIANGLE, PRIM_KIND_MASK}
+#import caustic::material::NO_TEXTURE
+#import caustic::surface::vertex_data
+#import caustic::texture::sample_texture
 #import caustic::sampling::{uniform_sphere, uniform_triangle}
 #import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}
 #import caustic::geometry::sphere::{Affine, affine_inverse_point, sphere_normal_unnormalized, sphere_pdf_area}
@@ -39,14 +42,21 @@ fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
     let prim = lights[pick_light(u_pick, count)].prim;
     let info = prim_info[prim];
     let radiance = materials[info.material].emission;
-    if (info.kind == PRIM_TRIANGLE) {
+    if ((info.kind & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
         let p0 = prim_geometry[3u * prim].xyz;
         let p1 = prim_geometry[3u * prim + 1u].xyz;
         let p2 = prim_geometry[3u * prim + 2u].xyz;
         let na = triangle_edge_cross(p0, p1, p2);
         let area2 = length(na);
-        let p = triangle_point(p0, p1, p2, uniform_triangle(u));
-        return LightSample(p, na / area2, info.light_pmf * 2.0 / area2, radiance);
+        let bary = uniform_triangle(u);
+        let p = triangle_point(p0, p1, p2, bary);
+        var emitted = radiance;
+        let emission_texture = materials[info.material].textures.w;
+        if (emission_texture != NO_TEXTURE) {
+            let v = vertex_data(prim, bary);
+            emitted *= sample_texture(emission_texture, v.uv_main, v.uv_second).rgb;
+        }
+        return LightSample(p, na / area2, info.light_pmf * 2.0 / area2, emitted);
     }
     let m = prim_affine(prim);
     let p_obj = uniform_sphere(u);
@@ -60,7 +70,7 @@ fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
 // object-space point for spheres and ignored for triangles.
 fn light_pdf_area(prim: u32, p_obj: vec3f) -> f32 {
     let info = prim_info[prim];
-    if (info.kind == PRIM_TRIANGLE) {
+    if ((info.kind & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
         let p0 = prim_geometry[3u * prim].xyz;
         let p1 = prim_geometry[3u * prim + 1u].xyz;
         let p2 = prim_geometry[3u * prim + 2u].xyz;

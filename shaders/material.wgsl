@@ -24,4 +24,9 @@ struct Material {
     alpha: f32,
     _pad_a: f32,
     _pad_b: f32,
+    // Texture slots: base colour, metallic-roughness, normal, emission
+    // (NO_TEXTURE when absent).
+    textures: vec4u,
 }
+
+const NO_TEXTURE: u32 = 0xffffffffu;

@@ -6,7 +6,13 @@
 // order, so a leaf's range indexes them directly.
 const PRIM_TRIANGLE: u32 = 0u;
 const PRIM_SPHERE: u32 = 1u;
-const NO_VERTEX_NORMALS: u32 = 0xffffffffu;
+// PrimInfo.kind: the kind in the low byte, then which vertex attributes the
+// primitive stores (one vec4 each, in this order, per vertex).
+const PRIM_KIND_MASK: u32 = 0xffu;
+const ATTR_NORMAL: u32 = 0x100u;
+const ATTR_UV: u32 = 0x200u;
+const ATTR_COLOR: u32 = 0x400u;
+const NO_ATTRIBUTES: u32 = 0xffffffffu;
 
 struct BvhNode {
     bmin: vec3f,
@@ -20,8 +26,8 @@ struct BvhNode {
 struct PrimInfo {
     kind: u32,
     material: u32,
-    // Index of the first of three vertex normals, or NO_VERTEX_NORMALS.
-    normals: u32,
+    // First vec4 of the vertex attributes, or NO_ATTRIBUTES.
+    attributes: u32,
     // Probability of picking this primitive as a light (0 if it emits nothing).
     light_pmf: f32,
 }
@@ -36,9 +42,24 @@ struct LightEntry {
 // Three vec4 per primitive: triangle vertices, or a sphere's world-to-object rows.
 @group(0) @binding(1) var<storage, read> prim_geometry: array<vec4f>;
 @group(0) @binding(2) var<storage, read> prim_info: array<PrimInfo>;
-@group(0) @binding(3) var<storage, read> vertex_normals: array<vec4f>;
+@group(0) @binding(3) var<storage, read> vertex_attributes: array<vec4f>;
 @group(0) @binding(4) var<storage, read> materials: array<Material>;
 @group(0) @binding(5) var<storage, read> lights: array<LightEntry>;
 // The environment map's texels (rgb) and sampling CDFs (see environment.wgsl).
 @group(0) @binding(6) var<storage, read> env_texels: array<vec4f>;
 @group(0) @binding(7) var<storage, read> env_cdf: array<f32>;
+// All textures' RGBA8 texels (one u32 each) and the material slots using them.
+@group(0) @binding(8) var<storage, read> texels: array<u32>;
+@group(0) @binding(9) var<storage, read> texture_slots: array<TextureSlot>;
+
+// One material slot's texture (GpuTextureSlot in src/gpu/layout.rs).
+struct TextureSlot {
+    offset: u32,
+    width: u32,
+    height: u32,
+    // wrap_s | wrap_t << 2 | tex_coord << 4 | srgb << 5; wrap 0 repeat, 1 clamp, 2 mirror.
+    flags: u32,
+    // Rows of the UV transform; row_u.w is a normal map's scale.
+    row_u: vec4f,
+    row_v: vec4f,
+}

@@ -1,6 +1,6 @@
 #define_import_path caustic::surface
 
-#import caustic::scene::{prim_geometry, prim_info, vertex_normals, PRIM_TRIANGLE, NO_VERTEX_NORMALS}
+#import caustic::scene::{prim_geometry, prim_info, vertex_attributes, PRIM_TRIANGLE, PRIM_KIND_MASK, ATTR_NORMAL, ATTR_UV, ATTR_COLOR, NO_ATTRIBUTES}
 #import caustic::bvh::Hit
 #import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}
 #import caustic::geometry::sphere::{Affine, affine_inverse_point, sphere_normal_unnormalized, sphere_object_point}
@@ -15,6 +15,64 @@ struct SurfaceHit {
     material: u32,
     // Object-space point of a sphere hit (for its light pdf).
     p_obj: vec3f,
+    uv_main: vec2f,
+    uv_second: vec2f,
+    // COLOR_0 (white without).
+    color: vec4f,
+    // Position derivatives along TEXCOORD_0's u and v (zero without UVs).
+    dpdu: vec3f,
+    dpdv: vec3f,
+}
+
+// Interpolated vertex attributes of a triangle at barycentrics (b1, b2).
+struct VertexData {
+    // Not normalised; zero when the primitive has no normals.
+    n: vec3f,
+    uv_main: vec2f,
+    uv_second: vec2f,
+    color: vec4f,
+    // TEXCOORD_0 of the three vertices, for tangents.
+    uv_a: vec2f,
+    uv_b: vec2f,
+    uv_c: vec2f,
+}
+
+fn interpolate(a: vec4f, b: vec4f, c: vec4f, bary: vec2f) -> vec4f {
+    return a * (1.0 - bary.x - bary.y) + b * bary.x + c * bary.y;
+}
+
+fn vertex_data(prim: u32, bary: vec2f) -> VertexData {
+    var v = VertexData(vec3f(0.0), vec2f(0.0), vec2f(0.0), vec4f(1.0), vec2f(0.0), vec2f(0.0), vec2f(0.0));
+    let info = prim_info[prim];
+    if (info.attributes == NO_ATTRIBUTES) {
+        return v;
+    }
+    let has_n = (info.kind & ATTR_NORMAL) != 0u;
+    let has_uv = (info.kind & ATTR_UV) != 0u;
+    let has_c = (info.kind & ATTR_COLOR) != 0u;
+    let stride = u32(has_n) + u32(has_uv) + u32(has_c);
+    let base = info.attributes;
+    var k = 0u;
+    if (has_n) {
+        v.n = interpolate(vertex_attributes[base], vertex_attributes[base + stride], vertex_attributes[base + 2u * stride], bary).xyz;
+        k += 1u;
+    }
+    if (has_uv) {
+        let a = vertex_attributes[base + k];
+        let b = vertex_attributes[base + stride + k];
+        let c = vertex_attributes[base + 2u * stride + k];
+        let uv = interpolate(a, b, c, bary);
+        v.uv_main = uv.xy;
+        v.uv_second = uv.zw;
+        v.uv_a = a.xy;
+        v.uv_b = b.xy;
+        v.uv_c = c.xy;
+        k += 1u;
+    }
+    if (has_c) {
+        v.color = interpolate(vertex_attributes[base + k], vertex_attributes[base + stride + k], vertex_attributes[base + 2u * stride + k], bary);
+    }
+    return v;
 }
 
 fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
@@ -22,24 +80,31 @@ fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
     let g0 = prim_geometry[3u * hit.prim];
     let g1 = prim_geometry[3u * hit.prim + 1u];
     let g2 = prim_geometry[3u * hit.prim + 2u];
-    if (info.kind == PRIM_TRIANGLE) {
+    if ((info.kind & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
         // Barycentric interpolation is more accurate than o + t d far from o.
         let p = triangle_point(g0.xyz, g1.xyz, g2.xyz, hit.bary);
         let ng = normalize(triangle_edge_cross(g0.xyz, g1.xyz, g2.xyz));
+        let v = vertex_data(hit.prim, hit.bary);
         var ns = ng;
-        if (info.normals != NO_VERTEX_NORMALS) {
-            let n0 = vertex_normals[info.normals].xyz;
-            let n1 = vertex_normals[info.normals + 1u].xyz;
-            let n2 = vertex_normals[info.normals + 2u].xyz;
-            let n = triangle_point(n0, n1, n2, hit.bary);
-            if (dot(n, n) > 0.0) {
-                ns = normalize(n);
-            }
+        if (dot(v.n, v.n) > 0.0) {
+            ns = normalize(v.n);
         }
-        return SurfaceHit(p, ng, ns, info.material, vec3f(0.0));
+        // dp/du and dp/dv from the triangle's edges in position and UV.
+        let e1 = g1.xyz - g0.xyz;
+        let e2 = g2.xyz - g0.xyz;
+        let d1 = v.uv_b - v.uv_a;
+        let d2 = v.uv_c - v.uv_a;
+        let det = d1.x * d2.y - d1.y * d2.x;
+        var dpdu = vec3f(0.0);
+        var dpdv = vec3f(0.0);
+        if (abs(det) > 1e-20) {
+            dpdu = (e1 * d2.y - e2 * d1.y) / det;
+            dpdv = (e2 * d1.x - e1 * d2.x) / det;
+        }
+        return SurfaceHit(p, ng, ns, info.material, vec3f(0.0), v.uv_main, v.uv_second, v.color, dpdu, dpdv);
     }
     let m = Affine(g0, g1, g2);
     let p_obj = sphere_object_point(o, d, m, hit.t);
     let n = normalize(sphere_normal_unnormalized(m, p_obj));
-    return SurfaceHit(affine_inverse_point(m, p_obj), n, n, info.material, p_obj);
+    return SurfaceHit(affine_inverse_point(m, p_obj), n, n, info.material, p_obj, vec2f(0.0), vec2f(0.0), vec4f(1.0), vec3f(0.0), vec3f(0.0));
 }

@@ -11,6 +11,7 @@
 #import caustic::material::Material
 #import caustic::bvh::{trace_closest, trace_occluded, NO_HIT}
 #import caustic::surface::{SurfaceHit, surface_at}
+#import caustic::shading::material_at
 #import caustic::bsdf::{bsdf_eval, bsdf_sample, bsdf_is_delta}
 #import caustic::lights::{sample_light, light_pdf_area}
 #import caustic::geometry::offset::offset_ray_origin
@@ -107,8 +108,8 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> vec3f {
             radiance += throughput * environment_radiance(frame.environment, d) * w;
             break;
         }
-        let s = surface_at(hit, o, d);
-        let m = materials[s.material];
+        var s = surface_at(hit, o, d);
+        let m = material_at(materials[s.material], &s);
         let wo = -d;
         // Emitters are one-sided: they emit towards their front (ng) side only.
         let cos_emit = dot(s.ng, wo);

@@ -5,7 +5,9 @@
 //! scene far from the origin keeps full precision near the viewer.
 
 use crate::bvh;
-use crate::scene::{Bsdf, Camera, Environment, EnvironmentMap, Scene, Shape};
+use crate::scene::{
+    Bsdf, Camera, Environment, EnvironmentMap, Mesh, Scene, Shape, Texture, TextureRef, Wrap,
+};
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat4, DVec3, Vec3, Vec3A};
@@ -24,7 +26,16 @@ pub struct GpuBvhNode {
 
 pub const PRIM_TRIANGLE: u32 = 0;
 pub const PRIM_SPHERE: u32 = 1;
-pub const NO_VERTEX_NORMALS: u32 = u32::MAX;
+/// `PrimInfo.kind` holds the primitive kind in its low byte and, above it,
+/// which per-vertex attributes the primitive stores (one vec4 each, in this
+/// order, for each of its three vertices).
+pub const PRIM_KIND_MASK: u32 = 0xff;
+pub const ATTR_NORMAL: u32 = 1 << 8;
+pub const ATTR_UV: u32 = 1 << 9;
+pub const ATTR_COLOR: u32 = 1 << 10;
+pub const NO_ATTRIBUTES: u32 = u32::MAX;
+/// "No texture" in a material's texture slots.
+pub const NO_TEXTURE: u32 = u32::MAX;
 
 /// `PrimInfo` in shaders/scene.wgsl.
 #[repr(C)]
@@ -32,7 +43,8 @@ pub const NO_VERTEX_NORMALS: u32 = u32::MAX;
 pub struct GpuPrimInfo {
     pub kind: u32,
     pub material: u32,
-    pub normals: u32,
+    /// First vec4 of the primitive's vertex attributes, or NO_ATTRIBUTES.
+    pub attributes: u32,
     pub light_pmf: f32,
 }
 
@@ -55,6 +67,24 @@ pub struct GpuMaterial {
     pub metallic: f32,
     pub alpha: f32,
     pub _pad: [f32; 2],
+    /// Indices into the texture slots: base colour, metallic-roughness,
+    /// normal, emission (NO_TEXTURE when absent).
+    pub textures: [u32; 4],
+}
+
+/// `TextureSlot` in shaders/texture.wgsl: one material slot's texture.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq)]
+pub struct GpuTextureSlot {
+    /// First texel (RGBA8 in one u32) of the image in the texel buffer.
+    pub offset: u32,
+    pub width: u32,
+    pub height: u32,
+    /// wrap_s | wrap_t << 2 | tex_coord << 4 | srgb << 5.
+    pub flags: u32,
+    /// Rows of the 2x3 UV transform; `row_u[3]` is the normal map's scale.
+    pub row_u: [f32; 4],
+    pub row_v: [f32; 4],
 }
 
 /// `LightEntry` in shaders/scene.wgsl.
@@ -107,7 +137,7 @@ pub struct SceneLayout {
     /// Three vec4 per primitive, in BVH leaf order.
     pub geometry: Vec<[f32; 4]>,
     pub info: Vec<GpuPrimInfo>,
-    pub normals: Vec<[f32; 4]>,
+    pub attributes: Vec<[f32; 4]>,
     pub materials: Vec<GpuMaterial>,
     pub lights: Vec<GpuLight>,
     /// World-space point that became the origin (the camera position).
@@ -119,6 +149,11 @@ pub struct SceneLayout {
     /// element each without a map.
     pub env_texels: Vec<[f32; 4]>,
     pub env_cdf: Vec<f32>,
+    /// RGBA8 texels of all textures, and the material slots that use them.
+    pub texels: Vec<u32>,
+    pub texture_slots: Vec<GpuTextureSlot>,
+    /// Textures shrunk (by halving) to fit the adapter's binding size.
+    pub downscaled_textures: Vec<String>,
 }
 
 impl SceneLayout {
@@ -142,6 +177,7 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
         metallic: 0.0,
         alpha: 1.0,
         _pad: [0.0; 2],
+        textures: [NO_TEXTURE; 4],
     };
     match *bsdf {
         Bsdf::Diffuse { albedo } => simple(albedo, MAT_DIFFUSE, 1.0),
@@ -162,23 +198,71 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
 struct Prim {
     geometry: [[f32; 4]; 3],
     info: GpuPrimInfo,
-    normals: Option<[[f32; 4]; 3]>,
+    /// Per-vertex attribute vec4s of the three vertices (empty: none).
+    attributes: Vec<[f32; 4]>,
     bounds: Aabb,
     /// Emitting area times pi times the luminance of the emission (0 = no light).
     power: f64,
 }
 
+/// `build` with the texel budget of wgpu's default storage binding (128 MiB).
 pub fn build(scene: &Scene) -> Result<SceneLayout> {
+    build_with_texel_budget(scene, 128 << 20)
+}
+
+/// Lays the scene out; textures are halved until their texels fit
+/// `max_texel_bytes` (the adapter's storage binding size).
+pub fn build_with_texel_budget(scene: &Scene, max_texel_bytes: u64) -> Result<SceneLayout> {
     let origin = scene.camera.position;
-    let materials: Vec<GpuMaterial> = scene
-        .materials
-        .iter()
-        .map(|m| gpu_material(&m.bsdf, m.emission))
-        .collect();
-    let emitted = |material: usize| -> f64 {
-        let e = scene.materials[material].emission;
-        (0.2126 * e.x + 0.7152 * e.y + 0.0722 * e.z) as f64
+    let textures = pack_textures(scene, max_texel_bytes);
+    let mut texture_slots: Vec<GpuTextureSlot> = Vec::new();
+    let mut slot = |r: &Option<TextureRef>, srgb: bool, scale: f32| -> u32 {
+        let Some(r) = r else { return NO_TEXTURE };
+        let (offset, width, height) = textures.placement[r.texture];
+        let wrap = |w: Wrap| match w {
+            Wrap::Repeat => 0,
+            Wrap::Clamp => 1,
+            Wrap::Mirror => 2,
+        };
+        let t = r.transform;
+        texture_slots.push(GpuTextureSlot {
+            offset,
+            width,
+            height,
+            flags: wrap(r.wrap[0])
+                | wrap(r.wrap[1]) << 2
+                | r.tex_coord.min(1) << 4
+                | (srgb as u32) << 5,
+            row_u: [t[0], t[1], t[2], scale],
+            row_v: [t[3], t[4], t[5], 0.0],
+        });
+        texture_slots.len() as u32 - 1
     };
+    let mut materials = Vec::with_capacity(scene.materials.len());
+    // Luminance of each material's emission, textures averaged in, for
+    // picking lights by power.
+    let mut emitted = Vec::with_capacity(scene.materials.len());
+    for m in &scene.materials {
+        let mut g = gpu_material(&m.bsdf, m.emission);
+        if let Bsdf::GltfPbr(p) = &m.bsdf {
+            g.textures[0] = slot(&p.base_color_texture, true, 1.0);
+            g.textures[1] = slot(&p.metallic_roughness_texture, false, 1.0);
+            g.textures[2] = match &p.normal_texture {
+                Some((r, scale)) => slot(&Some(*r), false, *scale),
+                None => NO_TEXTURE,
+            };
+        }
+        g.textures[3] = slot(&m.emission_texture, true, 1.0);
+        let mut e = m.emission;
+        if let Some(r) = &m.emission_texture {
+            e *= textures.mean_srgb[r.texture];
+        }
+        emitted.push((0.2126 * e.x + 0.7152 * e.y + 0.0722 * e.z) as f64);
+        materials.push(g);
+    }
+    if texture_slots.is_empty() {
+        texture_slots.push(GpuTextureSlot::zeroed());
+    }
     let mut prims: Vec<Prim> = Vec::with_capacity(scene.triangle_count());
     let (mut triangle_count, mut sphere_count) = (0, 0);
     for shape in &scene.shapes {
@@ -198,23 +282,20 @@ pub fn build(scene: &Scene) -> Result<SceneLayout> {
                         continue;
                     }
                     let v4 = |v: Vec3| [v.x, v.y, v.z, 0.0];
-                    let normals = mesh
-                        .normals
-                        .as_ref()
-                        .map(|n| t.map(|i| v4(n[i as usize].as_vec3())));
+                    let (flags, attributes) = vertex_attributes(mesh, t);
                     let lo = a.min(b).min(c);
                     let hi = a.max(b).max(c);
                     prims.push(Prim {
                         geometry: [v4(a), v4(b), v4(c)],
                         info: GpuPrimInfo {
-                            kind: PRIM_TRIANGLE,
+                            kind: PRIM_TRIANGLE | flags,
                             material: mesh.material as u32,
-                            normals: NO_VERTEX_NORMALS,
+                            attributes: NO_ATTRIBUTES,
                             light_pmf: 0.0,
                         },
-                        normals,
+                        attributes,
                         bounds: Aabb::new(Vec3A::from(lo), Vec3A::from(hi)),
-                        power: emitted(mesh.material) * area * std::f64::consts::PI,
+                        power: emitted[mesh.material] * area * std::f64::consts::PI,
                     });
                     triangle_count += 1;
                 }
@@ -242,12 +323,12 @@ pub fn build(scene: &Scene) -> Result<SceneLayout> {
                     info: GpuPrimInfo {
                         kind: PRIM_SPHERE,
                         material: *material as u32,
-                        normals: NO_VERTEX_NORMALS,
+                        attributes: NO_ATTRIBUTES,
                         light_pmf: 0.0,
                     },
-                    normals: None,
+                    attributes: Vec::new(),
                     bounds: Aabb::new(Vec3A::from(lo), Vec3A::from(hi)),
-                    power: emitted(*material) * ellipsoid_area(&m) * std::f64::consts::PI,
+                    power: emitted[*material] * ellipsoid_area(&m) * std::f64::consts::PI,
                 });
                 sphere_count += 1;
             }
@@ -258,15 +339,15 @@ pub fn build(scene: &Scene) -> Result<SceneLayout> {
     let tree = bvh::build(&boxes)?;
     let mut geometry = Vec::with_capacity(3 * prims.len().max(1));
     let mut info = Vec::with_capacity(prims.len().max(1));
-    let mut normals = Vec::new();
+    let mut attributes = Vec::new();
     let mut power = Vec::new();
     for &i in &tree.order {
         let p = &prims[i as usize];
         geometry.extend_from_slice(&p.geometry);
         let mut pi = p.info;
-        if let Some(n) = &p.normals {
-            pi.normals = normals.len() as u32;
-            normals.extend_from_slice(n);
+        if !p.attributes.is_empty() {
+            pi.attributes = attributes.len() as u32;
+            attributes.extend_from_slice(&p.attributes);
         }
         info.push(pi);
         power.push(p.power);
@@ -295,10 +376,9 @@ pub fn build(scene: &Scene) -> Result<SceneLayout> {
         geometry.resize(3, [0.0; 4]);
         info.push(GpuPrimInfo::zeroed());
     }
-    if normals.is_empty() {
-        normals.push([0.0; 4]);
+    if attributes.is_empty() {
+        attributes.push([0.0; 4]);
     }
-    let mut materials = materials;
     if materials.is_empty() {
         materials.push(GpuMaterial::zeroed());
     }
@@ -307,12 +387,15 @@ pub fn build(scene: &Scene) -> Result<SceneLayout> {
         _ => (vec![[0.0; 4]], vec![1.0]),
     };
     Ok(SceneLayout {
+        texels: textures.texels,
+        texture_slots,
+        downscaled_textures: textures.downscaled,
         env_texels,
         env_cdf,
         nodes: tree.nodes,
         geometry,
         info,
-        normals,
+        attributes,
         materials,
         lights,
         origin,
@@ -377,4 +460,134 @@ pub fn environment_distribution(map: &EnvironmentMap) -> (Vec<[f32; 4]>, Vec<f32
     }
     cdf[h - 1] = 1.0;
     (texels, cdf)
+}
+
+/// The attribute flags and vec4s (three vertices) of triangle `t`.
+fn vertex_attributes(mesh: &Mesh, t: &[u32; 3]) -> (u32, Vec<[f32; 4]>) {
+    let mut flags = 0;
+    if mesh.normals.is_some() {
+        flags |= ATTR_NORMAL;
+    }
+    if mesh.uvs[0].is_some() || mesh.uvs[1].is_some() {
+        flags |= ATTR_UV;
+    }
+    if mesh.colors.is_some() {
+        flags |= ATTR_COLOR;
+    }
+    let mut out = Vec::new();
+    if flags == 0 {
+        return (0, out);
+    }
+    for &i in t {
+        let i = i as usize;
+        if let Some(n) = &mesh.normals {
+            let n = n[i].as_vec3();
+            out.push([n.x, n.y, n.z, 0.0]);
+        }
+        if flags & ATTR_UV != 0 {
+            let uv = |set: usize| mesh.uvs[set].as_ref().map_or(glam::Vec2::ZERO, |u| u[i]);
+            let (a, b) = (uv(0), uv(1));
+            out.push([a.x, a.y, b.x, b.y]);
+        }
+        if let Some(c) = &mesh.colors {
+            out.push(c[i].to_array());
+        }
+    }
+    (flags, out)
+}
+
+struct PackedTextures {
+    texels: Vec<u32>,
+    /// (first texel, width, height) of each scene texture.
+    placement: Vec<(u32, u32, u32)>,
+    /// Mean of each texture as sRGB-decoded RGB (for light power).
+    mean_srgb: Vec<Vec3>,
+    downscaled: Vec<String>,
+}
+
+fn srgb_to_linear(c: u8) -> f32 {
+    let x = c as f32 / 255.0;
+    if x <= 0.04045 {
+        x / 12.92
+    } else {
+        ((x + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// All textures in one texel array (RGBA8 packed in u32, row-major), halving
+/// the largest until the total fits `max_bytes`.
+fn pack_textures(scene: &Scene, max_bytes: u64) -> PackedTextures {
+    let mut images: Vec<Texture> = scene.textures.clone();
+    let mut downscaled = Vec::new();
+    let bytes = |imgs: &[Texture]| {
+        imgs.iter()
+            .map(|t| t.width as u64 * t.height as u64 * 4)
+            .sum::<u64>()
+    };
+    while bytes(&images) > max_bytes {
+        let Some(largest) = images
+            .iter_mut()
+            .max_by_key(|t| t.width as u64 * t.height as u64)
+        else {
+            break;
+        };
+        if largest.width <= 1 && largest.height <= 1 {
+            break;
+        }
+        *largest = halve(largest);
+        if !downscaled.contains(&largest.name) {
+            downscaled.push(largest.name.clone());
+        }
+    }
+    let mut texels = Vec::with_capacity((bytes(&images) / 4) as usize + 1);
+    let mut placement = Vec::new();
+    let mut mean_srgb = Vec::new();
+    for t in &images {
+        placement.push((texels.len() as u32, t.width, t.height));
+        let mut sum = Vec3::ZERO;
+        for p in t.texels.iter() {
+            texels.push(u32::from_le_bytes(*p));
+            sum += Vec3::new(
+                srgb_to_linear(p[0]),
+                srgb_to_linear(p[1]),
+                srgb_to_linear(p[2]),
+            );
+        }
+        mean_srgb.push(sum / t.texels.len().max(1) as f32);
+    }
+    if texels.is_empty() {
+        texels.push(0);
+    }
+    PackedTextures {
+        texels,
+        placement,
+        mean_srgb,
+        downscaled,
+    }
+}
+
+/// A 2x box-filtered copy.
+fn halve(t: &Texture) -> Texture {
+    let (w, h) = ((t.width / 2).max(1), (t.height / 2).max(1));
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let mut acc = [0u32; 4];
+            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                let sx = (2 * x + dx).min(t.width - 1);
+                let sy = (2 * y + dy).min(t.height - 1);
+                let p = t.texels[(sy * t.width + sx) as usize];
+                for c in 0..4 {
+                    acc[c] += p[c] as u32;
+                }
+            }
+            out.push(acc.map(|a| ((a + 2) / 4) as u8));
+        }
+    }
+    Texture {
+        name: t.name.clone(),
+        width: w,
+        height: h,
+        texels: std::sync::Arc::new(out),
+    }
 }

@@ -17,11 +17,14 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, layout: &SceneLayout) -> Result<Self> {
-        let parts: [(&str, &[u8]); 8] = [
+        let parts: [(&str, &[u8]); 10] = [
             ("BVH nodes", bytemuck::cast_slice(&layout.nodes)),
             ("primitive geometry", bytemuck::cast_slice(&layout.geometry)),
             ("primitive info", bytemuck::cast_slice(&layout.info)),
-            ("vertex normals", bytemuck::cast_slice(&layout.normals)),
+            (
+                "vertex attributes",
+                bytemuck::cast_slice(&layout.attributes),
+            ),
             ("materials", bytemuck::cast_slice(&layout.materials)),
             ("lights", lights_bytes(layout)),
             (
@@ -29,6 +32,8 @@ impl GpuScene {
                 bytemuck::cast_slice(&layout.env_texels),
             ),
             ("environment CDFs", bytemuck::cast_slice(&layout.env_cdf)),
+            ("texture texels", bytemuck::cast_slice(&layout.texels)),
+            ("texture slots", bytemuck::cast_slice(&layout.texture_slots)),
         ];
         let max = ctx.limits.max_storage_buffer_binding_size;
         for (name, bytes) in &parts {

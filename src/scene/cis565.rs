@@ -105,6 +105,7 @@ pub fn parse(root: &Value) -> Result<Scene> {
         materials,
         shapes,
         environment: Environment::None,
+        textures: Vec::new(),
         warnings,
     })
 }
@@ -151,6 +152,7 @@ fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<String>) -> Re
         name: name.to_owned(),
         bsdf,
         emission,
+        emission_texture: None,
     };
     super::native::validate_material(&m).with_context(|| at.to_owned())?;
     Ok(m)

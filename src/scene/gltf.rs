@@ -5,7 +5,10 @@
 
 use super::assets::{Assets, confined_path};
 use super::shapes::transform_mesh;
-use super::{Bsdf, Camera, Environment, GltfPbr, Material, Mesh, Scene, SceneSettings, Shape};
+use super::{
+    Bsdf, Camera, Environment, GltfPbr, Material, Mesh, Scene, SceneSettings, Shape, Texture,
+    TextureRef, Wrap,
+};
 use anyhow::{Context, Result, bail};
 use base64::Engine;
 use glam::{DMat4, DVec3, Mat4, Vec3};
@@ -13,6 +16,7 @@ use gltf::mesh::Mode;
 
 /// Extensions whose meaning this loader honours (the rest are reported).
 const SUPPORTED_EXTENSIONS: &[&str] = &[
+    "KHR_texture_transform",
     "KHR_materials_specular",
     "KHR_materials_emissive_strength",
     "KHR_materials_ior",
@@ -43,6 +47,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         ));
     }
     let buffers = load_buffers(&document, blob, assets)?;
+    let textures = load_textures(&document, &buffers, assets)?;
 
     let mut materials: Vec<Material> = document
         .materials()
@@ -54,6 +59,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         name: "(glTF default)".into(),
         bsdf: Bsdf::Diffuse { albedo: Vec3::ONE },
         emission: Vec3::ZERO,
+        emission_texture: None,
     });
 
     let scene = document
@@ -120,6 +126,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         materials,
         shapes,
         environment,
+        textures,
         warnings,
     };
     out.camera = match camera {
@@ -210,11 +217,24 @@ fn primitive_mesh(
         Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip => return Ok(None),
     };
     let normals = normals.filter(|n| n.len() == positions.len() && n.iter().all(|v| v.is_finite()));
+    let uv_set = |set: u32| {
+        reader
+            .read_tex_coords(set)
+            .map(|t| t.into_f32().map(glam::Vec2::from).collect::<Vec<_>>())
+            .filter(|t| t.len() == positions.len() && t.iter().all(|v| v.is_finite()))
+    };
+    let colors = reader
+        .read_colors(0)
+        .map(|c| c.into_rgba_f32().map(glam::Vec4::from).collect::<Vec<_>>())
+        .filter(|c| c.len() == positions.len() && c.iter().all(|v| v.is_finite()));
+    let uvs = [uv_set(0), uv_set(1)];
     Ok(Some(Mesh {
         positions,
         normals,
         triangles,
         material,
+        uvs,
+        colors,
     }))
 }
 
@@ -236,14 +256,31 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
     let specular_color = m
         .specular()
         .map_or(Vec3::ONE, |s| Vec3::from(s.specular_color_factor()));
+    let info_ref = |info: Option<gltf::texture::Info>| {
+        info.map(|i| texture_ref(&i.texture(), i.tex_coord(), i.texture_transform()))
+    };
+    let base_color_texture = info_ref(pbr.base_color_texture());
+    let metallic_roughness_texture = info_ref(pbr.metallic_roughness_texture());
+    let normal_texture = m
+        .normal_texture()
+        .map(|n| (texture_ref(&n.texture(), n.tex_coord(), None), n.scale()));
+    let emission_texture = info_ref(m.emissive_texture());
+    let textured = base_color_texture.is_some()
+        || metallic_roughness_texture.is_some()
+        || normal_texture.is_some();
     let bsdf = if transmission >= 1.0 && roughness == 0.0 && has_volume && metallic == 0.0 {
+        if textured {
+            warnings.push(format!(
+                "material `{name}`: textures on smooth glass are ignored"
+            ));
+        }
         Bsdf::Dielectric {
             ior: ior.max(1.0),
             tint: base,
         }
-    } else if metallic == 1.0 && roughness == 0.0 {
+    } else if metallic == 1.0 && roughness == 0.0 && !textured {
         Bsdf::MirrorSchlick { f0: base }
-    } else if metallic == 0.0 && specular == 0.0 && transmission == 0.0 {
+    } else if metallic == 0.0 && specular == 0.0 && transmission == 0.0 && !textured {
         Bsdf::Diffuse { albedo: base }
     } else {
         if transmission > 0.0 {
@@ -259,14 +296,20 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
             ior: if ior == 0.0 { f32::MAX } else { ior.max(1.0) },
             specular: specular.clamp(0.0, 1.0),
             specular_color: specular_color.max(Vec3::ZERO),
+            base_color_texture,
+            metallic_roughness_texture,
+            normal_texture,
         })
     };
-    if pbr.base_color_texture().is_some() || m.emissive_texture().is_some() {
-        warnings.push(format!("material `{name}`: textures are ignored for now"));
+    if m.occlusion_texture().is_some() {
+        warnings.push(format!(
+            "material `{name}`: the occlusion texture is ignored (a path tracer computes occlusion)"
+        ));
     }
     Material {
         name,
         bsdf,
+        emission_texture,
         emission: if emission.is_finite() {
             emission.max(Vec3::ZERO)
         } else {
@@ -314,4 +357,88 @@ pub(super) fn read_uri(uri: &str, assets: &dyn Assets) -> Result<Vec<u8>> {
             .context("invalid base64 in a data: URI");
     }
     assets.read(&confined_path(uri)?)
+}
+
+fn wrap(mode: gltf::texture::WrappingMode) -> Wrap {
+    match mode {
+        gltf::texture::WrappingMode::ClampToEdge => Wrap::Clamp,
+        gltf::texture::WrappingMode::MirroredRepeat => Wrap::Mirror,
+        gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
+    }
+}
+
+/// A slot's texture reference, with KHR_texture_transform as a 2x3 matrix
+/// T * R * S exactly as the extension's GLSL builds it.
+fn texture_ref(
+    texture: &gltf::Texture,
+    tex_coord: u32,
+    transform: Option<gltf::texture::TextureTransform>,
+) -> TextureRef {
+    let sampler = texture.sampler();
+    let mut r = TextureRef {
+        texture: texture.index(),
+        tex_coord,
+        transform: TextureRef::IDENTITY,
+        wrap: [wrap(sampler.wrap_s()), wrap(sampler.wrap_t())],
+    };
+    if let Some(t) = transform {
+        let ([ox, oy], rot, [sx, sy]) = (t.offset(), t.rotation(), t.scale());
+        let (c, s) = (rot.cos(), rot.sin());
+        // uv' = T R S uv with R = [[cos, sin], [-sin, cos]] (row-major): the
+        // extension's GLSL matrix read as rows, which is what its sample
+        // model TextureTransformTest checks (the column reading turns the
+        // arrow the opposite way).
+        r.transform = [c * sx, s * sy, ox, -s * sx, c * sy, oy];
+        if let Some(set) = t.tex_coord() {
+            r.tex_coord = set;
+        }
+    }
+    r
+}
+
+/// Every image of the file decoded to RGBA8, in texture order (a texture
+/// names its image). Images come from the GLB, data: URIs or files beside
+/// the scene.
+fn load_textures(
+    document: &gltf::Document,
+    buffers: &[Vec<u8>],
+    assets: &dyn Assets,
+) -> Result<Vec<Texture>> {
+    let mut images = Vec::new();
+    for image in document.images() {
+        let at = format!("images[{}]", image.index());
+        let bytes = match image.source() {
+            gltf::image::Source::View { view, .. } => {
+                let buffer = buffers
+                    .get(view.buffer().index())
+                    .with_context(|| format!("{at}: missing buffer"))?;
+                let end = view.offset() + view.length();
+                buffer
+                    .get(view.offset()..end)
+                    .with_context(|| format!("{at}: buffer view out of range"))?
+                    .to_vec()
+            }
+            gltf::image::Source::Uri { uri, .. } => {
+                read_uri(uri, assets).with_context(|| at.clone())?
+            }
+        };
+        let decoded = image::load_from_memory(&bytes)
+            .with_context(|| format!("{at}: cannot decode the image"))?;
+        let rgba = decoded.to_rgba8();
+        images.push(Texture {
+            name: image.name().map_or_else(|| at.clone(), str::to_owned),
+            width: rgba.width(),
+            height: rgba.height(),
+            texels: std::sync::Arc::new(rgba.pixels().map(|p| p.0).collect()),
+        });
+    }
+    document
+        .textures()
+        .map(|t| {
+            images
+                .get(t.source().index())
+                .cloned()
+                .with_context(|| format!("textures[{}]: no image", t.index()))
+        })
+        .collect()
 }

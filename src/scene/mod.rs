@@ -80,6 +80,42 @@ pub struct GltfPbr {
     /// Weight of the dielectric specular layer (specularFactor).
     pub specular: f32,
     pub specular_color: Vec3,
+    /// sRGB; multiplies `base_color` (and the vertex colours).
+    pub base_color_texture: Option<TextureRef>,
+    /// Linear; B multiplies `metallic`, G `roughness`.
+    pub metallic_roughness_texture: Option<TextureRef>,
+    /// Tangent-space normal map and its scale.
+    pub normal_texture: Option<(TextureRef, f32)>,
+}
+
+/// An RGBA8 image as stored in the file (colour space is the slot's).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    pub texels: std::sync::Arc<Vec<[u8; 4]>>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wrap {
+    Repeat,
+    Clamp,
+    Mirror,
+}
+
+/// A material slot's use of a texture: which UV set, the KHR_texture_transform
+/// affine map (row-major 2x3, applied to the UV), and the sampler's wrap modes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TextureRef {
+    pub texture: usize,
+    pub tex_coord: u32,
+    pub transform: [f32; 6],
+    pub wrap: [Wrap; 2],
+}
+
+impl TextureRef {
+    pub const IDENTITY: [f32; 6] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -89,6 +125,8 @@ pub struct Material {
     /// Emitted radiance, towards the front side (counter-clockwise winding,
     /// sphere outside) only.
     pub emission: Vec3,
+    /// sRGB; multiplies `emission`.
+    pub emission_texture: Option<TextureRef>,
 }
 
 /// A triangle mesh in world space.
@@ -99,6 +137,10 @@ pub struct Mesh {
     pub normals: Option<Vec<DVec3>>,
     pub triangles: Vec<[u32; 3]>,
     pub material: usize,
+    /// TEXCOORD_0 and TEXCOORD_1 per vertex.
+    pub uvs: [Option<Vec<glam::Vec2>>; 2],
+    /// COLOR_0 per vertex (linear RGBA), multiplying the base colour.
+    pub colors: Option<Vec<glam::Vec4>>,
 }
 
 #[derive(Clone, Debug)]
@@ -134,6 +176,7 @@ pub struct Scene {
     pub materials: Vec<Material>,
     pub shapes: Vec<Shape>,
     pub environment: Environment,
+    pub textures: Vec<Texture>,
     /// What the loader approximated or skipped, one sentence each.
     pub warnings: Vec<String>,
 }

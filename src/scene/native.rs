@@ -334,6 +334,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
         materials,
         shapes,
         environment,
+        textures: Vec::new(),
         warnings: Vec::new(),
     })
 }
@@ -381,6 +382,9 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
                 ior: *ior,
                 specular: *specular,
                 specular_color: Vec3::ONE,
+                base_color_texture: None,
+                metallic_roughness_texture: None,
+                normal_texture: None,
             }),
             v(*emission),
         ),
@@ -389,6 +393,7 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
         name: name.to_owned(),
         bsdf,
         emission,
+        emission_texture: None,
     };
     validate_material(&m)?;
     Ok(m)

@@ -85,5 +85,6 @@ fn parse(payload: &ply_rs_bw::ply::Payload<DefaultElement>, material: usize) -> 
         normals: has_normals.then_some(normals),
         triangles,
         material,
+        ..Default::default()
     })
 }

@@ -38,6 +38,7 @@ pub fn cube(object_to_world: &DMat4, material: usize) -> Mesh {
         normals: None,
         triangles,
         material,
+        ..Default::default()
     }
 }
 
@@ -54,6 +55,7 @@ pub fn quad(corner: DVec3, edge_u: DVec3, edge_v: DVec3, material: usize) -> Mes
         normals: None,
         triangles: vec![[0, 1, 2], [0, 2, 3]],
         material,
+        ..Default::default()
     }
 }
 

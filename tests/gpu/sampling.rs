@@ -27,6 +27,7 @@ fn light_scene() -> Scene {
         name: name.into(),
         bsdf: Bsdf::Diffuse { albedo: Vec3::ZERO },
         emission: Vec3::splat(e),
+        emission_texture: None,
     };
     Scene {
         camera: Camera::look_at(DVec3::ZERO, DVec3::NEG_Z, DVec3::Y, 40.0),
@@ -38,6 +39,7 @@ fn light_scene() -> Scene {
                 normals: None,
                 triangles: vec![[0, 1, 2]],
                 material: 0,
+                ..Default::default()
             }),
             Shape::Sphere {
                 object_to_world: DMat4::from_translation(SPHERE_CENTER)
@@ -46,6 +48,7 @@ fn light_scene() -> Scene {
             },
         ],
         environment: Environment::None,
+        textures: Vec::new(),
         warnings: Vec::new(),
     }
 }
@@ -306,6 +309,9 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
                 ior: 1.5,
                 specular: 1.0,
                 specular_color: Vec3::ONE,
+                base_color_texture: None,
+                metallic_roughness_texture: None,
+                normal_texture: None,
             }),
             Vec3::ZERO,
         );

@@ -1,0 +1,52 @@
+#define_import_path caustic::shading
+
+#import caustic::material::{Material, NO_TEXTURE, MAT_GLTF_PBR}
+#import caustic::surface::SurfaceHit
+#import caustic::texture::sample_texture
+#import caustic::scene::texture_slots
+
+// A material's parameters at a surface point: its factors times its textures
+// and the vertex colour (glTF's rules), and the normal-mapped shading normal.
+fn material_at(m_in: Material, s: ptr<function, SurfaceHit>) -> Material {
+    var m = m_in;
+    if (m.textures.w != NO_TEXTURE) {
+        m.emission *= sample_texture(m.textures.w, (*s).uv_main, (*s).uv_second).rgb;
+    }
+    if (m.kind != MAT_GLTF_PBR) {
+        return m;
+    }
+    m.base *= (*s).color.rgb;
+    if (m.textures.x != NO_TEXTURE) {
+        m.base *= sample_texture(m.textures.x, (*s).uv_main, (*s).uv_second).rgb;
+    }
+    if (m.textures.y != NO_TEXTURE) {
+        let mr = sample_texture(m.textures.y, (*s).uv_main, (*s).uv_second);
+        m.metallic *= mr.b;
+        let roughness = sqrt(m.alpha) * mr.g;
+        m.alpha = roughness * roughness;
+    }
+    if (m.textures.z != NO_TEXTURE) {
+        (*s).ns = normal_mapped(m.textures.z, s);
+    }
+    return m;
+}
+
+// Tangent-space normal map: +x along dp/du, +y along -dp/dv (glTF's v runs
+// down the image while the map's +y points up), +z the shading normal. The
+// tangent frame comes from the triangle's UV gradients (not MikkTSpace).
+fn normal_mapped(slot: u32, s: ptr<function, SurfaceHit>) -> vec3f {
+    let n = (*s).ns;
+    let t_raw = (*s).dpdu - n * dot(n, (*s).dpdu);
+    if (dot(t_raw, t_raw) <= 0.0) {
+        return n;
+    }
+    let t = normalize(t_raw);
+    var b = cross(n, t);
+    if (dot(b, -(*s).dpdv) < 0.0) {
+        b = -b;
+    }
+    let scale = texture_slots[slot].row_u.w;
+    let c = sample_texture(slot, (*s).uv_main, (*s).uv_second).xyz * 2.0 - 1.0;
+    let mapped = normalize(t * (c.x * scale) + b * (c.y * scale) + n * c.z);
+    return select(n, mapped, dot(mapped, mapped) > 0.0);
+}
