@@ -26,7 +26,26 @@ pub fn load_scene_from_str(text: &str, base_dir: &Path) -> Result<(Scene, SceneF
 }
 
 /// A scene file's bytes in any format, its external files from `assets`.
+/// A loader that panics on malformed input (a third-party parser meeting
+/// data it did not expect) yields an error, never a crash.
 pub fn load_scene_from_bytes(bytes: &[u8], assets: &dyn Assets) -> Result<(Scene, SceneFormat)> {
+    let attempt = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        detect_and_load(bytes, assets)
+    }));
+    match attempt {
+        Ok(result) => result,
+        Err(panic) => {
+            let why = panic
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| panic.downcast_ref::<&str>().copied())
+                .unwrap_or("unknown error");
+            bail!("malformed scene file: {why}")
+        }
+    }
+}
+
+fn detect_and_load(bytes: &[u8], assets: &dyn Assets) -> Result<(Scene, SceneFormat)> {
     if bytes.starts_with(b"glTF") {
         return Ok((gltf::parse(bytes, assets)?, SceneFormat::Gltf));
     }

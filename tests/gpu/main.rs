@@ -5,6 +5,7 @@
 mod common;
 mod environment;
 mod furnace;
+mod models;
 mod reference;
 mod robustness;
 mod sampling;

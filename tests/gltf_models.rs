@@ -1,0 +1,180 @@
+//! Every shared glTF sample model loads, with the warnings expected of it, and
+//! malformed glTF is an error naming the problem, never a panic. (Rendering
+//! them on the GPU is tests/gpu/models.rs.)
+
+use caustic::scene::assets::Directory;
+use caustic::scene::{load_scene, load_scene_from_bytes};
+use std::path::{Path, PathBuf};
+
+fn shared(p: &str) -> PathBuf {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared")
+        .join(p);
+    assert!(
+        path.exists(),
+        "shared test data missing: {}",
+        path.display()
+    );
+    path
+}
+
+/// `<Model>/<Model>.glb`, else `<Model>/glTF*/<Model>.gltf`.
+pub fn model_path(model: &str) -> PathBuf {
+    let dir = shared(&format!("gltf/{model}"));
+    let glb = dir.join(format!("{model}.glb"));
+    if glb.exists() {
+        return glb;
+    }
+    for variant in ["glTF", "glTF-Embedded", "glTF-Binary"] {
+        let p = dir.join(variant).join(format!("{model}.gltf"));
+        if p.exists() {
+            return p;
+        }
+    }
+    panic!("no .glb or .gltf for {model}");
+}
+
+/// (model, a phrase each expected warning contains). Every model lacking a
+/// camera or an emitter also gets those two warnings; they are not listed.
+const MODELS: &[(&str, &[&str])] = &[
+    ("Avocado", &[]),
+    ("Box", &[]),
+    ("BoxInterleaved", &[]),
+    ("BoxTextured", &[]),
+    ("BoxTexturedNonPowerOfTwo", &[]),
+    ("BoxVertexColors", &[]),
+    ("Cameras", &[]),
+    ("EmissiveStrengthTest", &[]),
+    ("MeshPrimitiveModes", &["skipped point and line primitives"]),
+    ("MetalRoughSpheresNoTextures", &[]),
+    ("NormalTangentTest", &["occlusion texture is ignored"]),
+    ("OrientationTest", &[]),
+    ("SimpleInstancing", &["EXT_mesh_gpu_instancing"]),
+    ("SimpleSparseAccessor", &[]),
+    ("Suzanne", &[]),
+    ("TextureCoordinateTest", &[]),
+    ("TextureTransformTest", &[]),
+    ("TransmissionTest", &["rendered opaque", "KHR_xmp"]),
+    ("Triangle", &[]),
+    ("TriangleWithoutIndices", &[]),
+];
+
+const ROUTINE: &[&str] = &[
+    "no camera",
+    "no emissive surfaces",
+    "occlusion texture is ignored",
+];
+
+#[test]
+fn every_shared_model_loads_with_the_expected_warnings() {
+    let on_disk: Vec<String> = std::fs::read_dir(shared("gltf"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    for model in &on_disk {
+        assert!(
+            MODELS.iter().any(|(m, _)| m == model),
+            "{model} is in ../shared/gltf but not in the table"
+        );
+    }
+    for (model, expected) in MODELS {
+        let (scene, _) =
+            load_scene(&model_path(model)).unwrap_or_else(|e| panic!("{model}: {e:#}"));
+        assert!(scene.triangle_count() > 0, "{model} has triangles");
+        for phrase in *expected {
+            assert!(
+                scene.warnings.iter().any(|w| w.contains(phrase)),
+                "{model}: no warning about {phrase:?} in {:?}",
+                scene.warnings
+            );
+        }
+        for w in &scene.warnings {
+            let known = expected.iter().chain(ROUTINE).any(|p| w.contains(p));
+            assert!(known, "{model}: unexpected warning {w:?}");
+        }
+    }
+}
+
+#[test]
+fn malformed_gltf_is_an_error_not_a_panic() {
+    let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
+    let gltf_text = std::fs::read_to_string(shared("scenes/cornell_lambert.gltf")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&gltf_text).unwrap();
+    let dir = Directory(shared("scenes"));
+    let with = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut j = json.clone();
+        edit(&mut j);
+        serde_json::to_vec(&j).unwrap()
+    };
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        ("truncated GLB", glb[..glb.len() / 2].to_vec(), "glTF"),
+        (
+            "accessor beyond its buffer view",
+            with(&|j| j["accessors"][1]["count"] = 100000.into()),
+            "",
+        ),
+        (
+            "index out of range",
+            with(&|j| {
+                // Point the index accessor at the position data: floats read as u16 indices.
+                j["accessors"][0]["byteOffset"] = 0.into();
+                j["accessors"][0]["count"] = 6.into();
+                j["bufferViews"][0]["byteLength"] = 12.into();
+                j["accessors"][1]["count"] = 1.into();
+            }),
+            "",
+        ),
+        (
+            "URI escaping the folder",
+            with(&|j| j["buffers"][0]["uri"] = "../../etc/passwd".into()),
+            "outside",
+        ),
+        (
+            "absolute URI",
+            with(&|j| j["buffers"][0]["uri"] = "/etc/passwd".into()),
+            "relative",
+        ),
+        (
+            "remote URI",
+            with(&|j| j["buffers"][0]["uri"] = "https://example.com/x.bin".into()),
+            "relative",
+        ),
+    ];
+    for (what, bytes, needle) in cases {
+        match load_scene_from_bytes(&bytes, &dir) {
+            Ok(_) => panic!("{what}: accepted"),
+            Err(e) => {
+                let msg = format!("{e:#}");
+                assert!(msg.contains(needle), "{what}: {msg:?} lacks {needle:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn nan_positions_are_rejected() {
+    // A one-triangle glTF whose second vertex is NaN, in a data: URI.
+    let floats: [f32; 9] = [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let bytes: Vec<u8> = floats.iter().flat_map(|f| f.to_le_bytes()).collect();
+    use base64::Engine;
+    let uri = format!(
+        "data:application/octet-stream;base64,{}",
+        base64::engine::general_purpose::STANDARD.encode(&bytes)
+    );
+    let doc = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "buffers": [{"byteLength": 36, "uri": uri}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]}],
+    });
+    let err = load_scene_from_bytes(
+        &serde_json::to_vec(&doc).unwrap(),
+        &Directory(PathBuf::from(".")),
+    )
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("non-finite"), "{err:#}");
+}
