@@ -19,6 +19,7 @@ pub struct Film {
     sum: wgpu::Buffer,
     sum_sq: wgpu::Buffer,
     stats: wgpu::Buffer,
+    aov: wgpu::Buffer,
     pub bind_group: wgpu::BindGroup,
 }
 
@@ -37,6 +38,8 @@ pub struct FilmSnapshot {
     /// Sum of radiance per pixel; `w` is the number of samples.
     pub sum: Vec<[f32; 4]>,
     pub sum_sq: Vec<[f32; 4]>,
+    /// Two per pixel: summed (albedo, depth) and (normal, 0); empty when not read.
+    pub aov: Vec<[f32; 4]>,
 }
 
 impl FilmSnapshot {
@@ -74,6 +77,36 @@ impl FilmSnapshot {
         Image::new(self.width, self.height, pixels)
     }
 
+    fn aov_mean(&self, slot: usize, channels: [usize; 3]) -> Image {
+        assert!(!self.aov.is_empty(), "the snapshot was taken without AOVs");
+        let pixels = self
+            .sum
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let n = s[3].max(1.0);
+                let a = self.aov[2 * i + slot];
+                channels.map(|c| a[c] / n)
+            })
+            .collect();
+        Image::new(self.width, self.height, pixels)
+    }
+
+    /// Mean albedo of the first non-delta hit.
+    pub fn albedo(&self) -> Image {
+        self.aov_mean(0, [0, 1, 2])
+    }
+
+    /// Mean world-space normal of the first non-delta hit (not renormalised).
+    pub fn normal(&self) -> Image {
+        self.aov_mean(1, [0, 1, 2])
+    }
+
+    /// Mean distance to the first hit, in all three channels.
+    pub fn depth(&self) -> Image {
+        self.aov_mean(0, [3, 3, 3])
+    }
+
     /// Fewest samples any pixel has.
     pub fn min_samples(&self) -> u32 {
         self.sum.iter().map(|s| s[3] as u32).min().unwrap_or(0)
@@ -83,10 +116,11 @@ impl FilmSnapshot {
 impl Film {
     pub fn new(ctx: &GpuContext, width: u32, height: u32) -> Result<Self> {
         let bytes = width as u64 * height as u64 * 16;
-        if bytes > ctx.limits.max_storage_buffer_binding_size {
+        // The AOV buffer is the largest: two vec4 per pixel.
+        if 2 * bytes > ctx.limits.max_storage_buffer_binding_size {
             anyhow::bail!(
-                "a {width}x{height} film needs {} MiB per buffer, more than the {} MiB {} binds",
-                bytes >> 20,
+                "a {width}x{height} film needs {} MiB in one buffer, more than the {} MiB {} binds",
+                (2 * bytes) >> 20,
                 ctx.limits.max_storage_buffer_binding_size >> 20,
                 ctx.adapter_name()
             );
@@ -105,11 +139,12 @@ impl Film {
         let sum = buffer("film sum", bytes);
         let sum_sq = buffer("film sum of squares", bytes);
         let stats = buffer("film stats", STAT_WORDS * 4);
+        let aov = buffer("film AOVs", 2 * bytes);
         let bind_group = bind_buffers(
             &ctx.device,
             "film",
             &ctx.layouts.film,
-            &[&sum, &sum_sq, &stats],
+            &[&sum, &sum_sq, &stats, &aov],
         );
         Ok(Film {
             width,
@@ -117,6 +152,7 @@ impl Film {
             sum,
             sum_sq,
             stats,
+            aov,
             bind_group,
         })
     }
@@ -135,6 +171,7 @@ impl Film {
         encoder.clear_buffer(&self.sum, 0, None);
         encoder.clear_buffer(&self.sum_sq, 0, None);
         encoder.clear_buffer(&self.stats, 0, None);
+        encoder.clear_buffer(&self.aov, 0, None);
     }
 
     /// Reads the counters (waiting for submitted work) and resets them.
@@ -158,18 +195,27 @@ impl Film {
             height: self.height,
             sum: pod_collect_to_vec(&data[0]),
             sum_sq: Vec::new(),
+            aov: Vec::new(),
         };
         Ok(snapshot.mean())
     }
 
     pub fn snapshot(&self, ctx: &GpuContext) -> Result<FilmSnapshot> {
         let bytes = self.pixel_count() * 16;
-        let data = read_buffers(ctx, &[(&self.sum, bytes), (&self.sum_sq, bytes)])?;
+        let data = read_buffers(
+            ctx,
+            &[
+                (&self.sum, bytes),
+                (&self.sum_sq, bytes),
+                (&self.aov, 2 * bytes),
+            ],
+        )?;
         Ok(FilmSnapshot {
             width: self.width,
             height: self.height,
             sum: pod_collect_to_vec(&data[0]),
             sum_sq: pod_collect_to_vec(&data[1]),
+            aov: pod_collect_to_vec(&data[2]),
         })
     }
 }

@@ -5,6 +5,7 @@
 //! docs/ARCHITECTURE.md walks through it.
 
 pub mod bvh;
+pub mod denoise;
 pub mod film;
 pub mod gpu;
 pub mod integrator;

@@ -1,6 +1,7 @@
 //! The `caustic` command line.
 
 use anyhow::{Context, Result, bail};
+use caustic::denoise::{Atrous, AtrousSettings, DenoiserKind};
 use caustic::gpu::{AdapterChoice, GpuContext};
 use caustic::integrator::IntegratorKind;
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
@@ -125,6 +126,22 @@ struct RenderArgs {
     exposure: f32,
     #[arg(long, value_enum, default_value_t = Tonemap::Aces)]
     tonemap: Tonemap,
+    /// Denoise the result (the raw image goes beside it as NAME.raw.png / NAME.raw.exr).
+    #[arg(long, value_enum, default_value_t = DenoiserKind::None)]
+    denoise: DenoiserKind,
+}
+
+/// `dir/name.raw.ext` for `dir/name.ext`.
+fn raw_path(path: &Path) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!("{stem}.raw.{ext}"))
 }
 
 fn parse_rgb(s: &str) -> Result<Vec3, String> {
@@ -221,7 +238,18 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
             "non-finite samples were dropped: this is a bug"
         );
     }
-    let image = job.snapshot(&ctx)?.mean();
+    let snapshot = job.snapshot(&ctx)?;
+    let raw = snapshot.mean();
+    let image = match args.denoise {
+        DenoiserKind::None => raw.clone(),
+        DenoiserKind::Atrous => {
+            raw.write_png(&raw_path(&args.output), args.exposure, args.tonemap)?;
+            if let Some(exr) = &args.exr {
+                raw.write_exr(&raw_path(exr))?;
+            }
+            Atrous::new(&ctx)?.run(&ctx, &snapshot, &AtrousSettings::default())?
+        }
+    };
     image.write_png(&args.output, args.exposure, args.tonemap)?;
     if let Some(exr) = &args.exr {
         image.write_exr(exr)?;

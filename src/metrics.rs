@@ -171,6 +171,7 @@ mod tests {
             height: 16,
             sum,
             sum_sq,
+            aov: Vec::new(),
         };
         assert!(block_z_test(&a, &a, 8, 0.01).passed());
         let mut b = a.clone();

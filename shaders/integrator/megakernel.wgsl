@@ -15,10 +15,13 @@
 #import caustic::bsdf::{bsdf_eval, bsdf_sample, bsdf_is_delta}
 #import caustic::lights::{sample_light, light_pdf_area}
 #import caustic::geometry::offset::offset_ray_origin
-#import caustic::film::{PixelAccumulator, accumulator_new, accumulator_add, film_commit}
+#import caustic::film::{Aov, PixelAccumulator, accumulator_new, accumulator_add, film_commit}
+#import caustic::material::{MAT_DIFFUSE, MAT_GLTF_PBR}
 #import caustic::frame::frame
 
 var<private> rays_traced: u32;
+// The current path's auxiliary values, filled in by trace_path.
+var<private> path_aov: Aov;
 
 // Geometric normal turned towards direction w, for spawning rays along w.
 fn towards(ng: vec3f, w: vec3f) -> vec3f {
@@ -94,10 +97,20 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> vec3f {
     // Solid-angle pdf of the direction d was sampled with (F32_MAX: delta/camera).
     var prev_pdf = F32_MAX;
     var depth = 0u;
+    path_aov = Aov(vec3f(0.0), 0.0, vec3f(0.0));
+    // The AOVs are taken at the first non-delta vertex, tinted by the delta chain before it.
+    var aov_open = true;
+    var aov_tint = vec3f(1.0);
     loop {
         let hit = trace_closest(o, d, F32_MAX);
         rays_traced += 1u;
+        if (depth == 0u && hit.prim != NO_HIT) {
+            path_aov.depth = hit.t;
+        }
         if (hit.prim == NO_HIT) {
+            if (aov_open) {
+                path_aov.albedo = aov_tint * min(environment_radiance(frame.environment, d), vec3f(1.0));
+            }
             var w = 1.0;
 #ifdef NEXT_EVENT_ESTIMATION
             let p_env = environment_pick_probability();
@@ -111,6 +124,12 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> vec3f {
         var s = surface_at(hit, o, d);
         let m = material_at(materials[s.material], &s);
         let wo = -d;
+        if (aov_open && !bsdf_is_delta(m)) {
+            aov_open = false;
+            let albedo = select(vec3f(0.0), m.base, m.kind == MAT_DIFFUSE || m.kind == MAT_GLTF_PBR);
+            path_aov.albedo = aov_tint * albedo;
+            path_aov.normal = select(-s.ns, s.ns, dot(s.ns, wo) >= 0.0);
+        }
         // Emitters are one-sided: they emit towards their front (ng) side only.
         let cos_emit = dot(s.ng, wo);
         if (cos_emit > 0.0 && max_component(m.emission) > 0.0) {
@@ -138,6 +157,9 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> vec3f {
             break;
         }
         throughput *= bs.weight;
+        if (aov_open) {
+            aov_tint *= bs.weight * bs.eta_scale;
+        }
         eta_scale *= bs.eta_scale;
         prev_pdf = bs.pdf;
         depth += 1u;
@@ -176,7 +198,8 @@ fn render(@builtin(global_invocation_id) id: vec3u) {
         // Box filter: uniform jitter inside the pixel.
         let jitter = next_2d(&rng);
         let film = (vec2f(f32(x), f32(y)) + jitter) / vec2f(f32(frame.width), f32(frame.height));
-        accumulator_add(&acc, trace_path(film, &rng));
+        let radiance = trace_path(film, &rng);
+        accumulator_add(&acc, radiance, path_aov);
     }
     film_commit(pixel, acc, rays_traced);
 }

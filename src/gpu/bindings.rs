@@ -3,7 +3,7 @@
 //! (shaders/film/accumulate.wgsl), group 2 the per-pass uniform.
 
 pub const SCENE_BINDINGS: u32 = 10;
-pub const FILM_BINDINGS: u32 = 3;
+pub const FILM_BINDINGS: u32 = 4;
 
 pub struct BindGroupLayouts {
     pub scene: wgpu::BindGroupLayout,

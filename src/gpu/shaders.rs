@@ -56,6 +56,10 @@ pub const MEGAKERNEL: KernelSource = kernel(
     "integrator/megakernel.wgsl",
     include_str!("../../shaders/integrator/megakernel.wgsl"),
 );
+pub const ATROUS: KernelSource = kernel(
+    "denoise/atrous.wgsl",
+    include_str!("../../shaders/denoise/atrous.wgsl"),
+);
 pub const SAMPLING_PROBE: KernelSource = kernel(
     "tests/sampling_probe.wgsl",
     include_str!("../../shaders/tests/sampling_probe.wgsl"),

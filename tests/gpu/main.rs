@@ -3,6 +3,7 @@
 //! device is shared, and a lock runs one render at a time.
 
 mod common;
+mod denoise;
 mod environment;
 mod furnace;
 mod models;
