@@ -178,7 +178,7 @@ async fn watch(server: &Server, id: &str, width: u32, height: u32, token: Option
                     "state" => seen
                         .states
                         .push(event["state"].as_str().unwrap().to_owned()),
-                    "error" => {}
+                    "error" | "checkpoint" => {}
                     other => panic!("unknown event type {other}"),
                 }
             }
@@ -636,4 +636,80 @@ async fn count_tiles_and_states(addr: std::net::SocketAddr, id: &str) -> Watched
         }
     }
     seen
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
+    let _serial = SERIAL.lock().await;
+    let server = start(config("denoise")).await;
+    let client = Client::new(&server);
+    let job = client
+        .submit(
+            small_scene(),
+            json!({"width": 32, "height": 32, "spp": 8, "tile_size": 16, "stream_interval_ms": 10}),
+        )
+        .await;
+    let id = job["id"].as_str().unwrap();
+    let url = format!("ws://{}/api/v1/jobs/{id}/stream?view=denoised", server.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let (mut checkpoints, mut denoised_tiles, mut done) = (Vec::new(), 0, false);
+    while let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(120), ws.next()).await {
+        match msg {
+            Message::Binary(b) => {
+                let n = u32::from_le_bytes(b[..4].try_into().unwrap()) as usize;
+                let header: Value = serde_json::from_slice(&b[4..4 + n]).unwrap();
+                if header["denoised"] == true {
+                    denoised_tiles += 1;
+                }
+            }
+            Message::Text(t) => {
+                let e: Value = serde_json::from_str(&t).unwrap();
+                if e["type"] == "checkpoint" {
+                    checkpoints.push(e["spp"].as_u64().unwrap());
+                }
+                if e["type"] == "state" && e["state"] == "done" {
+                    done = true;
+                }
+            }
+            Message::Close(_) => break,
+            _ => {}
+        }
+    }
+    assert!(done);
+    assert!(
+        denoised_tiles >= 4,
+        "denoised tiles arrive flagged: {denoised_tiles}"
+    );
+    assert_eq!(
+        checkpoints.last(),
+        Some(&8),
+        "the final checkpoint is at the target spp: {checkpoints:?}"
+    );
+    let raw = client.png(id).await;
+    let r = client
+        .get(&format!("/api/v1/jobs/{id}/image.png?denoised=true"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let denoised = image::load_from_memory(&r.bytes().await.unwrap())
+        .unwrap()
+        .to_rgb8();
+    assert_eq!(denoised.dimensions(), raw.dimensions());
+    assert_ne!(denoised, raw, "the denoised view differs from the raw one");
+    let info = client.job(id).await;
+    assert_eq!(
+        (info["denoiser"].as_str(), info["denoised_spp"].as_u64()),
+        (Some("atrous"), Some(8))
+    );
+    let ready: Value = client
+        .get("/readyz")
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(ready["denoiser"], "atrous");
+    server.stop().await.unwrap();
 }

@@ -43,8 +43,11 @@ function showProgress(p) {
 
 function showDownloads(job) {
   const q = token ? `?token=${encodeURIComponent(token)}` : "";
+  const d = q ? `${q}&denoised=true` : "?denoised=true";
+  const denoised = job && job.denoised_spp
+    ? `<a href="${api}/jobs/${job.id}/image.png${d}" download>denoised PNG</a>` : "";
   $("downloads").innerHTML = job && job.state !== "failed" && job.state !== "queued"
-    ? `<a href="${api}/jobs/${job.id}/image.png${q}" download>PNG</a><a href="${api}/jobs/${job.id}/image.exr${q}" download>EXR</a>`
+    ? `<a href="${api}/jobs/${job.id}/image.png${q}" download>PNG</a><a href="${api}/jobs/${job.id}/image.exr${q}" download>EXR</a>${denoised}`
     : "";
 }
 
@@ -71,8 +74,10 @@ function watch(job) {
   showProgress(job);
   showDownloads(job);
   const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const q = token ? `?token=${encodeURIComponent(token)}` : "";
-  socket = new WebSocket(`${scheme}://${location.host}${api}/jobs/${job.id}/stream${q}`);
+  const params = new URLSearchParams();
+  if (token) params.set("token", token);
+  params.set("view", $("denoised").checked ? "denoised" : "raw");
+  socket = new WebSocket(`${scheme}://${location.host}${api}/jobs/${job.id}/stream?${params}`);
   socket.binaryType = "arraybuffer";
   socket.onmessage = (m) => {
     if (typeof m.data !== "string") return void drawTile(m.data);
@@ -81,6 +86,7 @@ function watch(job) {
     if (event.type === "progress") showProgress(event);
     if (event.type === "state") { refreshJobs(); if (event.state !== "running") getJson(`/jobs/${job.id}`).then(showDownloads); }
     if (event.type === "error") $("error").textContent = event.message;
+    if (event.type === "checkpoint") getJson(`/jobs/${job.id}`).then(showDownloads);
   };
   renderJobList(lastJobs);
 }
@@ -117,6 +123,10 @@ function choose(files) {
 }
 
 $("file").onchange = (e) => choose(e.target.files);
+$("denoised").onchange = () => {
+  const job = lastJobs.find((j) => j.id === selected);
+  if (job) watch(job);
+};
 const drop = $("drop");
 drop.ondragover = (e) => { e.preventDefault(); drop.classList.add("over"); };
 drop.ondragleave = () => drop.classList.remove("over");

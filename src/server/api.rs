@@ -11,7 +11,7 @@ use crate::scene::assets::{Uploads, confined_path};
 use crate::scene::{SceneFormat, load_scene_from_bytes};
 use axum::Json;
 use axum::body::{Body, Bytes};
-use axum::extract::{FromRequest, Multipart, Path, Request, State};
+use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
@@ -106,6 +106,8 @@ pub async fn create_job(
         scene_format: format_name(format).into(),
         error: None,
         warnings: scene.warnings.clone(),
+        denoiser: None,
+        denoised_spp: None,
         created: unix_seconds(SystemTime::now()),
         settings: job_settings.clone(),
     };
@@ -385,12 +387,21 @@ pub async fn cancel_job(
     Ok(Json(app.registry.info(&job)))
 }
 
+#[derive(Clone, Copy)]
 enum ImageKind {
     Png,
     Exr,
 }
 
-async fn image(app: &App, id: &str, kind: ImageKind) -> Result<Response, ApiError> {
+/// `?denoised=true` asks for the newest denoised checkpoint (other query
+/// keys, such as a browser's `token`, are ignored here).
+#[derive(Deserialize, Default)]
+pub struct ImageQuery {
+    #[serde(default)]
+    denoised: bool,
+}
+
+async fn image(app: &App, id: &str, kind: ImageKind, denoised: bool) -> Result<Response, ApiError> {
     let job = job_or_404(app, id)?;
     match job.state() {
         JobState::Failed => {
@@ -405,12 +416,24 @@ async fn image(app: &App, id: &str, kind: ImageKind) -> Result<Response, ApiErro
         }
         _ => {}
     }
-    let (file, mime) = match kind {
-        ImageKind::Png => (persist::PNG, "image/png"),
-        ImageKind::Exr => (persist::EXR, "image/x-exr"),
+    let (file, mime) = match (kind, denoised) {
+        (ImageKind::Png, false) => (persist::PNG, "image/png"),
+        (ImageKind::Exr, false) => (persist::EXR, "image/x-exr"),
+        (ImageKind::Png, true) => (persist::DENOISED_PNG, "image/png"),
+        (ImageKind::Exr, true) => (persist::DENOISED_EXR, "image/x-exr"),
     };
     let dir = job.result_dir.lock().unwrap().clone();
-    let bytes = match (dir, job.frame()) {
+    let in_memory = if denoised {
+        job.denoised()
+    } else {
+        job.frame()
+    };
+    if denoised && in_memory.is_none() && dir.as_ref().is_none_or(|d| !d.join(file).exists()) {
+        return Err(ApiError::conflict(format!(
+            "job `{id}` has no denoised checkpoint yet"
+        )));
+    }
+    let bytes = match (dir, in_memory) {
         (Some(dir), _) => tokio::fs::read(dir.join(file))
             .await
             .map_err(|e| ApiError::internal(format!("reading the result: {e}")))?,
@@ -456,8 +479,9 @@ fn encode(image: &crate::output::Image, kind: ImageKind) -> Result<Vec<u8>, ApiE
 pub async fn image_png(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
+    query: Query<ImageQuery>,
 ) -> Result<Response, ApiError> {
-    image(&app, &id, ImageKind::Png).await
+    image(&app, &id, ImageKind::Png, query.denoised).await
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/image.exr", tag = "jobs",
@@ -466,8 +490,9 @@ pub async fn image_png(
 pub async fn image_exr(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
+    query: Query<ImageQuery>,
 ) -> Result<Response, ApiError> {
-    image(&app, &id, ImageKind::Exr).await
+    image(&app, &id, ImageKind::Exr, query.denoised).await
 }
 
 /// Bearer token check for `/api/` routes (header, or `?token=` for browsers' WebSockets).

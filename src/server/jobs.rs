@@ -89,6 +89,12 @@ pub struct JobInfo {
     pub error: Option<String>,
     /// What the scene loader approximated or skipped.
     pub warnings: Vec<String>,
+    /// The denoiser run at checkpoints (1, 4, 16, ... spp and the end).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub denoiser: Option<String>,
+    /// Samples per pixel of the newest denoised checkpoint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub denoised_spp: Option<u32>,
     /// Seconds since the Unix epoch.
     pub created: f64,
     pub settings: JobSettings,
@@ -166,6 +172,8 @@ impl Frame {
 pub struct JobView {
     pub info: JobInfo,
     pub frame: Option<Arc<Frame>>,
+    /// The newest denoised checkpoint.
+    pub denoised: Option<Arc<Frame>>,
 }
 
 /// One job, shared between the handlers and the worker.
@@ -181,6 +189,7 @@ impl Job {
         let (view, _) = watch::channel(Arc::new(JobView {
             info: info.clone(),
             frame: None,
+            denoised: None,
         }));
         Arc::new(Job {
             info: Mutex::new(info),
@@ -209,6 +218,21 @@ impl Job {
         self.view.borrow().frame.clone()
     }
 
+    pub fn denoised(&self) -> Option<Arc<Frame>> {
+        self.view.borrow().denoised.clone()
+    }
+
+    /// Publishes a denoised checkpoint of `spp` samples.
+    pub fn publish_denoised(&self, frame: Arc<Frame>) {
+        let spp = frame.spp;
+        self.update(|i| i.denoised_spp = Some(spp), None);
+        self.view.send_modify(|v| {
+            let mut next = JobView::clone(v);
+            next.denoised = Some(frame);
+            *v = Arc::new(next);
+        });
+    }
+
     /// Moves the job to `state` unless it has already ended (a cancelled job
     /// stays cancelled even if its last pass completes). Returns whether it moved.
     pub fn set_state(&self, state: JobState, error: Option<String>) -> bool {
@@ -235,7 +259,11 @@ impl Job {
         };
         self.view.send_modify(|v| {
             let frame = frame.or_else(|| v.frame.clone());
-            *v = Arc::new(JobView { info, frame });
+            *v = Arc::new(JobView {
+                info,
+                frame,
+                denoised: v.denoised.clone(),
+            });
         });
     }
 }

@@ -16,7 +16,7 @@ pub use error::ApiError;
 pub use jobs::{JobInfo, JobSettings, JobState};
 
 use crate::gpu::AdapterChoice;
-use axum::extract::{Path, Request, State, WebSocketUpgrade};
+use axum::extract::{Path, Query, Request, State, WebSocketUpgrade};
 use axum::http::{StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
@@ -256,13 +256,24 @@ async fn require_token(State(app): State<Arc<App>>, request: Request, next: Next
 async fn stream_job(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
+    Query(query): Query<std::collections::HashMap<String, String>>,
     ws: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
     let job = app
         .registry
         .get(&id)
         .ok_or_else(|| ApiError::not_found(format!("no job `{id}`")))?;
-    Ok(ws.on_upgrade(move |socket| stream::viewer(socket, job, app)))
+    let view = match query.get("view").map(String::as_str) {
+        None | Some("raw") => stream::View::Raw,
+        Some("denoised") => stream::View::Denoised,
+        Some(other) => {
+            return Err(
+                ApiError::invalid(format!("view must be raw or denoised, not `{other}`"))
+                    .with_field("view"),
+            );
+        }
+    };
+    Ok(ws.on_upgrade(move |socket| stream::viewer(socket, job, app, view)))
 }
 
 async fn openapi() -> Json<utoipa::openapi::OpenApi> {
@@ -273,7 +284,8 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
     let adapter = app.status.adapter.lock().unwrap().clone();
     let failure = app.status.failure.lock().unwrap().clone();
     let ready = app.status.ready.load(Ordering::SeqCst);
-    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "error": failure });
+    let denoiser = app.status.denoiser.lock().unwrap().clone();
+    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "denoiser": denoiser, "oidn": false, "error": failure });
     let status = if ready {
         StatusCode::OK
     } else {

@@ -9,6 +9,8 @@ use std::sync::Arc;
 
 pub const PNG: &str = "image.png";
 pub const EXR: &str = "image.exr";
+pub const DENOISED_PNG: &str = "image.denoised.png";
+pub const DENOISED_EXR: &str = "image.denoised.exr";
 const INFO: &str = "job.json";
 
 fn job_dir(data_dir: &Path, id: &str) -> PathBuf {
@@ -16,7 +18,12 @@ fn job_dir(data_dir: &Path, id: &str) -> PathBuf {
 }
 
 /// Writes the final image and the job JSON; returns the job's folder.
-pub fn save(data_dir: &Path, job: &Job, frame: &Frame) -> Result<PathBuf> {
+pub fn save(
+    data_dir: &Path,
+    job: &Job,
+    frame: &Frame,
+    denoised: Option<&Frame>,
+) -> Result<PathBuf> {
     let mut info = job.info();
     info.state = JobState::Done;
     let dir = job_dir(data_dir, &info.id);
@@ -26,6 +33,11 @@ pub fn save(data_dir: &Path, job: &Job, frame: &Frame) -> Result<PathBuf> {
         .image
         .write_png(&partial.join(PNG), 0.0, Tonemap::Aces)?;
     frame.image.write_exr(&partial.join(EXR))?;
+    if let Some(d) = denoised {
+        d.image
+            .write_png(&partial.join(DENOISED_PNG), 0.0, Tonemap::Aces)?;
+        d.image.write_exr(&partial.join(DENOISED_EXR))?;
+    }
     std::fs::write(partial.join(INFO), serde_json::to_vec_pretty(&info)?)?;
     // The folder appears complete or not at all.
     std::fs::rename(&partial, &dir)

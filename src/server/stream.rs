@@ -14,11 +14,18 @@ use axum::extract::ws::{Message, WebSocket};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
-pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>) {
+/// Which image a viewer asked for (`?view=raw|denoised`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum View {
+    Raw,
+    /// The newest denoised checkpoint; raw tiles until the first one.
+    Denoised,
+}
+
+pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, wanted: View) {
     app.viewers.fetch_add(1, Ordering::Relaxed);
     let mut rx = job.subscribe();
-    let mut sent_versions: Vec<u64> = Vec::new();
-    let mut sent_state = None;
+    let mut sent = Sent::default();
     // A finished job restored from disk has no frame in memory: stream its file.
     let stored = match job.frame() {
         Some(_) => None,
@@ -26,16 +33,9 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>) {
     };
     loop {
         let view: Arc<JobView> = rx.borrow_and_update().clone();
-        if send_view(
-            &mut socket,
-            &app,
-            &view,
-            stored.as_ref(),
-            &mut sent_versions,
-            &mut sent_state,
-        )
-        .await
-        .is_err()
+        if send_view(&mut socket, &app, &view, stored.as_ref(), wanted, &mut sent)
+            .await
+            .is_err()
         {
             break;
         }
@@ -67,13 +67,23 @@ async fn stored_frame(job: &Job) -> Option<Arc<Frame>> {
     .flatten()
 }
 
+/// What a viewer already has.
+#[derive(Default)]
+struct Sent {
+    /// Per tile, the version sent, for raw and denoised frames separately.
+    raw: Vec<u64>,
+    denoised: Vec<u64>,
+    state: Option<super::jobs::JobState>,
+    checkpoint_spp: Option<u32>,
+}
+
 async fn send_view(
     socket: &mut WebSocket,
     app: &App,
     view: &JobView,
     stored: Option<&Arc<Frame>>,
-    sent_versions: &mut Vec<u64>,
-    sent_state: &mut Option<super::jobs::JobState>,
+    wanted: View,
+    sent: &mut Sent,
 ) -> Result<(), axum::Error> {
     let info = &view.info;
     let progress = serde_json::json!({
@@ -86,7 +96,25 @@ async fn send_view(
         "samples_per_second": info.samples_per_second,
     });
     send_text(socket, app, progress.to_string()).await?;
-    if let Some(frame) = view.frame.as_ref().or(stored) {
+    if let Some(d) = &view.denoised
+        && sent.checkpoint_spp != Some(d.spp)
+    {
+        let event = serde_json::json!({ "type": "checkpoint", "job": info.id, "spp": d.spp, "denoiser": info.denoiser });
+        send_text(socket, app, event.to_string()).await?;
+        sent.checkpoint_spp = Some(d.spp);
+    }
+    let denoised = wanted == View::Denoised && view.denoised.is_some();
+    let chosen = if denoised {
+        view.denoised.as_ref()
+    } else {
+        view.frame.as_ref().or(stored)
+    };
+    if let Some(frame) = chosen {
+        let sent_versions = if denoised {
+            &mut sent.denoised
+        } else {
+            &mut sent.raw
+        };
         if sent_versions.len() != frame.tile_count() {
             *sent_versions = vec![0; frame.tile_count()];
         }
@@ -99,7 +127,7 @@ async fn send_view(
         let messages = tokio::task::spawn_blocking(move || {
             stale
                 .iter()
-                .map(|&t| (t, tile_message(&job_id, &frame_for_encoding, t)))
+                .map(|&t| (t, tile_message(&job_id, &frame_for_encoding, t, denoised)))
                 .collect::<Vec<_>>()
         })
         .await
@@ -111,7 +139,7 @@ async fn send_view(
             sent_versions[t] = frame.tile_versions[t];
         }
     }
-    if *sent_state != Some(info.state) {
+    if sent.state != Some(info.state) {
         let mut event = serde_json::json!({ "type": "state", "job": info.id, "state": info.state });
         if let Some(e) = &info.error {
             event["error"] = e.clone().into();
@@ -125,7 +153,7 @@ async fn send_view(
             )
             .await?;
         }
-        *sent_state = Some(info.state);
+        sent.state = Some(info.state);
     }
     Ok(())
 }
@@ -137,11 +165,11 @@ async fn send_text(socket: &mut WebSocket, app: &App, text: String) -> Result<()
 }
 
 /// A binary tile message: length-prefixed JSON header, then the PNG.
-pub fn tile_message(job: &str, frame: &Frame, tile: usize) -> Vec<u8> {
+pub fn tile_message(job: &str, frame: &Frame, tile: usize, denoised: bool) -> Vec<u8> {
     let (x, y, w, h) = frame.tile_rect(tile);
     let header = serde_json::json!({
         "job": job, "x": x, "y": y, "w": w, "h": h,
-        "spp": frame.spp, "seq": frame.tile_versions[tile], "denoised": false,
+        "spp": frame.spp, "seq": frame.tile_versions[tile], "denoised": denoised,
     })
     .to_string();
     let png = frame.tile_png(tile);

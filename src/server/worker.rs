@@ -5,6 +5,7 @@
 
 use super::jobs::{Frame, Job, JobState, Registry};
 use super::persist;
+use crate::denoise::{Atrous, AtrousSettings};
 use crate::gpu::layout::SceneLayout;
 use crate::gpu::{AdapterChoice, GpuContext};
 use crate::render::{RenderJob, RenderSettings};
@@ -38,6 +39,8 @@ pub enum Command {
 pub struct SessionStatus {
     pub ready: AtomicBool,
     pub adapter: Mutex<Option<String>>,
+    /// The checkpoint denoiser, once the GPU session has one.
+    pub denoiser: Mutex<Option<String>>,
     pub failure: Mutex<Option<String>>,
     /// Pixel-samples completed by all jobs.
     pub samples_total: AtomicU64,
@@ -52,6 +55,9 @@ struct Active {
     last_publish: Option<Instant>,
     last_image: Option<Arc<Frame>>,
     seq: u64,
+    /// The next spp at which to denoise (1, 4, 16, ...), and the last result.
+    next_checkpoint: u32,
+    denoised: Option<Arc<Frame>>,
 }
 
 pub struct WorkerConfig {
@@ -80,9 +86,20 @@ pub fn spawn(
             };
             tracing::info!(adapter = %ctx.adapter_name(), "render worker ready");
             *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
+            let atrous = match Atrous::new(&ctx) {
+                Ok(a) => {
+                    *status.denoiser.lock().unwrap() = Some("atrous".into());
+                    Some(a)
+                }
+                Err(e) => {
+                    tracing::warn!("no checkpoint denoiser: {e:#}");
+                    None
+                }
+            };
             status.ready.store(true, Ordering::SeqCst);
             Worker {
                 ctx,
+                atrous,
                 config,
                 registry,
                 status,
@@ -110,6 +127,7 @@ fn fail_all(commands: Receiver<Command>, registry: &Registry, why: &str) {
 
 struct Worker {
     ctx: GpuContext,
+    atrous: Option<Atrous>,
     config: WorkerConfig,
     registry: Arc<Registry>,
     status: Arc<SessionStatus>,
@@ -168,6 +186,8 @@ impl Worker {
             self.registry.dequeue(&s.job.id());
             match RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone()) {
                 Ok(render) => {
+                    let denoiser = self.atrous.as_ref().map(|_| "atrous".to_string());
+                    s.job.update(|i| i.denoiser = denoiser, None);
                     s.job.set_state(JobState::Running, None);
                     self.running.push_back(Active {
                         job: s.job.clone(),
@@ -178,6 +198,8 @@ impl Worker {
                         last_publish: None,
                         last_image: None,
                         seq: 0,
+                        next_checkpoint: 1,
+                        denoised: None,
                     });
                 }
                 Err(e) => fail(&s.job, &format!("{e:#}")),
@@ -217,6 +239,9 @@ impl Worker {
                 fail(&active.job, &format!("{e:#}"));
                 return;
             }
+            if let Err(e) = self.checkpoint(&mut active, finished) {
+                tracing::warn!(job = %active.job.id(), "denoising failed: {e:#}");
+            }
         } else {
             update_progress(&active);
         }
@@ -227,19 +252,50 @@ impl Worker {
         }
     }
 
+    /// Denoises at the checkpoints 1, 4, 16, 64, ... spp and at the end.
+    fn checkpoint(&self, active: &mut Active, finished: bool) -> anyhow::Result<()> {
+        let Some(atrous) = &self.atrous else {
+            return Ok(());
+        };
+        let spp = active.render.progress().spp_done;
+        if spp == 0 || (spp < active.next_checkpoint && !finished) {
+            return Ok(());
+        }
+        while active.next_checkpoint <= spp {
+            active.next_checkpoint = active.next_checkpoint.saturating_mul(4);
+        }
+        let snapshot = active.render.snapshot(&self.ctx)?;
+        let image = atrous.run(&self.ctx, &snapshot, &AtrousSettings::default())?;
+        active.seq += 1;
+        let tiles = (image.width.div_ceil(active.tile_size)
+            * image.height.div_ceil(active.tile_size)) as usize;
+        let frame = Arc::new(Frame::new(
+            image,
+            spp,
+            active.tile_size,
+            vec![active.seq; tiles],
+        ));
+        active.denoised = Some(frame.clone());
+        active.job.publish_denoised(frame);
+        Ok(())
+    }
+
     fn finish(&self, active: Active) {
         let job = active.job;
         let frame = active.last_image.expect("published before finishing");
+        let denoised = active.denoised;
         let dir = self.config.data_dir.clone();
         // Encoding and writing run off the render thread; the job is `done`
         // once its files exist, so a restart can always serve it.
-        std::thread::spawn(move || match persist::save(&dir, &job, &frame) {
-            Ok(path) => {
-                *job.result_dir.lock().unwrap() = Some(path);
-                job.set_state(JobState::Done, None);
-            }
-            Err(e) => fail(&job, &format!("saving the result: {e:#}")),
-        });
+        std::thread::spawn(
+            move || match persist::save(&dir, &job, &frame, denoised.as_deref()) {
+                Ok(path) => {
+                    *job.result_dir.lock().unwrap() = Some(path);
+                    job.set_state(JobState::Done, None);
+                }
+                Err(e) => fail(&job, &format!("saving the result: {e:#}")),
+            },
+        );
     }
 }
 
