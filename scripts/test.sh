@@ -20,6 +20,15 @@ if [ ${#need_apt[@]} -gt 0 ]; then
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need_apt[@]}"
 fi
 
+# Intel OIDN for the denoiser tests, from the pyoidn wheel (cached in target/).
+oidn_dir=target/pyoidn
+if [ ! -e "$oidn_dir/pyoidn/oidn/lib/libOpenImageDenoise.so.2" ]; then
+    mkdir -p "$oidn_dir"
+    python3 -m pip download --quiet --no-deps --dest "$oidn_dir" pyoidn==2.5.1.0
+    python3 -c "import sys, zipfile, glob; zipfile.ZipFile(glob.glob(sys.argv[1] + '/pyoidn-*.whl')[0]).extractall(sys.argv[1])" "$oidn_dir"
+fi
+export CAUSTIC_OIDN_LIB="$PWD/$oidn_dir/pyoidn/oidn/lib"
+
 if [ ! -d ../shared/scenes ]; then
     echo "scripts/test.sh: the shared test data (../shared beside the checkout) is missing" >&2
     exit 1

@@ -129,6 +129,9 @@ struct RenderArgs {
     /// Denoise the result (the raw image goes beside it as NAME.raw.png / NAME.raw.exr).
     #[arg(long, value_enum, default_value_t = DenoiserKind::None)]
     denoise: DenoiserKind,
+    /// OIDN's quality: fast, balanced or high.
+    #[arg(long, default_value = "balanced", value_parser = |s: &str| caustic::denoise::oidn::Quality::parse(s).map_err(|e| e.to_string()))]
+    oidn_quality: caustic::denoise::oidn::Quality,
 }
 
 /// `dir/name.raw.ext` for `dir/name.ext`.
@@ -248,6 +251,15 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
                 raw.write_exr(&raw_path(exr))?;
             }
             Atrous::new(&ctx)?.run(&ctx, &snapshot, &AtrousSettings::default())?
+        }
+        DenoiserKind::Oidn => {
+            raw.write_png(&raw_path(&args.output), args.exposure, args.tonemap)?;
+            if let Some(exr) = &args.exr {
+                raw.write_exr(&raw_path(exr))?;
+            }
+            let mut oidn = caustic::denoise::oidn::Oidn::load()?;
+            tracing::info!(library = %oidn.path().display(), "OIDN loaded");
+            oidn.denoise(&snapshot, args.oidn_quality)?
         }
     };
     image.write_png(&args.output, args.exposure, args.tonemap)?;

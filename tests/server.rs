@@ -711,5 +711,9 @@ async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
         .await
         .unwrap();
     assert_eq!(ready["denoiser"], "atrous");
+    assert!(
+        ready["oidn"]["available"].is_boolean(),
+        "readyz says whether OIDN loaded: {ready}"
+    );
     server.stop().await.unwrap();
 }

@@ -2,6 +2,7 @@
 //! images (albedo, normal, depth) and the per-pixel variance the film keeps.
 
 pub mod atrous;
+pub mod oidn;
 
 pub use atrous::{Atrous, AtrousSettings};
 
@@ -12,4 +13,6 @@ pub enum DenoiserKind {
     None,
     /// The built-in edge-avoiding a-trous wavelet filter on the GPU.
     Atrous,
+    /// Intel Open Image Denoise, where its library loads.
+    Oidn,
 }

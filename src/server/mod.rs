@@ -285,7 +285,12 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
     let failure = app.status.failure.lock().unwrap().clone();
     let ready = app.status.ready.load(Ordering::SeqCst);
     let denoiser = app.status.denoiser.lock().unwrap().clone();
-    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "denoiser": denoiser, "oidn": false, "error": failure });
+    let oidn = match app.status.oidn.lock().unwrap().clone() {
+        Some(Ok(path)) => serde_json::json!({ "available": true, "library": path }),
+        Some(Err(why)) => serde_json::json!({ "available": false, "reason": why }),
+        None => serde_json::Value::Null,
+    };
+    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "denoiser": denoiser, "oidn": oidn, "error": failure });
     let status = if ready {
         StatusCode::OK
     } else {

@@ -41,6 +41,8 @@ pub struct SessionStatus {
     pub adapter: Mutex<Option<String>>,
     /// The checkpoint denoiser, once the GPU session has one.
     pub denoiser: Mutex<Option<String>>,
+    /// Where Intel OIDN loaded from, or why it did not.
+    pub oidn: Mutex<Option<Result<String, String>>>,
     pub failure: Mutex<Option<String>>,
     /// Pixel-samples completed by all jobs.
     pub samples_total: AtomicU64,
@@ -86,6 +88,11 @@ pub fn spawn(
             };
             tracing::info!(adapter = %ctx.adapter_name(), "render worker ready");
             *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
+            let oidn = crate::denoise::oidn::Oidn::load()
+                .map(|o| o.path().display().to_string())
+                .map_err(|e| format!("{e:#}"));
+            tracing::info!(oidn = ?oidn, "Intel OIDN");
+            *status.oidn.lock().unwrap() = Some(oidn);
             let atrous = match Atrous::new(&ctx) {
                 Ok(a) => {
                     *status.denoiser.lock().unwrap() = Some("atrous".into());

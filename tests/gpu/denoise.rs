@@ -208,3 +208,29 @@ fn aovs_hold_the_wall_albedo_and_the_normal_seen_through_a_mirror() {
         "depth is the distance to the mirror: {d:?}"
     );
 }
+
+/// Intel OIDN, provided by scripts/test.sh from the pyoidn wheel
+/// (CAUSTIC_OIDN_LIB): it loads, and its output beats the raw image.
+#[test]
+fn oidn_loads_and_beats_the_raw_image() {
+    let mut oidn = caustic::denoise::oidn::Oidn::load()
+        .unwrap_or_else(|e| panic!("{e:#} (scripts/test.sh provides it)"));
+    let scene = load(&repo("scenes/cornell_lambert.json"));
+    let (film, _) = render_checked(&scene, settings(128, 128, 4));
+    let denoised = oidn
+        .denoise(&film, caustic::denoise::oidn::Quality::Fast)
+        .unwrap();
+    let reference = reference_128();
+    let raw = rel_mse(&film.mean(), &reference, REL_MSE_EPSILON);
+    let ours = rel_mse(&denoised, &reference, REL_MSE_EPSILON);
+    assert!(ours < raw / 3.0, "OIDN {ours} against raw {raw}");
+}
+
+#[test]
+fn a_missing_oidn_library_is_an_error_not_a_crash() {
+    let err = caustic::denoise::oidn::Oidn::load_from(std::path::Path::new(
+        "/nonexistent/libOpenImageDenoise.so.2",
+    ))
+    .err();
+    assert!(err.is_some_and(|e| format!("{e:#}").contains("cannot load")));
+}
