@@ -57,7 +57,13 @@ struct Client {
 impl Client {
     fn new(server: &Server) -> Self {
         Client {
-            http: reqwest::Client::new(),
+            // No connection reuse: after a 413 the server drops the connection
+            // without reading the rest of the body, and a pooled connection
+            // would fail the next request.
+            http: reqwest::Client::builder()
+                .pool_max_idle_per_host(0)
+                .build()
+                .unwrap(),
             base: format!("http://{}", server.addr),
             token: None,
         }
@@ -136,11 +142,24 @@ struct Watched {
     progress_events: usize,
     states: Vec<String>,
     tiles_after_done: usize,
+    denoised_tiles: usize,
+    checkpoints: Vec<u64>,
 }
 
 async fn watch(server: &Server, id: &str, width: u32, height: u32, token: Option<&str>) -> Watched {
     let q = token.map(|t| format!("?token={t}")).unwrap_or_default();
-    let url = format!("ws://{}/api/v1/jobs/{id}/stream{q}", server.addr);
+    watch_url(
+        format!("ws://{}/api/v1/jobs/{id}/stream{q}", server.addr),
+        id,
+        width,
+        height,
+    )
+    .await
+}
+
+/// Reads a stream to its end, pasting tiles (raw or denoised, whichever it
+/// sends) onto a canvas.
+async fn watch_url(url: String, id: &str, width: u32, height: u32) -> Watched {
     let (mut ws, _) = tokio_tungstenite::connect_async(url)
         .await
         .expect("WebSocket connects");
@@ -155,7 +174,9 @@ async fn watch(server: &Server, id: &str, width: u32, height: u32, token: Option
                 let n = u32::from_le_bytes(bytes[..4].try_into().unwrap()) as usize;
                 let header: Value = serde_json::from_slice(&bytes[4..4 + n]).unwrap();
                 assert_eq!(header["job"], id);
-                assert_eq!(header["denoised"], false);
+                if header["denoised"] == true {
+                    seen.denoised_tiles += 1;
+                }
                 let tile = image::load_from_memory(&bytes[4 + n..]).unwrap().to_rgb8();
                 let (x, y) = (
                     header["x"].as_u64().unwrap() as i64,
@@ -178,7 +199,8 @@ async fn watch(server: &Server, id: &str, width: u32, height: u32, token: Option
                     "state" => seen
                         .states
                         .push(event["state"].as_str().unwrap().to_owned()),
-                    "error" | "checkpoint" => {}
+                    "checkpoint" => seen.checkpoints.push(event["spp"].as_u64().unwrap()),
+                    "error" => {}
                     other => panic!("unknown event type {other}"),
                 }
             }
@@ -651,30 +673,9 @@ async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
         .await;
     let id = job["id"].as_str().unwrap();
     let url = format!("ws://{}/api/v1/jobs/{id}/stream?view=denoised", server.addr);
-    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
-    let (mut checkpoints, mut denoised_tiles, mut done) = (Vec::new(), 0, false);
-    while let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(120), ws.next()).await {
-        match msg {
-            Message::Binary(b) => {
-                let n = u32::from_le_bytes(b[..4].try_into().unwrap()) as usize;
-                let header: Value = serde_json::from_slice(&b[4..4 + n]).unwrap();
-                if header["denoised"] == true {
-                    denoised_tiles += 1;
-                }
-            }
-            Message::Text(t) => {
-                let e: Value = serde_json::from_str(&t).unwrap();
-                if e["type"] == "checkpoint" {
-                    checkpoints.push(e["spp"].as_u64().unwrap());
-                }
-                if e["type"] == "state" && e["state"] == "done" {
-                    done = true;
-                }
-            }
-            Message::Close(_) => break,
-            _ => {}
-        }
-    }
+    let watched = watch_url(url, id, 32, 32).await;
+    let (checkpoints, denoised_tiles) = (watched.checkpoints, watched.denoised_tiles);
+    let done = watched.states.last().is_some_and(|s| s == "done");
     assert!(done);
     assert!(
         denoised_tiles >= 4,

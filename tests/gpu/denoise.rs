@@ -116,6 +116,12 @@ fn a_depth_edge_stays_sharp() {
     keeps_edge(false);
 }
 
+/// cornell_lambert at 128x128 and 4 spp: the denoisers' input.
+fn noisy_cornell_128() -> caustic::film::FilmSnapshot {
+    let scene = load(&repo("scenes/cornell_lambert.json"));
+    render_checked(&scene, settings(128, 128, 4)).0
+}
+
 /// The reference at 512x512 averaged 4x4: the box-filtered image at 128x128.
 fn reference_128() -> Image {
     let r = Image::read_exr(&shared("refs/cornell_lambert.exr")).unwrap();
@@ -135,8 +141,7 @@ fn reference_128() -> Image {
 
 #[test]
 fn the_denoised_image_beats_the_raw_one_and_a_blur_of_the_same_footprint() {
-    let scene = load(&repo("scenes/cornell_lambert.json"));
-    let (film, _) = render_checked(&scene, settings(128, 128, 4));
+    let film = noisy_cornell_128();
     let ctx = gpu();
     let atrous = Atrous::new(&ctx).unwrap();
     let denoised = atrous.run(&ctx, &film, &AtrousSettings::default()).unwrap();
@@ -215,8 +220,7 @@ fn aovs_hold_the_wall_albedo_and_the_normal_seen_through_a_mirror() {
 fn oidn_loads_and_beats_the_raw_image() {
     let mut oidn = caustic::denoise::oidn::Oidn::load()
         .unwrap_or_else(|e| panic!("{e:#} (scripts/test.sh provides it)"));
-    let scene = load(&repo("scenes/cornell_lambert.json"));
-    let (film, _) = render_checked(&scene, settings(128, 128, 4));
+    let film = noisy_cornell_128();
     let denoised = oidn
         .denoise(&film, caustic::denoise::oidn::Quality::Fast)
         .unwrap();
