@@ -698,11 +698,7 @@ async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
         .to_rgb8();
     assert_eq!(denoised.dimensions(), raw.dimensions());
     assert_ne!(denoised, raw, "the denoised view differs from the raw one");
-    let info = client.job(id).await;
-    assert_eq!(
-        (info["denoiser"].as_str(), info["denoised_spp"].as_u64()),
-        (Some("atrous"), Some(8))
-    );
+    // OIDN where it loads (scripts/test.sh provides it), else the a-trous filter.
     let ready: Value = client
         .get("/readyz")
         .send()
@@ -711,10 +707,16 @@ async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
         .json()
         .await
         .unwrap();
-    assert_eq!(ready["denoiser"], "atrous");
-    assert!(
-        ready["oidn"]["available"].is_boolean(),
-        "readyz says whether OIDN loaded: {ready}"
+    let expected = if ready["oidn"]["available"] == true {
+        "oidn"
+    } else {
+        "atrous"
+    };
+    assert_eq!(ready["denoiser"], expected, "{ready}");
+    let info = client.job(id).await;
+    assert_eq!(
+        (info["denoiser"].as_str(), info["denoised_spp"].as_u64()),
+        (Some(expected), Some(8))
     );
     server.stop().await.unwrap();
 }

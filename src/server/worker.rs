@@ -57,9 +57,53 @@ struct Active {
     last_publish: Option<Instant>,
     last_image: Option<Arc<Frame>>,
     seq: u64,
-    /// The next spp at which to denoise (1, 4, 16, ...), and the last result.
+    /// The next spp at which to denoise (1, 4, 16, ...), and the last result
+    /// (from the a-trous filter) or where the final one will arrive (OIDN).
     next_checkpoint: u32,
     denoised: Option<Arc<Frame>>,
+    final_denoised: Option<Receiver<Arc<Frame>>>,
+}
+
+/// A checkpoint for the OIDN thread; `reply` gets the final one.
+struct DenoiseRequest {
+    job: Arc<Job>,
+    snapshot: crate::film::FilmSnapshot,
+    spp: u32,
+    tile_size: u32,
+    version: u64,
+    reply: Option<std::sync::mpsc::Sender<Arc<Frame>>>,
+}
+
+fn spawn_oidn_thread(
+    mut oidn: crate::denoise::oidn::Oidn,
+) -> std::sync::mpsc::SyncSender<DenoiseRequest> {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<DenoiseRequest>(2);
+    std::thread::Builder::new()
+        .name("caustic-oidn".into())
+        .spawn(move || {
+            for r in rx {
+                match oidn.denoise(&r.snapshot, crate::denoise::oidn::Quality::Balanced) {
+                    Ok(image) => {
+                        let tiles = (image.width.div_ceil(r.tile_size)
+                            * image.height.div_ceil(r.tile_size))
+                            as usize;
+                        let frame = Arc::new(Frame::new(
+                            image,
+                            r.spp,
+                            r.tile_size,
+                            vec![r.version; tiles],
+                        ));
+                        r.job.publish_denoised(frame.clone());
+                        if let Some(reply) = r.reply {
+                            let _ = reply.send(frame);
+                        }
+                    }
+                    Err(e) => tracing::warn!(job = %r.job.id(), "OIDN failed: {e:#}"),
+                }
+            }
+        })
+        .expect("spawning the OIDN thread");
+    tx
 }
 
 pub struct WorkerConfig {
@@ -88,25 +132,37 @@ pub fn spawn(
             };
             tracing::info!(adapter = %ctx.adapter_name(), "render worker ready");
             *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
-            let oidn = crate::denoise::oidn::Oidn::load()
-                .map(|o| o.path().display().to_string())
-                .map_err(|e| format!("{e:#}"));
-            tracing::info!(oidn = ?oidn, "Intel OIDN");
-            *status.oidn.lock().unwrap() = Some(oidn);
-            let atrous = match Atrous::new(&ctx) {
-                Ok(a) => {
-                    *status.denoiser.lock().unwrap() = Some("atrous".into());
-                    Some(a)
+            // OIDN where its library loads (on its own thread, so the CPU
+            // filter never stalls rendering), else the a-trous filter on the GPU.
+            let oidn = match crate::denoise::oidn::Oidn::load() {
+                Ok(o) => {
+                    *status.oidn.lock().unwrap() = Some(Ok(o.path().display().to_string()));
+                    Some(spawn_oidn_thread(o))
                 }
                 Err(e) => {
-                    tracing::warn!("no checkpoint denoiser: {e:#}");
+                    tracing::info!("Intel OIDN unavailable, using the a-trous filter: {e:#}");
+                    *status.oidn.lock().unwrap() = Some(Err(format!("{e:#}")));
                     None
                 }
             };
+            let atrous = match Atrous::new(&ctx) {
+                Ok(a) => Some(a),
+                Err(e) => {
+                    tracing::warn!("no a-trous denoiser: {e:#}");
+                    None
+                }
+            };
+            let denoiser = match (&oidn, &atrous) {
+                (Some(_), _) => Some("oidn"),
+                (None, Some(_)) => Some("atrous"),
+                (None, None) => None,
+            };
+            *status.denoiser.lock().unwrap() = denoiser.map(str::to_owned);
             status.ready.store(true, Ordering::SeqCst);
             Worker {
                 ctx,
                 atrous,
+                oidn,
                 config,
                 registry,
                 status,
@@ -135,6 +191,7 @@ fn fail_all(commands: Receiver<Command>, registry: &Registry, why: &str) {
 struct Worker {
     ctx: GpuContext,
     atrous: Option<Atrous>,
+    oidn: Option<std::sync::mpsc::SyncSender<DenoiseRequest>>,
     config: WorkerConfig,
     registry: Arc<Registry>,
     status: Arc<SessionStatus>,
@@ -193,7 +250,11 @@ impl Worker {
             self.registry.dequeue(&s.job.id());
             match RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone()) {
                 Ok(render) => {
-                    let denoiser = self.atrous.as_ref().map(|_| "atrous".to_string());
+                    let denoiser = if self.oidn.is_some() {
+                        Some("oidn".to_string())
+                    } else {
+                        self.atrous.as_ref().map(|_| "atrous".to_string())
+                    };
                     s.job.update(|i| i.denoiser = denoiser, None);
                     s.job.set_state(JobState::Running, None);
                     self.running.push_back(Active {
@@ -207,6 +268,7 @@ impl Worker {
                         seq: 0,
                         next_checkpoint: 1,
                         denoised: None,
+                        final_denoised: None,
                     });
                 }
                 Err(e) => fail(&s.job, &format!("{e:#}")),
@@ -261,9 +323,9 @@ impl Worker {
 
     /// Denoises at the checkpoints 1, 4, 16, 64, ... spp and at the end.
     fn checkpoint(&self, active: &mut Active, finished: bool) -> anyhow::Result<()> {
-        let Some(atrous) = &self.atrous else {
+        if self.oidn.is_none() && self.atrous.is_none() {
             return Ok(());
-        };
+        }
         let spp = active.render.progress().spp_done;
         if spp == 0 || (spp < active.next_checkpoint && !finished) {
             return Ok(());
@@ -272,8 +334,31 @@ impl Worker {
             active.next_checkpoint = active.next_checkpoint.saturating_mul(4);
         }
         let snapshot = active.render.snapshot(&self.ctx)?;
-        let image = atrous.run(&self.ctx, &snapshot, &AtrousSettings::default())?;
         active.seq += 1;
+        if let Some(oidn) = &self.oidn {
+            let reply = finished.then(|| {
+                let (tx, rx) = std::sync::mpsc::channel();
+                active.final_denoised = Some(rx);
+                tx
+            });
+            let request = DenoiseRequest {
+                job: active.job.clone(),
+                snapshot,
+                spp,
+                tile_size: active.tile_size,
+                version: active.seq,
+                reply,
+            };
+            // A busy denoiser skips intermediate checkpoints; the final one waits.
+            if finished {
+                let _ = oidn.send(request);
+            } else {
+                let _ = oidn.try_send(request);
+            }
+            return Ok(());
+        }
+        let atrous = self.atrous.as_ref().expect("checked above");
+        let image = atrous.run(&self.ctx, &snapshot, &AtrousSettings::default())?;
         let tiles = (image.width.div_ceil(active.tile_size)
             * image.height.div_ceil(active.tile_size)) as usize;
         let frame = Arc::new(Frame::new(
@@ -291,18 +376,21 @@ impl Worker {
         let job = active.job;
         let frame = active.last_image.expect("published before finishing");
         let denoised = active.denoised;
+        let pending = active.final_denoised;
         let dir = self.config.data_dir.clone();
         // Encoding and writing run off the render thread; the job is `done`
         // once its files exist, so a restart can always serve it.
-        std::thread::spawn(
-            move || match persist::save(&dir, &job, &frame, denoised.as_deref()) {
+        std::thread::spawn(move || {
+            let denoised = denoised
+                .or_else(|| pending.and_then(|rx| rx.recv_timeout(Duration::from_secs(120)).ok()));
+            match persist::save(&dir, &job, &frame, denoised.as_deref()) {
                 Ok(path) => {
                     *job.result_dir.lock().unwrap() = Some(path);
                     job.set_state(JobState::Done, None);
                 }
                 Err(e) => fail(&job, &format!("saving the result: {e:#}")),
-            },
-        );
+            }
+        });
     }
 }
 
