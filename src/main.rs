@@ -121,6 +121,9 @@ struct RenderArgs {
     /// Linear HDR EXR output.
     #[arg(long)]
     exr: Option<PathBuf>,
+    /// Add the albedo, normal and depth layers to the EXR (albedo.R/G/B, normal.X/Y/Z, depth.Z).
+    #[arg(long, requires = "exr")]
+    aovs: bool,
     /// Exposure in stops applied before tonemapping the PNG.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     exposure: f32,
@@ -243,28 +246,43 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     }
     let snapshot = job.snapshot(&ctx)?;
     let raw = snapshot.mean();
+    if args.denoise != DenoiserKind::None {
+        raw.write_png(&raw_path(&args.output), args.exposure, args.tonemap)?;
+        if let Some(exr) = &args.exr {
+            raw.write_exr(&raw_path(exr))?;
+        }
+    }
+    // The filter's own time, without loading the library or compiling the kernel.
+    let mut denoise_ms = None;
+    let mut timed =
+        |f: &mut dyn FnMut() -> Result<caustic::output::Image>| -> Result<caustic::output::Image> {
+            let t = std::time::Instant::now();
+            let out = f()?;
+            denoise_ms = Some(t.elapsed().as_secs_f64() * 1e3);
+            Ok(out)
+        };
     let image = match args.denoise {
-        DenoiserKind::None => raw.clone(),
+        DenoiserKind::None => raw,
         DenoiserKind::Atrous => {
-            raw.write_png(&raw_path(&args.output), args.exposure, args.tonemap)?;
-            if let Some(exr) = &args.exr {
-                raw.write_exr(&raw_path(exr))?;
-            }
-            Atrous::new(&ctx)?.run(&ctx, &snapshot, &AtrousSettings::default())?
+            let atrous = Atrous::new(&ctx)?;
+            timed(&mut || atrous.run(&ctx, &snapshot, &AtrousSettings::default()))?
         }
         DenoiserKind::Oidn => {
-            raw.write_png(&raw_path(&args.output), args.exposure, args.tonemap)?;
-            if let Some(exr) = &args.exr {
-                raw.write_exr(&raw_path(exr))?;
-            }
             let mut oidn = caustic::denoise::oidn::Oidn::load()?;
             tracing::info!(library = %oidn.path().display(), "OIDN loaded");
-            oidn.denoise(&snapshot, args.oidn_quality)?
+            timed(&mut || oidn.denoise(&snapshot, args.oidn_quality))?
         }
     };
     image.write_png(&args.output, args.exposure, args.tonemap)?;
-    if let Some(exr) = &args.exr {
-        image.write_exr(exr)?;
+    match (&args.exr, args.aovs) {
+        (Some(exr), true) => image.write_exr_with_aovs(
+            exr,
+            &snapshot.albedo(),
+            &snapshot.normal(),
+            &snapshot.depth(),
+        )?,
+        (Some(exr), false) => image.write_exr(exr)?,
+        (None, _) => {}
     }
     let seconds = stats.elapsed.as_secs_f64();
     let pixels = settings.width as f64 * settings.height as f64;
@@ -281,6 +299,7 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         "passes": stats.passes,
         "bvh_build_ms": stats.bvh_build_time.as_secs_f64() * 1e3,
         "pipeline_ms": stats.pipeline_time.as_secs_f64() * 1e3,
+        "denoise_ms": denoise_ms,
     });
     println!("{summary}");
     Ok(())

@@ -77,6 +77,48 @@ impl Image {
             .with_context(|| format!("writing {}", path.display()))
     }
 
+    /// Writes the image with auxiliary layers as one EXR: channels R, G, B,
+    /// then `albedo.R/G/B`, `normal.X/Y/Z` (world space) and `depth.Z`, the
+    /// usual single-part layer naming.
+    pub fn write_exr_with_aovs(
+        &self,
+        path: &Path,
+        albedo: &Image,
+        normal: &Image,
+        depth: &Image,
+    ) -> Result<()> {
+        use exr::prelude::{
+            AnyChannel, AnyChannels, Encoding, FlatSamples, Layer, LayerAttributes, SmallVec,
+            WritableImage,
+        };
+        let plane =
+            |img: &Image, c: usize| -> Vec<f32> { img.pixels.iter().map(|p| p[c]).collect() };
+        let ch = |name: &str, data: Vec<f32>| AnyChannel::new(name, FlatSamples::F32(data));
+        let list = vec![
+            ch("R", plane(self, 0)),
+            ch("G", plane(self, 1)),
+            ch("B", plane(self, 2)),
+            ch("albedo.R", plane(albedo, 0)),
+            ch("albedo.G", plane(albedo, 1)),
+            ch("albedo.B", plane(albedo, 2)),
+            ch("normal.X", plane(normal, 0)),
+            ch("normal.Y", plane(normal, 1)),
+            ch("normal.Z", plane(normal, 2)),
+            ch("depth.Z", plane(depth, 0)),
+        ];
+        let size = (self.width as usize, self.height as usize);
+        let layer = Layer::new(
+            size,
+            LayerAttributes::default(),
+            Encoding::FAST_LOSSLESS,
+            AnyChannels::sort(SmallVec::from_vec(list)),
+        );
+        exr::prelude::Image::from_layer(layer)
+            .write()
+            .to_file(path)
+            .with_context(|| format!("writing {}", path.display()))
+    }
+
     /// Reads an RGB(A) EXR as linear radiance (alpha dropped).
     pub fn read_exr(path: &Path) -> Result<Image> {
         let img = image::ImageReader::open(path)

@@ -124,3 +124,55 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
     }
 }
+
+#[test]
+fn aovs_go_into_the_exr_as_named_layers_and_denoising_keeps_the_raw_image() {
+    let dir = temp_dir("aovs");
+    let (png, exr) = (dir.join("dn.png"), dir.join("dn.exr"));
+    let out = caustic(&[
+        "render",
+        "scenes/cornell_lambert.json",
+        "--spp",
+        "2",
+        "--width",
+        "16",
+        "--height",
+        "16",
+        "--denoise",
+        "atrous",
+        "--aovs",
+        "-o",
+        png.to_str().unwrap(),
+        "--exr",
+        exr.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        dir.join("dn.raw.png").exists() && dir.join("dn.raw.exr").exists(),
+        "the raw image is kept beside"
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(summary["denoise_ms"].as_f64().is_some(), "{summary}");
+    let image = exr::prelude::read_all_flat_layers_from_file(&exr).unwrap();
+    let channels = &image.layer_data[0].channel_data.list;
+    let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
+    for expected in [
+        "R", "G", "B", "albedo.R", "albedo.G", "albedo.B", "normal.X", "normal.Y", "normal.Z",
+        "depth.Z",
+    ] {
+        assert!(
+            names.iter().any(|n| n == expected),
+            "{expected} missing from {names:?}"
+        );
+    }
+    // The back wall's albedo (white, 0.73) at the top centre.
+    let albedo_r = channels
+        .iter()
+        .find(|c| c.name.to_string() == "albedo.R")
+        .unwrap();
+    let value = albedo_r
+        .sample_data
+        .value_by_flat_index(3 * 16 + 8)
+        .to_f32();
+    assert!((value - 0.73).abs() < 1e-3, "albedo.R {value}");
+}
