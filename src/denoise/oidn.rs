@@ -73,6 +73,7 @@ pub struct Oidn {
     api: Api,
     device: Handle,
     path: PathBuf,
+    cache: Option<Filters>,
     _library: Library,
 }
 
@@ -149,6 +150,7 @@ impl Oidn {
             api,
             device,
             path: path.to_path_buf(),
+            cache: None,
             _library: library,
         };
         unsafe { (oidn.api.commit_device)(device) };
@@ -177,54 +179,63 @@ impl Oidn {
         Ok(())
     }
 
-    /// Denoises the snapshot's mean image with its albedo and normal.
+    /// Denoises the snapshot's mean image with its albedo and normal. Buffers
+    /// and filters are kept for the next call of the same size and quality.
     pub fn denoise(&mut self, film: &FilmSnapshot, quality: Quality) -> Result<Image> {
         let (w, h) = (film.width as usize, film.height as usize);
-        let color = film.mean();
-        let albedo = film.albedo();
-        let normal = film.normal();
-        let bytes = w * h * 12;
-        let buffers: Vec<Handle> = (0..4)
-            .map(|_| unsafe { (self.api.new_buffer)(self.device, bytes) })
-            .collect();
-        self.check("allocating buffers")?;
-        let fill = |buffer: Handle, image: &Image| {
+        let fits = self
+            .cache
+            .as_ref()
+            .is_some_and(|c| c.size == (w, h) && c.quality == quality);
+        if !fits {
+            self.release_cache();
+            self.cache = Some(self.build_filters(w, h, quality)?);
+        }
+        let cache = self.cache.as_ref().expect("built above");
+        for (buffer, image) in cache
+            .buffers
+            .iter()
+            .zip([film.mean(), film.albedo(), film.normal()])
+        {
             // SAFETY: the buffer holds w * h float3 and is host-accessible (OIDN's default storage).
             let dst = unsafe {
                 std::slice::from_raw_parts_mut(
-                    (self.api.get_buffer_data)(buffer) as *mut [f32; 3],
+                    (self.api.get_buffer_data)(*buffer) as *mut [f32; 3],
                     w * h,
                 )
             };
             dst.copy_from_slice(&image.pixels);
-        };
-        fill(buffers[0], &color);
-        fill(buffers[1], &albedo);
-        fill(buffers[2], &normal);
+        }
+        // Prefilter the auxiliary images in place, then the colour with cleanAux.
+        for filter in cache.filters {
+            unsafe { (self.api.execute_filter)(filter) };
+        }
+        self.check("running the RT filters")?;
+        let out = unsafe {
+            std::slice::from_raw_parts(
+                (self.api.get_buffer_data)(cache.buffers[3]) as *const [f32; 3],
+                w * h,
+            )
+        }
+        .to_vec();
+        Ok(Image::new(film.width, film.height, out))
+    }
+
+    /// Buffers (colour, albedo, normal, output) and the three committed filters.
+    fn build_filters(&self, w: usize, h: usize, quality: Quality) -> Result<Filters> {
         let name = |s: &str| CString::new(s).expect("no NUL");
-        let rt = name("RT");
-        let run =
-            |inputs: &[(&str, Handle)], output: Handle, flags: &[(&str, bool)]| -> Result<()> {
-                // SAFETY: handles are live, images match the buffers' size.
-                unsafe {
-                    let filter = (self.api.new_filter)(self.device, rt.as_ptr());
-                    for (slot, buffer) in inputs {
-                        (self.api.set_filter_image)(
-                            filter,
-                            name(slot).as_ptr(),
-                            *buffer,
-                            FORMAT_FLOAT3,
-                            w,
-                            h,
-                            0,
-                            0,
-                            0,
-                        );
-                    }
+        // SAFETY: plain C calls on live handles; images match the buffers' size.
+        unsafe {
+            let buffers: [Handle; 4] =
+                std::array::from_fn(|_| (self.api.new_buffer)(self.device, w * h * 12));
+            self.check("allocating buffers")?;
+            let filter = |inputs: &[(&str, Handle)], output: Handle, flags: &[(&str, bool)]| {
+                let f = (self.api.new_filter)(self.device, name("RT").as_ptr());
+                for (slot, buffer) in inputs.iter().chain([("output", output)].iter()) {
                     (self.api.set_filter_image)(
-                        filter,
-                        name("output").as_ptr(),
-                        output,
+                        f,
+                        name(slot).as_ptr(),
+                        *buffer,
                         FORMAT_FLOAT3,
                         w,
                         h,
@@ -232,44 +243,63 @@ impl Oidn {
                         0,
                         0,
                     );
-                    for (flag, value) in flags {
-                        (self.api.set_filter_bool)(filter, name(flag).as_ptr(), *value);
-                    }
-                    (self.api.set_filter_int)(filter, name("quality").as_ptr(), quality.code());
-                    (self.api.commit_filter)(filter);
-                    (self.api.execute_filter)(filter);
-                    (self.api.release_filter)(filter);
                 }
-                self.check("running the RT filter")
+                for (flag, value) in flags {
+                    (self.api.set_filter_bool)(f, name(flag).as_ptr(), *value);
+                }
+                (self.api.set_filter_int)(f, name("quality").as_ptr(), quality.code());
+                (self.api.commit_filter)(f);
+                f
             };
-        // Prefilter the auxiliary images in place, then the colour with cleanAux.
-        run(&[("albedo", buffers[1])], buffers[1], &[])?;
-        run(&[("normal", buffers[2])], buffers[2], &[])?;
-        run(
-            &[
-                ("color", buffers[0]),
-                ("albedo", buffers[1]),
-                ("normal", buffers[2]),
-            ],
-            buffers[3],
-            &[("hdr", true), ("cleanAux", true)],
-        )?;
-        let out = unsafe {
-            std::slice::from_raw_parts(
-                (self.api.get_buffer_data)(buffers[3]) as *const [f32; 3],
-                w * h,
-            )
+            let filters = [
+                filter(&[("albedo", buffers[1])], buffers[1], &[]),
+                filter(&[("normal", buffers[2])], buffers[2], &[]),
+                filter(
+                    &[
+                        ("color", buffers[0]),
+                        ("albedo", buffers[1]),
+                        ("normal", buffers[2]),
+                    ],
+                    buffers[3],
+                    &[("hdr", true), ("cleanAux", true)],
+                ),
+            ];
+            self.check("creating the RT filters")?;
+            Ok(Filters {
+                size: (w, h),
+                quality,
+                buffers,
+                filters,
+            })
         }
-        .to_vec();
-        for b in buffers {
-            unsafe { (self.api.release_buffer)(b) };
-        }
-        Ok(Image::new(film.width, film.height, out))
     }
+
+    fn release_cache(&mut self) {
+        if let Some(c) = self.cache.take() {
+            // SAFETY: the handles were created by this device and are released once.
+            unsafe {
+                for f in c.filters {
+                    (self.api.release_filter)(f);
+                }
+                for b in c.buffers {
+                    (self.api.release_buffer)(b);
+                }
+            }
+        }
+    }
+}
+
+/// OIDN objects kept between calls of one image size and quality.
+struct Filters {
+    size: (usize, usize),
+    quality: Quality,
+    buffers: [Handle; 4],
+    filters: [Handle; 3],
 }
 
 impl Drop for Oidn {
     fn drop(&mut self) {
+        self.release_cache();
         // SAFETY: the device was created by this library and is released once.
         unsafe { (self.api.release_device)(self.device) };
     }

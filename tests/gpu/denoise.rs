@@ -228,6 +228,11 @@ fn oidn_loads_and_beats_the_raw_image() {
     let raw = rel_mse(&film.mean(), &reference, REL_MSE_EPSILON);
     let ours = rel_mse(&denoised, &reference, REL_MSE_EPSILON);
     assert!(ours < raw / 3.0, "OIDN {ours} against raw {raw}");
+    // The second call reuses the filters and gives the same result.
+    let again = oidn
+        .denoise(&film, caustic::denoise::oidn::Quality::Fast)
+        .unwrap();
+    assert_eq!(again, denoised);
 }
 
 #[test]
