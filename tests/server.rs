@@ -592,7 +592,9 @@ async fn twenty_viewers_and_four_jobs_all_complete() {
         .map(|i| {
             let id = ids[i % 4].clone();
             let addr = server.addr;
-            tokio::spawn(async move { count_tiles_and_states(addr, &id).await })
+            tokio::spawn(async move {
+                watch_url(format!("ws://{addr}/api/v1/jobs/{id}/stream"), &id, 32, 32).await
+            })
         })
         .collect();
     for v in viewers {
@@ -635,29 +637,6 @@ async fn twenty_viewers_and_four_jobs_all_complete() {
         "OpenAPI lists the stream"
     );
     server.stop().await.unwrap();
-}
-
-/// A lighter viewer for the concurrency test: counts tiles, records states.
-async fn count_tiles_and_states(addr: std::net::SocketAddr, id: &str) -> Watched {
-    let url = format!("ws://{addr}/api/v1/jobs/{id}/stream");
-    let (mut ws, _) = tokio_tungstenite::connect_async(url)
-        .await
-        .expect("WebSocket connects");
-    let mut seen = Watched::default();
-    while let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(120), ws.next()).await {
-        match msg {
-            Message::Binary(_) => seen.tiles += 1,
-            Message::Text(t) => {
-                let e: Value = serde_json::from_str(&t).unwrap();
-                if e["type"] == "state" {
-                    seen.states.push(e["state"].as_str().unwrap().to_owned());
-                }
-            }
-            Message::Close(_) => break,
-            _ => {}
-        }
-    }
-    seen
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
