@@ -2,11 +2,13 @@
 //! built from their boxes) with obvhs, flattened into the node layout that
 //! shaders/bvh.wgsl traverses.
 //!
-//! Layout choice: obvhs' binary BVH (PLOC + reinsertion + leaf collapse) rather
-//! than its 8-wide CWBVH. A BVH2 stack traversal in WGSL measured 366 Mrays/s
-//! on an H100; the CWBVH's compressed nodes need per-lane child ordering and
-//! bit unpacking that WGSL (no subgroup shuffles portable to lavapipe/GL) makes
-//! costly. docs/benchmarks.md records the BVH2 figures.
+//! Layout choice: obvhs' binary BVH (PLOC + reinsertion + leaf collapse)
+//! rather than its 8-wide CWBVH, because its traversal is a plain stack loop
+//! that runs unchanged on lavapipe, GL and discrete GPUs, while the CWBVH's
+//! compressed nodes need per-lane child ordering and bit unpacking. The BVH2's
+//! throughput is in docs/benchmarks.md (3.4 Grays/s on a Cornell box, 0.76 on
+//! 1M triangles on an H100); a CWBVH traversal has not been measured against
+//! it yet, so this choice is still open.
 
 use crate::gpu::layout::GpuBvhNode;
 use anyhow::{Result, bail};

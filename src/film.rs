@@ -4,7 +4,7 @@
 
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::bind_buffers;
-use crate::gpu::readback::read_buffers;
+use crate::gpu::readback::{map_read, read_buffers};
 use crate::output::Image;
 use anyhow::Result;
 use bytemuck::pod_collect_to_vec;
@@ -19,6 +19,8 @@ pub struct Film {
     sum: wgpu::Buffer,
     sum_sq: wgpu::Buffer,
     stats: wgpu::Buffer,
+    /// Where each pass's counters are copied for the CPU (MAP_READ).
+    stats_readback: wgpu::Buffer,
     aov: wgpu::Buffer,
     pub bind_group: wgpu::BindGroup,
 }
@@ -140,6 +142,12 @@ impl Film {
         let sum_sq = buffer("film sum of squares", bytes);
         let stats = buffer("film stats", STAT_WORDS * 4);
         let aov = buffer("film AOVs", 2 * bytes);
+        let stats_readback = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("film stats readback"),
+            size: STAT_WORDS * 4,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
         let bind_group = bind_buffers(
             &ctx.device,
             "film",
@@ -152,6 +160,7 @@ impl Film {
             sum,
             sum_sq,
             stats,
+            stats_readback,
             aov,
             bind_group,
         })
@@ -161,8 +170,10 @@ impl Film {
         self.width as u64 * self.height as u64
     }
 
-    /// Records a reset of the counters into `encoder` (after reading them).
-    pub fn clear_stats(&self, encoder: &mut wgpu::CommandEncoder) {
+    /// Records, after a pass, copying the counters out and resetting them,
+    /// so a pass needs one submission; `read_taken_stats` then reads them.
+    pub fn encode_take_stats(&self, encoder: &mut wgpu::CommandEncoder) {
+        encoder.copy_buffer_to_buffer(&self.stats, 0, &self.stats_readback, 0, STAT_WORDS * 4);
         encoder.clear_buffer(&self.stats, 0, None);
     }
 
@@ -174,13 +185,10 @@ impl Film {
         encoder.clear_buffer(&self.aov, 0, None);
     }
 
-    /// Reads the counters (waiting for submitted work) and resets them.
-    pub fn take_stats(&self, ctx: &GpuContext) -> Result<FilmStats> {
-        let data = read_buffers(ctx, &[(&self.stats, STAT_WORDS * 4)])?;
-        let words: Vec<u32> = pod_collect_to_vec(&data[0]);
-        let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        self.clear_stats(&mut encoder);
-        ctx.queue.submit([encoder.finish()]);
+    /// Waits for the submitted pass and returns the counters that
+    /// `encode_take_stats` copied out.
+    pub fn read_taken_stats(&self, ctx: &GpuContext) -> Result<FilmStats> {
+        let words: Vec<u32> = pod_collect_to_vec(&map_read(ctx, &self.stats_readback)?);
         Ok(FilmStats {
             rays: words[STAT_RAYS] as u64,
             non_finite: words[STAT_NON_FINITE] as u64,

@@ -177,7 +177,8 @@ pub struct RenderJob {
 
 impl RenderJob {
     pub fn new(ctx: &GpuContext, scene: &Scene, settings: RenderSettings) -> Result<Self> {
-        let layout = layout::build(scene)?;
+        let budget = ctx.limits.max_storage_buffer_binding_size;
+        let layout = layout::build_with_texel_budget(scene, budget)?;
         Self::from_layout(ctx, scene, &layout, settings)
     }
 
@@ -192,6 +193,9 @@ impl RenderJob {
             "image size must be positive"
         );
         anyhow::ensure!(settings.spp > 0, "spp must be positive");
+        for name in &layout.downscaled_textures {
+            tracing::warn!(texture = %name, "texture halved to fit the adapter's storage binding");
+        }
         let gpu_scene = GpuScene::upload(ctx, layout)?;
         let film = Film::new(ctx, settings.width, settings.height)?;
         let environment = match (&settings.environment, &scene.environment) {
@@ -280,8 +284,9 @@ impl RenderJob {
             &self.frame_group,
             &pass,
         );
+        self.film.encode_take_stats(&mut encoder);
         ctx.queue.submit([encoder.finish()]);
-        let stats = self.film.take_stats(ctx)?;
+        let stats = self.film.read_taken_stats(ctx)?;
         let took = start.elapsed();
         self.rays += stats.rays;
         if stats.non_finite > 0 {

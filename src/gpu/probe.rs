@@ -37,6 +37,32 @@ pub struct BsdfQuery {
     pub ns: Vec3,
 }
 
+impl ProbeParams {
+    /// `count` items with RNG `seed`; no BSDF query, no environment map.
+    fn new(scene: &GpuScene, count: u32, seed: u32) -> Self {
+        ProbeParams {
+            material: GpuMaterial::zeroed(),
+            wo: [0.0; 3],
+            count,
+            ng: [0.0; 3],
+            seed,
+            ns: [0.0; 3],
+            light_count: scene.light_count,
+            environment: GpuEnvironment::zeroed(),
+        }
+    }
+
+    fn with_query(self, q: &BsdfQuery) -> Self {
+        ProbeParams {
+            material: q.material,
+            wo: q.wo.to_array(),
+            ng: q.ng.to_array(),
+            ns: q.ns.to_array(),
+            ..self
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct BsdfProbeSample {
     pub wi: Vec3,
@@ -169,16 +195,7 @@ impl Probe {
         count: u32,
         seed: u32,
     ) -> Result<Vec<BsdfProbeSample>> {
-        let params = ProbeParams {
-            material: query.material,
-            wo: query.wo.to_array(),
-            count,
-            ng: query.ng.to_array(),
-            seed,
-            ns: query.ns.to_array(),
-            light_count: scene.light_count,
-            environment: GpuEnvironment::zeroed(),
-        };
+        let params = ProbeParams::new(scene, count, seed).with_query(query);
         let raw = self.run(ctx, &self.bsdf, scene, params, None)?;
         Ok(raw
             .chunks_exact(2)
@@ -199,16 +216,7 @@ impl Probe {
         query: &BsdfQuery,
         directions: &[Vec3],
     ) -> Result<Vec<(Vec3, f32)>> {
-        let params = ProbeParams {
-            material: query.material,
-            wo: query.wo.to_array(),
-            count: directions.len() as u32,
-            ng: query.ng.to_array(),
-            seed: 0,
-            ns: query.ns.to_array(),
-            light_count: scene.light_count,
-            environment: GpuEnvironment::zeroed(),
-        };
+        let params = ProbeParams::new(scene, directions.len() as u32, 0).with_query(query);
         let input: Vec<[f32; 4]> = directions
             .iter()
             .flat_map(|d| [d.extend(0.0).to_array(), [0.0; 4]])
@@ -231,14 +239,8 @@ impl Probe {
         seed: u32,
     ) -> Result<Vec<(Vec3, f32, Vec3, f32)>> {
         let params = ProbeParams {
-            material: GpuMaterial::zeroed(),
-            wo: [0.0; 3],
-            count,
-            ng: [0.0; 3],
-            seed,
-            ns: [0.0; 3],
-            light_count: scene.light_count,
             environment: GpuEnvironment::map(map, true),
+            ..ProbeParams::new(scene, count, seed)
         };
         let raw = self.run(ctx, &self.environment, scene, params, None)?;
         Ok(raw
@@ -263,16 +265,7 @@ impl Probe {
         seed: u32,
     ) -> Result<Vec<LightProbeSample>> {
         anyhow::ensure!(scene.light_count > 0, "the scene has no lights to sample");
-        let params = ProbeParams {
-            material: GpuMaterial::zeroed(),
-            wo: [0.0; 3],
-            count,
-            ng: [0.0; 3],
-            seed,
-            ns: [0.0; 3],
-            light_count: scene.light_count,
-            environment: GpuEnvironment::zeroed(),
-        };
+        let params = ProbeParams::new(scene, count, seed);
         let raw = self.run(ctx, &self.lights, scene, params, None)?;
         Ok(raw
             .chunks_exact(2)

@@ -3,6 +3,24 @@
 use crate::gpu::GpuContext;
 use anyhow::{Context, Result, anyhow};
 
+/// Waits for submitted work, then maps `buffer` (MAP_READ) and returns its bytes.
+pub fn map_read(ctx: &GpuContext, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+        let _ = tx.send(r);
+    });
+    ctx.wait_idle()?;
+    rx.recv()
+        .context("the map callback never ran")?
+        .map_err(|e| anyhow!("mapping a readback buffer: {e}"))?;
+    let data = buffer
+        .get_mapped_range(..)
+        .context("reading a mapped buffer")?
+        .to_vec();
+    buffer.unmap();
+    Ok(data)
+}
+
 /// Copies `size` bytes from the start of each source buffer (which need
 /// COPY_SRC) and returns their contents, with one wait for the GPU.
 pub fn read_buffers(ctx: &GpuContext, sources: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>> {

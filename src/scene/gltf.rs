@@ -24,7 +24,7 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_volume",
 ];
 
-pub const UNLIT_WARNING: &str =
+const UNLIT_WARNING: &str =
     "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
 
 /// Parses glTF JSON or GLB bytes; `assets` provides external buffers.

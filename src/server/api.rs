@@ -69,7 +69,7 @@ pub async fn create_job(
             ApiError::invalid(format!("{field}: {}", e.inner())).with_field(field)
         })?,
     };
-    check_limits(&app, &job_settings)?;
+    check_limits(&job_settings)?;
     let limits = app.config.limits.clone();
     let prepared = tokio::task::spawn_blocking(move || -> Result<_, ApiError> {
         let (scene, format) =
@@ -185,7 +185,7 @@ impl Default for Limits {
     }
 }
 
-fn check_limits(app: &App, s: &JobSettings) -> Result<(), ApiError> {
+fn check_limits(s: &JobSettings) -> Result<(), ApiError> {
     let bad = |field: &str, message: String| {
         Err(ApiError::invalid(format!("settings.{field}: {message}"))
             .with_field(format!("settings.{field}")))
@@ -211,7 +211,6 @@ fn check_limits(app: &App, s: &JobSettings) -> Result<(), ApiError> {
             format!("must be 10..=60000, got {ms}"),
         );
     }
-    let _ = app;
     Ok(())
 }
 

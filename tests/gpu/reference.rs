@@ -21,9 +21,11 @@ fn reference_noise(name: &str) -> (f64, f64) {
 /// relMSE(ours) + relMSE(ref) (bias adds its square). The reference renderer's
 /// relMSE falls as c/spp with c = est_relmse_self * spp_ref, so at our spp s
 /// it would reach c/s. We require relMSE(ours, ref) <= 1.1 c/s + est_relmse_self:
-/// our noise no worse than the reference renderer's at the same spp, with 10%
-/// for the spread of a relMSE estimate over 512^2 heavy-tailed pixels (two
-/// seeds measured 3% apart). The mean of each channel must match within 1%.
+/// our noise no worse than the reference renderer's at the same spp. The 10%
+/// covers the uncertainty of c itself (est_relmse_self is the reference's own
+/// estimate); the spread of our relMSE between seeds is far smaller
+/// (cornell_lambert at 16 spp, seeds 0-2: 0.02792, 0.02787, 0.02797).
+/// The mean of each channel must match within 1%.
 fn matches_reference(scene_path: &std::path::Path, name: &str, spp: u32) -> Image {
     let scene = load(scene_path);
     let (film, _) = render_checked(&scene, settings(512, 512, spp));
