@@ -12,6 +12,7 @@ use bytemuck::pod_collect_to_vec;
 const STAT_WORDS: u64 = 4;
 const STAT_NON_FINITE: usize = 0;
 const STAT_RAYS: usize = 1;
+const STAT_SHADOW_RAYS: usize = 2;
 
 pub struct Film {
     pub width: u32,
@@ -28,7 +29,10 @@ pub struct Film {
 /// Counters since the last `take_stats`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct FilmStats {
+    /// Every ray traced, shadow rays included.
     pub rays: u64,
+    /// Next-event estimation shadow rays.
+    pub shadow_rays: u64,
     pub non_finite: u64,
 }
 
@@ -191,6 +195,7 @@ impl Film {
         let words: Vec<u32> = pod_collect_to_vec(&map_read(ctx, &self.stats_readback)?);
         Ok(FilmStats {
             rays: words[STAT_RAYS] as u64,
+            shadow_rays: words[STAT_SHADOW_RAYS] as u64,
             non_finite: words[STAT_NON_FINITE] as u64,
         })
     }

@@ -10,7 +10,8 @@ use crate::gpu::bindings::bind_buffers;
 use crate::gpu::layout::{self, GpuCamera, SceneLayout};
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{
-    self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, KernelVariant, Pass,
+    self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, IntegratorSetup,
+    KernelVariant, Pass, WavefrontOptions,
 };
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
@@ -32,6 +33,8 @@ pub struct RenderSettings {
     pub max_depth: u32,
     pub seed: u32,
     pub integrator: IntegratorKind,
+    /// The wavefront integrator's scheduling switches (ablations).
+    pub wavefront: WavefrontOptions,
     /// Next-event estimation with MIS (used only where the scene has lights).
     pub next_event_estimation: bool,
     pub rr_start: u32,
@@ -50,6 +53,7 @@ impl Default for RenderSettings {
             max_depth: DEFAULT_MAX_DEPTH,
             seed: 0,
             integrator: IntegratorKind::Megakernel,
+            wavefront: WavefrontOptions::default(),
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
             environment: None,
@@ -86,6 +90,8 @@ pub struct RenderStats {
     pub spp: u32,
     pub elapsed: Duration,
     pub rays: u64,
+    /// The part of `rays` that were next-event estimation shadow rays.
+    pub shadow_rays: u64,
     pub non_finite: u64,
     pub passes: u32,
     pub bvh_build_time: Duration,
@@ -169,6 +175,7 @@ pub struct RenderJob {
     started: Option<Instant>,
     elapsed: Duration,
     rays: u64,
+    shadow_rays: u64,
     non_finite: u64,
     passes: u32,
     bvh_build_time: Duration,
@@ -211,7 +218,17 @@ impl RenderJob {
                 && (gpu_scene.light_count > 0 || environment.sampled == 1),
         };
         let t = Instant::now();
-        let integrator = integrator::create(ctx, settings.integrator, variant)?;
+        let integrator = integrator::create(
+            ctx,
+            &IntegratorSetup {
+                kind: settings.integrator,
+                variant,
+                wavefront: settings.wavefront,
+                width: settings.width,
+                height: settings.height,
+                max_depth: settings.max_depth,
+            },
+        )?;
         let pipeline_time = t.elapsed();
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
@@ -251,6 +268,7 @@ impl RenderJob {
             started: None,
             elapsed: Duration::ZERO,
             rays: 0,
+            shadow_rays: 0,
             non_finite: 0,
             passes: 0,
             bvh_build_time: layout.bvh_build_time,
@@ -278,6 +296,7 @@ impl RenderJob {
             .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&self.params));
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         self.integrator.encode_pass(
+            &ctx.queue,
             &mut encoder,
             &self.scene,
             &self.film,
@@ -289,6 +308,7 @@ impl RenderJob {
         let stats = self.film.read_taken_stats(ctx)?;
         let took = start.elapsed();
         self.rays += stats.rays;
+        self.shadow_rays += stats.shadow_rays;
         if stats.non_finite > 0 {
             tracing::warn!(count = stats.non_finite, "non-finite samples dropped");
         }
@@ -313,6 +333,7 @@ impl RenderJob {
             spp: self.schedule.spp_done,
             elapsed: self.elapsed,
             rays: self.rays,
+            shadow_rays: self.shadow_rays,
             non_finite: self.non_finite,
             passes: self.passes,
             bvh_build_time: self.bvh_build_time,
@@ -328,6 +349,11 @@ impl RenderJob {
     /// The current mean image.
     pub fn mean(&self, ctx: &GpuContext) -> Result<crate::output::Image> {
         self.film.mean(ctx)
+    }
+
+    /// Paths extended per bounce so far, where the integrator counts them.
+    pub fn live_paths_per_bounce(&self, ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
+        self.integrator.live_paths_per_bounce(ctx)
     }
 
     /// Ends the job at the samples every pixel has now (a time limit was hit).

@@ -6,6 +6,8 @@
 // of radiance (w = number of samples) and of its square (for variance).
 const STAT_NON_FINITE: u32 = 0u;
 const STAT_RAYS: u32 = 1u;
+// The part of STAT_RAYS that were next-event estimation shadow rays.
+const STAT_SHADOW_RAYS: u32 = 2u;
 
 @group(1) @binding(0) var<storage, read_write> film_sum: array<vec4f>;
 @group(1) @binding(1) var<storage, read_write> film_sum_sq: array<vec4f>;
@@ -49,7 +51,8 @@ fn accumulator_add(acc: ptr<function, PixelAccumulator>, radiance: vec3f, aov: A
     (*acc).normal += aov.normal;
 }
 
-fn film_commit(pixel: u32, acc: PixelAccumulator, rays: u32) {
+// Adds a pixel's samples; `rays` and `shadow_rays` are counted once per invocation.
+fn film_commit(pixel: u32, acc: PixelAccumulator, rays: u32, shadow_rays: u32) {
     film_sum[pixel] += vec4f(acc.sum, f32(acc.count));
     film_sum_sq[pixel] += vec4f(acc.sum_sq, 0.0);
     film_aov[2u * pixel] += acc.albedo_depth;
@@ -57,5 +60,14 @@ fn film_commit(pixel: u32, acc: PixelAccumulator, rays: u32) {
     if (acc.non_finite > 0u) {
         atomicAdd(&film_stats[STAT_NON_FINITE], acc.non_finite);
     }
-    atomicAdd(&film_stats[STAT_RAYS], rays);
+    film_count_rays(rays, shadow_rays);
+}
+
+fn film_count_rays(rays: u32, shadow_rays: u32) {
+    if (rays > 0u) {
+        atomicAdd(&film_stats[STAT_RAYS], rays);
+    }
+    if (shadow_rays > 0u) {
+        atomicAdd(&film_stats[STAT_SHADOW_RAYS], shadow_rays);
+    }
 }

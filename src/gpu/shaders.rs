@@ -44,6 +44,7 @@ const MODULES: &[(&str, &str)] = &[
     shader!("lights.wgsl"),
     shader!("film/accumulate.wgsl"),
     shader!("integrator/frame.wgsl"),
+    shader!("integrator/path.wgsl"),
 ];
 
 /// A kernel's top-level WGSL file (it has entry points, no import path).
@@ -55,6 +56,10 @@ pub struct KernelSource {
 pub const MEGAKERNEL: KernelSource = kernel(
     "integrator/megakernel.wgsl",
     include_str!("../../shaders/integrator/megakernel.wgsl"),
+);
+pub const WAVEFRONT: KernelSource = kernel(
+    "integrator/wavefront.wgsl",
+    include_str!("../../shaders/integrator/wavefront.wgsl"),
 );
 pub const ATROUS: KernelSource = kernel(
     "denoise/atrous.wgsl",

@@ -32,6 +32,7 @@ impl Megakernel {
 impl Integrator for Megakernel {
     fn encode_pass(
         &self,
+        _queue: &wgpu::Queue,
         encoder: &mut wgpu::CommandEncoder,
         scene: &GpuScene,
         film: &Film,

@@ -1,8 +1,10 @@
 //! Integrators: GPU programs that add a pass of path samples to the film.
 //! They share every BSDF, light, camera and sampler routine under shaders/ and
-//! differ only in how the work is scheduled. Today: the megakernel.
+//! differ only in how the work is scheduled: the megakernel traces whole
+//! paths per thread, the wavefront integrator one bounce stage per kernel.
 
 pub mod megakernel;
+pub mod wavefront;
 
 use crate::film::Film;
 use crate::gpu::GpuContext;
@@ -12,6 +14,7 @@ use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
 
 pub use megakernel::Megakernel;
+pub use wavefront::{Wavefront, WavefrontOptions};
 
 #[derive(
     Clone,
@@ -28,6 +31,7 @@ pub use megakernel::Megakernel;
 pub enum IntegratorKind {
     #[default]
     Megakernel,
+    Wavefront,
 }
 
 /// `FrameParams` in shaders/integrator/frame.wgsl.
@@ -119,23 +123,39 @@ pub struct Pass {
 }
 
 pub trait Integrator {
-    /// Records one pass into `encoder`; `frame` holds its `GpuFrameParams`.
+    /// Records one pass into `encoder`; `frame` holds its `GpuFrameParams`
+    /// (already written). Small per-pass parameters of its own go through `queue`.
     fn encode_pass(
         &self,
+        queue: &wgpu::Queue,
         encoder: &mut wgpu::CommandEncoder,
         scene: &GpuScene,
         film: &Film,
         frame: &wgpu::BindGroup,
         pass: &Pass,
     );
+
+    /// Paths extended at each bounce so far, where the integrator counts them.
+    fn live_paths_per_bounce(&self, _ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
+        Ok(None)
+    }
 }
 
-pub fn create(
-    ctx: &GpuContext,
-    kind: IntegratorKind,
-    variant: KernelVariant,
-) -> Result<Box<dyn Integrator + Send>> {
-    match kind {
-        IntegratorKind::Megakernel => Ok(Box::new(Megakernel::new(ctx, variant)?)),
+/// What an integrator is built for.
+#[derive(Clone, Copy, Debug)]
+pub struct IntegratorSetup {
+    pub kind: IntegratorKind,
+    pub variant: KernelVariant,
+    pub wavefront: WavefrontOptions,
+    /// Film size (the wavefront sizes its path pool by it).
+    pub width: u32,
+    pub height: u32,
+    pub max_depth: u32,
+}
+
+pub fn create(ctx: &GpuContext, setup: &IntegratorSetup) -> Result<Box<dyn Integrator + Send>> {
+    match setup.kind {
+        IntegratorKind::Megakernel => Ok(Box::new(Megakernel::new(ctx, setup.variant)?)),
+        IntegratorKind::Wavefront => Ok(Box::new(Wavefront::new(ctx, setup)?)),
     }
 }

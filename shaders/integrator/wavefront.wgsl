@@ -1,0 +1,368 @@
+// Wavefront path tracer (Laine, Karras & Aila 2013, "Megakernels Considered
+// Harmful"): path state lives in a pool of structure-of-arrays buffers and
+// each stage of a bounce is its own kernel, fed by queues that kernels fill
+// with atomic appends and that the next kernel consumes through an indirect
+// dispatch written by a one-thread `prepare_*` kernel. Appending only live
+// paths is the stream compaction; one queue and one shade kernel per material
+// class is the material sorting. src/integrator/wavefront.rs records, per wave:
+//
+//   begin_wave, generate,
+//   (extend, prepare_shade, shade per class, prepare_next, connect) per bounce,
+//   accumulate
+//
+// The per-vertex work is integrator/path.wgsl's, shared with the megakernel,
+// and draws the same random numbers, so both estimate the same image.
+//
+// Shader defs: NEXT_EVENT_ESTIMATION (as the megakernel); SORT_MATERIALS
+// (extend routes hits to per-class queues); NO_COMPACTION (extend runs over
+// the whole wave and skips dead paths, for the ablation); SHADE_DIFFUSE,
+// SHADE_SPECULAR, SHADE_PBR (the shade kernel of one class; none: all).
+
+#import caustic::math::F32_MAX
+#import caustic::rng::{Rng, rng_init, next_2d}
+#import caustic::scene::{materials, prim_info}
+#import caustic::material::{Material, MAT_DIFFUSE, MAT_GLTF_PBR}
+#import caustic::bvh::{Hit, trace_closest, trace_occluded, NO_HIT}
+#import caustic::surface::surface_at
+#import caustic::shading::material_at
+#import caustic::film::{Aov, accumulator_new, accumulator_add, film_commit, film_count_rays}
+#import caustic::frame::frame
+#import caustic::path::{PathState, path_start, path_miss, path_scatter}
+
+const GROUP: u32 = 64u;
+
+// Wave layout, written per pass by src/integrator/wavefront.rs (`GpuWaveParams`).
+struct WaveParams {
+    // Paths the state buffers hold.
+    pool: u32,
+    // A wave is `pixels_per_wave` consecutive pixels of the band times
+    // `samples_per_wave` samples of each.
+    pixels_per_wave: u32,
+    samples_per_wave: u32,
+    // Waves needed to cover the band's pixels once.
+    chunks_per_round: u32,
+}
+
+@group(3) @binding(0) var<uniform> wave: WaveParams;
+// Field f of path i is state[f * pool + i].
+@group(3) @binding(1) var<storage, read_write> state: array<vec4f>;
+// Queue q holds path indices at [q * pool, (q + 1) * pool).
+@group(3) @binding(2) var<storage, read_write> queues: array<u32>;
+// Queue lengths and the wave's parameters (CTRL_*).
+@group(3) @binding(3) var<storage, read_write> control: array<atomic<u32>>;
+// The INDIRECT buffer (ARGS_*), bound only to the one-thread kernels that
+// write it: a dispatch may not read it as arguments while it is bound as storage.
+@group(3) @binding(4) var<storage, read_write> dispatch_args: array<u32>;
+
+// State fields (vec4 each).
+const F_ORIGIN: u32 = 0u;       // o, prev_pdf
+const F_DIRECTION: u32 = 1u;    // d, eta_scale
+const F_THROUGHPUT: u32 = 2u;   // throughput, depth
+const F_RADIANCE: u32 = 3u;     // radiance, flags
+const F_AOV_ALBEDO: u32 = 4u;   // albedo, depth
+const F_AOV_NORMAL: u32 = 5u;   // normal, rng state
+const F_AOV_TINT: u32 = 6u;     // tint
+const F_HIT: u32 = 7u;          // t, prim, barycentrics
+const F_SHADOW_ORIGIN: u32 = 8u;     // o, t_max
+const F_SHADOW_DIRECTION: u32 = 9u;  // d
+const F_SHADOW_CONTRIBUTION: u32 = 10u;
+const FLAG_ALIVE: u32 = 1u;
+const FLAG_AOV_OPEN: u32 = 2u;
+
+// Queues: rays to extend (two, swapped every bounce), one per material class,
+// shadow rays.
+const Q_RAYS: u32 = 0u;
+const Q_SHADE: u32 = 2u;
+const Q_SHADOW: u32 = 5u;
+const CLASS_DIFFUSE: u32 = 0u;
+const CLASS_SPECULAR: u32 = 1u;
+const CLASS_PBR: u32 = 2u;
+
+// Indirect dispatch arguments (x, y, z), twins of src/integrator/wavefront.rs.
+const ARGS_GENERATE: u32 = 0u;
+const ARGS_EXTEND: u32 = 3u;
+const ARGS_SHADE: u32 = 6u;
+const ARGS_CONNECT: u32 = 15u;
+const ARGS_ACCUMULATE: u32 = 18u;
+// Control words.
+const CTRL_RAYS_IN: u32 = 0u;
+const CTRL_RAYS_OUT: u32 = 1u;
+const CTRL_SHADE: u32 = 2u;
+const CTRL_SHADOW: u32 = 5u;
+const CTRL_PARITY: u32 = 6u;
+const CTRL_WAVE_INDEX: u32 = 7u;
+const CTRL_WAVE_FIRST_PIXEL: u32 = 8u;
+const CTRL_WAVE_PIXELS: u32 = 9u;
+const CTRL_WAVE_SAMPLE: u32 = 10u;
+const CTRL_WAVE_SAMPLES: u32 = 11u;
+const CTRL_WAVE_PATHS: u32 = 12u;
+const CTRL_BOUNCE: u32 = 13u;
+// Paths extended at bounce b, summed over waves: LIVE_PER_BOUNCE + b.
+const CTRL_LIVE_PER_BOUNCE: u32 = 16u;
+const LIVE_BOUNCES: u32 = 64u;
+
+fn slot(field: u32, path: u32) -> u32 {
+    return field * wave.pool + path;
+}
+
+fn ctrl(i: u32) -> u32 {
+    return atomicLoad(&control[i]);
+}
+
+fn set_dispatch(args: u32, invocations: u32) {
+    dispatch_args[args] = (invocations + GROUP - 1u) / GROUP;
+    dispatch_args[args + 1u] = 1u;
+    dispatch_args[args + 2u] = 1u;
+}
+
+fn load_path(i: u32) -> PathState {
+    let a = state[slot(F_ORIGIN, i)];
+    let b = state[slot(F_DIRECTION, i)];
+    let c = state[slot(F_THROUGHPUT, i)];
+    let r = state[slot(F_RADIANCE, i)];
+    let albedo = state[slot(F_AOV_ALBEDO, i)];
+    let normal = state[slot(F_AOV_NORMAL, i)];
+    let tint = state[slot(F_AOV_TINT, i)];
+    let flags = bitcast<u32>(r.w);
+    return PathState(
+        a.xyz, b.xyz, a.w, c.xyz, b.w, r.xyz, bitcast<u32>(c.w), (flags & FLAG_ALIVE) != 0u,
+        Aov(albedo.xyz, albedo.w, normal.xyz), (flags & FLAG_AOV_OPEN) != 0u, tint.xyz
+    );
+}
+
+fn store_path(i: u32, p: PathState, rng: Rng) {
+    let flags = select(0u, FLAG_ALIVE, p.alive) | select(0u, FLAG_AOV_OPEN, p.aov_open);
+    state[slot(F_ORIGIN, i)] = vec4f(p.o, p.prev_pdf);
+    state[slot(F_DIRECTION, i)] = vec4f(p.d, p.eta_scale);
+    state[slot(F_THROUGHPUT, i)] = vec4f(p.throughput, bitcast<f32>(p.depth));
+    state[slot(F_RADIANCE, i)] = vec4f(p.radiance, bitcast<f32>(flags));
+    state[slot(F_AOV_ALBEDO, i)] = vec4f(p.aov.albedo, p.aov.depth);
+    state[slot(F_AOV_NORMAL, i)] = vec4f(p.aov.normal, bitcast<f32>(rng.state));
+    state[slot(F_AOV_TINT, i)] = vec4f(p.aov_tint, 0.0);
+}
+
+fn load_rng(i: u32) -> Rng {
+    return Rng(bitcast<u32>(state[slot(F_AOV_NORMAL, i)].w));
+}
+
+fn ray_queue(parity: u32) -> u32 {
+    return (Q_RAYS + parity) * wave.pool;
+}
+
+// Which shade kernel a material goes to.
+fn material_class(kind: u32) -> u32 {
+#ifdef SORT_MATERIALS
+    if (kind == MAT_DIFFUSE) {
+        return CLASS_DIFFUSE;
+    }
+    if (kind == MAT_GLTF_PBR) {
+        return CLASS_PBR;
+    }
+    return CLASS_SPECULAR;
+#else
+    return CLASS_DIFFUSE;
+#endif
+}
+
+// The queue this shade kernel consumes, and its material kind when the class
+// has one, as a constant the compiler can fold through the BSDF code.
+#ifdef SHADE_SPECULAR
+const SHADE_CLASS: u32 = CLASS_SPECULAR;
+#else
+#ifdef SHADE_PBR
+const SHADE_CLASS: u32 = CLASS_PBR;
+#else
+const SHADE_CLASS: u32 = CLASS_DIFFUSE;
+#endif
+#endif
+
+fn specialised(m_in: Material) -> Material {
+    var m = m_in;
+#ifdef SHADE_DIFFUSE
+    m.kind = MAT_DIFFUSE;
+#endif
+#ifdef SHADE_PBR
+    m.kind = MAT_GLTF_PBR;
+#endif
+    return m;
+}
+
+// One thread: lays out wave number CTRL_WAVE_INDEX of the pass and resets the queues.
+@compute @workgroup_size(1, 1, 1)
+fn begin_wave() {
+    let w = ctrl(CTRL_WAVE_INDEX);
+    atomicStore(&control[CTRL_WAVE_INDEX], w + 1u);
+    let band_pixels = frame.width * frame.band_rows;
+    let round = w / wave.chunks_per_round;
+    let first = (w % wave.chunks_per_round) * wave.pixels_per_wave;
+    let pixels = min(wave.pixels_per_wave, band_pixels - first);
+    let first_sample = round * wave.samples_per_wave;
+    let samples = min(wave.samples_per_wave, frame.samples_per_pass - first_sample);
+    let paths = pixels * samples;
+    atomicStore(&control[CTRL_WAVE_FIRST_PIXEL], frame.band_start * frame.width + first);
+    atomicStore(&control[CTRL_WAVE_PIXELS], pixels);
+    atomicStore(&control[CTRL_WAVE_SAMPLE], frame.sample_offset + first_sample);
+    atomicStore(&control[CTRL_WAVE_SAMPLES], samples);
+    atomicStore(&control[CTRL_WAVE_PATHS], paths);
+    atomicStore(&control[CTRL_PARITY], 0u);
+    atomicStore(&control[CTRL_BOUNCE], 0u);
+    atomicStore(&control[CTRL_RAYS_IN], paths);
+    atomicStore(&control[CTRL_RAYS_OUT], 0u);
+    for (var c = 0u; c < 3u; c++) {
+        atomicStore(&control[CTRL_SHADE + c], 0u);
+    }
+    atomicStore(&control[CTRL_SHADOW], 0u);
+    set_dispatch(ARGS_GENERATE, paths);
+    set_dispatch(ARGS_EXTEND, paths);
+    set_dispatch(ARGS_ACCUMULATE, pixels);
+}
+
+// Camera rays: path j * pixels + k is sample j of the wave's pixel k.
+@compute @workgroup_size(GROUP, 1, 1)
+fn generate(@builtin(global_invocation_id) id: vec3u) {
+    let t = id.x;
+    if (t >= ctrl(CTRL_WAVE_PATHS)) {
+        return;
+    }
+    let pixels = ctrl(CTRL_WAVE_PIXELS);
+    let pixel = ctrl(CTRL_WAVE_FIRST_PIXEL) + t % pixels;
+    var rng = rng_init(pixel, ctrl(CTRL_WAVE_SAMPLE) + t / pixels, frame.seed);
+    let jitter = next_2d(&rng);
+    let xy = vec2f(f32(pixel % frame.width), f32(pixel / frame.width));
+    let film = (xy + jitter) / vec2f(f32(frame.width), f32(frame.height));
+    store_path(t, path_start(film, &rng), rng);
+    queues[ray_queue(0u) + t] = t;
+}
+
+// Closest hits of the queued rays; misses end here, hits go to their
+// material's shade queue.
+@compute @workgroup_size(GROUP, 1, 1)
+fn extend(@builtin(global_invocation_id) id: vec3u) {
+    let k = id.x;
+#ifdef NO_COMPACTION
+    if (k >= ctrl(CTRL_WAVE_PATHS)) {
+        return;
+    }
+    let i = k;
+    if ((bitcast<u32>(state[slot(F_RADIANCE, i)].w) & FLAG_ALIVE) == 0u) {
+        return;
+    }
+#else
+    if (k >= ctrl(CTRL_RAYS_IN)) {
+        return;
+    }
+    let i = queues[ray_queue(ctrl(CTRL_PARITY)) + k];
+#endif
+    let o = state[slot(F_ORIGIN, i)].xyz;
+    let d = state[slot(F_DIRECTION, i)].xyz;
+    let hit = trace_closest(o, d, F32_MAX);
+    if (hit.prim == NO_HIT) {
+        var p = load_path(i);
+        path_miss(&p);
+        store_path(i, p, load_rng(i));
+        return;
+    }
+    state[slot(F_HIT, i)] = vec4f(hit.t, bitcast<f32>(hit.prim), hit.bary);
+    let material_queue = material_class(materials[prim_info[hit.prim].material].kind);
+    let q = atomicAdd(&control[CTRL_SHADE + material_queue], 1u);
+    queues[(Q_SHADE + material_queue) * wave.pool + q] = i;
+}
+
+// One thread: dispatch sizes of the shade kernels; counts the extension rays.
+@compute @workgroup_size(1, 1, 1)
+fn prepare_shade() {
+    for (var c = 0u; c < 3u; c++) {
+        set_dispatch(ARGS_SHADE + 3u * c, ctrl(CTRL_SHADE + c));
+    }
+    atomicStore(&control[CTRL_SHADOW], 0u);
+    let extended = ctrl(CTRL_RAYS_IN);
+    let bounce = ctrl(CTRL_BOUNCE);
+    if (bounce < LIVE_BOUNCES) {
+        atomicAdd(&control[CTRL_LIVE_PER_BOUNCE + bounce], extended);
+    }
+    film_count_rays(extended, 0u);
+}
+
+// Emission, a light sample and the next direction for the paths of one class.
+@compute @workgroup_size(GROUP, 1, 1)
+fn shade(@builtin(global_invocation_id) id: vec3u) {
+    let k = id.x;
+    if (k >= ctrl(CTRL_SHADE + SHADE_CLASS)) {
+        return;
+    }
+    let i = queues[(Q_SHADE + SHADE_CLASS) * wave.pool + k];
+    var p = load_path(i);
+    var rng = load_rng(i);
+    let h = state[slot(F_HIT, i)];
+    let hit = Hit(h.x, bitcast<u32>(h.y), h.zw);
+    var s = surface_at(hit, p.o, p.d);
+    let m = specialised(material_at(materials[s.material], &s));
+    let shadow = path_scatter(&p, &rng, hit, s, m);
+    if (shadow.traced) {
+        state[slot(F_SHADOW_ORIGIN, i)] = vec4f(shadow.o, shadow.t_max);
+        state[slot(F_SHADOW_DIRECTION, i)] = vec4f(shadow.d, 0.0);
+        state[slot(F_SHADOW_CONTRIBUTION, i)] = vec4f(shadow.contribution, 0.0);
+        let q = atomicAdd(&control[CTRL_SHADOW], 1u);
+        queues[Q_SHADOW * wave.pool + q] = i;
+    }
+    if (p.alive) {
+        let q = atomicAdd(&control[CTRL_RAYS_OUT], 1u);
+        queues[ray_queue(1u - ctrl(CTRL_PARITY)) + q] = i;
+    }
+    store_path(i, p, rng);
+}
+
+// One thread: the surviving paths become the next bounce's rays.
+@compute @workgroup_size(1, 1, 1)
+fn prepare_next() {
+    let shadow = ctrl(CTRL_SHADOW);
+    set_dispatch(ARGS_CONNECT, shadow);
+    film_count_rays(shadow, shadow);
+    let next = ctrl(CTRL_RAYS_OUT);
+    atomicStore(&control[CTRL_RAYS_IN], next);
+    atomicStore(&control[CTRL_RAYS_OUT], 0u);
+    atomicStore(&control[CTRL_PARITY], 1u - ctrl(CTRL_PARITY));
+    atomicStore(&control[CTRL_BOUNCE], ctrl(CTRL_BOUNCE) + 1u);
+    for (var c = 0u; c < 3u; c++) {
+        atomicStore(&control[CTRL_SHADE + c], 0u);
+    }
+#ifdef NO_COMPACTION
+    set_dispatch(ARGS_EXTEND, ctrl(CTRL_WAVE_PATHS));
+#else
+    set_dispatch(ARGS_EXTEND, next);
+#endif
+}
+
+// Shadow rays: an unblocked one adds its contribution.
+@compute @workgroup_size(GROUP, 1, 1)
+fn connect(@builtin(global_invocation_id) id: vec3u) {
+    let k = id.x;
+    if (k >= ctrl(CTRL_SHADOW)) {
+        return;
+    }
+    let i = queues[Q_SHADOW * wave.pool + k];
+    let o = state[slot(F_SHADOW_ORIGIN, i)];
+    let d = state[slot(F_SHADOW_DIRECTION, i)].xyz;
+    if (!trace_occluded(o.xyz, d, o.w)) {
+        let r = state[slot(F_RADIANCE, i)];
+        state[slot(F_RADIANCE, i)] = vec4f(r.xyz + state[slot(F_SHADOW_CONTRIBUTION, i)].xyz, r.w);
+    }
+}
+
+// Adds each pixel's finished samples to the film, in sample order.
+@compute @workgroup_size(GROUP, 1, 1)
+fn accumulate(@builtin(global_invocation_id) id: vec3u) {
+    let k = id.x;
+    let pixels = ctrl(CTRL_WAVE_PIXELS);
+    if (k >= pixels) {
+        return;
+    }
+    var acc = accumulator_new();
+    for (var j = 0u; j < ctrl(CTRL_WAVE_SAMPLES); j++) {
+        let i = j * pixels + k;
+        let albedo = state[slot(F_AOV_ALBEDO, i)];
+        let aov = Aov(albedo.xyz, albedo.w, state[slot(F_AOV_NORMAL, i)].xyz);
+        accumulator_add(&acc, state[slot(F_RADIANCE, i)].xyz, aov);
+    }
+    film_commit(ctrl(CTRL_WAVE_FIRST_PIXEL) + k, acc, 0u, 0u);
+}

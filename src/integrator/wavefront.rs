@@ -1,0 +1,351 @@
+//! The wavefront integrator (shaders/integrator/wavefront.wgsl): path state in
+//! a pool of structure-of-arrays buffers, one kernel per stage of a bounce,
+//! queues between them consumed through indirect dispatches. A pass is cut
+//! into waves that fit the pool; every bounce of every wave is recorded into
+//! the pass's one command buffer, so the CPU never waits inside a pass.
+
+use super::{Integrator, IntegratorSetup, Pass};
+use crate::film::Film;
+use crate::gpu::GpuContext;
+use crate::gpu::bindings::{
+    FILM_BINDINGS, SCENE_BINDINGS, bind_buffers, storage_entry, uniform_entry,
+};
+use crate::gpu::readback::read_buffers;
+use crate::gpu::scene::GpuScene;
+use crate::gpu::shaders::{WAVEFRONT, compute_pipeline};
+use anyhow::{Result, ensure};
+use bytemuck::{Pod, Zeroable};
+
+/// Scheduling choices, on by default; off only to measure what they buy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct WavefrontOptions {
+    /// Extend only live paths (else every path of the wave, dead ones idle).
+    pub compaction: bool,
+    /// One queue and one specialised shade kernel per material class.
+    pub material_sorting: bool,
+}
+
+impl Default for WavefrontOptions {
+    fn default() -> Self {
+        WavefrontOptions {
+            compaction: true,
+            material_sorting: true,
+        }
+    }
+}
+
+/// vec4 fields of path state (F_* in the shader).
+const STATE_FIELDS: u64 = 11;
+/// Queues of `pool` entries: two of rays, three of material classes, shadows.
+const QUEUES: u64 = 6;
+/// Largest pool: 2M paths (369 MB of state) fills an H100 at 1080p.
+const MAX_POOL: u64 = 1 << 21;
+/// Workgroup size of the per-path kernels.
+const GROUP: u64 = 64;
+
+// Indirect dispatch arguments (ARGS_* in the shader), in words.
+const ARGS_GENERATE: u64 = 0;
+const ARGS_EXTEND: u64 = 3;
+const ARGS_SHADE: u64 = 6;
+const ARGS_CONNECT: u64 = 15;
+const ARGS_ACCUMULATE: u64 = 18;
+const ARGS_WORDS: u64 = 21;
+// Control words (CTRL_* in the shader): those reset at the start of every
+// pass (the wave counter is among them), then the live-path statistics.
+const PASS_WORDS: u64 = 16;
+const LIVE_PER_BOUNCE: u64 = 16;
+pub const LIVE_BOUNCES: usize = 64;
+const CONTROL_WORDS: u64 = LIVE_PER_BOUNCE + LIVE_BOUNCES as u64;
+
+/// Storage buffers a wavefront kernel binds at most: the scene's, the film's, its own four.
+pub const STORAGE_BUFFERS: u32 = SCENE_BINDINGS + FILM_BINDINGS + 4;
+
+/// `WaveParams` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Pod, Zeroable)]
+struct GpuWaveParams {
+    pool: u32,
+    pixels_per_wave: u32,
+    samples_per_wave: u32,
+    chunks_per_round: u32,
+}
+
+/// How a pass of `band_pixels` pixels x `samples` samples is cut into waves
+/// of at most `pool` paths: whole sample rounds of the band when it fits,
+/// else chunks of pixels one sample at a time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct WavePlan {
+    pixels_per_wave: u32,
+    samples_per_wave: u32,
+    chunks_per_round: u32,
+    waves: u32,
+}
+
+impl WavePlan {
+    fn new(band_pixels: u32, samples: u32, pool: u32) -> Self {
+        let (pixels_per_wave, samples_per_wave) = if band_pixels >= pool {
+            (pool, 1)
+        } else {
+            (band_pixels, (pool / band_pixels).min(samples))
+        };
+        let chunks_per_round = band_pixels.div_ceil(pixels_per_wave);
+        WavePlan {
+            pixels_per_wave,
+            samples_per_wave,
+            chunks_per_round,
+            waves: chunks_per_round * samples.div_ceil(samples_per_wave),
+        }
+    }
+
+    /// Wave `w`'s (first pixel, pixels, first sample, samples), as `begin_wave` computes it.
+    #[cfg(test)]
+    fn wave(&self, w: u32, band_pixels: u32, samples: u32) -> (u32, u32, u32, u32) {
+        let round = w / self.chunks_per_round;
+        let first = (w % self.chunks_per_round) * self.pixels_per_wave;
+        let first_sample = round * self.samples_per_wave;
+        (
+            first,
+            self.pixels_per_wave.min(band_pixels - first),
+            first_sample,
+            self.samples_per_wave.min(samples - first_sample),
+        )
+    }
+}
+
+pub struct Wavefront {
+    pool: u32,
+    /// Bounces recorded per wave: the frame's max_depth (FrameParams).
+    max_depth: u32,
+    begin_wave: wgpu::ComputePipeline,
+    generate: wgpu::ComputePipeline,
+    extend: wgpu::ComputePipeline,
+    prepare_shade: wgpu::ComputePipeline,
+    /// One per material class with sorting, else one for all.
+    shade: Vec<wgpu::ComputePipeline>,
+    prepare_next: wgpu::ComputePipeline,
+    connect: wgpu::ComputePipeline,
+    accumulate: wgpu::ComputePipeline,
+    params: wgpu::Buffer,
+    control: wgpu::Buffer,
+    dispatch_args: wgpu::Buffer,
+    /// Group 3 of the per-path kernels.
+    paths_group: wgpu::BindGroup,
+    /// Group 3 of the one-thread kernels: also the dispatch arguments.
+    prepare_group: wgpu::BindGroup,
+}
+
+/// Paths the pool holds for a `width` x `height` film: four samples of every
+/// pixel, within the adapter's binding size and what one dispatch can cover.
+fn pool_size(limits: &wgpu::Limits, width: u32, height: u32) -> u32 {
+    let bytes_per_path = STATE_FIELDS * 16;
+    let binding = limits
+        .max_storage_buffer_binding_size
+        .min(limits.max_buffer_size);
+    let dispatch = limits.max_compute_workgroups_per_dimension as u64 * GROUP;
+    let cap = (binding / bytes_per_path).min(dispatch).min(MAX_POOL);
+    (width as u64 * height as u64 * 4).clamp(GROUP, cap) as u32
+}
+
+impl Wavefront {
+    pub fn new(ctx: &GpuContext, setup: &IntegratorSetup) -> Result<Self> {
+        let options = setup.wavefront;
+        let offered = ctx.limits.max_storage_buffers_per_shader_stage;
+        ensure!(
+            offered >= STORAGE_BUFFERS,
+            "the wavefront integrator binds {STORAGE_BUFFERS} storage buffers per shader stage and \
+             this adapter offers {offered}: use --integrator megakernel"
+        );
+        let device = &ctx.device;
+        let pool = pool_size(&ctx.limits, setup.width, setup.height);
+        let mut entries = vec![
+            uniform_entry(0),
+            storage_entry(1, false),
+            storage_entry(2, false),
+            storage_entry(3, false),
+        ];
+        let paths_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("wavefront paths"),
+            entries: &entries,
+        });
+        entries.push(storage_entry(4, false));
+        let prepare_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("wavefront prepare"),
+            entries: &entries,
+        });
+        let paths_pipeline_layout =
+            ctx.layouts
+                .pipeline_layout(device, "wavefront paths", &[&paths_layout]);
+        let prepare_pipeline_layout =
+            ctx.layouts
+                .pipeline_layout(device, "wavefront prepare", &[&prepare_layout]);
+        let mut defs = setup.variant.shader_defs();
+        if options.material_sorting {
+            defs.push("SORT_MATERIALS");
+        }
+        if !options.compaction {
+            defs.push("NO_COMPACTION");
+        }
+        let pipeline = |entry: &str, extra: &[&'static str]| {
+            let mut all = defs.clone();
+            all.extend_from_slice(extra);
+            compute_pipeline(device, &WAVEFRONT, &all, entry, &paths_pipeline_layout)
+        };
+        let prepare = |entry: &str| {
+            compute_pipeline(device, &WAVEFRONT, &defs, entry, &prepare_pipeline_layout)
+        };
+        let shade = if options.material_sorting {
+            ["SHADE_DIFFUSE", "SHADE_SPECULAR", "SHADE_PBR"]
+                .iter()
+                .map(|class| pipeline("shade", &[class]))
+                .collect::<Result<Vec<_>>>()?
+        } else {
+            vec![pipeline("shade", &[])?]
+        };
+        let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let storage = wgpu::BufferUsages::STORAGE;
+        let params = buffer(
+            "wave params",
+            std::mem::size_of::<GpuWaveParams>() as u64,
+            wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        );
+        let state = buffer("path state", pool as u64 * STATE_FIELDS * 16, storage);
+        let queues = buffer("path queues", pool as u64 * QUEUES * 4, storage);
+        let control = buffer(
+            "wavefront control",
+            CONTROL_WORDS * 4,
+            storage | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+        );
+        let dispatch_args = buffer(
+            "wavefront dispatch arguments",
+            ARGS_WORDS * 4,
+            storage | wgpu::BufferUsages::INDIRECT,
+        );
+        let mut buffers = vec![&params, &state, &queues, &control];
+        let paths_group = bind_buffers(device, "wavefront paths", &paths_layout, &buffers);
+        buffers.push(&dispatch_args);
+        let prepare_group = bind_buffers(device, "wavefront prepare", &prepare_layout, &buffers);
+        Ok(Wavefront {
+            pool,
+            max_depth: setup.max_depth,
+            begin_wave: prepare("begin_wave")?,
+            generate: pipeline("generate", &[])?,
+            extend: pipeline("extend", &[])?,
+            prepare_shade: prepare("prepare_shade")?,
+            shade,
+            prepare_next: prepare("prepare_next")?,
+            connect: pipeline("connect", &[])?,
+            accumulate: pipeline("accumulate", &[])?,
+            params,
+            control,
+            dispatch_args,
+            paths_group,
+            prepare_group,
+        })
+    }
+
+    pub fn pool(&self) -> u32 {
+        self.pool
+    }
+}
+
+impl Integrator for Wavefront {
+    fn encode_pass(
+        &self,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        film: &Film,
+        frame: &wgpu::BindGroup,
+        pass: &Pass,
+    ) {
+        let band_pixels = film.width * pass.band_rows;
+        let plan = WavePlan::new(band_pixels, pass.samples, self.pool);
+        let params = GpuWaveParams {
+            pool: self.pool,
+            pixels_per_wave: plan.pixels_per_wave,
+            samples_per_wave: plan.samples_per_wave,
+            chunks_per_round: plan.chunks_per_round,
+        };
+        queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+        encoder.clear_buffer(&self.control, 0, Some(PASS_WORDS * 4));
+        let mut cpass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("wavefront"),
+            timestamp_writes: None,
+        });
+        cpass.set_bind_group(0, &scene.bind_group, &[]);
+        cpass.set_bind_group(1, &film.bind_group, &[]);
+        cpass.set_bind_group(2, frame, &[]);
+        let indirect =
+            |cpass: &mut wgpu::ComputePass, pipeline: &wgpu::ComputePipeline, word: u64| {
+                cpass.set_pipeline(pipeline);
+                cpass.set_bind_group(3, &self.paths_group, &[]);
+                cpass.dispatch_workgroups_indirect(&self.dispatch_args, word * 4);
+            };
+        let single = |cpass: &mut wgpu::ComputePass, pipeline: &wgpu::ComputePipeline| {
+            cpass.set_pipeline(pipeline);
+            cpass.set_bind_group(3, &self.prepare_group, &[]);
+            cpass.dispatch_workgroups(1, 1, 1);
+        };
+        for _ in 0..plan.waves {
+            single(&mut cpass, &self.begin_wave);
+            indirect(&mut cpass, &self.generate, ARGS_GENERATE);
+            // Bounce b extends the rays of paths with b scattering events;
+            // path_scatter ends every path at max_depth.
+            for _ in 0..=self.max_depth {
+                indirect(&mut cpass, &self.extend, ARGS_EXTEND);
+                single(&mut cpass, &self.prepare_shade);
+                for (class, shade) in self.shade.iter().enumerate() {
+                    indirect(&mut cpass, shade, ARGS_SHADE + 3 * class as u64);
+                }
+                single(&mut cpass, &self.prepare_next);
+                indirect(&mut cpass, &self.connect, ARGS_CONNECT);
+            }
+            indirect(&mut cpass, &self.accumulate, ARGS_ACCUMULATE);
+        }
+    }
+
+    fn live_paths_per_bounce(&self, ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
+        let words = read_buffers(ctx, &[(&self.control, CONTROL_WORDS * 4)])?;
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&words[0]);
+        Ok(Some(
+            words[LIVE_PER_BOUNCE as usize..]
+                .iter()
+                .map(|&w| w as u64)
+                .collect(),
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn waves_cover_every_pixel_sample_once() {
+        for (band_pixels, samples, pool) in [(37, 9, 64), (37, 9, 16), (64, 3, 64), (5, 1, 1024)] {
+            let plan = WavePlan::new(band_pixels, samples, pool);
+            let mut seen = vec![0u32; (band_pixels * samples) as usize];
+            for w in 0..plan.waves {
+                let (first, pixels, first_sample, wave_samples) =
+                    plan.wave(w, band_pixels, samples);
+                assert!(pixels * wave_samples <= pool, "wave {w} fits the pool");
+                for s in first_sample..first_sample + wave_samples {
+                    for p in first..first + pixels {
+                        seen[(s * band_pixels + p) as usize] += 1;
+                    }
+                }
+            }
+            assert!(
+                seen.iter().all(|&n| n == 1),
+                "{band_pixels} px x {samples} spp, pool {pool}"
+            );
+        }
+    }
+}
