@@ -47,15 +47,30 @@ impl BlockZTest {
 /// its standard error from both renders' per-pixel second moments. The
 /// per-test level is Sidak-corrected so the whole comparison has level `alpha`.
 pub fn block_z_test(a: &FilmSnapshot, b: &FilmSnapshot, block: u32, alpha: f64) -> BlockZTest {
+    block_z_test_images(
+        (&a.mean(), &a.variance_of_mean()),
+        (&b.mean(), &b.variance_of_mean()),
+        block,
+        alpha,
+    )
+}
+
+/// `block_z_test` on (mean, variance of the mean) image pairs, for estimates
+/// that are not films (e.g. a downsampled reference with its noise estimate).
+pub fn block_z_test_images(
+    (ma, va): (&Image, &Image),
+    (mb, vb): (&Image, &Image),
+    block: u32,
+    alpha: f64,
+) -> BlockZTest {
     assert_eq!(
-        (a.width, a.height),
-        (b.width, b.height),
+        (ma.width, ma.height),
+        (mb.width, mb.height),
         "image sizes differ"
     );
-    let (ma, va) = (a.mean(), a.variance_of_mean());
-    let (mb, vb) = (b.mean(), b.variance_of_mean());
-    let bx = a.width.div_ceil(block);
-    let by = a.height.div_ceil(block);
+    let (width, height) = (ma.width, ma.height);
+    let bx = width.div_ceil(block);
+    let by = height.div_ceil(block);
     let tests = (bx * by) as f64 * 3.0;
     let per_test = 1.0 - (1.0 - alpha).powf(1.0 / tests);
     let threshold = normal_quantile(1.0 - per_test / 2.0);
@@ -69,9 +84,9 @@ pub fn block_z_test(a: &FilmSnapshot, b: &FilmSnapshot, block: u32, alpha: f64) 
         for i in 0..bx {
             for c in 0..3 {
                 let (mut diff, mut var, mut n) = (0.0f64, 0.0f64, 0.0f64);
-                for y in j * block..((j + 1) * block).min(a.height) {
-                    for x in i * block..((i + 1) * block).min(a.width) {
-                        let p = (y * a.width + x) as usize;
+                for y in j * block..((j + 1) * block).min(height) {
+                    for x in i * block..((i + 1) * block).min(width) {
+                        let p = (y * width + x) as usize;
                         diff += ma.pixels[p][c] as f64 - mb.pixels[p][c] as f64;
                         var += va.pixels[p][c] as f64 + vb.pixels[p][c] as f64;
                         n += 1.0;

@@ -37,6 +37,24 @@ impl Image {
     }
 
     /// Mean of each channel over the image.
+    /// Averages `factor` x `factor` blocks: what a render at 1/factor the
+    /// resolution with a box pixel filter estimates.
+    pub fn box_downsample(&self, factor: u32) -> Image {
+        let (w, h) = (self.width / factor, self.height / factor);
+        let mut pixels = vec![[0.0f32; 3]; (w * h) as usize];
+        let scale = 1.0 / (factor * factor) as f32;
+        for y in 0..h * factor {
+            for x in 0..w * factor {
+                let src = self.pixels[(y * self.width + x) as usize];
+                let dst = &mut pixels[((y / factor) * w + x / factor) as usize];
+                for c in 0..3 {
+                    dst[c] += src[c] * scale;
+                }
+            }
+        }
+        Image::new(w, h, pixels)
+    }
+
     pub fn mean_rgb(&self) -> [f64; 3] {
         let mut acc = [0.0f64; 3];
         for p in &self.pixels {

@@ -23,6 +23,9 @@ pub struct WavefrontOptions {
     pub compaction: bool,
     /// One queue and one specialised shade kernel per material class.
     pub material_sorting: bool,
+    /// Caps the path pool (else sized to the film and the adapter): for
+    /// memory-constrained devices, and for tests of passes split into waves.
+    pub max_pool_paths: Option<u32>,
 }
 
 impl Default for WavefrontOptions {
@@ -30,6 +33,7 @@ impl Default for WavefrontOptions {
         WavefrontOptions {
             compaction: true,
             material_sorting: true,
+            max_pool_paths: None,
         }
     }
 }
@@ -156,7 +160,8 @@ impl Wavefront {
              this adapter offers {offered}: use --integrator megakernel"
         );
         let device = &ctx.device;
-        let pool = pool_size(&ctx.limits, setup.width, setup.height);
+        let pool = pool_size(&ctx.limits, setup.width, setup.height)
+            .min(options.max_pool_paths.unwrap_or(u32::MAX).max(1));
         let mut entries = vec![
             uniform_entry(0),
             storage_entry(1, false),

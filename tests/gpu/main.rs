@@ -6,6 +6,7 @@ mod common;
 mod denoise;
 mod environment;
 mod furnace;
+mod integrators;
 mod models;
 mod reference;
 mod robustness;

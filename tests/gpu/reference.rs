@@ -6,7 +6,7 @@ use caustic::output::Image;
 use caustic::render::RenderSettings;
 
 /// The reference's own noise, `est_relmse_self` in its JSON, and its spp.
-fn reference_noise(name: &str) -> (f64, f64) {
+pub fn reference_noise(name: &str) -> (f64, f64) {
     let text = std::fs::read_to_string(shared(&format!("refs/{name}.json"))).unwrap();
     let json: serde_json::Value = serde_json::from_str(&text).unwrap();
     (

@@ -1,0 +1,135 @@
+//! The wavefront integrator against the megakernel and the references.
+
+use crate::common::{load, render_checked, repo, settings, shared};
+use crate::reference::reference_noise;
+use caustic::film::FilmSnapshot;
+use caustic::integrator::{IntegratorKind, WavefrontOptions};
+use caustic::metrics::{REL_MSE_EPSILON, block_z_test, block_z_test_images};
+use caustic::output::Image;
+use caustic::render::RenderSettings;
+
+fn wavefront(options: WavefrontOptions, base: &RenderSettings) -> RenderSettings {
+    RenderSettings {
+        integrator: IntegratorKind::Wavefront,
+        wavefront: options,
+        ..base.clone()
+    }
+}
+
+/// Share of pixels whose colour differs by more than float rounding.
+fn differing_pixels(a: &Image, b: &Image) -> f64 {
+    let differs = a
+        .pixels
+        .iter()
+        .zip(&b.pixels)
+        .filter(|(p, q)| (0..3).any(|c| (p[c] - q[c]).abs() > 1e-4 * (1.0 + q[c].abs())))
+        .count();
+    differs as f64 / a.pixels.len() as f64
+}
+
+/// The two integrators run the same per-vertex code on the same random
+/// numbers: for one seed they trace the same rays and produce the same image,
+/// whatever the wavefront's scheduling switches and however a pass is cut
+/// into waves. cornell_box.json has diffuse, mirror, glass and an emitter;
+/// cornell.glb the glTF BRDF: every shade kernel runs.
+#[test]
+fn wavefront_and_megakernel_trace_the_same_paths_for_a_seed() {
+    let defaults = WavefrontOptions::default();
+    let variants = [
+        defaults,
+        WavefrontOptions {
+            compaction: false,
+            ..defaults
+        },
+        WavefrontOptions {
+            material_sorting: false,
+            ..defaults
+        },
+        // 100 paths: a 32-pixel-wide band never fits, so waves split rows.
+        WavefrontOptions {
+            max_pool_paths: Some(100),
+            ..defaults
+        },
+    ];
+    for (scene, spp) in [
+        (repo("scenes/cornell_box.json"), 8),
+        (shared("scenes/cornell.glb"), 4),
+    ] {
+        let scene_name = scene.display().to_string();
+        let scene = load(&scene);
+        let base = settings(32, 32, spp);
+        let (mega, mega_stats) = render_checked(&scene, base.clone());
+        assert!(
+            mega_stats.shadow_rays > 0,
+            "{scene_name}: NEE traced shadow rays"
+        );
+        for options in variants {
+            let (wave, wave_stats) = render_checked(&scene, wavefront(options, &base));
+            assert_eq!(
+                (wave_stats.rays, wave_stats.shadow_rays),
+                (mega_stats.rays, mega_stats.shadow_rays),
+                "{scene_name} {options:?}: rays traced (all, shadow)"
+            );
+            let share = differing_pixels(&wave.mean(), &mega.mean());
+            assert!(
+                share <= 0.01,
+                "{scene_name} {options:?}: {:.1}% of pixels differ",
+                share * 100.0
+            );
+        }
+    }
+}
+
+/// The reference at 1/4 resolution with the variance of its mean: its
+/// relMSE estimate spread over pixels as var = relMSE (r^2 + eps), divided
+/// by the 16 pixels averaged.
+fn downsampled_reference(name: &str) -> (Image, Image) {
+    let reference = Image::read_exr(&shared(&format!("refs/{name}.exr")))
+        .unwrap()
+        .box_downsample(4);
+    let (self_noise, _) = reference_noise(name);
+    let variance = reference
+        .pixels
+        .iter()
+        .map(|p| p.map(|r| (self_noise * (r as f64 * r as f64 + REL_MSE_EPSILON) / 16.0) as f32))
+        .collect();
+    let variance = Image::new(reference.width, reference.height, variance);
+    (reference, variance)
+}
+
+fn z_test_against(film: &FilmSnapshot, reference: &(Image, Image)) -> caustic::metrics::BlockZTest {
+    block_z_test_images(
+        (&film.mean(), &film.variance_of_mean()),
+        (&reference.0, &reference.1),
+        16,
+        0.01,
+    )
+}
+
+/// Independent seeds: each integrator agrees with the Mitsuba reference and
+/// with the other, block by block (Sidak-corrected, overall alpha 0.01).
+/// The blocks are 16x16 (8k samples each): a film's own variance estimate is
+/// correlated with its mean (a rare bright sample raises both), which skews z
+/// at small sample counts; with 8x8 blocks seed 11 gave one block at
+/// z = -4.6, which was at -0.6 with 128 spp of the same seed.
+#[test]
+fn both_integrators_converge_to_the_reference() {
+    let scene = load(&shared("scenes/cornell_lambert.glb"));
+    let reference = downsampled_reference("cornell_lambert");
+    let mega_settings = RenderSettings {
+        seed: 11,
+        ..settings(128, 128, 32)
+    };
+    let wave_settings = RenderSettings {
+        seed: 12,
+        ..wavefront(WavefrontOptions::default(), &mega_settings)
+    };
+    let (mega, _) = render_checked(&scene, mega_settings);
+    let (wave, _) = render_checked(&scene, wave_settings);
+    let z = z_test_against(&mega, &reference);
+    assert!(z.passed(), "megakernel vs reference: {z:?}");
+    let z = z_test_against(&wave, &reference);
+    assert!(z.passed(), "wavefront vs reference: {z:?}");
+    let z = block_z_test(&mega, &wave, 16, 0.01);
+    assert!(z.passed(), "megakernel vs wavefront: {z:?}");
+}
