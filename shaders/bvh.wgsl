@@ -50,8 +50,22 @@ fn intersect_prim(prim: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
 }
 
 // Walks the tree; with `any_hit` it returns at the first hit (shadow rays).
+// Shader def BRUTE_FORCE_TRAVERSAL tests every primitive instead (the
+// benchmark's measure of what the BVH buys).
 fn traverse(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
     var hit = Hit(t_max, NO_HIT, vec2f(0.0));
+#ifdef BRUTE_FORCE_TRAVERSAL
+    for (var prim = 0u; prim < arrayLength(&prim_info); prim++) {
+        let r = intersect_prim(prim, o, d, hit.t);
+        if (r.x > 0.0) {
+            hit = Hit(r.x, prim, r.yz);
+            if (any_hit) {
+                return hit;
+            }
+        }
+    }
+    return hit;
+#else
     let inv_d = safe_inverse(d);
     var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
@@ -101,6 +115,7 @@ fn traverse(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
         node = stack[sp];
     }
     return hit;
+#endif
 }
 
 fn trace_closest(o: vec3f, d: vec3f, t_max: f32) -> Hit {

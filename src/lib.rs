@@ -4,6 +4,7 @@
 //! integrator (passes) -> film (accumulation) -> output (PNG/EXR);
 //! docs/ARCHITECTURE.md walks through it.
 
+pub mod bench;
 pub mod bvh;
 pub mod denoise;
 pub mod film;

@@ -13,8 +13,7 @@ use glam::Vec3;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
-/// The scene rendered when none is given (scenes/cornell_box.json).
-const DEFAULT_SCENE: &str = include_str!("../scenes/cornell_box.json");
+use caustic::scene::DEFAULT_SCENE;
 
 #[derive(Parser)]
 #[command(
@@ -43,6 +42,58 @@ enum Command {
     },
     /// Compare an EXR with a reference EXR: relMSE and per-channel mean ratios, as JSON.
     Compare { image: PathBuf, reference: PathBuf },
+    /// Benchmark run time against error for both integrators, with ablations:
+    /// writes results.json, summary.md and SVG plots.
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Output folder (references rendered here are cached in its refs/).
+    #[arg(short, long, default_value = "bench-results")]
+    out: PathBuf,
+    /// The shared test data folder (scenes/, refs/, gltf/, meshes/).
+    #[arg(long, default_value = "../shared")]
+    assets: PathBuf,
+    #[arg(long, value_enum, default_value_t = caustic::bench::Suite::Quick)]
+    suite: caustic::bench::Suite,
+    /// Image side: 512 (the references' size) or 512 divided by a power of two.
+    #[arg(long, default_value_t = 128)]
+    size: u32,
+    /// Largest spp of the convergence curves (1, 2, 4, ...).
+    #[arg(long, default_value_t = 64)]
+    max_spp: u32,
+    /// Samples of the references the tool renders itself.
+    #[arg(long, default_value_t = 1024)]
+    reference_spp: u32,
+    /// Skip the ablations (Russian roulette, compaction, sorting, BVH).
+    #[arg(long)]
+    no_ablations: bool,
+    /// Only scenes whose names contain one of these.
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+}
+
+fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
+    let options = caustic::bench::BenchOptions {
+        out: args.out,
+        assets: args.assets,
+        suite: args.suite,
+        size: args.size,
+        max_spp: args.max_spp,
+        reference_spp: args.reference_spp,
+        ablations: !args.no_ablations,
+        only: args.only,
+    };
+    caustic::bench::validate_assets(&options)?;
+    let ctx = GpuContext::new(adapter)?;
+    let report = caustic::bench::run(&ctx, &options)?;
+    println!("{}", serde_json::to_string(&report)?);
+    eprintln!(
+        "wrote {}/results.json, summary.md and plots",
+        options.out.display()
+    );
+    Ok(())
 }
 
 #[derive(Args)]
@@ -409,6 +460,7 @@ fn main() {
         Some(Command::Serve(args)) => serve(&cli.adapter, args),
         Some(Command::Render(args)) => render(&cli.adapter, args),
         Some(Command::Compare { image, reference }) => compare(&image, &reference),
+        Some(Command::Bench(args)) => bench(&cli.adapter, args),
         Some(Command::Healthcheck { addr }) => healthcheck(addr),
     };
     if let Err(e) = result {

@@ -38,6 +38,8 @@ pub struct RenderSettings {
     /// Next-event estimation with MIS (used only where the scene has lights).
     pub next_event_estimation: bool,
     pub rr_start: u32,
+    /// Test every primitive per ray instead of the BVH (benchmark ablation).
+    pub brute_force_traversal: bool,
     /// Overrides the scene's environment with a constant colour.
     pub environment: Option<Vec3>,
     /// Wall time one pass aims for.
@@ -56,6 +58,7 @@ impl Default for RenderSettings {
             wavefront: WavefrontOptions::default(),
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
+            brute_force_traversal: false,
             environment: None,
             pass_target: Duration::from_millis(40),
         }
@@ -216,6 +219,7 @@ impl RenderJob {
         let variant = KernelVariant {
             next_event_estimation: settings.next_event_estimation
                 && (gpu_scene.light_count > 0 || environment.sampled == 1),
+            brute_force_traversal: settings.brute_force_traversal,
         };
         let t = Instant::now();
         let integrator = integrator::create(
@@ -354,6 +358,12 @@ impl RenderJob {
     /// Paths extended per bounce so far, where the integrator counts them.
     pub fn live_paths_per_bounce(&self, ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
         self.integrator.live_paths_per_bounce(ctx)
+    }
+
+    /// Raises the sample target of an unfinished or finished job, so a
+    /// benchmark can read the image at 1, 2, 4, ... spp from one render.
+    pub fn extend_to(&mut self, spp: u32) {
+        self.schedule.spp_target = self.schedule.spp_target.max(spp);
     }
 
     /// Ends the job at the samples every pixel has now (a time limit was hit).

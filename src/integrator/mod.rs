@@ -100,6 +100,8 @@ pub struct KernelVariant {
     /// Next-event estimation with MIS; only worth compiling when the scene has
     /// area lights.
     pub next_event_estimation: bool,
+    /// Test every primitive instead of walking the BVH (benchmark ablation).
+    pub brute_force_traversal: bool,
 }
 
 impl KernelVariant {
@@ -107,6 +109,9 @@ impl KernelVariant {
         let mut defs = Vec::new();
         if self.next_event_estimation {
             defs.push("NEXT_EVENT_ESTIMATION");
+        }
+        if self.brute_force_traversal {
+            defs.push("BRUTE_FORCE_TRAVERSAL");
         }
         defs
     }

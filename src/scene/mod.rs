@@ -16,6 +16,9 @@ pub use shapes::sphere_bounds;
 
 pub use load::{SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str};
 
+/// The scene rendered when none is given (scenes/cornell_box.json).
+pub const DEFAULT_SCENE: &str = include_str!("../../scenes/cornell_box.json");
+
 use glam::{DMat4, DVec3, Vec3};
 
 /// A camera looking from `position` along `forward`, with `up` fixing the roll.

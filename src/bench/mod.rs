@@ -1,0 +1,703 @@
+//! `caustic bench`: run time against error for each scene of a suite and each
+//! integrator, plus ablations of what the design claims (Russian roulette,
+//! stream compaction, material sorting, the BVH). Writes `results.json`,
+//! `summary.md` and SVG plots into the output folder.
+//!
+//! Error is relMSE against a reference: the shared Mitsuba renders where the
+//! scene has one (box-downsampled to the bench resolution, which is exactly
+//! what a box-filtered render at that resolution estimates), else one this
+//! tool renders once at high spp with the megakernel and caches in `refs/`.
+
+mod plot;
+
+use crate::gpu::GpuContext;
+use crate::integrator::{IntegratorKind, WavefrontOptions};
+use crate::metrics::{REL_MSE_EPSILON, rel_mse};
+use crate::output::Image;
+use crate::render::{RenderJob, RenderSettings, RenderStats};
+use crate::scene::{self, Scene};
+use anyhow::{Context, Result, bail, ensure};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+const MATERIALS_SCENE: &str = include_str!("../../scenes/materials.json");
+/// Resolution of the shared references.
+const REFERENCE_SIZE: u32 = 512;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    /// The small scenes, for lavapipe and CI-sized machines.
+    Quick,
+    /// Adds the textured model and the heavy meshes.
+    Full,
+}
+
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    pub out: PathBuf,
+    /// Folder with the shared test data (scenes/, refs/, gltf/, meshes/).
+    pub assets: PathBuf,
+    pub suite: Suite,
+    /// Image side; 512 divided by a power of two.
+    pub size: u32,
+    /// The convergence curves go 1, 2, 4, ... up to this many spp.
+    pub max_spp: u32,
+    /// Samples of the references this tool renders itself.
+    pub reference_spp: u32,
+    pub ablations: bool,
+    /// Only the scenes whose names contain one of these (all when empty).
+    pub only: Vec<String>,
+}
+
+/// Where a bench scene comes from.
+enum Source {
+    Embedded(&'static str),
+    /// A file under the assets folder.
+    Asset(&'static str),
+    /// scenes/cornell_box.json's walls and light with the Stanford bunny.
+    BunnyBox,
+}
+
+struct BenchScene {
+    name: &'static str,
+    what: &'static str,
+    source: Source,
+    /// Name of the shared reference (refs/NAME.exr), if any.
+    shared_reference: Option<&'static str>,
+    full_only: bool,
+}
+
+const SCENES: &[BenchScene] = &[
+    BenchScene {
+        name: "cornell_lambert",
+        what: "Cornell box, Lambertian (glTF)",
+        source: Source::Asset("scenes/cornell_lambert.glb"),
+        shared_reference: Some("cornell_lambert"),
+        full_only: false,
+    },
+    BenchScene {
+        name: "cornell_gltf",
+        what: "Cornell box, glTF metallic-roughness BRDF",
+        source: Source::Asset("scenes/cornell.glb"),
+        shared_reference: Some("cornell"),
+        full_only: false,
+    },
+    BenchScene {
+        name: "cornell_glass",
+        what: "Cornell box with glass and mirror spheres (the default scene)",
+        source: Source::Embedded(scene::DEFAULT_SCENE),
+        shared_reference: None,
+        full_only: false,
+    },
+    BenchScene {
+        name: "materials",
+        what: "Cornell box with GGX metals and plastic, glass, mirror, diffuse",
+        source: Source::Embedded(MATERIALS_SCENE),
+        shared_reference: None,
+        full_only: false,
+    },
+    BenchScene {
+        name: "avocado",
+        what: "Avocado (glTF, base colour / metal-rough / normal textures)",
+        source: Source::Asset("gltf/Avocado/glTF/Avocado.gltf"),
+        shared_reference: None,
+        full_only: true,
+    },
+    BenchScene {
+        name: "bunny",
+        what: "Stanford bunny (69k triangles) in the Cornell box",
+        source: Source::BunnyBox,
+        shared_reference: None,
+        full_only: true,
+    },
+    BenchScene {
+        name: "metal_rough_spheres",
+        what: "MetalRoughSpheresNoTextures (1.04M triangles, GGX)",
+        source: Source::Asset(
+            "gltf/MetalRoughSpheresNoTextures/glTF-Binary/MetalRoughSpheresNoTextures.glb",
+        ),
+        shared_reference: None,
+        full_only: true,
+    },
+];
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Point {
+    pub spp: u32,
+    pub seconds: f64,
+    pub rel_mse: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RayCounts {
+    pub camera: u64,
+    /// Closest-hit rays after the camera's (bounces).
+    pub extension: u64,
+    pub shadow: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct IntegratorResult {
+    pub integrator: IntegratorKind,
+    pub pipeline_ms: f64,
+    pub points: Vec<Point>,
+    pub seconds: f64,
+    pub samples_per_second: f64,
+    pub rays: RayCounts,
+    pub grays_per_second: f64,
+    pub camera_grays_per_second: f64,
+    pub extension_grays_per_second: f64,
+    pub shadow_grays_per_second: f64,
+    /// Wavefront only: paths extended at bounce 0, 1, ...
+    pub live_paths_per_bounce: Option<Vec<u64>>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneResult {
+    pub name: String,
+    pub what: String,
+    pub triangles: usize,
+    pub bvh_build_ms: f64,
+    pub scene_bytes: u64,
+    pub reference: String,
+    pub integrators: Vec<IntegratorResult>,
+    /// The relMSE every integrator reached, and the seconds each needed for it.
+    pub target_rel_mse: f64,
+    pub seconds_to_target: Vec<(IntegratorKind, f64)>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Ablation {
+    pub scene: String,
+    pub variant: String,
+    pub spp: u32,
+    pub seconds: f64,
+    pub rel_mse: f64,
+    /// relMSE scaled to the baseline's time (relMSE x time is constant for an
+    /// unbiased estimator): lower is better at equal time.
+    pub rel_mse_at_baseline_time: f64,
+    pub speedup: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub adapter: String,
+    pub date: String,
+    pub version: &'static str,
+    pub size: u32,
+    pub max_spp: u32,
+    pub scenes: Vec<SceneResult>,
+    pub ablations: Vec<Ablation>,
+}
+
+pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
+    ensure!(
+        options.size > 0 && REFERENCE_SIZE.is_multiple_of(options.size),
+        "--size must divide {REFERENCE_SIZE} (the shared references' size), got {}",
+        options.size
+    );
+    ensure!(options.max_spp > 0, "--max-spp must be positive");
+    std::fs::create_dir_all(options.out.join("refs"))
+        .with_context(|| format!("cannot create {}", options.out.display()))?;
+    let mut report = BenchReport {
+        adapter: format!("{} ({:?})", ctx.info.name, ctx.info.backend),
+        date: today(),
+        version: env!("CARGO_PKG_VERSION"),
+        size: options.size,
+        max_spp: options.max_spp,
+        scenes: Vec::new(),
+        ablations: Vec::new(),
+    };
+    let selected = SCENES.iter().filter(|s| {
+        (options.suite == Suite::Full || !s.full_only)
+            && (options.only.is_empty() || options.only.iter().any(|o| s.name.contains(o.as_str())))
+    });
+    for bench_scene in selected {
+        tracing::info!(scene = bench_scene.name, "benchmarking");
+        let scene = load(bench_scene, options)?;
+        let (reference, reference_name) = reference(ctx, bench_scene, &scene, options)?;
+        report.scenes.push(measure_scene(
+            ctx,
+            bench_scene,
+            &scene,
+            &reference,
+            reference_name,
+            options,
+        )?);
+        if options.ablations && bench_scene.name == "materials" {
+            report.ablations.extend(scheduling_ablations(
+                ctx,
+                bench_scene.name,
+                &scene,
+                &reference,
+                options,
+            )?);
+        }
+        if options.ablations && bench_scene.name == "cornell_lambert" {
+            report.ablations.extend(traversal_ablation(
+                ctx,
+                bench_scene.name,
+                &scene,
+                &reference,
+                options,
+            )?);
+        }
+    }
+    let json = serde_json::to_string_pretty(&report)?;
+    std::fs::write(options.out.join("results.json"), json)?;
+    std::fs::write(options.out.join("summary.md"), summary(&report))?;
+    for scene in &report.scenes {
+        plot::convergence(
+            &options.out.join(format!("convergence_{}.svg", scene.name)),
+            scene,
+        )?;
+    }
+    plot::live_paths(&options.out.join("live_paths.svg"), &report.scenes)?;
+    Ok(report)
+}
+
+fn today() -> String {
+    std::process::Command::new("date")
+        .arg("+%F")
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+fn load(bench_scene: &BenchScene, options: &BenchOptions) -> Result<Scene> {
+    let scene = match &bench_scene.source {
+        Source::Embedded(text) => scene::load_scene_from_str(text, Path::new("."))?.0,
+        Source::Asset(path) => scene::load_scene(&options.assets.join(path))?.0,
+        Source::BunnyBox => {
+            // The native format reads meshes beside the scene file only, so
+            // the scene is written next to a copy of the bunny.
+            let dir = options.out.join("scenes");
+            std::fs::create_dir_all(&dir)?;
+            let bunny = options.assets.join("meshes/stanford-bunny.obj");
+            std::fs::copy(&bunny, dir.join("stanford-bunny.obj"))
+                .with_context(|| format!("cannot copy {}", bunny.display()))?;
+            let mut json: serde_json::Value = serde_json::from_str(scene::DEFAULT_SCENE)?;
+            let shapes = json["shapes"]
+                .as_array_mut()
+                .context("default scene shapes")?;
+            // The five walls and the light; the bunny replaces the cube and spheres.
+            shapes.truncate(6);
+            shapes.push(serde_json::json!({
+                "type": "mesh", "file": "stanford-bunny.obj", "material": "white",
+                "transform": { "translate": [0.17, -0.33, 0], "scale": [10, 10, 10] }
+            }));
+            let path = dir.join("bunny_cornell.json");
+            std::fs::write(&path, serde_json::to_string_pretty(&json)?)?;
+            scene::load_scene(&path)?.0
+        }
+    };
+    Ok(scene)
+}
+
+fn settings(
+    options: &BenchOptions,
+    integrator: IntegratorKind,
+    spp: u32,
+    seed: u32,
+) -> RenderSettings {
+    RenderSettings {
+        width: options.size,
+        height: options.size,
+        spp,
+        seed,
+        integrator,
+        ..RenderSettings::default()
+    }
+}
+
+/// The shared reference downsampled to the bench size, or our own, cached.
+fn reference(
+    ctx: &GpuContext,
+    bench_scene: &BenchScene,
+    scene: &Scene,
+    options: &BenchOptions,
+) -> Result<(Image, String)> {
+    if let Some(name) = bench_scene.shared_reference {
+        let path = options.assets.join(format!("refs/{name}.exr"));
+        let image = Image::read_exr(&path)?;
+        ensure!(
+            image.width == REFERENCE_SIZE && image.height == REFERENCE_SIZE,
+            "{} is not {REFERENCE_SIZE}x{REFERENCE_SIZE}",
+            path.display()
+        );
+        return Ok((
+            image.box_downsample(REFERENCE_SIZE / options.size),
+            format!("{} (Mitsuba 3)", path.display()),
+        ));
+    }
+    let path = options.out.join(format!(
+        "refs/{}_{}px_{}spp.exr",
+        bench_scene.name, options.size, options.reference_spp
+    ));
+    if !path.exists() {
+        tracing::info!(
+            scene = bench_scene.name,
+            spp = options.reference_spp,
+            "rendering the reference"
+        );
+        let s = settings(
+            options,
+            IntegratorKind::Megakernel,
+            options.reference_spp,
+            0x5eed,
+        );
+        let mut job = RenderJob::new(ctx, scene, s)?;
+        job.run(ctx, |_| {})?;
+        job.mean(ctx)?.write_exr(&path)?;
+    }
+    Ok((
+        Image::read_exr(&path)?,
+        format!("{} (caustic megakernel)", path.display()),
+    ))
+}
+
+/// One render read at 1, 2, 4, ... spp.
+fn convergence(
+    ctx: &GpuContext,
+    scene: &Scene,
+    settings: RenderSettings,
+    reference: &Image,
+    max_spp: u32,
+) -> Result<(RenderJob, Vec<Point>)> {
+    let mut job = RenderJob::new(ctx, scene, RenderSettings { spp: 1, ..settings })?;
+    let mut points = Vec::new();
+    let mut spp = 1;
+    loop {
+        job.run(ctx, |_| {})?;
+        let stats = job.stats();
+        let image = job.mean(ctx)?;
+        points.push(Point {
+            spp: stats.spp,
+            seconds: stats.elapsed.as_secs_f64(),
+            rel_mse: rel_mse(&image, reference, REL_MSE_EPSILON),
+        });
+        if spp >= max_spp {
+            return Ok((job, points));
+        }
+        spp = (spp * 2).min(max_spp);
+        job.extend_to(spp);
+    }
+}
+
+fn measure_scene(
+    ctx: &GpuContext,
+    bench_scene: &BenchScene,
+    scene: &Scene,
+    reference: &Image,
+    reference_name: String,
+    options: &BenchOptions,
+) -> Result<SceneResult> {
+    let mut integrators = Vec::new();
+    let mut build = (0.0, 0, 0);
+    for (i, kind) in [IntegratorKind::Megakernel, IntegratorKind::Wavefront]
+        .into_iter()
+        .enumerate()
+    {
+        let s = settings(options, kind, 1, i as u32);
+        let (job, points) = convergence(ctx, scene, s, reference, options.max_spp)?;
+        let stats = job.stats();
+        build = (
+            stats.bvh_build_time.as_secs_f64() * 1e3,
+            stats.scene_bytes,
+            scene.triangle_count(),
+        );
+        integrators.push(integrator_result(
+            kind,
+            &stats,
+            points,
+            job.live_paths_per_bounce(ctx)?,
+            options,
+        ));
+    }
+    let target_rel_mse = integrators
+        .iter()
+        .map(|r| r.points.last().map_or(f64::INFINITY, |p| p.rel_mse))
+        .fold(0.0, f64::max);
+    let seconds_to_target = integrators
+        .iter()
+        .map(|r| (r.integrator, seconds_to(&r.points, target_rel_mse)))
+        .collect();
+    Ok(SceneResult {
+        name: bench_scene.name.to_string(),
+        what: bench_scene.what.to_string(),
+        triangles: build.2,
+        bvh_build_ms: build.0,
+        scene_bytes: build.1,
+        reference: reference_name,
+        integrators,
+        target_rel_mse,
+        seconds_to_target,
+    })
+}
+
+fn integrator_result(
+    integrator: IntegratorKind,
+    stats: &RenderStats,
+    points: Vec<Point>,
+    live_paths_per_bounce: Option<Vec<u64>>,
+    options: &BenchOptions,
+) -> IntegratorResult {
+    let seconds = stats.elapsed.as_secs_f64().max(1e-9);
+    let samples = stats.spp as u64 * options.size as u64 * options.size as u64;
+    let rays = RayCounts {
+        camera: samples,
+        extension: (stats.rays - stats.shadow_rays).saturating_sub(samples),
+        shadow: stats.shadow_rays,
+    };
+    let g = |n: u64| n as f64 / seconds / 1e9;
+    IntegratorResult {
+        integrator,
+        pipeline_ms: stats.pipeline_time.as_secs_f64() * 1e3,
+        points,
+        seconds,
+        samples_per_second: samples as f64 / seconds,
+        grays_per_second: g(stats.rays),
+        camera_grays_per_second: g(rays.camera),
+        extension_grays_per_second: g(rays.extension),
+        shadow_grays_per_second: g(rays.shadow),
+        rays,
+        live_paths_per_bounce: live_paths_per_bounce.map(|mut v| {
+            while v.last() == Some(&0) {
+                v.pop();
+            }
+            v
+        }),
+    }
+}
+
+/// Seconds at which the log-log interpolated curve first reaches `target`.
+fn seconds_to(points: &[Point], target: f64) -> f64 {
+    let mut previous: Option<&Point> = None;
+    for p in points {
+        if p.rel_mse <= target {
+            return match previous {
+                Some(q) if q.rel_mse > p.rel_mse => {
+                    let f = (q.rel_mse.ln() - target.ln()) / (q.rel_mse.ln() - p.rel_mse.ln());
+                    (q.seconds.ln() + f * (p.seconds.ln() - q.seconds.ln())).exp()
+                }
+                _ => p.seconds,
+            };
+        }
+        previous = Some(p);
+    }
+    f64::INFINITY
+}
+
+/// Renders `variants` of one scene at one spp and compares each with the first.
+fn ablate(
+    ctx: &GpuContext,
+    scene_name: &str,
+    scene: &Scene,
+    reference: &Image,
+    spp: u32,
+    variants: Vec<(&str, RenderSettings)>,
+) -> Result<Vec<Ablation>> {
+    let mut results: Vec<Ablation> = Vec::new();
+    for (name, s) in variants {
+        let mut job = RenderJob::new(ctx, scene, RenderSettings { spp, ..s })?;
+        let stats = job.run(ctx, |_| {})?;
+        let seconds = stats.elapsed.as_secs_f64();
+        let err = rel_mse(&job.mean(ctx)?, reference, REL_MSE_EPSILON);
+        let base_seconds = results.first().map_or(seconds, |b| b.seconds);
+        results.push(Ablation {
+            scene: scene_name.to_string(),
+            variant: name.to_string(),
+            spp,
+            seconds,
+            rel_mse: err,
+            rel_mse_at_baseline_time: err * seconds / base_seconds,
+            speedup: base_seconds / seconds,
+        });
+    }
+    Ok(results)
+}
+
+fn scheduling_ablations(
+    ctx: &GpuContext,
+    name: &str,
+    scene: &Scene,
+    reference: &Image,
+    options: &BenchOptions,
+) -> Result<Vec<Ablation>> {
+    let spp = (options.max_spp / 4).max(1);
+    let wave = settings(options, IntegratorKind::Wavefront, spp, 7);
+    let mega = settings(options, IntegratorKind::Megakernel, spp, 7);
+    let rr_off = |s: &RenderSettings| RenderSettings {
+        rr_start: u32::MAX,
+        ..s.clone()
+    };
+    let options_with = |w: WavefrontOptions| RenderSettings {
+        wavefront: w,
+        ..wave.clone()
+    };
+    let d = WavefrontOptions::default();
+    let mut all = ablate(
+        ctx,
+        name,
+        scene,
+        reference,
+        spp,
+        vec![
+            ("wavefront", wave.clone()),
+            (
+                "wavefront, no compaction",
+                options_with(WavefrontOptions {
+                    compaction: false,
+                    ..d
+                }),
+            ),
+            (
+                "wavefront, no material sorting",
+                options_with(WavefrontOptions {
+                    material_sorting: false,
+                    ..d
+                }),
+            ),
+            ("wavefront, no Russian roulette", rr_off(&wave)),
+        ],
+    )?;
+    all.extend(ablate(
+        ctx,
+        name,
+        scene,
+        reference,
+        spp,
+        vec![
+            ("megakernel", mega.clone()),
+            ("megakernel, no Russian roulette", rr_off(&mega)),
+        ],
+    )?);
+    Ok(all)
+}
+
+fn traversal_ablation(
+    ctx: &GpuContext,
+    name: &str,
+    scene: &Scene,
+    reference: &Image,
+    options: &BenchOptions,
+) -> Result<Vec<Ablation>> {
+    let spp = (options.max_spp / 16).max(1);
+    let bvh = settings(options, IntegratorKind::Megakernel, spp, 9);
+    let brute = RenderSettings {
+        brute_force_traversal: true,
+        ..bvh.clone()
+    };
+    ablate(
+        ctx,
+        name,
+        scene,
+        reference,
+        spp,
+        vec![("megakernel, BVH", bvh), ("megakernel, brute force", brute)],
+    )
+}
+
+fn summary(report: &BenchReport) -> String {
+    use std::fmt::Write;
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# caustic bench: {} ({}², up to {} spp, {}, v{})\n",
+        report.adapter, report.size, report.max_spp, report.date, report.version
+    );
+    let _ = writeln!(
+        md,
+        "| scene | triangles | BVH ms | integrator | pipeline ms | samples/s | Grays/s (all / camera / bounce / shadow) | relMSE @ max spp | s to relMSE target |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+    for s in &report.scenes {
+        for (r, (_, t)) in s.integrators.iter().zip(&s.seconds_to_target) {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {:.1} | {:?} | {:.0} | {:.3e} | {:.3} / {:.3} / {:.3} / {:.3} | {:.3e} | {:.3} (target {:.2e}) |",
+                s.name,
+                s.triangles,
+                s.bvh_build_ms,
+                r.integrator,
+                r.pipeline_ms,
+                r.samples_per_second,
+                r.grays_per_second,
+                r.camera_grays_per_second,
+                r.extension_grays_per_second,
+                r.shadow_grays_per_second,
+                r.points.last().map_or(f64::NAN, |p| p.rel_mse),
+                t,
+                s.target_rel_mse
+            );
+        }
+    }
+    if !report.ablations.is_empty() {
+        let _ = writeln!(
+            md,
+            "\n| scene | variant | spp | seconds | speed-up | relMSE | relMSE at the baseline's time |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+        for a in &report.ablations {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.3} | {:.2}x | {:.3e} | {:.3e} |",
+                a.scene,
+                a.variant,
+                a.spp,
+                a.seconds,
+                a.speedup,
+                a.rel_mse,
+                a.rel_mse_at_baseline_time
+            );
+        }
+    }
+    for s in &report.scenes {
+        if let Some(live) = s
+            .integrators
+            .iter()
+            .find_map(|r| r.live_paths_per_bounce.as_ref())
+        {
+            let _ = writeln!(md, "\nLive paths per bounce, {}: {live:?}", s.name);
+        }
+    }
+    md
+}
+
+/// Checks the options before any GPU work.
+pub fn validate_assets(options: &BenchOptions) -> Result<()> {
+    let probe = options.assets.join("refs/cornell_lambert.exr");
+    if !probe.exists() {
+        bail!(
+            "{} not found: --assets must name the shared test data folder (scenes/, refs/, gltf/, meshes/)",
+            probe.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seconds_to_interpolates_on_log_log_axes() {
+        let points = [
+            Point {
+                spp: 1,
+                seconds: 1.0,
+                rel_mse: 1.0,
+            },
+            Point {
+                spp: 4,
+                seconds: 4.0,
+                rel_mse: 0.25,
+            },
+        ];
+        assert!((seconds_to(&points, 0.5) - 2.0).abs() < 1e-9);
+        assert_eq!(seconds_to(&points, 1.0), 1.0);
+        assert_eq!(seconds_to(&points, 0.1), f64::INFINITY);
+    }
+}
