@@ -8,10 +8,11 @@ use crate::film::{Film, FilmSnapshot};
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::bind_buffers;
 use crate::gpu::layout::{self, GpuCamera, SceneLayout};
+use crate::gpu::profiler::{KernelProfiler, KernelTime};
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{
     self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, IntegratorSetup,
-    KernelVariant, Pass, WavefrontOptions,
+    KernelVariant, Pass, PassResources, WavefrontOptions,
 };
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
@@ -40,6 +41,9 @@ pub struct RenderSettings {
     pub rr_start: u32,
     /// Test every primitive per ray instead of the BVH (benchmark ablation).
     pub brute_force_traversal: bool,
+    /// Time every kernel with timestamp queries (one compute pass per
+    /// dispatch, so slower; where the adapter has them).
+    pub profile_kernels: bool,
     /// Overrides the scene's environment with a constant colour.
     pub environment: Option<Vec3>,
     /// Wall time one pass aims for.
@@ -59,6 +63,7 @@ impl Default for RenderSettings {
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
+            profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
         }
@@ -171,6 +176,7 @@ pub struct RenderJob {
     scene: GpuScene,
     film: Film,
     integrator: Box<dyn Integrator + Send>,
+    profiler: Option<KernelProfiler>,
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
     params: GpuFrameParams,
@@ -231,6 +237,7 @@ impl RenderJob {
                 width: settings.width,
                 height: settings.height,
                 max_depth: settings.max_depth,
+                material_classes: integrator::wavefront::material_classes(layout),
             },
         )?;
         let pipeline_time = t.elapsed();
@@ -257,6 +264,10 @@ impl RenderJob {
             mapped_at_creation: false,
         });
         let frame_group = bind_buffers(&ctx.device, "frame", &ctx.layouts.frame, &[&frame_buffer]);
+        let profiler = settings
+            .profile_kernels
+            .then(|| KernelProfiler::new(ctx))
+            .flatten();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         film.clear(&mut encoder);
         ctx.queue.submit([encoder.finish()]);
@@ -266,6 +277,7 @@ impl RenderJob {
             scene: gpu_scene,
             film,
             integrator,
+            profiler,
             frame_buffer,
             frame_group,
             params,
@@ -299,17 +311,23 @@ impl RenderJob {
         ctx.queue
             .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&self.params));
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        self.integrator.encode_pass(
-            &ctx.queue,
-            &mut encoder,
-            &self.scene,
-            &self.film,
-            &self.frame_group,
-            &pass,
-        );
+        let resources = PassResources {
+            queue: &ctx.queue,
+            scene: &self.scene,
+            film: &self.film,
+            frame: &self.frame_group,
+            profiler: self.profiler.as_ref(),
+        };
+        self.integrator.encode_pass(&mut encoder, &resources, &pass);
         self.film.encode_take_stats(&mut encoder);
+        if let Some(profiler) = &self.profiler {
+            profiler.encode_resolve(&mut encoder);
+        }
         ctx.queue.submit([encoder.finish()]);
         let stats = self.film.read_taken_stats(ctx)?;
+        if let Some(profiler) = &self.profiler {
+            profiler.collect(ctx)?;
+        }
         let took = start.elapsed();
         self.rays += stats.rays;
         self.shadow_rays += stats.shadow_rays;
@@ -358,6 +376,14 @@ impl RenderJob {
     /// Paths extended per bounce so far, where the integrator counts them.
     pub fn live_paths_per_bounce(&self, ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
         self.integrator.live_paths_per_bounce(ctx)
+    }
+
+    /// GPU time per kernel so far, with the dispatches that ran unprofiled;
+    /// None unless `profile_kernels` was set and the adapter has timestamps.
+    pub fn kernel_times(
+        &self,
+    ) -> Option<(std::collections::BTreeMap<&'static str, KernelTime>, u64)> {
+        self.profiler.as_ref().map(|p| p.totals())
     }
 
     /// Raises the sample target of an unfinished or finished job, so a

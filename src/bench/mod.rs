@@ -11,6 +11,7 @@
 mod plot;
 
 use crate::gpu::GpuContext;
+use crate::gpu::profiler::KernelTime;
 use crate::integrator::{IntegratorKind, WavefrontOptions};
 use crate::metrics::{REL_MSE_EPSILON, rel_mse};
 use crate::output::Image;
@@ -18,6 +19,7 @@ use crate::render::{RenderJob, RenderSettings, RenderStats};
 use crate::scene::{self, Scene};
 use anyhow::{Context, Result, bail, ensure};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 const MATERIALS_SCENE: &str = include_str!("../../scenes/materials.json");
@@ -150,6 +152,10 @@ pub struct IntegratorResult {
     pub shadow_grays_per_second: f64,
     /// Wavefront only: paths extended at bounce 0, 1, ...
     pub live_paths_per_bounce: Option<Vec<u64>>,
+    /// GPU time per kernel from timestamp queries over a separate profiled
+    /// render of `profiled_spp` (None without timestamp support).
+    pub kernel_times: Option<BTreeMap<String, KernelTime>>,
+    pub profiled_spp: u32,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -403,18 +409,19 @@ fn measure_scene(
         let s = settings(options, kind, 1, i as u32);
         let (job, points) = convergence(ctx, scene, s, reference, options.max_spp)?;
         let stats = job.stats();
+        let live = job.live_paths_per_bounce(ctx)?;
+        drop(job);
+        let profiled_spp = (options.max_spp / 8).max(1);
+        let kernel_times = kernel_times(ctx, scene, settings(options, kind, profiled_spp, 3))?;
         build = (
             stats.bvh_build_time.as_secs_f64() * 1e3,
             stats.scene_bytes,
             scene.triangle_count(),
         );
-        integrators.push(integrator_result(
-            kind,
-            &stats,
-            points,
-            job.live_paths_per_bounce(ctx)?,
-            options,
-        ));
+        let mut result = integrator_result(kind, &stats, points, live, options);
+        result.kernel_times = kernel_times;
+        result.profiled_spp = profiled_spp;
+        integrators.push(result);
     }
     let target_rel_mse = integrators
         .iter()
@@ -469,7 +476,35 @@ fn integrator_result(
             }
             v
         }),
+        kernel_times: None,
+        profiled_spp: 0,
     }
+}
+
+/// A render with every dispatch timestamped: seconds per kernel.
+fn kernel_times(
+    ctx: &GpuContext,
+    scene: &Scene,
+    settings: RenderSettings,
+) -> Result<Option<BTreeMap<String, KernelTime>>> {
+    let mut job = RenderJob::new(
+        ctx,
+        scene,
+        RenderSettings {
+            profile_kernels: true,
+            ..settings
+        },
+    )?;
+    job.run(ctx, |_| {})?;
+    Ok(job.kernel_times().map(|(times, unprofiled)| {
+        if unprofiled > 0 {
+            tracing::warn!(
+                unprofiled,
+                "dispatches beyond the timestamp query set ran unprofiled"
+            );
+        }
+        times.into_iter().map(|(k, t)| (k.to_string(), t)).collect()
+    }))
 }
 
 /// Seconds at which the log-log interpolated curve first reaches `target`.
@@ -610,24 +645,24 @@ fn summary(report: &BenchReport) -> String {
     );
     let _ = writeln!(
         md,
-        "| scene | triangles | BVH ms | integrator | pipeline ms | samples/s | Grays/s (all / camera / bounce / shadow) | relMSE @ max spp | s to relMSE target |"
+        "| scene | triangles | BVH ms | integrator | pipeline ms | samples/s | Mrays/s (all / camera / bounce / shadow) | relMSE @ max spp | s to relMSE target |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
     for s in &report.scenes {
         for (r, (_, t)) in s.integrators.iter().zip(&s.seconds_to_target) {
             let _ = writeln!(
                 md,
-                "| {} | {} | {:.1} | {:?} | {:.0} | {:.3e} | {:.3} / {:.3} / {:.3} / {:.3} | {:.3e} | {:.3} (target {:.2e}) |",
+                "| {} | {} | {:.1} | {:?} | {:.0} | {:.3e} | {:.1} / {:.1} / {:.1} / {:.1} | {:.3e} | {:.3} (target {:.2e}) |",
                 s.name,
                 s.triangles,
                 s.bvh_build_ms,
                 r.integrator,
                 r.pipeline_ms,
                 r.samples_per_second,
-                r.grays_per_second,
-                r.camera_grays_per_second,
-                r.extension_grays_per_second,
-                r.shadow_grays_per_second,
+                r.grays_per_second * 1e3,
+                r.camera_grays_per_second * 1e3,
+                r.extension_grays_per_second * 1e3,
+                r.shadow_grays_per_second * 1e3,
                 r.points.last().map_or(f64::NAN, |p| p.rel_mse),
                 t,
                 s.target_rel_mse
@@ -652,6 +687,31 @@ fn summary(report: &BenchReport) -> String {
                 a.rel_mse,
                 a.rel_mse_at_baseline_time
             );
+        }
+    }
+    for s in &report.scenes {
+        for r in &s.integrators {
+            if let Some(times) = &r.kernel_times {
+                let total: f64 = times.values().map(|t| t.seconds).sum();
+                let parts: Vec<String> = times
+                    .iter()
+                    .map(|(k, t)| {
+                        format!(
+                            "{k} {:.1} ms ({:.0}%)",
+                            t.seconds * 1e3,
+                            100.0 * t.seconds / total
+                        )
+                    })
+                    .collect();
+                let _ = writeln!(
+                    md,
+                    "\nKernel times, {} {:?} ({} spp): {}",
+                    s.name,
+                    r.integrator,
+                    r.profiled_spp,
+                    parts.join(", ")
+                );
+            }
         }
     }
     for s in &report.scenes {

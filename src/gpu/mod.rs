@@ -5,6 +5,7 @@ pub mod bindings;
 pub mod context;
 pub mod layout;
 pub mod probe;
+pub mod profiler;
 pub mod readback;
 pub mod scene;
 pub mod shaders;

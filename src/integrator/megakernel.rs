@@ -1,10 +1,8 @@
 //! The megakernel (shaders/integrator/megakernel.wgsl): one invocation per
 //! pixel traces whole paths, all samples of the pass, in one dispatch.
 
-use super::{Integrator, KernelVariant, Pass};
-use crate::film::Film;
+use super::{Integrator, KernelVariant, Pass, PassResources};
 use crate::gpu::GpuContext;
-use crate::gpu::scene::GpuScene;
 use crate::gpu::shaders::{MEGAKERNEL, compute_pipeline};
 use anyhow::Result;
 
@@ -32,21 +30,16 @@ impl Megakernel {
 impl Integrator for Megakernel {
     fn encode_pass(
         &self,
-        _queue: &wgpu::Queue,
         encoder: &mut wgpu::CommandEncoder,
-        scene: &GpuScene,
-        film: &Film,
-        frame: &wgpu::BindGroup,
+        resources: &PassResources,
         pass: &Pass,
     ) {
-        let mut cpass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("megakernel"),
-            timestamp_writes: None,
-        });
+        let mut cpass = resources.begin(encoder, "megakernel");
         cpass.set_pipeline(&self.pipeline);
-        cpass.set_bind_group(0, &scene.bind_group, &[]);
-        cpass.set_bind_group(1, &film.bind_group, &[]);
-        cpass.set_bind_group(2, frame, &[]);
-        cpass.dispatch_workgroups(film.width.div_ceil(TILE), pass.band_rows.div_ceil(TILE), 1);
+        cpass.dispatch_workgroups(
+            resources.film.width.div_ceil(TILE),
+            pass.band_rows.div_ceil(TILE),
+            1,
+        );
     }
 }

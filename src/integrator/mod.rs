@@ -9,6 +9,7 @@ pub mod wavefront;
 use crate::film::Film;
 use crate::gpu::GpuContext;
 use crate::gpu::layout::GpuCamera;
+use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
@@ -127,16 +128,42 @@ pub struct Pass {
     pub samples: u32,
 }
 
+/// What a pass binds and where it reports.
+pub struct PassResources<'a> {
+    /// For small per-pass parameters of the integrator's own.
+    pub queue: &'a wgpu::Queue,
+    pub scene: &'a GpuScene,
+    pub film: &'a Film,
+    /// Holds the pass's `GpuFrameParams`, already written.
+    pub frame: &'a wgpu::BindGroup,
+    /// Times each kernel (one compute pass per dispatch) when present.
+    pub profiler: Option<&'a KernelProfiler>,
+}
+
+impl PassResources<'_> {
+    /// A compute pass with groups 0-2 bound, timestamped for `kernel` when profiling.
+    pub fn begin<'e>(
+        &self,
+        encoder: &'e mut wgpu::CommandEncoder,
+        kernel: &'static str,
+    ) -> wgpu::ComputePass<'e> {
+        let mut cpass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(kernel),
+            timestamp_writes: self.profiler.and_then(|p| p.pass_writes(kernel)),
+        });
+        cpass.set_bind_group(0, &self.scene.bind_group, &[]);
+        cpass.set_bind_group(1, &self.film.bind_group, &[]);
+        cpass.set_bind_group(2, self.frame, &[]);
+        cpass
+    }
+}
+
 pub trait Integrator {
-    /// Records one pass into `encoder`; `frame` holds its `GpuFrameParams`
-    /// (already written). Small per-pass parameters of its own go through `queue`.
+    /// Records one pass into `encoder`.
     fn encode_pass(
         &self,
-        queue: &wgpu::Queue,
         encoder: &mut wgpu::CommandEncoder,
-        scene: &GpuScene,
-        film: &Film,
-        frame: &wgpu::BindGroup,
+        resources: &PassResources,
         pass: &Pass,
     );
 
@@ -156,6 +183,8 @@ pub struct IntegratorSetup {
     pub width: u32,
     pub height: u32,
     pub max_depth: u32,
+    /// Material classes the scene uses (`wavefront::material_classes`).
+    pub material_classes: [bool; 3],
 }
 
 pub fn create(ctx: &GpuContext, setup: &IntegratorSetup) -> Result<Box<dyn Integrator + Send>> {

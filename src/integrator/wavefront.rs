@@ -4,14 +4,13 @@
 //! into waves that fit the pool; every bounce of every wave is recorded into
 //! the pass's one command buffer, so the CPU never waits inside a pass.
 
-use super::{Integrator, IntegratorSetup, Pass};
-use crate::film::Film;
+use super::{Integrator, IntegratorSetup, Pass, PassResources};
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::{
     FILM_BINDINGS, SCENE_BINDINGS, bind_buffers, storage_entry, uniform_entry,
 };
+use crate::gpu::layout::{MAT_DIFFUSE, MAT_GLTF_PBR, SceneLayout};
 use crate::gpu::readback::read_buffers;
-use crate::gpu::scene::GpuScene;
 use crate::gpu::shaders::{WAVEFRONT, compute_pipeline};
 use anyhow::{Result, ensure};
 use bytemuck::{Pod, Zeroable};
@@ -120,12 +119,14 @@ pub struct Wavefront {
     pool: u32,
     /// Bounces recorded per wave: the frame's max_depth (FrameParams).
     max_depth: u32,
+    sorted: bool,
     begin_wave: wgpu::ComputePipeline,
     generate: wgpu::ComputePipeline,
     extend: wgpu::ComputePipeline,
     prepare_shade: wgpu::ComputePipeline,
-    /// One per material class with sorting, else one for all.
-    shade: Vec<wgpu::ComputePipeline>,
+    /// With sorting, (class, kernel) for each material class the scene
+    /// has; else one kernel for all on queue 0.
+    shade: Vec<(usize, wgpu::ComputePipeline)>,
     prepare_next: wgpu::ComputePipeline,
     connect: wgpu::ComputePipeline,
     accumulate: wgpu::ComputePipeline,
@@ -198,13 +199,16 @@ impl Wavefront {
         let prepare = |entry: &str| {
             compute_pipeline(device, &WAVEFRONT, &defs, entry, &prepare_pipeline_layout)
         };
+        // Classes no primitive uses get no kernel and no dispatches.
         let shade = if options.material_sorting {
             ["SHADE_DIFFUSE", "SHADE_SPECULAR", "SHADE_PBR"]
                 .iter()
-                .map(|class| pipeline("shade", &[class]))
+                .enumerate()
+                .filter(|(class, _)| setup.material_classes[*class])
+                .map(|(class, def)| Ok((class, pipeline("shade", &[def])?)))
                 .collect::<Result<Vec<_>>>()?
         } else {
-            vec![pipeline("shade", &[])?]
+            vec![(0, pipeline("shade", &[])?)]
         };
         let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -239,6 +243,7 @@ impl Wavefront {
         Ok(Wavefront {
             pool,
             max_depth: setup.max_depth,
+            sorted: options.material_sorting,
             begin_wave: prepare("begin_wave")?,
             generate: pipeline("generate", &[])?,
             extend: pipeline("extend", &[])?,
@@ -260,17 +265,94 @@ impl Wavefront {
     }
 }
 
+/// One dispatch of a pass.
+struct Step<'a> {
+    kernel: &'static str,
+    pipeline: &'a wgpu::ComputePipeline,
+    /// A one-thread kernel (binds the dispatch arguments), else indirect
+    /// from this word of them.
+    indirect: Option<u64>,
+}
+
+/// Shade kernels by material class (CLASS_* in the shader).
+const SHADE_KERNELS: [&str; 3] = ["shade_diffuse", "shade_specular", "shade_pbr"];
+
+/// Which material classes (diffuse, specular, glTF PBR; CLASS_* in the
+/// shader) the scene's primitives use.
+pub fn material_classes(layout: &SceneLayout) -> [bool; 3] {
+    let mut used = [false; 3];
+    for prim in &layout.info {
+        let class = match layout.materials[prim.material as usize].kind {
+            MAT_DIFFUSE => 0,
+            MAT_GLTF_PBR => 2,
+            _ => 1,
+        };
+        used[class] = true;
+    }
+    used
+}
+
+impl Wavefront {
+    /// Every dispatch of a pass of `waves` waves, in order.
+    fn steps(&self, waves: u32) -> Vec<Step<'_>> {
+        let single = |kernel, pipeline| Step {
+            kernel,
+            pipeline,
+            indirect: None,
+        };
+        let indirect = |kernel, pipeline, word| Step {
+            kernel,
+            pipeline,
+            indirect: Some(word),
+        };
+        let mut steps = Vec::new();
+        for _ in 0..waves {
+            steps.push(single("begin_wave", &self.begin_wave));
+            steps.push(indirect("generate", &self.generate, ARGS_GENERATE));
+            // Bounce b extends the rays of paths with b scattering events;
+            // path_scatter ends every path at max_depth.
+            for _ in 0..=self.max_depth {
+                steps.push(indirect("extend", &self.extend, ARGS_EXTEND));
+                steps.push(single("prepare_shade", &self.prepare_shade));
+                for (class, shade) in &self.shade {
+                    let kernel = if self.sorted {
+                        SHADE_KERNELS[*class]
+                    } else {
+                        "shade"
+                    };
+                    steps.push(indirect(kernel, shade, ARGS_SHADE + 3 * *class as u64));
+                }
+                steps.push(single("prepare_next", &self.prepare_next));
+                steps.push(indirect("connect", &self.connect, ARGS_CONNECT));
+            }
+            steps.push(indirect("accumulate", &self.accumulate, ARGS_ACCUMULATE));
+        }
+        steps
+    }
+
+    fn run(&self, cpass: &mut wgpu::ComputePass, step: &Step) {
+        cpass.set_pipeline(step.pipeline);
+        match step.indirect {
+            Some(word) => {
+                cpass.set_bind_group(3, &self.paths_group, &[]);
+                cpass.dispatch_workgroups_indirect(&self.dispatch_args, word * 4);
+            }
+            None => {
+                cpass.set_bind_group(3, &self.prepare_group, &[]);
+                cpass.dispatch_workgroups(1, 1, 1);
+            }
+        }
+    }
+}
+
 impl Integrator for Wavefront {
     fn encode_pass(
         &self,
-        queue: &wgpu::Queue,
         encoder: &mut wgpu::CommandEncoder,
-        scene: &GpuScene,
-        film: &Film,
-        frame: &wgpu::BindGroup,
+        resources: &PassResources,
         pass: &Pass,
     ) {
-        let band_pixels = film.width * pass.band_rows;
+        let band_pixels = resources.film.width * pass.band_rows;
         let plan = WavePlan::new(band_pixels, pass.samples, self.pool);
         let params = GpuWaveParams {
             pool: self.pool,
@@ -278,41 +360,21 @@ impl Integrator for Wavefront {
             samples_per_wave: plan.samples_per_wave,
             chunks_per_round: plan.chunks_per_round,
         };
-        queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+        resources
+            .queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
         encoder.clear_buffer(&self.control, 0, Some(PASS_WORDS * 4));
-        let mut cpass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("wavefront"),
-            timestamp_writes: None,
-        });
-        cpass.set_bind_group(0, &scene.bind_group, &[]);
-        cpass.set_bind_group(1, &film.bind_group, &[]);
-        cpass.set_bind_group(2, frame, &[]);
-        let indirect =
-            |cpass: &mut wgpu::ComputePass, pipeline: &wgpu::ComputePipeline, word: u64| {
-                cpass.set_pipeline(pipeline);
-                cpass.set_bind_group(3, &self.paths_group, &[]);
-                cpass.dispatch_workgroups_indirect(&self.dispatch_args, word * 4);
-            };
-        let single = |cpass: &mut wgpu::ComputePass, pipeline: &wgpu::ComputePipeline| {
-            cpass.set_pipeline(pipeline);
-            cpass.set_bind_group(3, &self.prepare_group, &[]);
-            cpass.dispatch_workgroups(1, 1, 1);
-        };
-        for _ in 0..plan.waves {
-            single(&mut cpass, &self.begin_wave);
-            indirect(&mut cpass, &self.generate, ARGS_GENERATE);
-            // Bounce b extends the rays of paths with b scattering events;
-            // path_scatter ends every path at max_depth.
-            for _ in 0..=self.max_depth {
-                indirect(&mut cpass, &self.extend, ARGS_EXTEND);
-                single(&mut cpass, &self.prepare_shade);
-                for (class, shade) in self.shade.iter().enumerate() {
-                    indirect(&mut cpass, shade, ARGS_SHADE + 3 * class as u64);
-                }
-                single(&mut cpass, &self.prepare_next);
-                indirect(&mut cpass, &self.connect, ARGS_CONNECT);
+        let steps = self.steps(plan.waves);
+        if resources.profiler.is_some() {
+            for step in &steps {
+                let mut cpass = resources.begin(encoder, step.kernel);
+                self.run(&mut cpass, step);
             }
-            indirect(&mut cpass, &self.accumulate, ARGS_ACCUMULATE);
+        } else {
+            let mut cpass = resources.begin(encoder, "wavefront");
+            for step in &steps {
+                self.run(&mut cpass, step);
+            }
         }
     }
 
