@@ -116,7 +116,7 @@ const SCENES: &[BenchScene] = &[
         name: "metal_rough_spheres",
         what: "MetalRoughSpheresNoTextures (1.04M triangles, GGX)",
         source: Source::Asset(
-            "gltf/MetalRoughSpheresNoTextures/glTF-Binary/MetalRoughSpheresNoTextures.glb",
+            "gltf/MetalRoughSpheresNoTextures/MetalRoughSpheresNoTextures.glb",
         ),
         shared_reference: None,
         full_only: true,
