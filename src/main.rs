@@ -158,7 +158,8 @@ struct RenderArgs {
     /// Turn of the environment map about +y, degrees.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     env_rotation: f32,
-    #[arg(long, value_enum, default_value_t = IntegratorKind::Megakernel)]
+    /// megakernel, wavefront, or auto (picked per scene and adapter; see docs/benchmarks.md).
+    #[arg(long, value_enum, default_value_t = IntegratorKind::Auto)]
     integrator: IntegratorKind,
     /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
     #[arg(long, default_value_t = caustic::render::DEFAULT_RR_START)]
@@ -343,7 +344,9 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         "height": settings.height,
         "seconds": seconds,
         "samples_per_second": pixels * stats.spp as f64 / seconds,
+        "integrator": stats.integrator,
         "rays": stats.rays,
+        "shadow_rays": stats.shadow_rays,
         "mrays_per_second": stats.rays as f64 / seconds / 1e6,
         "adapter": ctx.adapter_name(),
         "non_finite": stats.non_finite,

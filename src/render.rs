@@ -12,7 +12,7 @@ use crate::gpu::profiler::{KernelProfiler, KernelTime};
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{
     self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, IntegratorSetup,
-    KernelVariant, Pass, PassResources, WavefrontOptions,
+    KernelVariant, Pass, PassResources, SceneShape, WavefrontOptions,
 };
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
@@ -58,7 +58,7 @@ impl Default for RenderSettings {
             spp: DEFAULT_SPP,
             max_depth: DEFAULT_MAX_DEPTH,
             seed: 0,
-            integrator: IntegratorKind::Megakernel,
+            integrator: IntegratorKind::Auto,
             wavefront: WavefrontOptions::default(),
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
@@ -95,6 +95,8 @@ pub struct Progress {
 
 #[derive(Clone, Debug)]
 pub struct RenderStats {
+    /// The integrator that ran (`auto` resolved).
+    pub integrator: IntegratorKind,
     pub spp: u32,
     pub elapsed: Duration,
     pub rays: u64,
@@ -176,6 +178,7 @@ pub struct RenderJob {
     scene: GpuScene,
     film: Film,
     integrator: Box<dyn Integrator + Send>,
+    integrator_kind: IntegratorKind,
     profiler: Option<KernelProfiler>,
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
@@ -227,17 +230,25 @@ impl RenderJob {
                 && (gpu_scene.light_count > 0 || environment.sampled == 1),
             brute_force_traversal: settings.brute_force_traversal,
         };
+        let material_classes = integrator::wavefront::material_classes(layout);
+        let kind = match settings.integrator {
+            IntegratorKind::Auto => integrator::choose(&SceneShape {
+                device_type: ctx.info.device_type,
+                material_classes,
+            }),
+            kind => kind,
+        };
         let t = Instant::now();
         let integrator = integrator::create(
             ctx,
             &IntegratorSetup {
-                kind: settings.integrator,
+                kind,
                 variant,
                 wavefront: settings.wavefront,
                 width: settings.width,
                 height: settings.height,
                 max_depth: settings.max_depth,
-                material_classes: integrator::wavefront::material_classes(layout),
+                material_classes,
             },
         )?;
         let pipeline_time = t.elapsed();
@@ -277,6 +288,7 @@ impl RenderJob {
             scene: gpu_scene,
             film,
             integrator,
+            integrator_kind: kind,
             profiler,
             frame_buffer,
             frame_group,
@@ -352,6 +364,7 @@ impl RenderJob {
 
     pub fn stats(&self) -> RenderStats {
         RenderStats {
+            integrator: self.integrator_kind,
             spp: self.schedule.spp_done,
             elapsed: self.elapsed,
             rays: self.rays,

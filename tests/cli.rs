@@ -68,6 +68,13 @@ fn render_writes_png_and_exr_and_prints_one_json_summary() {
         (Some(2), Some(24), Some(16))
     );
     assert!(summary["rays"].as_u64().unwrap() >= 2 * 24 * 16);
+    // The default `auto` resolves to the megakernel on a CPU adapter (CI's lavapipe).
+    let expected = if summary["adapter"].as_str().unwrap().contains("llvmpipe") {
+        "megakernel"
+    } else {
+        summary["integrator"].as_str().unwrap()
+    };
+    assert_eq!(summary["integrator"], expected, "{summary}");
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (24, 16));
     let hdr = caustic::output::Image::read_exr(&exr).unwrap();
@@ -175,4 +182,61 @@ fn aovs_go_into_the_exr_as_named_layers_and_denoising_keeps_the_raw_image() {
         .value_by_flat_index(3 * 16 + 8)
         .to_f32();
     assert!((value - 0.73).abs() < 1e-3, "albedo.R {value}");
+}
+
+/// `caustic bench` end to end on the smallest setting: both integrators'
+/// convergence points, kernel times where the adapter has timestamps,
+/// the ablations, and the plots.
+#[test]
+fn bench_writes_results_summary_and_plots() {
+    let dir = temp_dir("bench");
+    let out = caustic(&[
+        "bench",
+        "--out",
+        dir.to_str().unwrap(),
+        "--size",
+        "16",
+        "--max-spp",
+        "2",
+        "--only",
+        "cornell_lambert",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = std::fs::read_to_string(dir.join("results.json")).unwrap();
+    let results: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let scene = &results["scenes"][0];
+    assert_eq!(scene["name"], "cornell_lambert");
+    let integrators = scene["integrators"].as_array().unwrap();
+    assert_eq!(integrators.len(), 2);
+    for r in integrators {
+        let points = r["points"].as_array().unwrap();
+        assert_eq!(points.len(), 2, "points at 1 and 2 spp: {r}");
+        let (e1, e2) = (
+            points[0]["rel_mse"].as_f64().unwrap(),
+            points[1]["rel_mse"].as_f64().unwrap(),
+        );
+        assert!(e2 < e1, "error falls with samples: {e1} then {e2}");
+        assert!(r["rays"]["shadow"].as_u64().unwrap() > 0);
+    }
+    let live = integrators[1]["live_paths_per_bounce"].as_array().unwrap();
+    assert_eq!(
+        live[0].as_u64(),
+        Some(2 * 16 * 16),
+        "every camera path is extended at bounce 0"
+    );
+    let ablations = results["ablations"].as_array().unwrap();
+    assert!(
+        ablations
+            .iter()
+            .any(|a| a["variant"] == "megakernel, brute force"),
+        "{ablations:?}"
+    );
+    for file in [
+        "summary.md",
+        "convergence_cornell_lambert.svg",
+        "live_paths.svg",
+    ] {
+        let body = std::fs::read_to_string(dir.join(file)).unwrap();
+        assert!(!body.is_empty(), "{file} is written");
+    }
 }

@@ -115,9 +115,7 @@ const SCENES: &[BenchScene] = &[
     BenchScene {
         name: "metal_rough_spheres",
         what: "MetalRoughSpheresNoTextures (1.04M triangles, GGX)",
-        source: Source::Asset(
-            "gltf/MetalRoughSpheresNoTextures/MetalRoughSpheresNoTextures.glb",
-        ),
+        source: Source::Asset("gltf/MetalRoughSpheresNoTextures/MetalRoughSpheresNoTextures.glb"),
         shared_reference: None,
         full_only: true,
     },

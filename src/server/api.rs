@@ -108,6 +108,7 @@ pub async fn create_job(
         warnings: scene.warnings.clone(),
         denoiser: None,
         denoised_spp: None,
+        integrator: None,
         created: unix_seconds(SystemTime::now()),
         settings: job_settings.clone(),
     };

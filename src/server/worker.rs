@@ -255,7 +255,14 @@ impl Worker {
                     } else {
                         self.atrous.as_ref().map(|_| "atrous".to_string())
                     };
-                    s.job.update(|i| i.denoiser = denoiser, None);
+                    let integrator = render.stats().integrator;
+                    s.job.update(
+                        |i| {
+                            i.denoiser = denoiser;
+                            i.integrator = Some(integrator);
+                        },
+                        None,
+                    );
                     s.job.set_state(JobState::Running, None);
                     self.running.push_back(Active {
                         job: s.job.clone(),
