@@ -8,7 +8,7 @@
 //
 //   begin_wave, generate,
 //   (extend, prepare_shade, shade per class, prepare_next, connect) per bounce,
-//   accumulate
+//   finish (the few paths left after `tail_bounce` bounces), accumulate
 //
 // The per-vertex work is integrator/path.wgsl's, shared with the megakernel,
 // and draws the same random numbers, so both estimate the same image.
@@ -234,25 +234,26 @@ fn generate(@builtin(global_invocation_id) id: vec3u) {
     queues[ray_queue(0u) + t] = t;
 }
 
-// Closest hits of the queued rays; misses end here, hits go to their
-// material's shade queue.
-@compute @workgroup_size(GROUP, 1, 1)
-fn extend(@builtin(global_invocation_id) id: vec3u) {
-    let k = id.x;
-#ifdef NO_COMPACTION
-    if (k >= ctrl(CTRL_WAVE_PATHS)) {
-        return;
+// Appends are aggregated per workgroup: each thread takes a local index with
+// a workgroup atomic, one thread per list reserves the group's range with a
+// single global atomic, and the entries land contiguously. Besides saving
+// global atomics this keeps paths that were neighbours together in the next
+// queue, so the kernels reading it gather path state from few cache lines.
+var<workgroup> local_counts: array<atomic<u32>, 3>;
+var<workgroup> local_bases: array<u32, 3>;
+const NO_LIST: u32 = 0xffffffffu;
+
+// Called by one thread per list between two workgroup barriers.
+fn reserve_range(list: u32, counter: u32) {
+    let n = atomicLoad(&local_counts[list]);
+    if (n > 0u) {
+        local_bases[list] = atomicAdd(&control[counter], n);
     }
-    let i = k;
-    if ((bitcast<u32>(state[slot(F_RADIANCE, i)].w) & FLAG_ALIVE) == 0u) {
-        return;
-    }
-#else
-    if (k >= ctrl(CTRL_RAYS_IN)) {
-        return;
-    }
-    let i = queues[ray_queue(ctrl(CTRL_PARITY)) + k];
-#endif
+}
+
+// The extension ray of path i: a miss ends the path here; a hit returns the
+// material class queue it goes to, else NO_LIST.
+fn extend_path(i: u32) -> u32 {
     let o = state[slot(F_ORIGIN, i)].xyz;
     let d = state[slot(F_DIRECTION, i)].xyz;
     let hit = trace_closest(o, d, F32_MAX);
@@ -260,12 +261,41 @@ fn extend(@builtin(global_invocation_id) id: vec3u) {
         var p = load_path(i);
         path_miss(&p);
         store_path(i, p, load_rng(i));
-        return;
+        return NO_LIST;
     }
     state[slot(F_HIT, i)] = vec4f(hit.t, bitcast<f32>(hit.prim), hit.bary);
-    let material_queue = material_class(materials[prim_info[hit.prim].material].kind);
-    let q = atomicAdd(&control[CTRL_SHADE + material_queue], 1u);
-    queues[(Q_SHADE + material_queue) * wave.pool + q] = i;
+    return material_class(materials[prim_info[hit.prim].material].kind);
+}
+
+// Closest hits of the queued rays; hits go to their material's shade queue.
+@compute @workgroup_size(GROUP, 1, 1)
+fn extend(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
+    let k = id.x;
+    var list = NO_LIST;
+    var i = 0u;
+#ifdef NO_COMPACTION
+    i = k;
+    if (k < ctrl(CTRL_WAVE_PATHS) && (bitcast<u32>(state[slot(F_RADIANCE, i)].w) & FLAG_ALIVE) != 0u) {
+        list = extend_path(i);
+    }
+#else
+    if (k < ctrl(CTRL_RAYS_IN)) {
+        i = queues[ray_queue(ctrl(CTRL_PARITY)) + k];
+        list = extend_path(i);
+    }
+#endif
+    var local = 0u;
+    if (list != NO_LIST) {
+        local = atomicAdd(&local_counts[list], 1u);
+    }
+    workgroupBarrier();
+    if (lid < 3u) {
+        reserve_range(lid, CTRL_SHADE + lid);
+    }
+    workgroupBarrier();
+    if (list != NO_LIST) {
+        queues[(Q_SHADE + list) * wave.pool + local_bases[list] + local] = i;
+    }
 }
 
 // One thread: dispatch sizes of the shade kernels; counts the extension rays.
@@ -283,33 +313,50 @@ fn prepare_shade() {
     film_count_rays(extended, 0u);
 }
 
+const LIST_SHADOW: u32 = 0u;
+const LIST_RAYS: u32 = 1u;
+
 // Emission, a light sample and the next direction for the paths of one class.
 @compute @workgroup_size(GROUP, 1, 1)
-fn shade(@builtin(global_invocation_id) id: vec3u) {
+fn shade(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
     let k = id.x;
-    if (k >= ctrl(CTRL_SHADE + SHADE_CLASS)) {
-        return;
+    var i = 0u;
+    var shadow_local = NO_LIST;
+    var ray_local = NO_LIST;
+    if (k < ctrl(CTRL_SHADE + SHADE_CLASS)) {
+        i = queues[(Q_SHADE + SHADE_CLASS) * wave.pool + k];
+        var p = load_path(i);
+        var rng = load_rng(i);
+        let h = state[slot(F_HIT, i)];
+        let hit = Hit(h.x, bitcast<u32>(h.y), h.zw);
+        var s = surface_at(hit, p.o, p.d);
+        let m = specialised(material_at(materials[s.material], &s));
+        let shadow = path_scatter(&p, &rng, hit, s, m);
+        if (shadow.traced) {
+            state[slot(F_SHADOW_ORIGIN, i)] = vec4f(shadow.o, shadow.t_max);
+            state[slot(F_SHADOW_DIRECTION, i)] = vec4f(shadow.d, 0.0);
+            state[slot(F_SHADOW_CONTRIBUTION, i)] = vec4f(shadow.contribution, 0.0);
+            shadow_local = atomicAdd(&local_counts[LIST_SHADOW], 1u);
+        }
+        if (p.alive) {
+            ray_local = atomicAdd(&local_counts[LIST_RAYS], 1u);
+        }
+        store_path(i, p, rng);
     }
-    let i = queues[(Q_SHADE + SHADE_CLASS) * wave.pool + k];
-    var p = load_path(i);
-    var rng = load_rng(i);
-    let h = state[slot(F_HIT, i)];
-    let hit = Hit(h.x, bitcast<u32>(h.y), h.zw);
-    var s = surface_at(hit, p.o, p.d);
-    let m = specialised(material_at(materials[s.material], &s));
-    let shadow = path_scatter(&p, &rng, hit, s, m);
-    if (shadow.traced) {
-        state[slot(F_SHADOW_ORIGIN, i)] = vec4f(shadow.o, shadow.t_max);
-        state[slot(F_SHADOW_DIRECTION, i)] = vec4f(shadow.d, 0.0);
-        state[slot(F_SHADOW_CONTRIBUTION, i)] = vec4f(shadow.contribution, 0.0);
-        let q = atomicAdd(&control[CTRL_SHADOW], 1u);
-        queues[Q_SHADOW * wave.pool + q] = i;
+    workgroupBarrier();
+    if (lid == LIST_SHADOW) {
+        reserve_range(LIST_SHADOW, CTRL_SHADOW);
     }
-    if (p.alive) {
-        let q = atomicAdd(&control[CTRL_RAYS_OUT], 1u);
-        queues[ray_queue(1u - ctrl(CTRL_PARITY)) + q] = i;
+    if (lid == LIST_RAYS) {
+        reserve_range(LIST_RAYS, CTRL_RAYS_OUT);
     }
-    store_path(i, p, rng);
+    workgroupBarrier();
+    if (shadow_local != NO_LIST) {
+        queues[Q_SHADOW * wave.pool + local_bases[LIST_SHADOW] + shadow_local] = i;
+    }
+    if (ray_local != NO_LIST) {
+        queues[ray_queue(1u - ctrl(CTRL_PARITY)) + local_bases[LIST_RAYS] + ray_local] = i;
+    }
 }
 
 // One thread: the surviving paths become the next bounce's rays.
@@ -331,6 +378,65 @@ fn prepare_next() {
 #else
     set_dispatch(ARGS_EXTEND, next);
 #endif
+}
+
+// The paths still alive after the last wavefront bounce, traced to the end
+// one path per thread as the megakernel does: by then few paths remain
+// (Russian roulette), too few to fill the GPU, and each further bounce would
+// cost seven dispatches. Counts its rays per workgroup.
+var<workgroup> tail_rays: atomic<u32>;
+var<workgroup> tail_shadow_rays: atomic<u32>;
+
+fn finish_path(i: u32) {
+    var p = load_path(i);
+    var rng = load_rng(i);
+    var rays = 0u;
+    var shadow_rays = 0u;
+    loop {
+        let hit = trace_closest(p.o, p.d, F32_MAX);
+        rays += 1u;
+        if (p.depth < LIVE_BOUNCES) {
+            atomicAdd(&control[CTRL_LIVE_PER_BOUNCE + p.depth], 1u);
+        }
+        if (hit.prim == NO_HIT) {
+            path_miss(&p);
+            break;
+        }
+        var s = surface_at(hit, p.o, p.d);
+        let m = material_at(materials[s.material], &s);
+        let shadow = path_scatter(&p, &rng, hit, s, m);
+        if (shadow.traced) {
+            rays += 1u;
+            shadow_rays += 1u;
+            if (!trace_occluded(shadow.o, shadow.d, shadow.t_max)) {
+                p.radiance += shadow.contribution;
+            }
+        }
+        if (!p.alive) {
+            break;
+        }
+    }
+    store_path(i, p, rng);
+    atomicAdd(&tail_rays, rays);
+    atomicAdd(&tail_shadow_rays, shadow_rays);
+}
+
+@compute @workgroup_size(GROUP, 1, 1)
+fn finish(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
+    let k = id.x;
+#ifdef NO_COMPACTION
+    if (k < ctrl(CTRL_WAVE_PATHS) && (bitcast<u32>(state[slot(F_RADIANCE, k)].w) & FLAG_ALIVE) != 0u) {
+        finish_path(k);
+    }
+#else
+    if (k < ctrl(CTRL_RAYS_IN)) {
+        finish_path(queues[ray_queue(ctrl(CTRL_PARITY)) + k]);
+    }
+#endif
+    workgroupBarrier();
+    if (lid == 0u) {
+        film_count_rays(atomicLoad(&tail_rays), atomicLoad(&tail_shadow_rays));
+    }
 }
 
 // Shadow rays: an unblocked one adds its contribution.

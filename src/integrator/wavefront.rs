@@ -22,6 +22,10 @@ pub struct WavefrontOptions {
     pub compaction: bool,
     /// One queue and one specialised shade kernel per material class.
     pub material_sorting: bool,
+    /// Paths alive after this many bounces are finished by one dispatch
+    /// that traces each to the end (megakernel-style); None: every bounce is
+    /// a wavefront bounce, however few paths it has.
+    pub tail_bounce: Option<u32>,
     /// Caps the path pool (else sized to the film and the adapter): for
     /// memory-constrained devices, and for tests of passes split into waves.
     pub max_pool_paths: Option<u32>,
@@ -32,10 +36,15 @@ impl Default for WavefrontOptions {
         WavefrontOptions {
             compaction: true,
             material_sorting: true,
+            tail_bounce: Some(DEFAULT_TAIL_BOUNCE),
             max_pool_paths: None,
         }
     }
 }
+
+/// Three bounces after Russian roulette starts (DEFAULT_RR_START) about 4%
+/// of the paths are alive (docs/benchmarks.md, live paths per bounce).
+pub const DEFAULT_TAIL_BOUNCE: u32 = 8;
 
 /// vec4 fields of path state (F_* in the shader).
 const STATE_FIELDS: u64 = 11;
@@ -119,6 +128,7 @@ pub struct Wavefront {
     pool: u32,
     /// Bounces recorded per wave: the frame's max_depth (FrameParams).
     max_depth: u32,
+    tail_bounce: Option<u32>,
     sorted: bool,
     begin_wave: wgpu::ComputePipeline,
     generate: wgpu::ComputePipeline,
@@ -129,6 +139,7 @@ pub struct Wavefront {
     shade: Vec<(usize, wgpu::ComputePipeline)>,
     prepare_next: wgpu::ComputePipeline,
     connect: wgpu::ComputePipeline,
+    finish: wgpu::ComputePipeline,
     accumulate: wgpu::ComputePipeline,
     params: wgpu::Buffer,
     control: wgpu::Buffer,
@@ -139,8 +150,9 @@ pub struct Wavefront {
     prepare_group: wgpu::BindGroup,
 }
 
-/// Paths the pool holds for a `width` x `height` film: four samples of every
-/// pixel, within the adapter's binding size and what one dispatch can cover.
+/// Paths the pool holds for a `width` x `height` film: eight samples of every
+/// pixel (fewer waves, so fewer dispatches per sample), within the adapter's
+/// binding size and what one dispatch can cover.
 fn pool_size(limits: &wgpu::Limits, width: u32, height: u32) -> u32 {
     let bytes_per_path = STATE_FIELDS * 16;
     let binding = limits
@@ -148,7 +160,7 @@ fn pool_size(limits: &wgpu::Limits, width: u32, height: u32) -> u32 {
         .min(limits.max_buffer_size);
     let dispatch = limits.max_compute_workgroups_per_dimension as u64 * GROUP;
     let cap = (binding / bytes_per_path).min(dispatch).min(MAX_POOL);
-    (width as u64 * height as u64 * 4).clamp(GROUP, cap) as u32
+    (width as u64 * height as u64 * 8).clamp(GROUP, cap) as u32
 }
 
 impl Wavefront {
@@ -243,6 +255,7 @@ impl Wavefront {
         Ok(Wavefront {
             pool,
             max_depth: setup.max_depth,
+            tail_bounce: options.tail_bounce,
             sorted: options.material_sorting,
             begin_wave: prepare("begin_wave")?,
             generate: pipeline("generate", &[])?,
@@ -251,6 +264,7 @@ impl Wavefront {
             shade,
             prepare_next: prepare("prepare_next")?,
             connect: pipeline("connect", &[])?,
+            finish: pipeline("finish", &[])?,
             accumulate: pipeline("accumulate", &[])?,
             params,
             control,
@@ -311,7 +325,12 @@ impl Wavefront {
             steps.push(indirect("generate", &self.generate, ARGS_GENERATE));
             // Bounce b extends the rays of paths with b scattering events;
             // path_scatter ends every path at max_depth.
-            for _ in 0..=self.max_depth {
+            for bounce in 0..=self.max_depth {
+                if Some(bounce) == self.tail_bounce {
+                    // Its rays are those prepare_next sized ARGS_EXTEND for.
+                    steps.push(indirect("finish", &self.finish, ARGS_EXTEND));
+                    break;
+                }
                 steps.push(indirect("extend", &self.extend, ARGS_EXTEND));
                 steps.push(single("prepare_shade", &self.prepare_shade));
                 for (class, shade) in &self.shade {

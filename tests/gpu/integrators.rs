@@ -45,6 +45,15 @@ fn wavefront_and_megakernel_trace_the_same_paths_for_a_seed() {
             material_sorting: false,
             ..defaults
         },
+        // Every bounce a wavefront bounce, and the tail from the first.
+        WavefrontOptions {
+            tail_bounce: None,
+            ..defaults
+        },
+        WavefrontOptions {
+            tail_bounce: Some(0),
+            ..defaults
+        },
         // 100 paths: a 32-pixel-wide band never fits, so waves split rows.
         WavefrontOptions {
             max_pool_paths: Some(100),
