@@ -116,25 +116,46 @@ pub fn compute_pipeline(
     entry_point: &str,
     layout: &wgpu::PipelineLayout,
 ) -> Result<wgpu::ComputePipeline> {
+    let module = shader_module(device, kernel, defs)?;
+    pipeline_from_module(device, &module, entry_point, layout)
+}
+
+/// `kernel` composed with `defs` and validated, for several entry points.
+pub fn shader_module(
+    device: &wgpu::Device,
+    kernel: &KernelSource,
+    defs: &[&str],
+) -> Result<wgpu::ShaderModule> {
     let module = compose(kernel, defs)?;
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(kernel.path),
         source: wgpu::ShaderSource::Naga(Cow::Owned(module)),
     });
+    if let Some(err) = pollster::block_on(scope.pop()) {
+        return Err(anyhow!("compiling {} (defs {defs:?}): {err}", kernel.path));
+    }
+    Ok(shader)
+}
+
+/// The compute pipeline of one entry point of a validated module.
+pub fn pipeline_from_module(
+    device: &wgpu::Device,
+    module: &wgpu::ShaderModule,
+    entry_point: &str,
+    layout: &wgpu::PipelineLayout,
+) -> Result<wgpu::ComputePipeline> {
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: Some(entry_point),
         layout: Some(layout),
-        module: &shader,
+        module,
         entry_point: Some(entry_point),
         compilation_options: Default::default(),
         cache: None,
     });
     if let Some(err) = pollster::block_on(scope.pop()) {
-        return Err(anyhow!(
-            "compiling {} ({entry_point}, defs {defs:?}): {err}",
-            kernel.path
-        ));
+        return Err(anyhow!("creating the {entry_point} pipeline: {err}"));
     }
     Ok(pipeline)
 }

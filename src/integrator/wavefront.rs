@@ -11,7 +11,7 @@ use crate::gpu::bindings::{
 };
 use crate::gpu::layout::{MAT_DIFFUSE, MAT_GLTF_PBR, SceneLayout};
 use crate::gpu::readback::read_buffers;
-use crate::gpu::shaders::{WAVEFRONT, compute_pipeline};
+use crate::gpu::shaders::{WAVEFRONT, pipeline_from_module, shader_module};
 use anyhow::{Result, ensure};
 use bytemuck::{Pod, Zeroable};
 
@@ -203,13 +203,18 @@ impl Wavefront {
         if !options.compaction {
             defs.push("NO_COMPACTION");
         }
-        let pipeline = |entry: &str, extra: &[&'static str]| {
+        // One composed module for every entry point but the class-specialised
+        // shade kernels (composing is most of the set-up time).
+        let module = shader_module(device, &WAVEFRONT, &defs)?;
+        let pipeline =
+            |entry: &str| pipeline_from_module(device, &module, entry, &paths_pipeline_layout);
+        let prepare =
+            |entry: &str| pipeline_from_module(device, &module, entry, &prepare_pipeline_layout);
+        let shade_pipeline = |class_def: Option<&'static str>| -> Result<wgpu::ComputePipeline> {
             let mut all = defs.clone();
-            all.extend_from_slice(extra);
-            compute_pipeline(device, &WAVEFRONT, &all, entry, &paths_pipeline_layout)
-        };
-        let prepare = |entry: &str| {
-            compute_pipeline(device, &WAVEFRONT, &defs, entry, &prepare_pipeline_layout)
+            all.extend(class_def);
+            let module = shader_module(device, &WAVEFRONT, &all)?;
+            pipeline_from_module(device, &module, "shade", &paths_pipeline_layout)
         };
         // Classes no primitive uses get no kernel and no dispatches.
         let shade = if options.material_sorting {
@@ -217,10 +222,10 @@ impl Wavefront {
                 .iter()
                 .enumerate()
                 .filter(|(class, _)| setup.material_classes[*class])
-                .map(|(class, def)| Ok((class, pipeline("shade", &[def])?)))
+                .map(|(class, def)| Ok((class, shade_pipeline(Some(def))?)))
                 .collect::<Result<Vec<_>>>()?
         } else {
-            vec![(0, pipeline("shade", &[])?)]
+            vec![(0, shade_pipeline(None)?)]
         };
         let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -258,14 +263,14 @@ impl Wavefront {
             tail_bounce: options.tail_bounce,
             sorted: options.material_sorting,
             begin_wave: prepare("begin_wave")?,
-            generate: pipeline("generate", &[])?,
-            extend: pipeline("extend", &[])?,
+            generate: pipeline("generate")?,
+            extend: pipeline("extend")?,
             prepare_shade: prepare("prepare_shade")?,
             shade,
             prepare_next: prepare("prepare_next")?,
-            connect: pipeline("connect", &[])?,
-            finish: pipeline("finish", &[])?,
-            accumulate: pipeline("accumulate", &[])?,
+            connect: pipeline("connect")?,
+            finish: pipeline("finish")?,
+            accumulate: pipeline("accumulate")?,
             params,
             control,
             dispatch_args,
