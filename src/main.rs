@@ -345,6 +345,7 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         "seconds": seconds,
         "samples_per_second": pixels * stats.spp as f64 / seconds,
         "integrator": stats.integrator,
+        "auto_trial_seconds_per_row_sample": stats.trial,
         "rays": stats.rays,
         "shadow_rays": stats.shadow_rays,
         "mrays_per_second": stats.rays as f64 / seconds / 1e6,

@@ -12,7 +12,7 @@ use crate::gpu::profiler::{KernelProfiler, KernelTime};
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{
     self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, IntegratorSetup,
-    KernelVariant, Pass, PassResources, SceneShape, WavefrontOptions,
+    KernelVariant, Pass, PassResources, WavefrontOptions,
 };
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
@@ -58,7 +58,7 @@ impl Default for RenderSettings {
             spp: DEFAULT_SPP,
             max_depth: DEFAULT_MAX_DEPTH,
             seed: 0,
-            integrator: IntegratorKind::Auto,
+            integrator: IntegratorKind::Megakernel,
             wavefront: WavefrontOptions::default(),
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
@@ -87,6 +87,8 @@ impl RenderSettings {
 
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Progress {
+    /// The integrator running now.
+    pub integrator: IntegratorKind,
     pub spp_done: u32,
     pub spp_target: u32,
     pub elapsed: Duration,
@@ -97,6 +99,8 @@ pub struct Progress {
 pub struct RenderStats {
     /// The integrator that ran (`auto` resolved).
     pub integrator: IntegratorKind,
+    /// The `auto` trial's measurements, once it ran.
+    pub trial: Option<TrialTimes>,
     pub spp: u32,
     pub elapsed: Duration,
     pub rays: u64,
@@ -159,11 +163,15 @@ impl Schedule {
         }
     }
 
-    fn record(&mut self, pass: &Pass, elapsed: Duration, target: Duration) {
+    /// Counts `pass` as done; with `adapt`, resizes the next passes to its speed.
+    fn record(&mut self, pass: &Pass, elapsed: Duration, target: Duration, adapt: bool) {
         self.rows_done += pass.band_rows;
         if self.rows_done >= self.height {
             self.rows_done = 0;
             self.spp_done += pass.samples;
+        }
+        if !adapt {
+            return;
         }
         let units = pass.band_rows as f64 * pass.samples as f64;
         let seconds = elapsed.as_secs_f64().max(1e-4);
@@ -173,12 +181,40 @@ impl Schedule {
     }
 }
 
+/// Passes before the `auto` trial: the first ones are short and carry
+/// one-time costs (lazy buffer initialisation).
+const TRIAL_AFTER_PASSES: u32 = 2;
+
+/// The `auto` integrator's measurement: one pass with the megakernel, then
+/// one of the same size with the wavefront; the lower time per row-sample
+/// renders the rest. Both integrators give every sample the same value, so
+/// the trial passes are part of the image.
+enum AutoTrial {
+    /// Waiting for warm-up; what the wavefront will be built with.
+    Pending(IntegratorSetup),
+    /// The megakernel's trial pass ran (seconds per row-sample); the
+    /// wavefront runs the next pass and the megakernel waits here.
+    Measured {
+        megakernel: Box<dyn Integrator + Send>,
+        seconds_per_unit: f64,
+    },
+}
+
+/// Seconds per row-sample each integrator took in the `auto` trial.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TrialTimes {
+    pub megakernel: f64,
+    pub wavefront: f64,
+}
+
 pub struct RenderJob {
     pub settings: RenderSettings,
     scene: GpuScene,
     film: Film,
     integrator: Box<dyn Integrator + Send>,
     integrator_kind: IntegratorKind,
+    trial: Option<AutoTrial>,
+    trial_times: Option<TrialTimes>,
     profiler: Option<KernelProfiler>,
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
@@ -230,27 +266,23 @@ impl RenderJob {
                 && (gpu_scene.light_count > 0 || environment.sampled == 1),
             brute_force_traversal: settings.brute_force_traversal,
         };
-        let material_classes = integrator::wavefront::material_classes(layout);
-        let kind = match settings.integrator {
-            IntegratorKind::Auto => integrator::choose(&SceneShape {
-                device_type: ctx.info.device_type,
-                material_classes,
-            }),
-            kind => kind,
+        let setup = IntegratorSetup {
+            // `auto` starts on the megakernel (cheap to build, fast first tiles).
+            kind: match settings.integrator {
+                IntegratorKind::Auto => IntegratorKind::Megakernel,
+                kind => kind,
+            },
+            variant,
+            wavefront: settings.wavefront,
+            width: settings.width,
+            height: settings.height,
+            max_depth: settings.max_depth,
+            material_classes: integrator::wavefront::material_classes(layout),
         };
         let t = Instant::now();
-        let integrator = integrator::create(
-            ctx,
-            &IntegratorSetup {
-                kind,
-                variant,
-                wavefront: settings.wavefront,
-                width: settings.width,
-                height: settings.height,
-                max_depth: settings.max_depth,
-                material_classes,
-            },
-        )?;
+        let integrator = integrator::create(ctx, &setup)?;
+        let trial =
+            (settings.integrator == IntegratorKind::Auto).then_some(AutoTrial::Pending(setup));
         let pipeline_time = t.elapsed();
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
@@ -288,7 +320,9 @@ impl RenderJob {
             scene: gpu_scene,
             film,
             integrator,
-            integrator_kind: kind,
+            integrator_kind: setup.kind,
+            trial,
+            trial_times: None,
             profiler,
             frame_buffer,
             frame_group,
@@ -313,6 +347,7 @@ impl RenderJob {
         if self.finished() {
             return Ok(self.progress());
         }
+        let trial_pass = self.trial_role();
         let start = Instant::now();
         self.started.get_or_insert(start);
         let pass = self.schedule.next();
@@ -349,12 +384,79 @@ impl RenderJob {
         self.non_finite += stats.non_finite;
         self.passes += 1;
         self.elapsed += took;
-        self.schedule.record(&pass, took, self.settings.pass_target);
+        // The trial's two passes have the same size: no adapting in between.
+        let adapt = trial_pass != Some(IntegratorKind::Megakernel);
+        self.schedule
+            .record(&pass, took, self.settings.pass_target, adapt);
+        if let Some(kind) = trial_pass {
+            let units = pass.band_rows as f64 * pass.samples as f64;
+            self.finish_trial_pass(ctx, kind, took.as_secs_f64() / units);
+        }
         Ok(self.progress())
+    }
+
+    /// Which integrator this pass measures for `auto`, if it is a trial pass.
+    fn trial_role(&self) -> Option<IntegratorKind> {
+        match &self.trial {
+            Some(AutoTrial::Pending(_)) if self.passes >= TRIAL_AFTER_PASSES => {
+                Some(IntegratorKind::Megakernel)
+            }
+            Some(AutoTrial::Measured { .. }) => Some(IntegratorKind::Wavefront),
+            _ => None,
+        }
+    }
+
+    fn finish_trial_pass(&mut self, ctx: &GpuContext, kind: IntegratorKind, seconds_per_unit: f64) {
+        match (kind, self.trial.take()) {
+            (IntegratorKind::Megakernel, Some(AutoTrial::Pending(setup))) => {
+                let t = Instant::now();
+                let built = integrator::create(
+                    ctx,
+                    &IntegratorSetup {
+                        kind: IntegratorKind::Wavefront,
+                        ..setup
+                    },
+                );
+                self.pipeline_time += t.elapsed();
+                match built {
+                    Ok(wavefront) => {
+                        let megakernel = std::mem::replace(&mut self.integrator, wavefront);
+                        self.integrator_kind = IntegratorKind::Wavefront;
+                        self.trial = Some(AutoTrial::Measured {
+                            megakernel,
+                            seconds_per_unit,
+                        });
+                    }
+                    Err(e) => {
+                        tracing::warn!("auto keeps the megakernel: {e:#}");
+                    }
+                }
+            }
+            (
+                IntegratorKind::Wavefront,
+                Some(AutoTrial::Measured {
+                    megakernel,
+                    seconds_per_unit: megakernel_time,
+                }),
+            ) => {
+                let times = TrialTimes {
+                    megakernel: megakernel_time,
+                    wavefront: seconds_per_unit,
+                };
+                if times.megakernel <= times.wavefront {
+                    self.integrator = megakernel;
+                    self.integrator_kind = IntegratorKind::Megakernel;
+                }
+                tracing::info!(chosen = ?self.integrator_kind, ?times, "auto integrator");
+                self.trial_times = Some(times);
+            }
+            (_, other) => self.trial = other,
+        }
     }
 
     pub fn progress(&self) -> Progress {
         Progress {
+            integrator: self.integrator_kind,
             spp_done: self.schedule.spp_done,
             spp_target: self.schedule.spp_target,
             elapsed: self.elapsed,
@@ -365,6 +467,7 @@ impl RenderJob {
     pub fn stats(&self) -> RenderStats {
         RenderStats {
             integrator: self.integrator_kind,
+            trial: self.trial_times,
             spp: self.schedule.spp_done,
             elapsed: self.elapsed,
             rays: self.rays,
@@ -460,6 +563,7 @@ mod tests {
                 &p,
                 Duration::from_millis(elapsed),
                 Duration::from_millis(40),
+                true,
             );
         }
         assert!(count.iter().all(|&c| c == spp));

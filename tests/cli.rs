@@ -68,13 +68,11 @@ fn render_writes_png_and_exr_and_prints_one_json_summary() {
         (Some(2), Some(24), Some(16))
     );
     assert!(summary["rays"].as_u64().unwrap() >= 2 * 24 * 16);
-    // The default `auto` resolves to the megakernel on a CPU adapter (CI's lavapipe).
-    let expected = if summary["adapter"].as_str().unwrap().contains("llvmpipe") {
-        "megakernel"
-    } else {
-        summary["integrator"].as_str().unwrap()
-    };
-    assert_eq!(summary["integrator"], expected, "{summary}");
+    // The default `auto` names the integrator it settled on.
+    assert!(
+        ["megakernel", "wavefront"].contains(&summary["integrator"].as_str().unwrap()),
+        "{summary}"
+    );
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (24, 16));
     let hdr = caustic::output::Image::read_exr(&exr).unwrap();

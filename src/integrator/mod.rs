@@ -32,33 +32,10 @@ pub use wavefront::{Wavefront, WavefrontOptions};
 pub enum IntegratorKind {
     Megakernel,
     Wavefront,
-    /// Picked per job by `choose` (the measured policy).
+    /// Measured per job: after two warm-up passes one pass of each at the
+    /// same size, and the faster renders the rest (`render::RenderJob`).
     #[default]
     Auto,
-}
-
-/// What `choose` looks at.
-#[derive(Clone, Copy, Debug)]
-pub struct SceneShape {
-    pub device_type: wgpu::DeviceType,
-    pub material_classes: [bool; 3],
-}
-
-/// The `auto` policy. On a CPU adapter (lavapipe) the megakernel always wins:
-/// the wavefront's state traffic and per-bounce dispatches cost more than
-/// divergence does on SIMD lanes of 8. On GPUs the wavefront pays off where
-/// paths diverge over several material classes; docs/benchmarks.md has the
-/// measurements behind the rule.
-pub fn choose(shape: &SceneShape) -> IntegratorKind {
-    if shape.device_type == wgpu::DeviceType::Cpu {
-        return IntegratorKind::Megakernel;
-    }
-    let classes = shape.material_classes.iter().filter(|&&c| c).count();
-    if classes >= 2 && shape.material_classes[2] {
-        IntegratorKind::Wavefront
-    } else {
-        IntegratorKind::Megakernel
-    }
 }
 
 /// `FrameParams` in shaders/integrator/frame.wgsl.
@@ -213,35 +190,11 @@ pub struct IntegratorSetup {
     pub material_classes: [bool; 3],
 }
 
-/// Builds the integrator `setup.kind` names; `Auto` must be resolved by `choose` first.
+/// Builds the integrator `setup.kind` names; `Auto` is resolved by the render job.
 pub fn create(ctx: &GpuContext, setup: &IntegratorSetup) -> Result<Box<dyn Integrator + Send>> {
     match setup.kind {
         IntegratorKind::Megakernel => Ok(Box::new(Megakernel::new(ctx, setup.variant)?)),
         IntegratorKind::Wavefront => Ok(Box::new(Wavefront::new(ctx, setup)?)),
         IntegratorKind::Auto => anyhow::bail!("the auto integrator is resolved before creation"),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn auto_policy_follows_the_adapter_and_the_materials() {
-        let shape = |device_type, material_classes| SceneShape {
-            device_type,
-            material_classes,
-        };
-        let gpu = wgpu::DeviceType::DiscreteGpu;
-        let mixed = [true, true, true];
-        assert_eq!(
-            choose(&shape(wgpu::DeviceType::Cpu, mixed)),
-            IntegratorKind::Megakernel
-        );
-        assert_eq!(choose(&shape(gpu, mixed)), IntegratorKind::Wavefront);
-        assert_eq!(
-            choose(&shape(gpu, [true, false, false])),
-            IntegratorKind::Megakernel
-        );
     }
 }

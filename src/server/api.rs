@@ -163,7 +163,9 @@ fn apply(settings: &mut RenderSettings, s: &JobSettings) {
     settings.spp = s.spp.unwrap_or(settings.spp);
     settings.max_depth = s.max_depth.unwrap_or(settings.max_depth);
     settings.seed = s.seed.unwrap_or(settings.seed);
-    settings.integrator = s.integrator.unwrap_or(settings.integrator);
+    settings.integrator = s
+        .integrator
+        .unwrap_or(crate::integrator::IntegratorKind::Auto);
 }
 
 /// Configurable ceilings on what one job may ask for.

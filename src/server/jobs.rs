@@ -92,7 +92,7 @@ pub struct JobInfo {
     /// The denoiser run at checkpoints (1, 4, 16, ... spp and the end).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub denoiser: Option<String>,
-    /// The integrator running the job (`auto` resolved), once it started.
+    /// The integrator running the job now (`auto` settles after its trial passes).
     #[schema(value_type = Option<String>, example = "wavefront")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator: Option<IntegratorKind>,

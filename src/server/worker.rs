@@ -255,7 +255,7 @@ impl Worker {
                     } else {
                         self.atrous.as_ref().map(|_| "atrous".to_string())
                     };
-                    let integrator = render.stats().integrator;
+                    let integrator = render.progress().integrator;
                     s.job.update(
                         |i| {
                             i.denoiser = denoiser;
@@ -427,6 +427,7 @@ fn set_progress(
     width: u32,
     height: u32,
 ) {
+    info.integrator = Some(p.integrator);
     info.spp_done = p.spp_done;
     info.spp_target = p.spp_target;
     info.elapsed_ms = p.elapsed.as_millis() as u64;

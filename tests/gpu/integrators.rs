@@ -142,3 +142,29 @@ fn both_integrators_converge_to_the_reference() {
     let z = block_z_test(&mega, &wave, 16, 0.01);
     assert!(z.passed(), "megakernel vs wavefront: {z:?}");
 }
+
+/// `auto` measures one pass of each integrator and keeps the faster; as both
+/// give every sample the same value, its image is the megakernel's.
+#[test]
+fn auto_measures_both_integrators_and_renders_the_same_image() {
+    let scene = load(&repo("scenes/materials.json"));
+    let base = settings(32, 32, 64);
+    let (mega, _) = render_checked(&scene, base.clone());
+    let (auto, stats) = render_checked(
+        &scene,
+        RenderSettings {
+            integrator: IntegratorKind::Auto,
+            ..base
+        },
+    );
+    let trial = stats.trial.expect("the trial ran within 64 spp");
+    assert!(trial.megakernel > 0.0 && trial.wavefront > 0.0, "{trial:?}");
+    let faster = if trial.megakernel <= trial.wavefront {
+        IntegratorKind::Megakernel
+    } else {
+        IntegratorKind::Wavefront
+    };
+    assert_eq!(stats.integrator, faster);
+    let share = differing_pixels(&auto.mean(), &mega.mean());
+    assert!(share <= 0.01, "{:.1}% of pixels differ", share * 100.0);
+}
