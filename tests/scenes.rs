@@ -196,3 +196,69 @@ fn native_bad_input_names_the_field() {
         );
     }
 }
+
+/// A native scene placing a glTF model (external .bin and textures in its
+/// own subfolder) with a transform: its materials and textures follow the
+/// scene's, and paths may not leave the scene's folder.
+#[test]
+fn native_scenes_place_gltf_models() {
+    let dir = std::env::temp_dir().join(format!("caustic-place-gltf-{}", std::process::id()));
+    let model_dir = dir.join("models/avocado");
+    std::fs::create_dir_all(&model_dir).unwrap();
+    let source = repo("../shared/gltf/Avocado/glTF");
+    for entry in std::fs::read_dir(&source).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), model_dir.join(entry.file_name())).unwrap();
+    }
+    let scene_json = |file: &str| {
+        format!(
+            r#"{{
+  "camera": {{ "position": [0, 1, 3], "look_at": [0, 1, 0], "vfov": 40 }},
+  "materials": {{ "white": {{ "type": "diffuse", "albedo": [0.8, 0.8, 0.8] }} }},
+  "shapes": [
+    {{ "type": "quad", "corner": [-1, 0, 1], "edge_u": [2, 0, 0], "edge_v": [0, 0, -2], "material": "white" }},
+    {{ "type": "gltf", "file": "{file}", "transform": {{ "translate": [0, 1, 0], "scale": [10, 10, 10] }} }}
+  ]
+}}"#
+        )
+    };
+    let path = dir.join("scene.json");
+    std::fs::write(&path, scene_json("models/avocado/Avocado.gltf")).unwrap();
+    let (scene, _) = load_scene(&path).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(scene.triangle_count(), 2 + 682);
+    assert_eq!(scene.textures.len(), 3, "base colour, metal-rough, normal");
+    assert!(
+        scene.warnings.is_empty(),
+        "the scene's own lighting applies: {:?}",
+        scene.warnings
+    );
+    let avocado = scene
+        .materials
+        .iter()
+        .find(|m| m.name.starts_with("models/avocado/Avocado.gltf: "))
+        .expect("the model's material, named after its file");
+    let Bsdf::GltfPbr(pbr) = &avocado.bsdf else {
+        panic!("{avocado:?}");
+    };
+    assert!(pbr.base_color_texture.unwrap().texture < scene.textures.len());
+    let lowest = scene
+        .shapes
+        .iter()
+        .filter_map(|s| match s {
+            Shape::Mesh(m) if m.triangles.len() == 682 => Some(m),
+            _ => None,
+        })
+        .flat_map(|m| m.positions.iter().map(|p| p.y))
+        .fold(f64::MAX, f64::min);
+    // The model's lowest vertex is at y = -4.8e-5 in the file.
+    assert!(
+        (lowest - (1.0 - 4.8e-4)).abs() < 1e-5,
+        "the avocado is scaled by 10 and raised by 1: lowest y {lowest}"
+    );
+    std::fs::write(&path, scene_json("../outside.gltf")).unwrap();
+    let err = format!("{:#}", load_scene(&path).unwrap_err());
+    assert!(
+        err.contains("shapes[1].file") && err.contains("outside the scene's folder"),
+        "{err}"
+    );
+}

@@ -15,9 +15,24 @@ pub trait Assets: Send + Sync {
 /// Files relative to a folder on disk (the scene file's).
 pub struct Directory(pub PathBuf);
 
+/// A folder inside another source: where a glTF file placed by a native
+/// scene finds its external buffers and images.
+pub struct Subfolder<'a> {
+    pub parent: &'a dyn Assets,
+    /// The folder, with its trailing `/` (empty for the parent's root).
+    pub prefix: String,
+}
+
+impl Assets for Subfolder<'_> {
+    fn read(&self, name: &str) -> Result<Vec<u8>> {
+        self.parent
+            .read(&format!("{}{}", self.prefix, confined_path(name)?))
+    }
+}
+
 impl Assets for Directory {
     fn read(&self, name: &str) -> Result<Vec<u8>> {
-        let path = self.0.join(name);
+        let path = self.0.join(confined_path(name)?);
         std::fs::read(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
     }
 }

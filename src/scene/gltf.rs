@@ -24,7 +24,8 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_volume",
 ];
 
-const UNLIT_WARNING: &str =
+pub(super) const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
+pub(super) const UNLIT_WARNING: &str =
     "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
 
 /// Parses glTF JSON or GLB bytes; `assets` provides external buffers.
@@ -132,8 +133,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     out.camera = match camera {
         Some(c) => c,
         None => {
-            out.warnings
-                .push("the file has no camera: framing the scene's bounds".into());
+            out.warnings.push(NO_CAMERA_WARNING.into());
             frame_bounds(&out)
         }
     };

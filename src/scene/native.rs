@@ -1,7 +1,7 @@
 //! caustic's own JSON scene format; see docs/scene-format.md and
 //! scenes/caustic-scene.schema.json.
 
-use super::assets::Assets;
+use super::assets::{Assets, Subfolder, confined_path};
 use super::shapes::{cube, quad, transform_mesh, trs_degrees};
 use super::{Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape, obj, ply};
 use anyhow::{Context, Result, bail};
@@ -168,6 +168,13 @@ enum ShapeDef {
         #[serde(default)]
         transform: TransformDef,
     },
+    /// A glTF / GLB file's meshes and materials (its cameras, lights and
+    /// environment are not used), placed by `transform`.
+    Gltf {
+        file: String,
+        #[serde(default)]
+        transform: TransformDef,
+    },
     Mesh {
         /// OBJ or PLY, relative to the scene file.
         file: String,
@@ -208,6 +215,8 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
     };
 
     let mut shapes = Vec::new();
+    let mut textures = Vec::new();
+    let mut warnings = Vec::new();
     for (i, def) in file.shapes.iter().enumerate() {
         let at = format!("shapes[{i}]");
         match def {
@@ -256,6 +265,25 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                 let mat = lookup(material, &format!("{at}.material"))?;
                 let q = quad((*corner).into(), (*edge_u).into(), (*edge_v).into(), mat);
                 shapes.push(Shape::Mesh(transform_mesh(q, &m)));
+            }
+            ShapeDef::Gltf {
+                file: gltf_file,
+                transform,
+            } => {
+                let m = transform
+                    .to_matrix()
+                    .with_context(|| format!("{at}.transform"))?;
+                check_invertible(&m, &at)?;
+                let asset = load_gltf(assets, gltf_file).with_context(|| format!("{at}.file"))?;
+                place_gltf(
+                    asset,
+                    &m,
+                    gltf_file,
+                    &mut materials,
+                    &mut textures,
+                    &mut shapes,
+                    &mut warnings,
+                );
             }
             ShapeDef::Mesh {
                 file: mesh_file,
@@ -334,9 +362,82 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
         materials,
         shapes,
         environment,
-        textures: Vec::new(),
-        warnings: Vec::new(),
+        textures,
+        warnings,
     })
+}
+
+/// A glTF file of the scene's folder, its own files resolved beside it.
+fn load_gltf(assets: &dyn Assets, name: &str) -> Result<Scene> {
+    let path = confined_path(name)?;
+    let bytes = assets.read(&path)?;
+    let prefix = path
+        .rsplit_once('/')
+        .map(|(folder, _)| format!("{folder}/"))
+        .unwrap_or_default();
+    super::gltf::parse(
+        &bytes,
+        &Subfolder {
+            parent: assets,
+            prefix,
+        },
+    )
+}
+
+/// Appends a loaded glTF asset, transformed by `m`, to the scene being built:
+/// its materials and textures go after the scene's, and its shapes point at them.
+fn place_gltf(
+    asset: Scene,
+    m: &DMat4,
+    name: &str,
+    materials: &mut Vec<Material>,
+    textures: &mut Vec<super::Texture>,
+    shapes: &mut Vec<Shape>,
+    warnings: &mut Vec<String>,
+) {
+    let (material_base, texture_base) = (materials.len(), textures.len());
+    let shift = |t: &mut Option<super::TextureRef>| {
+        if let Some(t) = t {
+            t.texture += texture_base;
+        }
+    };
+    for mut material in asset.materials {
+        material.name = format!("{name}: {}", material.name);
+        shift(&mut material.emission_texture);
+        if let Bsdf::GltfPbr(p) = &mut material.bsdf {
+            shift(&mut p.base_color_texture);
+            shift(&mut p.metallic_roughness_texture);
+            if let Some((t, _)) = &mut p.normal_texture {
+                t.texture += texture_base;
+            }
+        }
+        materials.push(material);
+    }
+    textures.extend(asset.textures);
+    for shape in asset.shapes {
+        shapes.push(match shape {
+            Shape::Sphere {
+                object_to_world,
+                material,
+            } => Shape::Sphere {
+                object_to_world: *m * object_to_world,
+                material: material + material_base,
+            },
+            Shape::Mesh(mut mesh) => {
+                mesh.material += material_base;
+                Shape::Mesh(transform_mesh(mesh, m))
+            }
+        });
+    }
+    // The scene's camera and lighting are used, so the notes about the
+    // file's missing ones do not apply.
+    warnings.extend(
+        asset
+            .warnings
+            .into_iter()
+            .filter(|w| w != super::gltf::UNLIT_WARNING && w != super::gltf::NO_CAMERA_WARNING)
+            .map(|w| format!("{name}: {w}")),
+    );
 }
 
 fn check_invertible(m: &DMat4, at: &str) -> Result<()> {
