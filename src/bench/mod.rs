@@ -56,8 +56,58 @@ enum Source {
     Embedded(&'static str),
     /// A file under the assets folder.
     Asset(&'static str),
-    /// scenes/cornell_box.json's walls and light with the Stanford bunny.
-    BunnyBox,
+    /// A native scene written into the output folder beside copies of the
+    /// asset files it names: (path under the assets folder, file name).
+    Generated {
+        json: fn() -> serde_json::Value,
+        files: &'static [(&'static str, &'static str)],
+    },
+}
+
+/// scenes/cornell_box.json's five walls and light, and `extra` shapes.
+fn cornell_with(extra: serde_json::Value) -> serde_json::Value {
+    let mut json: serde_json::Value =
+        serde_json::from_str(scene::DEFAULT_SCENE).expect("the embedded default scene is JSON");
+    let shapes = json["shapes"].as_array_mut().expect("default scene shapes");
+    shapes.truncate(6);
+    shapes.extend(extra.as_array().expect("a list of shapes").iter().cloned());
+    json
+}
+
+fn bunny_box() -> serde_json::Value {
+    cornell_with(serde_json::json!([{
+        "type": "mesh", "file": "stanford-bunny.obj", "material": "white",
+        "transform": { "translate": [0.17, -0.33, 0], "scale": [10, 10, 10] }
+    }]))
+}
+
+/// Textures, GGX and glass in a closed box: the scene of the wavefront's
+/// claim (several complex materials, long paths).
+fn showcase() -> serde_json::Value {
+    let mut json = cornell_with(serde_json::json!([
+        { "type": "gltf", "file": "avocado/Avocado.gltf",
+          "transform": { "translate": [-0.4, 0, -0.2], "rotate": [0, 30, 0], "scale": [12, 12, 12] } },
+        { "type": "sphere", "center": [0.45, 0.3, 0.35], "radius": 0.3, "material": "glass" },
+        { "type": "sphere", "center": [0.4, 0.95, -0.45], "radius": 0.25, "material": "gold" },
+        { "type": "cube", "material": "plastic",
+          "transform": { "translate": [-0.45, 1.3, -0.6], "rotate": [20, 30, 0], "scale": [0.3, 0.3, 0.3] } }
+    ]));
+    let materials = json["materials"].as_object_mut().expect("materials");
+    materials.insert(
+        "gold".into(),
+        serde_json::json!({ "type": "pbr", "base_color": [1.0, 0.78, 0.34], "metallic": 1, "roughness": 0.3 }),
+    );
+    materials.insert(
+        "plastic".into(),
+        serde_json::json!({ "type": "pbr", "base_color": [0.1, 0.25, 0.8], "roughness": 0.45 }),
+    );
+    // A rough, slightly glossy floor: most bounces shade the glTF BRDF.
+    materials.insert(
+        "floor".into(),
+        serde_json::json!({ "type": "pbr", "base_color": [0.73, 0.73, 0.73], "roughness": 0.6 }),
+    );
+    json["shapes"][0]["material"] = "floor".into();
+    json
 }
 
 struct BenchScene {
@@ -106,9 +156,37 @@ const SCENES: &[BenchScene] = &[
         full_only: true,
     },
     BenchScene {
+        name: "showcase",
+        what: "Cornell box with the textured Avocado, glass, GGX gold and plastic, a GGX floor",
+        source: Source::Generated {
+            json: showcase,
+            files: &[
+                ("gltf/Avocado/glTF/Avocado.gltf", "avocado/Avocado.gltf"),
+                ("gltf/Avocado/glTF/Avocado.bin", "avocado/Avocado.bin"),
+                (
+                    "gltf/Avocado/glTF/Avocado_baseColor.png",
+                    "avocado/Avocado_baseColor.png",
+                ),
+                (
+                    "gltf/Avocado/glTF/Avocado_normal.png",
+                    "avocado/Avocado_normal.png",
+                ),
+                (
+                    "gltf/Avocado/glTF/Avocado_roughnessMetallic.png",
+                    "avocado/Avocado_roughnessMetallic.png",
+                ),
+            ],
+        },
+        shared_reference: None,
+        full_only: false,
+    },
+    BenchScene {
         name: "bunny",
         what: "Stanford bunny (69k triangles) in the Cornell box",
-        source: Source::BunnyBox,
+        source: Source::Generated {
+            json: bunny_box,
+            files: &[("meshes/stanford-bunny.obj", "stanford-bunny.obj")],
+        },
         shared_reference: None,
         full_only: true,
     },
@@ -274,26 +352,16 @@ fn load(bench_scene: &BenchScene, options: &BenchOptions) -> Result<Scene> {
     let scene = match &bench_scene.source {
         Source::Embedded(text) => scene::load_scene_from_str(text, Path::new("."))?.0,
         Source::Asset(path) => scene::load_scene(&options.assets.join(path))?.0,
-        Source::BunnyBox => {
-            // The native format reads meshes beside the scene file only, so
-            // the scene is written next to a copy of the bunny.
-            let dir = options.out.join("scenes");
-            std::fs::create_dir_all(&dir)?;
-            let bunny = options.assets.join("meshes/stanford-bunny.obj");
-            std::fs::copy(&bunny, dir.join("stanford-bunny.obj"))
-                .with_context(|| format!("cannot copy {}", bunny.display()))?;
-            let mut json: serde_json::Value = serde_json::from_str(scene::DEFAULT_SCENE)?;
-            let shapes = json["shapes"]
-                .as_array_mut()
-                .context("default scene shapes")?;
-            // The five walls and the light; the bunny replaces the cube and spheres.
-            shapes.truncate(6);
-            shapes.push(serde_json::json!({
-                "type": "mesh", "file": "stanford-bunny.obj", "material": "white",
-                "transform": { "translate": [0.17, -0.33, 0], "scale": [10, 10, 10] }
-            }));
-            let path = dir.join("bunny_cornell.json");
-            std::fs::write(&path, serde_json::to_string_pretty(&json)?)?;
+        Source::Generated { json, files } => {
+            let dir = options.out.join("scenes").join(bench_scene.name);
+            for (from, to) in *files {
+                let (from, to) = (options.assets.join(from), dir.join(to));
+                std::fs::create_dir_all(to.parent().unwrap_or(&dir))?;
+                std::fs::copy(&from, &to)
+                    .with_context(|| format!("cannot copy {}", from.display()))?;
+            }
+            let path = dir.join("scene.json");
+            std::fs::write(&path, serde_json::to_string_pretty(&json())?)?;
             scene::load_scene(&path)?.0
         }
     };
