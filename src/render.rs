@@ -12,7 +12,7 @@ use crate::gpu::profiler::{KernelProfiler, KernelTime};
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{
     self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, IntegratorSetup,
-    KernelVariant, Pass, PassResources, WavefrontOptions,
+    KernelTuning, KernelVariant, Pass, PassResources, WavefrontOptions,
 };
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
@@ -36,6 +36,8 @@ pub struct RenderSettings {
     pub integrator: IntegratorKind,
     /// The wavefront integrator's scheduling switches (ablations).
     pub wavefront: WavefrontOptions,
+    /// Workgroup sizes of both integrators.
+    pub tuning: KernelTuning,
     /// Next-event estimation with MIS (used only where the scene has lights).
     pub next_event_estimation: bool,
     pub rr_start: u32,
@@ -60,6 +62,7 @@ impl Default for RenderSettings {
             seed: 0,
             integrator: IntegratorKind::Megakernel,
             wavefront: WavefrontOptions::default(),
+            tuning: KernelTuning::default(),
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
@@ -278,6 +281,7 @@ impl RenderJob {
             height: settings.height,
             max_depth: settings.max_depth,
             material_classes: integrator::wavefront::material_classes(layout),
+            tuning: settings.tuning,
         };
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;

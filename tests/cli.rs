@@ -208,7 +208,11 @@ fn bench_writes_results_summary_and_plots() {
     assert_eq!(integrators.len(), 2);
     for r in integrators {
         let points = r["points"].as_array().unwrap();
-        assert_eq!(points.len(), 2, "points at 1 and 2 spp: {r}");
+        assert_eq!(points.len(), 2, "points after 1 and 2 timed spp: {r}");
+        assert_eq!(
+            points[1]["spp"], 3,
+            "the untimed warm-up sample is in the image"
+        );
         let (e1, e2) = (
             points[0]["rel_mse"].as_f64().unwrap(),
             points[1]["rel_mse"].as_f64().unwrap(),
@@ -219,8 +223,8 @@ fn bench_writes_results_summary_and_plots() {
     let live = integrators[1]["live_paths_per_bounce"].as_array().unwrap();
     assert_eq!(
         live[0].as_u64(),
-        Some(2 * 16 * 16),
-        "every camera path is extended at bounce 0"
+        Some(3 * 16 * 16),
+        "every camera path (warm-up and 2 timed spp) is extended at bounce 0"
     );
     let ablations = results["ablations"].as_array().unwrap();
     assert!(

@@ -43,7 +43,9 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> PathState {
     return p;
 }
 
-@compute @workgroup_size(8, 8, 1)
+// The workgroup's pixel tile: shader defs TILE_WIDTH and TILE_HEIGHT
+// (src/integrator/megakernel.rs; the benchmark's tuning varies them).
+@compute @workgroup_size(#{TILE_WIDTH}, #{TILE_HEIGHT}, 1)
 fn render(@builtin(global_invocation_id) id: vec3u) {
     let x = id.x;
     let y = frame.band_start + id.y;

@@ -29,7 +29,8 @@
 #import caustic::frame::frame
 #import caustic::path::{PathState, path_start, path_miss, path_scatter}
 
-const GROUP: u32 = 64u;
+// Paths per workgroup: shader def WAVEFRONT_GROUP (src/integrator/wavefront.rs).
+const GROUP: u32 = #{WAVEFRONT_GROUP}u;
 
 // Wave layout, written per pass by src/integrator/wavefront.rs (`GpuWaveParams`).
 struct WaveParams {

@@ -12,7 +12,7 @@ mod plot;
 
 use crate::gpu::GpuContext;
 use crate::gpu::profiler::KernelTime;
-use crate::integrator::{IntegratorKind, WavefrontOptions};
+use crate::integrator::{IntegratorKind, KernelTuning, WavefrontOptions};
 use crate::metrics::{REL_MSE_EPSILON, rel_mse};
 use crate::output::Image;
 use crate::render::{RenderJob, RenderSettings, RenderStats};
@@ -201,6 +201,7 @@ const SCENES: &[BenchScene] = &[
 
 #[derive(Clone, Debug, Serialize)]
 pub struct Point {
+    /// Samples in the image (the first is the untimed warm-up).
     pub spp: u32,
     pub seconds: f64,
     pub rel_mse: f64,
@@ -252,6 +253,7 @@ pub struct SceneResult {
 pub struct Ablation {
     pub scene: String,
     pub variant: String,
+    /// Samples timed; the error is of the image with the warm-up sample too.
     pub spp: u32,
     pub seconds: f64,
     pub rel_mse: f64,
@@ -308,6 +310,15 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
         )?);
         if options.ablations && bench_scene.name == "materials" {
             report.ablations.extend(scheduling_ablations(
+                ctx,
+                bench_scene.name,
+                &scene,
+                &reference,
+                options,
+            )?);
+        }
+        if options.ablations && bench_scene.name == "showcase" {
+            report.ablations.extend(tuning_sweep(
                 ctx,
                 bench_scene.name,
                 &scene,
@@ -431,6 +442,21 @@ fn reference(
 }
 
 /// One render read at 1, 2, 4, ... spp.
+/// A job that has rendered one untimed warm-up sample: drivers may compile
+/// a pipeline at its first dispatch (lavapipe does), which is not rendering.
+/// Returns the job and the time of that sample, to subtract.
+fn warmed_up(
+    ctx: &GpuContext,
+    scene: &Scene,
+    settings: RenderSettings,
+) -> Result<(RenderJob, f64)> {
+    let mut job = RenderJob::new(ctx, scene, RenderSettings { spp: 1, ..settings })?;
+    let stats = job.run(ctx, |_| {})?;
+    Ok((job, stats.elapsed.as_secs_f64()))
+}
+
+/// One render read after 1, 2, 4, ... timed samples (plus the warm-up one,
+/// which the error includes and the time does not).
 fn convergence(
     ctx: &GpuContext,
     scene: &Scene,
@@ -438,23 +464,23 @@ fn convergence(
     reference: &Image,
     max_spp: u32,
 ) -> Result<(RenderJob, Vec<Point>)> {
-    let mut job = RenderJob::new(ctx, scene, RenderSettings { spp: 1, ..settings })?;
+    let (mut job, warm_up) = warmed_up(ctx, scene, settings)?;
     let mut points = Vec::new();
-    let mut spp = 1;
+    let mut timed = 1;
     loop {
+        job.extend_to(1 + timed);
         job.run(ctx, |_| {})?;
         let stats = job.stats();
         let image = job.mean(ctx)?;
         points.push(Point {
             spp: stats.spp,
-            seconds: stats.elapsed.as_secs_f64(),
+            seconds: stats.elapsed.as_secs_f64() - warm_up,
             rel_mse: rel_mse(&image, reference, REL_MSE_EPSILON),
         });
-        if spp >= max_spp {
+        if timed >= max_spp {
             return Ok((job, points));
         }
-        spp = (spp * 2).min(max_spp);
-        job.extend_to(spp);
+        timed = (timed * 2).min(max_spp);
     }
 }
 
@@ -598,18 +624,19 @@ fn ablate(
     scene: &Scene,
     reference: &Image,
     spp: u32,
-    variants: Vec<(&str, RenderSettings)>,
+    variants: Vec<(impl AsRef<str>, RenderSettings)>,
 ) -> Result<Vec<Ablation>> {
     let mut results: Vec<Ablation> = Vec::new();
     for (name, s) in variants {
-        let mut job = RenderJob::new(ctx, scene, RenderSettings { spp, ..s })?;
+        let (mut job, warm_up) = warmed_up(ctx, scene, s)?;
+        job.extend_to(1 + spp);
         let stats = job.run(ctx, |_| {})?;
-        let seconds = stats.elapsed.as_secs_f64();
+        let seconds = stats.elapsed.as_secs_f64() - warm_up;
         let err = rel_mse(&job.mean(ctx)?, reference, REL_MSE_EPSILON);
         let base_seconds = results.first().map_or(seconds, |b| b.seconds);
         results.push(Ablation {
             scene: scene_name.to_string(),
-            variant: name.to_string(),
+            variant: name.as_ref().to_string(),
             spp,
             seconds,
             rel_mse: err,
@@ -675,6 +702,53 @@ fn scheduling_ablations(
             ("megakernel, no Russian roulette", rr_off(&mega)),
         ],
     )?);
+    Ok(all)
+}
+
+/// Workgroup shapes of both integrators, each against its default.
+fn tuning_sweep(
+    ctx: &GpuContext,
+    name: &str,
+    scene: &Scene,
+    reference: &Image,
+    options: &BenchOptions,
+) -> Result<Vec<Ablation>> {
+    let spp = (options.max_spp / 4).max(1);
+    let tuned = |kind, tuning: KernelTuning| RenderSettings {
+        tuning,
+        ..settings(options, kind, spp, 5)
+    };
+    let d = KernelTuning::default();
+    let tiles = [[8, 8], [16, 8], [8, 16], [16, 16], [32, 4], [32, 8]];
+    let variants: Vec<(String, RenderSettings)> = tiles
+        .iter()
+        .map(|&tile| {
+            let t = KernelTuning {
+                megakernel_tile: tile,
+                ..d
+            };
+            (
+                format!("megakernel, tile {}x{}", tile[0], tile[1]),
+                tuned(IntegratorKind::Megakernel, t),
+            )
+        })
+        .collect();
+    let mut all = ablate(ctx, name, scene, reference, spp, variants)?;
+    let groups = [64, 32, 128, 256];
+    let variants = groups
+        .iter()
+        .map(|&group| {
+            let t = KernelTuning {
+                wavefront_group: group,
+                ..d
+            };
+            (
+                format!("wavefront, workgroup {group}"),
+                tuned(IntegratorKind::Wavefront, t),
+            )
+        })
+        .collect();
+    all.extend(ablate(ctx, name, scene, reference, spp, variants)?);
     Ok(all)
 }
 

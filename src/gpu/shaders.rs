@@ -76,10 +76,21 @@ const fn kernel(path: &'static str, source: &'static str) -> KernelSource {
 
 /// Composes `kernel` with the given defs into a validated naga module.
 pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Module> {
-    let shader_defs: HashMap<String, ShaderDefValue> = defs
-        .iter()
-        .map(|d| (d.to_string(), ShaderDefValue::Bool(true)))
-        .collect();
+    // "NAME" switches an #ifdef on; "NAME=8" also substitutes #{NAME} by 8.
+    let mut shader_defs: HashMap<String, ShaderDefValue> = HashMap::new();
+    for d in defs {
+        match d.split_once('=') {
+            Some((name, value)) => {
+                let value = value
+                    .parse()
+                    .map_err(|_| anyhow!("shader def {d}: the value must be a u32"))?;
+                shader_defs.insert(name.to_string(), ShaderDefValue::UInt(value));
+            }
+            None => {
+                shader_defs.insert(d.to_string(), ShaderDefValue::Bool(true));
+            }
+        }
+    }
     let mut composer = Composer::default();
     for (path, source) in MODULES {
         let added = composer.add_composable_module(ComposableModuleDescriptor {

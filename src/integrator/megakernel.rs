@@ -1,29 +1,38 @@
 //! The megakernel (shaders/integrator/megakernel.wgsl): one invocation per
 //! pixel traces whole paths, all samples of the pass, in one dispatch.
 
-use super::{Integrator, KernelVariant, Pass, PassResources};
+use super::{Integrator, IntegratorSetup, Pass, PassResources};
 use crate::gpu::GpuContext;
 use crate::gpu::shaders::{MEGAKERNEL, compute_pipeline};
 use anyhow::Result;
 
-/// Workgroup size of the `render` entry point (8 x 8 pixels).
-const TILE: u32 = 8;
-
 pub struct Megakernel {
     pipeline: wgpu::ComputePipeline,
+    /// Pixels per workgroup (width, height).
+    tile: [u32; 2],
 }
 
 impl Megakernel {
-    pub fn new(ctx: &GpuContext, variant: KernelVariant) -> Result<Self> {
+    pub fn new(ctx: &GpuContext, setup: &IntegratorSetup) -> Result<Self> {
         let layout = ctx.layouts.pipeline_layout(&ctx.device, "megakernel", &[]);
-        let pipeline = compute_pipeline(
-            &ctx.device,
-            &MEGAKERNEL,
-            &variant.shader_defs(),
-            "render",
-            &layout,
-        )?;
-        Ok(Megakernel { pipeline })
+        let tile = setup.tuning.megakernel_tile;
+        anyhow::ensure!(
+            tile[0] > 0
+                && tile[1] > 0
+                && tile[0] * tile[1] <= ctx.limits.max_compute_invocations_per_workgroup,
+            "megakernel tile {}x{} exceeds the adapter's {} invocations per workgroup",
+            tile[0],
+            tile[1],
+            ctx.limits.max_compute_invocations_per_workgroup
+        );
+        let sizes = [
+            format!("TILE_WIDTH={}", tile[0]),
+            format!("TILE_HEIGHT={}", tile[1]),
+        ];
+        let mut defs = setup.variant.shader_defs();
+        defs.extend(sizes.iter().map(String::as_str));
+        let pipeline = compute_pipeline(&ctx.device, &MEGAKERNEL, &defs, "render", &layout)?;
+        Ok(Megakernel { pipeline, tile })
     }
 }
 
@@ -37,8 +46,8 @@ impl Integrator for Megakernel {
         let mut cpass = resources.begin(encoder, "megakernel");
         cpass.set_pipeline(&self.pipeline);
         cpass.dispatch_workgroups(
-            resources.film.width.div_ceil(TILE),
-            pass.band_rows.div_ceil(TILE),
+            resources.film.width.div_ceil(self.tile[0]),
+            pass.band_rows.div_ceil(self.tile[1]),
             1,
         );
     }

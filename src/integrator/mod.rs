@@ -108,6 +108,24 @@ pub struct KernelVariant {
     pub brute_force_traversal: bool,
 }
 
+/// Workgroup sizes (the benchmark's tuning sweeps them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct KernelTuning {
+    /// Pixels per megakernel workgroup (width, height).
+    pub megakernel_tile: [u32; 2],
+    /// Paths per workgroup of the wavefront's per-path kernels.
+    pub wavefront_group: u32,
+}
+
+impl Default for KernelTuning {
+    fn default() -> Self {
+        KernelTuning {
+            megakernel_tile: [8, 8],
+            wavefront_group: 64,
+        }
+    }
+}
+
 impl KernelVariant {
     pub fn shader_defs(&self) -> Vec<&'static str> {
         let mut defs = Vec::new();
@@ -188,12 +206,13 @@ pub struct IntegratorSetup {
     pub max_depth: u32,
     /// Material classes the scene uses (`wavefront::material_classes`).
     pub material_classes: [bool; 3],
+    pub tuning: KernelTuning,
 }
 
 /// Builds the integrator `setup.kind` names; `Auto` is resolved by the render job.
 pub fn create(ctx: &GpuContext, setup: &IntegratorSetup) -> Result<Box<dyn Integrator + Send>> {
     match setup.kind {
-        IntegratorKind::Megakernel => Ok(Box::new(Megakernel::new(ctx, setup.variant)?)),
+        IntegratorKind::Megakernel => Ok(Box::new(Megakernel::new(ctx, setup)?)),
         IntegratorKind::Wavefront => Ok(Box::new(Wavefront::new(ctx, setup)?)),
         IntegratorKind::Auto => anyhow::bail!("the auto integrator is resolved before creation"),
     }

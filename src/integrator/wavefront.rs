@@ -52,8 +52,6 @@ const STATE_FIELDS: u64 = 11;
 const QUEUES: u64 = 6;
 /// Largest pool: 2M paths (369 MB of state) fills an H100 at 1080p.
 const MAX_POOL: u64 = 1 << 21;
-/// Workgroup size of the per-path kernels.
-const GROUP: u64 = 64;
 
 // Indirect dispatch arguments (ARGS_* in the shader), in words.
 const ARGS_GENERATE: u64 = 0;
@@ -153,14 +151,15 @@ pub struct Wavefront {
 /// Paths the pool holds for a `width` x `height` film: eight samples of every
 /// pixel (fewer waves, so fewer dispatches per sample), within the adapter's
 /// binding size and what one dispatch can cover.
-fn pool_size(limits: &wgpu::Limits, width: u32, height: u32) -> u32 {
+fn pool_size(limits: &wgpu::Limits, width: u32, height: u32, group: u32) -> u32 {
+    let group = group as u64;
     let bytes_per_path = STATE_FIELDS * 16;
     let binding = limits
         .max_storage_buffer_binding_size
         .min(limits.max_buffer_size);
-    let dispatch = limits.max_compute_workgroups_per_dimension as u64 * GROUP;
+    let dispatch = limits.max_compute_workgroups_per_dimension as u64 * group;
     let cap = (binding / bytes_per_path).min(dispatch).min(MAX_POOL);
-    (width as u64 * height as u64 * 8).clamp(GROUP, cap) as u32
+    (width as u64 * height as u64 * 8).clamp(group, cap) as u32
 }
 
 impl Wavefront {
@@ -173,7 +172,14 @@ impl Wavefront {
              this adapter offers {offered}: use --integrator megakernel"
         );
         let device = &ctx.device;
-        let pool = pool_size(&ctx.limits, setup.width, setup.height)
+        let group = setup.tuning.wavefront_group;
+        ensure!(
+            group.is_power_of_two()
+                && (32..=ctx.limits.max_compute_invocations_per_workgroup).contains(&group),
+            "the wavefront workgroup size must be a power of two from 32 to the adapter's {}, got {group}",
+            ctx.limits.max_compute_invocations_per_workgroup
+        );
+        let pool = pool_size(&ctx.limits, setup.width, setup.height, group)
             .min(options.max_pool_paths.unwrap_or(u32::MAX).max(1));
         let mut entries = vec![
             uniform_entry(0),
@@ -196,7 +202,9 @@ impl Wavefront {
         let prepare_pipeline_layout =
             ctx.layouts
                 .pipeline_layout(device, "wavefront prepare", &[&prepare_layout]);
+        let group_def = format!("WAVEFRONT_GROUP={group}");
         let mut defs = setup.variant.shader_defs();
+        defs.push(&group_def);
         if options.material_sorting {
             defs.push("SORT_MATERIALS");
         }
