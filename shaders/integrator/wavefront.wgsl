@@ -56,19 +56,24 @@ struct WaveParams {
 @group(3) @binding(4) var<storage, read_write> dispatch_args: array<u32>;
 
 // State fields (vec4 each).
+// The AOV fields are read and written only while the path's AOVs are open
+// (usually its first hit); later bounces move four vec4s, not seven.
 const F_ORIGIN: u32 = 0u;       // o, prev_pdf
 const F_DIRECTION: u32 = 1u;    // d, eta_scale
-const F_THROUGHPUT: u32 = 2u;   // throughput, depth
-const F_RADIANCE: u32 = 3u;     // radiance, flags
+const F_THROUGHPUT: u32 = 2u;   // throughput, rng state
+const F_RADIANCE: u32 = 3u;     // radiance, status (depth and flags)
 const F_AOV_ALBEDO: u32 = 4u;   // albedo, depth
-const F_AOV_NORMAL: u32 = 5u;   // normal, rng state
+const F_AOV_NORMAL: u32 = 5u;   // normal
 const F_AOV_TINT: u32 = 6u;     // tint
 const F_HIT: u32 = 7u;          // t, prim, barycentrics
 const F_SHADOW_ORIGIN: u32 = 8u;     // o, t_max
 const F_SHADOW_DIRECTION: u32 = 9u;  // d
 const F_SHADOW_CONTRIBUTION: u32 = 10u;
-const FLAG_ALIVE: u32 = 1u;
-const FLAG_AOV_OPEN: u32 = 2u;
+// Status word: the scattering depth in the low 16 bits (Wavefront::new
+// checks max_depth fits), then the flags.
+const DEPTH_MASK: u32 = 0xffffu;
+const FLAG_ALIVE: u32 = 0x10000u;
+const FLAG_AOV_OPEN: u32 = 0x20000u;
 
 // Queues: rays to extend (two, swapped every bounce), one per material class,
 // shadow rays.
@@ -121,29 +126,38 @@ fn load_path(i: u32) -> PathState {
     let b = state[slot(F_DIRECTION, i)];
     let c = state[slot(F_THROUGHPUT, i)];
     let r = state[slot(F_RADIANCE, i)];
-    let albedo = state[slot(F_AOV_ALBEDO, i)];
-    let normal = state[slot(F_AOV_NORMAL, i)];
-    let tint = state[slot(F_AOV_TINT, i)];
-    let flags = bitcast<u32>(r.w);
+    let status = bitcast<u32>(r.w);
+    let aov_open = (status & FLAG_AOV_OPEN) != 0u;
+    var aov = Aov(vec3f(0.0), 0.0, vec3f(0.0));
+    var tint = vec3f(0.0);
+    if (aov_open) {
+        let albedo = state[slot(F_AOV_ALBEDO, i)];
+        aov = Aov(albedo.xyz, albedo.w, state[slot(F_AOV_NORMAL, i)].xyz);
+        tint = state[slot(F_AOV_TINT, i)].xyz;
+    }
     return PathState(
-        a.xyz, b.xyz, a.w, c.xyz, b.w, r.xyz, bitcast<u32>(c.w), (flags & FLAG_ALIVE) != 0u,
-        Aov(albedo.xyz, albedo.w, normal.xyz), (flags & FLAG_AOV_OPEN) != 0u, tint.xyz
+        a.xyz, b.xyz, a.w, c.xyz, b.w, r.xyz, status & DEPTH_MASK, (status & FLAG_ALIVE) != 0u,
+        aov, aov_open, tint
     );
 }
 
-fn store_path(i: u32, p: PathState, rng: Rng) {
-    let flags = select(0u, FLAG_ALIVE, p.alive) | select(0u, FLAG_AOV_OPEN, p.aov_open);
+// `aov_was_open`: the AOVs were open when the path was loaded, so they may
+// have changed; closed ones are final and already stored.
+fn store_path(i: u32, p: PathState, rng: Rng, aov_was_open: bool) {
+    let status = p.depth | select(0u, FLAG_ALIVE, p.alive) | select(0u, FLAG_AOV_OPEN, p.aov_open);
     state[slot(F_ORIGIN, i)] = vec4f(p.o, p.prev_pdf);
     state[slot(F_DIRECTION, i)] = vec4f(p.d, p.eta_scale);
-    state[slot(F_THROUGHPUT, i)] = vec4f(p.throughput, bitcast<f32>(p.depth));
-    state[slot(F_RADIANCE, i)] = vec4f(p.radiance, bitcast<f32>(flags));
-    state[slot(F_AOV_ALBEDO, i)] = vec4f(p.aov.albedo, p.aov.depth);
-    state[slot(F_AOV_NORMAL, i)] = vec4f(p.aov.normal, bitcast<f32>(rng.state));
-    state[slot(F_AOV_TINT, i)] = vec4f(p.aov_tint, 0.0);
+    state[slot(F_THROUGHPUT, i)] = vec4f(p.throughput, bitcast<f32>(rng.state));
+    state[slot(F_RADIANCE, i)] = vec4f(p.radiance, bitcast<f32>(status));
+    if (aov_was_open) {
+        state[slot(F_AOV_ALBEDO, i)] = vec4f(p.aov.albedo, p.aov.depth);
+        state[slot(F_AOV_NORMAL, i)] = vec4f(p.aov.normal, 0.0);
+        state[slot(F_AOV_TINT, i)] = vec4f(p.aov_tint, 0.0);
+    }
 }
 
 fn load_rng(i: u32) -> Rng {
-    return Rng(bitcast<u32>(state[slot(F_AOV_NORMAL, i)].w));
+    return Rng(bitcast<u32>(state[slot(F_THROUGHPUT, i)].w));
 }
 
 fn ray_queue(parity: u32) -> u32 {
@@ -218,7 +232,25 @@ fn begin_wave() {
     set_dispatch(ARGS_ACCUMULATE, pixels);
 }
 
-// Camera rays: path j * pixels + k is sample j of the wave's pixel k.
+// The film pixel of the wave's pixel slot k: 8x8 tiles one after the other
+// when the wave covers whole tiles of the band, so that neighbouring threads
+// trace neighbouring pixels as the megakernel's 8x8 workgroups do; else rows.
+fn wave_pixel(k: u32) -> u32 {
+    let first = ctrl(CTRL_WAVE_FIRST_PIXEL);
+    let tiled = ctrl(CTRL_WAVE_PIXELS) == frame.width * frame.band_rows
+        && frame.width % 8u == 0u && frame.band_rows % 8u == 0u;
+    if (!tiled) {
+        return first + k;
+    }
+    let tile = k / 64u;
+    let within = k % 64u;
+    let tiles_x = frame.width / 8u;
+    let x = (tile % tiles_x) * 8u + within % 8u;
+    let y = (tile / tiles_x) * 8u + within / 8u;
+    return first + y * frame.width + x;
+}
+
+// Camera rays: path j * pixels + k is sample j of the wave's pixel slot k.
 @compute @workgroup_size(GROUP, 1, 1)
 fn generate(@builtin(global_invocation_id) id: vec3u) {
     let t = id.x;
@@ -226,12 +258,12 @@ fn generate(@builtin(global_invocation_id) id: vec3u) {
         return;
     }
     let pixels = ctrl(CTRL_WAVE_PIXELS);
-    let pixel = ctrl(CTRL_WAVE_FIRST_PIXEL) + t % pixels;
+    let pixel = wave_pixel(t % pixels);
     var rng = rng_init(pixel, ctrl(CTRL_WAVE_SAMPLE) + t / pixels, frame.seed);
     let jitter = next_2d(&rng);
     let xy = vec2f(f32(pixel % frame.width), f32(pixel / frame.width));
     let film = (xy + jitter) / vec2f(f32(frame.width), f32(frame.height));
-    store_path(t, path_start(film, &rng), rng);
+    store_path(t, path_start(film, &rng), rng, true);
     queues[ray_queue(0u) + t] = t;
 }
 
@@ -260,8 +292,9 @@ fn extend_path(i: u32) -> u32 {
     let hit = trace_closest(o, d, F32_MAX);
     if (hit.prim == NO_HIT) {
         var p = load_path(i);
+        let aov_was_open = p.aov_open;
         path_miss(&p);
-        store_path(i, p, load_rng(i));
+        store_path(i, p, load_rng(i), aov_was_open);
         return NO_LIST;
     }
     state[slot(F_HIT, i)] = vec4f(hit.t, bitcast<f32>(hit.prim), hit.bary);
@@ -327,6 +360,7 @@ fn shade(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_ind
     if (k < ctrl(CTRL_SHADE + SHADE_CLASS)) {
         i = queues[(Q_SHADE + SHADE_CLASS) * wave.pool + k];
         var p = load_path(i);
+        let aov_was_open = p.aov_open;
         var rng = load_rng(i);
         let h = state[slot(F_HIT, i)];
         let hit = Hit(h.x, bitcast<u32>(h.y), h.zw);
@@ -342,7 +376,7 @@ fn shade(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_ind
         if (p.alive) {
             ray_local = atomicAdd(&local_counts[LIST_RAYS], 1u);
         }
-        store_path(i, p, rng);
+        store_path(i, p, rng, aov_was_open);
     }
     workgroupBarrier();
     if (lid == LIST_SHADOW) {
@@ -390,6 +424,7 @@ var<workgroup> tail_shadow_rays: atomic<u32>;
 
 fn finish_path(i: u32) {
     var p = load_path(i);
+    let aov_was_open = p.aov_open;
     var rng = load_rng(i);
     var rays = 0u;
     var shadow_rays = 0u;
@@ -417,7 +452,7 @@ fn finish_path(i: u32) {
             break;
         }
     }
-    store_path(i, p, rng);
+    store_path(i, p, rng, aov_was_open);
     atomicAdd(&tail_rays, rays);
     atomicAdd(&tail_shadow_rays, shadow_rays);
 }
@@ -471,5 +506,5 @@ fn accumulate(@builtin(global_invocation_id) id: vec3u) {
         let aov = Aov(albedo.xyz, albedo.w, state[slot(F_AOV_NORMAL, i)].xyz);
         accumulator_add(&acc, state[slot(F_RADIANCE, i)].xyz, aov);
     }
-    film_commit(ctrl(CTRL_WAVE_FIRST_PIXEL) + k, acc, 0u, 0u);
+    film_commit(wave_pixel(k), acc, 0u, 0u);
 }

@@ -79,12 +79,19 @@ fn wavefront_and_megakernel_trace_the_same_paths_for_a_seed() {
                 (mega_stats.rays, mega_stats.shadow_rays),
                 "{scene_name} {options:?}: rays traced (all, shadow)"
             );
-            let share = differing_pixels(&wave.mean(), &mega.mean());
-            assert!(
-                share <= 0.01,
-                "{scene_name} {options:?}: {:.1}% of pixels differ",
-                share * 100.0
-            );
+            for (what, a, b) in [
+                ("radiance", wave.mean(), mega.mean()),
+                ("albedo", wave.albedo(), mega.albedo()),
+                ("normal", wave.normal(), mega.normal()),
+                ("depth", wave.depth(), mega.depth()),
+            ] {
+                let share = differing_pixels(&a, &b);
+                assert!(
+                    share <= 0.01,
+                    "{scene_name} {options:?}: {what} differs in {:.1}% of pixels",
+                    share * 100.0
+                );
+            }
         }
     }
 }
