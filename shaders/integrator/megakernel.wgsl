@@ -12,7 +12,7 @@
 #import caustic::shading::material_at
 #import caustic::film::{accumulator_new, accumulator_add, film_commit}
 #import caustic::frame::frame
-#import caustic::path::{PathState, path_start, path_miss, path_scatter}
+#import caustic::path::{PathState, path_start, path_miss, path_hit, path_bounce}
 
 var<private> rays_traced: u32;
 var<private> shadow_rays_traced: u32;
@@ -28,7 +28,7 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> PathState {
         }
         var s = surface_at(hit, p.o, p.d);
         let m = material_at(materials[s.material], &s);
-        let shadow = path_scatter(&p, rng, hit, s, m);
+        let shadow = path_hit(&p, rng, hit, s, m);
         if (shadow.traced) {
             rays_traced += 1u;
             shadow_rays_traced += 1u;
@@ -36,6 +36,10 @@ fn trace_path(film: vec2f, rng: ptr<function, Rng>) -> PathState {
                 p.radiance += shadow.contribution;
             }
         }
+        if (!p.alive) {
+            break;
+        }
+        path_bounce(&p, rng, s, m);
         if (!p.alive) {
             break;
         }

@@ -136,10 +136,11 @@ fn sample_direct(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>)
 }
 #endif
 
-// The ray hit surface `s` with material `m`: add its emission, pick a light
-// sample (returned as a shadow ray for the caller to trace), and sample the
-// BSDF for the next ray, or end the path.
-fn path_scatter(p: ptr<function, PathState>, rng: ptr<function, Rng>, hit: Hit, s: SurfaceHit, m: Material) -> ShadowRay {
+// The ray hit surface `s` with material `m`: record the AOVs, add its
+// emission, and pick a light sample, returned as a shadow ray for the caller
+// to trace before `path_bounce` (so that the shadow ray is not kept live in
+// registers through BSDF sampling). Ends the path at max_depth.
+fn path_hit(p: ptr<function, PathState>, rng: ptr<function, Rng>, hit: Hit, s: SurfaceHit, m: Material) -> ShadowRay {
     let wo = -(*p).d;
     if ((*p).depth == 0u) {
         (*p).aov.depth = hit.t;
@@ -173,11 +174,18 @@ fn path_scatter(p: ptr<function, PathState>, rng: ptr<function, Rng>, hit: Hit, 
         shadow.contribution *= (*p).throughput;
     }
 #endif
+    return shadow;
+}
+
+// After `path_hit` (for a path it left alive): sample the BSDF for the next
+// ray and apply Russian roulette, or end the path.
+fn path_bounce(p: ptr<function, PathState>, rng: ptr<function, Rng>, s: SurfaceHit, m: Material) {
+    let wo = -(*p).d;
     let u_lobe = next_f32(rng);
     let bs = bsdf_sample(m, wo, s.ng, s.ns, next_2d(rng), u_lobe);
     if (bs.pdf <= 0.0) {
         (*p).alive = false;
-        return shadow;
+        return;
     }
     (*p).throughput *= bs.weight;
     if ((*p).aov_open) {
@@ -193,16 +201,15 @@ fn path_scatter(p: ptr<function, PathState>, rng: ptr<function, Rng>, hit: Hit, 
         if (survive < 1.0) {
             if (u_rr >= max(survive, 0.05)) {
                 (*p).alive = false;
-                return shadow;
+                return;
             }
             (*p).throughput /= max(survive, 0.05);
         }
     }
     if (max_component((*p).throughput) <= 0.0) {
         (*p).alive = false;
-        return shadow;
+        return;
     }
     (*p).o = offset_ray_origin(s.p, towards(s.ng, bs.wi));
     (*p).d = bs.wi;
-    return shadow;
 }

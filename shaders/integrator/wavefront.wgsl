@@ -27,7 +27,7 @@
 #import caustic::shading::material_at
 #import caustic::film::{Aov, accumulator_new, accumulator_add, film_commit, film_count_rays}
 #import caustic::frame::frame
-#import caustic::path::{PathState, path_start, path_miss, path_scatter}
+#import caustic::path::{PathState, path_start, path_miss, path_hit, path_bounce}
 
 // Paths per workgroup: shader def WAVEFRONT_GROUP (src/integrator/wavefront.rs).
 const GROUP: u32 = #{WAVEFRONT_GROUP}u;
@@ -366,12 +366,15 @@ fn shade(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_ind
         let hit = Hit(h.x, bitcast<u32>(h.y), h.zw);
         var s = surface_at(hit, p.o, p.d);
         let m = specialised(material_at(materials[s.material], &s));
-        let shadow = path_scatter(&p, &rng, hit, s, m);
+        let shadow = path_hit(&p, &rng, hit, s, m);
         if (shadow.traced) {
             state[slot(F_SHADOW_ORIGIN, i)] = vec4f(shadow.o, shadow.t_max);
             state[slot(F_SHADOW_DIRECTION, i)] = vec4f(shadow.d, 0.0);
             state[slot(F_SHADOW_CONTRIBUTION, i)] = vec4f(shadow.contribution, 0.0);
             shadow_local = atomicAdd(&local_counts[LIST_SHADOW], 1u);
+        }
+        if (p.alive) {
+            path_bounce(&p, &rng, s, m);
         }
         if (p.alive) {
             ray_local = atomicAdd(&local_counts[LIST_RAYS], 1u);
@@ -440,7 +443,7 @@ fn finish_path(i: u32) {
         }
         var s = surface_at(hit, p.o, p.d);
         let m = material_at(materials[s.material], &s);
-        let shadow = path_scatter(&p, &rng, hit, s, m);
+        let shadow = path_hit(&p, &rng, hit, s, m);
         if (shadow.traced) {
             rays += 1u;
             shadow_rays += 1u;
@@ -448,6 +451,10 @@ fn finish_path(i: u32) {
                 p.radiance += shadow.contribution;
             }
         }
+        if (!p.alive) {
+            break;
+        }
+        path_bounce(&p, &rng, s, m);
         if (!p.alive) {
             break;
         }
