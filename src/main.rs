@@ -72,6 +72,10 @@ struct BenchArgs {
     /// Only scenes whose names contain one of these.
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
+    /// Also compare raw, a-trous and OIDN images (cornell_gltf, showcase)
+    /// and time the denoisers at 512x512 and 1920x1080.
+    #[arg(long)]
+    denoisers: bool,
 }
 
 fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
@@ -83,6 +87,7 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
         max_spp: args.max_spp,
         reference_spp: args.reference_spp,
         ablations: !args.no_ablations,
+        denoisers: args.denoisers,
         only: args.only,
     };
     caustic::bench::validate_assets(&options)?;

@@ -10,6 +10,8 @@
 
 mod plot;
 
+use crate::denoise::oidn::{Oidn, Quality};
+use crate::denoise::{Atrous, AtrousSettings};
 use crate::gpu::GpuContext;
 use crate::gpu::profiler::KernelTime;
 use crate::integrator::{IntegratorKind, KernelTuning, WavefrontOptions};
@@ -47,6 +49,8 @@ pub struct BenchOptions {
     /// Samples of the references this tool renders itself.
     pub reference_spp: u32,
     pub ablations: bool,
+    /// Compare raw, a-trous and OIDN images, and time the denoisers.
+    pub denoisers: bool,
     /// Only the scenes whose names contain one of these (all when empty).
     pub only: Vec<String>,
 }
@@ -272,6 +276,32 @@ pub struct BenchReport {
     pub max_spp: u32,
     pub scenes: Vec<SceneResult>,
     pub ablations: Vec<Ablation>,
+    pub denoising: Vec<DenoiseResult>,
+    pub denoise_timing: Vec<DenoiseTiming>,
+    /// OIDN's library and device, or why it is unavailable.
+    pub oidn: String,
+}
+
+/// relMSE of one render before and after each denoiser.
+#[derive(Clone, Debug, Serialize)]
+pub struct DenoiseResult {
+    pub scene: String,
+    pub spp: u32,
+    pub raw: f64,
+    pub atrous: f64,
+    /// OIDN balanced; None without the library.
+    pub oidn: Option<f64>,
+}
+
+/// Milliseconds per denoiser call (median of three) at one image size.
+#[derive(Clone, Debug, Serialize)]
+pub struct DenoiseTiming {
+    pub width: u32,
+    pub height: u32,
+    /// Upload, five levels and readback on the bench's adapter.
+    pub atrous_ms: f64,
+    /// fast, balanced, high (the three RT filters of one call each).
+    pub oidn_ms: Option<[f64; 3]>,
 }
 
 pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
@@ -291,6 +321,20 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
         max_spp: options.max_spp,
         scenes: Vec::new(),
         ablations: Vec::new(),
+        denoising: Vec::new(),
+        denoise_timing: Vec::new(),
+        oidn: String::new(),
+    };
+    let atrous = Atrous::new(ctx)?;
+    let mut oidn = match Oidn::load() {
+        Ok(o) => {
+            report.oidn = format!("{} ({} device)", o.path().display(), o.device_kind());
+            Some(o)
+        }
+        Err(e) => {
+            report.oidn = format!("{e:#}");
+            None
+        }
     };
     let selected = SCENES.iter().filter(|s| {
         (options.suite == Suite::Full || !s.full_only)
@@ -316,6 +360,31 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
                 &reference,
                 options,
             )?);
+        }
+        if options.denoisers && ["cornell_gltf", "showcase"].contains(&bench_scene.name) {
+            let mut denoisers = Denoisers {
+                atrous: &atrous,
+                oidn: oidn.as_mut(),
+            };
+            report.denoising.extend(denoise_study(
+                ctx,
+                bench_scene.name,
+                &scene,
+                &reference,
+                options,
+                &mut denoisers,
+            )?);
+            if bench_scene.name == "showcase" {
+                for (width, height) in [(512, 512), (1920, 1080)] {
+                    report.denoise_timing.push(denoise_timing(
+                        ctx,
+                        &scene,
+                        width,
+                        height,
+                        &mut denoisers,
+                    )?);
+                }
+            }
         }
         if options.ablations && bench_scene.name == "showcase" {
             report.ablations.extend(tuning_sweep(
@@ -752,6 +821,102 @@ fn tuning_sweep(
     Ok(all)
 }
 
+struct Denoisers<'a> {
+    atrous: &'a Atrous,
+    oidn: Option<&'a mut Oidn>,
+}
+
+/// Raw, a-trous and OIDN (balanced) relMSE at 4, 16 and 64 spp.
+fn denoise_study(
+    ctx: &GpuContext,
+    name: &str,
+    scene: &Scene,
+    reference: &Image,
+    options: &BenchOptions,
+    denoisers: &mut Denoisers,
+) -> Result<Vec<DenoiseResult>> {
+    let mut results = Vec::new();
+    let mut job = RenderJob::new(
+        ctx,
+        scene,
+        settings(options, IntegratorKind::Megakernel, 4, 21),
+    )?;
+    for spp in [4, 16, 64] {
+        job.extend_to(spp);
+        job.run(ctx, |_| {})?;
+        let film = job.snapshot(ctx)?;
+        let err = |image: &Image| rel_mse(image, reference, REL_MSE_EPSILON);
+        let atrous = denoisers
+            .atrous
+            .run(ctx, &film, &AtrousSettings::default())?;
+        let oidn = match denoisers.oidn.as_deref_mut() {
+            Some(o) => Some(err(&o.denoise(&film, Quality::Balanced)?)),
+            None => None,
+        };
+        results.push(DenoiseResult {
+            scene: name.to_string(),
+            spp,
+            raw: err(&film.mean()),
+            atrous: err(&atrous),
+            oidn,
+        });
+    }
+    Ok(results)
+}
+
+fn median_ms(mut run: impl FnMut() -> Result<()>) -> Result<f64> {
+    let mut times = Vec::new();
+    for _ in 0..3 {
+        let t = std::time::Instant::now();
+        run()?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[1])
+}
+
+/// Time per denoiser call on a 4 spp render of `scene` at one size, after
+/// one untimed call (OIDN builds its filters for a new size).
+fn denoise_timing(
+    ctx: &GpuContext,
+    scene: &Scene,
+    width: u32,
+    height: u32,
+    denoisers: &mut Denoisers,
+) -> Result<DenoiseTiming> {
+    let s = RenderSettings {
+        width,
+        height,
+        spp: 4,
+        ..RenderSettings::default()
+    };
+    let mut job = RenderJob::new(ctx, scene, s)?;
+    job.run(ctx, |_| {})?;
+    let film = job.snapshot(ctx)?;
+    let atrous = denoisers.atrous;
+    let atrous_ms = median_ms(|| atrous.run(ctx, &film, &AtrousSettings::default()).map(drop))?;
+    let oidn_ms = match denoisers.oidn.as_deref_mut() {
+        Some(o) => {
+            let mut ms = [0.0; 3];
+            for (slot, quality) in
+                ms.iter_mut()
+                    .zip([Quality::Fast, Quality::Balanced, Quality::High])
+            {
+                o.denoise(&film, quality)?;
+                *slot = median_ms(|| o.denoise(&film, quality).map(drop))?;
+            }
+            Some(ms)
+        }
+        None => None,
+    };
+    Ok(DenoiseTiming {
+        width,
+        height,
+        atrous_ms,
+        oidn_ms,
+    })
+}
+
 fn traversal_ablation(
     ctx: &GpuContext,
     name: &str,
@@ -826,6 +991,34 @@ fn summary(report: &BenchReport) -> String {
                 a.speedup,
                 a.rel_mse,
                 a.rel_mse_at_baseline_time
+            );
+        }
+    }
+    if !report.denoising.is_empty() {
+        let _ = writeln!(md, "\nDenoisers (OIDN: {}):\n", report.oidn);
+        let _ = writeln!(md, "| scene | spp | raw relMSE | a-trous | OIDN balanced |");
+        let _ = writeln!(md, "|---|---|---|---|---|");
+        for d in &report.denoising {
+            let oidn = d.oidn.map_or("–".to_string(), |e| format!("{e:.3e}"));
+            let _ = writeln!(
+                md,
+                "| {} | {} | {:.3e} | {:.3e} | {oidn} |",
+                d.scene, d.spp, d.raw, d.atrous
+            );
+        }
+        let _ = writeln!(
+            md,
+            "\n| size | a-trous ms | OIDN fast / balanced / high ms |"
+        );
+        let _ = writeln!(md, "|---|---|---|");
+        for t in &report.denoise_timing {
+            let oidn = t.oidn_ms.map_or("–".to_string(), |m| {
+                format!("{:.0} / {:.0} / {:.0}", m[0], m[1], m[2])
+            });
+            let _ = writeln!(
+                md,
+                "| {}x{} | {:.1} | {oidn} |",
+                t.width, t.height, t.atrous_ms
             );
         }
     }

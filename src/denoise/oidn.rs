@@ -53,6 +53,7 @@ impl Quality {
 struct Api {
     new_device: unsafe extern "C" fn(i32) -> Handle,
     commit_device: unsafe extern "C" fn(Handle),
+    get_device_int: unsafe extern "C" fn(Handle, *const c_char) -> i32,
     release_device: unsafe extern "C" fn(Handle),
     get_device_error: unsafe extern "C" fn(Handle, *mut *const c_char) -> i32,
     new_buffer: unsafe extern "C" fn(Handle, usize) -> Handle,
@@ -128,6 +129,7 @@ impl Oidn {
         let api = Api {
             new_device: sym!("oidnNewDevice"),
             commit_device: sym!("oidnCommitDevice"),
+            get_device_int: sym!("oidnGetDeviceInt"),
             release_device: sym!("oidnReleaseDevice"),
             get_device_error: sym!("oidnGetDeviceError"),
             new_buffer: sym!("oidnNewBuffer"),
@@ -160,6 +162,20 @@ impl Oidn {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The device OIDN picked (its `type` parameter).
+    pub fn device_kind(&self) -> &'static str {
+        // SAFETY: a committed device and a NUL-terminated parameter name.
+        let code = unsafe { (self.api.get_device_int)(self.device, c"type".as_ptr()) };
+        match code {
+            1 => "CPU",
+            2 => "SYCL",
+            3 => "CUDA",
+            4 => "HIP",
+            5 => "Metal",
+            _ => "unknown",
+        }
     }
 
     fn check(&self, what: &str) -> Result<()> {
