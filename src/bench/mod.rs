@@ -296,6 +296,8 @@ pub struct DenoiseResult {
 /// Milliseconds per denoiser call (median of three) at one image size.
 #[derive(Clone, Debug, Serialize)]
 pub struct DenoiseTiming {
+    /// The scene rendered (4 spp) for the denoisers' input.
+    pub scene: String,
     pub width: u32,
     pub height: u32,
     /// Upload, five levels and readback on the bench's adapter.
@@ -336,11 +338,7 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
             None
         }
     };
-    let selected = SCENES.iter().filter(|s| {
-        (options.suite == Suite::Full || !s.full_only)
-            && (options.only.is_empty() || options.only.iter().any(|o| s.name.contains(o.as_str())))
-    });
-    for bench_scene in selected {
+    for bench_scene in selected(options) {
         tracing::info!(scene = bench_scene.name, "benchmarking");
         let scene = load(bench_scene, options)?;
         let (reference, reference_name) = reference(ctx, bench_scene, &scene, options)?;
@@ -374,10 +372,11 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
                 options,
                 &mut denoisers,
             )?);
-            if bench_scene.name == "showcase" {
+            if report.denoise_timing.is_empty() {
                 for (width, height) in [(512, 512), (1920, 1080)] {
                     report.denoise_timing.push(denoise_timing(
                         ctx,
+                        bench_scene.name,
                         &scene,
                         width,
                         height,
@@ -879,6 +878,7 @@ fn median_ms(mut run: impl FnMut() -> Result<()>) -> Result<f64> {
 /// one untimed call (OIDN builds its filters for a new size).
 fn denoise_timing(
     ctx: &GpuContext,
+    name: &str,
     scene: &Scene,
     width: u32,
     height: u32,
@@ -910,6 +910,7 @@ fn denoise_timing(
         None => None,
     };
     Ok(DenoiseTiming {
+        scene: name.to_string(),
         width,
         height,
         atrous_ms,
@@ -1059,13 +1060,39 @@ fn summary(report: &BenchReport) -> String {
     md
 }
 
-/// Checks the options before any GPU work.
+fn selected(options: &BenchOptions) -> impl Iterator<Item = &'static BenchScene> + '_ {
+    SCENES.iter().filter(move |s| {
+        (options.suite == Suite::Full || !s.full_only)
+            && (options.only.is_empty() || options.only.iter().any(|o| s.name.contains(o.as_str())))
+    })
+}
+
+/// Checks, before any GPU work, that the selected scenes' files are there.
 pub fn validate_assets(options: &BenchOptions) -> Result<()> {
-    let probe = options.assets.join("refs/cornell_lambert.exr");
-    if !probe.exists() {
+    let mut missing = Vec::new();
+    for scene in selected(options) {
+        let mut files: Vec<String> = match &scene.source {
+            Source::Embedded(_) => Vec::new(),
+            Source::Asset(path) => vec![path.to_string()],
+            Source::Generated { files, .. } => {
+                files.iter().map(|(from, _)| from.to_string()).collect()
+            }
+        };
+        files.extend(scene.shared_reference.map(|r| format!("refs/{r}.exr")));
+        missing.extend(
+            files
+                .into_iter()
+                .filter(|f| !options.assets.join(f).exists()),
+        );
+    }
+    if selected(options).next().is_none() {
+        bail!("no bench scene matches --only {:?}", options.only);
+    }
+    if !missing.is_empty() {
         bail!(
-            "{} not found: --assets must name the shared test data folder (scenes/, refs/, gltf/, meshes/)",
-            probe.display()
+            "missing under {} (--assets names the shared test data folder): {}",
+            options.assets.display(),
+            missing.join(", ")
         );
     }
     Ok(())
