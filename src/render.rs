@@ -185,8 +185,12 @@ impl Schedule {
 }
 
 /// Passes before the `auto` trial: the first ones are short and carry
-/// one-time costs (lazy buffer initialisation).
+/// one-time costs (lazy buffer initialisation). The trial waits further for
+/// a pass of at least half the target length (small passes favour the
+/// megakernel: the wavefront's per-wave dispatches are a fixed cost), but
+/// not past `TRIAL_LATEST_PASS`.
 const TRIAL_AFTER_PASSES: u32 = 2;
+const TRIAL_LATEST_PASS: u32 = 12;
 
 /// The `auto` integrator's measurement: one pass with the megakernel, then
 /// one of the same size with the wavefront; the lower time per row-sample
@@ -229,6 +233,7 @@ pub struct RenderJob {
     shadow_rays: u64,
     non_finite: u64,
     passes: u32,
+    last_pass: Duration,
     bvh_build_time: Duration,
     pipeline_time: Duration,
 }
@@ -337,6 +342,7 @@ impl RenderJob {
             shadow_rays: 0,
             non_finite: 0,
             passes: 0,
+            last_pass: Duration::ZERO,
             bvh_build_time: layout.bvh_build_time,
             pipeline_time,
         })
@@ -388,6 +394,7 @@ impl RenderJob {
         self.non_finite += stats.non_finite;
         self.passes += 1;
         self.elapsed += took;
+        self.last_pass = took;
         // The trial's two passes have the same size: no adapting in between.
         let adapt = trial_pass != Some(IntegratorKind::Megakernel);
         self.schedule
@@ -402,7 +409,11 @@ impl RenderJob {
     /// Which integrator this pass measures for `auto`, if it is a trial pass.
     fn trial_role(&self) -> Option<IntegratorKind> {
         match &self.trial {
-            Some(AutoTrial::Pending(_)) if self.passes >= TRIAL_AFTER_PASSES => {
+            Some(AutoTrial::Pending(_))
+                if self.passes >= TRIAL_AFTER_PASSES
+                    && (self.last_pass >= self.settings.pass_target / 2
+                        || self.passes >= TRIAL_LATEST_PASS) =>
+            {
                 Some(IntegratorKind::Megakernel)
             }
             Some(AutoTrial::Measured { .. }) => Some(IntegratorKind::Wavefront),
