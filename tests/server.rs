@@ -370,6 +370,31 @@ async fn a_restarted_server_serves_finished_jobs_from_its_data_dir() {
     server.stop().await.unwrap();
 }
 
+/// An oversized body is refused from its Content-Length before the server
+/// reads it, and the connection closes: a client still writing the body may
+/// see the reset before the 413. Either is a refusal (the test goes on to
+/// check that the server keeps serving); a response must be the 413.
+fn refused_as_too_large(
+    result: reqwest::Result<reqwest::Response>,
+    what: &str,
+) -> Option<reqwest::Response> {
+    match result {
+        Ok(r) => {
+            assert_eq!(r.status().as_u16(), 413, "{what}");
+            Some(r)
+        }
+        Err(e) => {
+            let chain = format!("{e:?}");
+            assert!(
+                e.is_request()
+                    && (chain.contains("BrokenPipe") || chain.contains("ConnectionReset")),
+                "{what}: {e:?}"
+            );
+            None
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     let _serial = SERIAL.lock().await;
@@ -411,21 +436,20 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     let r = post_raw("text/plain", b"hello".to_vec()).await.unwrap();
     expect(415, &r, "wrong content type");
 
-    let r = post_raw("application/json", vec![b' '; 2 << 20])
-        .await
-        .unwrap();
-    expect(413, &r, "oversized JSON");
-    assert_eq!(
-        error_of(r.json().await.unwrap())["code"],
-        "payload_too_large"
-    );
+    let r = post_raw("application/json", vec![b' '; 2 << 20]).await;
+    if let Some(r) = refused_as_too_large(r, "oversized JSON") {
+        assert_eq!(
+            error_of(r.json().await.unwrap())["code"],
+            "payload_too_large"
+        );
+    }
 
     let big = reqwest::multipart::Form::new().part(
         "scene",
         reqwest::multipart::Part::bytes(vec![0u8; 2 << 20]).file_name("x.glb"),
     );
-    let r = client.http.post(&url).multipart(big).send().await.unwrap();
-    expect(413, &r, "oversized multipart");
+    let r = client.http.post(&url).multipart(big).send().await;
+    refused_as_too_large(r, "oversized multipart");
 
     let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
     let truncated = reqwest::multipart::Form::new().part(
