@@ -130,6 +130,9 @@ struct ServeArgs {
     /// Do not start rendering the embedded default scene.
     #[arg(long)]
     no_default_scene: bool,
+    /// Denoise checkpoints with the built-in a-trous filter even where Intel OIDN loads.
+    #[arg(long, env = "CAUSTIC_NO_OIDN")]
+    no_oidn: bool,
 }
 
 #[derive(Args)]
@@ -441,6 +444,7 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
         },
         max_running: args.max_running.max(1),
         initial_scene: (!args.no_default_scene).then(|| DEFAULT_SCENE.to_string()),
+        oidn: !args.no_oidn,
         ..Default::default()
     };
     tracing::info!(data_dir = %config.data_dir.display(), "starting the server");

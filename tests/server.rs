@@ -663,10 +663,25 @@ async fn twenty_viewers_and_four_jobs_all_complete() {
     server.stop().await.unwrap();
 }
 
+/// scripts/test.sh provides OIDN, so the server must find and use it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
+    denoised_checkpoints(config("denoise"), "oidn").await;
+}
+
+/// Without OIDN the server says why and falls back to the a-trous filter.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_oidn_the_checkpoints_use_the_atrous_filter() {
+    let no_oidn = ServeConfig {
+        oidn: false,
+        ..config("no-oidn")
+    };
+    denoised_checkpoints(no_oidn, "atrous").await;
+}
+
+async fn denoised_checkpoints(config: ServeConfig, expected: &str) {
     let _serial = SERIAL.lock().await;
-    let server = start(config("denoise")).await;
+    let server = start(config).await;
     let client = Client::new(&server);
     let job = client
         .submit(
@@ -701,7 +716,6 @@ async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
         .to_rgb8();
     assert_eq!(denoised.dimensions(), raw.dimensions());
     assert_ne!(denoised, raw, "the denoised view differs from the raw one");
-    // OIDN where it loads (scripts/test.sh provides it), else the a-trous filter.
     let ready: Value = client
         .get("/readyz")
         .send()
@@ -710,12 +724,17 @@ async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
         .json()
         .await
         .unwrap();
-    let expected = if ready["oidn"]["available"] == true {
-        "oidn"
-    } else {
-        "atrous"
-    };
     assert_eq!(ready["denoiser"], expected, "{ready}");
+    assert_eq!(ready["oidn"]["available"], expected == "oidn", "{ready}");
+    if expected == "atrous" {
+        assert!(
+            ready["oidn"]["reason"]
+                .as_str()
+                .unwrap()
+                .contains("--no-oidn"),
+            "{ready}"
+        );
+    }
     let info = client.job(id).await;
     assert_eq!(
         (info["denoiser"].as_str(), info["denoised_spp"].as_u64()),

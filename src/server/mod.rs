@@ -43,6 +43,9 @@ pub struct ServeConfig {
     pub max_queue: usize,
     /// A scene to submit at start-up (the embedded default scene for `caustic serve`).
     pub initial_scene: Option<String>,
+    /// Denoise checkpoints with Intel OIDN where its library loads; false:
+    /// always the built-in a-trous filter.
+    pub oidn: bool,
 }
 
 impl Default for ServeConfig {
@@ -56,6 +59,7 @@ impl Default for ServeConfig {
             max_running: 4,
             max_queue: 64,
             initial_scene: None,
+            oidn: true,
         }
     }
 }
@@ -129,6 +133,7 @@ impl Server {
                 adapter: config.adapter.clone(),
                 max_running: config.max_running,
                 data_dir: config.data_dir.clone(),
+                oidn: config.oidn,
             },
             registry.clone(),
             status.clone(),

@@ -110,6 +110,8 @@ pub struct WorkerConfig {
     pub adapter: AdapterChoice,
     pub max_running: usize,
     pub data_dir: PathBuf,
+    /// Try to load Intel OIDN for the checkpoints (ServeConfig::oidn).
+    pub oidn: bool,
 }
 
 pub fn spawn(
@@ -134,7 +136,12 @@ pub fn spawn(
             *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
             // OIDN where its library loads (on its own thread, so the CPU
             // filter never stalls rendering), else the a-trous filter on the GPU.
-            let oidn = match crate::denoise::oidn::Oidn::load() {
+            let loaded = if config.oidn {
+                crate::denoise::oidn::Oidn::load()
+            } else {
+                Err(anyhow::anyhow!("disabled by --no-oidn"))
+            };
+            let oidn = match loaded {
                 Ok(o) => {
                     *status.oidn.lock().unwrap() = Some(Ok(o.path().display().to_string()));
                     Some(spawn_oidn_thread(o))
