@@ -10,8 +10,10 @@
 #import caustic::camera::camera_ray
 #import caustic::environment::{environment_radiance, sample_environment, environment_pdf}
 #import caustic::material::{Material, MAT_DIFFUSE, MAT_GLTF_PBR}
-#import caustic::bvh::Hit
-#import caustic::surface::SurfaceHit
+#import caustic::bvh::{Hit, trace_closest, trace_occluded, NO_HIT}
+#import caustic::scene::materials
+#import caustic::surface::{SurfaceHit, surface_at}
+#import caustic::shading::material_at
 #import caustic::bsdf::{bsdf_eval, bsdf_sample, bsdf_is_delta}
 #import caustic::lights::{sample_light, light_pdf_area}
 #import caustic::geometry::offset::offset_ray_origin
@@ -212,4 +214,36 @@ fn path_bounce(p: ptr<function, PathState>, rng: ptr<function, Rng>, s: SurfaceH
     }
     (*p).o = offset_ray_origin(s.p, towards(s.ng, bs.wi));
     (*p).d = bs.wi;
+}
+
+// Traces path p to its end, one vertex after another, each shadow ray right
+// after its light sample: the megakernel's loop and the wavefront's tail.
+// Returns (extension rays, shadow rays) traced.
+fn path_trace(p: ptr<function, PathState>, rng: ptr<function, Rng>) -> vec2u {
+    var rays = vec2u(0u);
+    loop {
+        let hit = trace_closest((*p).o, (*p).d, F32_MAX);
+        rays.x += 1u;
+        if (hit.prim == NO_HIT) {
+            path_miss(p);
+            break;
+        }
+        var s = surface_at(hit, (*p).o, (*p).d);
+        let m = material_at(materials[s.material], &s);
+        let shadow = path_hit(p, rng, hit, s, m);
+        if (shadow.traced) {
+            rays.y += 1u;
+            if (!trace_occluded(shadow.o, shadow.d, shadow.t_max)) {
+                (*p).radiance += shadow.contribution;
+            }
+        }
+        if (!(*p).alive) {
+            break;
+        }
+        path_bounce(p, rng, s, m);
+        if (!(*p).alive) {
+            break;
+        }
+    }
+    return rays;
 }

@@ -27,7 +27,7 @@
 #import caustic::shading::material_at
 #import caustic::film::{Aov, accumulator_new, accumulator_add, film_commit, film_count_rays}
 #import caustic::frame::frame
-#import caustic::path::{PathState, path_start, path_miss, path_hit, path_bounce}
+#import caustic::path::{PathState, path_start, path_miss, path_hit, path_bounce, path_trace}
 
 // Paths per workgroup: shader def WAVEFRONT_GROUP (src/integrator/wavefront.rs).
 const GROUP: u32 = #{WAVEFRONT_GROUP}u;
@@ -429,39 +429,15 @@ fn finish_path(i: u32) {
     var p = load_path(i);
     let aov_was_open = p.aov_open;
     var rng = load_rng(i);
-    var rays = 0u;
-    var shadow_rays = 0u;
-    loop {
-        let hit = trace_closest(p.o, p.d, F32_MAX);
-        rays += 1u;
-        if (p.depth < LIVE_BOUNCES) {
-            atomicAdd(&control[CTRL_LIVE_PER_BOUNCE + p.depth], 1u);
-        }
-        if (hit.prim == NO_HIT) {
-            path_miss(&p);
-            break;
-        }
-        var s = surface_at(hit, p.o, p.d);
-        let m = material_at(materials[s.material], &s);
-        let shadow = path_hit(&p, &rng, hit, s, m);
-        if (shadow.traced) {
-            rays += 1u;
-            shadow_rays += 1u;
-            if (!trace_occluded(shadow.o, shadow.d, shadow.t_max)) {
-                p.radiance += shadow.contribution;
-            }
-        }
-        if (!p.alive) {
-            break;
-        }
-        path_bounce(&p, &rng, s, m);
-        if (!p.alive) {
-            break;
-        }
-    }
+    let first_depth = p.depth;
+    let rays = path_trace(&p, &rng);
     store_path(i, p, rng, aov_was_open);
-    atomicAdd(&tail_rays, rays);
-    atomicAdd(&tail_shadow_rays, shadow_rays);
+    // Its extension rays were at consecutive depths from first_depth on.
+    for (var j = 0u; j < rays.x && first_depth + j < LIVE_BOUNCES; j++) {
+        atomicAdd(&control[CTRL_LIVE_PER_BOUNCE + first_depth + j], 1u);
+    }
+    atomicAdd(&tail_rays, rays.x + rays.y);
+    atomicAdd(&tail_shadow_rays, rays.y);
 }
 
 @compute @workgroup_size(GROUP, 1, 1)
