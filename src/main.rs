@@ -139,6 +139,9 @@ struct ServeArgs {
 struct RenderArgs {
     /// Scene file; the embedded Cornell box when omitted.
     scene: Option<PathBuf>,
+    /// One of the file's cameras (glTF), by index or name [the first].
+    #[arg(long)]
+    camera: Option<String>,
     /// Samples per pixel [scene file, else 64].
     #[arg(long)]
     spp: Option<u32>,
@@ -245,6 +248,9 @@ fn load(path: Option<&Path>) -> Result<Scene> {
 
 fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     let mut scene = load(args.scene.as_deref())?;
+    if let Some(camera) = &args.camera {
+        scene.select_camera(camera).context("--camera")?;
+    }
     if let Some(path) = &args.env_map {
         let bytes =
             std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;

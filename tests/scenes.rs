@@ -262,3 +262,28 @@ fn native_scenes_place_gltf_models() {
         "{err}"
     );
 }
+
+/// Cameras.gltf has a perspective camera (yfov 0.7 rad) and an orthographic
+/// one (rendered at 40 degrees), both unnamed: `--camera` picks by index or
+/// by the generated name, and a wrong choice lists what exists.
+#[test]
+fn a_gltf_camera_is_chosen_by_index_or_name() {
+    let path = repo("../shared/gltf/Cameras/glTF-Embedded/Cameras.gltf");
+    let (mut scene, _) = load_scene(&path).unwrap_or_else(|e| panic!("{e:#}"));
+    let names: Vec<&str> = scene.cameras.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["camera 0", "camera 1"]);
+    let perspective = 0.7f64.to_degrees();
+    assert!(
+        (scene.camera.vfov_degrees - perspective).abs() < 1e-5,
+        "the first camera by default"
+    );
+    scene.select_camera("1").unwrap();
+    assert_eq!(scene.camera.vfov_degrees, 40.0);
+    scene.select_camera("camera 0").unwrap();
+    assert!((scene.camera.vfov_degrees - perspective).abs() < 1e-5);
+    let err = format!("{:#}", scene.select_camera("7").unwrap_err());
+    assert!(err.contains("0: `camera 0`, 1: `camera 1`"), "{err}");
+    let (mut native, _) = load_scene(&repo("scenes/cornell_box.json")).unwrap();
+    let err = format!("{:#}", native.select_camera("0").unwrap_err());
+    assert!(err.contains("defines no cameras"), "{err}");
+}

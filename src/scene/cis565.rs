@@ -107,6 +107,7 @@ pub fn parse(root: &Value) -> Result<Scene> {
         environment: Environment::None,
         textures: Vec::new(),
         warnings,
+        cameras: Vec::new(),
     })
 }
 

@@ -6,8 +6,8 @@
 use super::assets::{Assets, confined_path};
 use super::shapes::transform_mesh;
 use super::{
-    Bsdf, Camera, Environment, GltfPbr, Material, Mesh, Scene, SceneSettings, Shape, Texture,
-    TextureRef, Wrap,
+    Bsdf, Camera, Environment, GltfPbr, Material, Mesh, NamedCamera, Scene, SceneSettings, Shape,
+    Texture, TextureRef, Wrap,
 };
 use anyhow::{Context, Result, bail};
 use base64::Engine;
@@ -68,7 +68,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         .or_else(|| document.scenes().next())
         .context("the file has no scene")?;
     let mut shapes = Vec::new();
-    let mut camera = None;
+    let mut cameras = Vec::new();
     let mut stack: Vec<(gltf::Node, DMat4)> = scene.nodes().map(|n| (n, DMat4::IDENTITY)).collect();
     stack.reverse();
     let mut skipped_modes = Vec::new();
@@ -76,10 +76,15 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     while let Some((node, parent)) = stack.pop() {
         let local = Mat4::from_cols_array_2d(&node.transform().matrix()).as_dmat4();
         let world = parent * local;
-        if camera.is_none()
-            && let Some(cam) = node.camera()
-        {
-            camera = Some(node_camera(&cam, &world, &mut warnings));
+        if let Some(cam) = node.camera() {
+            let name = cam
+                .name()
+                .or(node.name())
+                .map_or_else(|| format!("camera {}", cameras.len()), str::to_owned);
+            cameras.push(NamedCamera {
+                name,
+                camera: node_camera(&cam, &world, &mut warnings),
+            });
         }
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
@@ -129,9 +134,10 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         environment,
         textures,
         warnings,
+        cameras,
     };
-    out.camera = match camera {
-        Some(c) => c,
+    out.camera = match out.cameras.first() {
+        Some(c) => c.camera.clone(),
         None => {
             out.warnings.push(NO_CAMERA_WARNING.into());
             frame_bounds(&out)

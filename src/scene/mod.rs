@@ -182,9 +182,47 @@ pub struct Scene {
     pub textures: Vec<Texture>,
     /// What the loader approximated or skipped, one sentence each.
     pub warnings: Vec<String>,
+    /// Every camera the file defines, in its order (glTF: scene traversal
+    /// order); `camera` is the first, or a framing of the bounds without one.
+    pub cameras: Vec<NamedCamera>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedCamera {
+    pub name: String,
+    pub camera: Camera,
 }
 
 impl Scene {
+    /// Renders through the file's camera `which`: its index or its name.
+    pub fn select_camera(&mut self, which: &str) -> anyhow::Result<()> {
+        let found = match which.parse::<usize>() {
+            Ok(i) => self.cameras.get(i),
+            Err(_) => self.cameras.iter().find(|c| c.name == which),
+        };
+        match found {
+            Some(c) => {
+                self.camera = c.camera.clone();
+                Ok(())
+            }
+            None if self.cameras.is_empty() => {
+                anyhow::bail!("camera `{which}`: the scene defines no cameras to choose from")
+            }
+            None => {
+                let list: Vec<String> = self
+                    .cameras
+                    .iter()
+                    .enumerate()
+                    .map(|(i, c)| format!("{i}: `{}`", c.name))
+                    .collect();
+                anyhow::bail!(
+                    "camera `{which}`: no such camera (the scene has {})",
+                    list.join(", ")
+                )
+            }
+        }
+    }
+
     pub fn triangle_count(&self) -> usize {
         self.shapes
             .iter()

@@ -364,6 +364,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
         environment,
         textures,
         warnings,
+        cameras: Vec::new(),
     })
 }
 

@@ -72,8 +72,13 @@ pub async fn create_job(
     check_limits(&job_settings)?;
     let limits = app.config.limits.clone();
     let prepared = tokio::task::spawn_blocking(move || -> Result<_, ApiError> {
-        let (scene, format) =
+        let (mut scene, format) =
             load_scene_from_bytes(&upload.scene, &upload.files).map_err(scene_error)?;
+        if let Some(camera) = &job_settings.camera {
+            scene
+                .select_camera(camera)
+                .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("settings.camera"))?;
+        }
         let mut settings = RenderSettings::for_scene(&scene);
         apply(&mut settings, &job_settings);
         check_render(&limits, &settings)?;

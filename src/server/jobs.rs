@@ -33,6 +33,9 @@ pub struct JobSettings {
     pub integrator: Option<IntegratorKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u32>,
+    /// One of the scene's cameras (glTF), by index or name; default: the first.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera: Option<String>,
     /// Edge of the square PNG tiles streamed over the WebSocket (default 64).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tile_size: Option<u32>,

@@ -50,6 +50,7 @@ fn light_scene() -> Scene {
         environment: Environment::None,
         textures: Vec::new(),
         warnings: Vec::new(),
+        cameras: Vec::new(),
     }
 }
 
