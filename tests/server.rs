@@ -451,6 +451,12 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     let r = client.http.post(&url).multipart(big).send().await;
     refused_as_too_large(r, "oversized multipart");
 
+    let body = json!({ "scene": small_scene(), "settings": { "camera": "2" } });
+    let r = client.http.post(&url).json(&body).send().await.unwrap();
+    expect(422, &r, "a camera the scene does not have");
+    let error = error_of(r.json().await.unwrap());
+    assert_eq!(error["field"], "settings.camera", "{error}");
+
     let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
     let truncated = reqwest::multipart::Form::new().part(
         "scene",
