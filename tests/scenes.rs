@@ -277,9 +277,17 @@ fn a_gltf_camera_is_chosen_by_index_or_name() {
         (scene.camera.vfov_degrees - perspective).abs() < 1e-5,
         "the first camera by default"
     );
+    let orthographic =
+        |s: &caustic::scene::Scene| s.warnings.iter().any(|w| w.contains("orthographic"));
+    assert!(!orthographic(&scene), "{:?}", scene.warnings);
     scene.select_camera("1").unwrap();
     assert_eq!(scene.camera.vfov_degrees, 40.0);
+    assert!(
+        orthographic(&scene),
+        "the approximation is said once the camera is used"
+    );
     scene.select_camera("camera 0").unwrap();
+    assert!(!orthographic(&scene), "{:?}", scene.warnings);
     assert!((scene.camera.vfov_degrees - perspective).abs() < 1e-5);
     let err = format!("{:#}", scene.select_camera("7").unwrap_err());
     assert!(err.contains("0: `camera 0`, 1: `camera 1`"), "{err}");

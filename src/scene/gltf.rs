@@ -81,10 +81,8 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
                 .name()
                 .or(node.name())
                 .map_or_else(|| format!("camera {}", cameras.len()), str::to_owned);
-            cameras.push(NamedCamera {
-                name,
-                camera: node_camera(&cam, &world, &mut warnings),
-            });
+            let (camera, note) = node_camera(&cam, &name, &world);
+            cameras.push(NamedCamera { name, camera, note });
         }
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
@@ -137,7 +135,10 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         cameras,
     };
     out.camera = match out.cameras.first() {
-        Some(c) => c.camera.clone(),
+        Some(c) => {
+            out.warnings.extend(c.note.clone());
+            c.camera.clone()
+        }
         None => {
             out.warnings.push(NO_CAMERA_WARNING.into());
             frame_bounds(&out)
@@ -146,29 +147,30 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     Ok(out)
 }
 
-fn node_camera(cam: &gltf::Camera, world: &DMat4, warnings: &mut Vec<String>) -> Camera {
-    let vfov = match cam.projection() {
-        gltf::camera::Projection::Perspective(p) => (p.yfov() as f64).to_degrees(),
-        gltf::camera::Projection::Orthographic(_) => {
-            warnings.push(format!(
-                "camera `{}` is orthographic: rendered as a 40 degree perspective camera",
-                cam.name().unwrap_or("(unnamed)")
-            ));
-            40.0
-        }
+/// The camera, and what it approximates (said when it is the one used).
+fn node_camera(cam: &gltf::Camera, name: &str, world: &DMat4) -> (Camera, Option<String>) {
+    let (vfov, note) = match cam.projection() {
+        gltf::camera::Projection::Perspective(p) => ((p.yfov() as f64).to_degrees(), None),
+        gltf::camera::Projection::Orthographic(_) => (
+            40.0,
+            Some(format!(
+                "camera `{name}` is orthographic: rendered as a 40 degree perspective camera"
+            )),
+        ),
     };
     // glTF cameras look down their local -Z with +Y up.
     let position = world.transform_point3(DVec3::ZERO);
     let forward = world.transform_vector3(-DVec3::Z).normalize();
     let up = world.transform_vector3(DVec3::Y).normalize();
-    Camera {
+    let camera = Camera {
         position,
         forward,
         up,
         vfov_degrees: vfov,
         aperture_radius: 0.0,
         focus_distance: 1.0,
-    }
+    };
+    (camera, note)
 }
 
 /// A camera on +Z looking at the bounds' centre from far enough to see them whole.

@@ -191,6 +191,8 @@ pub struct Scene {
 pub struct NamedCamera {
     pub name: String,
     pub camera: Camera,
+    /// What rendering through it approximates (a warning once chosen).
+    pub note: Option<String>,
 }
 
 impl Scene {
@@ -203,6 +205,10 @@ impl Scene {
         match found {
             Some(c) => {
                 self.camera = c.camera.clone();
+                let notes: Vec<String> =
+                    self.cameras.iter().filter_map(|c| c.note.clone()).collect();
+                self.warnings.retain(|w| !notes.contains(w));
+                self.warnings.extend(c.note.clone());
                 Ok(())
             }
             None if self.cameras.is_empty() => {
