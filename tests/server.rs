@@ -451,6 +451,14 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     let r = client.http.post(&url).multipart(big).send().await;
     refused_as_too_large(r, "oversized multipart");
 
+    let body = json!({ "scene": small_scene(), "settings": { "checkpoints": [4, 2] } });
+    let r = client.http.post(&url).json(&body).send().await.unwrap();
+    expect(422, &r, "checkpoints out of order");
+    assert_eq!(
+        error_of(r.json().await.unwrap())["field"],
+        "settings.checkpoints"
+    );
+
     let body = json!({ "scene": small_scene(), "settings": { "camera": "2" } });
     let r = client.http.post(&url).json(&body).send().await.unwrap();
     expect(422, &r, "a camera the scene does not have");
@@ -672,29 +680,30 @@ async fn twenty_viewers_and_four_jobs_all_complete() {
 /// scripts/test.sh provides OIDN, so the server must find and use it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
-    denoised_checkpoints(config("denoise"), "oidn").await;
+    denoised_checkpoints(config("denoise"), "oidn", None).await;
 }
 
-/// Without OIDN the server says why and falls back to the a-trous filter.
+/// Without OIDN the server says why and falls back to the a-trous filter;
+/// the job's own checkpoints replace the default 1, 4, 16, ...
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_oidn_the_checkpoints_use_the_atrous_filter() {
     let no_oidn = ServeConfig {
         oidn: false,
         ..config("no-oidn")
     };
-    denoised_checkpoints(no_oidn, "atrous").await;
+    denoised_checkpoints(no_oidn, "atrous", Some(vec![3])).await;
 }
 
-async fn denoised_checkpoints(config: ServeConfig, expected: &str) {
+async fn denoised_checkpoints(config: ServeConfig, expected: &str, at: Option<Vec<u32>>) {
     let _serial = SERIAL.lock().await;
     let server = start(config).await;
     let client = Client::new(&server);
-    let job = client
-        .submit(
-            small_scene(),
-            json!({"width": 32, "height": 32, "spp": 8, "tile_size": 16, "stream_interval_ms": 10}),
-        )
-        .await;
+    let mut settings =
+        json!({"width": 32, "height": 32, "spp": 8, "tile_size": 16, "stream_interval_ms": 10});
+    if let Some(at) = &at {
+        settings["checkpoints"] = json!(at);
+    }
+    let job = client.submit(small_scene(), settings).await;
     let id = job["id"].as_str().unwrap();
     let url = format!("ws://{}/api/v1/jobs/{id}/stream?view=denoised", server.addr);
     let watched = watch_url(url, id, 32, 32).await;
@@ -710,6 +719,15 @@ async fn denoised_checkpoints(config: ServeConfig, expected: &str) {
         Some(&8),
         "the final checkpoint is at the target spp: {checkpoints:?}"
     );
+    let first = *checkpoints.first().unwrap();
+    match &at {
+        // The first pass renders one sample: the default denoises it.
+        None => assert_eq!(first, 1, "{checkpoints:?}"),
+        Some(at) => assert!(
+            first >= at[0] as u64,
+            "{checkpoints:?} for checkpoints {at:?}"
+        ),
+    }
     let raw = client.png(id).await;
     let r = client
         .get(&format!("/api/v1/jobs/{id}/image.png?denoised=true"))

@@ -2,7 +2,7 @@
 
 use super::error::{ApiError, ErrorBody};
 use super::jobs::{Job, JobInfo, JobSettings, JobState, new_job_id, unix_seconds};
-use super::worker::{Command, Submission};
+use super::worker::{Checkpoints, Command, Submission};
 use super::{App, persist};
 use crate::gpu::layout;
 use crate::output::Tonemap;
@@ -129,6 +129,7 @@ pub async fn create_job(
         time_limit: job_settings.time_limit_s.map(Duration::from_secs_f64),
         tile_size: job_settings.tile_size.unwrap_or(64),
         stream_interval: Duration::from_millis(job_settings.stream_interval_ms.unwrap_or(250)),
+        checkpoints: Checkpoints::new(job_settings.checkpoints.as_deref()),
     };
     app.send(Command::Submit(Box::new(submission)))?;
     tracing::info!(job = %id, format = format_name(format), "job queued");
@@ -204,6 +205,14 @@ fn check_limits(s: &JobSettings) -> Result<(), ApiError> {
         return bad(
             "time_limit_s",
             format!("must be a positive number of seconds, got {t}"),
+        );
+    }
+    if let Some(c) = &s.checkpoints
+        && (c.first() == Some(&0) || c.windows(2).any(|w| w[0] >= w[1]))
+    {
+        return bad(
+            "checkpoints",
+            format!("must be increasing positive sample counts, got {c:?}"),
         );
     }
     if let Some(t) = s.tile_size

@@ -36,6 +36,10 @@ pub struct JobSettings {
     /// One of the scene's cameras (glTF), by index or name; default: the first.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera: Option<String>,
+    /// Sample counts at which the image is denoised besides the end
+    /// (default 1, 4, 16, 64, ...; `[]`: only at the end).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub checkpoints: Option<Vec<u32>>,
     /// Edge of the square PNG tiles streamed over the WebSocket (default 64).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tile_size: Option<u32>,
@@ -92,7 +96,7 @@ pub struct JobInfo {
     pub error: Option<String>,
     /// What the scene loader approximated or skipped.
     pub warnings: Vec<String>,
-    /// The denoiser run at checkpoints (1, 4, 16, ... spp and the end).
+    /// The denoiser run at checkpoints (settings.checkpoints and the end).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub denoiser: Option<String>,
     /// The integrator running the job now (`auto` settles after its trial passes).

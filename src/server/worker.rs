@@ -26,6 +26,47 @@ pub struct Submission {
     pub time_limit: Option<Duration>,
     pub tile_size: u32,
     pub stream_interval: Duration,
+    pub checkpoints: Checkpoints,
+}
+
+/// When a running job's image is denoised (besides at its end): at the
+/// given sample counts, or at 1, 4, 16, 64, ... spp by default.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Checkpoints {
+    Geometric { next: u32 },
+    At(std::collections::VecDeque<u32>),
+}
+
+impl Checkpoints {
+    pub fn new(list: Option<&[u32]>) -> Self {
+        match list {
+            Some(l) => Checkpoints::At(l.iter().copied().collect()),
+            None => Checkpoints::Geometric { next: 1 },
+        }
+    }
+
+    /// Whether `spp` samples reached a checkpoint not yet taken (taking it).
+    fn reached(&mut self, spp: u32) -> bool {
+        match self {
+            Checkpoints::Geometric { next } => {
+                if spp < *next {
+                    return false;
+                }
+                while *next <= spp {
+                    *next = next.saturating_mul(4);
+                }
+                true
+            }
+            Checkpoints::At(list) => {
+                let mut reached = false;
+                while list.front().is_some_and(|&c| c <= spp) {
+                    list.pop_front();
+                    reached = true;
+                }
+                reached
+            }
+        }
+    }
 }
 
 pub enum Command {
@@ -57,9 +98,9 @@ struct Active {
     last_publish: Option<Instant>,
     last_image: Option<Arc<Frame>>,
     seq: u64,
-    /// The next spp at which to denoise (1, 4, 16, ...), and the last result
-    /// (from the a-trous filter) or where the final one will arrive (OIDN).
-    next_checkpoint: u32,
+    /// When to denoise next, and the last result (from the a-trous filter)
+    /// or where the final one will arrive (OIDN).
+    checkpoints: Checkpoints,
     denoised: Option<Arc<Frame>>,
     final_denoised: Option<Receiver<Arc<Frame>>>,
 }
@@ -280,7 +321,7 @@ impl Worker {
                         last_publish: None,
                         last_image: None,
                         seq: 0,
-                        next_checkpoint: 1,
+                        checkpoints: s.checkpoints.clone(),
                         denoised: None,
                         final_denoised: None,
                     });
@@ -335,17 +376,14 @@ impl Worker {
         }
     }
 
-    /// Denoises at the checkpoints 1, 4, 16, 64, ... spp and at the end.
+    /// Denoises at the job's checkpoints and at the end.
     fn checkpoint(&self, active: &mut Active, finished: bool) -> anyhow::Result<()> {
         if self.oidn.is_none() && self.atrous.is_none() {
             return Ok(());
         }
         let spp = active.render.progress().spp_done;
-        if spp == 0 || (spp < active.next_checkpoint && !finished) {
+        if spp == 0 || (!active.checkpoints.reached(spp) && !finished) {
             return Ok(());
-        }
-        while active.next_checkpoint <= spp {
-            active.next_checkpoint = active.next_checkpoint.saturating_mul(4);
         }
         let snapshot = active.render.snapshot(&self.ctx)?;
         active.seq += 1;
