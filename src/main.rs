@@ -192,12 +192,10 @@ struct RenderArgs {
     exposure: f32,
     #[arg(long, value_enum, default_value_t = Tonemap::Aces)]
     tonemap: Tonemap,
-    /// Denoise the result (the raw image goes beside it as NAME.raw.png / NAME.raw.exr).
-    #[arg(long, value_enum, default_value_t = DenoiserKind::None)]
+    /// Denoise the result: none, atrous, oidn or oidn:fast|balanced|high (the
+    /// raw image goes beside it as NAME.raw.png / NAME.raw.exr).
+    #[arg(long, default_value = "none", value_parser = |s: &str| DenoiserKind::parse(s).map_err(|e| e.to_string()))]
     denoise: DenoiserKind,
-    /// OIDN's quality: fast, balanced or high.
-    #[arg(long, default_value = "balanced", value_parser = |s: &str| caustic::denoise::oidn::Quality::parse(s).map_err(|e| e.to_string()))]
-    oidn_quality: caustic::denoise::oidn::Quality,
 }
 
 /// `dir/name.raw.ext` for `dir/name.ext`.
@@ -333,10 +331,10 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
             let atrous = Atrous::new(&ctx)?;
             timed(&mut || atrous.run(&ctx, &snapshot, &AtrousSettings::default()))?
         }
-        DenoiserKind::Oidn => {
+        DenoiserKind::Oidn(quality) => {
             let mut oidn = caustic::denoise::oidn::Oidn::load()?;
-            tracing::info!(library = %oidn.path().display(), "OIDN loaded");
-            timed(&mut || oidn.denoise(&snapshot, args.oidn_quality))?
+            tracing::info!(library = %oidn.path().display(), device = oidn.device_kind(), "OIDN loaded");
+            timed(&mut || oidn.denoise(&snapshot, quality))?
         }
     };
     image.write_png(&args.output, args.exposure, args.tonemap)?;

@@ -106,7 +106,7 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
     let dir = temp_dir("bad");
     let bad = dir.join("bad.json");
     std::fs::write(&bad, r#"{"camera": {"position": [0,0,1], "look_at": [0,0,0], "vfov": 40}, "materials": {}, "shapes": [{"type": "sphere", "material": "nope"}]}"#).unwrap();
-    let cases: [(Vec<&str>, &[&str]); 5] = [
+    let cases: [(Vec<&str>, &[&str]); 7] = [
         (vec!["render", bad.to_str().unwrap()], &["bad.json", "nope"]),
         (
             vec!["render", "does/not/exist.json"],
@@ -114,6 +114,19 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
         ),
         (vec!["render", "--env-color", "1,2"], &["R,G,B"]),
         (vec!["render", "--spp", "0"], &["--spp"]),
+        (
+            vec!["render", "--denoise", "oidn:best"],
+            &["--denoise", "fast, balanced or high"],
+        ),
+        (
+            vec![
+                "render",
+                "../shared/gltf/Cameras/glTF-Embedded/Cameras.gltf",
+                "--camera",
+                "5",
+            ],
+            &["--camera", "0: `camera 0`, 1: `camera 1`"],
+        ),
         (
             vec!["render", "--adapter", "no-such-gpu-anywhere", "--spp", "1"],
             &["no usable adapter", "no-such-gpu-anywhere"],
