@@ -210,7 +210,7 @@ fn bench_writes_results_summary_and_plots() {
         "--max-spp",
         "2",
         "--only",
-        "cornell_lambert",
+        "cornell_lambert,materials",
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = std::fs::read_to_string(dir.join("results.json")).unwrap();

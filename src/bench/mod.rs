@@ -756,6 +756,13 @@ fn scheduling_ablations(
                     ..d
                 }),
             ),
+            (
+                "wavefront, no megakernel tail",
+                options_with(WavefrontOptions {
+                    tail_bounce: None,
+                    ..d
+                }),
+            ),
             ("wavefront, no Russian roulette", rr_off(&wave)),
         ],
     )?;
