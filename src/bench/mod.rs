@@ -350,15 +350,6 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
             reference_name,
             options,
         )?);
-        if options.ablations && bench_scene.name == "materials" {
-            report.ablations.extend(scheduling_ablations(
-                ctx,
-                bench_scene.name,
-                &scene,
-                &reference,
-                options,
-            )?);
-        }
         if options.denoisers && ["cornell_gltf", "showcase"].contains(&bench_scene.name) {
             let mut denoisers = Denoisers {
                 atrous: &atrous,
@@ -385,23 +376,12 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
                 }
             }
         }
-        if options.ablations && bench_scene.name == "showcase" {
-            report.ablations.extend(tuning_sweep(
-                ctx,
-                bench_scene.name,
-                &scene,
-                &reference,
-                options,
-            )?);
-        }
-        if options.ablations && bench_scene.name == "cornell_lambert" {
-            report.ablations.extend(traversal_ablation(
-                ctx,
-                bench_scene.name,
-                &scene,
-                &reference,
-                options,
-            )?);
+        if options.ablations
+            && let Some(study) = ablation_study(bench_scene.name)
+        {
+            report
+                .ablations
+                .extend(study(ctx, bench_scene.name, &scene, &reference, options)?);
         }
     }
     let json = serde_json::to_string_pretty(&report)?;
@@ -713,6 +693,20 @@ fn ablate(
         });
     }
     Ok(results)
+}
+
+type AblationStudy = fn(&GpuContext, &str, &Scene, &Image, &BenchOptions) -> Result<Vec<Ablation>>;
+
+/// The ablation study a scene hosts: scheduling switches where several
+/// material classes meet, workgroup sizes on the complex scene, the BVH on
+/// the smallest one.
+fn ablation_study(scene: &str) -> Option<AblationStudy> {
+    match scene {
+        "materials" => Some(scheduling_ablations),
+        "showcase" => Some(tuning_sweep),
+        "cornell_lambert" => Some(traversal_ablation),
+        _ => None,
+    }
 }
 
 fn scheduling_ablations(

@@ -64,7 +64,7 @@ const ARGS_WORDS: u64 = 21;
 // pass (the wave counter is among them), then the live-path statistics.
 const PASS_WORDS: u64 = 16;
 const LIVE_PER_BOUNCE: u64 = 16;
-pub const LIVE_BOUNCES: usize = 64;
+const LIVE_BOUNCES: usize = 64;
 const CONTROL_WORDS: u64 = LIVE_PER_BOUNCE + LIVE_BOUNCES as u64;
 
 /// Storage buffers a wavefront kernel binds at most: the scene's, the film's, its own four.
@@ -285,10 +285,6 @@ impl Wavefront {
             paths_group,
             prepare_group,
         })
-    }
-
-    pub fn pool(&self) -> u32 {
-        self.pool
     }
 }
 
