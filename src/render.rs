@@ -60,6 +60,8 @@ impl Default for RenderSettings {
             spp: DEFAULT_SPP,
             max_depth: DEFAULT_MAX_DEPTH,
             seed: 0,
+            // The CLI and the server default to `auto`; embedders and tests
+            // get the megakernel without the trial's second compile.
             integrator: IntegratorKind::Megakernel,
             wavefront: WavefrontOptions::default(),
             tuning: KernelTuning::default(),
