@@ -1,20 +1,30 @@
 #define_import_path caustic::bvh
 
 #import caustic::math::F32_MAX
-#import caustic::scene::{bvh_nodes, prim_geometry, prim_info, PRIM_TRIANGLE, PRIM_KIND_MASK}
+#import caustic::scene::{bvh_nodes, prim_geometry, prim_info, prim_affine, PRIM_TRIANGLE, PRIM_INSTANCE, PRIM_KIND_MASK}
 #import caustic::geometry::triangle::intersect_triangle
-#import caustic::geometry::sphere::{Affine, intersect_sphere}
+#import caustic::geometry::affine::{Affine, affine_point, affine_vector}
+#import caustic::geometry::sphere::intersect_sphere
 
-// Binary BVH (obvhs PLOC build, see src/bvh.rs) traversed with a short stack,
-// testing both children at their parent and descending into the nearer first.
+// Binary BVHs (obvhs PLOC builds, see src/bvh.rs) traversed with a short
+// stack, testing both children at their parent and descending into the
+// nearer first. Two levels: the top tree's leaves hold world-space triangles
+// and spheres and instances of shared meshes, each of which has its own tree
+// in object space (src/gpu/layout.rs).
 const STACK_SIZE: u32 = 64u;
 const NO_HIT: u32 = 0xffffffffu;
+const NO_INSTANCE: u32 = 0xffffffffu;
+// A stack entry with this bit set is an instance to enter, not a node.
+const INSTANCE_ENTRY: u32 = 0x80000000u;
 
 struct Hit {
     t: f32,
     prim: u32,
     // Barycentrics (b1, b2) of a triangle hit; unused for spheres.
     bary: vec2f,
+    // The instance primitive whose mesh `prim` belongs to, or NO_INSTANCE
+    // for world-space primitives.
+    instance: u32,
 }
 
 // Reciprocal direction with zeros replaced by a tiny value, so the slab test
@@ -38,27 +48,28 @@ fn ray_box(o: vec3f, inv_d: vec3f, bmin: vec3f, bmax: vec3f, t_max: f32) -> f32 
     return select(F32_MAX, t_enter, t_enter <= t_exit);
 }
 
-// (t, b1, b2) of the primitive's nearest hit in (0, t_max), t < 0 for a miss.
-fn intersect_prim(prim: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
+// (t, b1, b2) of the nearest hit in (0, t_max) of a triangle or sphere of
+// that kind, t < 0 for a miss.
+fn intersect_prim(prim: u32, kind: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
     let g0 = prim_geometry[3u * prim];
     let g1 = prim_geometry[3u * prim + 1u];
     let g2 = prim_geometry[3u * prim + 2u];
-    if ((prim_info[prim].kind & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
+    if (kind == PRIM_TRIANGLE) {
         return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max);
     }
     return vec3f(intersect_sphere(o, d, Affine(g0, g1, g2), t_max), 0.0, 0.0);
 }
 
-// Walks the tree; with `any_hit` it returns at the first hit (shadow rays).
+// Walks the trees; with `any_hit` it returns at the first hit (shadow rays).
 // Shader def BRUTE_FORCE_TRAVERSAL tests every primitive instead (the
-// benchmark's measure of what the BVH buys).
-fn traverse(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
-    var hit = Hit(t_max, NO_HIT, vec2f(0.0));
+// benchmark's measure of what the BVH buys; its layout has no instances).
+fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
+    var hit = Hit(t_max, NO_HIT, vec2f(0.0), NO_INSTANCE);
 #ifdef BRUTE_FORCE_TRAVERSAL
     for (var prim = 0u; prim < arrayLength(&prim_info); prim++) {
-        let r = intersect_prim(prim, o, d, hit.t);
+        let r = intersect_prim(prim, prim_info[prim].kind & PRIM_KIND_MASK, o_world, d_world, hit.t);
         if (r.x > 0.0) {
-            hit = Hit(r.x, prim, r.yz);
+            hit = Hit(r.x, prim, r.yz, NO_INSTANCE);
             if (any_hit) {
                 return hit;
             }
@@ -66,7 +77,14 @@ fn traverse(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
     }
     return hit;
 #else
-    let inv_d = safe_inverse(d);
+    // The ray in the frame of the tree being walked. An instance maps it
+    // without normalising the direction, so t means the same at both levels.
+    var o = o_world;
+    var d = d_world;
+    var inv_d = safe_inverse(d);
+    var instance = NO_INSTANCE;
+    // Stack depth at which the instance's tree is exhausted.
+    var instance_sp = 0u;
     var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
     let root = bvh_nodes[0];
@@ -79,9 +97,18 @@ fn traverse(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
         if (n.prim_count > 0u) {
             for (var i = 0u; i < n.prim_count; i++) {
                 let prim = n.first + i;
-                let r = intersect_prim(prim, o, d, hit.t);
+                let kind = prim_info[prim].kind & PRIM_KIND_MASK;
+                if (kind == PRIM_INSTANCE) {
+                    // Entered when popped, after the rest of this leaf.
+                    if (sp < STACK_SIZE) {
+                        stack[sp] = prim | INSTANCE_ENTRY;
+                        sp++;
+                    }
+                    continue;
+                }
+                let r = intersect_prim(prim, kind, o, d, hit.t);
                 if (r.x > 0.0) {
-                    hit = Hit(r.x, prim, r.yz);
+                    hit = Hit(r.x, prim, r.yz, instance);
                     if (any_hit) {
                         return hit;
                     }
@@ -108,11 +135,45 @@ fn traverse(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
                 continue;
             }
         }
-        if (sp == 0u) {
+        // The next node: leave an exhausted instance, enter a popped one.
+        var next = NO_HIT;
+        loop {
+            if (instance != NO_INSTANCE && sp == instance_sp) {
+                o = o_world;
+                d = d_world;
+                inv_d = safe_inverse(d_world);
+                instance = NO_INSTANCE;
+            }
+            if (sp == 0u) {
+                break;
+            }
+            sp--;
+            let entry = stack[sp];
+            if ((entry & INSTANCE_ENTRY) == 0u) {
+                next = entry;
+                break;
+            }
+            let inst = entry & ~INSTANCE_ENTRY;
+            let m = prim_affine(inst);
+            let io = affine_point(m, o_world);
+            let id = affine_vector(m, d_world);
+            let i_inv = safe_inverse(id);
+            let tree = prim_info[inst].attributes;
+            let r = bvh_nodes[tree];
+            if (ray_box(io, i_inv, r.bmin, r.bmax, hit.t) != F32_MAX) {
+                o = io;
+                d = id;
+                inv_d = i_inv;
+                instance = inst;
+                instance_sp = sp;
+                next = tree;
+                break;
+            }
+        }
+        if (next == NO_HIT) {
             break;
         }
-        sp--;
-        node = stack[sp];
+        node = next;
     }
     return hit;
 #endif

@@ -1,12 +1,13 @@
 #define_import_path caustic::lights
 
-#import caustic::scene::{lights, prim_geometry, prim_info, materials, PRIM_TRIANGLE, PRIM_KIND_MASK}
+#import caustic::scene::{lights, prim_geometry, prim_info, materials, prim_affine, PRIM_TRIANGLE, PRIM_KIND_MASK}
 #import caustic::material::NO_TEXTURE
 #import caustic::surface::vertex_data
 #import caustic::texture::sample_texture
 #import caustic::sampling::{uniform_sphere, uniform_triangle}
 #import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}
-#import caustic::geometry::sphere::{Affine, affine_inverse_point, sphere_normal_unnormalized, sphere_pdf_area}
+#import caustic::geometry::affine::{affine_inverse_point, affine_normal}
+#import caustic::geometry::sphere::sphere_pdf_area
 
 // Area lights: every emissive triangle or sphere, picked by emitted power from
 // the CDF built in src/gpu/layout.rs, then sampled uniformly by area.
@@ -34,9 +35,6 @@ fn pick_light(u: f32, count: u32) -> u32 {
     return lo;
 }
 
-fn prim_affine(prim: u32) -> Affine {
-    return Affine(prim_geometry[3u * prim], prim_geometry[3u * prim + 1u], prim_geometry[3u * prim + 2u]);
-}
 
 fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
     let prim = lights[pick_light(u_pick, count)].prim;
@@ -61,7 +59,7 @@ fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
     let m = prim_affine(prim);
     let p_obj = uniform_sphere(u);
     let p = affine_inverse_point(m, p_obj);
-    let n = normalize(sphere_normal_unnormalized(m, p_obj));
+    let n = normalize(affine_normal(m, p_obj));
     return LightSample(p, n, info.light_pmf * sphere_pdf_area(m, p_obj), radiance);
 }
 

@@ -1,11 +1,16 @@
 #define_import_path caustic::scene
 
 #import caustic::material::Material
+#import caustic::geometry::affine::Affine
 
 // Scene buffers laid out by src/gpu/layout.rs. Primitives are stored in BVH leaf
 // order, so a leaf's range indexes them directly.
 const PRIM_TRIANGLE: u32 = 0u;
 const PRIM_SPHERE: u32 = 1u;
+// A placement of a shared mesh (PRIM_INSTANCE in src/gpu/layout.rs): its
+// geometry is the world-to-object map, `attributes` the root node of the
+// mesh's own BVH, `material` the placement's material.
+const PRIM_INSTANCE: u32 = 2u;
 // PrimInfo.kind: the kind in the low byte, then which vertex attributes the
 // primitive stores (one vec4 each, in this order, per vertex).
 const PRIM_KIND_MASK: u32 = 0xffu;
@@ -62,4 +67,9 @@ struct TextureSlot {
     // Rows of the UV transform; row_u.w is a normal map's scale.
     row_u: vec4f,
     row_v: vec4f,
+}
+
+// The world-to-object map of a sphere or an instance.
+fn prim_affine(prim: u32) -> Affine {
+    return Affine(prim_geometry[3u * prim], prim_geometry[3u * prim + 1u], prim_geometry[3u * prim + 2u]);
 }

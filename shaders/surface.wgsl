@@ -1,9 +1,10 @@
 #define_import_path caustic::surface
 
-#import caustic::scene::{prim_geometry, prim_info, vertex_attributes, PRIM_TRIANGLE, PRIM_KIND_MASK, ATTR_NORMAL, ATTR_UV, ATTR_COLOR, NO_ATTRIBUTES}
-#import caustic::bvh::Hit
+#import caustic::scene::{prim_geometry, prim_info, prim_affine, vertex_attributes, PRIM_TRIANGLE, PRIM_KIND_MASK, ATTR_NORMAL, ATTR_UV, ATTR_COLOR, NO_ATTRIBUTES}
+#import caustic::bvh::{Hit, NO_INSTANCE}
 #import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}
-#import caustic::geometry::sphere::{Affine, affine_inverse_point, sphere_normal_unnormalized, sphere_object_point}
+#import caustic::geometry::affine::{Affine, affine_point, affine_vector, affine_inverse_point, affine_inverse_vector, affine_normal}
+#import caustic::geometry::sphere::sphere_object_point
 
 // Everything shading needs about a ray's hit.
 struct SurfaceHit {
@@ -75,7 +76,29 @@ fn vertex_data(prim: u32, bary: vec2f) -> VertexData {
     return v;
 }
 
+// The material of the hit: an instance's own, else its primitive's.
+fn hit_material(hit: Hit) -> u32 {
+    return prim_info[select(hit.prim, hit.instance, hit.instance != NO_INSTANCE)].material;
+}
+
 fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
+    if (hit.instance == NO_INSTANCE) {
+        return primitive_surface(hit, o, d);
+    }
+    // Found in the instance's object space; brought back to the world.
+    let m = prim_affine(hit.instance);
+    var s = primitive_surface(hit, affine_point(m, o), affine_vector(m, d));
+    s.p = affine_inverse_point(m, s.p);
+    s.ng = normalize(affine_normal(m, s.ng));
+    s.ns = normalize(affine_normal(m, s.ns));
+    s.dpdu = affine_inverse_vector(m, s.dpdu);
+    s.dpdv = affine_inverse_vector(m, s.dpdv);
+    s.material = prim_info[hit.instance].material;
+    return s;
+}
+
+// The surface of a hit on the primitive, in the primitive's own frame.
+fn primitive_surface(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
     let info = prim_info[hit.prim];
     let g0 = prim_geometry[3u * hit.prim];
     let g1 = prim_geometry[3u * hit.prim + 1u];
@@ -105,6 +128,6 @@ fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
     }
     let m = Affine(g0, g1, g2);
     let p_obj = sphere_object_point(o, d, m, hit.t);
-    let n = normalize(sphere_normal_unnormalized(m, p_obj));
+    let n = normalize(affine_normal(m, p_obj));
     return SurfaceHit(affine_inverse_point(m, p_obj), n, n, info.material, p_obj, vec2f(0.0), vec2f(0.0), vec4f(1.0), vec3f(0.0), vec3f(0.0));
 }

@@ -43,6 +43,9 @@ pub struct RenderSettings {
     pub rr_start: u32,
     /// Test every primitive per ray instead of the BVH (benchmark ablation).
     pub brute_force_traversal: bool,
+    /// Store meshes placed several times once, under a two-level BVH
+    /// (off: a world-space copy per placement; benchmark ablation).
+    pub instancing: bool,
     /// Time every kernel with timestamp queries (one compute pass per
     /// dispatch, so slower; where the adapter has them).
     pub profile_kernels: bool,
@@ -68,6 +71,7 @@ impl Default for RenderSettings {
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
+            instancing: true,
             profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
@@ -242,8 +246,12 @@ pub struct RenderJob {
 
 impl RenderJob {
     pub fn new(ctx: &GpuContext, scene: &Scene, settings: RenderSettings) -> Result<Self> {
-        let budget = ctx.limits.max_storage_buffer_binding_size;
-        let layout = layout::build_with_texel_budget(scene, budget)?;
+        // Brute force tests every primitive in world space: no instances.
+        let options = layout::LayoutOptions {
+            max_texel_bytes: ctx.limits.max_storage_buffer_binding_size,
+            instancing: settings.instancing && !settings.brute_force_traversal,
+        };
+        let layout = layout::build_with(scene, &options)?;
         Self::from_layout(ctx, scene, &layout, settings)
     }
 
@@ -258,6 +266,10 @@ impl RenderJob {
             "image size must be positive"
         );
         anyhow::ensure!(settings.spp > 0, "spp must be positive");
+        anyhow::ensure!(
+            !(settings.brute_force_traversal && layout.instance_count > 0),
+            "brute-force traversal needs a layout without instances (LayoutOptions::instancing off)"
+        );
         for name in &layout.downscaled_textures {
             tracing::warn!(texture = %name, "texture halved to fit the adapter's storage binding");
         }

@@ -49,7 +49,7 @@ const MODELS: &[(&str, &[&str])] = &[
     ("MetalRoughSpheresNoTextures", &[]),
     ("NormalTangentTest", &["occlusion texture is ignored"]),
     ("OrientationTest", &[]),
-    ("SimpleInstancing", &["EXT_mesh_gpu_instancing"]),
+    ("SimpleInstancing", &[]),
     ("SimpleSparseAccessor", &[]),
     ("Suzanne", &[]),
     ("TextureCoordinateTest", &[]),
@@ -97,6 +97,28 @@ fn every_shared_model_loads_with_the_expected_warnings() {
     }
 }
 
+/// Primitives reading the same accessors share one mesh, and
+/// EXT_mesh_gpu_instancing places a mesh once per instance.
+#[test]
+fn shared_geometry_is_loaded_once() {
+    let (instancing, _) = load_scene(&model_path("SimpleInstancing")).unwrap();
+    assert_eq!(instancing.shapes.len(), 125, "one shape per instance");
+    assert_eq!(instancing.stored_triangle_count(), 12);
+    assert_eq!(instancing.triangle_count(), 125 * 12);
+    let (lo, hi) = instancing.bounds().unwrap();
+    assert!(
+        lo.cmple(glam::DVec3::splat(0.5)).all() && hi.cmpge(glam::DVec3::splat(10.0)).all(),
+        "the instances spread over the 10-unit grid: {lo} .. {hi}"
+    );
+    // 98 spheres reading one POSITION/indices pair, in 98 materials.
+    let (spheres, _) = load_scene(&model_path("MetalRoughSpheresNoTextures")).unwrap();
+    let (stored, rendered) = (spheres.stored_triangle_count(), spheres.triangle_count());
+    assert!(
+        rendered > 1_000_000 && stored * 50 < rendered,
+        "{stored} of {rendered}"
+    );
+}
+
 #[test]
 fn malformed_gltf_is_an_error_not_a_panic() {
     let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
@@ -125,6 +147,24 @@ fn malformed_gltf_is_an_error_not_a_panic() {
                 j["accessors"][1]["count"] = 1.into();
             }),
             "",
+        ),
+        (
+            "instancing attribute naming no accessor",
+            with(&|j| {
+                j["nodes"][0]["extensions"] = serde_json::json!(
+                    {"EXT_mesh_gpu_instancing": {"attributes": {"TRANSLATION": 99}}}
+                )
+            }),
+            "TRANSLATION: no such accessor 99",
+        ),
+        (
+            "instancing attribute of the wrong type",
+            with(&|j| {
+                j["nodes"][0]["extensions"] = serde_json::json!(
+                    {"EXT_mesh_gpu_instancing": {"attributes": {"SCALE": 0}}}
+                )
+            }),
+            "SCALE: expected 3 components",
         ),
         (
             "URI escaping the folder",

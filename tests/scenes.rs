@@ -99,9 +99,15 @@ fn cis565_scenes_follow_the_base_code_semantics() {
             && (hi - glam::DVec3::new(2.0, 3.0, 4.0)).length() < 1e-12
     );
     // The unit cube [-0.5, 0.5]^3, rotated 90 degrees about z, then scaled (3, 0.3, 3) first.
-    let Shape::Mesh(cube) = &scene.shapes[1] else {
+    let Shape::Mesh {
+        mesh,
+        object_to_world,
+        ..
+    } = &scene.shapes[1]
+    else {
         panic!("cube second")
     };
+    let cube = mesh.transformed(object_to_world);
     let (mut lo, mut hi) = (glam::DVec3::splat(f64::MAX), glam::DVec3::splat(f64::MIN));
     for p in &cube.positions {
         lo = lo.min(*p);
@@ -245,10 +251,14 @@ fn native_scenes_place_gltf_models() {
         .shapes
         .iter()
         .filter_map(|s| match s {
-            Shape::Mesh(m) if m.triangles.len() == 682 => Some(m),
+            Shape::Mesh {
+                mesh,
+                object_to_world,
+                ..
+            } if mesh.triangles.len() == 682 => Some(mesh.transformed(object_to_world)),
             _ => None,
         })
-        .flat_map(|m| m.positions.iter().map(|p| p.y))
+        .flat_map(|m| m.positions.into_iter().map(|p| p.y))
         .fold(f64::MAX, f64::min);
     // The model's lowest vertex is at y = -4.8e-5 in the file.
     assert!(

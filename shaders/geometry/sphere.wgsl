@@ -2,39 +2,10 @@
 
 #import caustic::math::INV_FOUR_PI
 
-// A sphere is the unit sphere in object space, placed by an affine map. The GPU
-// stores the world-to-object map as three rows (r.xyz = linear part, r.w =
-// translation), so ellipsoids from non-uniform scale come for free.
-struct Affine {
-    row_x: vec4f,
-    row_y: vec4f,
-    row_z: vec4f,
-}
+#import caustic::geometry::affine::{Affine, affine_point, affine_vector, affine_normal}
 
-fn affine_point(m: Affine, p: vec3f) -> vec3f {
-    return vec3f(dot(m.row_x.xyz, p) + m.row_x.w, dot(m.row_y.xyz, p) + m.row_y.w, dot(m.row_z.xyz, p) + m.row_z.w);
-}
-
-fn affine_vector(m: Affine, v: vec3f) -> vec3f {
-    return vec3f(dot(m.row_x.xyz, v), dot(m.row_y.xyz, v), dot(m.row_z.xyz, v));
-}
-
-// Inverse of the world-to-object map applied to a point: object -> world.
-fn affine_inverse_point(m: Affine, p_obj: vec3f) -> vec3f {
-    let a = m.row_x.xyz;
-    let b = m.row_y.xyz;
-    let c = m.row_z.xyz;
-    let bc = cross(b, c);
-    let det = dot(a, bc);
-    let q = p_obj - vec3f(m.row_x.w, m.row_y.w, m.row_z.w);
-    return (bc * q.x + cross(c, a) * q.y + cross(a, b) * q.z) / det;
-}
-
-// World-space normal (unnormalised) at object point p_obj: the inverse
-// transpose of object->world is the transpose of world->object.
-fn sphere_normal_unnormalized(m: Affine, p_obj: vec3f) -> vec3f {
-    return m.row_x.xyz * p_obj.x + m.row_y.xyz * p_obj.y + m.row_z.xyz * p_obj.z;
-}
+// A sphere is the unit sphere in object space, placed by an affine map, so
+// ellipsoids from non-uniform scale come for free.
 
 // Returns t of the nearest hit in (0, t_max), or -1. The discriminant is
 // computed from the closest-approach vector (Haines et al., Ray Tracing Gems
@@ -77,5 +48,5 @@ fn sphere_object_point(o: vec3f, d: vec3f, m: Affine, t: f32) -> vec3f {
 // uniformly: 1 / (4 pi) divided by the area scale |det M| |M^-T n| (Nanson).
 fn sphere_pdf_area(m: Affine, p_obj: vec3f) -> f32 {
     let det_inv = abs(dot(m.row_x.xyz, cross(m.row_y.xyz, m.row_z.xyz)));
-    return INV_FOUR_PI * det_inv / length(sphere_normal_unnormalized(m, p_obj));
+    return INV_FOUR_PI * det_inv / length(affine_normal(m, p_obj));
 }

@@ -23,7 +23,7 @@
 #import caustic::scene::{materials, prim_info}
 #import caustic::material::{Material, MAT_DIFFUSE, MAT_GLTF_PBR}
 #import caustic::bvh::{Hit, trace_closest, trace_occluded, NO_HIT}
-#import caustic::surface::surface_at
+#import caustic::surface::{hit_material, surface_at}
 #import caustic::shading::material_at
 #import caustic::film::{Aov, accumulator_new, accumulator_add, film_commit, film_count_rays}
 #import caustic::frame::frame
@@ -69,6 +69,7 @@ const F_HIT: u32 = 7u;          // t, prim, barycentrics
 const F_SHADOW_ORIGIN: u32 = 8u;     // o, t_max
 const F_SHADOW_DIRECTION: u32 = 9u;  // d
 const F_SHADOW_CONTRIBUTION: u32 = 10u;
+const F_HIT_INSTANCE: u32 = 11u;     // x: the hit's instance (Hit.instance)
 // Status word: the scattering depth in the low 16 bits (Wavefront::new
 // checks max_depth fits), then the flags.
 const DEPTH_MASK: u32 = 0xffffu;
@@ -298,7 +299,8 @@ fn extend_path(i: u32) -> u32 {
         return NO_LIST;
     }
     state[slot(F_HIT, i)] = vec4f(hit.t, bitcast<f32>(hit.prim), hit.bary);
-    return material_class(materials[prim_info[hit.prim].material].kind);
+    state[slot(F_HIT_INSTANCE, i)].x = bitcast<f32>(hit.instance);
+    return material_class(materials[hit_material(hit)].kind);
 }
 
 // Closest hits of the queued rays; hits go to their material's shade queue.
@@ -363,7 +365,7 @@ fn shade(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_ind
         let aov_was_open = p.aov_open;
         var rng = load_rng(i);
         let h = state[slot(F_HIT, i)];
-        let hit = Hit(h.x, bitcast<u32>(h.y), h.zw);
+        let hit = Hit(h.x, bitcast<u32>(h.y), h.zw, bitcast<u32>(state[slot(F_HIT_INSTANCE, i)].x));
         var s = surface_at(hit, p.o, p.d);
         let m = specialised(material_at(materials[s.material], &s));
         let shadow = path_hit(&p, &rng, hit, s, m);

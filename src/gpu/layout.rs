@@ -8,10 +8,12 @@ use crate::bvh;
 use crate::scene::{
     Bsdf, Camera, Environment, EnvironmentMap, Mesh, Scene, Shape, Texture, TextureRef, Wrap,
 };
-use anyhow::Result;
+use anyhow::{Result, bail};
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat4, DVec3, Vec3, Vec3A};
 use obvhs::aabb::Aabb;
+use std::collections::HashMap;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// `BvhNode` in shaders/scene.wgsl.
@@ -26,6 +28,9 @@ pub struct GpuBvhNode {
 
 pub const PRIM_TRIANGLE: u32 = 0;
 pub const PRIM_SPHERE: u32 = 1;
+/// A placement of a shared mesh: its geometry is the world-to-object map,
+/// `attributes` the root of the mesh's BVH and `material` the placement's.
+pub const PRIM_INSTANCE: u32 = 2;
 /// `PrimInfo.kind` holds the primitive kind in its low byte and, above it,
 /// which per-vertex attributes the primitive stores (one vec4 each, in this
 /// order, for each of its three vertices).
@@ -142,8 +147,11 @@ pub struct SceneLayout {
     pub lights: Vec<GpuLight>,
     /// World-space point that became the origin (the camera position).
     pub origin: DVec3,
+    /// Triangles stored: an instanced mesh counts once.
     pub triangle_count: usize,
     pub sphere_count: usize,
+    /// Placements of shared meshes traced through their own BVH.
+    pub instance_count: usize,
     pub bvh_build_time: Duration,
     /// Environment map texels (rgb, padded) and sampling CDFs; one zero
     /// element each without a map.
@@ -205,16 +213,34 @@ struct Prim {
     power: f64,
 }
 
-/// `build` with the texel budget of wgpu's default storage binding (128 MiB).
-pub fn build(scene: &Scene) -> Result<SceneLayout> {
-    build_with_texel_budget(scene, 128 << 20)
+/// How `build_with` lays a scene out.
+#[derive(Clone, Copy, Debug)]
+pub struct LayoutOptions {
+    /// Textures are halved until their texels fit (the adapter's storage
+    /// binding size).
+    pub max_texel_bytes: u64,
+    /// Meshes placed several times are stored once, under a two-level BVH;
+    /// without it every placement is a world-space copy.
+    pub instancing: bool,
 }
 
-/// Lays the scene out; textures are halved until their texels fit
-/// `max_texel_bytes` (the adapter's storage binding size).
-pub fn build_with_texel_budget(scene: &Scene, max_texel_bytes: u64) -> Result<SceneLayout> {
+impl Default for LayoutOptions {
+    /// wgpu's default storage binding size (128 MiB), instancing on.
+    fn default() -> Self {
+        LayoutOptions {
+            max_texel_bytes: 128 << 20,
+            instancing: true,
+        }
+    }
+}
+
+pub fn build(scene: &Scene) -> Result<SceneLayout> {
+    build_with(scene, &LayoutOptions::default())
+}
+
+pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout> {
     let origin = scene.camera.position;
-    let textures = pack_textures(scene, max_texel_bytes);
+    let textures = pack_textures(scene, options.max_texel_bytes);
     let mut texture_slots: Vec<GpuTextureSlot> = Vec::new();
     let mut slot = |r: &Option<TextureRef>, srgb: bool, scale: f32| -> u32 {
         let Some(r) = r else { return NO_TEXTURE };
@@ -263,63 +289,44 @@ pub fn build_with_texel_budget(scene: &Scene, max_texel_bytes: u64) -> Result<Sc
     if texture_slots.is_empty() {
         texture_slots.push(GpuTextureSlot::zeroed());
     }
+    let meshes = instanced_meshes(scene, &emitted, options.instancing);
+    let instanced: HashMap<*const Mesh, usize> = meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| (std::ptr::from_ref(*m), i))
+        .collect();
+    // Top-level primitives: world-space triangles and spheres, then one
+    // primitive per instance of a shared mesh.
     let mut prims: Vec<Prim> = Vec::with_capacity(scene.triangle_count());
-    let (mut triangle_count, mut sphere_count) = (0, 0);
+    let mut placements: Vec<(usize, DMat4, usize)> = Vec::new();
+    let mut sphere_count = 0;
     for shape in &scene.shapes {
         match shape {
-            Shape::Mesh(mesh) => {
-                let rebased: Vec<Vec3> = mesh
-                    .positions
-                    .iter()
-                    .map(|p| (*p - origin).as_vec3())
-                    .collect();
-                for t in &mesh.triangles {
-                    let [a, b, c] = t.map(|i| rebased[i as usize]);
-                    // Area from the f64 positions: the f32 ones may have collapsed.
-                    let [pa, pb, pc] = t.map(|i| mesh.positions[i as usize]);
-                    let area = 0.5 * (pb - pa).cross(pc - pa).length();
-                    if !(area > 0.0) || (b - a).cross(c - a) == Vec3::ZERO {
-                        continue;
-                    }
-                    let v4 = |v: Vec3| [v.x, v.y, v.z, 0.0];
-                    let (flags, attributes) = vertex_attributes(mesh, t);
-                    let lo = a.min(b).min(c);
-                    let hi = a.max(b).max(c);
-                    prims.push(Prim {
-                        geometry: [v4(a), v4(b), v4(c)],
-                        info: GpuPrimInfo {
-                            kind: PRIM_TRIANGLE | flags,
-                            material: mesh.material as u32,
-                            attributes: NO_ATTRIBUTES,
-                            light_pmf: 0.0,
-                        },
-                        attributes,
-                        bounds: Aabb::new(Vec3A::from(lo), Vec3A::from(hi)),
-                        power: emitted[mesh.material] * area * std::f64::consts::PI,
-                    });
-                    triangle_count += 1;
+            Shape::Mesh {
+                mesh,
+                object_to_world,
+                material,
+            } => match instanced.get(&Arc::as_ptr(mesh)) {
+                Some(&geometry) if emitted[*material] == 0.0 => {
+                    placements.push((geometry, *object_to_world, *material));
                 }
-            }
+                _ => {
+                    let world = mesh.transformed(object_to_world);
+                    let power = emitted[*material] * std::f64::consts::PI;
+                    triangle_prims(&world, *material, origin, power, &mut prims);
+                }
+            },
             Shape::Sphere {
                 object_to_world,
                 material,
             } => {
                 let m = DMat4::from_translation(-origin) * *object_to_world;
-                let inv = m.inverse();
-                let row = |i: usize| {
-                    [
-                        inv.x_axis[i] as f32,
-                        inv.y_axis[i] as f32,
-                        inv.z_axis[i] as f32,
-                        inv.w_axis[i] as f32,
-                    ]
-                };
                 let (lo, hi) = crate::scene::sphere_bounds(&m);
                 // Round the box outwards so f32 conversion never shrinks it.
                 let lo = lo.as_vec3() - lo.abs().as_vec3() * 1e-6;
                 let hi = hi.as_vec3() + hi.abs().as_vec3() * 1e-6;
                 prims.push(Prim {
-                    geometry: [row(0), row(1), row(2)],
+                    geometry: affine_rows(&m.inverse()),
                     info: GpuPrimInfo {
                         kind: PRIM_SPHERE,
                         material: *material as u32,
@@ -334,18 +341,86 @@ pub fn build_with_texel_budget(scene: &Scene, max_texel_bytes: u64) -> Result<Sc
             }
         }
     }
+    let mut triangle_count = prims.len() - sphere_count;
+
+    // One bottom-level BVH per instanced mesh, in its object space.
+    let mut blases = Vec::with_capacity(meshes.len());
+    let mut build_time = Duration::ZERO;
+    for mesh in &meshes {
+        let mut local = Vec::new();
+        triangle_prims(mesh, 0, DVec3::ZERO, 0.0, &mut local);
+        triangle_count += local.len();
+        let boxes: Vec<Aabb> = local.iter().map(|p| p.bounds).collect();
+        let tree = bvh::build(&boxes)?;
+        build_time += tree.build_time;
+        blases.push((tree, local));
+    }
+    let mut instance_count = 0;
+    for &(geometry, object_to_world, material) in &placements {
+        let (tree, local) = &blases[geometry];
+        if local.is_empty() {
+            continue;
+        }
+        let m = DMat4::from_translation(-origin) * object_to_world;
+        let root = tree.nodes[0];
+        prims.push(Prim {
+            geometry: affine_rows(&m.inverse()),
+            info: GpuPrimInfo {
+                kind: PRIM_INSTANCE,
+                material: material as u32,
+                // Patched to the global index of the BLAS root below.
+                attributes: geometry as u32,
+                light_pmf: 0.0,
+            },
+            attributes: Vec::new(),
+            bounds: transformed_box(&m, root.min, root.max),
+            power: 0.0,
+        });
+        instance_count += 1;
+    }
 
     let boxes: Vec<Aabb> = prims.iter().map(|p| p.bounds).collect();
-    let tree = bvh::build(&boxes)?;
-    let mut geometry = Vec::with_capacity(3 * prims.len().max(1));
-    let mut info = Vec::with_capacity(prims.len().max(1));
+    let top = bvh::build(&boxes)?;
+    build_time += top.build_time;
+    let mut nodes = top.nodes.clone();
+    let mut ordered: Vec<&Prim> = top.order.iter().map(|&i| &prims[i as usize]).collect();
+    let mut blas_roots = Vec::with_capacity(blases.len());
+    let mut deepest_blas = 0;
+    for (tree, local) in &blases {
+        let (node_base, prim_base) = (nodes.len() as u32, ordered.len() as u32);
+        blas_roots.push(node_base);
+        deepest_blas = deepest_blas.max(bvh::tree_depth(&tree.nodes));
+        nodes.extend(tree.nodes.iter().map(|n| GpuBvhNode {
+            first: n.first
+                + if n.prim_count > 0 {
+                    prim_base
+                } else {
+                    node_base
+                },
+            ..*n
+        }));
+        ordered.extend(tree.order.iter().map(|&i| &local[i as usize]));
+    }
+    // Traversal holds the top-level path, a leaf's instances and one BLAS path.
+    let widest_leaf = top.nodes.iter().map(|n| n.prim_count).max().unwrap_or(0) as usize;
+    let stack_need = bvh::tree_depth(&top.nodes) + widest_leaf + deepest_blas;
+    if !blases.is_empty() && stack_need > bvh::MAX_DEPTH {
+        bail!(
+            "the two-level BVH needs {stack_need} stack entries, more than the traversal's {}",
+            bvh::MAX_DEPTH
+        );
+    }
+
+    let mut geometry = Vec::with_capacity(3 * ordered.len().max(1));
+    let mut info = Vec::with_capacity(ordered.len().max(1));
     let mut attributes = Vec::new();
     let mut power = Vec::new();
-    for &i in &tree.order {
-        let p = &prims[i as usize];
+    for p in ordered {
         geometry.extend_from_slice(&p.geometry);
         let mut pi = p.info;
-        if !p.attributes.is_empty() {
+        if pi.kind == PRIM_INSTANCE {
+            pi.attributes = blas_roots[pi.attributes as usize];
+        } else if !p.attributes.is_empty() {
             pi.attributes = attributes.len() as u32;
             attributes.extend_from_slice(&p.attributes);
         }
@@ -392,7 +467,7 @@ pub fn build_with_texel_budget(scene: &Scene, max_texel_bytes: u64) -> Result<Sc
         downscaled_textures: textures.downscaled,
         env_texels,
         env_cdf,
-        nodes: tree.nodes,
+        nodes,
         geometry,
         info,
         attributes,
@@ -401,8 +476,108 @@ pub fn build_with_texel_budget(scene: &Scene, max_texel_bytes: u64) -> Result<Sc
         origin,
         triangle_count,
         sphere_count,
-        bvh_build_time: tree.build_time,
+        instance_count,
+        bvh_build_time: build_time,
     })
+}
+
+/// Meshes placed more than once without emission (an emitting placement is
+/// its own light and stays in world space), in first-use order. These get a
+/// bottom-level BVH of their own; everything else is flattened.
+fn instanced_meshes<'a>(scene: &'a Scene, emitted: &[f64], enabled: bool) -> Vec<&'a Mesh> {
+    let mut uses: HashMap<*const Mesh, usize> = HashMap::new();
+    let mut order = Vec::new();
+    for shape in &scene.shapes {
+        if let Shape::Mesh { mesh, material, .. } = shape
+            && emitted[*material] == 0.0
+        {
+            let n = uses.entry(Arc::as_ptr(mesh)).or_insert(0);
+            if *n == 0 {
+                order.push(mesh.as_ref());
+            }
+            *n += 1;
+        }
+    }
+    if !enabled {
+        return Vec::new();
+    }
+    order.retain(|m| uses[&std::ptr::from_ref(*m)] >= 2);
+    order
+}
+
+/// The triangles of `mesh` (positions relative to `origin`), skipping
+/// degenerate ones; `power_per_area` is pi times the emitted luminance.
+fn triangle_prims(
+    mesh: &Mesh,
+    material: usize,
+    origin: DVec3,
+    power_per_area: f64,
+    out: &mut Vec<Prim>,
+) {
+    let rebased: Vec<Vec3> = mesh
+        .positions
+        .iter()
+        .map(|p| (*p - origin).as_vec3())
+        .collect();
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|i| rebased[i as usize]);
+        // Area from the f64 positions: the f32 ones may have collapsed.
+        let [pa, pb, pc] = t.map(|i| mesh.positions[i as usize]);
+        let area = 0.5 * (pb - pa).cross(pc - pa).length();
+        if !(area > 0.0) || (b - a).cross(c - a) == Vec3::ZERO {
+            continue;
+        }
+        let v4 = |v: Vec3| [v.x, v.y, v.z, 0.0];
+        let (flags, attributes) = vertex_attributes(mesh, t);
+        out.push(Prim {
+            geometry: [v4(a), v4(b), v4(c)],
+            info: GpuPrimInfo {
+                kind: PRIM_TRIANGLE | flags,
+                material: material as u32,
+                attributes: NO_ATTRIBUTES,
+                light_pmf: 0.0,
+            },
+            attributes,
+            bounds: Aabb::new(Vec3A::from(a.min(b).min(c)), Vec3A::from(a.max(b).max(c))),
+            power: power_per_area * area,
+        });
+    }
+}
+
+/// The three rows (linear part | translation) of an affine map, as
+/// `Affine` in shaders/geometry/affine.wgsl stores them.
+fn affine_rows(m: &DMat4) -> [[f32; 4]; 3] {
+    let row = |i: usize| {
+        [
+            m.x_axis[i] as f32,
+            m.y_axis[i] as f32,
+            m.z_axis[i] as f32,
+            m.w_axis[i] as f32,
+        ]
+    };
+    [row(0), row(1), row(2)]
+}
+
+/// World bounds of an object-space box under `m`: the box of its eight
+/// corners, rounded outwards so f32 conversion never shrinks it.
+fn transformed_box(m: &DMat4, lo: [f32; 3], hi: [f32; 3]) -> Aabb {
+    let mut out_lo = DVec3::INFINITY;
+    let mut out_hi = DVec3::NEG_INFINITY;
+    for i in 0..8 {
+        let pick = |axis: usize| {
+            if i & (1 << axis) != 0 {
+                hi[axis]
+            } else {
+                lo[axis]
+            }
+        };
+        let p = m.transform_point3(DVec3::new(pick(0) as f64, pick(1) as f64, pick(2) as f64));
+        out_lo = out_lo.min(p);
+        out_hi = out_hi.max(p);
+    }
+    let pad = |v: DVec3| v.abs() * 1e-6 + 1e-30;
+    let (a, b) = (out_lo - pad(out_lo), out_hi + pad(out_hi));
+    Aabb::new(Vec3A::from(a.as_vec3()), Vec3A::from(b.as_vec3()))
 }
 
 /// Surface area of the unit sphere under `m`, by Knud Thomsen's formula on the

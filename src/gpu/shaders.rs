@@ -25,6 +25,7 @@ const MODULES: &[(&str, &str)] = &[
     shader!("common/rng.wgsl"),
     shader!("common/sampling.wgsl"),
     shader!("geometry/triangle.wgsl"),
+    shader!("geometry/affine.wgsl"),
     shader!("geometry/sphere.wgsl"),
     shader!("geometry/offset.wgsl"),
     shader!("material.wgsl"),

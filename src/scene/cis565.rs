@@ -8,7 +8,7 @@
 //!   events, so max_depth = DEPTH - 1.
 //! - `Emitting` radiance is `RGB * EMITTANCE`.
 
-use super::shapes::{cube, trs_degrees};
+use super::shapes::{trs_degrees, unit_cube};
 use super::{Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape};
 use anyhow::{Context, Result, bail};
 use glam::{DMat4, DVec3, Vec3};
@@ -84,7 +84,7 @@ pub fn parse(root: &Value) -> Result<Scene> {
             bail!("{at}.SCALE: the transform is singular");
         }
         match kind {
-            "cube" => shapes.push(Shape::Mesh(cube(&m, material))),
+            "cube" => shapes.push(Shape::placed(unit_cube(), m, material)),
             // The base code's sphere has radius 0.5; ours is the unit sphere.
             "sphere" => shapes.push(Shape::Sphere {
                 object_to_world: m * DMat4::from_scale(DVec3::splat(0.5)),

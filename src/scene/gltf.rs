@@ -4,15 +4,16 @@
 //! until the metallic-roughness BRDF lands.
 
 use super::assets::{Assets, confined_path};
-use super::shapes::transform_mesh;
 use super::{
     Bsdf, Camera, Environment, GltfPbr, Material, Mesh, NamedCamera, Scene, SceneSettings, Shape,
     Texture, TextureRef, Wrap,
 };
 use anyhow::{Context, Result, bail};
 use base64::Engine;
-use glam::{DMat4, DVec3, Mat4, Vec3};
+use glam::{DMat4, DQuat, DVec3, Mat4, Vec3};
 use gltf::mesh::Mode;
+use std::collections::HashMap;
+use std::sync::Arc;
 
 /// Extensions whose meaning this loader honours (the rest are reported).
 const SUPPORTED_EXTENSIONS: &[&str] = &[
@@ -22,6 +23,7 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_ior",
     "KHR_materials_transmission",
     "KHR_materials_volume",
+    "EXT_mesh_gpu_instancing",
 ];
 
 pub(super) const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
@@ -72,6 +74,8 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     let mut stack: Vec<(gltf::Node, DMat4)> = scene.nodes().map(|n| (n, DMat4::IDENTITY)).collect();
     stack.reverse();
     let mut skipped_modes = Vec::new();
+    // Primitives reading the same accessors share one mesh (None: not triangles).
+    let mut geometries: HashMap<GeometryKey, Option<Arc<Mesh>>> = HashMap::new();
     // Depth-first, in document order: "the first camera" is well defined.
     while let Some((node, parent)) = stack.pop() {
         let local = Mat4::from_cols_array_2d(&node.transform().matrix()).as_dmat4();
@@ -85,18 +89,39 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
             cameras.push(NamedCamera { name, camera, note });
         }
         if let Some(mesh) = node.mesh() {
+            let placements = match gpu_instances(&node, &document, &buffers)? {
+                Some(local) => local.into_iter().map(|m| world * m).collect(),
+                None => vec![world],
+            };
             for prim in mesh.primitives() {
                 let material = prim.material().index().unwrap_or(default_material);
-                match primitive_mesh(&prim, &buffers, material) {
-                    Ok(Some(m)) => shapes.push(Shape::Mesh(transform_mesh(m, &world))),
-                    Ok(None) => skipped_modes.push(mesh.name().unwrap_or("(unnamed)").to_owned()),
-                    Err(e) => {
-                        return Err(e.context(format!(
-                            "mesh `{}` primitive {}",
-                            mesh.name().unwrap_or("(unnamed)"),
-                            prim.index()
-                        )));
+                let key = GeometryKey::of(&prim);
+                let geometry = match geometries.get(&key) {
+                    Some(g) => g.clone(),
+                    None => {
+                        let g = primitive_mesh(&prim, &buffers)
+                            .with_context(|| {
+                                format!(
+                                    "mesh `{}` primitive {}",
+                                    mesh.name().unwrap_or("(unnamed)"),
+                                    prim.index()
+                                )
+                            })?
+                            .map(Arc::new);
+                        geometries.insert(key, g.clone());
+                        g
                     }
+                };
+                let Some(geometry) = geometry else {
+                    skipped_modes.push(mesh.name().unwrap_or("(unnamed)").to_owned());
+                    continue;
+                };
+                for m in &placements {
+                    shapes.push(Shape::Mesh {
+                        mesh: geometry.clone(),
+                        object_to_world: *m,
+                        material,
+                    });
                 }
             }
         }
@@ -114,10 +139,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
 
     // glTF carries no environment; a file without any emitter would render
     // black, so it gets the neutral lighting glTF viewers default to.
-    let emits = |s: &Shape| match s {
-        Shape::Mesh(m) => materials[m.material].emission.max_element() > 0.0,
-        Shape::Sphere { material, .. } => materials[*material].emission.max_element() > 0.0,
-    };
+    let emits = |s: &Shape| materials[s.material()].emission.max_element() > 0.0;
     let environment = if shapes.iter().any(emits) {
         Environment::None
     } else {
@@ -183,11 +205,153 @@ fn frame_bounds(scene: &Scene) -> Camera {
     Camera::look_at(center + DVec3::Z * distance, center, DVec3::Y, vfov)
 }
 
-fn primitive_mesh(
-    prim: &gltf::Primitive,
+/// What makes two primitives the same geometry: the accessors they read
+/// (meshes differ in material, not in these).
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+struct GeometryKey {
+    mode: u32,
+    indices: Option<usize>,
+    /// POSITION, NORMAL, TEXCOORD_0, TEXCOORD_1, COLOR_0.
+    attributes: [Option<usize>; 5],
+}
+
+impl GeometryKey {
+    fn of(prim: &gltf::Primitive) -> Self {
+        use gltf::Semantic;
+        let accessor = |s: Semantic| prim.get(&s).map(|a| a.index());
+        GeometryKey {
+            mode: prim.mode().as_gl_enum(),
+            indices: prim.indices().map(|a| a.index()),
+            attributes: [
+                accessor(Semantic::Positions),
+                accessor(Semantic::Normals),
+                accessor(Semantic::TexCoords(0)),
+                accessor(Semantic::TexCoords(1)),
+                accessor(Semantic::Colors(0)),
+            ],
+        }
+    }
+}
+
+/// The node's EXT_mesh_gpu_instancing transforms (TRS per instance, in the
+/// node's space), or None when it has none.
+fn gpu_instances(
+    node: &gltf::Node,
+    document: &gltf::Document,
     buffers: &[Vec<u8>],
-    material: usize,
-) -> Result<Option<Mesh>> {
+) -> Result<Option<Vec<DMat4>>> {
+    let Some(ext) = node.extension_value("EXT_mesh_gpu_instancing") else {
+        return Ok(None);
+    };
+    let at = format!(
+        "node `{}`: EXT_mesh_gpu_instancing",
+        node.name().unwrap_or("(unnamed)")
+    );
+    let attributes = ext
+        .get("attributes")
+        .and_then(|a| a.as_object())
+        .with_context(|| format!("{at}: no attributes"))?;
+    let read = |name: &str, width: usize| -> Result<Option<Vec<Vec<f64>>>> {
+        let Some(index) = attributes.get(name) else {
+            return Ok(None);
+        };
+        let accessor = index
+            .as_u64()
+            .and_then(|i| document.accessors().nth(i as usize))
+            .with_context(|| format!("{at}.{name}: no such accessor {index}"))?;
+        read_floats(&accessor, width, buffers)
+            .with_context(|| format!("{at}.{name}"))
+            .map(Some)
+    };
+    let translations = read("TRANSLATION", 3)?;
+    let rotations = read("ROTATION", 4)?;
+    let scales = read("SCALE", 3)?;
+    let counts: Vec<usize> = [&translations, &rotations, &scales]
+        .iter()
+        .filter_map(|a| a.as_ref().map(Vec::len))
+        .collect();
+    let Some(&count) = counts.first() else {
+        bail!("{at}: needs TRANSLATION, ROTATION or SCALE");
+    };
+    if counts.iter().any(|&c| c != count) {
+        bail!("{at}: the attributes' counts differ ({counts:?})");
+    }
+    let instance = |i: usize| -> Result<DMat4> {
+        let t = translations
+            .as_ref()
+            .map_or(DVec3::ZERO, |v| DVec3::from_slice(&v[i]));
+        let r = rotations
+            .as_ref()
+            .map_or(DQuat::IDENTITY, |v| DQuat::from_slice(&v[i]));
+        let s = scales
+            .as_ref()
+            .map_or(DVec3::ONE, |v| DVec3::from_slice(&v[i]));
+        let m = DMat4::from_scale_rotation_translation(s, r.normalize(), t);
+        if !m.is_finite() || m.determinant() == 0.0 {
+            bail!("{at}: instance {i} has a singular or non-finite transform");
+        }
+        Ok(m)
+    };
+    (0..count).map(instance).collect::<Result<_>>().map(Some)
+}
+
+/// An accessor of `width` floats per element: f32, or normalized integers
+/// (read as the specification maps them to [-1, 1] or [0, 1]).
+fn read_floats(
+    accessor: &gltf::Accessor,
+    width: usize,
+    buffers: &[Vec<u8>],
+) -> Result<Vec<Vec<f64>>> {
+    use gltf::accessor::{DataType, Dimensions, Iter};
+    let dims = match accessor.dimensions() {
+        Dimensions::Vec3 => 3,
+        Dimensions::Vec4 => 4,
+        other => bail!("expected {width} components, the accessor is {other:?}"),
+    };
+    if dims != width {
+        bail!("expected {width} components, the accessor has {dims}");
+    }
+    let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| d.as_slice());
+    let bad = || {
+        anyhow::anyhow!(
+            "accessor {} is out of its buffer's bounds",
+            accessor.index()
+        )
+    };
+    macro_rules! read {
+        ($t:ty, $scale:expr) => {{
+            let rows: Vec<Vec<f64>> = if width == 3 {
+                Iter::<[$t; 3]>::new(accessor.clone(), get)
+                    .ok_or_else(bad)?
+                    .map(|v| v.iter().map(|&x| $scale(x)).collect())
+                    .collect()
+            } else {
+                Iter::<[$t; 4]>::new(accessor.clone(), get)
+                    .ok_or_else(bad)?
+                    .map(|v| v.iter().map(|&x| $scale(x)).collect())
+                    .collect()
+            };
+            rows
+        }};
+    }
+    let rows = match (accessor.data_type(), accessor.normalized()) {
+        (DataType::F32, _) => read!(f32, |x: f32| x as f64),
+        (DataType::I8, true) => read!(i8, |x: i8| (x as f64 / 127.0).max(-1.0)),
+        (DataType::U8, true) => read!(u8, |x: u8| x as f64 / 255.0),
+        (DataType::I16, true) => read!(i16, |x: i16| (x as f64 / 32767.0).max(-1.0)),
+        (DataType::U16, true) => read!(u16, |x: u16| x as f64 / 65535.0),
+        (t, n) => bail!(
+            "component type {t:?}{} is not allowed here",
+            if n { " normalized" } else { "" }
+        ),
+    };
+    if rows.iter().flatten().any(|x| !x.is_finite()) {
+        bail!("non-finite value");
+    }
+    Ok(rows)
+}
+
+fn primitive_mesh(prim: &gltf::Primitive, buffers: &[Vec<u8>]) -> Result<Option<Mesh>> {
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
     let positions: Vec<DVec3> = reader
         .read_positions()
@@ -240,7 +404,6 @@ fn primitive_mesh(
         positions,
         normals,
         triangles,
-        material,
         uvs,
         colors,
     }))

@@ -132,18 +132,43 @@ pub struct Material {
     pub emission_texture: Option<TextureRef>,
 }
 
-/// A triangle mesh in world space.
+/// Triangle geometry in its own (object) space. Shapes place it; shapes that
+/// share one `Arc<Mesh>` are instances of the same geometry, which the GPU
+/// layout stores once (src/gpu/layout.rs).
 #[derive(Clone, Debug, Default)]
 pub struct Mesh {
     pub positions: Vec<DVec3>,
     /// Per-vertex shading normals, if the source had them.
     pub normals: Option<Vec<DVec3>>,
     pub triangles: Vec<[u32; 3]>,
-    pub material: usize,
     /// TEXCOORD_0 and TEXCOORD_1 per vertex.
     pub uvs: [Option<Vec<glam::Vec2>>; 2],
     /// COLOR_0 per vertex (linear RGBA), multiplying the base colour.
     pub colors: Option<Vec<glam::Vec4>>,
+}
+
+impl Mesh {
+    /// The mesh with every position (and normal) mapped by `m`; winding is
+    /// flipped under a mirroring map so the front side stays where it was
+    /// (the glTF rule: a negative determinant reverses the winding).
+    pub fn transformed(&self, m: &DMat4) -> Mesh {
+        let mut out = self.clone();
+        for p in &mut out.positions {
+            *p = m.transform_point3(*p);
+        }
+        if let Some(normals) = &mut out.normals {
+            let n = m.inverse().transpose();
+            for v in normals.iter_mut() {
+                *v = n.transform_vector3(*v).normalize_or_zero();
+            }
+        }
+        if m.determinant() < 0.0 {
+            for t in &mut out.triangles {
+                t.swap(1, 2);
+            }
+        }
+        out
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -153,7 +178,33 @@ pub enum Shape {
         object_to_world: DMat4,
         material: usize,
     },
-    Mesh(Mesh),
+    /// `mesh` placed by `object_to_world`, in one material.
+    Mesh {
+        mesh: std::sync::Arc<Mesh>,
+        object_to_world: DMat4,
+        material: usize,
+    },
+}
+
+impl Shape {
+    /// A mesh already in world space.
+    pub fn mesh(mesh: Mesh, material: usize) -> Shape {
+        Shape::placed(mesh, DMat4::IDENTITY, material)
+    }
+
+    pub fn placed(mesh: Mesh, object_to_world: DMat4, material: usize) -> Shape {
+        Shape::Mesh {
+            mesh: std::sync::Arc::new(mesh),
+            object_to_world,
+            material,
+        }
+    }
+
+    pub fn material(&self) -> usize {
+        match self {
+            Shape::Sphere { material, .. } | Shape::Mesh { material, .. } => *material,
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -229,12 +280,27 @@ impl Scene {
         }
     }
 
+    /// Triangles as rendered: an instanced mesh counts once per placement.
     pub fn triangle_count(&self) -> usize {
         self.shapes
             .iter()
             .map(|s| match s {
-                Shape::Mesh(m) => m.triangles.len(),
+                Shape::Mesh { mesh, .. } => mesh.triangles.len(),
                 Shape::Sphere { .. } => 0,
+            })
+            .sum()
+    }
+
+    /// Triangles stored: a mesh shared by several shapes counts once.
+    pub fn stored_triangle_count(&self) -> usize {
+        let mut seen = std::collections::HashSet::new();
+        self.shapes
+            .iter()
+            .map(|s| match s {
+                Shape::Mesh { mesh, .. } if seen.insert(std::sync::Arc::as_ptr(mesh)) => {
+                    mesh.triangles.len()
+                }
+                _ => 0,
             })
             .sum()
     }
@@ -245,10 +311,15 @@ impl Scene {
         let mut hi = DVec3::splat(f64::NEG_INFINITY);
         for shape in &self.shapes {
             match shape {
-                Shape::Mesh(m) => {
-                    for p in &m.positions {
-                        lo = lo.min(*p);
-                        hi = hi.max(*p);
+                Shape::Mesh {
+                    mesh,
+                    object_to_world,
+                    ..
+                } => {
+                    for p in &mesh.positions {
+                        let p = object_to_world.transform_point3(*p);
+                        lo = lo.min(p);
+                        hi = hi.max(p);
                     }
                 }
                 Shape::Sphere {
@@ -270,8 +341,10 @@ impl Scene {
         let t = DMat4::from_translation(offset);
         for shape in &mut out.shapes {
             match shape {
-                Shape::Mesh(m) => m.positions.iter_mut().for_each(|p| *p += offset),
-                Shape::Sphere {
+                Shape::Mesh {
+                    object_to_world, ..
+                }
+                | Shape::Sphere {
                     object_to_world, ..
                 } => *object_to_world = t * *object_to_world,
             }

@@ -2,7 +2,7 @@
 //! scenes/caustic-scene.schema.json.
 
 use super::assets::{Assets, Subfolder, confined_path};
-use super::shapes::{cube, quad, transform_mesh, trs_degrees};
+use super::shapes::{quad, trs_degrees, unit_cube};
 use super::{Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape, obj, ply};
 use anyhow::{Context, Result, bail};
 use glam::{DMat4, DVec3, Vec3};
@@ -250,7 +250,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     .with_context(|| format!("{at}.transform"))?;
                 check_invertible(&m, &at)?;
                 let mat = lookup(material, &format!("{at}.material"))?;
-                shapes.push(Shape::Mesh(cube(&m, mat)));
+                shapes.push(Shape::placed(unit_cube(), m, mat));
             }
             ShapeDef::Quad {
                 corner,
@@ -263,8 +263,8 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     .to_matrix()
                     .with_context(|| format!("{at}.transform"))?;
                 let mat = lookup(material, &format!("{at}.material"))?;
-                let q = quad((*corner).into(), (*edge_u).into(), (*edge_v).into(), mat);
-                shapes.push(Shape::Mesh(transform_mesh(q, &m)));
+                let q = quad((*corner).into(), (*edge_u).into(), (*edge_v).into());
+                shapes.push(Shape::placed(q, m, mat));
             }
             ShapeDef::Gltf {
                 file: gltf_file,
@@ -304,7 +304,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                 shapes.extend(
                     meshes
                         .into_iter()
-                        .map(|mesh| Shape::Mesh(transform_mesh(mesh, &m))),
+                        .map(|(mesh, material)| Shape::placed(mesh, m, material)),
                 );
             }
         }
@@ -424,10 +424,15 @@ fn place_gltf(
                 object_to_world: *m * object_to_world,
                 material: material + material_base,
             },
-            Shape::Mesh(mut mesh) => {
-                mesh.material += material_base;
-                Shape::Mesh(transform_mesh(mesh, m))
-            }
+            Shape::Mesh {
+                mesh,
+                object_to_world,
+                material,
+            } => Shape::Mesh {
+                mesh,
+                object_to_world: *m * object_to_world,
+                material: material + material_base,
+            },
         });
     }
     // The scene's camera and lighting are used, so the notes about the
@@ -539,7 +544,7 @@ fn load_mesh_file(
     name: &str,
     fixed_material: Option<usize>,
     by_name: &dyn Fn(&str) -> Result<usize>,
-) -> Result<Vec<super::Mesh>> {
+) -> Result<Vec<(super::Mesh, usize)>> {
     let ext = Path::new(name)
         .extension()
         .and_then(|e| e.to_str())
@@ -549,7 +554,7 @@ fn load_mesh_file(
         Some("ply") => {
             let material =
                 fixed_material.with_context(|| format!("{name}: a PLY mesh needs `material`"))?;
-            Ok(vec![ply::load(&assets.read(name)?, name, material)?])
+            Ok(vec![(ply::load(&assets.read(name)?, name)?, material)])
         }
         _ => bail!("{name}: mesh files must be .obj or .ply"),
     }

@@ -9,20 +9,21 @@ use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use std::collections::HashMap;
 
-/// Meshes of the file `name`, one per `usemtl` run. Each gets
-/// `fixed_material`, or else the scene material named by its `usemtl`.
+/// Meshes of the file `name`, one per `usemtl` run, with their materials:
+/// `fixed_material`, or else the scene material named by the `usemtl`.
 pub fn load(
     bytes: &[u8],
     name: &str,
     fixed_material: Option<usize>,
     by_name: &dyn Fn(&str) -> Result<usize>,
-) -> Result<Vec<Mesh>> {
+) -> Result<Vec<(Mesh, usize)>> {
     let text = std::str::from_utf8(bytes).with_context(|| format!("{name}: not UTF-8 text"))?;
     parse(text, fixed_material, by_name).with_context(|| name.to_owned())
 }
 
 struct Builder {
     mesh: Mesh,
+    material: usize,
     // (position index, normal index) -> vertex of this mesh.
     vertices: HashMap<(usize, Option<usize>), u32>,
 }
@@ -31,17 +32,15 @@ pub fn parse(
     text: &str,
     fixed_material: Option<usize>,
     by_name: &dyn Fn(&str) -> Result<usize>,
-) -> Result<Vec<Mesh>> {
+) -> Result<Vec<(Mesh, usize)>> {
     let mut positions: Vec<DVec3> = Vec::new();
     let mut normals: Vec<DVec3> = Vec::new();
-    let mut finished: Vec<Mesh> = Vec::new();
+    let mut finished: Vec<(Mesh, usize)> = Vec::new();
     let mut current: Option<Builder> = None;
     let mut material = fixed_material;
     let new_builder = |material: usize| Builder {
-        mesh: Mesh {
-            material,
-            ..Default::default()
-        },
+        mesh: Mesh::default(),
+        material,
         vertices: HashMap::new(),
     };
 
@@ -74,7 +73,7 @@ pub fn parse(
                 if fixed_material.is_none() {
                     let next = by_name(&name).with_context(at)?;
                     if material != Some(next) {
-                        finished.extend(current.take().map(|b| b.mesh));
+                        finished.extend(current.take().map(|b| (b.mesh, b.material)));
                     }
                     material = Some(next);
                 }
@@ -120,8 +119,8 @@ pub fn parse(
             _ => {}
         }
     }
-    finished.extend(current.map(|b| b.mesh));
-    for mesh in &mut finished {
+    finished.extend(current.map(|b| (b.mesh, b.material)));
+    for (mesh, _) in &mut finished {
         // Vertices without a normal in a mesh that has some: fall back to flat.
         if mesh
             .normals
@@ -168,10 +167,10 @@ mod tests {
             "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nusemtl a\nf 1 2 3 4\nusemtl b\nf -4 -3 -2\n";
         let meshes = parse(text, None, &named).unwrap();
         assert_eq!(meshes.len(), 2);
-        assert_eq!(meshes[0].material, 0);
-        assert_eq!(meshes[0].triangles, vec![[0, 1, 2], [0, 2, 3]]);
-        assert_eq!(meshes[1].material, 1);
-        assert_eq!(meshes[1].triangles.len(), 1);
+        assert_eq!(meshes[0].1, 0);
+        assert_eq!(meshes[0].0.triangles, vec![[0, 1, 2], [0, 2, 3]]);
+        assert_eq!(meshes[1].1, 1);
+        assert_eq!(meshes[1].0.triangles.len(), 1);
     }
 
     #[test]

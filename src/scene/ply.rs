@@ -9,12 +9,12 @@ use ply_rs_bw::parser::Parser;
 use ply_rs_bw::ply::{DefaultElement, Property};
 
 /// The mesh of the PLY file `name` with contents `bytes`.
-pub fn load(bytes: &[u8], name: &str, material: usize) -> Result<Mesh> {
+pub fn load(bytes: &[u8], name: &str) -> Result<Mesh> {
     let mut reader = std::io::Cursor::new(bytes);
     let ply = Parser::<DefaultElement>::new()
         .read_ply(&mut reader)
         .with_context(|| format!("{name}: invalid PLY"))?;
-    parse(&ply.payload, material).with_context(|| name.to_owned())
+    parse(&ply.payload).with_context(|| name.to_owned())
 }
 
 fn scalar(e: &DefaultElement, key: &str) -> Option<f64> {
@@ -44,7 +44,7 @@ fn index_list(e: &DefaultElement) -> Option<Vec<i64>> {
     })
 }
 
-fn parse(payload: &ply_rs_bw::ply::Payload<DefaultElement>, material: usize) -> Result<Mesh> {
+fn parse(payload: &ply_rs_bw::ply::Payload<DefaultElement>) -> Result<Mesh> {
     let vertices = payload.get("vertex").context("no `vertex` element")?;
     let faces = payload.get("face").context("no `face` element")?;
     let mut positions = Vec::with_capacity(vertices.len());
@@ -84,7 +84,6 @@ fn parse(payload: &ply_rs_bw::ply::Payload<DefaultElement>, material: usize) -> 
         positions,
         normals: has_normals.then_some(normals),
         triangles,
-        material,
         ..Default::default()
     })
 }

@@ -3,18 +3,16 @@
 use super::Mesh;
 use glam::{DMat4, DVec3};
 
-/// The unit cube [-0.5, 0.5]^3 transformed to world space, 12 triangles wound
-/// counter-clockwise seen from outside. A mirroring transform flips winding, so
-/// it is re-flipped to keep the front side outside.
-pub fn cube(object_to_world: &DMat4, material: usize) -> Mesh {
+/// The unit cube [-0.5, 0.5]^3, 12 triangles wound counter-clockwise seen
+/// from outside.
+pub fn unit_cube() -> Mesh {
     let corners: Vec<DVec3> = (0..8)
         .map(|i| {
-            let c = DVec3::new(
+            DVec3::new(
                 if i & 1 != 0 { 0.5 } else { -0.5 },
                 if i & 2 != 0 { 0.5 } else { -0.5 },
                 if i & 4 != 0 { 0.5 } else { -0.5 },
-            );
-            object_to_world.transform_point3(c)
+            )
         })
         .collect();
     // Each face as a quad of corner indices, counter-clockwise from outside.
@@ -26,25 +24,20 @@ pub fn cube(object_to_world: &DMat4, material: usize) -> Mesh {
         [0, 2, 3, 1], // -z
         [4, 5, 7, 6], // +z
     ];
-    let flip = object_to_world.determinant() < 0.0;
-    let mut triangles = Vec::with_capacity(12);
-    for f in FACES {
-        for tri in [[f[0], f[1], f[2]], [f[0], f[2], f[3]]] {
-            triangles.push(if flip { [tri[0], tri[2], tri[1]] } else { tri });
-        }
-    }
+    let triangles = FACES
+        .iter()
+        .flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]])
+        .collect();
     Mesh {
         positions: corners,
-        normals: None,
         triangles,
-        material,
         ..Default::default()
     }
 }
 
 /// A parallelogram `corner + s*edge_u + t*edge_v`, s,t in [0,1]; its front side
 /// faces `edge_u x edge_v`.
-pub fn quad(corner: DVec3, edge_u: DVec3, edge_v: DVec3, material: usize) -> Mesh {
+pub fn quad(corner: DVec3, edge_u: DVec3, edge_v: DVec3) -> Mesh {
     Mesh {
         positions: vec![
             corner,
@@ -54,7 +47,6 @@ pub fn quad(corner: DVec3, edge_u: DVec3, edge_v: DVec3, material: usize) -> Mes
         ],
         normals: None,
         triangles: vec![[0, 1, 2], [0, 2, 3]],
-        material,
         ..Default::default()
     }
 }
@@ -80,26 +72,6 @@ pub fn trs_degrees(translate: DVec3, rotate_degrees: DVec3, scale: DVec3) -> DMa
         * DMat4::from_scale(scale)
 }
 
-/// A mesh with every position (and normal) transformed; winding is flipped
-/// under a mirroring transform so the front side stays where it was.
-pub fn transform_mesh(mut mesh: Mesh, m: &DMat4) -> Mesh {
-    for p in &mut mesh.positions {
-        *p = m.transform_point3(*p);
-    }
-    if let Some(normals) = &mut mesh.normals {
-        let n = m.inverse().transpose();
-        for v in normals.iter_mut() {
-            *v = n.transform_vector3(*v).normalize_or_zero();
-        }
-    }
-    if m.determinant() < 0.0 {
-        for t in &mut mesh.triangles {
-            t.swap(1, 2);
-        }
-    }
-    mesh
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,7 +82,7 @@ mod tests {
             DMat4::IDENTITY,
             DMat4::from_scale(DVec3::new(-1.0, 2.0, 1.0)),
         ] {
-            let mesh = cube(&m, 0);
+            let mesh = unit_cube().transformed(&m);
             let center = m.transform_point3(DVec3::ZERO);
             for t in &mesh.triangles {
                 let [a, b, c] = t.map(|i| mesh.positions[i as usize]);

@@ -82,10 +82,11 @@ pub async fn create_job(
         let mut settings = RenderSettings::for_scene(&scene);
         apply(&mut settings, &job_settings);
         check_render(&limits, &settings)?;
-        if scene.triangle_count() > limits.max_triangles {
+        // Memory is what the limit protects: shared meshes are stored once.
+        if scene.stored_triangle_count() > limits.max_triangles {
             return Err(ApiError::invalid(format!(
                 "the scene has {} triangles, the server accepts at most {}",
-                scene.triangle_count(),
+                scene.stored_triangle_count(),
                 limits.max_triangles
             ))
             .with_field("scene"));

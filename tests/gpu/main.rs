@@ -6,6 +6,7 @@ mod common;
 mod denoise;
 mod environment;
 mod furnace;
+mod instancing;
 mod integrators;
 mod models;
 mod reference;

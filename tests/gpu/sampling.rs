@@ -34,13 +34,14 @@ fn light_scene() -> Scene {
         settings: SceneSettings::default(),
         materials: vec![light("triangle", 1.0), light("sphere", 2.0)],
         shapes: vec![
-            Shape::Mesh(Mesh {
-                positions: TRIANGLE.to_vec(),
-                normals: None,
-                triangles: vec![[0, 1, 2]],
-                material: 0,
-                ..Default::default()
-            }),
+            Shape::mesh(
+                Mesh {
+                    positions: TRIANGLE.to_vec(),
+                    triangles: vec![[0, 1, 2]],
+                    ..Default::default()
+                },
+                0,
+            ),
             Shape::Sphere {
                 object_to_world: DMat4::from_translation(SPHERE_CENTER)
                     * DMat4::from_scale(DVec3::splat(SPHERE_RADIUS)),
