@@ -265,6 +265,8 @@ pub struct Ablation {
     /// unbiased estimator): lower is better at equal time.
     pub rel_mse_at_baseline_time: f64,
     pub speedup: f64,
+    /// Bytes of the scene's GPU buffers under this variant.
+    pub scene_bytes: u64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -690,6 +692,7 @@ fn ablate(
             rel_mse: err,
             rel_mse_at_baseline_time: err * seconds / base_seconds,
             speedup: base_seconds / seconds,
+            scene_bytes: stats.scene_bytes,
         });
     }
     Ok(results)
@@ -699,14 +702,41 @@ type AblationStudy = fn(&GpuContext, &str, &Scene, &Image, &BenchOptions) -> Res
 
 /// The ablation study a scene hosts: scheduling switches where several
 /// material classes meet, workgroup sizes on the complex scene, the BVH on
-/// the smallest one.
+/// the smallest one, instancing where 98 spheres share one mesh.
 fn ablation_study(scene: &str) -> Option<AblationStudy> {
     match scene {
         "materials" => Some(scheduling_ablations),
         "showcase" => Some(tuning_sweep),
         "cornell_lambert" => Some(traversal_ablation),
+        "metal_rough_spheres" => Some(instancing_ablation),
         _ => None,
     }
+}
+
+fn instancing_ablation(
+    ctx: &GpuContext,
+    name: &str,
+    scene: &Scene,
+    reference: &Image,
+    options: &BenchOptions,
+) -> Result<Vec<Ablation>> {
+    let spp = (options.max_spp / 4).max(1);
+    let instanced = settings(options, IntegratorKind::Megakernel, spp, 11);
+    let flattened = RenderSettings {
+        instancing: false,
+        ..instanced.clone()
+    };
+    ablate(
+        ctx,
+        name,
+        scene,
+        reference,
+        spp,
+        vec![
+            ("megakernel, two-level BVH (instances)", instanced),
+            ("megakernel, flattened copies", flattened),
+        ],
+    )
 }
 
 fn scheduling_ablations(
@@ -952,16 +982,17 @@ fn summary(report: &BenchReport) -> String {
     );
     let _ = writeln!(
         md,
-        "| scene | triangles | BVH ms | integrator | pipeline ms | samples/s | Mrays/s (all / camera / bounce / shadow) | relMSE @ max spp | s to relMSE target |"
+        "| scene | triangles | scene MiB | BVH ms | integrator | pipeline ms | samples/s | Mrays/s (all / camera / bounce / shadow) | relMSE @ max spp | s to relMSE target |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     for s in &report.scenes {
         for (r, (_, t)) in s.integrators.iter().zip(&s.seconds_to_target) {
             let _ = writeln!(
                 md,
-                "| {} | {} | {:.1} | {:?} | {:.0} | {:.3e} | {:.1} / {:.1} / {:.1} / {:.1} | {:.3e} | {:.3} (target {:.2e}) |",
+                "| {} | {} | {:.1} | {:.1} | {:?} | {:.0} | {:.3e} | {:.1} / {:.1} / {:.1} / {:.1} | {:.3e} | {:.3} (target {:.2e}) |",
                 s.name,
                 s.triangles,
+                s.scene_bytes as f64 / (1 << 20) as f64,
                 s.bvh_build_ms,
                 r.integrator,
                 r.pipeline_ms,
@@ -979,20 +1010,21 @@ fn summary(report: &BenchReport) -> String {
     if !report.ablations.is_empty() {
         let _ = writeln!(
             md,
-            "\n| scene | variant | spp | seconds | speed-up | relMSE | relMSE at the baseline's time |"
+            "\n| scene | variant | spp | seconds | speed-up | relMSE | relMSE at the baseline's time | scene MiB |"
         );
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
         for a in &report.ablations {
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {:.3} | {:.2}x | {:.3e} | {:.3e} |",
+                "| {} | {} | {} | {:.3} | {:.2}x | {:.3e} | {:.3e} | {:.1} |",
                 a.scene,
                 a.variant,
                 a.spp,
                 a.seconds,
                 a.speedup,
                 a.rel_mse,
-                a.rel_mse_at_baseline_time
+                a.rel_mse_at_baseline_time,
+                a.scene_bytes as f64 / (1 << 20) as f64
             );
         }
     }
