@@ -1,6 +1,7 @@
 #define_import_path caustic::lights
 
-#import caustic::scene::{lights, prim_geometry, prim_info, materials, prim_affine, PRIM_TRIANGLE, PRIM_KIND_MASK}
+#import caustic::scene::{lights, prim_geometry, prim_info, materials, prim_affine, punctual_lights, PRIM_TRIANGLE, PRIM_KIND_MASK, PUNCTUAL_LIGHT, PUNCTUAL_SPOT, PUNCTUAL_DIRECTIONAL}
+#import caustic::math::F32_MAX
 #import caustic::material::NO_TEXTURE
 #import caustic::surface::vertex_data
 #import caustic::texture::sample_texture
@@ -9,8 +10,9 @@
 #import caustic::geometry::affine::{affine_inverse_point, affine_normal}
 #import caustic::geometry::sphere::sphere_pdf_area
 
-// Area lights: every emissive triangle or sphere, picked by emitted power from
-// the CDF built in src/gpu/layout.rs, then sampled uniformly by area.
+// Lights: every emissive triangle or sphere, sampled uniformly by area, and
+// the punctual lights, all picked by emitted power from the CDF built in
+// src/gpu/layout.rs.
 struct LightSample {
     p: vec3f,
     // Unit normal on the emitting side.
@@ -36,8 +38,49 @@ fn pick_light(u: f32, count: u32) -> u32 {
 }
 
 
-fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
-    let prim = lights[pick_light(u_pick, count)].prim;
+// The light entry for u: an emissive primitive, or PUNCTUAL_LIGHT | index.
+fn pick_light_entry(u_pick: f32, count: u32) -> u32 {
+    return lights[pick_light(u_pick, count)].prim;
+}
+
+fn is_punctual(entry: u32) -> bool {
+    return (entry & PUNCTUAL_LIGHT) != 0u;
+}
+
+// What a punctual light sends to point p: the unit direction to it, the
+// distance (F32_MAX for a directional light), and the irradiance it gives a
+// surface facing it there, divided by the probability of picking it.
+struct PunctualSample {
+    wi: vec3f,
+    distance: f32,
+    irradiance: vec3f,
+}
+
+fn sample_punctual(entry: u32, p: vec3f) -> PunctualSample {
+    let l = punctual_lights[entry & ~PUNCTUAL_LIGHT];
+    if (l.kind == PUNCTUAL_DIRECTIONAL) {
+        return PunctualSample(-l.direction, F32_MAX, l.intensity / l.pmf);
+    }
+    let to_light = l.position - p;
+    let dist2 = dot(to_light, to_light);
+    let distance = sqrt(dist2);
+    let wi = to_light / distance;
+    var falloff = 1.0 / dist2;
+    if (l.range > 0.0) {
+        // The extension's recommended window: smooth, zero at the range.
+        let x = distance / l.range;
+        let window = saturate(1.0 - x * x * x * x);
+        falloff *= window * window;
+    }
+    if (l.kind == PUNCTUAL_SPOT) {
+        let cone = saturate(dot(l.direction, -wi) * l.cone_scale + l.cone_offset);
+        falloff *= cone * cone;
+    }
+    return PunctualSample(wi, distance, l.intensity * (falloff / l.pmf));
+}
+
+// A point on the emissive primitive `prim`, uniformly by area.
+fn sample_area_light(prim: u32, u: vec2f) -> LightSample {
     let info = prim_info[prim];
     let radiance = materials[info.material].emission;
     if ((info.kind & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
@@ -63,7 +106,7 @@ fn sample_light(u_pick: f32, u: vec2f, count: u32) -> LightSample {
     return LightSample(p, n, info.light_pmf * sphere_pdf_area(m, p_obj), radiance);
 }
 
-// Area-measure pdf with which sample_light would have produced point p of
+// Area-measure pdf with which sample_area_light would have produced point p of
 // `prim` (for MIS when a BSDF-sampled ray hits an emitter). `p_obj` is the
 // object-space point for spheres and ignored for triangles.
 fn light_pdf_area(prim: u32, p_obj: vec3f) -> f32 {

@@ -40,7 +40,30 @@ struct PrimInfo {
 struct LightEntry {
     // Inclusive cumulative distribution over lights, by emitted power.
     cdf: f32,
+    // An emissive primitive, or PUNCTUAL_LIGHT | index into punctual_lights.
     prim: u32,
+}
+
+const PUNCTUAL_LIGHT: u32 = 0x80000000u;
+const PUNCTUAL_POINT: u32 = 0u;
+const PUNCTUAL_SPOT: u32 = 1u;
+const PUNCTUAL_DIRECTIONAL: u32 = 2u;
+
+// A light of zero size (GpuPunctualLight in src/gpu/layout.rs).
+struct PunctualLight {
+    position: vec3f,
+    kind: u32,
+    // Unit direction the light shines along.
+    direction: vec3f,
+    // Distance where the falloff window reaches zero; 0 for none.
+    range: f32,
+    // Radiant intensity (point, spot) or irradiance (directional).
+    intensity: vec3f,
+    // Probability of picking it from `lights`.
+    pmf: f32,
+    // Spot falloff saturate(cos * cone_scale + cone_offset)^2.
+    cone_scale: f32,
+    cone_offset: f32,
 }
 
 @group(0) @binding(0) var<storage, read> bvh_nodes: array<BvhNode>;
@@ -56,6 +79,7 @@ struct LightEntry {
 // All textures' RGBA8 texels (one u32 each) and the material slots using them.
 @group(0) @binding(8) var<storage, read> texels: array<u32>;
 @group(0) @binding(9) var<storage, read> texture_slots: array<TextureSlot>;
+@group(0) @binding(10) var<storage, read> punctual_lights: array<PunctualLight>;
 
 // One material slot's texture (GpuTextureSlot in src/gpu/layout.rs).
 struct TextureSlot {

@@ -218,3 +218,55 @@ fn nan_positions_are_rejected() {
     .unwrap_err();
     assert!(format!("{err:#}").contains("non-finite"), "{err:#}");
 }
+
+/// KHR_lights_punctual: a spot light on a node turned to face down; the
+/// node's scale moves nothing but the position (range and intensity keep
+/// their values, as the extension says), and a lit file gets no default
+/// environment.
+#[test]
+fn punctual_lights_are_placed_by_their_nodes() {
+    use caustic::scene::{Environment, PunctualKind};
+    let half = std::f64::consts::FRAC_1_SQRT_2;
+    let doc = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "extensionsUsed": ["KHR_lights_punctual"],
+        "extensions": {"KHR_lights_punctual": {"lights": [
+            {"type": "spot", "name": "lamp", "color": [1.0, 0.5, 0.25], "intensity": 8.0, "range": 5.0,
+             "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.4}}
+        ]}},
+        "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"translation": [0.0, 2.0, 0.0], "scale": [3.0, 3.0, 3.0],
+                   "rotation": [-half, 0.0, 0.0, half],
+                   "extensions": {"KHR_lights_punctual": {"light": 0}}}],
+    });
+    let (scene, _) = load_scene_from_bytes(
+        &serde_json::to_vec(&doc).unwrap(),
+        &Directory(PathBuf::from(".")),
+    )
+    .unwrap();
+    assert_eq!(scene.lights.len(), 1);
+    let light = &scene.lights[0];
+    assert_eq!(light.name, "lamp");
+    assert!((light.position - glam::DVec3::new(0.0, 2.0, 0.0)).length() < 1e-9);
+    assert!(
+        (light.direction - glam::DVec3::NEG_Y).length() < 1e-6,
+        "-Z turned 90 degrees about x points down: {}",
+        light.direction
+    );
+    assert_eq!(light.intensity, glam::Vec3::new(8.0, 4.0, 2.0));
+    assert_eq!(light.range, Some(5.0));
+    let PunctualKind::Spot {
+        inner_cone,
+        outer_cone,
+    } = light.kind
+    else {
+        panic!("{:?}", light.kind)
+    };
+    assert!((inner_cone - 0.2).abs() < 1e-6 && (outer_cone - 0.4).abs() < 1e-6);
+    assert_eq!(scene.environment, Environment::None);
+    assert!(
+        scene.warnings.iter().all(|w| !w.contains("extension")),
+        "{:?}",
+        scene.warnings
+    );
+}

@@ -168,6 +168,13 @@ const NATIVE: &str = r#"{
   "shapes": [ { "type": "sphere", "radius": 1, "material": "m" } ]
 }"#;
 
+fn with_light(light: &str) -> String {
+    NATIVE.replace(
+        "\"shapes\":",
+        &format!("\"lights\": [{light}],\n  \"shapes\":"),
+    )
+}
+
 #[test]
 fn native_bad_input_names_the_field() {
     let cases = [
@@ -192,6 +199,26 @@ fn native_bad_input_names_the_field() {
             "missing.obj",
         ),
         (NATIVE.replace("\"radius\": 1", "\"radius\": -1"), "radius"),
+        (
+            with_light(
+                r#"{"type": "spot", "position": [0, 2, 0], "look_at": [0, 0, 0], "intensity": [1, 1, 1], "outer_degrees": 120}"#,
+            ),
+            "lights[0]: outer_degrees must be in (0, 90]",
+        ),
+        (
+            with_light(r#"{"type": "point", "position": [0, 2, 0], "intensity": [1, -1, 1]}"#),
+            "lights[0]: intensity must be finite and non-negative",
+        ),
+        (
+            with_light(
+                r#"{"type": "directional", "direction": [0, 0, 0], "irradiance": [1, 1, 1]}"#,
+            ),
+            "lights[0]: direction must be a non-zero vector",
+        ),
+        (
+            with_light(r#"{"type": "area", "position": [0, 2, 0]}"#),
+            "area",
+        ),
         ("{ not json".to_string(), "JSON"),
     ];
     for (json, needle) in cases {

@@ -15,7 +15,7 @@
 #import caustic::surface::{SurfaceHit, surface_at}
 #import caustic::shading::material_at
 #import caustic::bsdf::{bsdf_eval, bsdf_sample, bsdf_is_delta}
-#import caustic::lights::{sample_light, light_pdf_area}
+#import caustic::lights::{pick_light_entry, is_punctual, sample_punctual, sample_area_light, light_pdf_area}
 #import caustic::geometry::offset::offset_ray_origin
 #import caustic::film::Aov
 #import caustic::frame::frame
@@ -116,7 +116,22 @@ fn sample_direct(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>)
         let o = offset_ray_origin(s.p, towards(s.ng, es.dir));
         return ShadowRay(o, F32_MAX, es.dir, true, fe.xyz * es.radiance * (power_heuristic(pdf_env, fe.w) / pdf_env));
     }
-    let ls = sample_light((u_pick - p_env) / (1.0 - p_env), u, frame.light_count);
+    let entry = pick_light_entry((u_pick - p_env) / (1.0 - p_env), frame.light_count);
+    if (is_punctual(entry)) {
+        // A delta light: no MIS, BSDF sampling never reaches it.
+        let ps = sample_punctual(entry, s.p);
+        let fe = bsdf_eval(m, wo, ps.wi, s.ng, s.ns);
+        let contribution = fe.xyz * ps.irradiance / (1.0 - p_env);
+        if (max_component(contribution) <= 0.0) {
+            return no_shadow_ray();
+        }
+        let origin = offset_ray_origin(s.p, towards(s.ng, ps.wi));
+        if (ps.distance == F32_MAX) {
+            return ShadowRay(origin, F32_MAX, ps.wi, true, contribution);
+        }
+        return ShadowRay(origin, 1.0, s.p + ps.wi * ps.distance - origin, true, contribution);
+    }
+    let ls = sample_area_light(entry, u);
     let to_light = ls.p - s.p;
     let dist2 = dot(to_light, to_light);
     if (dist2 <= 0.0) {

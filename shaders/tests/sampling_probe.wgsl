@@ -5,7 +5,7 @@
 #import caustic::rng::{rng_init, next_f32, next_2d}
 #import caustic::material::Material
 #import caustic::bsdf::{bsdf_sample, bsdf_eval}
-#import caustic::lights::sample_light
+#import caustic::lights::{pick_light_entry, sample_area_light}
 #import caustic::environment::{Environment, sample_environment, environment_pdf}
 
 struct ProbeParams {
@@ -46,7 +46,7 @@ fn probe_lights(@builtin(global_invocation_id) id: vec3u) {
     }
     var rng = rng_init(i, 0u, probe.seed);
     let u_pick = next_f32(&rng);
-    let ls = sample_light(u_pick, next_2d(&rng), probe.light_count);
+    let ls = sample_area_light(pick_light_entry(u_pick, probe.light_count), next_2d(&rng));
     probe_out[2u * i] = vec4f(ls.p, ls.pdf_area);
     probe_out[2u * i + 1u] = vec4f(ls.n, 0.0);
 }

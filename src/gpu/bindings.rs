@@ -2,7 +2,7 @@
 //! group 0 the scene (shaders/scene.wgsl), group 1 the film
 //! (shaders/film/accumulate.wgsl), group 2 the per-pass uniform.
 
-pub const SCENE_BINDINGS: u32 = 10;
+pub const SCENE_BINDINGS: u32 = 11;
 pub const FILM_BINDINGS: u32 = 4;
 
 pub struct BindGroupLayouts {

@@ -9,8 +9,8 @@ use anyhow::{Context, Result, bail};
 use std::fmt;
 use std::str::FromStr;
 
-/// Storage buffers one kernel binds at most (scene 10, film 4).
-pub const REQUIRED_STORAGE_BUFFERS: u32 = 14;
+/// Storage buffers one kernel binds at most (scene 11, film 4).
+pub const REQUIRED_STORAGE_BUFFERS: u32 = 15;
 /// Below this a scene of any interest does not fit one binding.
 pub const REQUIRED_STORAGE_BINDING_SIZE: u64 = 16 << 20;
 

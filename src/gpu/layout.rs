@@ -6,7 +6,8 @@
 
 use crate::bvh;
 use crate::scene::{
-    Bsdf, Camera, Environment, EnvironmentMap, Mesh, Scene, Shape, Texture, TextureRef, Wrap,
+    Bsdf, Camera, Environment, EnvironmentMap, Mesh, PunctualKind, Scene, Shape, Texture,
+    TextureRef, Wrap,
 };
 use anyhow::{Result, bail};
 use bytemuck::{Pod, Zeroable};
@@ -100,6 +101,32 @@ pub struct GpuLight {
     pub prim: u32,
 }
 
+/// `GpuLight::prim` with this bit names a punctual light, not a primitive.
+pub const PUNCTUAL_LIGHT: u32 = 1 << 31;
+pub const PUNCTUAL_POINT: u32 = 0;
+pub const PUNCTUAL_SPOT: u32 = 1;
+pub const PUNCTUAL_DIRECTIONAL: u32 = 2;
+
+/// `PunctualLight` in shaders/lights.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct GpuPunctualLight {
+    pub position: [f32; 3],
+    pub kind: u32,
+    /// Unit direction the light shines along.
+    pub direction: [f32; 3],
+    /// 0: no range window.
+    pub range: f32,
+    pub intensity: [f32; 3],
+    /// Probability of picking this light (set with the light CDF).
+    pub pmf: f32,
+    /// Spot falloff: saturate(cos * scale + offset)^2, as the extension's
+    /// reference implementation computes it.
+    pub cone_scale: f32,
+    pub cone_offset: f32,
+    pub _pad: [f32; 2],
+}
+
 /// `Camera` in shaders/camera.wgsl.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable, Default)]
@@ -144,7 +171,9 @@ pub struct SceneLayout {
     pub info: Vec<GpuPrimInfo>,
     pub attributes: Vec<[f32; 4]>,
     pub materials: Vec<GpuMaterial>,
+    /// Area and punctual lights, picked by power.
     pub lights: Vec<GpuLight>,
+    pub punctual_lights: Vec<GpuPunctualLight>,
     /// World-space point that became the origin (the camera position).
     pub origin: DVec3,
     /// Triangles stored: an instanced mesh counts once.
@@ -427,7 +456,13 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         info.push(pi);
         power.push(p.power);
     }
-    let total: f64 = power.iter().sum();
+    let mut punctual = punctual_lights(scene, origin);
+    let punctual_power: Vec<f64> = scene
+        .lights
+        .iter()
+        .map(|l| punctual_power(l, scene))
+        .collect();
+    let total: f64 = power.iter().chain(&punctual_power).sum();
     let mut lights = Vec::new();
     if total > 0.0 {
         let mut running = 0.0;
@@ -438,6 +473,16 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
                 lights.push(GpuLight {
                     cdf: (running / total) as f32,
                     prim: slot as u32,
+                });
+            }
+        }
+        for (i, &p) in punctual_power.iter().enumerate() {
+            if p > 0.0 {
+                running += p;
+                punctual[i].pmf = (p / total) as f32;
+                lights.push(GpuLight {
+                    cdf: (running / total) as f32,
+                    prim: PUNCTUAL_LIGHT | i as u32,
                 });
             }
         }
@@ -457,6 +502,9 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
     if materials.is_empty() {
         materials.push(GpuMaterial::zeroed());
     }
+    if punctual.is_empty() {
+        punctual.push(GpuPunctualLight::zeroed());
+    }
     let (env_texels, env_cdf) = match &scene.environment {
         Environment::Map(map) => environment_distribution(map),
         _ => (vec![[0.0; 4]], vec![1.0]),
@@ -473,12 +521,68 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         attributes,
         materials,
         lights,
+        punctual_lights: punctual,
         origin,
         triangle_count,
         sphere_count,
         instance_count,
         bvh_build_time: build_time,
     })
+}
+
+/// The scene's punctual lights in the rebased frame (pmf set later).
+fn punctual_lights(scene: &Scene, origin: DVec3) -> Vec<GpuPunctualLight> {
+    scene
+        .lights
+        .iter()
+        .map(|l| {
+            let (kind, cone_scale, cone_offset) = match l.kind {
+                PunctualKind::Point => (PUNCTUAL_POINT, 0.0, 1.0),
+                PunctualKind::Directional => (PUNCTUAL_DIRECTIONAL, 0.0, 1.0),
+                PunctualKind::Spot {
+                    inner_cone,
+                    outer_cone,
+                } => {
+                    let scale = 1.0 / (inner_cone.cos() - outer_cone.cos()).max(1e-3);
+                    (PUNCTUAL_SPOT, scale, -outer_cone.cos() * scale)
+                }
+            };
+            GpuPunctualLight {
+                position: (l.position - origin).as_vec3().to_array(),
+                kind,
+                direction: l.direction.as_vec3().to_array(),
+                range: l.range.unwrap_or(0.0) as f32,
+                intensity: l.intensity.to_array(),
+                pmf: 0.0,
+                cone_scale: cone_scale as f32,
+                cone_offset: cone_offset as f32,
+                _pad: [0.0; 2],
+            }
+        })
+        .collect()
+}
+
+/// Emitted power (luminance) for picking lights: a point light's 4 pi I, a
+/// spot's I times its cone's solid angle (to the middle of the falloff), a
+/// directional light's irradiance over the disc the scene's bounds cast.
+fn punctual_power(light: &crate::scene::PunctualLight, scene: &Scene) -> f64 {
+    let i = light.intensity;
+    let luminance = (0.2126 * i.x + 0.7152 * i.y + 0.0722 * i.z) as f64;
+    use std::f64::consts::PI;
+    luminance
+        * match light.kind {
+            PunctualKind::Point => 4.0 * PI,
+            PunctualKind::Spot {
+                inner_cone,
+                outer_cone,
+            } => 2.0 * PI * (1.0 - 0.5 * (inner_cone.cos() + outer_cone.cos())),
+            PunctualKind::Directional => {
+                let radius = scene
+                    .bounds()
+                    .map_or(1.0, |(lo, hi)| 0.5 * (hi - lo).length().max(1e-6));
+                PI * radius * radius
+            }
+        }
 }
 
 /// Meshes placed more than once without emission (an emitting placement is

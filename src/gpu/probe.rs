@@ -256,7 +256,7 @@ impl Probe {
             .collect())
     }
 
-    /// `count` samples of `sample_light` over the scene's lights.
+    /// `count` samples of `pick` and `sample_area_light` over the scene's area lights.
     pub fn sample_lights(
         &self,
         ctx: &GpuContext,

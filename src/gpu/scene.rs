@@ -17,7 +17,7 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, layout: &SceneLayout) -> Result<Self> {
-        let parts: [(&str, &[u8]); 10] = [
+        let parts: [(&str, &[u8]); 11] = [
             ("BVH nodes", bytemuck::cast_slice(&layout.nodes)),
             ("primitive geometry", bytemuck::cast_slice(&layout.geometry)),
             ("primitive info", bytemuck::cast_slice(&layout.info)),
@@ -34,6 +34,10 @@ impl GpuScene {
             ("environment CDFs", bytemuck::cast_slice(&layout.env_cdf)),
             ("texture texels", bytemuck::cast_slice(&layout.texels)),
             ("texture slots", bytemuck::cast_slice(&layout.texture_slots)),
+            (
+                "punctual lights",
+                bytemuck::cast_slice(&layout.punctual_lights),
+            ),
         ];
         let max = ctx.limits.max_storage_buffer_binding_size;
         for (name, bytes) in &parts {

@@ -108,6 +108,7 @@ pub fn parse(root: &Value) -> Result<Scene> {
         textures: Vec::new(),
         warnings,
         cameras: Vec::new(),
+        lights: Vec::new(),
     })
 }
 

@@ -5,8 +5,8 @@
 
 use super::assets::{Assets, confined_path};
 use super::{
-    Bsdf, Camera, Environment, GltfPbr, Material, Mesh, NamedCamera, Scene, SceneSettings, Shape,
-    Texture, TextureRef, Wrap,
+    Bsdf, Camera, Environment, GltfPbr, Material, Mesh, NamedCamera, PunctualKind, PunctualLight,
+    Scene, SceneSettings, Shape, Texture, TextureRef, Wrap,
 };
 use anyhow::{Context, Result, bail};
 use base64::Engine;
@@ -24,6 +24,7 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_transmission",
     "KHR_materials_volume",
     "EXT_mesh_gpu_instancing",
+    "KHR_lights_punctual",
 ];
 
 pub(super) const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
@@ -71,6 +72,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         .context("the file has no scene")?;
     let mut shapes = Vec::new();
     let mut cameras = Vec::new();
+    let mut lights = Vec::new();
     let mut stack: Vec<(gltf::Node, DMat4)> = scene.nodes().map(|n| (n, DMat4::IDENTITY)).collect();
     stack.reverse();
     let mut skipped_modes = Vec::new();
@@ -87,6 +89,9 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
                 .map_or_else(|| format!("camera {}", cameras.len()), str::to_owned);
             let (camera, note) = node_camera(&cam, &name, &world);
             cameras.push(NamedCamera { name, camera, note });
+        }
+        if let Some(light) = node.light() {
+            lights.extend(punctual_light(&light, &world, &mut warnings));
         }
         if let Some(mesh) = node.mesh() {
             let placements = match gpu_instances(&node, &document, &buffers)? {
@@ -140,7 +145,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     // glTF carries no environment; a file without any emitter would render
     // black, so it gets the neutral lighting glTF viewers default to.
     let emits = |s: &Shape| materials[s.material()].emission.max_element() > 0.0;
-    let environment = if shapes.iter().any(emits) {
+    let environment = if shapes.iter().any(emits) || !lights.is_empty() {
         Environment::None
     } else {
         warnings.push(UNLIT_WARNING.to_owned());
@@ -151,6 +156,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         settings: SceneSettings::default(),
         materials,
         shapes,
+        lights,
         environment,
         textures,
         warnings,
@@ -193,6 +199,58 @@ fn node_camera(cam: &gltf::Camera, name: &str, world: &DMat4) -> (Camera, Option
         focus_distance: 1.0,
     };
     (camera, note)
+}
+
+/// A KHR_lights_punctual light placed by its node (lights shine down their
+/// local -Z), or None (with a warning) for one that cannot emit.
+fn punctual_light(
+    light: &gltf::khr_lights_punctual::Light,
+    world: &DMat4,
+    warnings: &mut Vec<String>,
+) -> Option<PunctualLight> {
+    use gltf::khr_lights_punctual::Kind;
+    let name = light
+        .name()
+        .map_or_else(|| format!("light {}", light.index()), str::to_owned);
+    let intensity = Vec3::from(light.color()) * light.intensity();
+    if !intensity.is_finite() || intensity.min_element() < 0.0 {
+        warnings.push(format!(
+            "light `{name}`: negative or non-finite intensity, skipped"
+        ));
+        return None;
+    }
+    let kind = match light.kind() {
+        Kind::Point => PunctualKind::Point,
+        Kind::Directional => PunctualKind::Directional,
+        Kind::Spot {
+            inner_cone_angle,
+            outer_cone_angle,
+        } => {
+            let outer = (outer_cone_angle as f64).clamp(1e-6, std::f64::consts::FRAC_PI_2);
+            PunctualKind::Spot {
+                inner_cone: (inner_cone_angle as f64).clamp(0.0, outer),
+                outer_cone: outer,
+            }
+        }
+    };
+    let range = light.range().map(|r| r as f64).filter(|r| *r > 0.0);
+    let direction = world.transform_vector3(-DVec3::Z).normalize();
+    if !direction.is_finite() {
+        warnings.push(format!(
+            "light `{name}`: its node's transform is singular, skipped"
+        ));
+        return None;
+    }
+    // The node's scale moves the light but, per the extension, changes
+    // neither its range nor its intensity.
+    Some(PunctualLight {
+        name,
+        kind,
+        position: world.transform_point3(DVec3::ZERO),
+        direction,
+        intensity,
+        range,
+    })
 }
 
 /// A camera on +Z looking at the bounds' centre from far enough to see them whole.

@@ -207,6 +207,45 @@ impl Shape {
     }
 }
 
+/// A light of zero size (KHR_lights_punctual): reached only by next-event
+/// estimation, never by a ray.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PunctualLight {
+    pub name: String,
+    pub kind: PunctualKind,
+    pub position: DVec3,
+    /// Unit direction the light shines along (spot and directional).
+    pub direction: DVec3,
+    /// Colour times intensity: radiant intensity (point, spot; candela in
+    /// glTF, where emission is in nits) or irradiance (directional; lux).
+    pub intensity: Vec3,
+    /// Distance where a point or spot light's falloff window reaches zero.
+    pub range: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PunctualKind {
+    Point,
+    /// Full intensity inside `inner_cone`, none outside `outer_cone` (radians
+    /// from the axis).
+    Spot {
+        inner_cone: f64,
+        outer_cone: f64,
+    },
+    Directional,
+}
+
+impl PunctualLight {
+    /// The light moved by the affine map `m` (directions renormalised).
+    pub fn transformed(&self, m: &DMat4) -> PunctualLight {
+        PunctualLight {
+            position: m.transform_point3(self.position),
+            direction: m.transform_vector3(self.direction).normalize(),
+            ..self.clone()
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum Environment {
     None,
@@ -229,6 +268,7 @@ pub struct Scene {
     pub settings: SceneSettings,
     pub materials: Vec<Material>,
     pub shapes: Vec<Shape>,
+    pub lights: Vec<PunctualLight>,
     pub environment: Environment,
     pub textures: Vec<Texture>,
     /// What the loader approximated or skipped, one sentence each.
@@ -339,6 +379,9 @@ impl Scene {
         let mut out = self.clone();
         out.camera.position += offset;
         let t = DMat4::from_translation(offset);
+        for light in &mut out.lights {
+            light.position += offset;
+        }
         for shape in &mut out.shapes {
             match shape {
                 Shape::Mesh {

@@ -3,7 +3,10 @@
 
 use super::assets::{Assets, Subfolder, confined_path};
 use super::shapes::{quad, trs_degrees, unit_cube};
-use super::{Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape, obj, ply};
+use super::{
+    Bsdf, Camera, Environment, Material, PunctualKind, PunctualLight, Scene, SceneSettings, Shape,
+    obj, ply,
+};
 use anyhow::{Context, Result, bail};
 use glam::{DMat4, DVec3, Vec3};
 use serde::Deserialize;
@@ -20,6 +23,37 @@ struct File {
     environment: Option<EnvironmentDef>,
     materials: BTreeMap<String, MaterialDef>,
     shapes: Vec<ShapeDef>,
+    #[serde(default)]
+    lights: Vec<LightDef>,
+}
+
+/// A punctual light (reached by next-event estimation only).
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+enum LightDef {
+    /// `intensity` is radiant intensity: a surface at distance d facing the
+    /// light receives irradiance intensity / d^2.
+    Point {
+        position: [f64; 3],
+        intensity: [f32; 3],
+        range: Option<f64>,
+    },
+    Spot {
+        position: [f64; 3],
+        look_at: [f64; 3],
+        intensity: [f32; 3],
+        /// Cone half-angles, degrees: full intensity inside `inner`, none
+        /// outside `outer`.
+        #[serde(default)]
+        inner_degrees: f64,
+        outer_degrees: f64,
+        range: Option<f64>,
+    },
+    /// `irradiance` on a surface facing the light; `direction` it shines along.
+    Directional {
+        direction: [f64; 3],
+        irradiance: [f32; 3],
+    },
 }
 
 #[derive(Deserialize)]
@@ -168,7 +202,7 @@ enum ShapeDef {
         #[serde(default)]
         transform: TransformDef,
     },
-    /// A glTF / GLB file's meshes and materials (its cameras, lights and
+    /// A glTF / GLB file's meshes, materials and lights (its cameras and
     /// environment are not used), placed by `transform`.
     Gltf {
         file: String,
@@ -214,9 +248,18 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
         })
     };
 
-    let mut shapes = Vec::new();
-    let mut textures = Vec::new();
-    let mut warnings = Vec::new();
+    // Filled shape by shape; camera and environment are set at the end.
+    let mut scene = Scene {
+        camera: Camera::look_at(DVec3::Z, DVec3::ZERO, DVec3::Y, 40.0),
+        settings: SceneSettings::default(),
+        materials,
+        shapes: Vec::new(),
+        lights: Vec::new(),
+        environment: Environment::None,
+        textures: Vec::new(),
+        warnings: Vec::new(),
+        cameras: Vec::new(),
+    };
     for (i, def) in file.shapes.iter().enumerate() {
         let at = format!("shapes[{i}]");
         match def {
@@ -236,7 +279,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     .with_context(|| format!("{at}.transform"))?
                     * local;
                 check_invertible(&m, &at)?;
-                shapes.push(Shape::Sphere {
+                scene.shapes.push(Shape::Sphere {
                     object_to_world: m,
                     material: lookup(material, &format!("{at}.material"))?,
                 });
@@ -250,7 +293,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     .with_context(|| format!("{at}.transform"))?;
                 check_invertible(&m, &at)?;
                 let mat = lookup(material, &format!("{at}.material"))?;
-                shapes.push(Shape::placed(unit_cube(), m, mat));
+                scene.shapes.push(Shape::placed(unit_cube(), m, mat));
             }
             ShapeDef::Quad {
                 corner,
@@ -264,7 +307,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     .with_context(|| format!("{at}.transform"))?;
                 let mat = lookup(material, &format!("{at}.material"))?;
                 let q = quad((*corner).into(), (*edge_u).into(), (*edge_v).into());
-                shapes.push(Shape::placed(q, m, mat));
+                scene.shapes.push(Shape::placed(q, m, mat));
             }
             ShapeDef::Gltf {
                 file: gltf_file,
@@ -275,15 +318,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     .with_context(|| format!("{at}.transform"))?;
                 check_invertible(&m, &at)?;
                 let asset = load_gltf(assets, gltf_file).with_context(|| format!("{at}.file"))?;
-                place_gltf(
-                    asset,
-                    &m,
-                    gltf_file,
-                    &mut materials,
-                    &mut textures,
-                    &mut shapes,
-                    &mut warnings,
-                );
+                place_gltf(asset, &m, gltf_file, &mut scene);
             }
             ShapeDef::Mesh {
                 file: mesh_file,
@@ -301,7 +336,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     lookup(group, &format!("{at}: usemtl in {mesh_file}"))
                 })
                 .with_context(|| format!("{at}.file"))?;
-                shapes.extend(
+                scene.shapes.extend(
                     meshes
                         .into_iter()
                         .map(|(mesh, material)| Shape::placed(mesh, m, material)),
@@ -350,22 +385,21 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
             Environment::Map(map)
         }
     };
+    for (i, def) in file.lights.iter().enumerate() {
+        scene
+            .lights
+            .push(punctual_light(def).with_context(|| format!("lights[{i}]"))?);
+    }
     let r = file.render;
-    Ok(Scene {
-        camera,
-        settings: SceneSettings {
-            width: r.width,
-            height: r.height,
-            spp: r.spp,
-            max_depth: r.max_depth,
-        },
-        materials,
-        shapes,
-        environment,
-        textures,
-        warnings,
-        cameras: Vec::new(),
-    })
+    scene.camera = camera;
+    scene.environment = environment;
+    scene.settings = SceneSettings {
+        width: r.width,
+        height: r.height,
+        spp: r.spp,
+        max_depth: r.max_depth,
+    };
+    Ok(scene)
 }
 
 /// A glTF file of the scene's folder, its own files resolved beside it.
@@ -387,16 +421,8 @@ fn load_gltf(assets: &dyn Assets, name: &str) -> Result<Scene> {
 
 /// Appends a loaded glTF asset, transformed by `m`, to the scene being built:
 /// its materials and textures go after the scene's, and its shapes point at them.
-fn place_gltf(
-    asset: Scene,
-    m: &DMat4,
-    name: &str,
-    materials: &mut Vec<Material>,
-    textures: &mut Vec<super::Texture>,
-    shapes: &mut Vec<Shape>,
-    warnings: &mut Vec<String>,
-) {
-    let (material_base, texture_base) = (materials.len(), textures.len());
+fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
+    let (material_base, texture_base) = (scene.materials.len(), scene.textures.len());
     let shift = |t: &mut Option<super::TextureRef>| {
         if let Some(t) = t {
             t.texture += texture_base;
@@ -412,11 +438,17 @@ fn place_gltf(
                 t.texture += texture_base;
             }
         }
-        materials.push(material);
+        scene.materials.push(material);
     }
-    textures.extend(asset.textures);
+    scene
+        .lights
+        .extend(asset.lights.iter().map(|l| PunctualLight {
+            name: format!("{name}: {}", l.name),
+            ..l.transformed(m)
+        }));
+    scene.textures.extend(asset.textures);
     for shape in asset.shapes {
-        shapes.push(match shape {
+        scene.shapes.push(match shape {
             Shape::Sphere {
                 object_to_world,
                 material,
@@ -435,15 +467,92 @@ fn place_gltf(
             },
         });
     }
-    // The scene's camera and lighting are used, so the notes about the
+    // The scene's camera and environment are used, so the notes about the
     // file's missing ones do not apply.
-    warnings.extend(
+    scene.warnings.extend(
         asset
             .warnings
             .into_iter()
             .filter(|w| w != super::gltf::UNLIT_WARNING && w != super::gltf::NO_CAMERA_WARNING)
             .map(|w| format!("{name}: {w}")),
     );
+}
+
+fn punctual_light(def: &LightDef) -> Result<PunctualLight> {
+    let colour = |c: &[f32; 3], field: &str| -> Result<Vec3> {
+        let v = Vec3::from(*c);
+        if !(v.is_finite() && v.min_element() >= 0.0) {
+            bail!("{field} must be finite and non-negative, got {c:?}");
+        }
+        Ok(v)
+    };
+    let range = |r: &Option<f64>| -> Result<Option<f64>> {
+        match r {
+            Some(r) if !(*r > 0.0 && r.is_finite()) => bail!("range must be positive, got {r}"),
+            r => Ok(*r),
+        }
+    };
+    Ok(match def {
+        LightDef::Point {
+            position,
+            intensity,
+            range: r,
+        } => PunctualLight {
+            name: "point".into(),
+            kind: PunctualKind::Point,
+            position: (*position).into(),
+            direction: DVec3::NEG_Z,
+            intensity: colour(intensity, "intensity")?,
+            range: range(r)?,
+        },
+        LightDef::Spot {
+            position,
+            look_at,
+            intensity,
+            inner_degrees,
+            outer_degrees,
+            range: r,
+        } => {
+            if !(*outer_degrees > 0.0 && *outer_degrees <= 90.0) {
+                bail!("outer_degrees must be in (0, 90], got {outer_degrees}");
+            }
+            if !(*inner_degrees >= 0.0 && inner_degrees <= outer_degrees) {
+                bail!("inner_degrees must be in [0, outer_degrees], got {inner_degrees}");
+            }
+            let direction = (DVec3::from(*look_at) - DVec3::from(*position)).normalize();
+            if !direction.is_finite() {
+                bail!("look_at must differ from position");
+            }
+            PunctualLight {
+                name: "spot".into(),
+                kind: PunctualKind::Spot {
+                    inner_cone: inner_degrees.to_radians(),
+                    outer_cone: outer_degrees.to_radians(),
+                },
+                position: (*position).into(),
+                direction,
+                intensity: colour(intensity, "intensity")?,
+                range: range(r)?,
+            }
+        }
+        LightDef::Directional {
+            direction,
+            irradiance,
+        } => {
+            let direction = DVec3::from(*direction).normalize();
+            if !direction.is_finite() {
+                bail!("direction must be a non-zero vector");
+            }
+            PunctualLight {
+                name: "directional".into(),
+                kind: PunctualKind::Directional,
+                position: DVec3::ZERO,
+                direction,
+                intensity: colour(irradiance, "irradiance")?,
+                range: None,
+            }
+        }
+    })
 }
 
 fn check_invertible(m: &DMat4, at: &str) -> Result<()> {

@@ -8,6 +8,7 @@ mod environment;
 mod furnace;
 mod instancing;
 mod integrators;
+mod lights;
 mod models;
 mod reference;
 mod robustness;

@@ -52,6 +52,7 @@ fn light_scene() -> Scene {
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
+        lights: Vec::new(),
     }
 }
 
