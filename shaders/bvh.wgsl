@@ -1,7 +1,8 @@
 #define_import_path caustic::bvh
 
 #import caustic::math::F32_MAX
-#import caustic::scene::{bvh_nodes, prim_geometry, prim_info, prim_affine, PRIM_TRIANGLE, PRIM_INSTANCE, PRIM_KIND_MASK}
+#import caustic::scene::{bvh_nodes, prim_geometry, prim_info, prim_affine, PRIM_TRIANGLE, PRIM_INSTANCE, PRIM_KIND_MASK, SURFACE_ALPHA_TESTED, SURFACE_SINGLE_SIDED, NO_INSTANCE}
+#import caustic::coverage::surface_present
 #import caustic::geometry::triangle::intersect_triangle
 #import caustic::geometry::affine::{Affine, affine_point, affine_vector}
 #import caustic::geometry::sphere::intersect_sphere
@@ -10,10 +11,11 @@
 // stack, testing both children at their parent and descending into the
 // nearer first. Two levels: the top tree's leaves hold world-space triangles
 // and spheres and instances of shared meshes, each of which has its own tree
-// in object space (src/gpu/layout.rs).
+// in object space (src/gpu/layout.rs). Shader defs compile in the instance
+// walk (INSTANCES) and the alpha tests (ALPHA_TESTS) only for scenes that
+// have them: lavapipe ran this loop 3x slower with them always in.
 const STACK_SIZE: u32 = 64u;
 const NO_HIT: u32 = 0xffffffffu;
-const NO_INSTANCE: u32 = 0xffffffffu;
 // A stack entry with this bit set is an instance to enter, not a node.
 const INSTANCE_ENTRY: u32 = 0x80000000u;
 
@@ -48,16 +50,28 @@ fn ray_box(o: vec3f, inv_d: vec3f, bmin: vec3f, bmax: vec3f, t_max: f32) -> f32 
     return select(F32_MAX, t_enter, t_enter <= t_exit);
 }
 
-// (t, b1, b2) of the nearest hit in (0, t_max) of a triangle or sphere of
-// that kind, t < 0 for a miss.
-fn intersect_prim(prim: u32, kind: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
+// (t, b1, b2) of the nearest hit in (0, t_max) of a triangle or sphere
+// (`flags`: PrimInfo.kind), t < 0 for a miss. A single-sided triangle is
+// missed from behind: glTF's back-face culling, and in an instance's object
+// space too, whose map keeps the front side.
+fn intersect_prim(prim: u32, flags: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
     let g0 = prim_geometry[3u * prim];
     let g1 = prim_geometry[3u * prim + 1u];
     let g2 = prim_geometry[3u * prim + 2u];
-    if (kind == PRIM_TRIANGLE) {
-        return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max);
+    if ((flags & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
+        return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max, (flags & SURFACE_SINGLE_SIDED) != 0u);
     }
     return vec3f(intersect_sphere(o, d, Affine(g0, g1, g2), t_max), 0.0, 0.0);
+}
+
+// Whether a hit on `prim` counts: an alpha-tested surface may be absent
+// there. Compiled in only for scenes with such surfaces.
+fn hit_counts(prim: u32, flags: u32, instance: u32, bary: vec2f, o: vec3f, d: vec3f) -> bool {
+#ifdef ALPHA_TESTS
+    return (flags & SURFACE_ALPHA_TESTED) == 0u || surface_present(prim, instance, bary, o, d);
+#else
+    return true;
+#endif
 }
 
 // Walks the trees; with `any_hit` it returns at the first hit (shadow rays).
@@ -67,8 +81,9 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
     var hit = Hit(t_max, NO_HIT, vec2f(0.0), NO_INSTANCE);
 #ifdef BRUTE_FORCE_TRAVERSAL
     for (var prim = 0u; prim < arrayLength(&prim_info); prim++) {
-        let r = intersect_prim(prim, prim_info[prim].kind & PRIM_KIND_MASK, o_world, d_world, hit.t);
-        if (r.x > 0.0) {
+        let flags = prim_info[prim].kind;
+        let r = intersect_prim(prim, flags, o_world, d_world, hit.t);
+        if (r.x > 0.0 && hit_counts(prim, flags, NO_INSTANCE, r.yz, o_world, d_world)) {
             hit = Hit(r.x, prim, r.yz, NO_INSTANCE);
             if (any_hit) {
                 return hit;
@@ -97,7 +112,9 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
         if (n.prim_count > 0u) {
             for (var i = 0u; i < n.prim_count; i++) {
                 let prim = n.first + i;
-                let kind = prim_info[prim].kind & PRIM_KIND_MASK;
+                let flags = prim_info[prim].kind;
+                let kind = flags & PRIM_KIND_MASK;
+#ifdef INSTANCES
                 if (kind == PRIM_INSTANCE) {
                     // Entered when popped, after the rest of this leaf.
                     if (sp < STACK_SIZE) {
@@ -106,8 +123,9 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
                     }
                     continue;
                 }
-                let r = intersect_prim(prim, kind, o, d, hit.t);
-                if (r.x > 0.0) {
+#endif
+                let r = intersect_prim(prim, flags, o, d, hit.t);
+                if (r.x > 0.0 && hit_counts(prim, flags, instance, r.yz, o, d)) {
                     hit = Hit(r.x, prim, r.yz, instance);
                     if (any_hit) {
                         return hit;
@@ -135,6 +153,7 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
                 continue;
             }
         }
+#ifdef INSTANCES
         // The next node: leave an exhausted instance, enter a popped one.
         var next = NO_HIT;
         loop {
@@ -174,6 +193,13 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
             break;
         }
         node = next;
+#else
+        if (sp == 0u) {
+            break;
+        }
+        sp--;
+        node = stack[sp];
+#endif
     }
     return hit;
 #endif

@@ -3,7 +3,7 @@
 #import caustic::scene::{lights, prim_geometry, prim_info, materials, prim_affine, punctual_lights, PRIM_TRIANGLE, PRIM_KIND_MASK, PUNCTUAL_LIGHT, PUNCTUAL_SPOT, PUNCTUAL_DIRECTIONAL}
 #import caustic::math::F32_MAX
 #import caustic::material::NO_TEXTURE
-#import caustic::surface::vertex_data
+#import caustic::geometry::vertex::vertex_data
 #import caustic::texture::sample_texture
 #import caustic::sampling::{uniform_sphere, uniform_triangle}
 #import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}

@@ -22,10 +22,13 @@ struct Material {
     metallic: f32,
     // GGX alpha = perceptual roughness squared.
     alpha: f32,
-    _pad_a: f32,
-    _pad_b: f32,
-    // Texture slots: base colour, metallic-roughness, normal, emission
-    // (NO_TEXTURE when absent).
+    // Coverage factor, and the coverage at or above which the surface is
+    // there: alphaCutoff for MASK, 0 opaque, negative for BLEND (a random
+    // threshold per ray).
+    opacity: f32,
+    alpha_cutoff: f32,
+    // Texture slots: base colour (its alpha is coverage), metallic-roughness,
+    // normal, emission (NO_TEXTURE when absent).
     textures: vec4u,
 }
 

@@ -17,7 +17,13 @@ const PRIM_KIND_MASK: u32 = 0xffu;
 const ATTR_NORMAL: u32 = 0x100u;
 const ATTR_UV: u32 = 0x200u;
 const ATTR_COLOR: u32 = 0x400u;
+// Surface flags (SURFACE_* in src/gpu/layout.rs): the traversal evaluates
+// the material's coverage at a hit, or ignores back-face hits.
+const SURFACE_ALPHA_TESTED: u32 = 0x800u;
+const SURFACE_SINGLE_SIDED: u32 = 0x1000u;
 const NO_ATTRIBUTES: u32 = 0xffffffffu;
+// Hit.instance of a primitive that is not in a shared mesh.
+const NO_INSTANCE: u32 = 0xffffffffu;
 
 struct BvhNode {
     bmin: vec3f,

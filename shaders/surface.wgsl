@@ -1,7 +1,8 @@
 #define_import_path caustic::surface
 
-#import caustic::scene::{prim_geometry, prim_info, prim_affine, vertex_attributes, PRIM_TRIANGLE, PRIM_KIND_MASK, ATTR_NORMAL, ATTR_UV, ATTR_COLOR, NO_ATTRIBUTES}
-#import caustic::bvh::{Hit, NO_INSTANCE}
+#import caustic::scene::{prim_geometry, prim_info, prim_affine, PRIM_TRIANGLE, PRIM_KIND_MASK, NO_INSTANCE}
+#import caustic::geometry::vertex::vertex_data
+#import caustic::bvh::Hit
 #import caustic::geometry::triangle::{triangle_edge_cross, triangle_point}
 #import caustic::geometry::affine::{Affine, affine_point, affine_vector, affine_inverse_point, affine_inverse_vector, affine_normal}
 #import caustic::geometry::sphere::sphere_object_point
@@ -25,63 +26,15 @@ struct SurfaceHit {
     dpdv: vec3f,
 }
 
-// Interpolated vertex attributes of a triangle at barycentrics (b1, b2).
-struct VertexData {
-    // Not normalised; zero when the primitive has no normals.
-    n: vec3f,
-    uv_main: vec2f,
-    uv_second: vec2f,
-    color: vec4f,
-    // TEXCOORD_0 of the three vertices, for tangents.
-    uv_a: vec2f,
-    uv_b: vec2f,
-    uv_c: vec2f,
-}
-
-fn interpolate(a: vec4f, b: vec4f, c: vec4f, bary: vec2f) -> vec4f {
-    return a * (1.0 - bary.x - bary.y) + b * bary.x + c * bary.y;
-}
-
-fn vertex_data(prim: u32, bary: vec2f) -> VertexData {
-    var v = VertexData(vec3f(0.0), vec2f(0.0), vec2f(0.0), vec4f(1.0), vec2f(0.0), vec2f(0.0), vec2f(0.0));
-    let info = prim_info[prim];
-    if (info.attributes == NO_ATTRIBUTES) {
-        return v;
-    }
-    let has_n = (info.kind & ATTR_NORMAL) != 0u;
-    let has_uv = (info.kind & ATTR_UV) != 0u;
-    let has_c = (info.kind & ATTR_COLOR) != 0u;
-    let stride = u32(has_n) + u32(has_uv) + u32(has_c);
-    let base = info.attributes;
-    var k = 0u;
-    if (has_n) {
-        v.n = interpolate(vertex_attributes[base], vertex_attributes[base + stride], vertex_attributes[base + 2u * stride], bary).xyz;
-        k += 1u;
-    }
-    if (has_uv) {
-        let a = vertex_attributes[base + k];
-        let b = vertex_attributes[base + stride + k];
-        let c = vertex_attributes[base + 2u * stride + k];
-        let uv = interpolate(a, b, c, bary);
-        v.uv_main = uv.xy;
-        v.uv_second = uv.zw;
-        v.uv_a = a.xy;
-        v.uv_b = b.xy;
-        v.uv_c = c.xy;
-        k += 1u;
-    }
-    if (has_c) {
-        v.color = interpolate(vertex_attributes[base + k], vertex_attributes[base + stride + k], vertex_attributes[base + 2u * stride + k], bary);
-    }
-    return v;
-}
-
 // The material of the hit: an instance's own, else its primitive's.
 fn hit_material(hit: Hit) -> u32 {
     return prim_info[select(hit.prim, hit.instance, hit.instance != NO_INSTANCE)].material;
 }
 
 fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
+#ifndef INSTANCES
+    return primitive_surface(hit, o, d);
+#else
     if (hit.instance == NO_INSTANCE) {
         return primitive_surface(hit, o, d);
     }
@@ -95,6 +48,7 @@ fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
     s.dpdv = affine_inverse_vector(m, s.dpdv);
     s.material = prim_info[hit.instance].material;
     return s;
+#endif
 }
 
 // The surface of a hit on the primitive, in the primitive's own frame.

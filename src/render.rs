@@ -43,9 +43,9 @@ pub struct RenderSettings {
     pub rr_start: u32,
     /// Test every primitive per ray instead of the BVH (benchmark ablation).
     pub brute_force_traversal: bool,
-    /// Store meshes placed several times once, under a two-level BVH
-    /// (off: a world-space copy per placement; benchmark ablation).
-    pub instancing: bool,
+    /// Which meshes placed several times are stored once, under a
+    /// two-level BVH (the others are copied per placement).
+    pub instancing: layout::Instancing,
     /// Time every kernel with timestamp queries (one compute pass per
     /// dispatch, so slower; where the adapter has them).
     pub profile_kernels: bool,
@@ -71,7 +71,7 @@ impl Default for RenderSettings {
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
-            instancing: true,
+            instancing: layout::Instancing::default(),
             profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
@@ -249,7 +249,11 @@ impl RenderJob {
         // Brute force tests every primitive in world space: no instances.
         let options = layout::LayoutOptions {
             max_texel_bytes: ctx.limits.max_storage_buffer_binding_size,
-            instancing: settings.instancing && !settings.brute_force_traversal,
+            instancing: if settings.brute_force_traversal {
+                layout::Instancing::Never
+            } else {
+                settings.instancing
+            },
         };
         let layout = layout::build_with(scene, &options)?;
         Self::from_layout(ctx, scene, &layout, settings)
@@ -268,7 +272,7 @@ impl RenderJob {
         anyhow::ensure!(settings.spp > 0, "spp must be positive");
         anyhow::ensure!(
             !(settings.brute_force_traversal && layout.instance_count > 0),
-            "brute-force traversal needs a layout without instances (LayoutOptions::instancing off)"
+            "brute-force traversal needs a layout without instances (Instancing::Never)"
         );
         for name in &layout.downscaled_textures {
             tracing::warn!(texture = %name, "texture halved to fit the adapter's storage binding");
@@ -287,6 +291,9 @@ impl RenderJob {
             next_event_estimation: settings.next_event_estimation
                 && (gpu_scene.light_count > 0 || environment.sampled == 1),
             brute_force_traversal: settings.brute_force_traversal,
+            instances: layout.instance_count > 0,
+            alpha_tests: layout.alpha_tests,
+            punctual_lights: !scene.lights.is_empty(),
         };
         let setup = IntegratorSetup {
             // `auto` starts on the megakernel (cheap to build, fast first tiles).

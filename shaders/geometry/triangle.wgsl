@@ -2,13 +2,15 @@
 
 // Moller-Trumbore. Returns (t, b1, b2) with t < 0 for a miss. `d` need not be
 // unit length (shadow rays use the unnormalised segment and t_max = 1).
-fn intersect_triangle(o: vec3f, d: vec3f, p0: vec3f, p1: vec3f, p2: vec3f, t_max: f32) -> vec3f {
+// `cull_back` misses the back face (the side away from the counter-clockwise
+// normal), whose determinant is negative.
+fn intersect_triangle(o: vec3f, d: vec3f, p0: vec3f, p1: vec3f, p2: vec3f, t_max: f32, cull_back: bool) -> vec3f {
     let e1 = p1 - p0;
     let e2 = p2 - p0;
     let pv = cross(d, e2);
     let det = dot(e1, pv);
     // Exact zero only: a relative epsilon here would break tiny scenes.
-    if (det == 0.0) {
+    if (det == 0.0 || (cull_back && det < 0.0)) {
         return vec3f(-1.0);
     }
     let inv_det = 1.0 / det;

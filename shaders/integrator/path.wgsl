@@ -117,6 +117,7 @@ fn sample_direct(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>)
         return ShadowRay(o, F32_MAX, es.dir, true, fe.xyz * es.radiance * (power_heuristic(pdf_env, fe.w) / pdf_env));
     }
     let entry = pick_light_entry((u_pick - p_env) / (1.0 - p_env), frame.light_count);
+#ifdef PUNCTUAL_LIGHTS
     if (is_punctual(entry)) {
         // A delta light: no MIS, BSDF sampling never reaches it.
         let ps = sample_punctual(entry, s.p);
@@ -131,6 +132,7 @@ fn sample_direct(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>)
         }
         return ShadowRay(origin, 1.0, s.p + ps.wi * ps.distance - origin, true, contribution);
     }
+#endif
     let ls = sample_area_light(entry, u);
     let to_light = ls.p - s.p;
     let dist2 = dot(to_light, to_light);

@@ -723,7 +723,7 @@ fn instancing_ablation(
     let spp = (options.max_spp / 4).max(1);
     let instanced = settings(options, IntegratorKind::Megakernel, spp, 11);
     let flattened = RenderSettings {
-        instancing: false,
+        instancing: crate::gpu::layout::Instancing::Never,
         ..instanced.clone()
     };
     ablate(

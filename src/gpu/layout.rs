@@ -6,8 +6,8 @@
 
 use crate::bvh;
 use crate::scene::{
-    Bsdf, Camera, Environment, EnvironmentMap, Mesh, PunctualKind, Scene, Shape, Texture,
-    TextureRef, Wrap,
+    AlphaMode, Bsdf, Camera, Environment, EnvironmentMap, Mesh, PunctualKind, Scene, Shape,
+    Texture, TextureRef, Wrap,
 };
 use anyhow::{Result, bail};
 use bytemuck::{Pod, Zeroable};
@@ -39,6 +39,10 @@ pub const PRIM_KIND_MASK: u32 = 0xff;
 pub const ATTR_NORMAL: u32 = 1 << 8;
 pub const ATTR_UV: u32 = 1 << 9;
 pub const ATTR_COLOR: u32 = 1 << 10;
+/// Surface flags, also in `PrimInfo.kind`: the traversal evaluates the
+/// material's coverage at a hit, or ignores back-face hits.
+pub const SURFACE_ALPHA_TESTED: u32 = 1 << 11;
+pub const SURFACE_SINGLE_SIDED: u32 = 1 << 12;
 pub const NO_ATTRIBUTES: u32 = u32::MAX;
 /// "No texture" in a material's texture slots.
 pub const NO_TEXTURE: u32 = u32::MAX;
@@ -72,9 +76,14 @@ pub struct GpuMaterial {
     pub specular: f32,
     pub metallic: f32,
     pub alpha: f32,
-    pub _pad: [f32; 2],
-    /// Indices into the texture slots: base colour, metallic-roughness,
-    /// normal, emission (NO_TEXTURE when absent).
+    /// Coverage factor (glTF base colour alpha).
+    pub opacity: f32,
+    /// Coverage at or above which the surface is there: alphaCutoff for
+    /// MASK, 0 for opaque, negative for BLEND (a random threshold per ray).
+    pub alpha_cutoff: f32,
+    /// Indices into the texture slots: base colour (whose alpha is the
+    /// coverage texture's), metallic-roughness, normal, emission
+    /// (NO_TEXTURE when absent).
     pub textures: [u32; 4],
 }
 
@@ -181,6 +190,8 @@ pub struct SceneLayout {
     pub sphere_count: usize,
     /// Placements of shared meshes traced through their own BVH.
     pub instance_count: usize,
+    /// Some primitive is alpha-tested.
+    pub alpha_tests: bool,
     pub bvh_build_time: Duration,
     /// Environment map texels (rgb, padded) and sampling CDFs; one zero
     /// element each without a map.
@@ -213,7 +224,8 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
         specular: 1.0,
         metallic: 0.0,
         alpha: 1.0,
-        _pad: [0.0; 2],
+        opacity: 1.0,
+        alpha_cutoff: 0.0,
         textures: [NO_TEXTURE; 4],
     };
     match *bsdf {
@@ -248,17 +260,31 @@ pub struct LayoutOptions {
     /// Textures are halved until their texels fit (the adapter's storage
     /// binding size).
     pub max_texel_bytes: u64,
-    /// Meshes placed several times are stored once, under a two-level BVH;
-    /// without it every placement is a world-space copy.
-    pub instancing: bool,
+    pub instancing: Instancing,
 }
+
+/// Which meshes placed several times are stored once, under a two-level
+/// BVH, rather than as a world-space copy per placement.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Instancing {
+    /// Those whose copies would hold at least `MIN_TRIANGLES_SAVED`
+    /// triangles: below that the second level's traversal costs more than
+    /// the memory saved (lavapipe traced the Cornell box 1.5x slower with
+    /// its two 12-triangle blocks instanced).
+    #[default]
+    WhenWorthwhile,
+    Always,
+    Never,
+}
+
+pub const MIN_TRIANGLES_SAVED: usize = 4096;
 
 impl Default for LayoutOptions {
     /// wgpu's default storage binding size (128 MiB), instancing on.
     fn default() -> Self {
         LayoutOptions {
             max_texel_bytes: 128 << 20,
-            instancing: true,
+            instancing: Instancing::default(),
         }
     }
 }
@@ -299,6 +325,14 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
     let mut emitted = Vec::with_capacity(scene.materials.len());
     for m in &scene.materials {
         let mut g = gpu_material(&m.bsdf, m.emission);
+        (g.opacity, g.alpha_cutoff) = match m.coverage.mode {
+            AlphaMode::Opaque => (1.0, 0.0),
+            AlphaMode::Mask { cutoff } => (m.coverage.factor, cutoff.max(0.0)),
+            AlphaMode::Blend => (m.coverage.factor, -1.0),
+        };
+        if m.coverage.mode != AlphaMode::Opaque {
+            g.textures[0] = slot(&m.coverage.texture, true, 1.0);
+        }
         if let Bsdf::GltfPbr(p) = &m.bsdf {
             g.textures[0] = slot(&p.base_color_texture, true, 1.0);
             g.textures[1] = slot(&p.metallic_roughness_texture, false, 1.0);
@@ -318,11 +352,12 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
     if texture_slots.is_empty() {
         texture_slots.push(GpuTextureSlot::zeroed());
     }
-    let meshes = instanced_meshes(scene, &emitted, options.instancing);
-    let instanced: HashMap<*const Mesh, usize> = meshes
+    let flags: Vec<u32> = scene.materials.iter().map(surface_flags).collect();
+    let meshes = instanced_meshes(scene, &emitted, &flags, options.instancing);
+    let instanced: HashMap<(*const Mesh, u32), usize> = meshes
         .iter()
         .enumerate()
-        .map(|(i, m)| (std::ptr::from_ref(*m), i))
+        .map(|(i, &(m, f))| ((std::ptr::from_ref(m), f), i))
         .collect();
     // Top-level primitives: world-space triangles and spheres, then one
     // primitive per instance of a shared mesh.
@@ -335,14 +370,15 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
                 mesh,
                 object_to_world,
                 material,
-            } => match instanced.get(&Arc::as_ptr(mesh)) {
+            } => match instanced.get(&(Arc::as_ptr(mesh), flags[*material])) {
                 Some(&geometry) if emitted[*material] == 0.0 => {
                     placements.push((geometry, *object_to_world, *material));
                 }
                 _ => {
                     let world = mesh.transformed(object_to_world);
                     let power = emitted[*material] * std::f64::consts::PI;
-                    triangle_prims(&world, *material, origin, power, &mut prims);
+                    let surface = (*material, flags[*material]);
+                    triangle_prims(&world, surface, origin, power, &mut prims);
                 }
             },
             Shape::Sphere {
@@ -375,9 +411,9 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
     // One bottom-level BVH per instanced mesh, in its object space.
     let mut blases = Vec::with_capacity(meshes.len());
     let mut build_time = Duration::ZERO;
-    for mesh in &meshes {
+    for &(mesh, surface_flags) in &meshes {
         let mut local = Vec::new();
-        triangle_prims(mesh, 0, DVec3::ZERO, 0.0, &mut local);
+        triangle_prims(mesh, (0, surface_flags), DVec3::ZERO, 0.0, &mut local);
         triangle_count += local.len();
         let boxes: Vec<Aabb> = local.iter().map(|p| p.bounds).collect();
         let tree = bvh::build(&boxes)?;
@@ -440,6 +476,9 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         );
     }
 
+    let alpha_tests = ordered
+        .iter()
+        .any(|p| p.info.kind & SURFACE_ALPHA_TESTED != 0);
     let mut geometry = Vec::with_capacity(3 * ordered.len().max(1));
     let mut info = Vec::with_capacity(ordered.len().max(1));
     let mut attributes = Vec::new();
@@ -526,6 +565,7 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         triangle_count,
         sphere_count,
         instance_count,
+        alpha_tests,
         bvh_build_time: build_time,
     })
 }
@@ -585,35 +625,61 @@ fn punctual_power(light: &crate::scene::PunctualLight, scene: &Scene) -> f64 {
         }
 }
 
+/// What the traversal must check at a hit on a material's surfaces.
+fn surface_flags(m: &crate::scene::Material) -> u32 {
+    let mut flags = 0;
+    if m.coverage.mode != AlphaMode::Opaque {
+        flags |= SURFACE_ALPHA_TESTED;
+    }
+    // Refraction leaves through the back faces.
+    if !m.double_sided && !matches!(m.bsdf, Bsdf::Dielectric { .. }) {
+        flags |= SURFACE_SINGLE_SIDED;
+    }
+    flags
+}
+
 /// Meshes placed more than once without emission (an emitting placement is
-/// its own light and stays in world space), in first-use order. These get a
-/// bottom-level BVH of their own; everything else is flattened.
-fn instanced_meshes<'a>(scene: &'a Scene, emitted: &[f64], enabled: bool) -> Vec<&'a Mesh> {
-    let mut uses: HashMap<*const Mesh, usize> = HashMap::new();
+/// its own light and stays in world space), with the surface flags of the
+/// placements' materials (one bottom-level BVH per pair), in first-use
+/// order, as `instancing` chooses them. Everything else is flattened.
+fn instanced_meshes<'a>(
+    scene: &'a Scene,
+    emitted: &[f64],
+    flags: &[u32],
+    instancing: Instancing,
+) -> Vec<(&'a Mesh, u32)> {
+    let mut uses: HashMap<(*const Mesh, u32), usize> = HashMap::new();
     let mut order = Vec::new();
     for shape in &scene.shapes {
         if let Shape::Mesh { mesh, material, .. } = shape
             && emitted[*material] == 0.0
         {
-            let n = uses.entry(Arc::as_ptr(mesh)).or_insert(0);
+            let n = uses
+                .entry((Arc::as_ptr(mesh), flags[*material]))
+                .or_insert(0);
             if *n == 0 {
-                order.push(mesh.as_ref());
+                order.push((mesh.as_ref(), flags[*material]));
             }
             *n += 1;
         }
     }
-    if !enabled {
-        return Vec::new();
-    }
-    order.retain(|m| uses[&std::ptr::from_ref(*m)] >= 2);
+    order.retain(|&(m, f)| {
+        let copies = uses[&(std::ptr::from_ref(m), f)] - 1;
+        match instancing {
+            Instancing::Never => false,
+            Instancing::Always => copies > 0,
+            Instancing::WhenWorthwhile => copies * m.triangles.len() >= MIN_TRIANGLES_SAVED,
+        }
+    });
     order
 }
 
-/// The triangles of `mesh` (positions relative to `origin`), skipping
-/// degenerate ones; `power_per_area` is pi times the emitted luminance.
+/// The triangles of `mesh` (positions relative to `origin`) in a material
+/// with its surface flags, skipping degenerate ones; `power_per_area` is pi
+/// times the emitted luminance.
 fn triangle_prims(
     mesh: &Mesh,
-    material: usize,
+    (material, surface_flags): (usize, u32),
     origin: DVec3,
     power_per_area: f64,
     out: &mut Vec<Prim>,
@@ -636,7 +702,7 @@ fn triangle_prims(
         out.push(Prim {
             geometry: [v4(a), v4(b), v4(c)],
             info: GpuPrimInfo {
-                kind: PRIM_TRIANGLE | flags,
+                kind: PRIM_TRIANGLE | flags | surface_flags,
                 material: material as u32,
                 attributes: NO_ATTRIBUTES,
                 light_pmf: 0.0,

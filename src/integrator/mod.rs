@@ -106,6 +106,12 @@ pub struct KernelVariant {
     pub next_event_estimation: bool,
     /// Test every primitive instead of walking the BVH (benchmark ablation).
     pub brute_force_traversal: bool,
+    /// The scene has instances of shared meshes (a two-level BVH).
+    pub instances: bool,
+    /// Some surfaces are alpha-tested: hits evaluate their coverage.
+    pub alpha_tests: bool,
+    /// The scene has punctual lights (next-event estimation picks them).
+    pub punctual_lights: bool,
 }
 
 /// Workgroup sizes (the benchmark's tuning sweeps them).
@@ -134,6 +140,15 @@ impl KernelVariant {
         }
         if self.brute_force_traversal {
             defs.push("BRUTE_FORCE_TRAVERSAL");
+        }
+        if self.instances {
+            defs.push("INSTANCES");
+        }
+        if self.alpha_tests {
+            defs.push("ALPHA_TESTS");
+        }
+        if self.punctual_lights {
+            defs.push("PUNCTUAL_LIGHTS");
         }
         defs
     }

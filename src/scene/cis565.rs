@@ -150,12 +150,7 @@ fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<String>) -> Re
             "{at}.TYPE: unknown material type `{other}` (expected Diffuse, Emitting, Specular, Refractive or Transmissive)"
         ),
     };
-    let m = Material {
-        name: name.to_owned(),
-        bsdf,
-        emission,
-        emission_texture: None,
-    };
+    let m = Material::new(name, bsdf, emission);
     super::native::validate_material(&m).with_context(|| at.to_owned())?;
     Ok(m)
 }

@@ -5,8 +5,8 @@
 
 use super::assets::{Assets, confined_path};
 use super::{
-    Bsdf, Camera, Environment, GltfPbr, Material, Mesh, NamedCamera, PunctualKind, PunctualLight,
-    Scene, SceneSettings, Shape, Texture, TextureRef, Wrap,
+    AlphaMode, Bsdf, Camera, Coverage, Environment, GltfPbr, Material, Mesh, NamedCamera,
+    PunctualKind, PunctualLight, Scene, SceneSettings, Shape, Texture, TextureRef, Wrap,
 };
 use anyhow::{Context, Result, bail};
 use base64::Engine;
@@ -25,6 +25,7 @@ const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_volume",
     "EXT_mesh_gpu_instancing",
     "KHR_lights_punctual",
+    "KHR_materials_unlit",
 ];
 
 pub(super) const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
@@ -59,11 +60,14 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         .collect();
     // Primitives without a material get the glTF default material.
     let default_material = materials.len();
+    // glTF's default material is single-sided.
     materials.push(Material {
-        name: "(glTF default)".into(),
-        bsdf: Bsdf::Diffuse { albedo: Vec3::ONE },
-        emission: Vec3::ZERO,
-        emission_texture: None,
+        double_sided: false,
+        ..Material::new(
+            "(glTF default)",
+            Bsdf::Diffuse { albedo: Vec3::ONE },
+            Vec3::ZERO,
+        )
     });
 
     let scene = document
@@ -494,6 +498,32 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
         .normal_texture()
         .map(|n| (texture_ref(&n.texture(), n.tex_coord(), None), n.scale()));
     let emission_texture = info_ref(m.emissive_texture());
+    let coverage = Coverage {
+        mode: match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => AlphaMode::Opaque,
+            gltf::material::AlphaMode::Mask => AlphaMode::Mask {
+                cutoff: m.alpha_cutoff().unwrap_or(0.5),
+            },
+            gltf::material::AlphaMode::Blend => AlphaMode::Blend,
+        },
+        factor: pbr.base_color_factor()[3].clamp(0.0, 1.0),
+        texture: base_color_texture,
+    };
+    if m.unlit() {
+        // KHR_materials_unlit: the surface shows its base colour whatever
+        // lights it. A path tracer's reading is a black surface emitting
+        // that colour (so it also lights what faces it, as a lamp would).
+        return Material {
+            emission_texture: base_color_texture,
+            coverage,
+            double_sided: m.double_sided(),
+            ..Material::new(
+                name,
+                Bsdf::Diffuse { albedo: Vec3::ZERO },
+                base.max(Vec3::ZERO),
+            )
+        };
+    }
     let textured = base_color_texture.is_some()
         || metallic_roughness_texture.is_some()
         || normal_texture.is_some();
@@ -544,6 +574,8 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
         } else {
             Vec3::ZERO
         },
+        coverage,
+        double_sided: m.double_sided(),
     }
 }
 

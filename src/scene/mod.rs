@@ -130,6 +130,53 @@ pub struct Material {
     pub emission: Vec3,
     /// sRGB; multiplies `emission`.
     pub emission_texture: Option<TextureRef>,
+    pub coverage: Coverage,
+    /// Seen from behind, a single-sided surface is not there (glTF's
+    /// back-face culling); transmissive materials keep both sides.
+    pub double_sided: bool,
+}
+
+impl Material {
+    /// An opaque, double-sided material.
+    pub fn new(name: impl Into<String>, bsdf: Bsdf, emission: Vec3) -> Self {
+        Material {
+            name: name.into(),
+            bsdf,
+            emission,
+            emission_texture: None,
+            coverage: Coverage::OPAQUE,
+            double_sided: true,
+        }
+    }
+}
+
+/// How much of a surface is there (glTF alphaMode): its alpha is `factor`
+/// times the alpha of `texture` (the base colour texture) and of COLOR_0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Coverage {
+    pub mode: AlphaMode,
+    pub factor: f32,
+    pub texture: Option<TextureRef>,
+}
+
+impl Coverage {
+    pub const OPAQUE: Coverage = Coverage {
+        mode: AlphaMode::Opaque,
+        factor: 1.0,
+        texture: None,
+    };
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AlphaMode {
+    Opaque,
+    /// There where alpha >= cutoff, absent elsewhere (tested by every ray).
+    Mask {
+        cutoff: f32,
+    },
+    /// Partly there: each ray finds it with probability alpha (stochastic
+    /// transparency, unbiased for any blend order).
+    Blend,
 }
 
 /// Triangle geometry in its own (object) space. Shapes place it; shapes that

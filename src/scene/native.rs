@@ -431,6 +431,7 @@ fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
     for mut material in asset.materials {
         material.name = format!("{name}: {}", material.name);
         shift(&mut material.emission_texture);
+        shift(&mut material.coverage.texture);
         if let Bsdf::GltfPbr(p) = &mut material.bsdf {
             shift(&mut p.base_color_texture);
             shift(&mut p.metallic_roughness_texture);
@@ -605,12 +606,7 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
             v(*emission),
         ),
     };
-    let m = Material {
-        name: name.to_owned(),
-        bsdf,
-        emission,
-        emission_texture: None,
-    };
+    let m = Material::new(name, bsdf, emission);
     validate_material(&m)?;
     Ok(m)
 }

@@ -2,7 +2,7 @@
 //! BVH: the image must be the one the world-space copies give.
 
 use crate::common::{load, render_checked, repo, settings};
-use caustic::gpu::layout::{self, LayoutOptions};
+use caustic::gpu::layout::{self, Instancing, LayoutOptions};
 use caustic::integrator::IntegratorKind;
 use caustic::render::RenderSettings;
 use caustic::scene::{Mesh, Scene, Shape};
@@ -76,13 +76,19 @@ fn shared_meshes_are_stored_once_unless_instancing_is_off() {
     let scene = scene();
     let octahedra = 3 * 8;
     let cornell = scene.triangle_count() - octahedra;
-    let instanced = layout::build(&scene).unwrap();
+    let always = LayoutOptions {
+        instancing: Instancing::Always,
+        ..LayoutOptions::default()
+    };
+    // 16 triangles saved: not worth a second BVH level by default.
+    assert_eq!(layout::build(&scene).unwrap().instance_count, 0);
+    let instanced = layout::build_with(&scene, &always).unwrap();
     assert_eq!(instanced.instance_count, 3);
     assert_eq!(instanced.triangle_count, cornell + 8);
     let flat = layout::build_with(
         &scene,
         &LayoutOptions {
-            instancing: false,
+            instancing: Instancing::Never,
             ..LayoutOptions::default()
         },
     )
@@ -100,7 +106,7 @@ fn shared_meshes_are_stored_once_unless_instancing_is_off() {
         unreachable!()
     };
     *material = light;
-    let lit = layout::build(&lit).unwrap();
+    let lit = layout::build_with(&lit, &always).unwrap();
     assert_eq!(lit.instance_count, 2);
     assert_eq!(lit.triangle_count, cornell + 2 * 8);
 }
@@ -108,9 +114,12 @@ fn shared_meshes_are_stored_once_unless_instancing_is_off() {
 #[test]
 fn instances_render_what_world_space_copies_render() {
     let scene = scene();
-    let base = settings(48, 48, 16);
+    let base = RenderSettings {
+        instancing: Instancing::Always,
+        ..settings(48, 48, 16)
+    };
     let flat_settings = RenderSettings {
-        instancing: false,
+        instancing: Instancing::Never,
         ..base.clone()
     };
     let (instanced, stats) = render_checked(&scene, base.clone());

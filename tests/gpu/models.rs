@@ -73,3 +73,161 @@ fn texture_coordinates_follow_the_gltf_convention() {
         "bottom right is green: {br:?}"
     );
 }
+
+/// A glTF of unlit quads in front of an unlit green wall, one per column:
+/// each shows exactly the colour its alpha mode, double-sidedness and
+/// KHR_materials_unlit predict (unlit surfaces emit their base colour).
+#[test]
+fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
+    use base64::Engine;
+    let b64 = |bytes: &[u8]| {
+        format!(
+            "data:application/octet-stream;base64,{}",
+            base64::engine::general_purpose::STANDARD.encode(bytes)
+        )
+    };
+    // A unit quad facing +Z: positions, UVs, indices.
+    let mut bin: Vec<u8> = Vec::new();
+    for p in [
+        [-0.5f32, -0.5, 0.0],
+        [0.5, -0.5, 0.0],
+        [0.5, 0.5, 0.0],
+        [-0.5, 0.5, 0.0],
+    ] {
+        p.iter().for_each(|f| bin.extend(f.to_le_bytes()));
+    }
+    for uv in [[0.0f32, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]] {
+        uv.iter().for_each(|f| bin.extend(f.to_le_bytes()));
+    }
+    for i in [0u16, 1, 2, 0, 2, 3] {
+        bin.extend(i.to_le_bytes());
+    }
+    // A 1x1 texture of alpha 0.3 for the textured mask.
+    let mut png = Vec::new();
+    image::RgbaImage::from_pixel(1, 1, image::Rgba([255, 255, 255, 77]))
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    let unlit = |rgba: [f32; 4], extra: serde_json::Value| {
+        let mut m = serde_json::json!({
+            "pbrMetallicRoughness": {"baseColorFactor": rgba},
+            "extensions": {"KHR_materials_unlit": {}}
+        });
+        for (k, v) in extra.as_object().unwrap() {
+            m[k] = v.clone();
+        }
+        m
+    };
+    let green = [0.2, 0.8, 0.2, 1.0];
+    let red = [1.0, 0.0, 0.0, 1.0];
+    let mut textured = unlit(
+        [1.0, 0.0, 0.0, 1.0],
+        serde_json::json!({"alphaMode": "MASK", "alphaCutoff": 0.5}),
+    );
+    textured["pbrMetallicRoughness"]["baseColorTexture"] = serde_json::json!({"index": 0});
+    let materials = vec![
+        unlit(green, serde_json::json!({})),
+        unlit(
+            [1.0, 0.0, 0.0, 0.4],
+            serde_json::json!({"alphaMode": "MASK"}),
+        ),
+        unlit(
+            [1.0, 0.0, 0.0, 0.6],
+            serde_json::json!({"alphaMode": "MASK"}),
+        ),
+        unlit(
+            [0.0, 0.0, 1.0, 0.25],
+            serde_json::json!({"alphaMode": "BLEND"}),
+        ),
+        unlit(red, serde_json::json!({})),
+        unlit(red, serde_json::json!({"doubleSided": true})),
+        textured,
+    ];
+    let meshes: Vec<serde_json::Value> = (0..materials.len())
+        .map(|m| serde_json::json!({"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2, "material": m}]}))
+        .collect();
+    // Columns at x = -2.5 .. 2.5; the last two of the culling pair turned
+    // to show their backs.
+    let turned = [0.0, 1.0, 0.0, 0.0];
+    let mut nodes = vec![
+        serde_json::json!({"camera": 0, "translation": [0.0, 0.0, 4.0]}),
+        serde_json::json!({"mesh": 0, "translation": [0.0, 0.0, -3.0], "scale": [40.0, 40.0, 1.0]}),
+    ];
+    for column in 0..6 {
+        let mut node = serde_json::json!({
+            "mesh": column + 1,
+            "translation": [column as f64 - 2.5, 0.0, -1.0],
+            "scale": [0.8, 2.0, 1.0]
+        });
+        if column == 3 || column == 4 {
+            node["rotation"] = serde_json::json!(turned);
+        }
+        nodes.push(node);
+    }
+    let doc = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "extensionsUsed": ["KHR_materials_unlit"],
+        "scene": 0, "scenes": [{"nodes": (0..nodes.len()).collect::<Vec<_>>()}],
+        "nodes": nodes,
+        "cameras": [{"type": "perspective", "perspective": {"yfov": 0.2, "znear": 0.1}}],
+        "meshes": meshes,
+        "materials": materials,
+        "images": [{"uri": b64(&png)}],
+        "textures": [{"source": 0}],
+        "buffers": [{"byteLength": bin.len(), "uri": b64(&bin)}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 48},
+            {"buffer": 0, "byteOffset": 48, "byteLength": 32},
+            {"buffer": 0, "byteOffset": 80, "byteLength": 12}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.5, -0.5, 0.0], "max": [0.5, 0.5, 0.0]},
+            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
+            {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"}
+        ]
+    });
+    let (scene, _) = caustic::scene::load_scene_from_bytes(
+        &serde_json::to_vec(&doc).unwrap(),
+        &caustic::scene::assets::Directory(PathBuf::from(".")),
+    )
+    .unwrap();
+    let (width, height) = (240, 24);
+    let (film, _) = render_checked(&scene, settings(width, height, 32));
+    let image = film.mean();
+    // Half the view's width at the quads (distance 5) is 5 tan(0.1) x 10.
+    let half_width = 5.0 * (0.1f64).tan() * width as f64 / height as f64;
+    let column_mean = |column: usize| {
+        let x = column as f64 - 2.5;
+        let centre = ((x / half_width + 1.0) * 0.5 * width as f64) as u32;
+        let mut sum = [0.0f64; 3];
+        let mut n = 0.0;
+        for y in 4..height - 4 {
+            for px in centre - 5..centre + 5 {
+                let p = image.pixels[(y * width + px) as usize];
+                (0..3).for_each(|c| sum[c] += p[c] as f64);
+                n += 1.0;
+            }
+        }
+        sum.map(|s| s / n)
+    };
+    let wall = [0.2, 0.8, 0.2];
+    let expected = [
+        ("MASK below the cutoff: absent", wall, 0.01),
+        ("MASK above the cutoff: there", [1.0, 0.0, 0.0], 0.01),
+        // 32 samples x 160 pixels each find the quad with p = 0.25: sd 0.006.
+        ("BLEND 0.25: a quarter of the rays", [0.15, 0.6, 0.4], 0.03),
+        ("single-sided seen from behind: absent", wall, 0.01),
+        (
+            "double-sided seen from behind: its dark back",
+            [0.0, 0.0, 0.0],
+            0.01,
+        ),
+        ("MASK with a texture alpha of 0.3: absent", wall, 0.01),
+    ];
+    for (column, (what, want, tolerance)) in expected.iter().enumerate() {
+        let got = column_mean(column);
+        assert!(
+            (0..3).all(|c| (got[c] - want[c]).abs() < *tolerance),
+            "column {column}, {what}: {got:?}, expected {want:?}"
+        );
+    }
+}

@@ -23,11 +23,8 @@ const SPHERE_RADIUS: f64 = 0.5;
 /// A triangle light of area 1 emitting 1 and a sphere light of radius 0.5
 /// emitting 2, with the camera (the rebasing origin) at the world origin.
 fn light_scene() -> Scene {
-    let light = |name: &str, e: f32| Material {
-        name: name.into(),
-        bsdf: Bsdf::Diffuse { albedo: Vec3::ZERO },
-        emission: Vec3::splat(e),
-        emission_texture: None,
+    let light = |name: &str, e: f32| {
+        Material::new(name, Bsdf::Diffuse { albedo: Vec3::ZERO }, Vec3::splat(e))
     };
     Scene {
         camera: Camera::look_at(DVec3::ZERO, DVec3::NEG_Z, DVec3::Y, 40.0),
