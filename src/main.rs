@@ -245,7 +245,9 @@ fn load(path: Option<&Path>) -> Result<Scene> {
 }
 
 fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
+    let load_started = std::time::Instant::now();
     let mut scene = load(args.scene.as_deref())?;
+    let load_ms = load_started.elapsed().as_secs_f64() * 1e3;
     if let Some(camera) = &args.camera {
         scene.select_camera(camera).context("--camera")?;
     }
@@ -364,6 +366,10 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         "adapter": ctx.adapter_name(),
         "non_finite": stats.non_finite,
         "passes": stats.passes,
+        "load_ms": load_ms,
+        "triangles": scene.triangle_count(),
+        "stored_triangles": scene.stored_triangle_count(),
+        "scene_mib": stats.scene_bytes as f64 / (1 << 20) as f64,
         "bvh_build_ms": stats.bvh_build_time.as_secs_f64() * 1e3,
         "pipeline_ms": stats.pipeline_time.as_secs_f64() * 1e3,
         "denoise_ms": denoise_ms,
