@@ -17,6 +17,7 @@ const PRIM_KIND_MASK: u32 = 0xffu;
 const ATTR_NORMAL: u32 = 0x100u;
 const ATTR_UV: u32 = 0x200u;
 const ATTR_COLOR: u32 = 0x400u;
+const ATTR_TANGENT: u32 = 0x2000u;
 // Surface flags (SURFACE_* in src/gpu/layout.rs): the traversal evaluates
 // the material's coverage at a hit, or ignores back-face hits.
 const SURFACE_ALPHA_TESTED: u32 = 0x800u;

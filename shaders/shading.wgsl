@@ -31,18 +31,24 @@ fn material_at(m_in: Material, s: ptr<function, SurfaceHit>) -> Material {
     return m;
 }
 
-// Tangent-space normal map: +x along dp/du, +y along -dp/dv (glTF's v runs
-// down the image while the map's +y points up), +z the shading normal. The
-// tangent frame comes from the triangle's UV gradients (not MikkTSpace).
+// Tangent-space normal map: +x along the tangent, +y along the bitangent
+// cross(n, t) * w, +z the shading normal (glTF's rule). The tangent is the
+// vertices' (the file's TANGENT, else MikkTSpace from the loader); without
+// one, the triangle's dp/du, with +y along -dp/dv (glTF's v runs down the
+// image while the map's +y points up).
 fn normal_mapped(slot: u32, s: ptr<function, SurfaceHit>) -> vec3f {
     let n = (*s).ns;
-    let t_raw = (*s).dpdu - n * dot(n, (*s).dpdu);
+    let has_tangent = dot((*s).tangent.xyz, (*s).tangent.xyz) > 0.0;
+    let along = select((*s).dpdu, (*s).tangent.xyz, has_tangent);
+    let t_raw = along - n * dot(n, along);
     if (dot(t_raw, t_raw) <= 0.0) {
         return n;
     }
     let t = normalize(t_raw);
     var b = cross(n, t);
-    if (dot(b, -(*s).dpdv) < 0.0) {
+    if (has_tangent) {
+        b *= (*s).tangent.w;
+    } else if (dot(b, -(*s).dpdv) < 0.0) {
         b = -b;
     }
     let scale = texture_slots[slot].row_u.w;

@@ -24,6 +24,8 @@ struct SurfaceHit {
     // Position derivatives along TEXCOORD_0's u and v (zero without UVs).
     dpdu: vec3f,
     dpdv: vec3f,
+    // The vertices' tangent (xyz, zero without) and handedness (w).
+    tangent: vec4f,
 }
 
 // The material of the hit: an instance's own, else its primitive's.
@@ -46,6 +48,9 @@ fn surface_at(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
     s.ns = normalize(affine_normal(m, s.ns));
     s.dpdu = affine_inverse_vector(m, s.dpdu);
     s.dpdv = affine_inverse_vector(m, s.dpdv);
+    // A mirroring map flips the bitangent that cross(n, t) rebuilds.
+    let mirrored = dot(m.row_x.xyz, cross(m.row_y.xyz, m.row_z.xyz)) < 0.0;
+    s.tangent = vec4f(affine_inverse_vector(m, s.tangent.xyz), s.tangent.w * select(1.0, -1.0, mirrored));
     s.material = prim_info[hit.instance].material;
     return s;
 #endif
@@ -78,10 +83,10 @@ fn primitive_surface(hit: Hit, o: vec3f, d: vec3f) -> SurfaceHit {
             dpdu = (e1 * d2.y - e2 * d1.y) / det;
             dpdv = (e2 * d1.x - e1 * d2.x) / det;
         }
-        return SurfaceHit(p, ng, ns, info.material, vec3f(0.0), v.uv_main, v.uv_second, v.color, dpdu, dpdv);
+        return SurfaceHit(p, ng, ns, info.material, vec3f(0.0), v.uv_main, v.uv_second, v.color, dpdu, dpdv, v.tangent);
     }
     let m = Affine(g0, g1, g2);
     let p_obj = sphere_object_point(o, d, m, hit.t);
     let n = normalize(affine_normal(m, p_obj));
-    return SurfaceHit(affine_inverse_point(m, p_obj), n, n, info.material, p_obj, vec2f(0.0), vec2f(0.0), vec4f(1.0), vec3f(0.0), vec3f(0.0));
+    return SurfaceHit(affine_inverse_point(m, p_obj), n, n, info.material, p_obj, vec2f(0.0), vec2f(0.0), vec4f(1.0), vec3f(0.0), vec3f(0.0), vec4f(0.0));
 }

@@ -1,6 +1,6 @@
 #define_import_path caustic::geometry::vertex
 
-#import caustic::scene::{prim_info, vertex_attributes, ATTR_NORMAL, ATTR_UV, ATTR_COLOR, NO_ATTRIBUTES}
+#import caustic::scene::{prim_info, vertex_attributes, ATTR_NORMAL, ATTR_UV, ATTR_COLOR, ATTR_TANGENT, NO_ATTRIBUTES}
 
 // Interpolated vertex attributes of a triangle at barycentrics (b1, b2).
 struct VertexData {
@@ -13,6 +13,9 @@ struct VertexData {
     uv_a: vec2f,
     uv_b: vec2f,
     uv_c: vec2f,
+    // Interpolated tangent (xyz, not normalised) and its handedness (w =
+    // +-1); zero when the primitive has none.
+    tangent: vec4f,
 }
 
 fn interpolate(a: vec4f, b: vec4f, c: vec4f, bary: vec2f) -> vec4f {
@@ -20,7 +23,7 @@ fn interpolate(a: vec4f, b: vec4f, c: vec4f, bary: vec2f) -> vec4f {
 }
 
 fn vertex_data(prim: u32, bary: vec2f) -> VertexData {
-    var v = VertexData(vec3f(0.0), vec2f(0.0), vec2f(0.0), vec4f(1.0), vec2f(0.0), vec2f(0.0), vec2f(0.0));
+    var v = VertexData(vec3f(0.0), vec2f(0.0), vec2f(0.0), vec4f(1.0), vec2f(0.0), vec2f(0.0), vec2f(0.0), vec4f(0.0));
     let info = prim_info[prim];
     if (info.attributes == NO_ATTRIBUTES) {
         return v;
@@ -28,7 +31,8 @@ fn vertex_data(prim: u32, bary: vec2f) -> VertexData {
     let has_n = (info.kind & ATTR_NORMAL) != 0u;
     let has_uv = (info.kind & ATTR_UV) != 0u;
     let has_c = (info.kind & ATTR_COLOR) != 0u;
-    let stride = u32(has_n) + u32(has_uv) + u32(has_c);
+    let has_t = (info.kind & ATTR_TANGENT) != 0u;
+    let stride = u32(has_n) + u32(has_uv) + u32(has_c) + u32(has_t);
     let base = info.attributes;
     var k = 0u;
     if (has_n) {
@@ -49,6 +53,11 @@ fn vertex_data(prim: u32, bary: vec2f) -> VertexData {
     }
     if (has_c) {
         v.color = interpolate(vertex_attributes[base + k], vertex_attributes[base + stride + k], vertex_attributes[base + 2u * stride + k], bary);
+        k += 1u;
+    }
+    if (has_t) {
+        let t = interpolate(vertex_attributes[base + k], vertex_attributes[base + stride + k], vertex_attributes[base + 2u * stride + k], bary);
+        v.tangent = vec4f(t.xyz, select(-1.0, 1.0, t.w >= 0.0));
     }
     return v;
 }

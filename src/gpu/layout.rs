@@ -39,6 +39,7 @@ pub const PRIM_KIND_MASK: u32 = 0xff;
 pub const ATTR_NORMAL: u32 = 1 << 8;
 pub const ATTR_UV: u32 = 1 << 9;
 pub const ATTR_COLOR: u32 = 1 << 10;
+pub const ATTR_TANGENT: u32 = 1 << 13;
 /// Surface flags, also in `PrimInfo.kind`: the traversal evaluates the
 /// material's coverage at a hit, or ignores back-face hits.
 pub const SURFACE_ALPHA_TESTED: u32 = 1 << 11;
@@ -819,6 +820,9 @@ fn vertex_attributes(mesh: &Mesh, t: &[u32; 3]) -> (u32, Vec<[f32; 4]>) {
     if mesh.colors.is_some() {
         flags |= ATTR_COLOR;
     }
+    if mesh.tangents.is_some() {
+        flags |= ATTR_TANGENT;
+    }
     let mut out = Vec::new();
     if flags == 0 {
         return (0, out);
@@ -836,6 +840,9 @@ fn vertex_attributes(mesh: &Mesh, t: &[u32; 3]) -> (u32, Vec<[f32; 4]>) {
         }
         if let Some(c) = &mesh.colors {
             out.push(c[i].to_array());
+        }
+        if let Some(t) = &mesh.tangents {
+            out.push(t[i].to_array());
         }
     }
     (flags, out)

@@ -80,6 +80,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     let mut stack: Vec<(gltf::Node, DMat4)> = scene.nodes().map(|n| (n, DMat4::IDENTITY)).collect();
     stack.reverse();
     let mut skipped_modes = Vec::new();
+    let normal_mapped = document.materials().any(|m| m.normal_texture().is_some());
     // Primitives reading the same accessors share one mesh (None: not triangles).
     let mut geometries: HashMap<GeometryKey, Option<Arc<Mesh>>> = HashMap::new();
     // Depth-first, in document order: "the first camera" is well defined.
@@ -108,7 +109,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
                 let geometry = match geometries.get(&key) {
                     Some(g) => g.clone(),
                     None => {
-                        let g = primitive_mesh(&prim, &buffers)
+                        let g = primitive_mesh(&prim, &buffers, normal_mapped)
                             .with_context(|| {
                                 format!(
                                     "mesh `{}` primitive {}",
@@ -413,7 +414,13 @@ fn read_floats(
     Ok(rows)
 }
 
-fn primitive_mesh(prim: &gltf::Primitive, buffers: &[Vec<u8>]) -> Result<Option<Mesh>> {
+/// The primitive as a mesh; `tangents_needed` (the file has normal maps)
+/// generates MikkTSpace tangents where it gives none.
+fn primitive_mesh(
+    prim: &gltf::Primitive,
+    buffers: &[Vec<u8>],
+    tangents_needed: bool,
+) -> Result<Option<Mesh>> {
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
     let positions: Vec<DVec3> = reader
         .read_positions()
@@ -462,13 +469,26 @@ fn primitive_mesh(prim: &gltf::Primitive, buffers: &[Vec<u8>]) -> Result<Option<
         .map(|c| c.into_rgba_f32().map(glam::Vec4::from).collect::<Vec<_>>())
         .filter(|c| c.len() == positions.len() && c.iter().all(|v| v.is_finite()));
     let uvs = [uv_set(0), uv_set(1)];
-    Ok(Some(Mesh {
+    let tangents = reader
+        .read_tangents()
+        .map(|t| t.map(glam::Vec4::from).collect::<Vec<_>>())
+        .filter(|t| {
+            t.len() == positions.len()
+                && t.iter()
+                    .all(|v| v.is_finite() && v.truncate() != Vec3::ZERO && v.w != 0.0)
+        });
+    let mut mesh = Mesh {
         positions,
         normals,
         triangles,
         uvs,
         colors,
-    }))
+        tangents,
+    };
+    if mesh.tangents.is_none() && tangents_needed {
+        super::tangents::generate(&mut mesh);
+    }
+    Ok(Some(mesh))
 }
 
 fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {

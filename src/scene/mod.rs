@@ -13,6 +13,7 @@ mod obj;
 mod ply;
 mod shapes;
 pub use shapes::sphere_bounds;
+mod tangents;
 
 pub use load::{SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str};
 
@@ -192,6 +193,10 @@ pub struct Mesh {
     pub uvs: [Option<Vec<glam::Vec2>>; 2],
     /// COLOR_0 per vertex (linear RGBA), multiplying the base colour.
     pub colors: Option<Vec<glam::Vec4>>,
+    /// Tangent per vertex for normal maps: xyz along increasing u, w = +-1
+    /// the handedness, bitangent = cross(normal, tangent) * w (glTF's TANGENT,
+    /// or MikkTSpace's, src/scene/tangents.rs).
+    pub tangents: Option<Vec<glam::Vec4>>,
 }
 
 impl Mesh {
@@ -209,7 +214,18 @@ impl Mesh {
                 *v = n.transform_vector3(*v).normalize_or_zero();
             }
         }
-        if m.determinant() < 0.0 {
+        let mirrored = m.determinant() < 0.0;
+        if let Some(tangents) = &mut out.tangents {
+            // A mirror flips the bitangent that cross(n, t) rebuilds.
+            let sign = if mirrored { -1.0 } else { 1.0 };
+            for t in tangents.iter_mut() {
+                let v = m
+                    .transform_vector3(t.truncate().as_dvec3())
+                    .normalize_or_zero();
+                *t = v.as_vec3().extend(t.w * sign);
+            }
+        }
+        if mirrored {
             for t in &mut out.triangles {
                 t.swap(1, 2);
             }

@@ -231,3 +231,59 @@ fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
         );
     }
 }
+
+/// NormalTangentTest: each real bumpy cell (two columns of five) has a flat
+/// twin 0.32 to its right whose normal map (in a different UV orientation
+/// per row) must reproduce the cell's normals. The oracle at each pixel of a twin is the
+/// shading normal the real geometry shows at the same point of its cell.
+#[test]
+fn normal_maps_reproduce_the_geometry_they_were_baked_from() {
+    let mut scene = load(&model_path("NormalTangentTest"));
+    let (half_w, half_h) = (1.26, 1.05);
+    let distance = 30.0;
+    scene.camera = caustic::scene::Camera::look_at(
+        glam::DVec3::new(0.0, 0.0, distance),
+        glam::DVec3::ZERO,
+        glam::DVec3::Y,
+        2.0 * (half_h / distance).atan().to_degrees(),
+    );
+    let (width, height) = (240u32, 200u32);
+    let (film, _) = render_checked(&scene, settings(width, height, 4));
+    let normals = film.normal();
+    let normal_at = |x: f64, y: f64| {
+        let px = ((x / half_w + 1.0) * 0.5 * width as f64) as u32;
+        let py = ((1.0 - y / half_h) * 0.5 * height as f64) as u32;
+        let n = normals.pixels[(py * width + px) as usize];
+        glam::DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64).normalize()
+    };
+    const SHIFT: f64 = 0.32;
+    let columns = [-0.96, -0.16];
+    let rows = [-0.8, -0.4, 0.0, 0.4, 0.8];
+    for &cx in &columns {
+        for &cy in &rows {
+            let (mut sum, mut tilted, mut n) = (0.0, 0.0, 0.0);
+            for i in 0..12 {
+                for j in 0..12 {
+                    let x = cx + (i as f64 / 11.0 - 0.5) * 0.2;
+                    let y = cy + (j as f64 / 11.0 - 0.5) * 0.2;
+                    let real = normal_at(x, y);
+                    let mapped = normal_at(x + SHIFT, y);
+                    sum += real.dot(mapped);
+                    tilted += 1.0 - real.z;
+                    n += 1.0;
+                }
+            }
+            let (agreement, tilt) = (sum / n, tilted / n);
+            // The real cell's normals do vary: the comparison is not of
+            // two flat patches.
+            assert!(
+                tilt > 0.02,
+                "cell ({cx}, {cy}) is bumpy: mean 1 - n.z {tilt}"
+            );
+            assert!(
+                agreement > 0.97,
+                "cell ({cx}, {cy}): mean cosine between the geometry's normals and the normal map's {agreement}"
+            );
+        }
+    }
+}
