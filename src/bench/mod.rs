@@ -702,15 +702,64 @@ type AblationStudy = fn(&GpuContext, &str, &Scene, &Image, &BenchOptions) -> Res
 
 /// The ablation study a scene hosts: scheduling switches where several
 /// material classes meet, workgroup sizes on the complex scene, the BVH on
-/// the smallest one, instancing where 98 spheres share one mesh.
+/// the smallest one, instancing where 98 spheres share one mesh, texture
+/// sampling on the textured model.
 fn ablation_study(scene: &str) -> Option<AblationStudy> {
     match scene {
         "materials" => Some(scheduling_ablations),
         "showcase" => Some(tuning_sweep),
         "cornell_lambert" => Some(traversal_ablation),
         "metal_rough_spheres" => Some(instancing_ablation),
+        "avocado" => Some(texture_ablation),
         _ => None,
     }
+}
+
+/// What texture sampling costs: the textured Avocado against the same
+/// model with its textures removed (factors only). A different image, so
+/// only the speed compares.
+fn texture_ablation(
+    ctx: &GpuContext,
+    name: &str,
+    scene: &Scene,
+    reference: &Image,
+    options: &BenchOptions,
+) -> Result<Vec<Ablation>> {
+    let spp = (options.max_spp / 4).max(1);
+    let s = settings(options, IntegratorKind::Megakernel, spp, 13);
+    let mut results = ablate(
+        ctx,
+        name,
+        scene,
+        reference,
+        spp,
+        vec![("megakernel, textured", s.clone())],
+    )?;
+    let mut untextured = scene.clone();
+    for m in &mut untextured.materials {
+        m.emission_texture = None;
+        m.coverage.texture = None;
+        if let crate::scene::Bsdf::GltfPbr(p) = &mut m.bsdf {
+            p.base_color_texture = None;
+            p.metallic_roughness_texture = None;
+            p.normal_texture = None;
+        }
+    }
+    untextured.textures.clear();
+    let base_seconds = results[0].seconds;
+    for mut a in ablate(
+        ctx,
+        name,
+        &untextured,
+        reference,
+        spp,
+        vec![("megakernel, textures removed (speed only)", s)],
+    )? {
+        a.speedup = base_seconds / a.seconds;
+        a.rel_mse_at_baseline_time = a.rel_mse * a.seconds / base_seconds;
+        results.push(a);
+    }
+    Ok(results)
 }
 
 fn instancing_ablation(
