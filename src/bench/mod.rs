@@ -224,6 +224,8 @@ pub struct IntegratorResult {
     pub integrator: IntegratorKind,
     pub pipeline_ms: f64,
     pub points: Vec<Point>,
+    /// Seconds, samples and rays of the timed samples (the warm-up sample
+    /// left out, as in `points`).
     pub seconds: f64,
     pub samples_per_second: f64,
     pub rays: RayCounts,
@@ -513,7 +515,7 @@ fn convergence(
     settings: RenderSettings,
     reference: &Image,
     max_spp: u32,
-) -> Result<(RenderJob, Vec<Point>)> {
+) -> Result<(RenderJob, Vec<Point>, f64)> {
     let (mut job, warm_up) = warmed_up(ctx, scene, settings)?;
     let mut points = Vec::new();
     let mut timed = 1;
@@ -528,7 +530,7 @@ fn convergence(
             rel_mse: rel_mse(&image, reference, REL_MSE_EPSILON),
         });
         if timed >= max_spp {
-            return Ok((job, points));
+            return Ok((job, points, warm_up));
         }
         timed = (timed * 2).min(max_spp);
     }
@@ -549,7 +551,7 @@ fn measure_scene(
         .enumerate()
     {
         let s = settings(options, kind, 1, i as u32);
-        let (job, points) = convergence(ctx, scene, s, reference, options.max_spp)?;
+        let (job, points, warm_up) = convergence(ctx, scene, s, reference, options.max_spp)?;
         let stats = job.stats();
         let live = job.live_paths_per_bounce(ctx)?;
         drop(job);
@@ -560,7 +562,7 @@ fn measure_scene(
             stats.scene_bytes,
             scene.triangle_count(),
         );
-        let mut result = integrator_result(kind, &stats, points, live, options);
+        let mut result = integrator_result(kind, &stats, warm_up, points, live, options);
         result.kernel_times = kernel_times;
         result.profiled_spp = profiled_spp;
         integrators.push(result);
@@ -586,19 +588,26 @@ fn measure_scene(
     })
 }
 
+/// Rates over the timed samples: the untimed warm-up sample (`warm_up`
+/// seconds, which on lavapipe includes compiling the kernels at their first
+/// dispatch) and its share of the rays are left out.
 fn integrator_result(
     integrator: IntegratorKind,
     stats: &RenderStats,
+    warm_up: f64,
     points: Vec<Point>,
     live_paths_per_bounce: Option<Vec<u64>>,
     options: &BenchOptions,
 ) -> IntegratorResult {
-    let seconds = stats.elapsed.as_secs_f64().max(1e-9);
-    let samples = stats.spp as u64 * options.size as u64 * options.size as u64;
+    let seconds = (stats.elapsed.as_secs_f64() - warm_up).max(1e-9);
+    let timed_spp = stats.spp.saturating_sub(1).max(1) as u64;
+    let samples = timed_spp * options.size as u64 * options.size as u64;
+    let timed = |n: u64| n * timed_spp / stats.spp.max(1) as u64;
+    let (all, shadow) = (timed(stats.rays), timed(stats.shadow_rays));
     let rays = RayCounts {
         camera: samples,
-        extension: (stats.rays - stats.shadow_rays).saturating_sub(samples),
-        shadow: stats.shadow_rays,
+        extension: (all - shadow).saturating_sub(samples),
+        shadow,
     };
     let g = |n: u64| n as f64 / seconds / 1e9;
     IntegratorResult {
@@ -607,7 +616,7 @@ fn integrator_result(
         points,
         seconds,
         samples_per_second: samples as f64 / seconds,
-        grays_per_second: g(stats.rays),
+        grays_per_second: g(all),
         camera_grays_per_second: g(rays.camera),
         extension_grays_per_second: g(rays.extension),
         shadow_grays_per_second: g(rays.shadow),
