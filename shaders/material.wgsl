@@ -27,6 +27,12 @@ struct Material {
     // threshold per ray).
     opacity: f32,
     alpha_cutoff: f32,
+    // Thin-walled transmission factor of the glTF BRDF, and the texture
+    // slot whose R multiplies it.
+    transmission: f32,
+    transmission_texture: u32,
+    _pad_a: u32,
+    _pad_b: u32,
     // Texture slots: base colour (its alpha is coverage), metallic-roughness,
     // normal, emission (NO_TEXTURE when absent).
     textures: vec4u,

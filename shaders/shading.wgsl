@@ -25,6 +25,9 @@ fn material_at(m_in: Material, s: ptr<function, SurfaceHit>) -> Material {
         let roughness = sqrt(m.alpha) * mr.g;
         m.alpha = roughness * roughness;
     }
+    if (m.transmission_texture != NO_TEXTURE) {
+        m.transmission *= sample_texture(m.transmission_texture, (*s).uv_main, (*s).uv_second).r;
+    }
     if (m.textures.z != NO_TEXTURE) {
         (*s).ns = normal_mapped(m.textures.z, s);
     }

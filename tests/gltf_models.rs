@@ -54,7 +54,7 @@ const MODELS: &[(&str, &[&str])] = &[
     ("Suzanne", &[]),
     ("TextureCoordinateTest", &[]),
     ("TextureTransformTest", &[]),
-    ("TransmissionTest", &["rendered opaque", "KHR_xmp"]),
+    ("TransmissionTest", &["KHR_xmp"]),
     ("Triangle", &[]),
     ("TriangleWithoutIndices", &[]),
 ];

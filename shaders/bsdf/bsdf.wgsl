@@ -47,14 +47,19 @@ fn bsdf_eval(m: Material, wo: vec3f, wi: vec3f, ng: vec3f, ns: vec3f) -> vec4f {
     if (m.kind != MAT_DIFFUSE && m.kind != MAT_GLTF_PBR) {
         return vec4f(0.0);
     }
-    // Reflection only: wi must leave on the same geometric side as wo, or light
-    // would leak through the surface at shading-normal seams.
-    if (dot(wo, ng) * dot(wi, ng) <= 0.0) {
+    let n = oriented_normal(wo, ng, ns);
+    // The geometric normal must agree with the shading normal on whether wi
+    // is reflected or transmitted, or light would leak through the surface
+    // at shading-normal seams.
+    let transmits = dot(wo, ng) * dot(wi, ng) <= 0.0;
+    if (transmits != (dot(wi, n) < 0.0)) {
         return vec4f(0.0);
     }
-    let n = oriented_normal(wo, ng, ns);
     if (m.kind == MAT_GLTF_PBR) {
         return gltf_eval(m, to_local(n, wo), to_local(n, wi));
+    }
+    if (transmits) {
+        return vec4f(0.0);
     }
     return lambert_eval(m.base, n, wi);
 }
@@ -74,7 +79,8 @@ fn bsdf_sample(m: Material, wo: vec3f, ng: vec3f, ns: vec3f, u: vec2f, u_lobe: f
             let f = frame_from_normal(n);
             let ls = gltf_sample(m, vec3f(dot(wo, f.t), dot(wo, f.b), dot(wo, f.n)), u, u_lobe);
             let wi = frame_to_world(f, ls.wi);
-            if (ls.pdf <= 0.0 || dot(wo, ng) * dot(wi, ng) <= 0.0) {
+            let transmits = dot(wo, ng) * dot(wi, ng) <= 0.0;
+            if (ls.pdf <= 0.0 || transmits != (ls.wi.z < 0.0)) {
                 return BsdfSample(wi, vec3f(0.0), 0.0, 1.0);
             }
             return BsdfSample(wi, ls.weight, ls.pdf, 1.0);

@@ -11,8 +11,12 @@
 //   dielectric = (1 - specular max(Fr)) base / pi + specular Fr V D,
 //                Fr = F0 + (1 - F0)(1 - v.h)^5, F0 = min(((ior-1)/(ior+1))^2 specular_color, 1)
 //   f          = mix(dielectric, metal, metallic)
-// All directions are in the local frame of the shading normal (z up), both
-// above the surface. Below DELTA_ALPHA the specular lobe is a perfect mirror.
+// KHR_materials_transmission replaces the share `transmission` of the
+// diffuse base by thin-walled transmission: the specular lobe mirrored
+// through the surface (wi -> (wi.x, wi.y, -wi.z)), tinted by the base colour,
+// under the same Fresnel weight, with no bending.
+// All directions are in the local frame of the shading normal (z up), wo
+// above the surface. Below DELTA_ALPHA the specular lobes are deltas.
 const DELTA_ALPHA: f32 = 1e-3;
 
 fn schlick_weight(cos_theta: f32) -> f32 {
@@ -38,9 +42,10 @@ fn fresnel(m: Material, v_dot_h: f32) -> Fresnel {
     return Fresnel(m.base + (vec3f(1.0) - m.base) * s, f0 + (vec3f(1.0) - f0) * s);
 }
 
-// The diffuse part of f (what remains when the specular lobe is a delta).
-fn diffuse_part(m: Material, fr: Fresnel) -> vec3f {
-    return (1.0 - m.metallic) * (1.0 - m.specular * max_component(fr.dielectric)) * m.base * INV_PI;
+// The dielectric base under the specular layer (times 1/pi for the
+// diffuse share, times V D for the transmitted one).
+fn base_part(m: Material, fr: Fresnel) -> vec3f {
+    return (1.0 - m.metallic) * (1.0 - m.specular * max_component(fr.dielectric)) * m.base;
 }
 
 // The factor multiplying V D in f (or the delta lobe's reflectance).
@@ -48,35 +53,50 @@ fn specular_part(m: Material, fr: Fresnel) -> vec3f {
     return mix(m.specular * fr.dielectric, fr.metal, m.metallic);
 }
 
-// Probability of sampling the specular lobe: its share of the reflectance
-// estimated at normal-to-view incidence.
-fn specular_probability(m: Material, cos_o: f32) -> f32 {
+// Probabilities of sampling the specular reflection and the transmission:
+// their shares of the reflectance estimated at normal-to-view incidence
+// (the diffuse lobe gets the rest).
+struct LobeProbabilities {
+    specular: f32,
+    transmission: f32,
+}
+
+fn lobe_probabilities(m: Material, cos_o: f32) -> LobeProbabilities {
     let fr = fresnel(m, cos_o);
     let spec = luminance(specular_part(m, fr));
-    let diff = (1.0 - m.metallic) * (1.0 - m.specular * max_component(fr.dielectric)) * luminance(m.base);
-    if (spec + diff <= 0.0) {
-        return 0.5;
-    }
-    return clamp(spec / (spec + diff), 0.0, 1.0);
+    let base = luminance(base_part(m, fr));
+    let p_spec = select(0.5, clamp(spec / (spec + base), 0.0, 1.0), spec + base > 0.0);
+    return LobeProbabilities(p_spec, (1.0 - p_spec) * m.transmission);
 }
 
 fn gltf_is_delta(m: Material) -> bool {
-    return m.alpha < DELTA_ALPHA && m.metallic >= 1.0;
+    return m.alpha < DELTA_ALPHA && (m.metallic >= 1.0 || m.transmission >= 1.0);
 }
 
-// (f * cos, pdf) of the non-delta lobes.
+// (f * |cos|, pdf) of the non-delta lobes; wi below the surface is
+// transmission.
 fn gltf_eval(m: Material, wo: vec3f, wi: vec3f) -> vec4f {
-    if (wo.z <= 0.0 || wi.z <= 0.0) {
+    if (wo.z <= 0.0 || wi.z == 0.0) {
         return vec4f(0.0);
+    }
+    let p = lobe_probabilities(m, wo.z);
+    if (wi.z < 0.0) {
+        if (m.alpha < DELTA_ALPHA || m.transmission <= 0.0) {
+            return vec4f(0.0);
+        }
+        let mirrored = vec3f(wi.xy, -wi.z);
+        let h = normalize(wo + mirrored);
+        let fr = fresnel(m, dot(wo, h));
+        let f = m.transmission * base_part(m, fr) * (ggx_d(h, m.alpha) * ggx_visibility(wo, mirrored, m.alpha));
+        return vec4f(f * mirrored.z, p.transmission * ggx_reflection_pdf(wo, h, m.alpha));
     }
     let h = normalize(wo + wi);
     let fr = fresnel(m, dot(wo, h));
-    let p_spec = specular_probability(m, wo.z);
-    var f = diffuse_part(m, fr);
-    var pdf = (1.0 - p_spec) * wi.z * INV_PI;
+    var f = (1.0 - m.transmission) * base_part(m, fr) * INV_PI;
+    var pdf = (1.0 - p.specular - p.transmission) * wi.z * INV_PI;
     if (m.alpha >= DELTA_ALPHA) {
         f += specular_part(m, fr) * (ggx_d(h, m.alpha) * ggx_visibility(wo, wi, m.alpha));
-        pdf += p_spec * ggx_reflection_pdf(wo, h, m.alpha);
+        pdf += p.specular * ggx_reflection_pdf(wo, h, m.alpha);
     }
     return vec4f(f * wi.z, pdf);
 }
@@ -94,15 +114,31 @@ fn gltf_sample(m: Material, wo: vec3f, u: vec2f, u_lobe: f32) -> LocalSample {
     if (wo.z <= 0.0) {
         return fail;
     }
-    let p_spec = specular_probability(m, wo.z);
-    if (u_lobe < p_spec && m.alpha < DELTA_ALPHA) {
-        let wi = vec3f(-wo.x, -wo.y, wo.z);
-        return LocalSample(wi, specular_part(m, fresnel(m, wo.z)) / p_spec, F32_MAX);
+    let p = lobe_probabilities(m, wo.z);
+    let transmitted = u_lobe >= p.specular && u_lobe < p.specular + p.transmission;
+    if (m.alpha < DELTA_ALPHA) {
+        if (u_lobe < p.specular) {
+            let wi = vec3f(-wo.x, -wo.y, wo.z);
+            return LocalSample(wi, specular_part(m, fresnel(m, wo.z)) / p.specular, F32_MAX);
+        }
+        if (transmitted) {
+            // Straight through a smooth thin wall.
+            let weight = m.transmission * base_part(m, fresnel(m, wo.z)) / p.transmission;
+            return LocalSample(-wo, weight, F32_MAX);
+        }
     }
     var wi: vec3f;
-    if (u_lobe < p_spec) {
+    if (u_lobe < p.specular || transmitted) {
         let h = ggx_sample_visible_normal(wo, m.alpha, u);
         wi = reflect(-wo, h);
+        // A reflection below the surface is a failed sample (its mirror
+        // image is not a transmission this lobe could have produced).
+        if (wi.z <= 0.0) {
+            return fail;
+        }
+        if (transmitted) {
+            wi.z = -wi.z;
+        }
     } else {
         wi = cosine_hemisphere(u);
     }

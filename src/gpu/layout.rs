@@ -82,6 +82,11 @@ pub struct GpuMaterial {
     /// Coverage at or above which the surface is there: alphaCutoff for
     /// MASK, 0 for opaque, negative for BLEND (a random threshold per ray).
     pub alpha_cutoff: f32,
+    /// Thin-walled transmission factor (glTF BRDF), and the texture slot
+    /// whose R multiplies it.
+    pub transmission: f32,
+    pub transmission_texture: u32,
+    pub _pad: [u32; 2],
     /// Indices into the texture slots: base colour (whose alpha is the
     /// coverage texture's), metallic-roughness, normal, emission
     /// (NO_TEXTURE when absent).
@@ -227,6 +232,9 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
         alpha: 1.0,
         opacity: 1.0,
         alpha_cutoff: 0.0,
+        transmission: 0.0,
+        transmission_texture: NO_TEXTURE,
+        _pad: [0; 2],
         textures: [NO_TEXTURE; 4],
     };
     match *bsdf {
@@ -239,6 +247,7 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
             specular: p.specular,
             metallic: p.metallic,
             alpha: p.roughness * p.roughness,
+            transmission: p.transmission,
             ..simple(p.base_color, MAT_GLTF_PBR, p.ior)
         },
     }
@@ -337,6 +346,7 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         if let Bsdf::GltfPbr(p) = &m.bsdf {
             g.textures[0] = slot(&p.base_color_texture, true, 1.0);
             g.textures[1] = slot(&p.metallic_roughness_texture, false, 1.0);
+            g.transmission_texture = slot(&p.transmission_texture, false, 1.0);
             g.textures[2] = match &p.normal_texture {
                 Some((r, scale)) => slot(&Some(*r), false, *scale),
                 None => NO_TEXTURE,
@@ -632,8 +642,13 @@ fn surface_flags(m: &crate::scene::Material) -> u32 {
     if m.coverage.mode != AlphaMode::Opaque {
         flags |= SURFACE_ALPHA_TESTED;
     }
-    // Refraction leaves through the back faces.
-    if !m.double_sided && !matches!(m.bsdf, Bsdf::Dielectric { .. }) {
+    // Refraction and transmission leave through the back faces.
+    let transmits = match &m.bsdf {
+        Bsdf::Dielectric { .. } => true,
+        Bsdf::GltfPbr(p) => p.transmission > 0.0,
+        _ => false,
+    };
+    if !m.double_sided && !transmits {
         flags |= SURFACE_SINGLE_SIDED;
     }
     flags

@@ -546,7 +546,9 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
     }
     let textured = base_color_texture.is_some()
         || metallic_roughness_texture.is_some()
-        || normal_texture.is_some();
+        || normal_texture.is_some()
+        || m.transmission()
+            .is_some_and(|t| t.transmission_texture().is_some());
     let bsdf = if transmission >= 1.0 && roughness == 0.0 && has_volume && metallic == 0.0 {
         if textured {
             warnings.push(format!(
@@ -562,9 +564,9 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
     } else if metallic == 0.0 && specular == 0.0 && transmission == 0.0 && !textured {
         Bsdf::Diffuse { albedo: base }
     } else {
-        if transmission > 0.0 {
+        if transmission > 0.0 && has_volume {
             warnings.push(format!(
-                "material `{name}`: transmission {transmission} (rough or thin-walled) is rendered opaque for now"
+                "material `{name}`: rough refraction through a volume is rendered as thin-walled transmission"
             ));
         }
         Bsdf::GltfPbr(GltfPbr {
@@ -575,6 +577,8 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
             ior: if ior == 0.0 { f32::MAX } else { ior.max(1.0) },
             specular: specular.clamp(0.0, 1.0),
             specular_color: specular_color.max(Vec3::ZERO),
+            transmission: transmission.clamp(0.0, 1.0),
+            transmission_texture: info_ref(m.transmission().and_then(|t| t.transmission_texture())),
             base_color_texture,
             metallic_roughness_texture,
             normal_texture,

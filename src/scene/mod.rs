@@ -84,6 +84,12 @@ pub struct GltfPbr {
     /// Weight of the dielectric specular layer (specularFactor).
     pub specular: f32,
     pub specular_color: Vec3,
+    /// KHR_materials_transmission's factor: the share of the diffuse base
+    /// replaced by thin-walled transmission (the specular lobe mirrored
+    /// through the surface, tinted by the base colour; no bending).
+    pub transmission: f32,
+    /// Linear; R multiplies `transmission`.
+    pub transmission_texture: Option<TextureRef>,
     /// sRGB; multiplies `base_color` (and the vertex colours).
     pub base_color_texture: Option<TextureRef>,
     /// Linear; B multiplies `metallic`, G `roughness`.

@@ -132,6 +132,9 @@ enum MaterialDef {
         ior: f32,
         #[serde(default = "one_f32")]
         specular: f32,
+        /// Thin-walled transmission (KHR_materials_transmission).
+        #[serde(default)]
+        transmission: f32,
         #[serde(default)]
         emission: [f32; 3],
     },
@@ -435,6 +438,7 @@ fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
         if let Bsdf::GltfPbr(p) = &mut material.bsdf {
             shift(&mut p.base_color_texture);
             shift(&mut p.metallic_roughness_texture);
+            shift(&mut p.transmission_texture);
             if let Some((t, _)) = &mut p.normal_texture {
                 t.texture += texture_base;
             }
@@ -590,6 +594,7 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
             roughness,
             ior,
             specular,
+            transmission,
             emission,
         } => (
             Bsdf::GltfPbr(super::GltfPbr {
@@ -599,6 +604,8 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
                 ior: *ior,
                 specular: *specular,
                 specular_color: Vec3::ONE,
+                transmission: *transmission,
+                transmission_texture: None,
                 base_color_texture: None,
                 metallic_roughness_texture: None,
                 normal_texture: None,

@@ -178,3 +178,55 @@ fn emitting_box_matches_the_geometric_series_with_nee_and_mis() {
 fn emitting_box_stays_unbiased_under_russian_roulette() {
     emitting_box(true, 1);
 }
+
+/// Thin-walled transmission (KHR_materials_transmission without a volume):
+/// smooth, it passes what Fresnel does not reflect, so a white sheet in the
+/// furnace vanishes; rough, it loses only GGX's single-scattering energy.
+#[test]
+fn a_thin_transmissive_sphere_in_the_furnace_keeps_its_energy() {
+    for (roughness, lowest) in [(0.0, 0.999), (0.5, 0.9)] {
+        let scene = native(&furnace_sphere(&format!(
+            r#"{{ "type": "pbr", "base_color": [1, 1, 1], "roughness": {roughness}, "transmission": 1 }}"#
+        )));
+        let (film, _) = render_checked(&scene, settings(32, 32, 16));
+        let (m, se) = grand_mean(&film);
+        assert!(
+            m <= 1.0 + 4.0 * se + 1e-4 && m >= lowest,
+            "roughness {roughness}: mean {m} +- {se}"
+        );
+    }
+}
+
+/// Looking through a smooth red sheet of transmission 1 at a lamp of
+/// radiance 1: the sheet passes 1 - F0 = 0.96 of the red, none of the rest
+/// (each sample reflects or transmits by chance: the mean is checked).
+#[test]
+fn a_smooth_thin_sheet_passes_what_fresnel_does_not_reflect() {
+    let scene = native(
+        r#"{
+        "camera": { "position": [0, 0, 3], "look_at": [0, 0, 0], "vfov": 10 },
+        "materials": {
+            "sheet": { "type": "pbr", "base_color": [1, 0, 0], "roughness": 0, "transmission": 1 },
+            "lamp": { "type": "emissive", "emission": [1, 1, 1] }
+        },
+        "shapes": [
+            { "type": "quad", "corner": [-5, -5, -2], "edge_u": [10, 0, 0], "edge_v": [0, 10, 0], "material": "lamp" },
+            { "type": "quad", "corner": [-5, -5, -1], "edge_u": [10, 0, 0], "edge_v": [0, 10, 0], "material": "sheet" }
+        ]
+    }"#,
+    );
+    let (film, _) = render_checked(&scene, settings(16, 16, 16));
+    let image = film.mean();
+    assert!(
+        image.pixels.iter().all(|p| p[1] == 0.0 && p[2] == 0.0),
+        "green or blue got through a red sheet"
+    );
+    let red: Vec<f64> = image.pixels.iter().map(|p| p[0] as f64).collect();
+    let n = red.len() as f64;
+    let mean = red.iter().sum::<f64>() / n;
+    let se = (red.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+    assert!(
+        (mean - 0.96).abs() < 4.0 * se + 1e-3,
+        "red through the sheet {mean} +- {se}, expected 0.96"
+    );
+}

@@ -296,10 +296,15 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
     let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
     let probe = Probe::new(&ctx).unwrap();
     let n = Vec3::Z;
-    for (k, &(metallic, roughness, cos_o)) in
-        [(0.0f32, 0.5f32, 0.7f32), (0.6, 0.3, 0.35), (1.0, 0.7, 0.9)]
-            .iter()
-            .enumerate()
+    for (k, &(metallic, roughness, transmission, cos_o)) in [
+        (0.0f32, 0.5f32, 0.0f32, 0.7f32),
+        (0.6, 0.3, 0.0, 0.35),
+        (1.0, 0.7, 0.0, 0.9),
+        (0.0, 0.4, 1.0, 0.6),
+        (0.2, 0.6, 0.5, 0.8),
+    ]
+    .iter()
+    .enumerate()
     {
         let material = gpu_material(
             &Bsdf::GltfPbr(caustic::scene::GltfPbr {
@@ -309,6 +314,8 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
                 ior: 1.5,
                 specular: 1.0,
                 specular_color: Vec3::ONE,
+                transmission,
+                transmission_texture: None,
                 base_color_texture: None,
                 metallic_roughness_texture: None,
                 normal_texture: None,
@@ -326,15 +333,20 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
         let samples = probe
             .sample_bsdf(&ctx, &scene, &query, count, 40 + k as u32)
             .unwrap();
-        let (bins_t, bins_p) = (16usize, 32usize);
-        // Bin 0..bins_t*bins_p over (cos theta, phi); the last bin: failed samples.
+        // Bins over (cos theta in [-1, 1], phi): transmission lands below;
+        // the last bin holds the failed samples.
+        let (bins_t, bins_p) = (32usize, 32usize);
         let mut observed = vec![0.0; bins_t * bins_p + 1];
         let valid: Vec<_> = samples.iter().filter(|s| s.pdf > 0.0).collect();
         observed[bins_t * bins_p] = (samples.len() - valid.len()) as f64;
         for s in &valid {
             let cos = s.wi.z as f64;
-            assert!(cos > 0.0, "sample below the surface with pdf {}", s.pdf);
-            let t = ((cos * bins_t as f64) as usize).min(bins_t - 1);
+            assert!(
+                cos > 0.0 || transmission > 0.0,
+                "sample below an opaque surface with pdf {}",
+                s.pdf
+            );
+            let t = (((cos + 1.0) * 0.5 * bins_t as f64) as usize).min(bins_t - 1);
             let phi = (s.wi.y as f64).atan2(s.wi.x as f64) + PI;
             let p = ((phi / (2.0 * PI) * bins_p as f64) as usize).min(bins_p - 1);
             observed[t * bins_p + p] += 1.0;
@@ -360,7 +372,7 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
         let mut dirs = Vec::with_capacity(bins_t * bins_p * sub * sub);
         for t in 0..bins_t * sub {
             for p in 0..bins_p * sub {
-                let cos = (t as f64 + 0.5) / (bins_t * sub) as f64;
+                let cos = 2.0 * (t as f64 + 0.5) / (bins_t * sub) as f64 - 1.0;
                 let phi = (p as f64 + 0.5) / (bins_p * sub) as f64 * 2.0 * PI - PI;
                 let sin = (1.0 - cos * cos).sqrt();
                 dirs.push(Vec3::new(
@@ -371,7 +383,7 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
             }
         }
         let pdfs = probe.eval_bsdf(&ctx, &scene, &query, &dirs).unwrap();
-        let cell = (1.0 / (bins_t * sub) as f64) * (2.0 * PI / (bins_p * sub) as f64);
+        let cell = (2.0 / (bins_t * sub) as f64) * (2.0 * PI / (bins_p * sub) as f64);
         let mut expected = vec![0.0; bins_t * bins_p + 1];
         for (i, (_, pdf)) in pdfs.iter().enumerate() {
             let (t, p) = (i / (bins_p * sub) / sub, (i % (bins_p * sub)) / sub);
@@ -381,7 +393,9 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
         expected[bins_t * bins_p] = (count as f64 - total).max(0.0);
         let (observed, expected) = pool_small_bins(&observed, &expected);
         assert_fits(
-            &format!("glTF BRDF metallic {metallic} roughness {roughness}"),
+            &format!(
+                "glTF BRDF metallic {metallic} roughness {roughness} transmission {transmission}"
+            ),
             &observed,
             &expected,
         );
