@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use caustic::denoise::{Atrous, AtrousSettings, DenoiserKind};
+use caustic::gpu::layout::Instancing;
 use caustic::gpu::{AdapterChoice, GpuContext};
 use caustic::integrator::IntegratorKind;
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
@@ -172,6 +173,9 @@ struct RenderArgs {
     /// megakernel, wavefront, or auto (picked per scene and adapter; see docs/benchmarks.md).
     #[arg(long, value_enum, default_value_t = IntegratorKind::Auto)]
     integrator: IntegratorKind,
+    /// Meshes placed several times stored once under a two-level BVH: when-worthwhile (saving 4096+ triangles), always, never.
+    #[arg(long, value_enum, default_value_t = Instancing::WhenWorthwhile)]
+    instancing: Instancing,
     /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
     #[arg(long, default_value_t = caustic::render::DEFAULT_RR_START)]
     rr_start: u32,
@@ -269,6 +273,7 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     settings.max_depth = args.max_depth.unwrap_or(settings.max_depth);
     settings.seed = args.seed;
     settings.integrator = args.integrator;
+    settings.instancing = args.instancing;
     settings.next_event_estimation = !args.no_nee;
     settings.rr_start = args.rr_start;
     settings.environment = args.env_color;

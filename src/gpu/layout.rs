@@ -275,7 +275,7 @@ pub struct LayoutOptions {
 
 /// Which meshes placed several times are stored once, under a two-level
 /// BVH, rather than as a world-space copy per placement.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Instancing {
     /// Those whose copies would hold at least `MIN_TRIANGLES_SAVED`
     /// triangles: below that the second level's traversal costs more than
