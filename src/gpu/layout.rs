@@ -278,9 +278,13 @@ pub struct LayoutOptions {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Instancing {
     /// Those whose copies would hold at least `MIN_TRIANGLES_SAVED`
-    /// triangles: below that the second level's traversal costs more than
-    /// the memory saved (lavapipe traced the Cornell box 1.5x slower with
-    /// its two 12-triangle blocks instanced).
+    /// triangles, and only when together they save at least
+    /// `MIN_SHARE_SAVED` of the scene's triangles: the second level costs
+    /// speed (docs/benchmarks.md: on the H100 the megakernel traced
+    /// TransmissionTest 4x slower instanced, which saved 60% of its
+    /// triangles, and MetalRoughSpheres 1.3x slower, which saved 99% and
+    /// 83x the memory; lavapipe the Cornell box's two 12-triangle blocks
+    /// 1.5x slower).
     #[default]
     WhenWorthwhile,
     Always,
@@ -288,6 +292,7 @@ pub enum Instancing {
 }
 
 pub const MIN_TRIANGLES_SAVED: usize = 4096;
+pub const MIN_SHARE_SAVED: f64 = 0.75;
 
 impl Default for LayoutOptions {
     /// wgpu's default storage binding size (128 MiB), instancing on.
@@ -679,14 +684,19 @@ fn instanced_meshes<'a>(
             *n += 1;
         }
     }
-    order.retain(|&(m, f)| {
-        let copies = uses[&(std::ptr::from_ref(m), f)] - 1;
-        match instancing {
-            Instancing::Never => false,
-            Instancing::Always => copies > 0,
-            Instancing::WhenWorthwhile => copies * m.triangles.len() >= MIN_TRIANGLES_SAVED,
+    let saved =
+        |&(m, f): &(&Mesh, u32)| (uses[&(std::ptr::from_ref(m), f)] - 1) * m.triangles.len();
+    match instancing {
+        Instancing::Never => order.clear(),
+        Instancing::Always => order.retain(|c| saved(c) > 0),
+        Instancing::WhenWorthwhile => {
+            order.retain(|c| saved(c) >= MIN_TRIANGLES_SAVED);
+            let total: usize = order.iter().map(saved).sum();
+            if (total as f64) < MIN_SHARE_SAVED * scene.triangle_count() as f64 {
+                order.clear();
+            }
         }
-    });
+    }
     order
 }
 
