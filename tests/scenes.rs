@@ -219,6 +219,13 @@ fn native_bad_input_names_the_field() {
             with_light(r#"{"type": "area", "position": [0, 2, 0]}"#),
             "area",
         ),
+        (
+            NATIVE.replace(
+                r#"{ "type": "diffuse", "albedo": [0.5, 0.5, 0.5] }"#,
+                r#"{ "type": "pbr", "base_color": [0.5, 0.5, 0.5], "transmission": 2 }"#,
+            ),
+            "transmission must be in [0, 1]",
+        ),
         ("{ not json".to_string(), "JSON"),
     ];
     for (json, needle) in cases {

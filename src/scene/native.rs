@@ -625,14 +625,14 @@ pub(super) fn validate_material(m: &Material) -> Result<()> {
         Bsdf::Mirror { tint } | Bsdf::Dielectric { tint, .. } => *tint,
         Bsdf::MirrorSchlick { f0 } => *f0,
         Bsdf::GltfPbr(p) => {
-            let scalars = [p.metallic, p.roughness, p.specular];
+            let scalars = [p.metallic, p.roughness, p.specular, p.transmission];
             if scalars.iter().any(|v| !(0.0..=1.0).contains(v))
                 || !(p.ior >= 1.0)
                 || !p.specular_color.is_finite()
                 || p.specular_color.min_element() < 0.0
             {
                 bail!(
-                    "material `{}`: metallic, roughness and specular must be in [0, 1], ior at least 1",
+                    "material `{}`: metallic, roughness, specular and transmission must be in [0, 1], ior at least 1",
                     m.name
                 );
             }
