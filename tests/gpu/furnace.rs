@@ -179,20 +179,47 @@ fn emitting_box_stays_unbiased_under_russian_roulette() {
     emitting_box(true, 1);
 }
 
-/// Thin-walled transmission (KHR_materials_transmission without a volume):
-/// smooth, it passes what Fresnel does not reflect, so a white sheet in the
-/// furnace vanishes; rough, it loses only GGX's single-scattering energy.
+/// A sheet filling the view, tilted 40 degrees, in the white furnace.
+fn furnace_sheet(material: &str) -> String {
+    format!(
+        r#"{{
+        "camera": {{ "position": [0, 0, 3], "look_at": [0, 0, 0], "vfov": 30 }},
+        "environment": {{ "type": "constant", "color": [1, 1, 1] }},
+        "materials": {{ "m": {material} }},
+        "shapes": [ {{ "type": "quad", "corner": [-5, -5, 0], "edge_u": [10, 0, 0], "edge_v": [0, 10, 0],
+                       "material": "m", "transform": {{ "rotate": [0, 40, 0] }} }} ]
+    }}"#
+    )
+}
+
+/// Thin-walled transmission (KHR_materials_transmission without a volume)
+/// splits the specular lobe between F reflected and 1 - F mirrored through
+/// the surface, with the same half vector: a white sheet of it in the
+/// furnace returns exactly what a white metal (F = 1) of the same roughness
+/// returns, the GGX lobe's single-scattering albedo; smooth, it vanishes.
 #[test]
-fn a_thin_transmissive_sphere_in_the_furnace_keeps_its_energy() {
-    for (roughness, lowest) in [(0.0, 0.999), (0.5, 0.9)] {
-        let scene = native(&furnace_sphere(&format!(
+fn thin_transmission_loses_only_what_the_ggx_lobe_loses() {
+    let mean = |material: &str| {
+        let (film, _) = render_checked(&native(&furnace_sheet(material)), settings(32, 32, 16));
+        grand_mean(&film)
+    };
+    let (smooth, _) =
+        mean(r#"{ "type": "pbr", "base_color": [1, 1, 1], "roughness": 0, "transmission": 1 }"#);
+    assert!(
+        (smooth - 1.0).abs() < 1e-4,
+        "a smooth thin sheet vanishes: {smooth}"
+    );
+    for roughness in [0.3, 0.7] {
+        let (thin, se_thin) = mean(&format!(
             r#"{{ "type": "pbr", "base_color": [1, 1, 1], "roughness": {roughness}, "transmission": 1 }}"#
-        )));
-        let (film, _) = render_checked(&scene, settings(32, 32, 16));
-        let (m, se) = grand_mean(&film);
+        ));
+        let (metal, se_metal) = mean(&format!(
+            r#"{{ "type": "pbr", "base_color": [1, 1, 1], "metallic": 1, "roughness": {roughness} }}"#
+        ));
+        let se = (se_thin * se_thin + se_metal * se_metal).sqrt();
         assert!(
-            m <= 1.0 + 4.0 * se + 1e-4 && m >= lowest,
-            "roughness {roughness}: mean {m} +- {se}"
+            (thin - metal).abs() < 4.0 * se && thin < 1.0,
+            "roughness {roughness}: thin sheet {thin}, white metal {metal} (+- {se})"
         );
     }
 }
