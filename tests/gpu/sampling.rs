@@ -424,3 +424,106 @@ fn pool_small_bins(observed: &[f64], expected: &[f64]) -> (Vec<f64>, Vec<f64>) {
     }
     (o, e)
 }
+
+/// The glTF BRDF's albedo for one view direction: the GPU's f * cos summed
+/// over a (cos theta, phi) grid of the upper hemisphere, and the same sum of
+/// the specification's formula evaluated here in f64 (appendix B: GGX,
+/// height-correlated Smith, Schlick; the dielectric's diffuse under
+/// 1 - max(F)).
+fn albedos(metallic: f32, roughness: f32, cos_o: f64) -> (f64, f64) {
+    let ctx = gpu();
+    let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
+    let probe = Probe::new(&ctx).unwrap();
+    let base = 1.0f64;
+    let material = gpu_material(
+        &Bsdf::GltfPbr(caustic::scene::GltfPbr {
+            base_color: Vec3::splat(base as f32),
+            metallic,
+            roughness,
+            ior: 1.5,
+            specular: 1.0,
+            specular_color: Vec3::ONE,
+            transmission: 0.0,
+            transmission_texture: None,
+            base_color_texture: None,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+        }),
+        Vec3::ZERO,
+    );
+    let wo = DVec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o);
+    let query = BsdfQuery {
+        material,
+        wo: wo.as_vec3(),
+        ng: Vec3::Z,
+        ns: Vec3::Z,
+    };
+    let (n_t, n_p) = (256usize, 256usize);
+    let dirs: Vec<DVec3> = (0..n_t * n_p)
+        .map(|i| {
+            let cos = ((i / n_p) as f64 + 0.5) / n_t as f64;
+            let phi = ((i % n_p) as f64 + 0.5) / n_p as f64 * 2.0 * PI;
+            let sin = (1.0 - cos * cos).sqrt();
+            DVec3::new(sin * phi.cos(), sin * phi.sin(), cos)
+        })
+        .collect();
+    let cell = (1.0 / n_t as f64) * (2.0 * PI / n_p as f64);
+    let gpu_values = probe
+        .eval_bsdf(
+            &ctx,
+            &scene,
+            &query,
+            &dirs.iter().map(|d| d.as_vec3()).collect::<Vec<_>>(),
+        )
+        .unwrap();
+    let gpu_albedo: f64 = gpu_values.iter().map(|(f, _)| f.x as f64).sum::<f64>() * cell;
+    let a = (roughness as f64).powi(2);
+    let spec_formula = |wi: DVec3| {
+        let h = (wo + wi).normalize();
+        let (nv, nl, nh, vh) = (wo.z, wi.z, h.z, wo.dot(h));
+        let d = a * a / (PI * (nh * nh * (a * a - 1.0) + 1.0).powi(2));
+        let vis = 0.5
+            / (nl * (nv * nv * (1.0 - a * a) + a * a).sqrt()
+                + nv * (nl * nl * (1.0 - a * a) + a * a).sqrt());
+        let schlick = (1.0 - vh).powi(5);
+        let f_metal = base + (1.0 - base) * schlick;
+        let f_dielectric = 0.04 + 0.96 * schlick;
+        let metal = f_metal * vis * d;
+        let dielectric = (1.0 - f_dielectric) * base / PI + f_dielectric * vis * d;
+        (metallic as f64 * metal + (1.0 - metallic as f64) * dielectric) * nl
+    };
+    let cpu_albedo: f64 = dirs.iter().map(|&d| spec_formula(d)).sum::<f64>() * cell;
+    (gpu_albedo, cpu_albedo)
+}
+
+/// Per-lobe furnace: a white metal's GGX lobe reflects at most everything,
+/// losing more with roughness (single scattering), and the GPU's dielectric
+/// mix is the specification's formula (not energy-conserving at grazing
+/// angles, where it may exceed 1: no clamping hides that).
+#[test]
+fn gltf_lobes_integrate_to_the_albedo_the_specification_gives() {
+    let mut previous = f64::INFINITY;
+    for roughness in [0.3f32, 0.6, 1.0] {
+        let (gpu_albedo, cpu_albedo) = albedos(1.0, roughness, 0.7);
+        assert!(
+            gpu_albedo <= 1.0 + 2e-3,
+            "white metal, roughness {roughness}: albedo {gpu_albedo} above 1"
+        );
+        assert!(
+            gpu_albedo < previous,
+            "white metal loses more with roughness: {gpu_albedo} at {roughness}"
+        );
+        assert!(
+            (gpu_albedo - cpu_albedo).abs() < 2e-3 * cpu_albedo,
+            "white metal, roughness {roughness}: GPU {gpu_albedo}, formula {cpu_albedo}"
+        );
+        previous = gpu_albedo;
+    }
+    for (roughness, cos_o) in [(0.4f32, 0.9), (0.8, 0.5), (0.5, 0.1)] {
+        let (gpu_albedo, cpu_albedo) = albedos(0.0, roughness, cos_o);
+        assert!(
+            (gpu_albedo - cpu_albedo).abs() < 2e-3 * cpu_albedo,
+            "dielectric, roughness {roughness}, cos {cos_o}: GPU {gpu_albedo}, formula {cpu_albedo}"
+        );
+    }
+}
