@@ -287,3 +287,123 @@ fn normal_maps_reproduce_the_geometry_they_were_baked_from() {
         }
     }
 }
+
+/// TextureTransformTest's arrow quads: the arrow texture, transformed by
+/// KHR_texture_transform, must point at the green "correct" marker the
+/// model places beside each quad. The test finds the arrow's tail and tip in
+/// Arrow.png, works out where a transform puts them on the quad under the
+/// two readings of the extension's matrix (rows or columns), takes the one
+/// whose arrow line passes nearest the correct marker as the model's answer,
+/// and checks that the render has the arrow's black shaft along that line.
+#[test]
+fn texture_transforms_point_the_arrows_at_the_correct_markers() {
+    let arrow = image::open(shared("gltf/TextureTransformTest/glTF/Arrow.png"))
+        .unwrap()
+        .to_rgba8();
+    let (w, h) = (arrow.width() as f64, arrow.height() as f64);
+    // Tail and tip: the dark texels furthest up-left and down-right.
+    let dark: Vec<glam::DVec2> = arrow
+        .enumerate_pixels()
+        .filter(|(_, _, p)| p[0] < 60 && p[3] > 200)
+        .map(|(x, y, _)| glam::DVec2::new((x as f64 + 0.5) / w, (y as f64 + 0.5) / h))
+        .collect();
+    let key = |p: &&glam::DVec2| ((p.x + p.y) * 1e6) as i64;
+    let tail = *dark.iter().min_by_key(key).unwrap();
+    let tip = *dark.iter().max_by_key(key).unwrap();
+
+    let mut scene = load(&model_path("TextureTransformTest"));
+    let (half_w, half_h, distance) = (1.75, 1.4, 10.0);
+    scene.camera = caustic::scene::Camera::look_at(
+        glam::DVec3::new(0.0, 0.0, distance),
+        glam::DVec3::ZERO,
+        glam::DVec3::Y,
+        2.0 * (half_h / distance).atan().to_degrees(),
+    );
+    let (width, height) = (350u32, 280u32);
+    let (film, _) = render_checked(&scene, settings(width, height, 4));
+    let albedo = film.albedo();
+    let albedo_at = |p: glam::DVec2| {
+        let px = ((p.x / half_w + 1.0) * 0.5 * width as f64) as u32;
+        let py = ((1.0 - p.y / half_h) * 0.5 * height as f64) as u32;
+        albedo.pixels[(py * width + px) as usize][1] as f64
+    };
+
+    // (quad centre, offset, rotation, scale, the correct marker's centre):
+    // the file's nodes and materials.
+    let quads: [(&str, [f64; 2], [f64; 2], f64, [f64; 2], [f64; 2]); 3] = [
+        (
+            "rotation",
+            [-1.1, -0.55],
+            [0.0, 0.0],
+            0.39269908,
+            [1.0, 1.0],
+            [-0.07904822, -0.51626749],
+        ),
+        (
+            "scale",
+            [0.0, -0.55],
+            [0.0, 0.0],
+            0.0,
+            [1.5, 1.5],
+            [0.01854497, -0.01854497],
+        ),
+        (
+            "all",
+            [1.1, -0.55],
+            [-0.2, -0.1],
+            0.3,
+            [1.5, 1.5],
+            [-0.07, -0.25],
+        ),
+    ];
+    for (name, centre, offset, rotation, scale, marker) in quads {
+        let centre = glam::DVec2::from(centre);
+        let (c, s) = (rotation.cos(), rotation.sin());
+        // Mesh UV -> texture UV under each reading of T * R * S.
+        let readings = [
+            glam::DMat2::from_cols_array(&[
+                c * scale[0],
+                -s * scale[0],
+                s * scale[1],
+                c * scale[1],
+            ]),
+            glam::DMat2::from_cols_array(&[
+                c * scale[0],
+                s * scale[0],
+                -s * scale[1],
+                c * scale[1],
+            ]),
+        ];
+        // Where on the quad a texture point shows: invert the transform,
+        // then the quad's UV0 (u = x + 0.5, v = 0.5 - y, accessors 0 and 1).
+        let on_quad = |m: &glam::DMat2, t: glam::DVec2| {
+            let uv = m.inverse() * (t - glam::DVec2::from(offset));
+            centre + glam::DVec2::new(uv.x - 0.5, 0.5 - uv.y)
+        };
+        let miss = |m: &glam::DMat2| {
+            let (a, b) = (on_quad(m, tail), on_quad(m, tip));
+            let dir = (b - a).normalize();
+            let to_marker = centre + glam::DVec2::from(marker) - a;
+            // Distance of the marker from the arrow's line, ahead of the tip.
+            (to_marker - dir * to_marker.dot(dir)).length()
+        };
+        let correct = if miss(&readings[0]) <= miss(&readings[1]) {
+            readings[0]
+        } else {
+            readings[1]
+        };
+        assert!(
+            miss(&correct) < 0.05,
+            "{name}: no reading points at the marker"
+        );
+        let (a, b) = (on_quad(&correct, tail), on_quad(&correct, tip));
+        for t in [0.3, 0.45, 0.6] {
+            let p = a + (b - a) * t;
+            let g = albedo_at(p);
+            assert!(
+                g < 0.15,
+                "{name}: the arrow's shaft at {p} is {g}, not black"
+            );
+        }
+    }
+}
