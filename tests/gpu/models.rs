@@ -330,12 +330,13 @@ fn texture_transforms_point_the_arrows_at_the_correct_markers() {
 
     // (quad centre, offset, rotation, scale, the correct marker's centre):
     // the file's nodes and materials.
-    let quads: [(&str, [f64; 2], [f64; 2], f64, [f64; 2], [f64; 2]); 3] = [
+    type Quad = (&'static str, [f64; 2], [f64; 2], f64, [f64; 2], [f64; 2]);
+    let quads: [Quad; 3] = [
         (
             "rotation",
             [-1.1, -0.55],
             [0.0, 0.0],
-            0.39269908,
+            std::f64::consts::FRAC_PI_8,
             [1.0, 1.0],
             [-0.07904822, -0.51626749],
         ),
