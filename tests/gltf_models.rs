@@ -270,3 +270,45 @@ fn punctual_lights_are_placed_by_their_nodes() {
         scene.warnings
     );
 }
+
+/// KHR_texture_transform applies to every texture slot, the normal map's
+/// included (which the gltf crate leaves as raw JSON), texCoord override too.
+#[test]
+fn normal_textures_take_their_texture_transform() {
+    use caustic::scene::Bsdf;
+    let png = {
+        let mut bytes = Vec::new();
+        image::RgbaImage::from_pixel(1, 1, image::Rgba([128, 128, 255, 255]))
+            .write_to(
+                &mut std::io::Cursor::new(&mut bytes),
+                image::ImageFormat::Png,
+            )
+            .unwrap();
+        use base64::Engine;
+        format!(
+            "data:image/png;base64,{}",
+            base64::engine::general_purpose::STANDARD.encode(bytes)
+        )
+    };
+    let doc = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "extensionsUsed": ["KHR_texture_transform"],
+        "scene": 0, "scenes": [{"nodes": []}], "nodes": [],
+        "images": [{"uri": png}], "textures": [{"source": 0}],
+        "materials": [{"normalTexture": {"index": 0, "scale": 0.5, "extensions": {
+            "KHR_texture_transform": {"offset": [0.25, 0.5], "scale": [2.0, 3.0], "texCoord": 1}
+        }}}],
+    });
+    let (scene, _) = load_scene_from_bytes(
+        &serde_json::to_vec(&doc).unwrap(),
+        &Directory(PathBuf::from(".")),
+    )
+    .unwrap();
+    let Bsdf::GltfPbr(pbr) = &scene.materials[0].bsdf else {
+        panic!("{:?}", scene.materials[0].bsdf)
+    };
+    let (normal, scale) = pbr.normal_texture.unwrap();
+    assert_eq!(scale, 0.5);
+    assert_eq!(normal.tex_coord, 1);
+    assert_eq!(normal.transform, [2.0, 0.0, 0.25, 0.0, 3.0, 0.5]);
+}

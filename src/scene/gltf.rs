@@ -109,7 +109,14 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
                 let geometry = match geometries.get(&key) {
                     Some(g) => g.clone(),
                     None => {
-                        let g = primitive_mesh(&prim, &buffers, normal_mapped)
+                        // Tangents follow the UV set of the normal map of
+                        // the primitive's material (set 0 for other uses).
+                        let tangent_set = normal_mapped.then(|| {
+                            prim.material()
+                                .normal_texture()
+                                .map_or(0, |n| n.tex_coord())
+                        });
+                        let g = primitive_mesh(&prim, &buffers, tangent_set)
                             .with_context(|| {
                                 format!(
                                     "mesh `{}` primitive {}",
@@ -414,12 +421,12 @@ fn read_floats(
     Ok(rows)
 }
 
-/// The primitive as a mesh; `tangents_needed` (the file has normal maps)
-/// generates MikkTSpace tangents where it gives none.
+/// The primitive as a mesh; `tangent_set` (when the file has normal maps)
+/// generates MikkTSpace tangents on that UV set where it gives none.
 fn primitive_mesh(
     prim: &gltf::Primitive,
     buffers: &[Vec<u8>],
-    tangents_needed: bool,
+    tangent_set: Option<u32>,
 ) -> Result<Option<Mesh>> {
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
     let positions: Vec<DVec3> = reader
@@ -485,8 +492,8 @@ fn primitive_mesh(
         colors,
         tangents,
     };
-    if mesh.tangents.is_none() && tangents_needed {
-        super::tangents::generate(&mut mesh);
+    if let (None, Some(set)) = (&mesh.tangents, tangent_set) {
+        super::tangents::generate(&mut mesh, set.min(1) as usize);
     }
     Ok(Some(mesh))
 }
@@ -510,13 +517,29 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
         .specular()
         .map_or(Vec3::ONE, |s| Vec3::from(s.specular_color_factor()));
     let info_ref = |info: Option<gltf::texture::Info>| {
-        info.map(|i| texture_ref(&i.texture(), i.tex_coord(), i.texture_transform()))
+        info.map(|i| {
+            let transform = i.texture_transform().map(|t| UvTransform {
+                offset: t.offset(),
+                rotation: t.rotation(),
+                scale: t.scale(),
+                tex_coord: t.tex_coord(),
+            });
+            texture_ref(&i.texture(), i.tex_coord(), transform)
+        })
     };
     let base_color_texture = info_ref(pbr.base_color_texture());
     let metallic_roughness_texture = info_ref(pbr.metallic_roughness_texture());
-    let normal_texture = m
-        .normal_texture()
-        .map(|n| (texture_ref(&n.texture(), n.tex_coord(), None), n.scale()));
+    // The crate types KHR_texture_transform on plain texture infos only; a
+    // normal texture's comes as JSON.
+    let normal_texture = m.normal_texture().map(|n| {
+        let transform = n
+            .extension_value("KHR_texture_transform")
+            .map(UvTransform::from_json);
+        (
+            texture_ref(&n.texture(), n.tex_coord(), transform),
+            n.scale(),
+        )
+    });
     let emission_texture = info_ref(m.emissive_texture());
     let coverage = Coverage {
         mode: match m.alpha_mode() {
@@ -652,12 +675,41 @@ fn wrap(mode: gltf::texture::WrappingMode) -> Wrap {
     }
 }
 
+/// KHR_texture_transform's parameters.
+struct UvTransform {
+    offset: [f32; 2],
+    rotation: f32,
+    scale: [f32; 2],
+    tex_coord: Option<u32>,
+}
+
+impl UvTransform {
+    /// From the extension's JSON object, with its defaults for what it omits.
+    fn from_json(v: &serde_json::Value) -> Self {
+        let pair = |key: &str, default: f32| {
+            let get = |i: usize| {
+                v.get(key)
+                    .and_then(|a| a.get(i))
+                    .and_then(|x| x.as_f64())
+                    .map_or(default, |x| x as f32)
+            };
+            [get(0), get(1)]
+        };
+        UvTransform {
+            offset: pair("offset", 0.0),
+            rotation: v.get("rotation").and_then(|r| r.as_f64()).unwrap_or(0.0) as f32,
+            scale: pair("scale", 1.0),
+            tex_coord: v.get("texCoord").and_then(|t| t.as_u64()).map(|t| t as u32),
+        }
+    }
+}
+
 /// A slot's texture reference, with KHR_texture_transform as a 2x3 matrix
-/// T * R * S exactly as the extension's GLSL builds it.
+/// T * R * S.
 fn texture_ref(
     texture: &gltf::Texture,
     tex_coord: u32,
-    transform: Option<gltf::texture::TextureTransform>,
+    transform: Option<UvTransform>,
 ) -> TextureRef {
     let sampler = texture.sampler();
     let mut r = TextureRef {
@@ -667,14 +719,14 @@ fn texture_ref(
         wrap: [wrap(sampler.wrap_s()), wrap(sampler.wrap_t())],
     };
     if let Some(t) = transform {
-        let ([ox, oy], rot, [sx, sy]) = (t.offset(), t.rotation(), t.scale());
+        let ([ox, oy], rot, [sx, sy]) = (t.offset, t.rotation, t.scale);
         let (c, s) = (rot.cos(), rot.sin());
         // uv' = T R S uv with R = [[cos, sin], [-sin, cos]] (row-major): the
         // extension's GLSL matrix read as rows, which is what its sample
         // model TextureTransformTest checks (the column reading turns the
         // arrow the opposite way).
         r.transform = [c * sx, s * sy, ox, -s * sx, c * sy, oy];
-        if let Some(set) = t.tex_coord() {
+        if let Some(set) = t.tex_coord {
             r.tex_coord = set;
         }
     }

@@ -54,12 +54,12 @@ impl bevy_mikktspace::Geometry for Corners<'_> {
     }
 }
 
-/// Gives `mesh` MikkTSpace tangents from its normals and TEXCOORD_0. A vertex
-/// whose corners get different tangents is split, one copy per tangent.
-/// Meshes without normals or UVs keep none (shading then takes the
-/// triangle's UV gradients).
-pub fn generate(mesh: &mut Mesh) {
-    let (Some(normals), Some(uvs)) = (&mesh.normals, &mesh.uvs[0]) else {
+/// Gives `mesh` MikkTSpace tangents from its normals and UV set `uv_set`
+/// (the normal map's). A vertex whose corners get different tangents is
+/// split, one copy per tangent. Meshes without normals or those UVs keep
+/// none (shading then takes the triangle's UV gradients).
+pub fn generate(mesh: &mut Mesh, uv_set: usize) {
+    let (Some(normals), Some(uvs)) = (&mesh.normals, &mesh.uvs[uv_set]) else {
         return;
     };
     let mut corners = Corners {
@@ -126,7 +126,7 @@ mod tests {
             ],
             ..Default::default()
         };
-        generate(&mut mesh);
+        generate(&mut mesh, 0);
         let tangents = mesh.tangents.as_ref().unwrap();
         assert_eq!(mesh.positions.len(), 4, "one tangent per vertex: no split");
         for t in tangents {
@@ -160,7 +160,7 @@ mod tests {
             ],
             ..Default::default()
         };
-        generate(&mut mesh);
+        generate(&mut mesh, 0);
         assert_eq!(mesh.positions.len(), 6, "vertices 0 and 2 split");
         let tangents = mesh.tangents.as_ref().unwrap();
         for (tri, want) in mesh.triangles.iter().zip([1.0f32, -1.0]) {
