@@ -100,32 +100,28 @@ fn pick<T: Copy>(sources: &[u32], from: &[T]) -> Vec<T> {
 mod tests {
     use super::*;
 
+    /// Two triangles (0, 1, 2) and (0, 2, 3) in the xy plane, facing +z,
+    /// with the given positions (x, y) and TEXCOORD_0.
+    fn two_triangles(xy: [[f64; 2]; 4], uv: [[f32; 2]; 4]) -> Mesh {
+        Mesh {
+            positions: xy.iter().map(|p| DVec3::new(p[0], p[1], 0.0)).collect(),
+            normals: Some(vec![DVec3::Z; 4]),
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+            uvs: [Some(uv.iter().map(|&t| Vec2::from(t)).collect()), None],
+            ..Default::default()
+        }
+    }
+
     /// A unit quad in the xy plane with u along +x and v along -y (glTF's v
     /// runs down the image): the tangent is +x, and the bitangent
     /// cross(n, t) * w, the normal map's green, must point up the image:
     /// along decreasing v, +y.
     #[test]
     fn a_flat_quad_gets_its_u_direction_and_handedness() {
-        let mut mesh = Mesh {
-            positions: vec![
-                DVec3::new(0.0, 0.0, 0.0),
-                DVec3::new(1.0, 0.0, 0.0),
-                DVec3::new(1.0, 1.0, 0.0),
-                DVec3::new(0.0, 1.0, 0.0),
-            ],
-            normals: Some(vec![DVec3::Z; 4]),
-            triangles: vec![[0, 1, 2], [0, 2, 3]],
-            uvs: [
-                Some(vec![
-                    Vec2::new(0.0, 1.0),
-                    Vec2::new(1.0, 1.0),
-                    Vec2::new(1.0, 0.0),
-                    Vec2::new(0.0, 0.0),
-                ]),
-                None,
-            ],
-            ..Default::default()
-        };
+        let mut mesh = two_triangles(
+            [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+            [[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
+        );
         generate(&mut mesh, 0);
         let tangents = mesh.tangents.as_ref().unwrap();
         assert_eq!(mesh.positions.len(), 4, "one tangent per vertex: no split");
@@ -140,26 +136,10 @@ mod tests {
     fn a_uv_seam_splits_the_vertex_it_runs_through() {
         // Two triangles sharing an edge, the second's u mirrored: their
         // tangents point opposite ways, so the shared vertices split.
-        let mut mesh = Mesh {
-            positions: vec![
-                DVec3::new(0.0, 0.0, 0.0),
-                DVec3::new(1.0, 0.0, 0.0),
-                DVec3::new(0.0, 1.0, 0.0),
-                DVec3::new(-1.0, 0.0, 0.0),
-            ],
-            normals: Some(vec![DVec3::Z; 4]),
-            triangles: vec![[0, 1, 2], [0, 2, 3]],
-            uvs: [
-                Some(vec![
-                    Vec2::new(0.0, 1.0),
-                    Vec2::new(1.0, 1.0),
-                    Vec2::new(0.0, 0.0),
-                    Vec2::new(1.0, 1.0),
-                ]),
-                None,
-            ],
-            ..Default::default()
-        };
+        let mut mesh = two_triangles(
+            [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]],
+            [[0.0, 1.0], [1.0, 1.0], [0.0, 0.0], [1.0, 1.0]],
+        );
         generate(&mut mesh, 0);
         assert_eq!(mesh.positions.len(), 6, "vertices 0 and 2 split");
         let tangents = mesh.tangents.as_ref().unwrap();
