@@ -362,7 +362,7 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         if let Some(r) = &m.emission_texture {
             e *= textures.mean_srgb[r.texture];
         }
-        emitted.push((0.2126 * e.x + 0.7152 * e.y + 0.0722 * e.z) as f64);
+        emitted.push(luminance(e));
         materials.push(g);
     }
     if texture_slots.is_empty() {
@@ -512,10 +512,24 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         power.push(p.power);
     }
     let mut punctual = punctual_lights(scene, origin);
+    // A directional light's power: its irradiance over the disc the
+    // scene's bounding sphere casts (the bounds walk every vertex: only
+    // when there is such a light).
+    let directional = scene
+        .lights
+        .iter()
+        .any(|l| l.kind == PunctualKind::Directional);
+    let scene_radius = if directional {
+        scene
+            .bounds()
+            .map_or(1.0, |(lo, hi)| 0.5 * (hi - lo).length().max(1e-6))
+    } else {
+        1.0
+    };
     let punctual_power: Vec<f64> = scene
         .lights
         .iter()
-        .map(|l| punctual_power(l, scene))
+        .map(|l| punctual_power(l, scene_radius))
         .collect();
     let total: f64 = power.iter().chain(&punctual_power).sum();
     let mut lights = Vec::new();
@@ -620,25 +634,24 @@ fn punctual_lights(scene: &Scene, origin: DVec3) -> Vec<GpuPunctualLight> {
 
 /// Emitted power (luminance) for picking lights: a point light's 4 pi I, a
 /// spot's I times its cone's solid angle (to the middle of the falloff), a
-/// directional light's irradiance over the disc the scene's bounds cast.
-fn punctual_power(light: &crate::scene::PunctualLight, scene: &Scene) -> f64 {
-    let i = light.intensity;
-    let luminance = (0.2126 * i.x + 0.7152 * i.y + 0.0722 * i.z) as f64;
+/// directional light's irradiance over the disc of a sphere of
+/// `scene_radius`.
+fn punctual_power(light: &crate::scene::PunctualLight, scene_radius: f64) -> f64 {
     use std::f64::consts::PI;
-    luminance
+    luminance(light.intensity)
         * match light.kind {
             PunctualKind::Point => 4.0 * PI,
             PunctualKind::Spot {
                 inner_cone,
                 outer_cone,
             } => 2.0 * PI * (1.0 - 0.5 * (inner_cone.cos() + outer_cone.cos())),
-            PunctualKind::Directional => {
-                let radius = scene
-                    .bounds()
-                    .map_or(1.0, |(lo, hi)| 0.5 * (hi - lo).length().max(1e-6));
-                PI * radius * radius
-            }
+            PunctualKind::Directional => PI * scene_radius * scene_radius,
         }
+}
+
+/// Rec. 709 luminance, the weight lights are picked by.
+fn luminance(c: Vec3) -> f64 {
+    (0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z) as f64
 }
 
 /// What the traversal must check at a hit on a material's surfaces.
