@@ -306,22 +306,7 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
     .iter()
     .enumerate()
     {
-        let material = gpu_material(
-            &Bsdf::GltfPbr(caustic::scene::GltfPbr {
-                base_color: Vec3::new(0.8, 0.5, 0.3),
-                metallic,
-                roughness,
-                ior: 1.5,
-                specular: 1.0,
-                specular_color: Vec3::ONE,
-                transmission,
-                transmission_texture: None,
-                base_color_texture: None,
-                metallic_roughness_texture: None,
-                normal_texture: None,
-            }),
-            Vec3::ZERO,
-        );
+        let material = gltf_material(Vec3::new(0.8, 0.5, 0.3), metallic, roughness, transmission);
         let wo = Vec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o);
         let query = BsdfQuery {
             material,
@@ -402,6 +387,31 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
     }
 }
 
+/// The glTF BRDF with dielectric F0 from ior 1.5, untextured.
+fn gltf_material(
+    base_color: Vec3,
+    metallic: f32,
+    roughness: f32,
+    transmission: f32,
+) -> caustic::gpu::layout::GpuMaterial {
+    gpu_material(
+        &Bsdf::GltfPbr(caustic::scene::GltfPbr {
+            base_color,
+            metallic,
+            roughness,
+            ior: 1.5,
+            specular: 1.0,
+            specular_color: Vec3::ONE,
+            transmission,
+            transmission_texture: None,
+            base_color_texture: None,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+        }),
+        Vec3::ZERO,
+    )
+}
+
 /// Merges bins expected to hold fewer than 5 samples into one, as chi-square needs.
 fn pool_small_bins(observed: &[f64], expected: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let (mut o, mut e) = (Vec::new(), Vec::new());
@@ -435,22 +445,7 @@ fn albedos(metallic: f32, roughness: f32, cos_o: f64) -> (f64, f64) {
     let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
     let probe = Probe::new(&ctx).unwrap();
     let base = 1.0f64;
-    let material = gpu_material(
-        &Bsdf::GltfPbr(caustic::scene::GltfPbr {
-            base_color: Vec3::splat(base as f32),
-            metallic,
-            roughness,
-            ior: 1.5,
-            specular: 1.0,
-            specular_color: Vec3::ONE,
-            transmission: 0.0,
-            transmission_texture: None,
-            base_color_texture: None,
-            metallic_roughness_texture: None,
-            normal_texture: None,
-        }),
-        Vec3::ZERO,
-    );
+    let material = gltf_material(Vec3::splat(base as f32), metallic, roughness, 0.0);
     let wo = DVec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o);
     let query = BsdfQuery {
         material,
