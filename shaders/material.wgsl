@@ -27,8 +27,8 @@ struct Material {
     // threshold per ray).
     opacity: f32,
     alpha_cutoff: f32,
-    // Thin-walled transmission factor of the glTF BRDF, and the texture
-    // slot whose R multiplies it.
+    // Transmission factor of the glTF BRDF, and the texture slot whose R
+    // multiplies it.
     transmission: f32,
     transmission_texture: u32,
     _pad_a: u32,
@@ -36,6 +36,11 @@ struct Material {
     // Texture slots: base colour (its alpha is coverage), metallic-roughness,
     // normal, emission (NO_TEXTURE when absent).
     textures: vec4u,
+    // Beer-Lambert absorption coefficient per world unit inside the solid.
+    absorption: vec3f,
+    // 1 when the surface bounds a solid of index `ior`: glTF transmission
+    // refracts into it (0: a thin wall).
+    volume: u32,
 }
 
 const NO_TEXTURE: u32 = 0xffffffffu;

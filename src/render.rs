@@ -294,6 +294,7 @@ impl RenderJob {
             instances: layout.instance_count > 0,
             alpha_tests: layout.alpha_tests,
             punctual_lights: !scene.lights.is_empty(),
+            absorbing_media: layout.materials.iter().any(|m| m.absorption != [0.0; 3]),
         };
         let setup = IntegratorSetup {
             // `auto` starts on the megakernel (cheap to build, fast first tiles).

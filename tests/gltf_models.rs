@@ -167,6 +167,16 @@ fn malformed_gltf_is_an_error_not_a_panic() {
             "SCALE: expected 3 components",
         ),
         (
+            "volume attenuation distance of 0",
+            with(&|j| {
+                j["extensionsUsed"] = serde_json::json!(["KHR_materials_volume"]);
+                j["materials"][0]["extensions"] = serde_json::json!(
+                    {"KHR_materials_volume": {"thicknessFactor": 1, "attenuationDistance": 0}}
+                )
+            }),
+            "attenuationDistance must be above 0",
+        ),
+        (
             "URI escaping the folder",
             with(&|j| j["buffers"][0]["uri"] = "../../etc/passwd".into()),
             "outside",

@@ -226,6 +226,27 @@ fn native_bad_input_names_the_field() {
             ),
             "transmission must be in [0, 1]",
         ),
+        (
+            NATIVE.replace(
+                r#"{ "type": "diffuse", "albedo": [0.5, 0.5, 0.5] }"#,
+                r#"{ "type": "dielectric", "ior": 1.5, "attenuation_color": [1, 0.5, 0.5], "attenuation_distance": 0 }"#,
+            ),
+            "attenuation_distance above 0",
+        ),
+        (
+            NATIVE.replace(
+                r#"{ "type": "diffuse", "albedo": [0.5, 0.5, 0.5] }"#,
+                r#"{ "type": "pbr", "base_color": [1, 1, 1], "transmission": 1, "volume": { "attenuation_color": [2, 1, 1] } }"#,
+            ),
+            "attenuation_color must be in [0, 1]",
+        ),
+        (
+            NATIVE.replace(
+                r#"{ "type": "diffuse", "albedo": [0.5, 0.5, 0.5] }"#,
+                r#"{ "type": "pbr", "base_color": [1, 1, 1], "volume": { "thickness": 1 } }"#,
+            ),
+            "thickness",
+        ),
         ("{ not json".to_string(), "JSON"),
     ];
     for (json, needle) in cases {

@@ -2,7 +2,7 @@
 
 #import caustic::math::{F32_MAX, frame_from_normal, frame_to_world}
 #import caustic::material::{Material, MAT_DIFFUSE, MAT_MIRROR, MAT_MIRROR_SCHLICK, MAT_DIELECTRIC, MAT_GLTF_PBR}
-#import caustic::bsdf::gltf_pbr::{gltf_eval, gltf_sample, gltf_is_delta}
+#import caustic::bsdf::gltf_pbr::{gltf_eval, gltf_sample, gltf_is_delta, transmitted_eta}
 #import caustic::bsdf::lambert::{lambert_eval, lambert_sample_direction}
 #import caustic::bsdf::mirror::{reflect_about, fresnel_schlick}
 #import caustic::bsdf::dielectric::{fresnel_dielectric, refract_direction}
@@ -56,7 +56,7 @@ fn bsdf_eval(m: Material, wo: vec3f, wi: vec3f, ng: vec3f, ns: vec3f) -> vec4f {
         return vec4f(0.0);
     }
     if (m.kind == MAT_GLTF_PBR) {
-        return gltf_eval(m, to_local(n, wo), to_local(n, wi));
+        return gltf_eval(m, to_local(n, wo), to_local(n, wi), dot(wo, ng) >= 0.0);
     }
     if (transmits) {
         return vec4f(0.0);
@@ -77,13 +77,15 @@ fn bsdf_sample(m: Material, wo: vec3f, ng: vec3f, ns: vec3f, u: vec2f, u_lobe: f
         }
         case MAT_GLTF_PBR: {
             let f = frame_from_normal(n);
-            let ls = gltf_sample(m, vec3f(dot(wo, f.t), dot(wo, f.b), dot(wo, f.n)), u, u_lobe);
+            let front = dot(wo, ng) >= 0.0;
+            let ls = gltf_sample(m, vec3f(dot(wo, f.t), dot(wo, f.b), dot(wo, f.n)), u, u_lobe, front);
             let wi = frame_to_world(f, ls.wi);
             let transmits = dot(wo, ng) * dot(wi, ng) <= 0.0;
             if (ls.pdf <= 0.0 || transmits != (ls.wi.z < 0.0)) {
                 return BsdfSample(wi, vec3f(0.0), 0.0, 1.0);
             }
-            return BsdfSample(wi, ls.weight, ls.pdf, 1.0);
+            let eta = select(1.0, transmitted_eta(m, front), transmits && m.volume != 0u);
+            return BsdfSample(wi, ls.weight, ls.pdf, eta * eta);
         }
         case MAT_MIRROR: {
             return BsdfSample(reflect_about(wo, n), m.base, F32_MAX, 1.0);

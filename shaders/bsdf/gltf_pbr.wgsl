@@ -3,7 +3,8 @@
 #import caustic::math::{INV_PI, F32_MAX, luminance, max_component}
 #import caustic::material::Material
 #import caustic::sampling::cosine_hemisphere
-#import caustic::bsdf::ggx::{ggx_d, ggx_visibility, ggx_sample_visible_normal, ggx_reflection_pdf}
+#import caustic::bsdf::ggx::{ggx_d, ggx_g1, ggx_visibility, ggx_sample_visible_normal, ggx_reflection_pdf}
+#import caustic::bsdf::dielectric::refract_direction
 
 // The glTF 2.0 metallic-roughness BRDF exactly as the specification's
 // appendix B writes it (with KHR_materials_ior and KHR_materials_specular):
@@ -12,11 +13,20 @@
 //                Fr = F0 + (1 - F0)(1 - v.h)^5, F0 = min(((ior-1)/(ior+1))^2 specular_color, 1)
 //   f          = mix(dielectric, metal, metallic)
 // KHR_materials_transmission replaces the share `transmission` of the
-// diffuse base by thin-walled transmission: the specular lobe mirrored
-// through the surface (wi -> (wi.x, wi.y, -wi.z)), tinted by the base colour,
-// under the same Fresnel weight, with no bending.
+// diffuse base by transmission, tinted by the base colour, under the same
+// Fresnel weight. A thin wall mirrors the specular lobe through the surface
+// (wi -> (wi.x, wi.y, -wi.z)), with no bending; the boundary of a solid
+// (KHR_materials_volume) refracts through the same GGX microfacets (Walter
+// et al. 2007). Inside a solid, Fresnel is taken at the angle on the outside
+// of the interface (1 under total internal reflection), so that both sides
+// see the same interface. There, reflection and refraction share each
+// microfacet in proportion to their weights at it (as pbrt's rough
+// dielectric shares it by F), so that sampling follows the Fresnel of the
+// facet actually hit and beyond the macroscopic critical angle refraction
+// is still sampled through tilted facets.
 // All directions are in the local frame of the shading normal (z up), wo
-// above the surface. Below DELTA_ALPHA the specular lobes are deltas.
+// above the surface; `front` says wo is on the outside (the stored normal's
+// side). Below DELTA_ALPHA the specular lobes are deltas.
 const DELTA_ALPHA: f32 = 1e-3;
 
 fn schlick_weight(cos_theta: f32) -> f32 {
@@ -69,20 +79,96 @@ fn lobe_probabilities(m: Material, cos_o: f32) -> LobeProbabilities {
     return LobeProbabilities(p_spec, (1.0 - p_spec) * m.transmission);
 }
 
+// Relative index n(wi side) / n(wo side) across the boundary of a solid.
+fn transmitted_eta(m: Material, front: bool) -> f32 {
+    return select(1.0 / m.ior, m.ior, front);
+}
+
+// The cosine Schlick's Fresnel is evaluated at, from wo's cosine to the
+// microfacet: from inside a solid, that of the refracted direction (0 under
+// total internal reflection).
+fn outside_cos(m: Material, cos_wo_h: f32, front: bool) -> f32 {
+    if (front || m.volume == 0u) {
+        return cos_wo_h;
+    }
+    let sin2_t = (1.0 - cos_wo_h * cos_wo_h) * m.ior * m.ior;
+    return sqrt(max(1.0 - sin2_t, 0.0));
+}
+
+// The boundary of a solid bends light unless its index matches the outside.
+fn refracts(m: Material) -> bool {
+    return m.volume != 0u && m.ior != 1.0;
+}
+
+// Smooth surfaces transmit along one direction, and so does the boundary of
+// a solid whose index matches its outside (no bending, whatever the roughness).
+fn transmission_is_delta(m: Material) -> bool {
+    return m.alpha < DELTA_ALPHA || (m.volume != 0u && m.ior == 1.0);
+}
+
+// At a solid's boundary: the probability of reflecting off a microfacet at
+// cosine `cos_wo_h` to wo rather than refracting through it (1 under total
+// internal reflection).
+fn reflect_share(m: Material, cos_wo_h: f32, front: bool) -> f32 {
+    let eta = transmitted_eta(m, front);
+    if ((1.0 - cos_wo_h * cos_wo_h) >= eta * eta) {
+        return 1.0;
+    }
+    let fr = fresnel(m, outside_cos(m, cos_wo_h, front));
+    let r = luminance(specular_part(m, fr));
+    let t = m.transmission * luminance(base_part(m, fr));
+    return select(1.0, r / (r + t), r + t > 0.0);
+}
+
 fn gltf_is_delta(m: Material) -> bool {
     return m.alpha < DELTA_ALPHA && (m.metallic >= 1.0 || m.transmission >= 1.0);
 }
 
+// (f * |cos|, pdf) of rough refraction through a solid's boundary; the
+// facets are sampled with probability `p_facets`.
+fn refraction_eval(m: Material, wo: vec3f, wi: vec3f, front: bool, p_facets: f32) -> vec4f {
+    let eta = transmitted_eta(m, front);
+    // The generalised half vector, on wo's side.
+    let hv = wo + eta * wi;
+    if (dot(hv, hv) < 1e-12) {
+        return vec4f(0.0);
+    }
+    let h = normalize(hv) * select(1.0, -1.0, hv.z < 0.0);
+    let cos_o = dot(wo, h);
+    let cos_i = dot(wi, h);
+    // Both directions must see the front of the microfacet.
+    if (cos_o <= 0.0 || cos_i >= 0.0) {
+        return vec4f(0.0);
+    }
+    let fr = fresnel(m, outside_cos(m, cos_o, front));
+    let denom = cos_i + cos_o / eta;
+    // d h / d wi.
+    let jacobian = -cos_i / (denom * denom);
+    let d = ggx_d(h, m.alpha);
+    // f |wi.z| = T base D G2 |wi.h| (wo.h) / (wo.z denom^2 eta^2) with
+    // G2 = 4 V |wi.z| wo.z; the 1/eta^2 is radiance's compression across
+    // the interface.
+    let vis = ggx_visibility(wo, vec3f(wi.xy, -wi.z), m.alpha);
+    let f = m.transmission * base_part(m, fr) * (d * vis * 4.0 * -wi.z * cos_o * jacobian / (eta * eta));
+    let p_refract = p_facets * (1.0 - reflect_share(m, cos_o, front));
+    let pdf = p_refract * ggx_g1(wo, m.alpha) * d * cos_o / wo.z * jacobian;
+    return vec4f(f, pdf);
+}
+
 // (f * |cos|, pdf) of the non-delta lobes; wi below the surface is
 // transmission.
-fn gltf_eval(m: Material, wo: vec3f, wi: vec3f) -> vec4f {
+fn gltf_eval(m: Material, wo: vec3f, wi: vec3f, front: bool) -> vec4f {
     if (wo.z <= 0.0 || wi.z == 0.0) {
         return vec4f(0.0);
     }
     let p = lobe_probabilities(m, wo.z);
+    let p_facets = p.specular + p.transmission;
     if (wi.z < 0.0) {
-        if (m.alpha < DELTA_ALPHA || m.transmission <= 0.0) {
+        if (transmission_is_delta(m) || m.transmission <= 0.0) {
             return vec4f(0.0);
+        }
+        if (refracts(m)) {
+            return refraction_eval(m, wo, wi, front, p_facets);
         }
         let mirrored = vec3f(wi.xy, -wi.z);
         let h = normalize(wo + mirrored);
@@ -91,12 +177,14 @@ fn gltf_eval(m: Material, wo: vec3f, wi: vec3f) -> vec4f {
         return vec4f(f * mirrored.z, p.transmission * ggx_reflection_pdf(wo, h, m.alpha));
     }
     let h = normalize(wo + wi);
-    let fr = fresnel(m, dot(wo, h));
+    let cos_h = dot(wo, h);
+    let fr = fresnel(m, outside_cos(m, cos_h, front));
     var f = (1.0 - m.transmission) * base_part(m, fr) * INV_PI;
-    var pdf = (1.0 - p.specular - p.transmission) * wi.z * INV_PI;
+    var pdf = (1.0 - p_facets) * wi.z * INV_PI;
     if (m.alpha >= DELTA_ALPHA) {
         f += specular_part(m, fr) * (ggx_d(h, m.alpha) * ggx_visibility(wo, wi, m.alpha));
-        pdf += p.specular * ggx_reflection_pdf(wo, h, m.alpha);
+        let p_reflect = select(p.specular, p_facets * reflect_share(m, cos_h, front), refracts(m));
+        pdf += p_reflect * ggx_reflection_pdf(wo, h, m.alpha);
     }
     return vec4f(f * wi.z, pdf);
 }
@@ -109,32 +197,35 @@ struct LocalSample {
     pdf: f32,
 }
 
-fn gltf_sample(m: Material, wo: vec3f, u: vec2f, u_lobe: f32) -> LocalSample {
-    let fail = LocalSample(vec3f(0.0, 0.0, 1.0), vec3f(0.0), 0.0);
+const FAILED_SAMPLE: LocalSample = LocalSample(vec3f(0.0, 0.0, 1.0), vec3f(0.0), 0.0);
+
+fn gltf_sample(m: Material, wo: vec3f, u: vec2f, u_lobe: f32, front: bool) -> LocalSample {
     if (wo.z <= 0.0) {
-        return fail;
+        return FAILED_SAMPLE;
     }
     let p = lobe_probabilities(m, wo.z);
-    let transmitted = u_lobe >= p.specular && u_lobe < p.specular + p.transmission;
-    if (m.alpha < DELTA_ALPHA) {
-        if (u_lobe < p.specular) {
-            let wi = vec3f(-wo.x, -wo.y, wo.z);
-            return LocalSample(wi, specular_part(m, fresnel(m, wo.z)) / p.specular, F32_MAX);
-        }
-        if (transmitted) {
-            // Straight through a smooth thin wall.
-            let weight = m.transmission * base_part(m, fresnel(m, wo.z)) / p.transmission;
-            return LocalSample(-wo, weight, F32_MAX);
-        }
+    let p_facets = p.specular + p.transmission;
+    if (refracts(m) && u_lobe < p_facets) {
+        return facet_sample(m, wo, u, u_lobe / p_facets, p_facets, front);
+    }
+    let transmitted = u_lobe >= p.specular && u_lobe < p_facets;
+    if (m.alpha < DELTA_ALPHA && u_lobe < p.specular) {
+        let wi = vec3f(-wo.x, -wo.y, wo.z);
+        return LocalSample(wi, specular_part(m, fresnel(m, wo.z)) / p.specular, F32_MAX);
+    }
+    if (transmitted && transmission_is_delta(m)) {
+        // Straight through a smooth thin wall or an index-matched solid.
+        let weight = m.transmission * base_part(m, fresnel(m, wo.z)) / p.transmission;
+        return LocalSample(-wo, weight, F32_MAX);
     }
     var wi: vec3f;
-    if (u_lobe < p.specular || transmitted) {
+    if (u_lobe < p_facets) {
         let h = ggx_sample_visible_normal(wo, m.alpha, u);
         wi = reflect(-wo, h);
         // A reflection below the surface is a failed sample (its mirror
         // image is not a transmission this lobe could have produced).
         if (wi.z <= 0.0) {
-            return fail;
+            return FAILED_SAMPLE;
         }
         if (transmitted) {
             wi.z = -wi.z;
@@ -142,9 +233,44 @@ fn gltf_sample(m: Material, wo: vec3f, u: vec2f, u_lobe: f32) -> LocalSample {
     } else {
         wi = cosine_hemisphere(u);
     }
-    let e = gltf_eval(m, wo, wi);
+    let e = gltf_eval(m, wo, wi, front);
     if (e.w <= 0.0) {
-        return fail;
+        return FAILED_SAMPLE;
+    }
+    return LocalSample(wi, e.xyz / e.w, e.w);
+}
+
+// Reflection or refraction at a microfacet of a solid's boundary (the
+// normal itself on a smooth one), chosen by `reflect_share` with u_split.
+fn facet_sample(m: Material, wo: vec3f, u: vec2f, u_split: f32, p_facets: f32, front: bool) -> LocalSample {
+    let eta = transmitted_eta(m, front);
+    if (m.alpha < DELTA_ALPHA) {
+        let p_reflect = reflect_share(m, wo.z, front);
+        let fr = fresnel(m, outside_cos(m, wo.z, front));
+        if (u_split < p_reflect) {
+            let wi = vec3f(-wo.x, -wo.y, wo.z);
+            return LocalSample(wi, specular_part(m, fr) / (p_facets * p_reflect), F32_MAX);
+        }
+        let weight = m.transmission * base_part(m, fr) / (p_facets * (1.0 - p_reflect) * eta * eta);
+        return LocalSample(refract_direction(wo, vec3f(0.0, 0.0, 1.0), eta), weight, F32_MAX);
+    }
+    let h = ggx_sample_visible_normal(wo, m.alpha, u);
+    var wi: vec3f;
+    // reflect_share is 1 under total internal reflection.
+    if (u_split < reflect_share(m, dot(wo, h), front)) {
+        wi = reflect(-wo, h);
+        if (wi.z <= 0.0) {
+            return FAILED_SAMPLE;
+        }
+    } else {
+        wi = refract_direction(wo, h, eta);
+        if (wi.z >= 0.0) {
+            return FAILED_SAMPLE;
+        }
+    }
+    let e = gltf_eval(m, wo, wi, front);
+    if (e.w <= 0.0) {
+        return FAILED_SAMPLE;
     }
     return LocalSample(wi, e.xyz / e.w, e.w);
 }

@@ -38,6 +38,10 @@ struct PathState {
     aov: Aov,
     aov_open: bool,
     aov_tint: vec3f,
+    // Absorption coefficient of the medium the ray travels through (0 in
+    // the air; set when it refracts into a solid, cleared when it leaves:
+    // solids nested in solids are not tracked).
+    medium: vec3f,
 }
 
 // A next-event estimation shadow ray; `contribution` is added to the path's
@@ -73,14 +77,34 @@ fn path_start(film: vec2f, rng: ptr<function, Rng>) -> PathState {
     let ray = camera_ray(frame.camera, film, next_2d(rng));
     return PathState(
         ray.o, ray.d, F32_MAX, vec3f(1.0), 1.0, vec3f(0.0), 0u, true,
-        Aov(vec3f(0.0), 0.0, vec3f(0.0)), true, vec3f(1.0)
+        Aov(vec3f(0.0), 0.0, vec3f(0.0)), true, vec3f(1.0), vec3f(0.0)
     );
+}
+
+// Beer-Lambert: the fraction of light kept over distance t. A clear channel
+// keeps all of it even at t = F32_MAX, where compilers that fold exp into
+// exp2(x log2 e) would compute 0 * inf.
+fn transmittance(medium: vec3f, t: f32) -> vec3f {
+    return select(exp(-medium * t), vec3f(1.0), medium == vec3f(0.0));
+}
+
+// The medium on wi's side of the surface, for a path in `medium` arriving
+// from wo: crossing a solid's boundary enters or leaves the solid.
+fn medium_towards(medium: vec3f, m: Material, ng: vec3f, wo: vec3f, wi: vec3f) -> vec3f {
+    let from_outside = dot(wo, ng) > 0.0;
+    if (m.volume == 0u || from_outside == (dot(wi, ng) > 0.0)) {
+        return medium;
+    }
+    return select(vec3f(0.0), m.absorption, from_outside);
 }
 
 // The ray left the scene: add the environment (MIS-weighted against its
 // light sampling) and end the path.
 fn path_miss(p: ptr<function, PathState>) {
     let d = (*p).d;
+#ifdef ABSORBING_MEDIA
+    (*p).throughput *= transmittance((*p).medium, F32_MAX);
+#endif
     let env = environment_radiance(frame.environment, d);
     if ((*p).aov_open) {
         (*p).aov.albedo = (*p).aov_tint * min(env, vec3f(1.0));
@@ -161,6 +185,9 @@ fn sample_direct(s: SurfaceHit, m: Material, wo: vec3f, rng: ptr<function, Rng>)
 // registers through BSDF sampling). Ends the path at max_depth.
 fn path_hit(p: ptr<function, PathState>, rng: ptr<function, Rng>, hit: Hit, s: SurfaceHit, m: Material) -> ShadowRay {
     let wo = -(*p).d;
+#ifdef ABSORBING_MEDIA
+    (*p).throughput *= transmittance((*p).medium, hit.t);
+#endif
     if ((*p).depth == 0u) {
         (*p).aov.depth = hit.t;
     }
@@ -191,6 +218,12 @@ fn path_hit(p: ptr<function, PathState>, rng: ptr<function, Rng>, hit: Hit, s: S
     if (!bsdf_is_delta(m)) {
         shadow = sample_direct(s, m, wo, rng);
         shadow.contribution *= (*p).throughput;
+#ifdef ABSORBING_MEDIA
+        // Direction times t_max is the whole segment (unit direction for
+        // distant lights, which t_max = F32_MAX puts at infinity).
+        let medium = medium_towards((*p).medium, m, s.ng, wo, shadow.d);
+        shadow.contribution *= transmittance(medium, shadow.t_max * length(shadow.d));
+#endif
     }
 #endif
     return shadow;
@@ -231,6 +264,9 @@ fn path_bounce(p: ptr<function, PathState>, rng: ptr<function, Rng>, s: SurfaceH
     }
     (*p).o = offset_ray_origin(s.p, towards(s.ng, bs.wi));
     (*p).d = bs.wi;
+#ifdef ABSORBING_MEDIA
+    (*p).medium = medium_towards((*p).medium, m, s.ng, wo, bs.wi);
+#endif
 }
 
 // Traces path p to its end, one vertex after another, each shadow ray right

@@ -70,6 +70,7 @@ const F_SHADOW_ORIGIN: u32 = 8u;     // o, t_max
 const F_SHADOW_DIRECTION: u32 = 9u;  // d
 const F_SHADOW_CONTRIBUTION: u32 = 10u;
 const F_HIT_INSTANCE: u32 = 11u;     // x: the hit's instance (Hit.instance)
+const F_MEDIUM: u32 = 12u;           // absorption of the path's medium (ABSORBING_MEDIA)
 // Status word: the scattering depth in the low 16 bits (Wavefront::new
 // checks max_depth fits), then the flags.
 const DEPTH_MASK: u32 = 0xffffu;
@@ -136,9 +137,13 @@ fn load_path(i: u32) -> PathState {
         aov = Aov(albedo.xyz, albedo.w, state[slot(F_AOV_NORMAL, i)].xyz);
         tint = state[slot(F_AOV_TINT, i)].xyz;
     }
+    var medium = vec3f(0.0);
+#ifdef ABSORBING_MEDIA
+    medium = state[slot(F_MEDIUM, i)].xyz;
+#endif
     return PathState(
         a.xyz, b.xyz, a.w, c.xyz, b.w, r.xyz, status & DEPTH_MASK, (status & FLAG_ALIVE) != 0u,
-        aov, aov_open, tint
+        aov, aov_open, tint, medium
     );
 }
 
@@ -150,6 +155,9 @@ fn store_path(i: u32, p: PathState, rng: Rng, aov_was_open: bool) {
     state[slot(F_DIRECTION, i)] = vec4f(p.d, p.eta_scale);
     state[slot(F_THROUGHPUT, i)] = vec4f(p.throughput, bitcast<f32>(rng.state));
     state[slot(F_RADIANCE, i)] = vec4f(p.radiance, bitcast<f32>(status));
+#ifdef ABSORBING_MEDIA
+    state[slot(F_MEDIUM, i)] = vec4f(p.medium, 0.0);
+#endif
     if (aov_was_open) {
         state[slot(F_AOV_ALBEDO, i)] = vec4f(p.aov.albedo, p.aov.depth);
         state[slot(F_AOV_NORMAL, i)] = vec4f(p.aov.normal, 0.0);

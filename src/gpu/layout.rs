@@ -91,6 +91,11 @@ pub struct GpuMaterial {
     /// coverage texture's), metallic-roughness, normal, emission
     /// (NO_TEXTURE when absent).
     pub textures: [u32; 4],
+    /// Beer-Lambert absorption coefficient per world unit inside the solid.
+    pub absorption: [f32; 3],
+    /// 1 when the surface bounds a solid of index `ior` (glTF transmission
+    /// refracts instead of passing a thin wall).
+    pub volume: u32,
 }
 
 /// `TextureSlot` in shaders/texture.wgsl: one material slot's texture.
@@ -236,18 +241,30 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
         transmission_texture: NO_TEXTURE,
         _pad: [0; 2],
         textures: [NO_TEXTURE; 4],
+        absorption: [0.0; 3],
+        volume: 0,
     };
     match *bsdf {
         Bsdf::Diffuse { albedo } => simple(albedo, MAT_DIFFUSE, 1.0),
         Bsdf::Mirror { tint } => simple(tint, MAT_MIRROR, 1.0),
         Bsdf::MirrorSchlick { f0 } => simple(f0, MAT_MIRROR_SCHLICK, 1.0),
-        Bsdf::Dielectric { ior, tint } => simple(tint, MAT_DIELECTRIC, ior),
+        Bsdf::Dielectric {
+            ior,
+            tint,
+            attenuation,
+        } => GpuMaterial {
+            absorption: attenuation.coefficient().to_array(),
+            volume: 1,
+            ..simple(tint, MAT_DIELECTRIC, ior)
+        },
         Bsdf::GltfPbr(p) => GpuMaterial {
             specular_color: p.specular_color.to_array(),
             specular: p.specular,
             metallic: p.metallic,
             alpha: p.roughness * p.roughness,
             transmission: p.transmission,
+            absorption: p.volume.map_or(Vec3::ZERO, |a| a.coefficient()).to_array(),
+            volume: p.volume.is_some() as u32,
             ..simple(p.base_color, MAT_GLTF_PBR, p.ior)
         },
     }

@@ -112,6 +112,8 @@ pub struct KernelVariant {
     pub alpha_tests: bool,
     /// The scene has punctual lights (next-event estimation picks them).
     pub punctual_lights: bool,
+    /// Some solid absorbs: paths carry the medium they travel through.
+    pub absorbing_media: bool,
 }
 
 /// Workgroup sizes (the benchmark's tuning sweeps them).
@@ -149,6 +151,9 @@ impl KernelVariant {
         }
         if self.punctual_lights {
             defs.push("PUNCTUAL_LIGHTS");
+        }
+        if self.absorbing_media {
+            defs.push("ABSORBING_MEDIA");
         }
         defs
     }

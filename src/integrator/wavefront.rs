@@ -47,7 +47,7 @@ impl Default for WavefrontOptions {
 pub const DEFAULT_TAIL_BOUNCE: u32 = 8;
 
 /// vec4 fields of path state (F_* in the shader).
-const STATE_FIELDS: u64 = 12;
+const STATE_FIELDS: u64 = 13;
 /// Queues of `pool` entries: two of rays, three of material classes, shadows.
 const QUEUES: u64 = 6;
 /// Largest pool: 2M paths (369 MB of state) fills an H100 at 1080p.

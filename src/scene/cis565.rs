@@ -144,7 +144,11 @@ fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<String>) -> Re
             if !(ior >= 1.0) {
                 bail!("{at}.IOR: must be at least 1, got {ior}");
             }
-            Bsdf::Dielectric { ior, tint: rgb }
+            Bsdf::Dielectric {
+                ior,
+                tint: rgb,
+                attenuation: super::Attenuation::NONE,
+            }
         }
         other => bail!(
             "{at}.TYPE: unknown material type `{other}` (expected Diffuse, Emitting, Specular, Refractive or Transmissive)"

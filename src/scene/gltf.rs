@@ -5,8 +5,9 @@
 
 use super::assets::{Assets, confined_path};
 use super::{
-    AlphaMode, Bsdf, Camera, Coverage, Environment, GltfPbr, Material, Mesh, NamedCamera,
-    PunctualKind, PunctualLight, Scene, SceneSettings, Shape, Texture, TextureRef, Wrap,
+    AlphaMode, Attenuation, Bsdf, Camera, Coverage, Environment, GltfPbr, Material, Mesh,
+    NamedCamera, PunctualKind, PunctualLight, Scene, SceneSettings, Shape, Texture, TextureRef,
+    Wrap,
 };
 use anyhow::{Context, Result, bail};
 use base64::Engine;
@@ -57,7 +58,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
     let mut materials: Vec<Material> = document
         .materials()
         .map(|m| material(&m, &mut warnings))
-        .collect();
+        .collect::<Result<_>>()?;
     // Primitives without a material get the glTF default material.
     let default_material = materials.len();
     // glTF's default material is single-sided.
@@ -498,7 +499,7 @@ fn primitive_mesh(
     Ok(Some(mesh))
 }
 
-fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
+fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Result<Material> {
     let name = m
         .name()
         .map(str::to_owned)
@@ -509,8 +510,28 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
     let roughness = pbr.roughness_factor();
     let specular = m.specular().map_or(1.0, |s| s.specular_factor());
     let transmission = m.transmission().map_or(0.0, |t| t.transmission_factor());
-    let has_volume = m.volume().is_some_and(|v| v.thickness_factor() > 0.0);
     let ior = m.ior().unwrap_or(1.5);
+    // A path tracer takes the thickness from the geometry itself: any
+    // thickness above 0 makes the surface the boundary of a solid (ior 0,
+    // F0 = 1, reflects everything: nothing enters to refract).
+    let volume = match m
+        .volume()
+        .filter(|v| v.thickness_factor() > 0.0 && ior != 0.0)
+    {
+        None => None,
+        Some(v) => {
+            let distance = v.attenuation_distance();
+            if !(distance > 0.0) {
+                bail!(
+                    "material `{name}`: KHR_materials_volume attenuationDistance must be above 0, got {distance}"
+                );
+            }
+            Some(Attenuation {
+                color: Vec3::from(v.attenuation_color()).clamp(Vec3::ZERO, Vec3::ONE),
+                distance,
+            })
+        }
+    };
     let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
 
     let specular_color = m
@@ -556,7 +577,7 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
         // KHR_materials_unlit: the surface shows its base colour whatever
         // lights it. A path tracer's reading is a black surface emitting
         // that colour (so it also lights what faces it, as a lamp would).
-        return Material {
+        return Ok(Material {
             emission_texture: base_color_texture,
             coverage,
             double_sided: m.double_sided(),
@@ -565,33 +586,28 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
                 Bsdf::Diffuse { albedo: Vec3::ZERO },
                 base.max(Vec3::ZERO),
             )
-        };
+        });
     }
     let textured = base_color_texture.is_some()
         || metallic_roughness_texture.is_some()
         || normal_texture.is_some()
         || m.transmission()
             .is_some_and(|t| t.transmission_texture().is_some());
-    let bsdf = if transmission >= 1.0 && roughness == 0.0 && has_volume && metallic == 0.0 {
-        if textured {
-            warnings.push(format!(
-                "material `{name}`: textures on smooth glass are ignored"
-            ));
-        }
+    let bsdf = if let (Some(attenuation), true) = (
+        volume,
+        transmission >= 1.0 && roughness == 0.0 && metallic == 0.0 && !textured,
+    ) {
+        // Untextured smooth glass: the cheaper exact-Fresnel dielectric.
         Bsdf::Dielectric {
             ior: ior.max(1.0),
             tint: base,
+            attenuation,
         }
     } else if metallic == 1.0 && roughness == 0.0 && !textured {
         Bsdf::MirrorSchlick { f0: base }
     } else if metallic == 0.0 && specular == 0.0 && transmission == 0.0 && !textured {
         Bsdf::Diffuse { albedo: base }
     } else {
-        if transmission > 0.0 && has_volume {
-            warnings.push(format!(
-                "material `{name}`: rough refraction through a volume is rendered as thin-walled transmission"
-            ));
-        }
         Bsdf::GltfPbr(GltfPbr {
             base_color: base.clamp(Vec3::ZERO, Vec3::ONE),
             metallic: metallic.clamp(0.0, 1.0),
@@ -602,6 +618,7 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
             specular_color: specular_color.max(Vec3::ZERO),
             transmission: transmission.clamp(0.0, 1.0),
             transmission_texture: info_ref(m.transmission().and_then(|t| t.transmission_texture())),
+            volume,
             base_color_texture,
             metallic_roughness_texture,
             normal_texture,
@@ -612,7 +629,7 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
             "material `{name}`: the occlusion texture is ignored (a path tracer computes occlusion)"
         ));
     }
-    Material {
+    Ok(Material {
         name,
         bsdf,
         emission_texture,
@@ -623,7 +640,7 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Material {
         },
         coverage,
         double_sided: m.double_sided(),
-    }
+    })
 }
 
 /// The bytes of every buffer: the GLB's binary chunk, `data:` URIs, or files

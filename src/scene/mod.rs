@@ -64,9 +64,11 @@ pub enum Bsdf {
         f0: Vec3,
     },
     /// Smooth dielectric with exact Fresnel; `tint` multiplies both lobes.
+    /// The surface bounds a solid whose inside absorbs by `attenuation`.
     Dielectric {
         ior: f32,
         tint: Vec3,
+        attenuation: Attenuation,
     },
     /// The glTF 2.0 metallic-roughness BRDF (GGX specular over Lambert).
     GltfPbr(GltfPbr),
@@ -90,12 +92,42 @@ pub struct GltfPbr {
     pub transmission: f32,
     /// Linear; R multiplies `transmission`.
     pub transmission_texture: Option<TextureRef>,
+    /// KHR_materials_volume (thickness > 0): the surface bounds a solid of
+    /// index `ior`, so transmission refracts (rough refraction by Walter et
+    /// al. 2007) and the inside absorbs. None: thin-walled.
+    pub volume: Option<Attenuation>,
     /// sRGB; multiplies `base_color` (and the vertex colours).
     pub base_color_texture: Option<TextureRef>,
     /// Linear; B multiplies `metallic`, G `roughness`.
     pub metallic_roughness_texture: Option<TextureRef>,
     /// Tangent-space normal map and its scale.
     pub normal_texture: Option<(TextureRef, f32)>,
+}
+
+/// Beer-Lambert absorption inside a solid (KHR_materials_volume): light
+/// that travels `distance` (world units) keeps the fraction `color`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Attenuation {
+    pub color: Vec3,
+    pub distance: f32,
+}
+
+impl Attenuation {
+    /// A clear medium.
+    pub const NONE: Attenuation = Attenuation {
+        color: Vec3::ONE,
+        distance: f32::INFINITY,
+    };
+
+    /// The absorption coefficient per world unit, -ln(color) / distance;
+    /// a black colour absorbs everything within a millionth of `distance`.
+    pub fn coefficient(&self) -> Vec3 {
+        if !(self.distance < f32::INFINITY) {
+            return Vec3::ZERO;
+        }
+        let ln = |c: f32| -(c.clamp(1e-6, 1.0)).ln();
+        Vec3::new(ln(self.color.x), ln(self.color.y), ln(self.color.z)) / self.distance
+    }
 }
 
 /// An RGBA8 image as stored in the file (colour space is the slot's).

@@ -118,6 +118,10 @@ enum MaterialDef {
         ior: f32,
         #[serde(default = "white")]
         tint: [f32; 3],
+        /// Beer-Lambert absorption inside, as in AttenuationDef.
+        #[serde(default = "white")]
+        attenuation_color: [f32; 3],
+        attenuation_distance: Option<f32>,
     },
     /// Shorthand for a black diffuse surface that emits.
     Emissive { emission: [f32; 3] },
@@ -132,12 +136,38 @@ enum MaterialDef {
         ior: f32,
         #[serde(default = "one_f32")]
         specular: f32,
-        /// Thin-walled transmission (KHR_materials_transmission).
+        /// Transmission (KHR_materials_transmission): thin-walled, or
+        /// refracting into a solid when `volume` is given.
         #[serde(default)]
         transmission: f32,
+        /// KHR_materials_volume: the surface bounds a solid.
+        volume: Option<AttenuationDef>,
         #[serde(default)]
         emission: [f32; 3],
     },
+}
+
+/// Beer-Lambert absorption inside a solid, named as in KHR_materials_volume.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AttenuationDef {
+    #[serde(default = "white")]
+    attenuation_color: [f32; 3],
+    /// Absent: the medium is clear.
+    attenuation_distance: Option<f32>,
+}
+
+impl AttenuationDef {
+    fn attenuation(&self) -> super::Attenuation {
+        attenuation(self.attenuation_color, self.attenuation_distance)
+    }
+}
+
+fn attenuation(color: [f32; 3], distance: Option<f32>) -> super::Attenuation {
+    super::Attenuation {
+        color: Vec3::from(color),
+        distance: distance.unwrap_or(f32::INFINITY),
+    }
 }
 
 fn one_f32() -> f32 {
@@ -575,7 +605,12 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
             (Bsdf::Diffuse { albedo: v(*albedo) }, v(*emission))
         }
         MaterialDef::Mirror { tint } => (Bsdf::Mirror { tint: v(*tint) }, Vec3::ZERO),
-        MaterialDef::Dielectric { ior, tint } => {
+        MaterialDef::Dielectric {
+            ior,
+            tint,
+            attenuation_color,
+            attenuation_distance,
+        } => {
             if !(*ior >= 1.0) {
                 bail!("ior must be at least 1, got {ior}");
             }
@@ -583,6 +618,7 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
                 Bsdf::Dielectric {
                     ior: *ior,
                     tint: v(*tint),
+                    attenuation: attenuation(*attenuation_color, *attenuation_distance),
                 },
                 Vec3::ZERO,
             )
@@ -595,6 +631,7 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
             ior,
             specular,
             transmission,
+            volume,
             emission,
         } => (
             Bsdf::GltfPbr(super::GltfPbr {
@@ -606,6 +643,7 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
                 specular_color: Vec3::ONE,
                 transmission: *transmission,
                 transmission_texture: None,
+                volume: volume.as_ref().map(AttenuationDef::attenuation),
                 base_color_texture: None,
                 metallic_roughness_texture: None,
                 normal_texture: None,
@@ -620,6 +658,22 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
 
 /// Rejects negative or non-finite colours, which would put NaN on the film.
 pub(super) fn validate_material(m: &Material) -> Result<()> {
+    let attenuation = match &m.bsdf {
+        Bsdf::Dielectric { attenuation, .. } => Some(attenuation),
+        Bsdf::GltfPbr(p) => p.volume.as_ref(),
+        _ => None,
+    };
+    if let Some(a) = attenuation
+        && (!(a.distance > 0.0)
+            || !a.color.is_finite()
+            || a.color.min_element() < 0.0
+            || a.color.max_element() > 1.0)
+    {
+        bail!(
+            "material `{}`: attenuation_color must be in [0, 1] and attenuation_distance above 0",
+            m.name
+        );
+    }
     let colour = match &m.bsdf {
         Bsdf::Diffuse { albedo } => *albedo,
         Bsdf::Mirror { tint } | Bsdf::Dielectric { tint, .. } => *tint,

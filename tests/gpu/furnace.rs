@@ -1,6 +1,7 @@
 //! White furnace tests and a closed scene with an analytic answer.
 
 use crate::common::{grand_mean, native, render_checked, settings};
+use caustic::integrator::IntegratorKind;
 use caustic::render::RenderSettings;
 
 fn furnace_sphere(material: &str) -> String {
@@ -93,7 +94,21 @@ fn white_furnace_diffuse_albedo_point_eight_reflects_its_albedo() {
 
 #[test]
 fn glass_sphere_in_the_furnace_is_invisible() {
-    let scene = native(&furnace_sphere(r#"{ "type": "dielectric", "ior": 1.5 }"#));
+    assert_invisible_in_the_furnace(r#"{ "type": "dielectric", "ior": 1.5 }"#);
+}
+
+/// The glTF BRDF's smooth solid glass (transmission through a volume):
+/// reflection takes Schlick's F and refraction 1 - F, so it vanishes too,
+/// total internal reflection inside included.
+#[test]
+fn smooth_gltf_glass_sphere_in_the_furnace_is_invisible() {
+    assert_invisible_in_the_furnace(
+        r#"{ "type": "pbr", "base_color": [1, 1, 1], "roughness": 0, "transmission": 1, "volume": {} }"#,
+    );
+}
+
+fn assert_invisible_in_the_furnace(material: &str) {
+    let scene = native(&furnace_sphere(material));
     let s = RenderSettings {
         max_depth: 64,
         ..settings(48, 48, 16)
@@ -110,12 +125,107 @@ fn glass_sphere_in_the_furnace_is_invisible() {
         .collect();
     assert!(
         off.len() * 100 <= image.pixels.len(),
-        "{} pixels differ from 1: {:?}",
+        "{material}: {} pixels differ from 1: {:?}",
         off.len(),
         &off[..off.len().min(5)]
     );
     let (m, _) = grand_mean(&film);
-    assert!((m - 1.0).abs() < 2e-3, "mean {m}");
+    assert!((m - 1.0).abs() < 2e-3, "{material}: mean {m}");
+}
+
+/// Rough solid glass (Walter et al. 2007 in the glTF BRDF) in the furnace:
+/// each microfacet splits light into F and 1 - F, so the sphere returns all
+/// but the single-scattering loss of its GGX microfacets, which grows with
+/// roughness: lavapipe measured 0.951 at roughness 0.3 and 0.577 at 0.7,
+/// where the paths trapped inside lose at every rough internal reflection.
+/// A radiance scaling left uncancelled (1/eta^2 on one side only) would
+/// give 2.25x or 0.44x.
+#[test]
+fn rough_glass_sphere_in_the_furnace_loses_only_single_scattering_energy() {
+    let mut last = 1.0;
+    for (roughness, floor) in [(0.3, 0.9), (0.7, 0.5)] {
+        let scene = native(&furnace_sphere(&format!(
+            r#"{{ "type": "pbr", "base_color": [1, 1, 1], "roughness": {roughness}, "transmission": 1, "volume": {{}} }}"#
+        )));
+        let s = RenderSettings {
+            max_depth: 64,
+            ..settings(32, 32, 32)
+        };
+        let (film, _) = render_checked(&scene, s);
+        let image = film.mean();
+        let sphere: Vec<f64> = (0..32 * 32)
+            .filter(|&i| coverage(i % 32, i / 32, 32) == Some(true))
+            .map(|i| {
+                image.pixels[i as usize]
+                    .iter()
+                    .map(|&c| c as f64)
+                    .sum::<f64>()
+                    / 3.0
+            })
+            .collect();
+        let n = sphere.len() as f64;
+        let mean = sphere.iter().sum::<f64>() / n;
+        let se = (sphere.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+        assert!(
+            mean > floor && mean < 1.0 + 4.0 * se && mean < last,
+            "roughness {roughness}: sphere {mean} +- {se}, expected in ({floor}, 1] and below {last}"
+        );
+        last = mean;
+    }
+}
+
+/// Beer-Lambert absorption: a unit cube of index 1 (no refraction, no
+/// reflection) whose medium keeps `color` per unit length, in the furnace:
+/// each pixel seen through it is color^L for the ray's path length L in the
+/// cube, for the exact dielectric and the glTF BRDF's volume alike, on both
+/// integrators (the wavefront stores the medium between its kernels).
+#[test]
+fn an_absorbing_cube_passes_the_beer_lambert_fraction() {
+    let color = [0.5f64, 0.25, 0.8];
+    let size = 24u32;
+    for material in [
+        r#"{ "type": "dielectric", "ior": 1, "attenuation_color": [0.5, 0.25, 0.8], "attenuation_distance": 1 }"#,
+        r#"{ "type": "pbr", "base_color": [1, 1, 1], "roughness": 0.5, "ior": 1, "transmission": 1,
+             "volume": { "attenuation_color": [0.5, 0.25, 0.8], "attenuation_distance": 1 } }"#,
+    ] {
+        let scene = native(&format!(
+            r#"{{
+            "camera": {{ "position": [0, 0, 4], "look_at": [0, 0, 0], "vfov": 10 }},
+            "environment": {{ "type": "constant", "color": [1, 1, 1] }},
+            "materials": {{ "m": {material} }},
+            "shapes": [ {{ "type": "cube", "material": "m" }} ]
+        }}"#
+        ));
+        for integrator in [IntegratorKind::Megakernel, IntegratorKind::Wavefront] {
+            let (film, _) = render_checked(
+                &scene,
+                RenderSettings {
+                    integrator,
+                    ..settings(size, size, 4)
+                },
+            );
+            let image = film.mean();
+            let tan_half = 5f64.to_radians().tan();
+            for y in 0..size {
+                for x in 0..size {
+                    // The pixel centre's ray from z = 4 crosses the faces
+                    // z = 0.5 and z = -0.5 inside the cube's x, y range.
+                    let u = (2.0 * (x as f64 + 0.5) / size as f64 - 1.0) * tan_half;
+                    let v = (1.0 - 2.0 * (y as f64 + 0.5) / size as f64) * tan_half;
+                    assert!(3.5 * u.abs() < 0.5 && 3.5 * v.abs() < 0.5);
+                    let length = (1.0 + u * u + v * v).sqrt();
+                    let p = image.pixels[(y * size + x) as usize];
+                    for (c, k) in p.iter().zip(color) {
+                        let expected = k.powf(length);
+                        assert!(
+                            (*c as f64 - expected).abs() < 2e-3,
+                            "{integrator:?} {material}: pixel ({x},{y}) = {p:?}, expected {k}^{length}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The inside of a closed box whose walls all emit radiance E (towards the

@@ -208,6 +208,7 @@ fn dielectric_reflects_with_the_fresnel_probability_and_refracts_by_snell() {
         &Bsdf::Dielectric {
             ior: ior as f32,
             tint: Vec3::ONE,
+            attenuation: caustic::scene::Attenuation::NONE,
         },
         Vec3::ZERO,
     );
@@ -295,7 +296,6 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
     let ctx = gpu();
     let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
     let probe = Probe::new(&ctx).unwrap();
-    let n = Vec3::Z;
     for (k, &(metallic, roughness, transmission, cos_o)) in [
         (0.0f32, 0.5f32, 0.0f32, 0.7f32),
         (0.6, 0.3, 0.0, 0.35),
@@ -307,84 +307,128 @@ fn gltf_pbr_sampling_matches_its_pdf_and_weights_match_eval() {
     .enumerate()
     {
         let material = gltf_material(Vec3::new(0.8, 0.5, 0.3), metallic, roughness, transmission);
-        let wo = Vec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o);
         let query = BsdfQuery {
             material,
-            wo,
-            ng: n,
-            ns: n,
+            wo: Vec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o),
+            ng: Vec3::Z,
+            ns: Vec3::Z,
         };
-        let count = 200_000u32;
-        let samples = probe
-            .sample_bsdf(&ctx, &scene, &query, count, 40 + k as u32)
-            .unwrap();
-        // Bins over (cos theta in [-1, 1], phi): transmission lands below;
-        // the last bin holds the failed samples.
-        let (bins_t, bins_p) = (32usize, 32usize);
-        let mut observed = vec![0.0; bins_t * bins_p + 1];
-        let valid: Vec<_> = samples.iter().filter(|s| s.pdf > 0.0).collect();
-        observed[bins_t * bins_p] = (samples.len() - valid.len()) as f64;
-        for s in &valid {
-            let cos = s.wi.z as f64;
-            assert!(
-                cos > 0.0 || transmission > 0.0,
-                "sample below an opaque surface with pdf {}",
-                s.pdf
-            );
-            let t = (((cos + 1.0) * 0.5 * bins_t as f64) as usize).min(bins_t - 1);
-            let phi = (s.wi.y as f64).atan2(s.wi.x as f64) + PI;
-            let p = ((phi / (2.0 * PI) * bins_p as f64) as usize).min(bins_p - 1);
-            observed[t * bins_p + p] += 1.0;
-        }
-        // Each sample's pdf and weight agree with eval at its direction.
-        let some: Vec<Vec3> = valid.iter().take(2000).map(|s| s.wi).collect();
-        let evals = probe.eval_bsdf(&ctx, &scene, &query, &some).unwrap();
-        for (s, (f_cos, pdf)) in valid.iter().zip(&evals) {
-            assert!(
-                (s.pdf / pdf - 1.0).abs() < 2e-3,
-                "sample pdf {} vs eval pdf {pdf}",
-                s.pdf
-            );
-            let w = *f_cos / *pdf;
-            assert!(
-                (s.weight - w).length() <= 2e-3 * w.length().max(1e-3),
-                "weight {:?} vs f cos / pdf {w:?}",
-                s.weight
-            );
-        }
-        // Expected counts: the pdf integrated over each bin on a sub-grid.
-        let sub = 6usize;
-        let mut dirs = Vec::with_capacity(bins_t * bins_p * sub * sub);
-        for t in 0..bins_t * sub {
-            for p in 0..bins_p * sub {
-                let cos = 2.0 * (t as f64 + 0.5) / (bins_t * sub) as f64 - 1.0;
-                let phi = (p as f64 + 0.5) / (bins_p * sub) as f64 * 2.0 * PI - PI;
-                let sin = (1.0 - cos * cos).sqrt();
-                dirs.push(Vec3::new(
-                    (sin * phi.cos()) as f32,
-                    (sin * phi.sin()) as f32,
-                    cos as f32,
-                ));
-            }
-        }
-        let pdfs = probe.eval_bsdf(&ctx, &scene, &query, &dirs).unwrap();
-        let cell = (2.0 / (bins_t * sub) as f64) * (2.0 * PI / (bins_p * sub) as f64);
-        let mut expected = vec![0.0; bins_t * bins_p + 1];
-        for (i, (_, pdf)) in pdfs.iter().enumerate() {
-            let (t, p) = (i / (bins_p * sub) / sub, (i % (bins_p * sub)) / sub);
-            expected[t * bins_p + p] += *pdf as f64 * cell * count as f64;
-        }
-        let total: f64 = expected.iter().sum();
-        expected[bins_t * bins_p] = (count as f64 - total).max(0.0);
-        let (observed, expected) = pool_small_bins(&observed, &expected);
-        assert_fits(
-            &format!(
-                "glTF BRDF metallic {metallic} roughness {roughness} transmission {transmission}"
-            ),
-            &observed,
-            &expected,
+        let name = format!(
+            "glTF BRDF metallic {metallic} roughness {roughness} transmission {transmission}"
+        );
+        assert_sampling_fits(&ctx, &scene, &probe, &query, 40 + k as u32, &name);
+    }
+}
+
+/// Rough refraction through a solid's boundary (Walter et al. 2007 in the
+/// glTF BRDF), entering from outside and leaving from inside, where total
+/// internal reflection takes part of the sphere.
+#[test]
+fn rough_dielectric_sampling_matches_its_pdf_on_both_sides() {
+    let ctx = gpu();
+    let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
+    let probe = Probe::new(&ctx).unwrap();
+    for (k, &(roughness, transmission, cos_o, inside)) in [
+        (0.3f32, 1.0f32, 0.8f32, false),
+        (0.6, 1.0, 0.4, false),
+        (0.3, 1.0, 0.8, true),
+        (0.5, 1.0, 0.6, true),
+        (0.4, 0.6, 0.7, true),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut material = gltf_material(Vec3::new(0.9, 0.8, 0.6), 0.0, roughness, transmission);
+        material.volume = 1;
+        // wo above the local frame; the stored normal points away from it
+        // when the path is inside.
+        let ng = if inside { -Vec3::Z } else { Vec3::Z };
+        let query = BsdfQuery {
+            material,
+            wo: Vec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o),
+            ng,
+            ns: ng,
+        };
+        let name = format!(
+            "rough dielectric roughness {roughness} transmission {transmission} cos {cos_o} inside {inside}"
+        );
+        assert_sampling_fits(&ctx, &scene, &probe, &query, 60 + k as u32, &name);
+    }
+}
+
+/// Draws BSDF samples for `query` and checks each sample's pdf and weight
+/// against `bsdf_eval` at its direction, then the distribution over (cos
+/// theta in [-1, 1], phi) bins against the pdf integrated per bin (chi-square).
+fn assert_sampling_fits(
+    ctx: &caustic::gpu::GpuContext,
+    scene: &GpuScene,
+    probe: &Probe,
+    query: &BsdfQuery,
+    seed: u32,
+    name: &str,
+) {
+    let count = 200_000u32;
+    let samples = probe.sample_bsdf(ctx, scene, query, count, seed).unwrap();
+    // The last bin holds the failed samples.
+    let (bins_t, bins_p) = (32usize, 32usize);
+    let mut observed = vec![0.0; bins_t * bins_p + 1];
+    let valid: Vec<_> = samples.iter().filter(|s| s.pdf > 0.0).collect();
+    observed[bins_t * bins_p] = (samples.len() - valid.len()) as f64;
+    let transmits = query.material.transmission > 0.0;
+    for s in &valid {
+        let cos = s.wi.z as f64;
+        assert!(
+            cos > 0.0 || transmits,
+            "{name}: sample below an opaque surface with pdf {}",
+            s.pdf
+        );
+        let t = (((cos + 1.0) * 0.5 * bins_t as f64) as usize).min(bins_t - 1);
+        let phi = (s.wi.y as f64).atan2(s.wi.x as f64) + PI;
+        let p = ((phi / (2.0 * PI) * bins_p as f64) as usize).min(bins_p - 1);
+        observed[t * bins_p + p] += 1.0;
+    }
+    // Each sample's pdf and weight agree with eval at its direction.
+    let some: Vec<Vec3> = valid.iter().take(2000).map(|s| s.wi).collect();
+    let evals = probe.eval_bsdf(ctx, scene, query, &some).unwrap();
+    for (s, (f_cos, pdf)) in valid.iter().zip(&evals) {
+        assert!(
+            (s.pdf / pdf - 1.0).abs() < 2e-3,
+            "{name}: sample pdf {} vs eval pdf {pdf}",
+            s.pdf
+        );
+        let w = *f_cos / *pdf;
+        assert!(
+            (s.weight - w).length() <= 2e-3 * w.length().max(1e-3),
+            "{name}: weight {:?} vs f cos / pdf {w:?}",
+            s.weight
         );
     }
+    // Expected counts: the pdf integrated over each bin on a sub-grid.
+    let sub = 16usize;
+    let mut dirs = Vec::with_capacity(bins_t * bins_p * sub * sub);
+    for t in 0..bins_t * sub {
+        for p in 0..bins_p * sub {
+            let cos = 2.0 * (t as f64 + 0.5) / (bins_t * sub) as f64 - 1.0;
+            let phi = (p as f64 + 0.5) / (bins_p * sub) as f64 * 2.0 * PI - PI;
+            let sin = (1.0 - cos * cos).sqrt();
+            dirs.push(Vec3::new(
+                (sin * phi.cos()) as f32,
+                (sin * phi.sin()) as f32,
+                cos as f32,
+            ));
+        }
+    }
+    let pdfs = probe.eval_bsdf(ctx, scene, query, &dirs).unwrap();
+    let cell = (2.0 / (bins_t * sub) as f64) * (2.0 * PI / (bins_p * sub) as f64);
+    let mut expected = vec![0.0; bins_t * bins_p + 1];
+    for (i, (_, pdf)) in pdfs.iter().enumerate() {
+        let (t, p) = (i / (bins_p * sub) / sub, (i % (bins_p * sub)) / sub);
+        expected[t * bins_p + p] += *pdf as f64 * cell * count as f64;
+    }
+    let total: f64 = expected.iter().sum();
+    expected[bins_t * bins_p] = (count as f64 - total).max(0.0);
+    let (observed, expected) = pool_small_bins(&observed, &expected);
+    assert_fits(name, &observed, &expected);
 }
 
 /// The glTF BRDF with dielectric F0 from ior 1.5, untextured.
@@ -404,6 +448,7 @@ fn gltf_material(
             specular_color: Vec3::ONE,
             transmission,
             transmission_texture: None,
+            volume: None,
             base_color_texture: None,
             metallic_roughness_texture: None,
             normal_texture: None,
