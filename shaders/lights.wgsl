@@ -2,7 +2,7 @@
 
 #import caustic::scene::{lights, prim_geometry, prim_info, materials, prim_affine, punctual_lights, PRIM_TRIANGLE, PRIM_KIND_MASK, PUNCTUAL_LIGHT, PUNCTUAL_SPOT, PUNCTUAL_DIRECTIONAL}
 #import caustic::math::F32_MAX
-#import caustic::material::NO_TEXTURE
+#import caustic::material::{NO_TEXTURE, MATERIAL_EMISSION_VERTEX_COLORED}
 #import caustic::geometry::vertex::vertex_data
 #import caustic::texture::sample_texture
 #import caustic::sampling::{uniform_sphere, uniform_triangle}
@@ -92,10 +92,15 @@ fn sample_area_light(prim: u32, u: vec2f) -> LightSample {
         let bary = uniform_triangle(u);
         let p = triangle_point(p0, p1, p2, bary);
         var emitted = radiance;
-        let emission_texture = materials[info.material].textures.w;
-        if (emission_texture != NO_TEXTURE) {
+        let material = materials[info.material];
+        if (material.textures.w != NO_TEXTURE || (material.flags & MATERIAL_EMISSION_VERTEX_COLORED) != 0u) {
             let v = vertex_data(prim, bary);
-            emitted *= sample_texture(emission_texture, v.uv_main, v.uv_second).rgb;
+            if (material.textures.w != NO_TEXTURE) {
+                emitted *= sample_texture(material.textures.w, v.uv_main, v.uv_second).rgb;
+            }
+            if ((material.flags & MATERIAL_EMISSION_VERTEX_COLORED) != 0u) {
+                emitted *= v.color.rgb;
+            }
         }
         return LightSample(p, na / area2, info.light_pmf * 2.0 / area2, emitted);
     }

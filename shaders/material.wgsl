@@ -31,8 +31,9 @@ struct Material {
     // multiplies it.
     transmission: f32,
     transmission_texture: u32,
-    _pad_a: u32,
-    _pad_b: u32,
+    // MATERIAL_* bits.
+    flags: u32,
+    _pad: u32,
     // Texture slots: base colour (its alpha is coverage), metallic-roughness,
     // normal, emission (NO_TEXTURE when absent).
     textures: vec4u,
@@ -44,3 +45,6 @@ struct Material {
 }
 
 const NO_TEXTURE: u32 = 0xffffffffu;
+
+// The vertex colours multiply the emission (an unlit glTF surface's base colour).
+const MATERIAL_EMISSION_VERTEX_COLORED: u32 = 1u;

@@ -1,6 +1,6 @@
 #define_import_path caustic::shading
 
-#import caustic::material::{Material, NO_TEXTURE, MAT_GLTF_PBR}
+#import caustic::material::{Material, NO_TEXTURE, MAT_GLTF_PBR, MATERIAL_EMISSION_VERTEX_COLORED}
 #import caustic::surface::SurfaceHit
 #import caustic::texture::sample_texture
 #import caustic::scene::texture_slots
@@ -11,6 +11,9 @@ fn material_at(m_in: Material, s: ptr<function, SurfaceHit>) -> Material {
     var m = m_in;
     if (m.textures.w != NO_TEXTURE) {
         m.emission *= sample_texture(m.textures.w, (*s).uv_main, (*s).uv_second).rgb;
+    }
+    if ((m.flags & MATERIAL_EMISSION_VERTEX_COLORED) != 0u) {
+        m.emission *= (*s).color.rgb;
     }
     if (m.kind != MAT_GLTF_PBR) {
         return m;

@@ -65,6 +65,9 @@ pub const MAT_MIRROR_SCHLICK: u32 = 2;
 pub const MAT_DIELECTRIC: u32 = 3;
 pub const MAT_GLTF_PBR: u32 = 4;
 
+/// `GpuMaterial::flags`: the vertex colours multiply the emission.
+pub const MATERIAL_EMISSION_VERTEX_COLORED: u32 = 1;
+
 /// `Material` in shaders/material.wgsl.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq)]
@@ -86,7 +89,9 @@ pub struct GpuMaterial {
     /// whose R multiplies it.
     pub transmission: f32,
     pub transmission_texture: u32,
-    pub _pad: [u32; 2],
+    /// MATERIAL_* bits.
+    pub flags: u32,
+    pub _pad: u32,
     /// Indices into the texture slots: base colour (whose alpha is the
     /// coverage texture's), metallic-roughness, normal, emission
     /// (NO_TEXTURE when absent).
@@ -239,7 +244,8 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
         alpha_cutoff: 0.0,
         transmission: 0.0,
         transmission_texture: NO_TEXTURE,
-        _pad: [0; 2],
+        flags: 0,
+        _pad: 0,
         textures: [NO_TEXTURE; 4],
         absorption: [0.0; 3],
         volume: 0,
@@ -375,6 +381,9 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
             };
         }
         g.textures[3] = slot(&m.emission_texture, true, 1.0);
+        if m.emission_vertex_colored {
+            g.flags |= MATERIAL_EMISSION_VERTEX_COLORED;
+        }
         let mut e = m.emission;
         if let Some(r) = &m.emission_texture {
             e *= textures.mean_srgb[r.texture];

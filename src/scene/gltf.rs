@@ -579,6 +579,7 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Result<Material> 
         // that colour (so it also lights what faces it, as a lamp would).
         return Ok(Material {
             emission_texture: base_color_texture,
+            emission_vertex_colored: true,
             coverage,
             double_sided: m.double_sided(),
             ..Material::new(
@@ -633,6 +634,7 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Result<Material> 
         name,
         bsdf,
         emission_texture,
+        emission_vertex_colored: false,
         emission: if emission.is_finite() {
             emission.max(Vec3::ZERO)
         } else {

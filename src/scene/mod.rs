@@ -169,6 +169,9 @@ pub struct Material {
     pub emission: Vec3,
     /// sRGB; multiplies `emission`.
     pub emission_texture: Option<TextureRef>,
+    /// The vertex colours (COLOR_0) multiply `emission` too: an unlit glTF
+    /// surface's emission is its base colour, which they tint.
+    pub emission_vertex_colored: bool,
     pub coverage: Coverage,
     /// Seen from behind, a single-sided surface is not there (glTF's
     /// back-face culling); transmissive materials keep both sides.
@@ -183,6 +186,7 @@ impl Material {
             bsdf,
             emission,
             emission_texture: None,
+            emission_vertex_colored: false,
             coverage: Coverage::OPAQUE,
             double_sided: true,
         }

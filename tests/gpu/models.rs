@@ -76,7 +76,8 @@ fn texture_coordinates_follow_the_gltf_convention() {
 
 /// A glTF of unlit quads in front of an unlit green wall, one per column:
 /// each shows exactly the colour its alpha mode, double-sidedness and
-/// KHR_materials_unlit predict (unlit surfaces emit their base colour).
+/// KHR_materials_unlit predict (unlit surfaces emit their base colour, times
+/// COLOR_0: the wall's vertex colours halve its red).
 #[test]
 fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
     use base64::Engine;
@@ -101,6 +102,11 @@ fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
     }
     for i in [0u16, 1, 2, 0, 2, 3] {
         bin.extend(i.to_le_bytes());
+    }
+    for _ in 0..4 {
+        [0.5f32, 1.0, 1.0, 1.0]
+            .iter()
+            .for_each(|f| bin.extend(f.to_le_bytes()));
     }
     // A 1x1 texture of alpha 0.3 for the textured mask.
     let mut png = Vec::new();
@@ -142,9 +148,10 @@ fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
         unlit(red, serde_json::json!({"doubleSided": true})),
         textured,
     ];
-    let meshes: Vec<serde_json::Value> = (0..materials.len())
+    let mut meshes: Vec<serde_json::Value> = (0..materials.len())
         .map(|m| serde_json::json!({"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2, "material": m}]}))
         .collect();
+    meshes[0]["primitives"][0]["attributes"]["COLOR_0"] = 3.into();
     // Columns at x = -2.5 .. 2.5; the last two of the culling pair turned
     // to show their backs.
     let turned = [0.0, 1.0, 0.0, 0.0];
@@ -177,12 +184,14 @@ fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
         "bufferViews": [
             {"buffer": 0, "byteOffset": 0, "byteLength": 48},
             {"buffer": 0, "byteOffset": 48, "byteLength": 32},
-            {"buffer": 0, "byteOffset": 80, "byteLength": 12}
+            {"buffer": 0, "byteOffset": 80, "byteLength": 12},
+            {"buffer": 0, "byteOffset": 92, "byteLength": 64}
         ],
         "accessors": [
             {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.5, -0.5, 0.0], "max": [0.5, 0.5, 0.0]},
             {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
-            {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"}
+            {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"},
+            {"bufferView": 3, "componentType": 5126, "count": 4, "type": "VEC4"}
         ]
     });
     let (scene, _) = caustic::scene::load_scene_from_bytes(
@@ -209,12 +218,12 @@ fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
         }
         sum.map(|s| s / n)
     };
-    let wall = [0.2, 0.8, 0.2];
+    let wall = [0.1, 0.8, 0.2];
     let expected = [
         ("MASK below the cutoff: absent", wall, 0.01),
         ("MASK above the cutoff: there", [1.0, 0.0, 0.0], 0.01),
         // 32 samples x 160 pixels each find the quad with p = 0.25: sd 0.006.
-        ("BLEND 0.25: a quarter of the rays", [0.15, 0.6, 0.4], 0.03),
+        ("BLEND 0.25: a quarter of the rays", [0.075, 0.6, 0.4], 0.03),
         ("single-sided seen from behind: absent", wall, 0.01),
         (
             "double-sided seen from behind: its dark back",
