@@ -9,7 +9,8 @@
 
 // Binary BVHs (obvhs PLOC builds, see src/bvh.rs) traversed with a short
 // stack, testing both children at their parent and descending into the
-// nearer first. Two levels: the top tree's leaves hold world-space triangles
+// nearer first; scenes without instances may take the 8-wide compressed
+// BVH instead (WIDE_BVH, `traverse_wide` below). Two levels: the top tree's leaves hold world-space triangles
 // and spheres and instances of shared meshes, each of which has its own tree
 // in object space (src/gpu/layout.rs). Shader defs compile in the instance
 // walk (INSTANCES) and the alpha tests (ALPHA_TESTS) only for scenes that
@@ -91,6 +92,9 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
         }
     }
     return hit;
+#else
+#ifdef WIDE_BVH
+    return traverse_wide(o_world, d_world, t_max, any_hit);
 #else
     // The ray in the frame of the tree being walked. An instance maps it
     // without normalising the direction, so t means the same at both levels.
@@ -203,7 +207,118 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
     }
     return hit;
 #endif
+#endif
 }
+
+#ifdef WIDE_BVH
+// The 8-wide compressed BVH (Ylitie, Karras, Laine 2017, "Efficient
+// Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs") as obvhs
+// lays it out: five vec4u per node. x: the node's origin p and the child
+// boxes' scale exponents e (w: e bytes 0-2, imask byte 3); y: first child
+// node, first primitive, child meta of children 0-3 and 4-7; z, w, then
+// x/y/z child planes quantized to 8 bits (min 0-3, min 4-7, max 0-3, max 4-7).
+// The stack holds groups of children still to visit: (first node, hit bits).
+const WIDE_NODE_VEC4S: u32 = 5u;
+const WIDE_STACK_SIZE: u32 = 32u;
+
+// Per byte, the ray octant inverted: XOR-ing it into an internal child's slot
+// visits the children in the order the builder sorted them for that octant.
+fn octant_inv4(d: vec3f) -> u32 {
+    return select(0x04040404u, 0u, d.x < 0.0) | select(0x02020202u, 0u, d.y < 0.0) | select(0x01010101u, 0u, d.z < 0.0);
+}
+
+// Which children of the node the ray enters before t_max: internal children
+// set bit 24 + their visiting slot, leaves their primitives' bits (0-23).
+fn intersect_wide_node(node: u32, o: vec3f, inv_d: vec3f, t_max: f32, oct_inv4: u32) -> u32 {
+    let base = node * WIDE_NODE_VEC4S;
+    let head = bvh_nodes[base];
+    let links = bvh_nodes[base + 1u];
+    let planes_x = bvh_nodes[base + 2u];
+    let planes_y = bvh_nodes[base + 3u];
+    let planes_z = bvh_nodes[base + 4u];
+    // Child plane q lies at p + q 2^(e - 127): the ray is moved into that grid.
+    let scale = bitcast<vec3f>(vec3u(extractBits(head.w, 0u, 8u), extractBits(head.w, 8u, 8u), extractBits(head.w, 16u, 8u)) << vec3u(23u));
+    let grid_inv_d = scale * inv_d;
+    let grid_o = (bitcast<vec3f>(head.xyz) - o) * inv_d;
+    let negative = inv_d < vec3f(0.0);
+    var hits = 0u;
+    for (var half = 0u; half < 2u; half++) {
+        let meta4 = select(links.z, links.w, half == 1u);
+        // Internal children have meta 001xxxxx (slot + 24): both bits 3 and 4.
+        let inner4 = (meta4 & (meta4 << 1u)) & 0x10101010u;
+        let bit_index4 = (meta4 ^ (oct_inv4 & ((inner4 >> 4u) * 0xffu))) & 0x1f1f1f1fu;
+        let child_bits4 = (meta4 >> 5u) & 0x07070707u;
+        let lo = vec3u(select(planes_x.x, planes_x.y, half == 1u), select(planes_y.x, planes_y.y, half == 1u), select(planes_z.x, planes_z.y, half == 1u));
+        let hi = vec3u(select(planes_x.z, planes_x.w, half == 1u), select(planes_y.z, planes_y.w, half == 1u), select(planes_z.z, planes_z.w, half == 1u));
+        let near4 = select(lo, hi, negative);
+        let far4 = select(hi, lo, negative);
+        for (var c = 0u; c < 4u; c++) {
+            let shift = 8u * c;
+            let near = vec3f(extractBits(near4, shift, 8u));
+            let far = vec3f(extractBits(far4, shift, 8u));
+            let tn = near * grid_inv_d + grid_o;
+            let tf = far * grid_inv_d + grid_o;
+            let t_enter = max(max(tn.x, tn.y), max(tn.z, 0.0));
+            let t_exit = min(min(tf.x, tf.y), min(tf.z, t_max)) * 1.0000004;
+            if (t_enter <= t_exit) {
+                hits |= extractBits(child_bits4, shift, 3u) << extractBits(bit_index4, shift, 5u);
+            }
+        }
+    }
+    return hits;
+}
+
+fn traverse_wide(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
+    var hit = Hit(t_max, NO_HIT, vec2f(0.0), NO_INSTANCE);
+    let inv_d = safe_inverse(d);
+    let oct_inv4 = octant_inv4(d);
+    var stack: array<vec2u, WIDE_STACK_SIZE>;
+    var sp = 0u;
+    // The root as the only internal child of a virtual parent.
+    var nodes = vec2u(0u, 0x80000000u);
+    var prims = vec2u(0u);
+    loop {
+        while (prims.y != 0u) {
+            let local = firstLeadingBit(prims.y);
+            prims.y &= ~(1u << local);
+            let prim = prims.x + local;
+            let flags = prim_info[prim].kind;
+            let r = intersect_prim(prim, flags, o, d, hit.t);
+            if (r.x > 0.0 && hit_counts(prim, flags, NO_INSTANCE, r.yz, o, d)) {
+                hit = Hit(r.x, prim, r.yz, NO_INSTANCE);
+                if (any_hit) {
+                    return hit;
+                }
+            }
+        }
+        if ((nodes.y & 0xff000000u) != 0u) {
+            // The next child in visiting order; the rest of its group waits.
+            let bit = firstLeadingBit(nodes.y);
+            let group = nodes;
+            nodes.y &= ~(1u << bit);
+            if ((nodes.y & 0xff000000u) != 0u && sp < WIDE_STACK_SIZE) {
+                stack[sp] = nodes;
+                sp++;
+            }
+            // Children are stored in slot order: count the internal ones before it.
+            let slot = (bit - 24u) ^ (oct_inv4 & 0xffu);
+            let child = group.x + countOneBits(group.y & ~(0xffffffffu << slot));
+            let hits = intersect_wide_node(child, o, inv_d, hit.t, oct_inv4);
+            let links = bvh_nodes[child * WIDE_NODE_VEC4S + 1u];
+            nodes = vec2u(links.x, (hits & 0xff000000u) | extractBits(bvh_nodes[child * WIDE_NODE_VEC4S].w, 24u, 8u));
+            prims = vec2u(links.y, hits & 0x00ffffffu);
+        }
+        if (prims.y == 0u && (nodes.y & 0xff000000u) == 0u) {
+            if (sp == 0u) {
+                break;
+            }
+            sp--;
+            nodes = stack[sp];
+        }
+    }
+    return hit;
+}
+#endif
 
 fn trace_closest(o: vec3f, d: vec3f, t_max: f32) -> Hit {
     return traverse(o, d, t_max, false);

@@ -73,7 +73,12 @@ struct PunctualLight {
     cone_offset: f32,
 }
 
+#ifdef WIDE_BVH
+// Five vec4u per 8-wide node (shaders/bvh.wgsl).
+@group(0) @binding(0) var<storage, read> bvh_nodes: array<vec4u>;
+#else
 @group(0) @binding(0) var<storage, read> bvh_nodes: array<BvhNode>;
+#endif
 // Three vec4 per primitive: triangle vertices, or a sphere's world-to-object rows.
 @group(0) @binding(1) var<storage, read> prim_geometry: array<vec4f>;
 @group(0) @binding(2) var<storage, read> prim_info: array<PrimInfo>;

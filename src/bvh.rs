@@ -1,23 +1,28 @@
-//! Bounding volume hierarchy over all primitives (triangles and spheres alike,
-//! built from their boxes) with obvhs, flattened into the node layout that
-//! shaders/bvh.wgsl traverses.
+//! Bounding volume hierarchies over all primitives (triangles and spheres
+//! alike, built from their boxes) with obvhs, in the node layouts that
+//! shaders/bvh.wgsl traverses:
 //!
-//! Layout choice: obvhs' binary BVH (PLOC + reinsertion + leaf collapse)
-//! rather than its 8-wide CWBVH, because its traversal is a plain stack loop
-//! that runs unchanged on lavapipe, GL and discrete GPUs, while the CWBVH's
-//! compressed nodes need per-lane child ordering and bit unpacking. The BVH2's
-//! throughput is in docs/benchmarks.md (3.4 Grays/s on a Cornell box, 0.76 on
-//! 1M triangles on an H100); a CWBVH traversal has not been measured against
-//! it yet, so this choice is still open.
+//! - binary (obvhs' BVH2: PLOC + reinsertion + leaf collapse), walked with a
+//!   short stack testing both children at their parent; it also serves as
+//!   the two-level BVH of instanced scenes (src/gpu/layout.rs);
+//! - 8-wide compressed (obvhs' CWBVH, Ylitie et al. 2017: 80-byte nodes with
+//!   child boxes quantised to 8 bits, children ordered per ray octant), for
+//!   scenes without instances. docs/benchmarks.md compares the two.
 
 use crate::gpu::layout::GpuBvhNode;
 use anyhow::{Result, bail};
 use obvhs::BvhBuildParams;
 use obvhs::aabb::Aabb;
+use obvhs::cwbvh::node::CwBvhNode;
 use std::time::Duration;
 
 /// The deepest tree the WGSL traversal stack can hold (`STACK_SIZE` there).
 pub const MAX_DEPTH: usize = 64;
+/// The deepest wide tree its traversal stack can hold (`WIDE_STACK_SIZE`):
+/// each level pushes at most one group of children.
+pub const MAX_WIDE_DEPTH: usize = 32;
+/// obvhs' limit: a leaf's primitive count is stored in 3 unary bits.
+const MAX_WIDE_LEAF: u32 = 3;
 
 pub struct Bvh {
     pub nodes: Vec<GpuBvhNode>,
@@ -42,12 +47,7 @@ pub fn build(boxes: &[Aabb]) -> Result<Bvh> {
         });
     }
     let mut build_time = Duration::ZERO;
-    let params = if boxes.len() > 500_000 {
-        BvhBuildParams::fast_build()
-    } else {
-        BvhBuildParams::medium_build()
-    };
-    let bvh = obvhs::bvh2::builder::build_bvh2(boxes, params, &mut build_time);
+    let bvh = obvhs::bvh2::builder::build_bvh2(boxes, build_params(boxes.len()), &mut build_time);
     let nodes: Vec<GpuBvhNode> = bvh
         .nodes
         .iter()
@@ -67,6 +67,62 @@ pub fn build(boxes: &[Aabb]) -> Result<Bvh> {
         order: bvh.primitive_indices,
         build_time,
     })
+}
+
+/// Big scenes trade some tree quality for build time.
+fn build_params(primitives: usize) -> BvhBuildParams {
+    if primitives > 500_000 {
+        BvhBuildParams::fast_build()
+    } else {
+        BvhBuildParams::medium_build()
+    }
+}
+
+pub struct WideBvh {
+    pub nodes: Vec<CwBvhNode>,
+    /// Leaf order: slot i of the GPU primitive arrays holds input primitive order[i].
+    pub order: Vec<u32>,
+    pub build_time: Duration,
+}
+
+pub fn build_wide(boxes: &[Aabb]) -> Result<WideBvh> {
+    if boxes.is_empty() {
+        // A node without children: every ray misses.
+        return Ok(WideBvh {
+            nodes: vec![CwBvhNode::default()],
+            order: Vec::new(),
+            build_time: Duration::ZERO,
+        });
+    }
+    let mut build_time = Duration::ZERO;
+    let params = BvhBuildParams {
+        max_prims_per_leaf: MAX_WIDE_LEAF,
+        ..build_params(boxes.len())
+    };
+    let bvh = obvhs::cwbvh::builder::build_cwbvh(boxes, params, &mut build_time);
+    let depth = wide_tree_depth(&bvh.nodes);
+    if depth > MAX_WIDE_DEPTH {
+        bail!("wide BVH depth {depth} exceeds the traversal stack ({MAX_WIDE_DEPTH})");
+    }
+    Ok(WideBvh {
+        nodes: bvh.nodes,
+        order: bvh.primitive_indices,
+        build_time,
+    })
+}
+
+/// Number of nodes on the longest root-to-leaf path of a wide tree.
+pub fn wide_tree_depth(nodes: &[CwBvhNode]) -> usize {
+    let mut deepest = 0;
+    let mut stack = vec![(0usize, 1usize)];
+    while let Some((i, d)) = stack.pop() {
+        deepest = deepest.max(d);
+        let n = &nodes[i];
+        for child in (0..8).filter(|&c| !n.is_leaf(c)) {
+            stack.push((n.child_node_index(child) as usize, d + 1));
+        }
+    }
+    deepest
 }
 
 /// Number of nodes on the longest root-to-leaf path.
@@ -118,5 +174,52 @@ mod tests {
         }
         assert!(seen.iter().all(|&c| c == 1));
         assert!(tree_depth(&bvh.nodes) <= MAX_DEPTH);
+    }
+
+    /// The wide tree's dequantised child boxes hold their primitives (the
+    /// quantisation rounds outwards), and each primitive is in one leaf.
+    #[test]
+    fn wide_leaves_hold_every_primitive_once_inside_their_quantised_boxes() {
+        for count in [1usize, 2, 7, 1000] {
+            let boxes: Vec<Aabb> = (0..count)
+                .map(|i| {
+                    let p = Vec3A::new(
+                        (i % 10) as f32,
+                        ((i / 10) % 10) as f32,
+                        (i / 100) as f32 * 3.7,
+                    );
+                    Aabb::new(p, p + Vec3A::new(0.5, 0.25, 1.5))
+                })
+                .collect();
+            let bvh = build_wide(&boxes).unwrap();
+            let mut seen = vec![0u32; count];
+            let mut stack = vec![0usize];
+            while let Some(i) = stack.pop() {
+                let n = &bvh.nodes[i];
+                for child in (0..8).filter(|&c| !n.is_child_empty(c)) {
+                    let b = n.child_aabb(child);
+                    if !n.is_leaf(child) {
+                        let index = n.child_node_index(child) as usize;
+                        let inner = bvh.nodes[index].aabb();
+                        assert!(b.min.cmple(inner.min + 1e-4).all());
+                        stack.push(index);
+                        continue;
+                    }
+                    let (first, prims) = n.child_primitives(child);
+                    for slot in first..first + prims {
+                        let prim = bvh.order[slot as usize] as usize;
+                        seen[prim] += 1;
+                        assert!(
+                            b.min.cmple(boxes[prim].min).all()
+                                && b.max.cmpge(boxes[prim].max).all(),
+                            "{count} boxes: child box {b:?} misses primitive {prim} {:?}",
+                            boxes[prim]
+                        );
+                    }
+                }
+            }
+            assert!(seen.iter().all(|&c| c == 1), "{count} boxes: {seen:?}");
+            assert!(wide_tree_depth(&bvh.nodes) <= MAX_WIDE_DEPTH);
+        }
     }
 }

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use caustic::denoise::{Atrous, AtrousSettings, DenoiserKind};
-use caustic::gpu::layout::Instancing;
+use caustic::gpu::layout::{BvhWidth, Instancing};
 use caustic::gpu::{AdapterChoice, GpuContext};
 use caustic::integrator::IntegratorKind;
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
@@ -77,6 +77,10 @@ struct BenchArgs {
     /// and time the denoisers at 512x512 and 1920x1080.
     #[arg(long)]
     denoisers: bool,
+    /// Also measure ray throughput by kind (primary, diffuse, occlusion) at
+    /// 1920x1080 under each BVH layout.
+    #[arg(long)]
+    rays: bool,
 }
 
 fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
@@ -89,6 +93,7 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
         reference_spp: args.reference_spp,
         ablations: !args.no_ablations,
         denoisers: args.denoisers,
+        rays: args.rays,
         only: args.only,
     };
     caustic::bench::validate_assets(&options)?;
@@ -176,6 +181,9 @@ struct RenderArgs {
     /// Meshes placed several times stored once under a two-level BVH: when-worthwhile (saving 4096+ triangles), always, never.
     #[arg(long, value_enum, default_value_t = Instancing::WhenWorthwhile)]
     instancing: Instancing,
+    /// BVH of scenes without instances: wide (8-wide compressed) or binary.
+    #[arg(long, value_enum, default_value_t = BvhWidth::Wide)]
+    bvh: BvhWidth,
     /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
     #[arg(long, default_value_t = caustic::render::DEFAULT_RR_START)]
     rr_start: u32,
@@ -274,6 +282,7 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     settings.seed = args.seed;
     settings.integrator = args.integrator;
     settings.instancing = args.instancing;
+    settings.bvh = args.bvh;
     settings.next_event_estimation = !args.no_nee;
     settings.rr_start = args.rr_start;
     settings.environment = args.env_color;

@@ -46,6 +46,8 @@ pub struct RenderSettings {
     /// Which meshes placed several times are stored once, under a
     /// two-level BVH (the others are copied per placement).
     pub instancing: layout::Instancing,
+    /// BVH layout of scenes without instances.
+    pub bvh: layout::BvhWidth,
     /// Time every kernel with timestamp queries (one compute pass per
     /// dispatch, so slower; where the adapter has them).
     pub profile_kernels: bool,
@@ -72,6 +74,7 @@ impl Default for RenderSettings {
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
             instancing: layout::Instancing::default(),
+            bvh: layout::BvhWidth::default(),
             profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
@@ -254,6 +257,7 @@ impl RenderJob {
             } else {
                 settings.instancing
             },
+            bvh: settings.bvh,
         };
         let layout = layout::build_with(scene, &options)?;
         Self::from_layout(ctx, scene, &layout, settings)
@@ -295,6 +299,7 @@ impl RenderJob {
             alpha_tests: layout.alpha_tests,
             punctual_lights: !scene.lights.is_empty(),
             absorbing_media: layout.materials.iter().any(|m| m.absorption != [0.0; 3]),
+            wide_bvh: layout.nodes.is_wide(),
         };
         let setup = IntegratorSetup {
             // `auto` starts on the megakernel (cheap to build, fast first tiles).

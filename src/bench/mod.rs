@@ -9,6 +9,7 @@
 //! tool renders once at high spp with the megakernel and caches in `refs/`.
 
 mod plot;
+pub mod rays;
 
 use crate::denoise::oidn::{Oidn, Quality};
 use crate::denoise::{Atrous, AtrousSettings};
@@ -51,6 +52,8 @@ pub struct BenchOptions {
     pub ablations: bool,
     /// Compare raw, a-trous and OIDN images, and time the denoisers.
     pub denoisers: bool,
+    /// Measure ray throughput by kind and BVH layout (src/bench/rays.rs).
+    pub rays: bool,
     /// Only the scenes whose names contain one of these (all when empty).
     pub only: Vec<String>,
 }
@@ -282,6 +285,7 @@ pub struct BenchReport {
     pub ablations: Vec<Ablation>,
     pub denoising: Vec<DenoiseResult>,
     pub denoise_timing: Vec<DenoiseTiming>,
+    pub rays: Vec<rays::RayThroughput>,
     /// OIDN's library and device, or why it is unavailable.
     pub oidn: String,
 }
@@ -329,6 +333,7 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
         ablations: Vec::new(),
         denoising: Vec::new(),
         denoise_timing: Vec::new(),
+        rays: Vec::new(),
         oidn: String::new(),
     };
     let atrous = Atrous::new(ctx)?;
@@ -379,6 +384,11 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
                     )?);
                 }
             }
+        }
+        if options.rays {
+            report
+                .rays
+                .extend(ray_study(ctx, bench_scene.name, &scene)?);
         }
         if options.ablations
             && let Some(study) = ablation_study(bench_scene.name)
@@ -1030,6 +1040,35 @@ fn traversal_ablation(
     )
 }
 
+/// Ray throughput of the scene at 1920x1080 (the size published traversal
+/// figures use) under each BVH layout: flattened binary and wide, and the
+/// two-level binary BVH where meshes are shared.
+fn ray_study(ctx: &GpuContext, name: &str, scene: &Scene) -> Result<Vec<rays::RayThroughput>> {
+    use crate::gpu::layout::{BvhWidth, Instancing, LayoutOptions};
+    let base = LayoutOptions {
+        max_texel_bytes: ctx.limits.max_storage_buffer_binding_size,
+        instancing: Instancing::Never,
+        bvh: BvhWidth::Binary,
+    };
+    let mut layouts = vec![
+        base,
+        LayoutOptions {
+            bvh: BvhWidth::Wide,
+            ..base
+        },
+    ];
+    if scene.has_shared_meshes() {
+        layouts.push(LayoutOptions {
+            instancing: Instancing::Always,
+            ..base
+        });
+    }
+    layouts
+        .iter()
+        .map(|options| rays::measure(ctx, name, scene, options, 1920, 1080))
+        .collect()
+}
+
 fn summary(report: &BenchReport) -> String {
     use std::fmt::Write;
     let mut md = String::new();
@@ -1111,6 +1150,32 @@ fn summary(report: &BenchReport) -> String {
                 md,
                 "| {}x{} | {:.1} | {oidn} |",
                 t.width, t.height, t.atrous_ms
+            );
+        }
+    }
+    if !report.rays.is_empty() {
+        let _ = writeln!(
+            md,
+            "\nRay throughput (Mrays/s; diffuse and occlusion rays leave the primary hits):\n"
+        );
+        let _ = writeln!(
+            md,
+            "| scene | triangles | BVH | size | primary hits | primary | diffuse | occlusion |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
+        for r in &report.rays {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {}x{} | {} | {:.1} | {:.1} | {:.1} |",
+                r.scene,
+                r.triangles,
+                r.bvh,
+                r.width,
+                r.height,
+                r.primary_hits,
+                r.primary_grays_per_second * 1e3,
+                r.diffuse_grays_per_second * 1e3,
+                r.occlusion_grays_per_second * 1e3
             );
         }
     }

@@ -188,9 +188,29 @@ impl GpuCamera {
     }
 }
 
+/// The nodes of the scene's BVH (binding 0), in the layout the kernels are
+/// specialised for (shader def WIDE_BVH).
+pub enum BvhNodes {
+    Binary(Vec<GpuBvhNode>),
+    Wide(Vec<obvhs::cwbvh::node::CwBvhNode>),
+}
+
+impl BvhNodes {
+    pub fn bytes(&self) -> &[u8] {
+        match self {
+            BvhNodes::Binary(nodes) => bytemuck::cast_slice(nodes),
+            BvhNodes::Wide(nodes) => bytemuck::cast_slice(nodes),
+        }
+    }
+
+    pub fn is_wide(&self) -> bool {
+        matches!(self, BvhNodes::Wide(_))
+    }
+}
+
 /// Everything the GPU scene uploads, on the CPU.
 pub struct SceneLayout {
-    pub nodes: Vec<GpuBvhNode>,
+    pub nodes: BvhNodes,
     /// Three vec4 per primitive, in BVH leaf order.
     pub geometry: Vec<[f32; 4]>,
     pub info: Vec<GpuPrimInfo>,
@@ -294,6 +314,18 @@ pub struct LayoutOptions {
     /// binding size).
     pub max_texel_bytes: u64,
     pub instancing: Instancing,
+    pub bvh: BvhWidth,
+}
+
+/// The BVH layout of scenes without instances (instanced scenes always
+/// take the binary two-level BVH).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BvhWidth {
+    Binary,
+    /// The 8-wide compressed BVH.
+    #[default]
+    Wide,
 }
 
 /// Which meshes placed several times are stored once, under a two-level
@@ -323,6 +355,7 @@ impl Default for LayoutOptions {
         LayoutOptions {
             max_texel_bytes: 128 << 20,
             instancing: Instancing::default(),
+            bvh: BvhWidth::default(),
         }
     }
 }
@@ -487,36 +520,15 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
     }
 
     let boxes: Vec<Aabb> = prims.iter().map(|p| p.bounds).collect();
-    let top = bvh::build(&boxes)?;
-    build_time += top.build_time;
-    let mut nodes = top.nodes.clone();
-    let mut ordered: Vec<&Prim> = top.order.iter().map(|&i| &prims[i as usize]).collect();
-    let mut blas_roots = Vec::with_capacity(blases.len());
-    let mut deepest_blas = 0;
-    for (tree, local) in &blases {
-        let (node_base, prim_base) = (nodes.len() as u32, ordered.len() as u32);
-        blas_roots.push(node_base);
-        deepest_blas = deepest_blas.max(bvh::tree_depth(&tree.nodes));
-        nodes.extend(tree.nodes.iter().map(|n| GpuBvhNode {
-            first: n.first
-                + if n.prim_count > 0 {
-                    prim_base
-                } else {
-                    node_base
-                },
-            ..*n
-        }));
-        ordered.extend(tree.order.iter().map(|&i| &local[i as usize]));
-    }
-    // Traversal holds the top-level path, a leaf's instances and one BLAS path.
-    let widest_leaf = top.nodes.iter().map(|n| n.prim_count).max().unwrap_or(0) as usize;
-    let stack_need = bvh::tree_depth(&top.nodes) + widest_leaf + deepest_blas;
-    if !blases.is_empty() && stack_need > bvh::MAX_DEPTH {
-        bail!(
-            "the two-level BVH needs {stack_need} stack entries, more than the traversal's {}",
-            bvh::MAX_DEPTH
-        );
-    }
+    let (nodes, ordered, blas_roots) = if blases.is_empty() && options.bvh == BvhWidth::Wide {
+        let wide = bvh::build_wide(&boxes)?;
+        build_time += wide.build_time;
+        let ordered = wide.order.iter().map(|&i| &prims[i as usize]).collect();
+        (BvhNodes::Wide(wide.nodes), ordered, Vec::new())
+    } else {
+        let (nodes, ordered, blas_roots) = two_level_bvh(&boxes, &prims, &blases, &mut build_time)?;
+        (BvhNodes::Binary(nodes), ordered, blas_roots)
+    };
 
     let alpha_tests = ordered
         .iter()
@@ -624,6 +636,49 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         alpha_tests,
         bvh_build_time: build_time,
     })
+}
+
+/// The binary BVH over the world-space primitives and instances, followed
+/// by each instanced mesh's tree (node and primitive indices offset to
+/// their place in the shared arrays); the primitives in leaf order; and
+/// each instanced mesh's root node.
+fn two_level_bvh<'a>(
+    boxes: &[Aabb],
+    prims: &'a [Prim],
+    blases: &'a [(bvh::Bvh, Vec<Prim>)],
+    build_time: &mut Duration,
+) -> Result<(Vec<GpuBvhNode>, Vec<&'a Prim>, Vec<u32>)> {
+    let top = bvh::build(boxes)?;
+    *build_time += top.build_time;
+    let mut nodes = top.nodes.clone();
+    let mut ordered: Vec<&Prim> = top.order.iter().map(|&i| &prims[i as usize]).collect();
+    let mut blas_roots = Vec::with_capacity(blases.len());
+    let mut deepest_blas = 0;
+    for (tree, local) in blases {
+        let (node_base, prim_base) = (nodes.len() as u32, ordered.len() as u32);
+        blas_roots.push(node_base);
+        deepest_blas = deepest_blas.max(bvh::tree_depth(&tree.nodes));
+        nodes.extend(tree.nodes.iter().map(|n| GpuBvhNode {
+            first: n.first
+                + if n.prim_count > 0 {
+                    prim_base
+                } else {
+                    node_base
+                },
+            ..*n
+        }));
+        ordered.extend(tree.order.iter().map(|&i| &local[i as usize]));
+    }
+    // Traversal holds the top-level path, a leaf's instances and one BLAS path.
+    let widest_leaf = top.nodes.iter().map(|n| n.prim_count).max().unwrap_or(0) as usize;
+    let stack_need = bvh::tree_depth(&top.nodes) + widest_leaf + deepest_blas;
+    if !blases.is_empty() && stack_need > bvh::MAX_DEPTH {
+        bail!(
+            "the two-level BVH needs {stack_need} stack entries, more than the traversal's {}",
+            bvh::MAX_DEPTH
+        );
+    }
+    Ok((nodes, ordered, blas_roots))
 }
 
 /// The scene's punctual lights in the rebased frame (pmf set later).

@@ -18,7 +18,7 @@ pub struct GpuScene {
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, layout: &SceneLayout) -> Result<Self> {
         let parts: [(&str, &[u8]); 11] = [
-            ("BVH nodes", bytemuck::cast_slice(&layout.nodes)),
+            ("BVH nodes", layout.nodes.bytes()),
             ("primitive geometry", bytemuck::cast_slice(&layout.geometry)),
             ("primitive info", bytemuck::cast_slice(&layout.info)),
             (

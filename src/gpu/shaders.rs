@@ -68,6 +68,10 @@ pub const ATROUS: KernelSource = kernel(
     "denoise/atrous.wgsl",
     include_str!("../../shaders/denoise/atrous.wgsl"),
 );
+pub const RAYS: KernelSource = kernel(
+    "bench/rays.wgsl",
+    include_str!("../../shaders/bench/rays.wgsl"),
+);
 pub const SAMPLING_PROBE: KernelSource = kernel(
     "tests/sampling_probe.wgsl",
     include_str!("../../shaders/tests/sampling_probe.wgsl"),

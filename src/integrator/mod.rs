@@ -114,6 +114,8 @@ pub struct KernelVariant {
     pub punctual_lights: bool,
     /// Some solid absorbs: paths carry the medium they travel through.
     pub absorbing_media: bool,
+    /// The scene's BVH is the 8-wide compressed one (src/bvh.rs).
+    pub wide_bvh: bool,
 }
 
 /// Workgroup sizes (the benchmark's tuning sweeps them).
@@ -154,6 +156,9 @@ impl KernelVariant {
         }
         if self.absorbing_media {
             defs.push("ABSORBING_MEDIA");
+        }
+        if self.wide_bvh {
+            defs.push("WIDE_BVH");
         }
         defs
     }

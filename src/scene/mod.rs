@@ -437,6 +437,15 @@ impl Scene {
     }
 
     /// Triangles stored: a mesh shared by several shapes counts once.
+    /// Whether some mesh is placed more than once (instancing could share it).
+    pub fn has_shared_meshes(&self) -> bool {
+        let mut seen = std::collections::HashSet::new();
+        self.shapes.iter().any(|s| match s {
+            Shape::Mesh { mesh, .. } => !seen.insert(std::sync::Arc::as_ptr(mesh)),
+            _ => false,
+        })
+    }
+
     pub fn stored_triangle_count(&self) -> usize {
         let mut seen = std::collections::HashSet::new();
         self.shapes

@@ -13,3 +13,4 @@ mod models;
 mod reference;
 mod robustness;
 mod sampling;
+mod traversal;

@@ -1,0 +1,91 @@
+// Ray throughput: batches of one kind of ray, traced and nothing else, for
+// the Grays/s by kind of `caustic bench` (src/bench/rays.rs). Primary rays
+// leave the camera through each pixel's centre; diffuse rays leave the
+// primary hits in cosine-distributed directions (closest hit); occlusion
+// rays are the same kind of directions as any-hit queries without a range
+// (shadow rays towards a distant light, or ambient occlusion).
+
+#import caustic::math::F32_MAX
+#import caustic::rng::{rng_init, next_2d}
+#import caustic::sampling::cosine_hemisphere
+#import caustic::math::{frame_from_normal, frame_to_world}
+#import caustic::camera::{Camera, camera_ray}
+#import caustic::bvh::{trace_closest, trace_occluded, NO_HIT}
+#import caustic::surface::surface_at
+#import caustic::geometry::offset::offset_ray_origin
+
+struct RayParams {
+    camera: Camera,
+    width: u32,
+    height: u32,
+    seed: u32,
+    _pad: u32,
+}
+
+@group(1) @binding(0) var<uniform> params: RayParams;
+// Per pixel: the primary hit's spawn point (w: 1 where there is one) and
+// its geometric normal turned towards the camera.
+@group(1) @binding(1) var<storage, read_write> surfaces: array<vec4f>;
+// Per pixel, each kernel's result, so that no traversal is optimised away.
+@group(1) @binding(2) var<storage, read_write> results: array<f32>;
+
+fn pixel(id: vec3u) -> u32 {
+    return id.y * params.width + id.x;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn primary(@builtin(global_invocation_id) id: vec3u) {
+    if (id.x >= params.width || id.y >= params.height) {
+        return;
+    }
+    let i = pixel(id);
+    let film = (vec2f(id.xy) + 0.5) / vec2f(f32(params.width), f32(params.height));
+    let ray = camera_ray(params.camera, film, vec2f(0.5));
+    let hit = trace_closest(ray.o, ray.d, F32_MAX);
+    results[i] = hit.t;
+    if (hit.prim == NO_HIT) {
+        surfaces[2u * i] = vec4f(0.0);
+        return;
+    }
+    let s = surface_at(hit, ray.o, ray.d);
+    let n = select(-s.ng, s.ng, dot(s.ng, ray.d) < 0.0);
+    surfaces[2u * i] = vec4f(offset_ray_origin(s.p, n), 1.0);
+    surfaces[2u * i + 1u] = vec4f(n, 0.0);
+}
+
+// A cosine-distributed direction about the primary hit's normal, or none.
+fn bounce(id: vec3u) -> vec4f {
+    let i = pixel(id);
+    if (surfaces[2u * i].w == 0.0) {
+        return vec4f(0.0);
+    }
+    var rng = rng_init(i, 0u, params.seed);
+    let d = frame_to_world(frame_from_normal(surfaces[2u * i + 1u].xyz), cosine_hemisphere(next_2d(&rng)));
+    return vec4f(d, 1.0);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn diffuse(@builtin(global_invocation_id) id: vec3u) {
+    if (id.x >= params.width || id.y >= params.height) {
+        return;
+    }
+    let d = bounce(id);
+    if (d.w == 0.0) {
+        return;
+    }
+    let i = pixel(id);
+    results[i] = trace_closest(surfaces[2u * i].xyz, d.xyz, F32_MAX).t;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn occlusion(@builtin(global_invocation_id) id: vec3u) {
+    if (id.x >= params.width || id.y >= params.height) {
+        return;
+    }
+    let d = bounce(id);
+    if (d.w == 0.0) {
+        return;
+    }
+    let i = pixel(id);
+    results[i] = select(0.0, 1.0, trace_occluded(surfaces[2u * i].xyz, d.xyz, F32_MAX));
+}
