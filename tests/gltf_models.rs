@@ -117,6 +117,9 @@ fn shared_geometry_is_loaded_once() {
         rendered > 1_000_000 && stored * 50 < rendered,
         "{stored} of {rendered}"
     );
+    assert!(spheres.has_shared_meshes() && instancing.has_shared_meshes());
+    let (box_scene, _) = load_scene(&model_path("Box")).unwrap();
+    assert!(!box_scene.has_shared_meshes());
 }
 
 #[test]
