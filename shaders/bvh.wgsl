@@ -9,8 +9,8 @@
 
 // Binary BVHs (obvhs PLOC builds, see src/bvh.rs) traversed with a short
 // stack, testing both children at their parent and descending into the
-// nearer first; scenes without instances may take the 8-wide compressed
-// BVH instead (WIDE_BVH, `traverse_wide` below). Two levels: the top tree's leaves hold world-space triangles
+// nearer first; or 8-wide compressed BVHs (WIDE_BVH, `traverse_wide` below,
+// the default), at both levels alike. Two levels: the top tree's leaves hold world-space triangles
 // and spheres and instances of shared meshes, each of which has its own tree
 // in object space (src/gpu/layout.rs). Shader defs compile in the instance
 // walk (INSTANCES) and the alpha tests (ALPHA_TESTS) only for scenes that
@@ -217,9 +217,13 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
 // boxes' scale exponents e (w: e bytes 0-2, imask byte 3); y: first child
 // node, first primitive, child meta of children 0-3 and 4-7; z, w, then
 // x/y/z child planes quantized to 8 bits (min 0-3, min 4-7, max 0-3, max 4-7).
-// The stack holds groups of children still to visit: (first node, hit bits).
+// The stack holds groups of children still to visit: (first node, hit bits),
+// and in two-level trees the rest of a leaf whose instance was entered and
+// the way back from it.
 const WIDE_NODE_VEC4S: u32 = 5u;
 const WIDE_STACK_SIZE: u32 = 32u;
+// A stack entry that leaves an instance's tree for the top level.
+const BACK_TO_TOP_LEVEL: u32 = 0xffffffffu;
 
 // Per byte, the ray octant inverted: XOR-ing it into an internal child's slot
 // visits the children in the order the builder sorted them for that octant.
@@ -268,10 +272,14 @@ fn intersect_wide_node(node: u32, o: vec3f, inv_d: vec3f, t_max: f32, oct_inv4: 
     return hits;
 }
 
-fn traverse_wide(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
+fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
     var hit = Hit(t_max, NO_HIT, vec2f(0.0), NO_INSTANCE);
-    let inv_d = safe_inverse(d);
-    let oct_inv4 = octant_inv4(d);
+    // The ray in the frame of the tree being walked (as in `traverse`).
+    var o = o_world;
+    var d = d_world;
+    var inv_d = safe_inverse(d);
+    var oct_inv4 = octant_inv4(d);
+    var instance = NO_INSTANCE;
     var stack: array<vec2u, WIDE_STACK_SIZE>;
     var sp = 0u;
     // The root as the only internal child of a virtual parent.
@@ -283,9 +291,36 @@ fn traverse_wide(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
             prims.y &= ~(1u << local);
             let prim = prims.x + local;
             let flags = prim_info[prim].kind;
+#ifdef INSTANCES
+            if ((flags & PRIM_KIND_MASK) == PRIM_INSTANCE) {
+                // Enter the instance's tree now; the rest of this leaf and
+                // of the node group wait on the stack below the way back.
+                if (sp + 3u <= WIDE_STACK_SIZE) {
+                    if ((nodes.y & 0xff000000u) != 0u) {
+                        stack[sp] = nodes;
+                        sp++;
+                    }
+                    if (prims.y != 0u) {
+                        stack[sp] = prims;
+                        sp++;
+                    }
+                    stack[sp] = vec2u(BACK_TO_TOP_LEVEL, 0u);
+                    sp++;
+                    let m = prim_affine(prim);
+                    o = affine_point(m, o_world);
+                    d = affine_vector(m, d_world);
+                    inv_d = safe_inverse(d);
+                    oct_inv4 = octant_inv4(d);
+                    instance = prim;
+                    nodes = vec2u(prim_info[prim].attributes, 0x80000000u);
+                    prims.y = 0u;
+                }
+                break;
+            }
+#endif
             let r = intersect_prim(prim, flags, o, d, hit.t);
-            if (r.x > 0.0 && hit_counts(prim, flags, NO_INSTANCE, r.yz, o, d)) {
-                hit = Hit(r.x, prim, r.yz, NO_INSTANCE);
+            if (r.x > 0.0 && hit_counts(prim, flags, instance, r.yz, o, d)) {
+                hit = Hit(r.x, prim, r.yz, instance);
                 if (any_hit) {
                     return hit;
                 }
@@ -313,7 +348,23 @@ fn traverse_wide(o: vec3f, d: vec3f, t_max: f32, any_hit: bool) -> Hit {
                 break;
             }
             sp--;
-            nodes = stack[sp];
+            let group = stack[sp];
+#ifdef INSTANCES
+            if (group.x == BACK_TO_TOP_LEVEL) {
+                o = o_world;
+                d = d_world;
+                inv_d = safe_inverse(d);
+                oct_inv4 = octant_inv4(d);
+                instance = NO_INSTANCE;
+                continue;
+            }
+            // A popped group without node bits is the rest of a leaf.
+            if ((group.y & 0xff000000u) == 0u) {
+                prims = group;
+                continue;
+            }
+#endif
+            nodes = group;
         }
     }
     return hit;

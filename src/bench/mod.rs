@@ -1041,8 +1041,8 @@ fn traversal_ablation(
 }
 
 /// Ray throughput of the scene at 1920x1080 (the size published traversal
-/// figures use) under each BVH layout: flattened binary and wide, and the
-/// two-level binary BVH where meshes are shared.
+/// figures use) under each BVH layout: binary and wide, flattened and, where
+/// meshes are shared, two-level.
 fn ray_study(ctx: &GpuContext, name: &str, scene: &Scene) -> Result<Vec<rays::RayThroughput>> {
     use crate::gpu::layout::{BvhWidth, Instancing, LayoutOptions};
     let base = LayoutOptions {
@@ -1058,10 +1058,13 @@ fn ray_study(ctx: &GpuContext, name: &str, scene: &Scene) -> Result<Vec<rays::Ra
         },
     ];
     if scene.has_shared_meshes() {
-        layouts.push(LayoutOptions {
-            instancing: Instancing::Always,
-            ..base
-        });
+        for bvh in [BvhWidth::Binary, BvhWidth::Wide] {
+            layouts.push(LayoutOptions {
+                instancing: Instancing::Always,
+                bvh,
+                ..base
+            });
+        }
     }
     layouts
         .iter()

@@ -32,7 +32,7 @@ struct RayParams {
 #[derive(Clone, Debug, Serialize)]
 pub struct RayThroughput {
     pub scene: String,
-    /// The BVH traced: "wide", "binary" or "binary, instanced".
+    /// The BVH traced: "wide" or "binary", with ", instanced" for two levels.
     pub bvh: String,
     pub triangles: usize,
     pub width: u32,
@@ -154,12 +154,19 @@ pub fn measure(
     let primary_hits = hit_t.iter().filter(|&&t| t < f32::MAX).count() as u64;
     Ok(RayThroughput {
         scene: name.to_string(),
-        bvh: match (layout.nodes.is_wide(), layout.instance_count > 0) {
-            (true, _) => "wide",
-            (false, false) => "binary",
-            (false, true) => "binary, instanced",
-        }
-        .to_string(),
+        bvh: format!(
+            "{}{}",
+            if layout.nodes.is_wide() {
+                "wide"
+            } else {
+                "binary"
+            },
+            if layout.instance_count > 0 {
+                ", instanced"
+            } else {
+                ""
+            }
+        ),
         triangles: scene.triangle_count(),
         width,
         height,

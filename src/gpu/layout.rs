@@ -13,6 +13,7 @@ use anyhow::{Result, bail};
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat4, DVec3, Vec3, Vec3A};
 use obvhs::aabb::Aabb;
+use obvhs::cwbvh::node::CwBvhNode;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
@@ -192,7 +193,7 @@ impl GpuCamera {
 /// specialised for (shader def WIDE_BVH).
 pub enum BvhNodes {
     Binary(Vec<GpuBvhNode>),
-    Wide(Vec<obvhs::cwbvh::node::CwBvhNode>),
+    Wide(Vec<CwBvhNode>),
 }
 
 impl BvhNodes {
@@ -317,8 +318,7 @@ pub struct LayoutOptions {
     pub bvh: BvhWidth,
 }
 
-/// The BVH layout of scenes without instances (instanced scenes always
-/// take the binary two-level BVH).
+/// The BVH layout, at both levels (src/bvh.rs).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BvhWidth {
@@ -483,26 +483,22 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
     }
     let mut triangle_count = prims.len() - sphere_count;
 
-    // One bottom-level BVH per instanced mesh, in its object space.
+    // Each instanced mesh's primitives in its object space, and their box.
     let mut blases = Vec::with_capacity(meshes.len());
-    let mut build_time = Duration::ZERO;
     for &(mesh, surface_flags) in &meshes {
         let mut local = Vec::new();
         triangle_prims(mesh, (0, surface_flags), DVec3::ZERO, 0.0, &mut local);
         triangle_count += local.len();
-        let boxes: Vec<Aabb> = local.iter().map(|p| p.bounds).collect();
-        let tree = bvh::build(&boxes)?;
-        build_time += tree.build_time;
-        blases.push((tree, local));
+        let bounds = local.iter().fold(Aabb::empty(), |b, p| b.union(&p.bounds));
+        blases.push((local, bounds));
     }
     let mut instance_count = 0;
     for &(geometry, object_to_world, material) in &placements {
-        let (tree, local) = &blases[geometry];
+        let (local, bounds) = &blases[geometry];
         if local.is_empty() {
             continue;
         }
         let m = DMat4::from_translation(-origin) * object_to_world;
-        let root = tree.nodes[0];
         prims.push(Prim {
             geometry: affine_rows(&m.inverse()),
             info: GpuPrimInfo {
@@ -513,21 +509,23 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
                 light_pmf: 0.0,
             },
             attributes: Vec::new(),
-            bounds: transformed_box(&m, root.min, root.max),
+            bounds: transformed_box(&m, bounds.min.into(), bounds.max.into()),
             power: 0.0,
         });
         instance_count += 1;
     }
 
-    let boxes: Vec<Aabb> = prims.iter().map(|p| p.bounds).collect();
-    let (nodes, ordered, blas_roots) = if blases.is_empty() && options.bvh == BvhWidth::Wide {
-        let wide = bvh::build_wide(&boxes)?;
-        build_time += wide.build_time;
-        let ordered = wide.order.iter().map(|&i| &prims[i as usize]).collect();
-        (BvhNodes::Wide(wide.nodes), ordered, Vec::new())
-    } else {
-        let (nodes, ordered, blas_roots) = two_level_bvh(&boxes, &prims, &blases, &mut build_time)?;
-        (BvhNodes::Binary(nodes), ordered, blas_roots)
+    let local_prims: Vec<&[Prim]> = blases.iter().map(|(local, _)| local.as_slice()).collect();
+    let mut build_time = Duration::ZERO;
+    let (nodes, ordered, blas_roots) = match options.bvh {
+        BvhWidth::Wide => {
+            let (nodes, ordered, roots) = two_level_wide(&prims, &local_prims, &mut build_time)?;
+            (BvhNodes::Wide(nodes), ordered, roots)
+        }
+        BvhWidth::Binary => {
+            let (nodes, ordered, roots) = two_level_bvh(&prims, &local_prims, &mut build_time)?;
+            (BvhNodes::Binary(nodes), ordered, roots)
+        }
     };
 
     let alpha_tests = ordered
@@ -643,18 +641,21 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
 /// their place in the shared arrays); the primitives in leaf order; and
 /// each instanced mesh's root node.
 fn two_level_bvh<'a>(
-    boxes: &[Aabb],
     prims: &'a [Prim],
-    blases: &'a [(bvh::Bvh, Vec<Prim>)],
+    blases: &[&'a [Prim]],
     build_time: &mut Duration,
 ) -> Result<(Vec<GpuBvhNode>, Vec<&'a Prim>, Vec<u32>)> {
-    let top = bvh::build(boxes)?;
+    let boxes: Vec<Aabb> = prims.iter().map(|p| p.bounds).collect();
+    let top = bvh::build(&boxes)?;
     *build_time += top.build_time;
     let mut nodes = top.nodes.clone();
     let mut ordered: Vec<&Prim> = top.order.iter().map(|&i| &prims[i as usize]).collect();
     let mut blas_roots = Vec::with_capacity(blases.len());
     let mut deepest_blas = 0;
-    for (tree, local) in blases {
+    for local in blases {
+        let boxes: Vec<Aabb> = local.iter().map(|p| p.bounds).collect();
+        let tree = bvh::build(&boxes)?;
+        *build_time += tree.build_time;
         let (node_base, prim_base) = (nodes.len() as u32, ordered.len() as u32);
         blas_roots.push(node_base);
         deepest_blas = deepest_blas.max(bvh::tree_depth(&tree.nodes));
@@ -676,6 +677,47 @@ fn two_level_bvh<'a>(
         bail!(
             "the two-level BVH needs {stack_need} stack entries, more than the traversal's {}",
             bvh::MAX_DEPTH
+        );
+    }
+    Ok((nodes, ordered, blas_roots))
+}
+
+/// The same two levels as wide trees: the top tree, then each instanced
+/// mesh's tree with its child and primitive bases offset.
+fn two_level_wide<'a>(
+    prims: &'a [Prim],
+    blases: &[&'a [Prim]],
+    build_time: &mut Duration,
+) -> Result<(Vec<CwBvhNode>, Vec<&'a Prim>, Vec<u32>)> {
+    let boxes: Vec<Aabb> = prims.iter().map(|p| p.bounds).collect();
+    let top = bvh::build_wide(&boxes)?;
+    *build_time += top.build_time;
+    let mut ordered: Vec<&Prim> = top.order.iter().map(|&i| &prims[i as usize]).collect();
+    let top_depth = bvh::wide_tree_depth(&top.nodes);
+    let mut nodes = top.nodes;
+    let mut blas_roots = Vec::with_capacity(blases.len());
+    let mut deepest_blas = 0;
+    for local in blases {
+        let boxes: Vec<Aabb> = local.iter().map(|p| p.bounds).collect();
+        let tree = bvh::build_wide(&boxes)?;
+        *build_time += tree.build_time;
+        let (node_base, prim_base) = (nodes.len() as u32, ordered.len() as u32);
+        blas_roots.push(node_base);
+        deepest_blas = deepest_blas.max(bvh::wide_tree_depth(&tree.nodes));
+        nodes.extend(tree.nodes.iter().map(|n| CwBvhNode {
+            child_base_idx: n.child_base_idx + node_base,
+            primitive_base_idx: n.primitive_base_idx + prim_base,
+            ..*n
+        }));
+        ordered.extend(tree.order.iter().map(|&i| &local[i as usize]));
+    }
+    // Entering an instance pushes the rest of its leaf, the rest of the
+    // node group and the way back to the top level.
+    let stack_need = top_depth + 3 + deepest_blas;
+    if !blases.is_empty() && stack_need > bvh::MAX_WIDE_DEPTH {
+        bail!(
+            "the two-level wide BVH needs {stack_need} stack entries, more than the traversal's {}",
+            bvh::MAX_WIDE_DEPTH
         );
     }
     Ok((nodes, ordered, blas_roots))
