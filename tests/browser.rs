@@ -132,7 +132,8 @@ impl Browser {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
-    let dir = std::env::temp_dir().join(format!("caustic-browser-{}", std::process::id()));
+    let temp = tempfile::tempdir().unwrap();
+    let dir = temp.path();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let server = Server::start(
         ServeConfig {

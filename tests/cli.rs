@@ -1,7 +1,6 @@
 //! The `caustic` binary end to end: a real render, its JSON summary, and the
 //! messages bad input gets.
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn caustic(args: &[&str]) -> Output {
@@ -12,10 +11,12 @@ fn caustic(args: &[&str]) -> Output {
         .expect("the caustic binary runs")
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("caustic-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh folder, removed when the test ends.
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("caustic-cli-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -25,7 +26,7 @@ fn stderr(o: &Output) -> String {
 #[test]
 fn render_writes_png_and_exr_and_prints_one_json_summary() {
     let dir = temp_dir("render");
-    let (png, exr) = (dir.join("out.png"), dir.join("out.exr"));
+    let (png, exr) = (dir.path().join("out.png"), dir.path().join("out.exr"));
     let out = caustic(&[
         "render",
         "scenes/cornell_cis565.json",
@@ -85,7 +86,7 @@ fn render_writes_png_and_exr_and_prints_one_json_summary() {
 #[test]
 fn the_default_scene_renders_without_arguments_but_the_output() {
     let dir = temp_dir("default");
-    let png = dir.join("default.png");
+    let png = dir.path().join("default.png");
     let out = caustic(&[
         "render",
         "--spp",
@@ -104,7 +105,7 @@ fn the_default_scene_renders_without_arguments_but_the_output() {
 #[test]
 fn bad_input_fails_with_a_message_naming_the_file_and_field() {
     let dir = temp_dir("bad");
-    let bad = dir.join("bad.json");
+    let bad = dir.path().join("bad.json");
     std::fs::write(&bad, r#"{"camera": {"position": [0,0,1], "look_at": [0,0,0], "vfov": 40}, "materials": {}, "shapes": [{"type": "sphere", "material": "nope"}]}"#).unwrap();
     let cases: [(Vec<&str>, &[&str]); 7] = [
         (vec!["render", bad.to_str().unwrap()], &["bad.json", "nope"]),
@@ -146,7 +147,7 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
 #[test]
 fn aovs_go_into_the_exr_as_named_layers_and_denoising_keeps_the_raw_image() {
     let dir = temp_dir("aovs");
-    let (png, exr) = (dir.join("dn.png"), dir.join("dn.exr"));
+    let (png, exr) = (dir.path().join("dn.png"), dir.path().join("dn.exr"));
     let out = caustic(&[
         "render",
         "scenes/cornell_lambert.json",
@@ -166,7 +167,7 @@ fn aovs_go_into_the_exr_as_named_layers_and_denoising_keeps_the_raw_image() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
-        dir.join("dn.raw.png").exists() && dir.join("dn.raw.exr").exists(),
+        dir.path().join("dn.raw.png").exists() && dir.path().join("dn.raw.exr").exists(),
         "the raw image is kept beside"
     );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -204,7 +205,7 @@ fn bench_writes_results_summary_and_plots() {
     let out = caustic(&[
         "bench",
         "--out",
-        dir.to_str().unwrap(),
+        dir.path().to_str().unwrap(),
         "--size",
         "16",
         "--max-spp",
@@ -213,7 +214,7 @@ fn bench_writes_results_summary_and_plots() {
         "cornell_lambert,materials",
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    let text = std::fs::read_to_string(dir.join("results.json")).unwrap();
+    let text = std::fs::read_to_string(dir.path().join("results.json")).unwrap();
     let results: serde_json::Value = serde_json::from_str(&text).unwrap();
     let scene = &results["scenes"][0];
     assert_eq!(scene["name"], "cornell_lambert");
@@ -251,7 +252,7 @@ fn bench_writes_results_summary_and_plots() {
         "convergence_cornell_lambert.svg",
         "live_paths.svg",
     ] {
-        let body = std::fs::read_to_string(dir.join(file)).unwrap();
+        let body = std::fs::read_to_string(dir.path().join(file)).unwrap();
         assert!(!body.is_empty(), "{file} is written");
     }
 }

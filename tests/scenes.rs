@@ -263,7 +263,8 @@ fn native_bad_input_names_the_field() {
 /// scene's, and paths may not leave the scene's folder.
 #[test]
 fn native_scenes_place_gltf_models() {
-    let dir = std::env::temp_dir().join(format!("caustic-place-gltf-{}", std::process::id()));
+    let temp = tempfile::tempdir().unwrap();
+    let dir = temp.path();
     let model_dir = dir.join("models/avocado");
     std::fs::create_dir_all(&model_dir).unwrap();
     let source = repo("../shared/gltf/Avocado/glTF");

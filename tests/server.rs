@@ -25,20 +25,15 @@ fn shared(p: &str) -> PathBuf {
     path
 }
 
-fn data_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("caustic-server-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
 async fn start(config: ServeConfig) -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     Server::start(config, listener).await.unwrap()
 }
 
-fn config(name: &str) -> ServeConfig {
+/// A server keeping its jobs in `data` (removed when the test ends).
+fn config(data: &tempfile::TempDir) -> ServeConfig {
     ServeConfig {
-        data_dir: data_dir(name),
+        data_dir: data.path().to_path_buf(),
         ..Default::default()
     }
 }
@@ -213,8 +208,9 @@ async fn watch_url(url: String, id: &str, width: u32, height: u32) -> Watched {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tiles_streamed_over_the_websocket_assemble_into_the_final_image() {
+    let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
-    let server = start(config("stream")).await;
+    let server = start(config(&data)).await;
     let client = Client::new(&server);
     let job = client
         .submit(
@@ -261,8 +257,9 @@ async fn tiles_streamed_over_the_websocket_assemble_into_the_final_image() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_glb_upload_renders_and_its_exr_is_linear_radiance() {
+    let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
-    let server = start(config("glb")).await;
+    let server = start(config(&data)).await;
     let client = Client::new(&server);
     let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
     let form = reqwest::multipart::Form::new()
@@ -306,8 +303,9 @@ async fn a_glb_upload_renders_and_its_exr_is_linear_radiance() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancelled_jobs_stop_and_the_server_keeps_rendering_others() {
+    let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
-    let server = start(config("cancel")).await;
+    let server = start(config(&data)).await;
     let client = Client::new(&server);
     let long = client
         .submit(
@@ -335,8 +333,9 @@ async fn cancelled_jobs_stop_and_the_server_keeps_rendering_others() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_restarted_server_serves_finished_jobs_from_its_data_dir() {
+    let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
-    let cfg = config("restart");
+    let cfg = config(&data);
     let server = start(cfg.clone()).await;
     let client = Client::new(&server);
     let job = client
@@ -397,10 +396,11 @@ fn refused_as_too_large(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
+    let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
     let server = start(ServeConfig {
         max_upload_bytes: 1 << 20,
-        ..config("bad")
+        ..config(&data)
     })
     .await;
     let client = Client::new(&server);
@@ -569,10 +569,11 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_token_guards_the_api_but_not_health_or_the_viewer() {
+    let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
     let server = start(ServeConfig {
         token: Some("s3cret".into()),
-        ..config("token")
+        ..config(&data)
     })
     .await;
     let mut client = Client::new(&server);
@@ -616,8 +617,9 @@ async fn a_token_guards_the_api_but_not_health_or_the_viewer() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twenty_viewers_and_four_jobs_all_complete() {
+    let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
-    let server = start(config("concurrency")).await;
+    let server = start(config(&data)).await;
     let client = Client::new(&server);
     let mut ids = Vec::new();
     for seed in 0..4 {
@@ -680,16 +682,18 @@ async fn twenty_viewers_and_four_jobs_all_complete() {
 /// scripts/test.sh provides OIDN, so the server must find and use it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn denoised_checkpoints_stream_on_request_and_are_kept_with_the_result() {
-    denoised_checkpoints(config("denoise"), "oidn", None).await;
+    let data = tempfile::tempdir().unwrap();
+    denoised_checkpoints(config(&data), "oidn", None).await;
 }
 
 /// Without OIDN the server says why and falls back to the a-trous filter;
 /// the job's own checkpoints replace the default 1, 4, 16, ...
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_oidn_the_checkpoints_use_the_atrous_filter() {
+    let data = tempfile::tempdir().unwrap();
     let no_oidn = ServeConfig {
         oidn: false,
-        ..config("no-oidn")
+        ..config(&data)
     };
     denoised_checkpoints(no_oidn, "atrous", Some(vec![3])).await;
 }
