@@ -75,6 +75,17 @@ fn hit_counts(prim: u32, flags: u32, instance: u32, bary: vec2f, o: vec3f, d: ve
 #endif
 }
 
+// Records a hit on `prim` nearer than `hit` (in the frame of the tree
+// walked: o, d); false when there is none.
+fn closer_hit(prim: u32, flags: u32, instance: u32, o: vec3f, d: vec3f, hit: ptr<function, Hit>) -> bool {
+    let r = intersect_prim(prim, flags, o, d, (*hit).t);
+    if (r.x > 0.0 && hit_counts(prim, flags, instance, r.yz, o, d)) {
+        *hit = Hit(r.x, prim, r.yz, instance);
+        return true;
+    }
+    return false;
+}
+
 // Walks the trees; with `any_hit` it returns at the first hit (shadow rays).
 // Shader def BRUTE_FORCE_TRAVERSAL tests every primitive instead (the
 // benchmark's measure of what the BVH buys; its layout has no instances).
@@ -128,12 +139,8 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
                     continue;
                 }
 #endif
-                let r = intersect_prim(prim, flags, o, d, hit.t);
-                if (r.x > 0.0 && hit_counts(prim, flags, instance, r.yz, o, d)) {
-                    hit = Hit(r.x, prim, r.yz, instance);
-                    if (any_hit) {
-                        return hit;
-                    }
+                if (closer_hit(prim, flags, instance, o, d, &hit) && any_hit) {
+                    return hit;
                 }
             }
         } else {
@@ -318,12 +325,8 @@ fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> H
                 break;
             }
 #endif
-            let r = intersect_prim(prim, flags, o, d, hit.t);
-            if (r.x > 0.0 && hit_counts(prim, flags, instance, r.yz, o, d)) {
-                hit = Hit(r.x, prim, r.yz, instance);
-                if (any_hit) {
-                    return hit;
-                }
+            if (closer_hit(prim, flags, instance, o, d, &hit) && any_hit) {
+                return hit;
             }
         }
         if ((nodes.y & 0xff000000u) != 0u) {

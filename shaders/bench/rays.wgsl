@@ -53,39 +53,22 @@ fn primary(@builtin(global_invocation_id) id: vec3u) {
     surfaces[2u * i + 1u] = vec4f(n, 0.0);
 }
 
-// A cosine-distributed direction about the primary hit's normal, or none.
-fn bounce(id: vec3u) -> vec4f {
+// From each primary hit, a cosine-distributed direction about its normal:
+// a diffuse ray (closest hit), or with shader def OCCLUSION an occlusion ray.
+@compute @workgroup_size(8, 8, 1)
+fn secondary(@builtin(global_invocation_id) id: vec3u) {
+    if (id.x >= params.width || id.y >= params.height) {
+        return;
+    }
     let i = pixel(id);
     if (surfaces[2u * i].w == 0.0) {
-        return vec4f(0.0);
+        return;
     }
     var rng = rng_init(i, 0u, params.seed);
     let d = frame_to_world(frame_from_normal(surfaces[2u * i + 1u].xyz), cosine_hemisphere(next_2d(&rng)));
-    return vec4f(d, 1.0);
-}
-
-@compute @workgroup_size(8, 8, 1)
-fn diffuse(@builtin(global_invocation_id) id: vec3u) {
-    if (id.x >= params.width || id.y >= params.height) {
-        return;
-    }
-    let d = bounce(id);
-    if (d.w == 0.0) {
-        return;
-    }
-    let i = pixel(id);
-    results[i] = trace_closest(surfaces[2u * i].xyz, d.xyz, F32_MAX).t;
-}
-
-@compute @workgroup_size(8, 8, 1)
-fn occlusion(@builtin(global_invocation_id) id: vec3u) {
-    if (id.x >= params.width || id.y >= params.height) {
-        return;
-    }
-    let d = bounce(id);
-    if (d.w == 0.0) {
-        return;
-    }
-    let i = pixel(id);
-    results[i] = select(0.0, 1.0, trace_occluded(surfaces[2u * i].xyz, d.xyz, F32_MAX));
+#ifdef OCCLUSION
+    results[i] = select(0.0, 1.0, trace_occluded(surfaces[2u * i].xyz, d, F32_MAX));
+#else
+    results[i] = trace_closest(surfaces[2u * i].xyz, d, F32_MAX).t;
+#endif
 }

@@ -67,6 +67,7 @@ pub fn measure(
         wide_bvh: layout.nodes.is_wide(),
     };
     let defs = variant.shader_defs();
+    let occlusion_defs: Vec<&str> = defs.iter().copied().chain(["OCCLUSION"]).collect();
     let group_layout = ctx
         .device
         .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -84,12 +85,13 @@ pub fn measure(
             bind_group_layouts: &[Some(&ctx.layouts.scene), Some(&group_layout)],
             immediate_size: 0,
         });
-    let pipeline =
-        |entry: &str| compute_pipeline(&ctx.device, &RAYS, &defs, entry, &pipeline_layout);
+    let pipeline = |defs: &[&str], entry: &str| {
+        compute_pipeline(&ctx.device, &RAYS, defs, entry, &pipeline_layout)
+    };
     let (primary, diffuse, occlusion) = (
-        pipeline("primary")?,
-        pipeline("diffuse")?,
-        pipeline("occlusion")?,
+        pipeline(&defs, "primary")?,
+        pipeline(&defs, "secondary")?,
+        pipeline(&occlusion_defs, "secondary")?,
     );
     let pixels = width as u64 * height as u64;
     let params = RayParams {
