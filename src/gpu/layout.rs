@@ -517,12 +517,21 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
 
     let local_prims: Vec<&[Prim]> = blases.iter().map(|(local, _)| local.as_slice()).collect();
     let mut build_time = Duration::ZERO;
-    let (nodes, ordered, blas_roots) = match options.bvh {
-        BvhWidth::Wide => {
-            let (nodes, ordered, roots) = two_level_wide(&prims, &local_prims, &mut build_time)?;
-            (BvhNodes::Wide(nodes), ordered, roots)
-        }
-        BvhWidth::Binary => {
+    let wide = match options.bvh {
+        BvhWidth::Wide => match two_level_wide(&prims, &local_prims, &mut build_time) {
+            Ok(wide) => Some(wide),
+            // Degenerate geometry can make a tree too deep for the wide
+            // traversal's stack; the binary one holds twice as many levels.
+            Err(e) => {
+                tracing::warn!("{e:#}: falling back to the binary BVH");
+                None
+            }
+        },
+        BvhWidth::Binary => None,
+    };
+    let (nodes, ordered, blas_roots) = match wide {
+        Some((nodes, ordered, roots)) => (BvhNodes::Wide(nodes), ordered, roots),
+        None => {
             let (nodes, ordered, roots) = two_level_bvh(&prims, &local_prims, &mut build_time)?;
             (BvhNodes::Binary(nodes), ordered, roots)
         }
