@@ -1026,6 +1026,10 @@ fn traversal_ablation(
 ) -> Result<Vec<Ablation>> {
     let spp = (options.max_spp / 16).max(1);
     let bvh = settings(options, IntegratorKind::Megakernel, spp, 9);
+    let binary = RenderSettings {
+        bvh: crate::gpu::layout::BvhWidth::Binary,
+        ..bvh.clone()
+    };
     let brute = RenderSettings {
         brute_force_traversal: true,
         ..bvh.clone()
@@ -1036,7 +1040,11 @@ fn traversal_ablation(
         scene,
         reference,
         spp,
-        vec![("megakernel, BVH", bvh), ("megakernel, brute force", brute)],
+        vec![
+            ("megakernel, wide BVH", bvh),
+            ("megakernel, binary BVH", binary),
+            ("megakernel, brute force", brute),
+        ],
     )
 }
 
