@@ -9,10 +9,11 @@
 
 // Binary BVHs (obvhs PLOC builds, see src/bvh.rs) traversed with a short
 // stack, testing both children at their parent and descending into the
-// nearer first; or 8-wide compressed BVHs (WIDE_BVH, `traverse_wide` below,
-// the default), at both levels alike. Two levels: the top tree's leaves hold world-space triangles
-// and spheres and instances of shared meshes, each of which has its own tree
-// in object space (src/gpu/layout.rs). Shader defs compile in the instance
+// nearer first; or 8-wide compressed BVHs (WIDE_BVH, `traverse_wide` below;
+// faster on lavapipe, slower on the H100 so far), at both levels alike. Two
+// levels: the top tree's leaves hold world-space triangles and spheres and
+// instances of shared meshes, each of which has its own tree in object
+// space (src/gpu/layout.rs). Shader defs compile in the instance
 // walk (INSTANCES) and the alpha tests (ALPHA_TESTS) only for scenes that
 // have them: lavapipe ran this loop 3x slower with them always in.
 const STACK_SIZE: u32 = 64u;

@@ -3,11 +3,14 @@
 //! shaders/bvh.wgsl traverses:
 //!
 //! - binary (obvhs' BVH2: PLOC + reinsertion + leaf collapse), walked with a
-//!   short stack testing both children at their parent; it also serves as
-//!   the two-level BVH of instanced scenes (src/gpu/layout.rs);
+//!   short stack testing both children at their parent;
 //! - 8-wide compressed (obvhs' CWBVH, Ylitie et al. 2017: 80-byte nodes with
-//!   child boxes quantised to 8 bits, children ordered per ray octant), for
-//!   scenes without instances. docs/benchmarks.md compares the two.
+//!   child boxes quantised to 8 bits, children ordered per ray octant).
+//!
+//! Either serves both levels of an instanced scene (src/gpu/layout.rs).
+//! docs/benchmarks.md compares them: the wide tree is 1.3-2.5x faster on
+//! lavapipe, but its WGSL traversal is up to 1.4x slower than the binary
+//! one on the H100 for meshes (`gpu::layout::BvhChoice` picks by adapter).
 
 use crate::gpu::layout::GpuBvhNode;
 use anyhow::{Result, bail};

@@ -46,8 +46,8 @@ pub struct RenderSettings {
     /// Which meshes placed several times are stored once, under a
     /// two-level BVH (the others are copied per placement).
     pub instancing: layout::Instancing,
-    /// BVH layout of scenes without instances.
-    pub bvh: layout::BvhWidth,
+    /// The BVH layout (resolved against the adapter).
+    pub bvh: layout::BvhChoice,
     /// Time every kernel with timestamp queries (one compute pass per
     /// dispatch, so slower; where the adapter has them).
     pub profile_kernels: bool,
@@ -74,7 +74,7 @@ impl Default for RenderSettings {
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
             instancing: layout::Instancing::default(),
-            bvh: layout::BvhWidth::default(),
+            bvh: layout::BvhChoice::default(),
             profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
@@ -257,7 +257,7 @@ impl RenderJob {
             } else {
                 settings.instancing
             },
-            bvh: settings.bvh,
+            bvh: settings.bvh.width(&ctx.info),
         };
         let layout = layout::build_with(scene, &options)?;
         Self::from_layout(ctx, scene, &layout, settings)

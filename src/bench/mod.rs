@@ -1025,9 +1025,12 @@ fn traversal_ablation(
     options: &BenchOptions,
 ) -> Result<Vec<Ablation>> {
     let spp = (options.max_spp / 16).max(1);
-    let bvh = settings(options, IntegratorKind::Megakernel, spp, 9);
+    let bvh = RenderSettings {
+        bvh: crate::gpu::layout::BvhChoice::Wide,
+        ..settings(options, IntegratorKind::Megakernel, spp, 9)
+    };
     let binary = RenderSettings {
-        bvh: crate::gpu::layout::BvhWidth::Binary,
+        bvh: crate::gpu::layout::BvhChoice::Binary,
         ..bvh.clone()
     };
     let brute = RenderSettings {
