@@ -250,34 +250,41 @@ fn intersect_wide_node(node: u32, o: vec3f, inv_d: vec3f, t_max: f32, oct_inv4: 
     let planes_z = bvh_nodes[base + 4u];
     // Child plane q lies at p + q 2^(e - 127): the ray is moved into that grid.
     let scale = bitcast<vec3f>(vec3u(extractBits(head.w, 0u, 8u), extractBits(head.w, 8u, 8u), extractBits(head.w, 16u, 8u)) << vec3u(23u));
-    let grid_inv_d = scale * inv_d;
-    let grid_o = (bitcast<vec3f>(head.xyz) - o) * inv_d;
-    let negative = inv_d < vec3f(0.0);
-    var hits = 0u;
-    for (var half = 0u; half < 2u; half++) {
-        let meta4 = select(links.z, links.w, half == 1u);
-        // Internal children have meta 001xxxxx (slot + 24): both bits 3 and 4.
-        let inner4 = (meta4 & (meta4 << 1u)) & 0x10101010u;
-        let bit_index4 = (meta4 ^ (oct_inv4 & ((inner4 >> 4u) * 0xffu))) & 0x1f1f1f1fu;
-        let child_bits4 = (meta4 >> 5u) & 0x07070707u;
-        let lo = vec3u(select(planes_x.x, planes_x.y, half == 1u), select(planes_y.x, planes_y.y, half == 1u), select(planes_z.x, planes_z.y, half == 1u));
-        let hi = vec3u(select(planes_x.z, planes_x.w, half == 1u), select(planes_y.z, planes_y.w, half == 1u), select(planes_z.z, planes_z.w, half == 1u));
-        let near4 = select(lo, hi, negative);
-        let far4 = select(hi, lo, negative);
-        for (var c = 0u; c < 4u; c++) {
-            let shift = 8u * c;
-            let near = vec3f(extractBits(near4, shift, 8u));
-            let far = vec3f(extractBits(far4, shift, 8u));
-            let tn = near * grid_inv_d + grid_o;
-            let tf = far * grid_inv_d + grid_o;
-            let t_enter = max(max(tn.x, tn.y), max(tn.z, 0.0));
-            let t_exit = min(min(tf.x, tf.y), min(tf.z, t_max)) * 1.0000004;
-            if (t_enter <= t_exit) {
-                hits |= extractBits(child_bits4, shift, 3u) << extractBits(bit_index4, shift, 5u);
-            }
-        }
-    }
-    return hits;
+    let ray = GridRay(scale * inv_d, (bitcast<vec3f>(head.xyz) - o) * inv_d, inv_d < vec3f(0.0), t_max, oct_inv4);
+    let low = four_children(ray, links.z, vec3u(planes_x.x, planes_y.x, planes_z.x), vec3u(planes_x.z, planes_y.z, planes_z.z));
+    let high = four_children(ray, links.w, vec3u(planes_x.y, planes_y.y, planes_z.y), vec3u(planes_x.w, planes_y.w, planes_z.w));
+    return low | high;
+}
+
+// The ray in a node's quantisation grid: t = q inv_d + o per axis.
+struct GridRay {
+    inv_d: vec3f,
+    o: vec3f,
+    negative: vec3<bool>,
+    t_max: f32,
+    // octant_inv4 of the ray's direction.
+    octant_order: u32,
+}
+
+// The hit bits of four children: their meta bytes, and per axis their four
+// min and four max planes packed in a u32 (a byte each).
+fn four_children(ray: GridRay, meta4: u32, lo: vec3u, hi: vec3u) -> u32 {
+    // Internal children have meta 001xxxxx (slot + 24): both bits 3 and 4.
+    let inner4 = (meta4 & (meta4 << 1u)) & 0x10101010u;
+    let bit_index4 = (meta4 ^ (ray.octant_order & ((inner4 >> 4u) * 0xffu))) & 0x1f1f1f1fu;
+    let child_bits4 = (meta4 >> 5u) & 0x07070707u;
+    let near4 = select(lo, hi, ray.negative);
+    let far4 = select(hi, lo, ray.negative);
+    let tn_x = vec4f(unpack4xU8(near4.x)) * ray.inv_d.x + ray.o.x;
+    let tn_y = vec4f(unpack4xU8(near4.y)) * ray.inv_d.y + ray.o.y;
+    let tn_z = vec4f(unpack4xU8(near4.z)) * ray.inv_d.z + ray.o.z;
+    let tf_x = vec4f(unpack4xU8(far4.x)) * ray.inv_d.x + ray.o.x;
+    let tf_y = vec4f(unpack4xU8(far4.y)) * ray.inv_d.y + ray.o.y;
+    let tf_z = vec4f(unpack4xU8(far4.z)) * ray.inv_d.z + ray.o.z;
+    let t_enter = max(max(tn_x, tn_y), max(tn_z, vec4f(0.0)));
+    let t_exit = min(min(tf_x, tf_y), min(tf_z, vec4f(ray.t_max))) * 1.0000004;
+    let bits = select(vec4u(0u), unpack4xU8(child_bits4) << unpack4xU8(bit_index4), t_enter <= t_exit);
+    return bits.x | bits.y | bits.z | bits.w;
 }
 
 fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
