@@ -2,7 +2,7 @@
 //! BVH: the image must be the one the world-space copies give.
 
 use crate::common::{load, render_checked, repo, settings};
-use caustic::gpu::layout::{self, Instancing, LayoutOptions};
+use caustic::gpu::layout::{self, BvhChoice, Instancing, LayoutOptions};
 use caustic::integrator::IntegratorKind;
 use caustic::render::RenderSettings;
 use caustic::scene::{Mesh, Scene, Shape};
@@ -111,11 +111,19 @@ fn shared_meshes_are_stored_once_unless_instancing_is_off() {
     assert_eq!(lit.triangle_count, cornell + 2 * 8);
 }
 
+/// In either BVH layout's two-level tree.
 #[test]
 fn instances_render_what_world_space_copies_render() {
+    for bvh in [BvhChoice::Wide, BvhChoice::Binary] {
+        instances_render_what_world_space_copies_render_with(bvh);
+    }
+}
+
+fn instances_render_what_world_space_copies_render_with(bvh: BvhChoice) {
     let scene = scene();
     let base = RenderSettings {
         instancing: Instancing::Always,
+        bvh,
         ..settings(48, 48, 16)
     };
     let flat_settings = RenderSettings {
@@ -135,7 +143,7 @@ fn instances_render_what_world_space_copies_render() {
         .count();
     assert!(
         differing * 100 <= a.pixels.len(),
-        "{differing} of {} pixels differ",
+        "{bvh:?}: {differing} of {} pixels differ",
         a.pixels.len()
     );
     // The wavefront carries the hit's instance between its kernels.
@@ -155,6 +163,6 @@ fn instances_render_what_world_space_copies_render() {
         .count();
     assert!(
         same * 100 >= 99 * a.pixels.len(),
-        "wavefront vs megakernel: {same} pixels agree"
+        "{bvh:?}: wavefront vs megakernel: {same} pixels agree"
     );
 }
