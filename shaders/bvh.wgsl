@@ -9,8 +9,8 @@
 
 // Binary BVHs (obvhs PLOC builds, see src/bvh.rs) traversed with a short
 // stack, testing both children at their parent and descending into the
-// nearer first; or 8-wide compressed BVHs (WIDE_BVH, `traverse_wide` below;
-// faster on lavapipe, slower on the H100 so far), at both levels alike. Two
+// nearer first; or 8-wide compressed BVHs (WIDE_BVH, `traverse_wide` below,
+// the default: faster on lavapipe and the H100), at both levels alike. Two
 // levels: the top tree's leaves hold world-space triangles and spheres and
 // instances of shared meshes, each of which has its own tree in object
 // space (src/gpu/layout.rs). Shader defs compile in the instance
@@ -123,9 +123,36 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
         return hit;
     }
     var node = 0u;
+    var n = root;
     loop {
-        let n = bvh_nodes[node];
-        if (n.prim_count > 0u) {
+        // Inner nodes until this ray reaches a leaf ("while-while", Aila and
+        // Laine 2009): a warp's rays then test their leaves together. The
+        // child descended into is kept, not loaded again.
+        var reached_leaf = true;
+        while (n.prim_count == 0u) {
+            let left = n.first;
+            let right = n.first + 1u;
+            let a = bvh_nodes[left];
+            let b = bvh_nodes[right];
+            let ta = ray_box(o, inv_d, a.bmin, a.bmax, hit.t);
+            let tb = ray_box(o, inv_d, b.bmin, b.bmax, hit.t);
+            if (ta == F32_MAX && tb == F32_MAX) {
+                reached_leaf = false;
+                break;
+            }
+            let left_first = ta <= tb;
+            if (ta != F32_MAX && tb != F32_MAX && sp < STACK_SIZE) {
+                // Visit the nearer child now, the other later.
+                stack[sp] = select(left, right, left_first);
+                sp++;
+            }
+            if ((ta != F32_MAX && left_first) || tb == F32_MAX) {
+                n = a;
+            } else {
+                n = b;
+            }
+        }
+        if (reached_leaf) {
             for (var i = 0u; i < n.prim_count; i++) {
                 let prim = n.first + i;
                 let flags = prim_info[prim].kind;
@@ -143,26 +170,6 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
                 if (closer_hit(prim, flags, instance, o, d, &hit) && any_hit) {
                     return hit;
                 }
-            }
-        } else {
-            let left = n.first;
-            let right = n.first + 1u;
-            let a = bvh_nodes[left];
-            let b = bvh_nodes[right];
-            let ta = ray_box(o, inv_d, a.bmin, a.bmax, hit.t);
-            let tb = ray_box(o, inv_d, b.bmin, b.bmax, hit.t);
-            if (ta != F32_MAX || tb != F32_MAX) {
-                if (ta != F32_MAX && tb != F32_MAX) {
-                    // Visit the nearer child now, the other later.
-                    if (sp < STACK_SIZE) {
-                        stack[sp] = select(left, right, ta <= tb);
-                        sp++;
-                    }
-                    node = select(right, left, ta <= tb);
-                } else {
-                    node = select(right, left, ta != F32_MAX);
-                }
-                continue;
             }
         }
 #ifdef INSTANCES
@@ -212,6 +219,7 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
         sp--;
         node = stack[sp];
 #endif
+        n = bvh_nodes[node];
     }
     return hit;
 #endif

@@ -8,9 +8,8 @@
 //!   child boxes quantised to 8 bits, children ordered per ray octant).
 //!
 //! Either serves both levels of an instanced scene (src/gpu/layout.rs).
-//! docs/benchmarks.md compares them: the wide tree is 1.3-2.5x faster on
-//! lavapipe, but its WGSL traversal is up to 1.4x slower than the binary
-//! one on the H100 for meshes (`gpu::layout::BvhChoice` picks by adapter).
+//! docs/benchmarks.md compares them: the wide tree (the default) traces
+//! rays 1.3-2.5x faster on lavapipe and 1.2-1.8x faster on the H100.
 
 use crate::gpu::layout::GpuBvhNode;
 use anyhow::{Result, bail};

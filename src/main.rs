@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use caustic::denoise::{Atrous, AtrousSettings, DenoiserKind};
-use caustic::gpu::layout::{BvhChoice, Instancing};
+use caustic::gpu::layout::{BvhWidth, Instancing};
 use caustic::gpu::{AdapterChoice, GpuContext};
 use caustic::integrator::IntegratorKind;
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
@@ -181,9 +181,9 @@ struct RenderArgs {
     /// Meshes placed several times stored once under a two-level BVH: when-worthwhile (saving 4096+ triangles), always, never.
     #[arg(long, value_enum, default_value_t = Instancing::WhenWorthwhile)]
     instancing: Instancing,
-    /// BVH layout: auto (wide on CPU adapters, binary on GPUs), wide (8-wide compressed) or binary.
-    #[arg(long, value_enum, default_value_t = BvhChoice::Auto)]
-    bvh: BvhChoice,
+    /// BVH layout: wide (8-wide compressed) or binary.
+    #[arg(long, value_enum, default_value_t = BvhWidth::Wide)]
+    bvh: BvhWidth,
     /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
     #[arg(long, default_value_t = caustic::render::DEFAULT_RR_START)]
     rr_start: u32,

@@ -46,8 +46,7 @@ pub struct RenderSettings {
     /// Which meshes placed several times are stored once, under a
     /// two-level BVH (the others are copied per placement).
     pub instancing: layout::Instancing,
-    /// The BVH layout (resolved against the adapter).
-    pub bvh: layout::BvhChoice,
+    pub bvh: layout::BvhWidth,
     /// Time every kernel with timestamp queries (one compute pass per
     /// dispatch, so slower; where the adapter has them).
     pub profile_kernels: bool,
@@ -74,7 +73,7 @@ impl Default for RenderSettings {
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
             instancing: layout::Instancing::default(),
-            bvh: layout::BvhChoice::default(),
+            bvh: layout::BvhWidth::default(),
             profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
@@ -257,7 +256,7 @@ impl RenderJob {
             } else {
                 settings.instancing
             },
-            bvh: settings.bvh.width(&ctx.info),
+            bvh: settings.bvh,
         };
         let layout = layout::build_with(scene, &options)?;
         Self::from_layout(ctx, scene, &layout, settings)

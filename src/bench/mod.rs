@@ -1026,11 +1026,11 @@ fn traversal_ablation(
 ) -> Result<Vec<Ablation>> {
     let spp = (options.max_spp / 16).max(1);
     let bvh = RenderSettings {
-        bvh: crate::gpu::layout::BvhChoice::Wide,
+        bvh: crate::gpu::layout::BvhWidth::Wide,
         ..settings(options, IntegratorKind::Megakernel, spp, 9)
     };
     let binary = RenderSettings {
-        bvh: crate::gpu::layout::BvhChoice::Binary,
+        bvh: crate::gpu::layout::BvhWidth::Binary,
         ..bvh.clone()
     };
     let brute = RenderSettings {

@@ -318,39 +318,17 @@ pub struct LayoutOptions {
     pub bvh: BvhWidth,
 }
 
-/// The BVH layout, at both levels (src/bvh.rs).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+/// The BVH layout, at both levels (src/bvh.rs). The wide tree is the
+/// default: it traced every kind of ray faster on lavapipe (1.3-2.5x) and,
+/// since its four-children node test, on the H100 (1.2-1.8x on the bunny
+/// and MetalRoughSpheres; docs/benchmarks.md, "BVH layouts").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BvhWidth {
     Binary,
     /// The 8-wide compressed BVH.
     #[default]
     Wide,
-}
-
-/// Which BVH layout a render asks for.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
-pub enum BvhChoice {
-    /// By adapter, as measured (docs/benchmarks.md, "BVH layouts"): the
-    /// wide tree on CPU adapters (lavapipe traced every kind of ray 1.3-2.5x
-    /// faster with it), the binary one on GPUs (the H100 traced diffuse
-    /// rays on the bunny and MetalRoughSpheres 1.4x faster with it, and the
-    /// megakernel rendered 0-30% faster).
-    #[default]
-    Auto,
-    Binary,
-    Wide,
-}
-
-impl BvhChoice {
-    pub fn width(self, adapter: &wgpu::AdapterInfo) -> BvhWidth {
-        match self {
-            BvhChoice::Binary => BvhWidth::Binary,
-            BvhChoice::Wide => BvhWidth::Wide,
-            BvhChoice::Auto if adapter.device_type == wgpu::DeviceType::Cpu => BvhWidth::Wide,
-            BvhChoice::Auto => BvhWidth::Binary,
-        }
-    }
 }
 
 /// Which meshes placed several times are stored once, under a two-level

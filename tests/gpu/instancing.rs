@@ -2,7 +2,7 @@
 //! BVH: the image must be the one the world-space copies give.
 
 use crate::common::{load, render_checked, repo, settings};
-use caustic::gpu::layout::{self, BvhChoice, Instancing, LayoutOptions};
+use caustic::gpu::layout::{self, BvhWidth, Instancing, LayoutOptions};
 use caustic::integrator::IntegratorKind;
 use caustic::render::RenderSettings;
 use caustic::scene::{Mesh, Scene, Shape};
@@ -114,12 +114,12 @@ fn shared_meshes_are_stored_once_unless_instancing_is_off() {
 /// In either BVH layout's two-level tree.
 #[test]
 fn instances_render_what_world_space_copies_render() {
-    for bvh in [BvhChoice::Wide, BvhChoice::Binary] {
+    for bvh in [BvhWidth::Wide, BvhWidth::Binary] {
         instances_render_what_world_space_copies_render_with(bvh);
     }
 }
 
-fn instances_render_what_world_space_copies_render_with(bvh: BvhChoice) {
+fn instances_render_what_world_space_copies_render_with(bvh: BvhWidth) {
     let scene = scene();
     let base = RenderSettings {
         instancing: Instancing::Always,

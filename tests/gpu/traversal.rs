@@ -3,7 +3,7 @@
 
 use crate::common::{gpu, render_checked, settings};
 use caustic::bench::rays;
-use caustic::gpu::layout::{BvhChoice, BvhWidth, Instancing, LayoutOptions};
+use caustic::gpu::layout::{BvhWidth, Instancing, LayoutOptions};
 use caustic::render::RenderSettings;
 use caustic::scene::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
 use glam::{DMat4, DVec3, Vec3};
@@ -98,7 +98,7 @@ fn wide_and_binary_bvhs_render_the_same_image() {
         );
         film.mean()
     };
-    let (binary, wide) = (render(BvhChoice::Binary), render(BvhChoice::Wide));
+    let (binary, wide) = (render(BvhWidth::Binary), render(BvhWidth::Wide));
     let differing = binary
         .pixels
         .iter()
