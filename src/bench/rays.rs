@@ -2,7 +2,8 @@
 //! occlusion rays traced in batches with nothing else around them, the
 //! figure traversal papers and the 1 Gray/s target are stated in.
 //! Each kind's batch is dispatched repeatedly in one submission and timed
-//! by the wall clock around it (the repeats trace the same rays).
+//! by the wall clock around it (the repeats trace the same rays), after an
+//! untimed submission of the same.
 
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::{bind_buffers, storage_entry, uniform_entry};
@@ -141,12 +142,15 @@ pub fn measure(
         Ok(start.elapsed())
     };
     // Rays per second of one kind: a first batch (which also compiles and
-    // warms the caches) sizes the timed repeats.
+    // warms the caches) sizes the repeats, which run once untimed so that
+    // the GPU is at its clocks (on the H100 the first layout timed in a
+    // process otherwise came out at a third of its speed).
     let grays = |pipeline: &wgpu::ComputePipeline, rays: u64| -> Result<f64> {
         let once = run(pipeline, 1)?.max(Duration::from_micros(1));
         let repeats = (MIN_TIMED.as_secs_f64() / once.as_secs_f64())
             .ceil()
             .clamp(1.0, 1000.0) as u32;
+        run(pipeline, repeats)?;
         let timed = run(pipeline, repeats)?;
         Ok(rays as f64 * repeats as f64 / timed.as_secs_f64() / 1e9)
     };
