@@ -294,11 +294,8 @@ impl RenderJob {
             next_event_estimation: settings.next_event_estimation
                 && (gpu_scene.light_count > 0 || environment.sampled == 1),
             brute_force_traversal: settings.brute_force_traversal,
-            instances: layout.instance_count > 0,
-            alpha_tests: layout.alpha_tests,
             punctual_lights: !scene.lights.is_empty(),
-            absorbing_media: layout.materials.iter().any(|m| m.absorption != [0.0; 3]),
-            wide_bvh: layout.nodes.is_wide(),
+            ..KernelVariant::of_layout(layout)
         };
         let setup = IntegratorSetup {
             // `auto` starts on the megakernel (cheap to build, fast first tiles).

@@ -58,16 +58,7 @@ pub fn measure(
 ) -> Result<RayThroughput> {
     let layout = layout::build_with(scene, options)?;
     let gpu_scene = GpuScene::upload(ctx, &layout)?;
-    let variant = KernelVariant {
-        next_event_estimation: false,
-        brute_force_traversal: false,
-        instances: layout.instance_count > 0,
-        alpha_tests: layout.alpha_tests,
-        punctual_lights: false,
-        absorbing_media: false,
-        wide_bvh: layout.nodes.is_wide(),
-    };
-    let defs = variant.shader_defs();
+    let defs = KernelVariant::of_layout(&layout).shader_defs();
     let occlusion_defs: Vec<&str> = defs.iter().copied().chain(["OCCLUSION"]).collect();
     let group_layout = ctx
         .device

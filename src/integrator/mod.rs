@@ -8,7 +8,7 @@ pub mod wavefront;
 
 use crate::film::Film;
 use crate::gpu::GpuContext;
-use crate::gpu::layout::GpuCamera;
+use crate::gpu::layout::{GpuCamera, SceneLayout};
 use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
 use anyhow::Result;
@@ -137,6 +137,20 @@ impl Default for KernelTuning {
 }
 
 impl KernelVariant {
+    /// What the scene's layout asks of every kernel that traces or shades
+    /// it (the rest off: the render's settings and lights decide those).
+    pub fn of_layout(layout: &SceneLayout) -> Self {
+        KernelVariant {
+            next_event_estimation: false,
+            brute_force_traversal: false,
+            instances: layout.instance_count > 0,
+            alpha_tests: layout.alpha_tests,
+            punctual_lights: false,
+            absorbing_media: layout.materials.iter().any(|m| m.absorption != [0.0; 3]),
+            wide_bvh: layout.nodes.is_wide(),
+        }
+    }
+
     pub fn shader_defs(&self) -> Vec<&'static str> {
         let mut defs = Vec::new();
         if self.next_event_estimation {

@@ -241,6 +241,33 @@ fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
     }
 }
 
+/// A camera on +z looking at the origin whose image spans exactly
+/// [-half_width, half_width] x [-half_height, half_height] of the z = 0 plane.
+struct Framing {
+    half_width: f64,
+    half_height: f64,
+    width: u32,
+    height: u32,
+}
+
+impl Framing {
+    fn camera(&self, distance: f64) -> caustic::scene::Camera {
+        caustic::scene::Camera::look_at(
+            glam::DVec3::new(0.0, 0.0, distance),
+            glam::DVec3::ZERO,
+            glam::DVec3::Y,
+            2.0 * (self.half_height / distance).atan().to_degrees(),
+        )
+    }
+
+    /// The index of the pixel that sees point (x, y) of the plane.
+    fn pixel(&self, x: f64, y: f64) -> usize {
+        let px = ((x / self.half_width + 1.0) * 0.5 * self.width as f64) as usize;
+        let py = ((1.0 - y / self.half_height) * 0.5 * self.height as f64) as usize;
+        py * self.width as usize + px
+    }
+}
+
 /// NormalTangentTest: each real bumpy cell (two columns of five) has a flat
 /// twin 0.32 to its right whose normal map (in a different UV orientation
 /// per row) must reproduce the cell's normals. The oracle at each pixel of a twin is the
@@ -248,21 +275,17 @@ fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
 #[test]
 fn normal_maps_reproduce_the_geometry_they_were_baked_from() {
     let mut scene = load(&model_path("NormalTangentTest"));
-    let (half_w, half_h) = (1.26, 1.05);
-    let distance = 30.0;
-    scene.camera = caustic::scene::Camera::look_at(
-        glam::DVec3::new(0.0, 0.0, distance),
-        glam::DVec3::ZERO,
-        glam::DVec3::Y,
-        2.0 * (half_h / distance).atan().to_degrees(),
-    );
-    let (width, height) = (240u32, 200u32);
-    let (film, _) = render_checked(&scene, settings(width, height, 4));
+    let view = Framing {
+        half_width: 1.26,
+        half_height: 1.05,
+        width: 240,
+        height: 200,
+    };
+    scene.camera = view.camera(30.0);
+    let (film, _) = render_checked(&scene, settings(view.width, view.height, 4));
     let normals = film.normal();
     let normal_at = |x: f64, y: f64| {
-        let px = ((x / half_w + 1.0) * 0.5 * width as f64) as u32;
-        let py = ((1.0 - y / half_h) * 0.5 * height as f64) as u32;
-        let n = normals.pixels[(py * width + px) as usize];
+        let n = normals.pixels[view.pixel(x, y)];
         glam::DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64).normalize()
     };
     const SHIFT: f64 = 0.32;
@@ -321,21 +344,16 @@ fn texture_transforms_point_the_arrows_at_the_correct_markers() {
     let tip = *dark.iter().max_by_key(key).unwrap();
 
     let mut scene = load(&model_path("TextureTransformTest"));
-    let (half_w, half_h, distance) = (1.75, 1.4, 10.0);
-    scene.camera = caustic::scene::Camera::look_at(
-        glam::DVec3::new(0.0, 0.0, distance),
-        glam::DVec3::ZERO,
-        glam::DVec3::Y,
-        2.0 * (half_h / distance).atan().to_degrees(),
-    );
-    let (width, height) = (350u32, 280u32);
-    let (film, _) = render_checked(&scene, settings(width, height, 4));
-    let albedo = film.albedo();
-    let albedo_at = |p: glam::DVec2| {
-        let px = ((p.x / half_w + 1.0) * 0.5 * width as f64) as u32;
-        let py = ((1.0 - p.y / half_h) * 0.5 * height as f64) as u32;
-        albedo.pixels[(py * width + px) as usize][1] as f64
+    let view = Framing {
+        half_width: 1.75,
+        half_height: 1.4,
+        width: 350,
+        height: 280,
     };
+    scene.camera = view.camera(10.0);
+    let (film, _) = render_checked(&scene, settings(view.width, view.height, 4));
+    let albedo = film.albedo();
+    let albedo_at = |p: glam::DVec2| albedo.pixels[view.pixel(p.x, p.y)][1] as f64;
 
     // (quad centre, offset, rotation, scale, the correct marker's centre):
     // the file's nodes and materials.
