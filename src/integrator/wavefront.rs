@@ -159,7 +159,20 @@ fn pool_size(limits: &wgpu::Limits, width: u32, height: u32, group: u32) -> u32 
         .min(limits.max_buffer_size);
     let dispatch = limits.max_compute_workgroups_per_dimension as u64 * group;
     let cap = (binding / bytes_per_path).min(dispatch).min(MAX_POOL);
-    (width as u64 * height as u64 * 8).clamp(group, cap) as u32
+    (width as u64 * height as u64 * 8).clamp(group.min(cap), cap) as u32
+}
+
+/// Paths in the pool of a wavefront integrator built for `setup`: a pass
+/// of at least this many paths runs in full waves only.
+pub fn pool_paths(limits: &wgpu::Limits, setup: &IntegratorSetup) -> u32 {
+    let cap = setup.wavefront.max_pool_paths.unwrap_or(u32::MAX).max(1);
+    pool_size(
+        limits,
+        setup.width,
+        setup.height,
+        setup.tuning.wavefront_group,
+    )
+    .min(cap)
 }
 
 impl Wavefront {
@@ -179,8 +192,7 @@ impl Wavefront {
             "the wavefront workgroup size must be a power of two from 32 to the adapter's {}, got {group}",
             ctx.limits.max_compute_invocations_per_workgroup
         );
-        let pool = pool_size(&ctx.limits, setup.width, setup.height, group)
-            .min(options.max_pool_paths.unwrap_or(u32::MAX).max(1));
+        let pool = pool_paths(&ctx.limits, setup);
         let mut entries = vec![
             uniform_entry(0),
             storage_entry(1, false),

@@ -12,12 +12,19 @@ use crate::gpu::profiler::{KernelProfiler, KernelTime};
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{
     self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, IntegratorSetup,
-    KernelTuning, KernelVariant, Pass, PassResources, WavefrontOptions,
+    KernelTuning, KernelVariant, PassResources, WavefrontOptions,
 };
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
 use glam::Vec3;
 use std::time::{Duration, Instant};
+
+mod auto;
+mod schedule;
+
+pub use auto::TrialTimes;
+use auto::{AutoTrial, LastPass};
+use schedule::{Schedule, units};
 
 pub const DEFAULT_WIDTH: u32 = 512;
 pub const DEFAULT_HEIGHT: u32 = 512;
@@ -124,104 +131,6 @@ pub struct RenderStats {
     pub scene_bytes: u64,
 }
 
-/// Splits (rows x samples) work into passes of about `pass_target` each.
-#[derive(Clone, Debug)]
-struct Schedule {
-    height: u32,
-    spp_target: u32,
-    /// Samples every pixel has.
-    spp_done: u32,
-    /// Rows of the current sample round that have it already.
-    rows_done: u32,
-    /// Row-samples per pass, adapted to the measured speed.
-    work: f64,
-}
-
-impl Schedule {
-    fn new(width: u32, height: u32, spp_target: u32) -> Self {
-        // A first pass of about 64k pixel-samples is short anywhere.
-        let work = (65_536.0 / width as f64).clamp(1.0, height as f64);
-        Schedule {
-            height,
-            spp_target,
-            spp_done: 0,
-            rows_done: 0,
-            work,
-        }
-    }
-
-    fn finished(&self) -> bool {
-        self.spp_done >= self.spp_target
-    }
-
-    fn next(&self) -> Pass {
-        let h = self.height as f64;
-        if self.rows_done == 0 && self.work >= h {
-            let samples = ((self.work / h) as u32).clamp(1, self.spp_target - self.spp_done);
-            return Pass {
-                band_start: 0,
-                band_rows: self.height,
-                sample_offset: self.spp_done,
-                samples,
-            };
-        }
-        let rows = (self.work as u32).clamp(1, self.height - self.rows_done);
-        Pass {
-            band_start: self.rows_done,
-            band_rows: rows,
-            sample_offset: self.spp_done,
-            samples: 1,
-        }
-    }
-
-    /// Counts `pass` as done; with `adapt`, resizes the next passes to its speed.
-    fn record(&mut self, pass: &Pass, elapsed: Duration, target: Duration, adapt: bool) {
-        self.rows_done += pass.band_rows;
-        if self.rows_done >= self.height {
-            self.rows_done = 0;
-            self.spp_done += pass.samples;
-        }
-        if !adapt {
-            return;
-        }
-        let units = pass.band_rows as f64 * pass.samples as f64;
-        let seconds = elapsed.as_secs_f64().max(1e-4);
-        let ideal = units * target.as_secs_f64() / seconds;
-        // Grow cautiously (a slow pass hangs the GPU), shrink at once.
-        self.work = ideal.min(self.work * 4.0).max(1.0);
-    }
-}
-
-/// Passes before the `auto` trial: the first ones are short and carry
-/// one-time costs (lazy buffer initialisation). The trial waits further for
-/// a pass of at least half the target length (small passes favour the
-/// megakernel: the wavefront's per-wave dispatches are a fixed cost), but
-/// not past `TRIAL_LATEST_PASS`.
-const TRIAL_AFTER_PASSES: u32 = 2;
-const TRIAL_LATEST_PASS: u32 = 12;
-
-/// The `auto` integrator's measurement: one pass with the megakernel, then
-/// one of the same size with the wavefront; the lower time per row-sample
-/// renders the rest. Both integrators give every sample the same value, so
-/// the trial passes are part of the image.
-enum AutoTrial {
-    /// Waiting for warm-up; what the wavefront will be built with.
-    Pending(IntegratorSetup),
-    /// The megakernel's trial pass ran (seconds per row-sample); the
-    /// wavefront runs the next pass and the megakernel waits here.
-    Measured {
-        megakernel: Box<dyn Integrator + Send>,
-        seconds_per_unit: f64,
-    },
-}
-
-/// Seconds per row-sample each integrator took in the `auto` trial.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct TrialTimes {
-    pub megakernel: f64,
-    pub wavefront: f64,
-}
-
 pub struct RenderJob {
     pub settings: RenderSettings,
     scene: GpuScene,
@@ -241,7 +150,7 @@ pub struct RenderJob {
     shadow_rays: u64,
     non_finite: u64,
     passes: u32,
-    last_pass: Duration,
+    last_pass: Option<LastPass>,
     bvh_build_time: Duration,
     pipeline_time: Duration,
 }
@@ -313,8 +222,12 @@ impl RenderJob {
         };
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;
-        let trial =
-            (settings.integrator == IntegratorKind::Auto).then_some(AutoTrial::Pending(setup));
+        let trial = (settings.integrator == IntegratorKind::Auto
+            && auto::needs_trial(setup.material_classes))
+        .then(|| {
+            let pool = integrator::wavefront::pool_paths(&ctx.limits, &setup);
+            AutoTrial::new(setup, pool)
+        });
         let pipeline_time = t.elapsed();
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
@@ -365,7 +278,7 @@ impl RenderJob {
             shadow_rays: 0,
             non_finite: 0,
             passes: 0,
-            last_pass: Duration::ZERO,
+            last_pass: None,
             bvh_build_time: layout.bvh_build_time,
             pipeline_time,
         })
@@ -380,7 +293,18 @@ impl RenderJob {
         if self.finished() {
             return Ok(self.progress());
         }
-        let trial_pass = self.trial_role();
+        let trial_pass = self.trial.as_ref().and_then(|trial| {
+            trial.plan(
+                &self.schedule,
+                self.passes,
+                self.last_pass,
+                self.settings.pass_target,
+            )
+        });
+        let trial_kind = trial_pass.map(|t| t.kind);
+        if let Some(trial) = trial_pass {
+            self.schedule.work = trial.work;
+        }
         let start = Instant::now();
         self.started.get_or_insert(start);
         let pass = self.schedule.next();
@@ -409,6 +333,14 @@ impl RenderJob {
             profiler.collect(ctx)?;
         }
         let took = start.elapsed();
+        tracing::debug!(
+            integrator = ?self.integrator_kind,
+            trial = trial_kind.is_some(),
+            rows = pass.band_rows,
+            samples = pass.samples,
+            ms = took.as_secs_f64() * 1e3,
+            "pass"
+        );
         self.rays += stats.rays;
         self.shadow_rays += stats.shadow_rays;
         if stats.non_finite > 0 {
@@ -417,36 +349,24 @@ impl RenderJob {
         self.non_finite += stats.non_finite;
         self.passes += 1;
         self.elapsed += took;
-        self.last_pass = took;
+        self.last_pass = Some(LastPass {
+            elapsed: took,
+            units: units(&pass),
+        });
         // The trial's two passes have the same size: no adapting in between.
-        let adapt = trial_pass != Some(IntegratorKind::Megakernel);
+        let adapt = trial_kind != Some(IntegratorKind::Megakernel);
         self.schedule
             .record(&pass, took, self.settings.pass_target, adapt);
-        if let Some(kind) = trial_pass {
-            let units = pass.band_rows as f64 * pass.samples as f64;
-            self.finish_trial_pass(ctx, kind, took.as_secs_f64() / units);
+        if let Some(kind) = trial_kind {
+            self.finish_trial_pass(ctx, kind, took.as_secs_f64() / units(&pass));
         }
         Ok(self.progress())
     }
 
-    /// Which integrator this pass measures for `auto`, if it is a trial pass.
-    fn trial_role(&self) -> Option<IntegratorKind> {
-        match &self.trial {
-            Some(AutoTrial::Pending(_))
-                if self.passes >= TRIAL_AFTER_PASSES
-                    && (self.last_pass >= self.settings.pass_target / 2
-                        || self.passes >= TRIAL_LATEST_PASS) =>
-            {
-                Some(IntegratorKind::Megakernel)
-            }
-            Some(AutoTrial::Measured { .. }) => Some(IntegratorKind::Wavefront),
-            _ => None,
-        }
-    }
-
+    /// Switches integrators after an `auto` trial pass of `kind`.
     fn finish_trial_pass(&mut self, ctx: &GpuContext, kind: IntegratorKind, seconds_per_unit: f64) {
         match (kind, self.trial.take()) {
-            (IntegratorKind::Megakernel, Some(AutoTrial::Pending(setup))) => {
+            (IntegratorKind::Megakernel, Some(AutoTrial::Pending { setup, .. })) => {
                 let t = Instant::now();
                 let built = integrator::create(
                     ctx,
@@ -481,7 +401,7 @@ impl RenderJob {
                     megakernel: megakernel_time,
                     wavefront: seconds_per_unit,
                 };
-                if times.megakernel <= times.wavefront {
+                if times.faster() == IntegratorKind::Megakernel {
                     self.integrator = megakernel;
                     self.integrator_kind = IntegratorKind::Megakernel;
                 }
@@ -574,36 +494,4 @@ pub fn render(
     let mut job = RenderJob::new(ctx, scene, settings)?;
     let stats = job.run(ctx, |_| {})?;
     Ok((job.snapshot(ctx)?, stats))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn schedule_covers_every_row_sample_exactly_once() {
-        let (w, h, spp) = (37, 23, 9);
-        let mut s = Schedule::new(w, h, spp);
-        let mut count = vec![0u32; h as usize];
-        let mut elapsed = 1u64;
-        while !s.finished() {
-            let p = s.next();
-            for r in p.band_start..p.band_start + p.band_rows {
-                assert_eq!(
-                    count[r as usize], p.sample_offset,
-                    "row {r} gets samples in order"
-                );
-                count[r as usize] += p.samples;
-            }
-            // Alternate fast and slow passes to exercise both pass shapes.
-            elapsed = if elapsed == 1 { 200 } else { 1 };
-            s.record(
-                &p,
-                Duration::from_millis(elapsed),
-                Duration::from_millis(40),
-                true,
-            );
-        }
-        assert!(count.iter().all(|&c| c == spp));
-    }
 }

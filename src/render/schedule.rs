@@ -1,0 +1,123 @@
+//! Cuts a job's (rows x samples) work into passes of about the target wall
+//! time: bands of rows at low sample rates, whole-image batches of samples
+//! when the GPU is fast.
+
+use crate::integrator::Pass;
+use std::time::Duration;
+
+/// Row-samples: one sample of one image row, the unit passes are sized in.
+pub(super) fn units(pass: &Pass) -> f64 {
+    pass.band_rows as f64 * pass.samples as f64
+}
+
+#[derive(Clone, Debug)]
+pub(super) struct Schedule {
+    height: u32,
+    pub spp_target: u32,
+    /// Samples every pixel has.
+    pub spp_done: u32,
+    /// Rows of the current sample round that have it already.
+    rows_done: u32,
+    /// Row-samples per pass, adapted to the measured speed.
+    pub work: f64,
+}
+
+impl Schedule {
+    pub fn new(width: u32, height: u32, spp_target: u32) -> Self {
+        // A first pass of about 64k pixel-samples is short anywhere.
+        let work = (65_536.0 / width as f64).clamp(1.0, height as f64);
+        Schedule {
+            height,
+            spp_target,
+            spp_done: 0,
+            rows_done: 0,
+            work,
+        }
+    }
+
+    pub fn finished(&self) -> bool {
+        self.spp_done >= self.spp_target
+    }
+
+    /// Row-samples not yet rendered.
+    pub fn remaining_units(&self) -> f64 {
+        let rounds = self.spp_target.saturating_sub(self.spp_done) as f64;
+        rounds * self.height as f64 - self.rows_done as f64
+    }
+
+    pub fn next(&self) -> Pass {
+        self.pass_of(self.work)
+    }
+
+    /// The next pass if it were sized for `work` row-samples.
+    pub fn pass_of(&self, work: f64) -> Pass {
+        let h = self.height as f64;
+        if self.rows_done == 0 && work >= h {
+            let samples = ((work / h) as u32).clamp(1, self.spp_target - self.spp_done);
+            return Pass {
+                band_start: 0,
+                band_rows: self.height,
+                sample_offset: self.spp_done,
+                samples,
+            };
+        }
+        let rows = (work as u32).clamp(1, self.height - self.rows_done);
+        Pass {
+            band_start: self.rows_done,
+            band_rows: rows,
+            sample_offset: self.spp_done,
+            samples: 1,
+        }
+    }
+
+    /// Counts `pass` as done; with `adapt`, resizes the next passes to its speed.
+    pub fn record(&mut self, pass: &Pass, elapsed: Duration, target: Duration, adapt: bool) {
+        self.rows_done += pass.band_rows;
+        if self.rows_done >= self.height {
+            self.rows_done = 0;
+            self.spp_done += pass.samples;
+        }
+        if !adapt {
+            return;
+        }
+        let seconds = elapsed.as_secs_f64().max(1e-4);
+        let ideal = units(pass) * target.as_secs_f64() / seconds;
+        // Grow cautiously (a slow pass hangs the GPU), shrink at once.
+        self.work = ideal.min(self.work * 4.0).max(1.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_covers_every_row_sample_exactly_once() {
+        let (w, h, spp) = (37, 23, 9);
+        let mut s = Schedule::new(w, h, spp);
+        let mut count = vec![0u32; h as usize];
+        let mut elapsed = 1u64;
+        while !s.finished() {
+            let remaining = s.remaining_units();
+            let p = s.next();
+            for r in p.band_start..p.band_start + p.band_rows {
+                assert_eq!(
+                    count[r as usize], p.sample_offset,
+                    "row {r} gets samples in order"
+                );
+                count[r as usize] += p.samples;
+            }
+            // Alternate fast and slow passes to exercise both pass shapes.
+            elapsed = if elapsed == 1 { 200 } else { 1 };
+            s.record(
+                &p,
+                Duration::from_millis(elapsed),
+                Duration::from_millis(40),
+                true,
+            );
+            assert_eq!(s.remaining_units(), remaining - units(&p));
+        }
+        assert!(count.iter().all(|&c| c == spp));
+        assert_eq!(s.remaining_units(), 0.0);
+    }
+}
