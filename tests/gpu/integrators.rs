@@ -175,3 +175,19 @@ fn auto_measures_both_integrators_and_renders_the_same_image() {
     let share = differing_pixels(&auto.mean(), &mega.mean());
     assert!(share <= 0.01, "{:.1}% of pixels differ", share * 100.0);
 }
+
+/// The furnace's one surface is diffuse: with one material class `auto`
+/// renders with the megakernel and spends no trial.
+#[test]
+fn auto_keeps_the_megakernel_for_one_material_class() {
+    let scene = load(&repo("scenes/furnace.json"));
+    let (_, stats) = render_checked(
+        &scene,
+        RenderSettings {
+            integrator: IntegratorKind::Auto,
+            ..settings(32, 32, 64)
+        },
+    );
+    assert_eq!(stats.integrator, IntegratorKind::Megakernel);
+    assert_eq!(stats.trial, None);
+}
