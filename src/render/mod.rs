@@ -11,8 +11,8 @@ use crate::gpu::layout::{self, GpuCamera, SceneLayout};
 use crate::gpu::profiler::{KernelProfiler, KernelTime};
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{
-    self, GpuEnvironment, GpuFrameParams, Integrator, IntegratorKind, IntegratorSetup,
-    KernelTuning, KernelVariant, PassResources, WavefrontOptions,
+    self, GpuEnvironment, GpuFrameParams, IntegratorKind, IntegratorSetup, KernelTuning,
+    KernelVariant, PassResources, WavefrontOptions,
 };
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
@@ -23,7 +23,7 @@ mod auto;
 mod schedule;
 
 pub use auto::TrialTimes;
-use auto::{AutoTrial, LastPass};
+use auto::{Active, AutoTrial, History, Role};
 use schedule::{Schedule, units};
 
 pub const DEFAULT_WIDTH: u32 = 512;
@@ -135,8 +135,7 @@ pub struct RenderJob {
     pub settings: RenderSettings,
     scene: GpuScene,
     film: Film,
-    integrator: Box<dyn Integrator + Send>,
-    integrator_kind: IntegratorKind,
+    active: Active,
     trial: Option<AutoTrial>,
     trial_times: Option<TrialTimes>,
     profiler: Option<KernelProfiler>,
@@ -150,7 +149,8 @@ pub struct RenderJob {
     shadow_rays: u64,
     non_finite: u64,
     passes: u32,
-    last_pass: Option<LastPass>,
+    /// The last pass's wall time and row-samples.
+    last_pass: Option<(Duration, f64)>,
     bvh_build_time: Duration,
     pipeline_time: Duration,
 }
@@ -264,8 +264,10 @@ impl RenderJob {
             settings,
             scene: gpu_scene,
             film,
-            integrator,
-            integrator_kind: setup.kind,
+            active: Active {
+                integrator,
+                kind: setup.kind,
+            },
             trial,
             trial_times: None,
             profiler,
@@ -293,18 +295,20 @@ impl RenderJob {
         if self.finished() {
             return Ok(self.progress());
         }
-        let trial_pass = self.trial.as_ref().and_then(|trial| {
-            trial.plan(
-                &self.schedule,
-                self.passes,
-                self.last_pass,
-                self.settings.pass_target,
-            )
-        });
-        let trial_kind = trial_pass.map(|t| t.kind);
-        if let Some(trial) = trial_pass {
-            self.schedule.work = trial.work;
-        }
+        let role = match &mut self.trial {
+            Some(trial) => trial.before_pass(
+                ctx,
+                &mut self.active,
+                &mut self.schedule,
+                History {
+                    passes: self.passes,
+                    last: self.last_pass,
+                    target: self.settings.pass_target,
+                },
+                &mut self.pipeline_time,
+            ),
+            None => Role::Render,
+        };
         let start = Instant::now();
         self.started.get_or_insert(start);
         let pass = self.schedule.next();
@@ -322,7 +326,9 @@ impl RenderJob {
             frame: &self.frame_group,
             profiler: self.profiler.as_ref(),
         };
-        self.integrator.encode_pass(&mut encoder, &resources, &pass);
+        self.active
+            .integrator
+            .encode_pass(&mut encoder, &resources, &pass);
         self.film.encode_take_stats(&mut encoder);
         if let Some(profiler) = &self.profiler {
             profiler.encode_resolve(&mut encoder);
@@ -334,8 +340,8 @@ impl RenderJob {
         }
         let took = start.elapsed();
         tracing::debug!(
-            integrator = ?self.integrator_kind,
-            trial = trial_kind.is_some(),
+            integrator = ?self.active.kind,
+            ?role,
             rows = pass.band_rows,
             samples = pass.samples,
             ms = took.as_secs_f64() * 1e3,
@@ -349,72 +355,30 @@ impl RenderJob {
         self.non_finite += stats.non_finite;
         self.passes += 1;
         self.elapsed += took;
-        self.last_pass = Some(LastPass {
-            elapsed: took,
-            units: units(&pass),
-        });
-        // The trial's two passes have the same size: no adapting in between.
-        let adapt = trial_kind != Some(IntegratorKind::Megakernel);
+        self.last_pass = Some((took, units(&pass)));
+        // The wavefront's warm-up may have compiled, and the trial's two
+        // passes have the same size: only the others resize the schedule.
+        let adapt = match role {
+            Role::Render => true,
+            Role::WarmUp => false,
+            Role::Trial => self.active.kind == IntegratorKind::Wavefront,
+        };
         self.schedule
             .record(&pass, took, self.settings.pass_target, adapt);
-        if let Some(kind) = trial_kind {
-            self.finish_trial_pass(ctx, kind, took.as_secs_f64() / units(&pass));
+        if let Some(trial) = &mut self.trial {
+            let seconds_per_unit = took.as_secs_f64() / units(&pass);
+            if let Some(times) = trial.after_pass(&mut self.active, role, seconds_per_unit) {
+                tracing::info!(chosen = ?self.active.kind, ?times, "auto integrator");
+                self.trial_times = Some(times);
+                self.trial = None;
+            }
         }
         Ok(self.progress())
     }
 
-    /// Switches integrators after an `auto` trial pass of `kind`.
-    fn finish_trial_pass(&mut self, ctx: &GpuContext, kind: IntegratorKind, seconds_per_unit: f64) {
-        match (kind, self.trial.take()) {
-            (IntegratorKind::Megakernel, Some(AutoTrial::Pending { setup, .. })) => {
-                let t = Instant::now();
-                let built = integrator::create(
-                    ctx,
-                    &IntegratorSetup {
-                        kind: IntegratorKind::Wavefront,
-                        ..setup
-                    },
-                );
-                self.pipeline_time += t.elapsed();
-                match built {
-                    Ok(wavefront) => {
-                        let megakernel = std::mem::replace(&mut self.integrator, wavefront);
-                        self.integrator_kind = IntegratorKind::Wavefront;
-                        self.trial = Some(AutoTrial::Measured {
-                            megakernel,
-                            seconds_per_unit,
-                        });
-                    }
-                    Err(e) => {
-                        tracing::warn!("auto keeps the megakernel: {e:#}");
-                    }
-                }
-            }
-            (
-                IntegratorKind::Wavefront,
-                Some(AutoTrial::Measured {
-                    megakernel,
-                    seconds_per_unit: megakernel_time,
-                }),
-            ) => {
-                let times = TrialTimes {
-                    megakernel: megakernel_time,
-                    wavefront: seconds_per_unit,
-                };
-                if times.faster() == IntegratorKind::Megakernel {
-                    self.integrator = megakernel;
-                    self.integrator_kind = IntegratorKind::Megakernel;
-                }
-                tracing::info!(chosen = ?self.integrator_kind, ?times, "auto integrator");
-                self.trial_times = Some(times);
-            }
-            (_, other) => self.trial = other,
-        }
-    }
-
     pub fn progress(&self) -> Progress {
         Progress {
-            integrator: self.integrator_kind,
+            integrator: self.active.kind,
             spp_done: self.schedule.spp_done,
             spp_target: self.schedule.spp_target,
             elapsed: self.elapsed,
@@ -424,7 +388,7 @@ impl RenderJob {
 
     pub fn stats(&self) -> RenderStats {
         RenderStats {
-            integrator: self.integrator_kind,
+            integrator: self.active.kind,
             trial: self.trial_times,
             spp: self.schedule.spp_done,
             elapsed: self.elapsed,
@@ -449,7 +413,7 @@ impl RenderJob {
 
     /// Paths extended per bounce so far, where the integrator counts them.
     pub fn live_paths_per_bounce(&self, ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
-        self.integrator.live_paths_per_bounce(ctx)
+        self.active.integrator.live_paths_per_bounce(ctx)
     }
 
     /// GPU time per kernel so far, with the dispatches that ran unprofiled;
