@@ -28,9 +28,14 @@ fn material_at(m_in: Material, s: ptr<function, SurfaceHit>) -> Material {
         let roughness = sqrt(m.alpha) * mr.g;
         m.alpha = roughness * roughness;
     }
+#ifdef TRANSMISSION
     if (m.transmission_texture != NO_TEXTURE) {
         m.transmission *= sample_texture(m.transmission_texture, (*s).uv_main, (*s).uv_second).r;
     }
+#else
+    // No surface of the scene transmits: the lobe folds away at compile time.
+    m.transmission = 0.0;
+#endif
     if (m.textures.z != NO_TEXTURE) {
         (*s).ns = normal_mapped(m.textures.z, s);
     }

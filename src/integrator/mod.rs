@@ -8,7 +8,7 @@ pub mod wavefront;
 
 use crate::film::Film;
 use crate::gpu::GpuContext;
-use crate::gpu::layout::{GpuCamera, SceneLayout};
+use crate::gpu::layout::{GpuCamera, MAT_GLTF_PBR, SceneLayout};
 use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
 use anyhow::Result;
@@ -32,8 +32,8 @@ pub use wavefront::{Wavefront, WavefrontOptions};
 pub enum IntegratorKind {
     Megakernel,
     Wavefront,
-    /// Measured per job: after two warm-up passes one pass of each at the
-    /// same size, and the faster renders the rest (`render::RenderJob`).
+    /// Measured per job: after two warm-up passes one pool-sized pass of
+    /// each, and the faster renders the rest (src/render/auto.rs).
     #[default]
     Auto,
 }
@@ -116,6 +116,8 @@ pub struct KernelVariant {
     pub absorbing_media: bool,
     /// The scene's BVH is the 8-wide compressed one (src/bvh.rs).
     pub wide_bvh: bool,
+    /// Some glTF BRDF surface transmits (KHR_materials_transmission).
+    pub transmission: bool,
 }
 
 /// Workgroup sizes (the benchmark's tuning sweeps them).
@@ -148,6 +150,10 @@ impl KernelVariant {
             punctual_lights: false,
             absorbing_media: layout.materials.iter().any(|m| m.absorption != [0.0; 3]),
             wide_bvh: layout.nodes.is_wide(),
+            transmission: layout
+                .materials
+                .iter()
+                .any(|m| m.kind == MAT_GLTF_PBR && m.transmission > 0.0),
         }
     }
 
@@ -173,6 +179,9 @@ impl KernelVariant {
         }
         if self.wide_bvh {
             defs.push("WIDE_BVH");
+        }
+        if self.transmission {
+            defs.push("TRANSMISSION");
         }
         defs
     }
