@@ -117,6 +117,29 @@ fn showcase() -> serde_json::Value {
     json
 }
 
+/// Spheres of four materials on a GGX ground under the studio HDRI: every
+/// shade kernel, and the environment's importance sampling.
+fn hdri_spheres() -> serde_json::Value {
+    serde_json::json!({
+        "camera": { "position": [0, 1.2, 4.2], "look_at": [0, 0.5, 0], "vfov": 40 },
+        "environment": { "type": "map", "file": "studio.hdr", "rotation": 40 },
+        "materials": {
+            "ground": { "type": "pbr", "base_color": [0.5, 0.5, 0.5], "roughness": 0.5 },
+            "gold": { "type": "pbr", "base_color": [1.0, 0.78, 0.34], "metallic": 1, "roughness": 0.2 },
+            "glass": { "type": "dielectric", "ior": 1.5 },
+            "clay": { "type": "diffuse", "albedo": [0.8, 0.4, 0.3] },
+            "chrome": { "type": "mirror", "tint": [0.9, 0.9, 0.9] }
+        },
+        "shapes": [
+            { "type": "quad", "corner": [-5, 0, 5], "edge_u": [10, 0, 0], "edge_v": [0, 0, -10], "material": "ground" },
+            { "type": "sphere", "center": [-1.5, 0.5, 0], "radius": 0.5, "material": "gold" },
+            { "type": "sphere", "center": [-0.5, 0.5, 0.3], "radius": 0.5, "material": "glass" },
+            { "type": "sphere", "center": [0.5, 0.5, 0], "radius": 0.5, "material": "clay" },
+            { "type": "sphere", "center": [1.5, 0.5, 0.3], "radius": 0.5, "material": "chrome" }
+        ]
+    })
+}
+
 struct BenchScene {
     name: &'static str,
     what: &'static str,
@@ -186,6 +209,16 @@ const SCENES: &[BenchScene] = &[
         },
         shared_reference: None,
         full_only: false,
+    },
+    BenchScene {
+        name: "hdri_spheres",
+        what: "GGX gold, glass, diffuse and chrome spheres under the studio HDRI",
+        source: Source::Generated {
+            json: hdri_spheres,
+            files: &[("hdri/studio_small_03_1k.hdr", "studio.hdr")],
+        },
+        shared_reference: None,
+        full_only: true,
     },
     BenchScene {
         name: "bunny",
