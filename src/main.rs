@@ -81,6 +81,10 @@ struct BenchArgs {
     /// 1920x1080 under each BVH layout.
     #[arg(long)]
     rays: bool,
+    /// Also time whole renders of --max-spp with megakernel, wavefront and
+    /// auto (two runs each) and report auto against the faster.
+    #[arg(long)]
+    auto: bool,
 }
 
 fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
@@ -94,6 +98,7 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
         ablations: !args.no_ablations,
         denoisers: args.denoisers,
         rays: args.rays,
+        auto: args.auto,
         only: args.only,
     };
     caustic::bench::validate_assets(&options)?;

@@ -198,7 +198,7 @@ fn aovs_go_into_the_exr_as_named_layers_and_denoising_keeps_the_raw_image() {
 
 /// `caustic bench` end to end on the smallest setting: both integrators'
 /// convergence points, kernel times where the adapter has timestamps,
-/// the ablations, and the plots.
+/// the ablations, the whole-render `auto` check, and the plots.
 #[test]
 fn bench_writes_results_summary_and_plots() {
     let dir = temp_dir("bench");
@@ -212,6 +212,7 @@ fn bench_writes_results_summary_and_plots() {
         "2",
         "--only",
         "cornell_lambert,materials",
+        "--auto",
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = std::fs::read_to_string(dir.path().join("results.json")).unwrap();
@@ -247,6 +248,19 @@ fn bench_writes_results_summary_and_plots() {
             .any(|a| a["variant"] == "megakernel, brute force"),
         "{ablations:?}"
     );
+    let auto = results["auto"].as_array().unwrap();
+    assert_eq!(auto.len(), 2, "a whole-render check per scene: {auto:?}");
+    for check in auto {
+        for key in ["megakernel_seconds", "wavefront_seconds", "auto_seconds"] {
+            let runs = check[key].as_array().unwrap();
+            assert_eq!(runs.len(), 2, "{key}: {check}");
+            assert!(runs.iter().all(|t| t.as_f64().unwrap() > 0.0), "{check}");
+        }
+        assert!(
+            check["auto_vs_best"].as_f64().unwrap().is_finite(),
+            "{check}"
+        );
+    }
     for file in [
         "summary.md",
         "convergence_cornell_lambert.svg",

@@ -54,6 +54,8 @@ pub struct BenchOptions {
     pub denoisers: bool,
     /// Measure ray throughput by kind and BVH layout (src/bench/rays.rs).
     pub rays: bool,
+    /// Time whole renders of `max_spp` with `auto` against both integrators.
+    pub auto: bool,
     /// Only the scenes whose names contain one of these (all when empty).
     pub only: Vec<String>,
 }
@@ -319,9 +321,27 @@ pub struct BenchReport {
     pub denoising: Vec<DenoiseResult>,
     pub denoise_timing: Vec<DenoiseTiming>,
     pub rays: Vec<rays::RayThroughput>,
+    pub auto: Vec<AutoCheck>,
     /// OIDN's library and device, or why it is unavailable.
     pub oidn: String,
 }
+
+/// Whole renders of `spp` as the CLI runs them (fresh jobs, first passes
+/// included), `AUTO_CHECK_RUNS` of each integrator, interleaved.
+#[derive(Clone, Debug, Serialize)]
+pub struct AutoCheck {
+    pub scene: String,
+    pub spp: u32,
+    pub megakernel_seconds: Vec<f64>,
+    pub wavefront_seconds: Vec<f64>,
+    pub auto_seconds: Vec<f64>,
+    /// The integrator `auto` chose in each run.
+    pub auto_chose: Vec<IntegratorKind>,
+    /// `auto`'s mean time over the faster integrator's, minus one.
+    pub auto_vs_best: f64,
+}
+
+const AUTO_CHECK_RUNS: u32 = 2;
 
 /// relMSE of one render before and after each denoiser.
 #[derive(Clone, Debug, Serialize)]
@@ -367,6 +387,7 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
         denoising: Vec::new(),
         denoise_timing: Vec::new(),
         rays: Vec::new(),
+        auto: Vec::new(),
         oidn: String::new(),
     };
     let atrous = Atrous::new(ctx)?;
@@ -422,6 +443,11 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
             report
                 .rays
                 .extend(ray_study(ctx, bench_scene.name, &scene)?);
+        }
+        if options.auto {
+            report
+                .auto
+                .push(auto_check(ctx, bench_scene.name, &scene, options)?);
         }
         if options.ablations
             && let Some(study) = ablation_study(bench_scene.name)
@@ -1050,6 +1076,44 @@ fn denoise_timing(
     })
 }
 
+fn auto_check(
+    ctx: &GpuContext,
+    name: &str,
+    scene: &Scene,
+    options: &BenchOptions,
+) -> Result<AutoCheck> {
+    let kinds = [
+        IntegratorKind::Megakernel,
+        IntegratorKind::Wavefront,
+        IntegratorKind::Auto,
+    ];
+    let mut seconds: [Vec<f64>; 3] = Default::default();
+    let mut auto_chose = Vec::new();
+    for run in 0..AUTO_CHECK_RUNS {
+        for (times, kind) in seconds.iter_mut().zip(kinds) {
+            let mut job =
+                RenderJob::new(ctx, scene, settings(options, kind, options.max_spp, run))?;
+            let stats = job.run(ctx, |_| {})?;
+            times.push(stats.elapsed.as_secs_f64());
+            if kind == IntegratorKind::Auto {
+                auto_chose.push(stats.integrator);
+            }
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let [megakernel_seconds, wavefront_seconds, auto_seconds] = seconds;
+    let best = mean(&megakernel_seconds).min(mean(&wavefront_seconds));
+    Ok(AutoCheck {
+        scene: name.to_string(),
+        spp: options.max_spp,
+        auto_vs_best: mean(&auto_seconds) / best - 1.0,
+        megakernel_seconds,
+        wavefront_seconds,
+        auto_seconds,
+        auto_chose,
+    })
+}
+
 fn traversal_ablation(
     ctx: &GpuContext,
     name: &str,
@@ -1169,6 +1233,37 @@ fn summary(report: &BenchReport) -> String {
                 a.rel_mse,
                 a.rel_mse_at_baseline_time,
                 a.scene_bytes as f64 / (1 << 20) as f64
+            );
+        }
+    }
+    if !report.auto.is_empty() {
+        let _ = writeln!(
+            md,
+            "\nWhole renders (seconds of each run; `auto`'s choice per run):\n"
+        );
+        let _ = writeln!(
+            md,
+            "| scene | spp | megakernel s | wavefront s | auto s | auto chose | auto vs best |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+        let runs = |v: &[f64]| {
+            v.iter()
+                .map(|t| format!("{t:.3}"))
+                .collect::<Vec<_>>()
+                .join(" / ")
+        };
+        for a in &report.auto {
+            let chose: Vec<String> = a.auto_chose.iter().map(|k| format!("{k:?}")).collect();
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {:+.1}% |",
+                a.scene,
+                a.spp,
+                runs(&a.megakernel_seconds),
+                runs(&a.wavefront_seconds),
+                runs(&a.auto_seconds),
+                chose.join(" / "),
+                a.auto_vs_best * 100.0
             );
         }
     }
