@@ -2,9 +2,10 @@
 //! itself (the measurements behind each rule are in docs/benchmarks.md,
 //! "The `auto` policy").
 //!
-//! - A scene whose surfaces all shade with one material class renders with
-//!   the megakernel: with nothing to sort, the wavefront only adds its
-//!   memory traffic.
+//! - On a GPU, a scene whose surfaces all shade with one material class
+//!   renders with the megakernel: with nothing to sort, the wavefront only
+//!   adds its memory traffic. (On lavapipe the wavefront wins such scenes
+//!   too, so a CPU adapter always runs the trial.)
 //! - Otherwise the megakernel renders two warm-up passes and the wavefront
 //!   one (untimed: some drivers compile a pipeline at its first dispatch).
 //!   Then the megakernel renders a trial pass that fills the wavefront's
@@ -15,7 +16,9 @@
 //!   first few percent of a 256 spp job.
 //! - Where a pool-filling pass would run too long (slow adapters), or the
 //!   job is too short to spare one, the trial waits for a pass of half the
-//!   target length instead; a short job on a fast GPU runs no trial.
+//!   target length and measures the largest pass that fits in a few pass
+//!   targets (longer passes, less timing noise); a short job on a fast GPU
+//!   runs no trial.
 //!
 //! Both integrators give every sample the same value, so every pass,
 //! warm-up and trial included, is part of the image.
@@ -37,9 +40,10 @@ const TRIAL_SHARE: f64 = 4.0;
 const TRIAL_LATEST_PASS: u32 = 12;
 
 /// Whether `auto` needs a trial for a scene that uses these material
-/// classes (`wavefront::material_classes`); false means the megakernel.
-pub(super) fn needs_trial(material_classes: [bool; 3]) -> bool {
-    material_classes.iter().filter(|&&used| used).count() > 1
+/// classes (`wavefront::material_classes`) on this kind of adapter; false
+/// means the megakernel.
+pub(super) fn needs_trial(material_classes: [bool; 3], adapter: wgpu::DeviceType) -> bool {
+    adapter == wgpu::DeviceType::Cpu || material_classes.iter().filter(|&&used| used).count() > 1
 }
 
 /// The integrator rendering a job's passes, and which one it is.
@@ -58,15 +62,6 @@ impl Active {
         self.kind = kind;
         std::mem::replace(&mut self.integrator, other)
     }
-}
-
-/// What a job knows of its passes when it plans the next one.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct History {
-    pub passes: u32,
-    /// The last pass's wall time and row-samples.
-    pub last: Option<(Duration, f64)>,
-    pub target: Duration,
 }
 
 /// What the next pass is for.
@@ -118,17 +113,27 @@ pub(super) struct AutoTrial {
     setup: IntegratorSetup,
     /// Row-samples of a pass that fills the wavefront's pool.
     pool_units: f64,
+    /// The wall time a pass aims for.
+    target: Duration,
     stage: Stage,
+    /// Passes rendered so far.
+    passes: u32,
+    /// The megakernel's last pass: wall time and row-samples (its speed
+    /// sizes the trial; the wavefront's warm-up may have compiled).
+    megakernel_last: Option<(Duration, f64)>,
 }
 
 impl AutoTrial {
     /// The trial for a job whose wavefront would hold `pool_paths` paths;
     /// the megakernel renders first.
-    pub fn new(setup: IntegratorSetup, pool_paths: u32) -> Self {
+    pub fn new(setup: IntegratorSetup, pool_paths: u32, target: Duration) -> Self {
         AutoTrial {
             pool_units: pool_units(pool_paths, setup.width, setup.height),
             setup,
+            target,
             stage: Stage::Warming,
+            passes: 0,
+            megakernel_last: None,
         }
     }
 
@@ -139,18 +144,17 @@ impl AutoTrial {
         ctx: &GpuContext,
         active: &mut Active,
         schedule: &mut Schedule,
-        history: History,
         pipeline_time: &mut Duration,
     ) -> Role {
-        let Some(last) = history
-            .last
-            .filter(|_| history.passes >= TRIAL_AFTER_PASSES)
+        let Some(last) = self
+            .megakernel_last
+            .filter(|_| self.passes >= TRIAL_AFTER_PASSES)
         else {
             return Role::Render;
         };
         match &self.stage {
             Stage::Warming => {
-                if !worth_a_trial(self.pool_units, schedule, last, history.target) {
+                if !worth_a_trial(self.pool_units, schedule, last, self.target) {
                     self.stage = Stage::Done;
                     return Role::Render;
                 }
@@ -180,9 +184,9 @@ impl AutoTrial {
                 match megakernel_trial_work(
                     self.pool_units,
                     schedule,
-                    history.passes,
+                    self.passes,
                     last,
-                    history.target,
+                    self.target,
                 ) {
                     Some(work) => {
                         schedule.work = work;
@@ -197,18 +201,24 @@ impl AutoTrial {
         }
     }
 
-    /// Takes the pass of `role` just rendered in `seconds_per_unit`; returns
-    /// the trial's times once both integrators have been measured (the
-    /// faster is then active).
+    /// Takes the pass of `role` just rendered: `took` for `units`
+    /// row-samples. Returns the trial's times once both integrators have
+    /// been measured (the faster is then active).
     pub fn after_pass(
         &mut self,
         active: &mut Active,
         role: Role,
-        seconds_per_unit: f64,
+        took: Duration,
+        units: f64,
     ) -> Option<TrialTimes> {
+        self.passes += 1;
+        if active.kind == IntegratorKind::Megakernel {
+            self.megakernel_last = Some((took, units));
+        }
         if role == Role::Render {
             return None;
         }
+        let seconds_per_unit = took.as_secs_f64() / units;
         match std::mem::replace(&mut self.stage, Stage::Done) {
             Stage::WarmingWavefront(megakernel) => {
                 let wavefront = active.swap(megakernel, IntegratorKind::Megakernel);
@@ -287,7 +297,8 @@ fn megakernel_trial_work(
         return Some(work);
     }
     let waited = last.0 >= target / 2 || passes >= TRIAL_LATEST_PASS;
-    ((!in_time || !long_job) && waited).then_some(schedule.work)
+    let longest = TRIAL_STRETCH * target.as_secs_f64() * last.1 / last.0.as_secs_f64().max(1e-6);
+    ((!in_time || !long_job) && waited).then(|| longest.min(pool_units).max(schedule.work))
 }
 
 #[cfg(test)]
@@ -333,7 +344,9 @@ mod tests {
             let elapsed = Duration::from_secs_f64(units(&pass) * seconds_per_unit * factor);
             // The warm-up pass does not resize the schedule.
             schedule.record(&pass, elapsed, TARGET, !warm_up);
-            last = Some((elapsed, units(&pass)));
+            if !warm_up {
+                last = Some((elapsed, units(&pass)));
+            }
             passes += 1;
         }
         None
@@ -361,17 +374,21 @@ mod tests {
     }
 
     #[test]
-    fn a_slow_gpu_measures_a_pass_of_half_the_target() {
+    fn a_slow_gpu_measures_the_longest_pass_it_allows() {
         // Lavapipe-like: a pool-filling pass would take seconds, and the
-        // wavefront's first pass compiles its kernels.
-        let seconds_per_unit = 2e-4;
-        let (_, pass) = first_trial((512, 512, 256), seconds_per_unit, 50.0, 8 * 512 * 512)
-            .expect("a trial pass");
-        let seconds = units(&pass) * seconds_per_unit;
-        assert!(
-            seconds >= TARGET.as_secs_f64() / 2.0 && seconds <= 4.0 * TARGET.as_secs_f64(),
-            "{pass:?} takes {seconds} s"
-        );
+        // wavefront's first pass compiles its kernels. The trial measures
+        // passes longer than the target (less timing noise), within the
+        // stretch.
+        for seconds_per_unit in [2e-4, 5e-5] {
+            let (_, pass) = first_trial((512, 512, 256), seconds_per_unit, 50.0, 8 * 512 * 512)
+                .expect("a trial pass");
+            let seconds = units(&pass) * seconds_per_unit;
+            assert!(
+                seconds >= 2.0 * TARGET.as_secs_f64()
+                    && seconds <= TRIAL_STRETCH * TARGET.as_secs_f64(),
+                "{seconds_per_unit} s per unit: {pass:?} takes {seconds} s"
+            );
+        }
     }
 
     #[test]
@@ -385,9 +402,11 @@ mod tests {
     }
 
     #[test]
-    fn one_material_class_needs_no_trial() {
-        assert!(!needs_trial([false, false, true]));
-        assert!(!needs_trial([true, false, false]));
-        assert!(needs_trial([true, true, false]));
+    fn one_material_class_needs_no_trial_on_a_gpu() {
+        let gpu = wgpu::DeviceType::DiscreteGpu;
+        assert!(!needs_trial([false, false, true], gpu));
+        assert!(!needs_trial([true, false, false], gpu));
+        assert!(needs_trial([true, true, false], gpu));
+        assert!(needs_trial([false, false, true], wgpu::DeviceType::Cpu));
     }
 }

@@ -23,7 +23,7 @@ mod auto;
 mod schedule;
 
 pub use auto::TrialTimes;
-use auto::{Active, AutoTrial, History, Role};
+use auto::{Active, AutoTrial, Role};
 use schedule::{Schedule, units};
 
 pub const DEFAULT_WIDTH: u32 = 512;
@@ -149,8 +149,6 @@ pub struct RenderJob {
     shadow_rays: u64,
     non_finite: u64,
     passes: u32,
-    /// The last pass's wall time and row-samples.
-    last_pass: Option<(Duration, f64)>,
     bvh_build_time: Duration,
     pipeline_time: Duration,
 }
@@ -223,10 +221,10 @@ impl RenderJob {
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;
         let trial = (settings.integrator == IntegratorKind::Auto
-            && auto::needs_trial(setup.material_classes))
+            && auto::needs_trial(setup.material_classes, ctx.info.device_type))
         .then(|| {
             let pool = integrator::wavefront::pool_paths(&ctx.limits, &setup);
-            AutoTrial::new(setup, pool)
+            AutoTrial::new(setup, pool, settings.pass_target)
         });
         let pipeline_time = t.elapsed();
         let aspect = settings.width as f64 / settings.height as f64;
@@ -280,7 +278,6 @@ impl RenderJob {
             shadow_rays: 0,
             non_finite: 0,
             passes: 0,
-            last_pass: None,
             bvh_build_time: layout.bvh_build_time,
             pipeline_time,
         })
@@ -300,11 +297,6 @@ impl RenderJob {
                 ctx,
                 &mut self.active,
                 &mut self.schedule,
-                History {
-                    passes: self.passes,
-                    last: self.last_pass,
-                    target: self.settings.pass_target,
-                },
                 &mut self.pipeline_time,
             ),
             None => Role::Render,
@@ -355,7 +347,6 @@ impl RenderJob {
         self.non_finite += stats.non_finite;
         self.passes += 1;
         self.elapsed += took;
-        self.last_pass = Some((took, units(&pass)));
         // The wavefront's warm-up may have compiled, and the trial's two
         // passes have the same size: only the others resize the schedule.
         let adapt = match role {
@@ -366,8 +357,7 @@ impl RenderJob {
         self.schedule
             .record(&pass, took, self.settings.pass_target, adapt);
         if let Some(trial) = &mut self.trial {
-            let seconds_per_unit = took.as_secs_f64() / units(&pass);
-            if let Some(times) = trial.after_pass(&mut self.active, role, seconds_per_unit) {
+            if let Some(times) = trial.after_pass(&mut self.active, role, took, units(&pass)) {
                 tracing::info!(chosen = ?self.active.kind, ?times, "auto integrator");
                 self.trial_times = Some(times);
                 self.trial = None;

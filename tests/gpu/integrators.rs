@@ -1,6 +1,6 @@
 //! The wavefront integrator against the megakernel and the references.
 
-use crate::common::{load, render_checked, repo, settings, shared};
+use crate::common::{gpu, load, render_checked, repo, settings, shared};
 use crate::reference::reference_noise;
 use caustic::film::FilmSnapshot;
 use caustic::integrator::{IntegratorKind, WavefrontOptions};
@@ -177,9 +177,10 @@ fn auto_measures_both_integrators_and_renders_the_same_image() {
 }
 
 /// The furnace's one surface is diffuse: with one material class `auto`
-/// renders with the megakernel and spends no trial.
+/// renders with the megakernel on a GPU and spends no trial; on a CPU
+/// adapter (lavapipe, where the wavefront wins such scenes too) it measures.
 #[test]
-fn auto_keeps_the_megakernel_for_one_material_class() {
+fn auto_skips_the_trial_for_one_material_class_on_gpus_only() {
     let scene = load(&repo("scenes/furnace.json"));
     let (_, stats) = render_checked(
         &scene,
@@ -188,6 +189,10 @@ fn auto_keeps_the_megakernel_for_one_material_class() {
             ..settings(32, 32, 64)
         },
     );
-    assert_eq!(stats.integrator, IntegratorKind::Megakernel);
-    assert_eq!(stats.trial, None);
+    if gpu().info.device_type == wgpu::DeviceType::Cpu {
+        assert!(stats.trial.is_some(), "{stats:?}");
+    } else {
+        assert_eq!(stats.integrator, IntegratorKind::Megakernel);
+        assert_eq!(stats.trial, None);
+    }
 }
