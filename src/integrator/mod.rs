@@ -99,7 +99,7 @@ impl GpuEnvironment {
 }
 
 /// What a kernel is specialised for (its shader defs).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub struct KernelVariant {
     /// Next-event estimation with MIS; only worth compiling when the scene has
     /// area lights.

@@ -24,9 +24,9 @@
 //! warm-up and trial included, is part of the image.
 
 use super::schedule::{Schedule, units};
-use crate::gpu::GpuContext;
-use crate::integrator::{self, Integrator, IntegratorKind, IntegratorSetup};
-use std::time::{Duration, Instant};
+use crate::integrator::{Integrator, IntegratorKind, IntegratorSetup};
+use anyhow::Result;
+use std::time::Duration;
 
 /// Passes before the trial: the first ones are short and carry one-time
 /// costs (lazy buffer initialisation, a cold GPU clock).
@@ -72,6 +72,19 @@ pub(super) enum Role {
     WarmUp,
     /// Timed for the trial, at the size the trial set.
     Trial,
+}
+
+impl Role {
+    /// Whether a pass of this role rendered by `kind` resizes the schedule:
+    /// the warm-up may have compiled, and the trial's two passes have the
+    /// same size.
+    pub fn resizes_schedule(self, kind: IntegratorKind) -> bool {
+        match self {
+            Role::Render => true,
+            Role::WarmUp => false,
+            Role::Trial => kind == IntegratorKind::Wavefront,
+        }
+    }
 }
 
 /// Seconds per row-sample each integrator took in the `auto` trial.
@@ -138,13 +151,12 @@ impl AutoTrial {
     }
 
     /// Plans the next pass: may switch the active integrator (building the
-    /// wavefront, whose time is added to `pipeline_time`) and size the pass.
+    /// wavefront with `build_wavefront`) and size the pass.
     pub fn before_pass(
         &mut self,
-        ctx: &GpuContext,
         active: &mut Active,
         schedule: &mut Schedule,
-        pipeline_time: &mut Duration,
+        build_wavefront: impl FnOnce(&IntegratorSetup) -> Result<Box<dyn Integrator + Send>>,
     ) -> Role {
         let Some(last) = self
             .megakernel_last
@@ -158,15 +170,10 @@ impl AutoTrial {
                     self.stage = Stage::Done;
                     return Role::Render;
                 }
-                let t = Instant::now();
-                let built = integrator::create(
-                    ctx,
-                    &IntegratorSetup {
-                        kind: IntegratorKind::Wavefront,
-                        ..self.setup
-                    },
-                );
-                *pipeline_time += t.elapsed();
+                let built = build_wavefront(&IntegratorSetup {
+                    kind: IntegratorKind::Wavefront,
+                    ..self.setup
+                });
                 match built {
                     Ok(wavefront) => {
                         let megakernel = active.swap(wavefront, IntegratorKind::Wavefront);
@@ -304,71 +311,122 @@ fn megakernel_trial_work(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::integrator::Pass;
+    use crate::integrator::{Pass, PassResources};
 
     const TARGET: Duration = Duration::from_millis(40);
 
-    /// Runs a job's schedule through the trial's decisions on a GPU that
-    /// takes `seconds_per_unit` per row-sample (the wavefront's warm-up pass
-    /// `warm_up_factor` times as long); returns the megakernel's trial pass
-    /// (its index and shape).
-    fn first_trial(
-        (width, height, spp): (u32, u32, u32),
-        seconds_per_unit: f64,
+    /// Stands in for an integrator: the simulated clock decides its speed.
+    struct Idle;
+
+    impl Integrator for Idle {
+        fn encode_pass(&self, _: &mut wgpu::CommandEncoder, _: &PassResources, _: &Pass) {}
+    }
+
+    /// Seconds per row-sample of each integrator, and how many times
+    /// longer the wavefront's first (warm-up) pass takes.
+    #[derive(Clone, Copy)]
+    struct Speeds {
+        megakernel: f64,
+        wavefront: f64,
         warm_up_factor: f64,
-        pool_paths: u32,
-    ) -> Option<(u32, Pass)> {
-        let pool_units = pool_units(pool_paths, width, height);
+    }
+
+    /// The megakernel's trial pass (its index and shape), what the trial
+    /// measured, and the integrator that rendered the last pass.
+    type Outcome = (Option<(u32, Pass)>, Option<TrialTimes>, IntegratorKind);
+
+    /// Runs a whole job through the real trial on a simulated clock.
+    fn simulate((width, height, spp): (u32, u32, u32), speeds: Speeds, pool_paths: u32) -> Outcome {
+        let setup = IntegratorSetup {
+            kind: IntegratorKind::Megakernel,
+            variant: Default::default(),
+            wavefront: Default::default(),
+            width,
+            height,
+            max_depth: 8,
+            material_classes: [true, true, true],
+            tuning: Default::default(),
+        };
+        let mut trial = AutoTrial::new(setup, pool_paths, TARGET);
+        let mut active = Active {
+            integrator: Box::new(Idle),
+            kind: IntegratorKind::Megakernel,
+        };
         let mut schedule = Schedule::new(width, height, spp);
-        let mut last = None;
-        let mut warmed = false;
+        let (mut trial_pass, mut times, mut warmed) = (None, None, false);
         let mut passes = 0;
         while !schedule.finished() {
-            let mut warm_up = false;
-            if let Some(last) = last.filter(|_| passes >= TRIAL_AFTER_PASSES) {
-                if !warmed {
-                    if !worth_a_trial(pool_units, &schedule, last, TARGET) {
-                        return None;
-                    }
-                    warmed = true;
-                    warm_up = true;
-                } else if let Some(work) =
-                    megakernel_trial_work(pool_units, &schedule, passes, last, TARGET)
-                {
-                    schedule.work = work;
-                    return Some((passes, schedule.next()));
-                }
-            }
+            let role = trial.before_pass(&mut active, &mut schedule, |setup| {
+                assert_eq!(setup.kind, IntegratorKind::Wavefront);
+                Ok(Box::new(Idle))
+            });
             let pass = schedule.next();
-            let factor = if warm_up { warm_up_factor } else { 1.0 };
-            let elapsed = Duration::from_secs_f64(units(&pass) * seconds_per_unit * factor);
-            // The warm-up pass does not resize the schedule.
-            schedule.record(&pass, elapsed, TARGET, !warm_up);
-            if !warm_up {
-                last = Some((elapsed, units(&pass)));
+            if role == Role::Trial && active.kind == IntegratorKind::Megakernel {
+                trial_pass = Some((passes, pass));
+            }
+            let mut seconds = units(&pass)
+                * match active.kind {
+                    IntegratorKind::Wavefront => speeds.wavefront,
+                    _ => speeds.megakernel,
+                };
+            if active.kind == IntegratorKind::Wavefront && !warmed {
+                assert_eq!(role, Role::WarmUp, "the wavefront's first pass is untimed");
+                seconds *= speeds.warm_up_factor;
+                warmed = true;
+            }
+            let took = Duration::from_secs_f64(seconds);
+            schedule.record(&pass, took, TARGET, role.resizes_schedule(active.kind));
+            if let Some(t) = trial.after_pass(&mut active, role, took, units(&pass)) {
+                times = Some(t);
             }
             passes += 1;
         }
-        None
+        (trial_pass, times, active.kind)
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-9 * b.abs()
     }
 
     #[test]
-    fn a_fast_gpu_measures_a_full_pool_early() {
-        // 512², 1.8 ms per sample of the image; the pool holds 8 spp.
-        let (index, pass) =
-            first_trial((512, 512, 256), 1.8e-3 / 512.0, 1.0, 8 * 512 * 512).expect("a trial pass");
+    fn a_fast_gpu_measures_a_full_pool_early_and_keeps_the_faster() {
+        // 512², 1.8 ms per sample of the image for the megakernel, 1.15 for
+        // the wavefront; the pool holds 8 spp.
+        let speeds = Speeds {
+            megakernel: 1.8e-3 / 512.0,
+            wavefront: 1.15e-3 / 512.0,
+            warm_up_factor: 3.0,
+        };
+        let (pass, times, last) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
+        let (index, pass) = pass.expect("a trial pass");
         assert_eq!(
-            (index, pass.samples, pass.band_rows),
-            (3, 8, 512),
+            (index, pass.samples, pass.band_rows, pass.sample_offset),
+            (3, 8, 512, 5),
             "{pass:?}"
         );
+        let times = times.expect("both measured");
+        assert!(close(times.megakernel, speeds.megakernel), "{times:?}");
+        assert!(close(times.wavefront, speeds.wavefront), "{times:?}");
+        assert_eq!(last, IntegratorKind::Wavefront);
+        // The other way round, the megakernel renders the rest.
+        let slower = Speeds {
+            wavefront: 2.5e-3 / 512.0,
+            ..speeds
+        };
+        let (_, _, last) = simulate((512, 512, 256), slower, 8 * 512 * 512);
+        assert_eq!(last, IntegratorKind::Megakernel);
         // 1080p: the pool holds one sample round; the trial waits for the
         // start of a round and takes the pass the schedule has grown to.
-        let (index, pass) =
-            first_trial((1920, 1080, 256), 6.5e-3 / 1080.0, 1.0, 1 << 21).expect("a trial pass");
+        let hd = Speeds {
+            megakernel: 6.5e-3 / 1080.0,
+            wavefront: 5e-3 / 1080.0,
+            warm_up_factor: 3.0,
+        };
+        let (pass, _, _) = simulate((1920, 1080, 256), hd, 1 << 21);
+        let (index, pass) = pass.expect("a trial pass");
         assert_eq!(pass.band_rows, 1080, "{pass:?}");
         assert!(
-            pass.sample_offset + pass.samples <= 8 && index <= 6,
+            pass.sample_offset + pass.samples <= 8 && index <= 7,
             "pass {index}: {pass:?}"
         );
     }
@@ -376,29 +434,39 @@ mod tests {
     #[test]
     fn a_slow_gpu_measures_the_longest_pass_it_allows() {
         // Lavapipe-like: a pool-filling pass would take seconds, and the
-        // wavefront's first pass compiles its kernels. The trial measures
-        // passes longer than the target (less timing noise), within the
-        // stretch.
+        // wavefront's first pass compiles its kernels (which must not size
+        // the trial). The trial measures passes longer than the target
+        // (less timing noise), within the stretch.
         for seconds_per_unit in [2e-4, 5e-5] {
-            let (_, pass) = first_trial((512, 512, 256), seconds_per_unit, 50.0, 8 * 512 * 512)
-                .expect("a trial pass");
+            let speeds = Speeds {
+                megakernel: seconds_per_unit,
+                wavefront: seconds_per_unit,
+                warm_up_factor: 50.0,
+            };
+            let (pass, times, _) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
+            let (_, pass) = pass.expect("a trial pass");
             let seconds = units(&pass) * seconds_per_unit;
             assert!(
                 seconds >= 2.0 * TARGET.as_secs_f64()
                     && seconds <= TRIAL_STRETCH * TARGET.as_secs_f64(),
                 "{seconds_per_unit} s per unit: {pass:?} takes {seconds} s"
             );
+            assert!(times.is_some());
         }
     }
 
     #[test]
     fn a_short_job_is_not_measured_on_a_pool_it_cannot_spare() {
-        // 16 spp cannot spare 2 x 8 spp of trial; its passes stay short on a
-        // fast GPU, so it renders without a trial.
-        assert_eq!(
-            first_trial((512, 512, 16), 1.8e-3 / 512.0, 1.0, 8 * 512 * 512),
-            None
-        );
+        // 16 spp cannot spare 4 pool passes of 8 spp; its passes stay short
+        // on a fast GPU, so it renders without a trial.
+        let speeds = Speeds {
+            megakernel: 1.8e-3 / 512.0,
+            wavefront: 1e-3 / 512.0,
+            warm_up_factor: 1.0,
+        };
+        let (pass, times, last) = simulate((512, 512, 16), speeds, 8 * 512 * 512);
+        assert!(pass.is_none() && times.is_none(), "{pass:?}");
+        assert_eq!(last, IntegratorKind::Megakernel);
     }
 
     #[test]

@@ -293,12 +293,15 @@ impl RenderJob {
             return Ok(self.progress());
         }
         let role = match &mut self.trial {
-            Some(trial) => trial.before_pass(
-                ctx,
-                &mut self.active,
-                &mut self.schedule,
-                &mut self.pipeline_time,
-            ),
+            Some(trial) => {
+                let pipeline_time = &mut self.pipeline_time;
+                trial.before_pass(&mut self.active, &mut self.schedule, |setup| {
+                    let t = Instant::now();
+                    let built = integrator::create(ctx, setup);
+                    *pipeline_time += t.elapsed();
+                    built
+                })
+            }
             None => Role::Render,
         };
         let start = Instant::now();
@@ -347,13 +350,7 @@ impl RenderJob {
         self.non_finite += stats.non_finite;
         self.passes += 1;
         self.elapsed += took;
-        // The wavefront's warm-up may have compiled, and the trial's two
-        // passes have the same size: only the others resize the schedule.
-        let adapt = match role {
-            Role::Render => true,
-            Role::WarmUp => false,
-            Role::Trial => self.active.kind == IntegratorKind::Wavefront,
-        };
+        let adapt = role.resizes_schedule(self.active.kind);
         self.schedule
             .record(&pass, took, self.settings.pass_target, adapt);
         if let Some(trial) = &mut self.trial {
