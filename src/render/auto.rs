@@ -13,7 +13,7 @@
 //!   with the lower time per row-sample renders the rest. A pass of a full
 //!   pool has only full waves, so the wavefront's time per path is the one
 //!   it keeps for the whole job; on a fast GPU at 512² the trial ends at
-//!   sample 21 (of 256 in a default-length job).
+//!   sample 21 of a 256 spp job.
 //! - Where a pool-filling pass would run too long (slow adapters), or the
 //!   job is too short to spare one, the trial waits for a pass of half the
 //!   target length and measures the largest pass that fits in a few pass
