@@ -129,8 +129,6 @@ pub(super) struct AutoTrial {
     /// The wall time a pass aims for.
     target: Duration,
     stage: Stage,
-    /// Passes rendered so far.
-    passes: u32,
     /// The megakernel's last pass: wall time and row-samples (its speed
     /// sizes the trial; the wavefront's warm-up may have compiled).
     megakernel_last: Option<(Duration, f64)>,
@@ -145,22 +143,23 @@ impl AutoTrial {
             setup,
             target,
             stage: Stage::Warming,
-            passes: 0,
             megakernel_last: None,
         }
     }
 
-    /// Plans the next pass: may switch the active integrator (building the
-    /// wavefront with `build_wavefront`) and size the pass.
+    /// Plans the next pass after `passes` passes: may switch the active
+    /// integrator (building the wavefront with `build_wavefront`) and size
+    /// the pass.
     pub fn before_pass(
         &mut self,
+        passes: u32,
         active: &mut Active,
         schedule: &mut Schedule,
         build_wavefront: impl FnOnce(&IntegratorSetup) -> Result<Box<dyn Integrator + Send>>,
     ) -> Role {
         let Some(last) = self
             .megakernel_last
-            .filter(|_| self.passes >= TRIAL_AFTER_PASSES)
+            .filter(|_| passes >= TRIAL_AFTER_PASSES)
         else {
             return Role::Render;
         };
@@ -188,13 +187,7 @@ impl AutoTrial {
                 }
             }
             Stage::MeasuringMegakernel(_) => {
-                match megakernel_trial_work(
-                    self.pool_units,
-                    schedule,
-                    self.passes,
-                    last,
-                    self.target,
-                ) {
+                match megakernel_trial_work(self.pool_units, schedule, passes, last, self.target) {
                     Some(work) => {
                         schedule.work = work;
                         Role::Trial
@@ -218,7 +211,6 @@ impl AutoTrial {
         took: Duration,
         units: f64,
     ) -> Option<TrialTimes> {
-        self.passes += 1;
         if active.kind == IntegratorKind::Megakernel {
             self.megakernel_last = Some((took, units));
         }
@@ -356,7 +348,7 @@ mod tests {
         let (mut trial_pass, mut times, mut warmed) = (None, None, false);
         let mut passes = 0;
         while !schedule.finished() {
-            let role = trial.before_pass(&mut active, &mut schedule, |setup| {
+            let role = trial.before_pass(passes, &mut active, &mut schedule, |setup| {
                 assert_eq!(setup.kind, IntegratorKind::Wavefront);
                 Ok(Box::new(Idle))
             });

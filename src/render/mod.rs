@@ -295,7 +295,7 @@ impl RenderJob {
         let role = match &mut self.trial {
             Some(trial) => {
                 let pipeline_time = &mut self.pipeline_time;
-                trial.before_pass(&mut self.active, &mut self.schedule, |setup| {
+                trial.before_pass(self.passes, &mut self.active, &mut self.schedule, |setup| {
                     let t = Instant::now();
                     let built = integrator::create(ctx, setup);
                     *pipeline_time += t.elapsed();
