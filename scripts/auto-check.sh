@@ -1,0 +1,77 @@
+#!/bin/bash
+# Whole renders with each integrator and with `auto`, two runs each,
+# interleaved, at 512² and 1920x1080 (256 spp): the check behind the `auto`
+# policy's target (within 5% of the faster integrator; docs/benchmarks.md,
+# "The `auto` policy"). `caustic bench --auto` covers the bench's size only.
+#
+# usage: scripts/auto-check.sh CAUSTIC_BINARY ASSETS_DIR OUT_DIR
+#   ASSETS_DIR: the shared test data (../shared, or a copy holding
+#   scenes/*.glb, gltf/Avocado, gltf/MetalRoughSpheresNoTextures, hdri/,
+#   meshes/stanford-bunny.obj). Env: ADAPTER (gpu), SPP (256), SIZE (512),
+#   WIDTH/HEIGHT (1920/1080); small values make a dry run on lavapipe.
+# Writes OUT_DIR/renders.txt (tag, integrator asked for, the render's JSON
+# summary per line) and, where python3 exists, OUT_DIR/summary.md.
+set -eu
+B=$1 ASSETS=$2 OUT=$3
+ADAPTER=${ADAPTER:-gpu} SPP=${SPP:-256} SIZE=${SIZE:-512} WIDTH=${WIDTH:-1920} HEIGHT=${HEIGHT:-1080}
+HERE=$(cd "$(dirname "$0")" && pwd)
+mkdir -p "$OUT"
+: > "$OUT/renders.txt"
+
+# The bench's generated scenes (showcase, bunny, hdri_spheres) with their assets.
+"$B" --adapter "$ADAPTER" bench --assets "$ASSETS" --suite full --size 16 --max-spp 1 \
+    --reference-spp 1 --no-ablations --only showcase,bunny,hdri_spheres -o "$OUT/bench-scenes" > /dev/null
+S=$OUT/bench-scenes/scenes
+cp "$HERE/../scenes/materials.json" "$OUT/materials.json"
+
+render() { # tag scene width height integrator [render options]
+    local tag=$1 scene=$2 width=$3 height=$4 integrator=$5
+    shift 5
+    local summary
+    summary=$("$B" --adapter "$ADAPTER" render "$scene" --width "$width" --height "$height" \
+        --spp "$SPP" --integrator "$integrator" "$@" -o "$OUT/last.png" | tr -d '\n')
+    echo "$tag $integrator $summary" >> "$OUT/renders.txt"
+    echo "$tag $integrator done" >&2
+}
+
+# Warm the GPU clocks and the driver's shader cache; not recorded.
+"$B" --adapter "$ADAPTER" render "$S/showcase/scene.json" --width "$SIZE" --height "$SIZE" \
+    --spp "$SPP" -o "$OUT/last.png" > /dev/null
+
+trial_scenes="$S/showcase/scene.json $S/bunny/scene.json $OUT/materials.json $S/hdri_spheres/scene.json"
+one_class_scenes="$ASSETS/scenes/cornell_lambert.glb $ASSETS/gltf/Avocado/glTF/Avocado.gltf
+    $ASSETS/gltf/MetalRoughSpheresNoTextures/MetalRoughSpheresNoTextures.glb"
+name() { case $1 in */scene.json) basename "$(dirname "$1")" ;; *) basename "${1%.*}" ;; esac; }
+for run in 1 2; do
+    for s in $trial_scenes $ASSETS/scenes/cornell.glb $one_class_scenes; do
+        for i in megakernel wavefront auto; do render "$(name "$s")@${SIZE}" "$s" "$SIZE" "$SIZE" $i; done
+    done
+done
+for run in 1 2; do
+    for s in $trial_scenes; do
+        for i in megakernel wavefront auto; do render "$(name "$s")@${WIDTH}x${HEIGHT}" "$s" "$WIDTH" "$HEIGHT" $i; done
+    done
+done
+rm -f "$OUT/last.png"
+
+command -v python3 > /dev/null || exit 0
+python3 - "$OUT/renders.txt" > "$OUT/summary.md" <<'EOF'
+import collections, json, sys
+runs = collections.defaultdict(lambda: collections.defaultdict(list))
+adapter = None
+for line in open(sys.argv[1]):
+    tag, asked, summary = line.split(" ", 2)
+    summary = json.loads(summary)
+    adapter = summary["adapter"]
+    runs[tag][asked].append((summary["seconds"], summary["integrator"]))
+mean = lambda xs: sum(s for s, _ in xs) / len(xs)
+print(f"{adapter}, {len(next(iter(runs.values()))['auto'])} runs each\n")
+print("| scene | megakernel s | wavefront s | auto s (chose) | auto vs best (means) |")
+print("|---|---|---|---|---|")
+for tag, r in runs.items():
+    times = lambda k: " / ".join(f"{s:.3f}" for s, _ in r[k])
+    auto = " / ".join(f"{s:.3f} ({chose})" for s, chose in r["auto"])
+    best = min(mean(r["megakernel"]), mean(r["wavefront"]))
+    print(f"| {tag} | {times('megakernel')} | {times('wavefront')} | {auto} | {100 * (mean(r['auto']) / best - 1):+.1f}% |")
+EOF
+cat "$OUT/summary.md"
