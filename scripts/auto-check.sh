@@ -1,19 +1,20 @@
 #!/bin/bash
-# Whole renders with each integrator and with `auto`, two runs each,
-# interleaved, at 512² and 1920x1080 (256 spp): the check behind the `auto`
-# policy's target (within 5% of the faster integrator; docs/benchmarks.md,
-# "The `auto` policy"). `caustic bench --auto` covers the bench's size only.
+# Whole 1920x1080 renders (256 spp) with each integrator and with `auto`,
+# two runs each, interleaved: the check behind the `auto` policy's target
+# (within 5% of the faster integrator; docs/benchmarks.md, "The `auto`
+# policy") at a size `caustic bench --auto` cannot run (its sizes are 512
+# over a power of two; it makes the same check at those).
 #
 # usage: scripts/auto-check.sh CAUSTIC_BINARY ASSETS_DIR OUT_DIR
 #   ASSETS_DIR: the shared test data (../shared, or a copy holding
-#   scenes/*.glb, gltf/Avocado, gltf/MetalRoughSpheresNoTextures, hdri/,
-#   meshes/stanford-bunny.obj). Env: ADAPTER (gpu), SPP (256), SIZE (512),
-#   WIDTH/HEIGHT (1920/1080); small values make a dry run on lavapipe.
+#   gltf/Avocado, hdri/, meshes/stanford-bunny.obj). Env: ADAPTER (gpu),
+#   SPP (256), WIDTH/HEIGHT (1920/1080); small values make a dry run on
+#   lavapipe.
 # Writes OUT_DIR/renders.txt (tag, integrator asked for, the render's JSON
 # summary per line) and, where python3 exists, OUT_DIR/summary.md.
 set -eu
 B=$1 ASSETS=$2 OUT=$3
-ADAPTER=${ADAPTER:-gpu} SPP=${SPP:-256} SIZE=${SIZE:-512} WIDTH=${WIDTH:-1920} HEIGHT=${HEIGHT:-1080}
+ADAPTER=${ADAPTER:-gpu} SPP=${SPP:-256} WIDTH=${WIDTH:-1920} HEIGHT=${HEIGHT:-1080}
 HERE=$(cd "$(dirname "$0")" && pwd)
 mkdir -p "$OUT"
 : > "$OUT/renders.txt"
@@ -24,32 +25,23 @@ mkdir -p "$OUT"
 S=$OUT/bench-scenes/scenes
 cp "$HERE/../scenes/materials.json" "$OUT/materials.json"
 
-render() { # tag scene width height integrator [render options]
-    local tag=$1 scene=$2 width=$3 height=$4 integrator=$5
-    shift 5
+render() { # scene-name scene integrator
     local summary
-    summary=$("$B" --adapter "$ADAPTER" render "$scene" --width "$width" --height "$height" \
-        --spp "$SPP" --integrator "$integrator" "$@" -o "$OUT/last.png" | tr -d '\n')
-    echo "$tag $integrator $summary" >> "$OUT/renders.txt"
-    echo "$tag $integrator done" >&2
+    summary=$("$B" --adapter "$ADAPTER" render "$2" --width "$WIDTH" --height "$HEIGHT" \
+        --spp "$SPP" --integrator "$3" -o "$OUT/last.png" | tr -d '\n')
+    echo "$1 $3 $summary" >> "$OUT/renders.txt"
+    echo "$1 $3 done" >&2
 }
 
 # Warm the GPU clocks and the driver's shader cache; not recorded.
-"$B" --adapter "$ADAPTER" render "$S/showcase/scene.json" --width "$SIZE" --height "$SIZE" \
+"$B" --adapter "$ADAPTER" render "$S/showcase/scene.json" --width "$WIDTH" --height "$HEIGHT" \
     --spp "$SPP" -o "$OUT/last.png" > /dev/null
 
-trial_scenes="$S/showcase/scene.json $S/bunny/scene.json $OUT/materials.json $S/hdri_spheres/scene.json"
-one_class_scenes="$ASSETS/scenes/cornell_lambert.glb $ASSETS/gltf/Avocado/glTF/Avocado.gltf
-    $ASSETS/gltf/MetalRoughSpheresNoTextures/MetalRoughSpheresNoTextures.glb"
-name() { case $1 in */scene.json) basename "$(dirname "$1")" ;; *) basename "${1%.*}" ;; esac; }
-for run in 1 2; do
-    for s in $trial_scenes $ASSETS/scenes/cornell.glb $one_class_scenes; do
-        for i in megakernel wavefront auto; do render "$(name "$s")@${SIZE}" "$s" "$SIZE" "$SIZE" $i; done
-    done
-done
-for run in 1 2; do
-    for s in $trial_scenes; do
-        for i in megakernel wavefront auto; do render "$(name "$s")@${WIDTH}x${HEIGHT}" "$s" "$WIDTH" "$HEIGHT" $i; done
+for _ in 1 2; do
+    for s in showcase bunny materials hdri_spheres; do
+        scene=$S/$s/scene.json
+        [ $s = materials ] && scene=$OUT/materials.json
+        for i in megakernel wavefront auto; do render $s "$scene" $i; done
     done
 done
 rm -f "$OUT/last.png"
@@ -65,7 +57,7 @@ for line in open(sys.argv[1]):
     adapter = summary["adapter"]
     runs[tag][asked].append((summary["seconds"], summary["integrator"]))
 mean = lambda xs: sum(s for s, _ in xs) / len(xs)
-print(f"{adapter}, {len(next(iter(runs.values()))['auto'])} runs each\n")
+print(f"{adapter}, 2 runs each\n")
 print("| scene | megakernel s | wavefront s | auto s (chose) | auto vs best (means) |")
 print("|---|---|---|---|---|")
 for tag, r in runs.items():
