@@ -105,7 +105,7 @@ impl RenderSettings {
 
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Progress {
-    /// The integrator running now.
+    /// The integrator that rendered the latest pass.
     pub integrator: IntegratorKind,
     pub spp_done: u32,
     pub spp_target: u32,
@@ -115,7 +115,8 @@ pub struct Progress {
 
 #[derive(Clone, Debug)]
 pub struct RenderStats {
-    /// The integrator that ran (`auto` resolved).
+    /// The integrator that rendered the latest pass (`auto` resolved; a
+    /// job that ends within the trial names the one that rendered last).
     pub integrator: IntegratorKind,
     /// The `auto` trial's measurements, once it ran.
     pub trial: Option<TrialTimes>,
@@ -136,6 +137,9 @@ pub struct RenderJob {
     scene: GpuScene,
     film: Film,
     active: Active,
+    /// The integrator of the latest pass: the trial may already have
+    /// swapped `active` for the next one.
+    latest_pass_integrator: IntegratorKind,
     trial: Option<AutoTrial>,
     trial_times: Option<TrialTimes>,
     profiler: Option<KernelProfiler>,
@@ -266,6 +270,7 @@ impl RenderJob {
                 integrator,
                 kind: setup.kind,
             },
+            latest_pass_integrator: setup.kind,
             trial,
             trial_times: None,
             profiler,
@@ -350,6 +355,7 @@ impl RenderJob {
         self.non_finite += stats.non_finite;
         self.passes += 1;
         self.elapsed += took;
+        self.latest_pass_integrator = self.active.kind;
         let adapt = role.resizes_schedule(self.active.kind);
         self.schedule
             .record(&pass, took, self.settings.pass_target, adapt);
@@ -365,7 +371,7 @@ impl RenderJob {
 
     pub fn progress(&self) -> Progress {
         Progress {
-            integrator: self.active.kind,
+            integrator: self.latest_pass_integrator,
             spp_done: self.schedule.spp_done,
             spp_target: self.schedule.spp_target,
             elapsed: self.elapsed,
@@ -375,7 +381,7 @@ impl RenderJob {
 
     pub fn stats(&self) -> RenderStats {
         RenderStats {
-            integrator: self.active.kind,
+            integrator: self.latest_pass_integrator,
             trial: self.trial_times,
             spp: self.schedule.spp_done,
             elapsed: self.elapsed,
