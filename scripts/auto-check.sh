@@ -55,15 +55,19 @@ for line in open(sys.argv[1]):
     tag, asked, summary = line.split(" ", 2)
     summary = json.loads(summary)
     adapter = summary["adapter"]
-    runs[tag][asked].append((summary["seconds"], summary["integrator"]))
-mean = lambda xs: sum(s for s, _ in xs) / len(xs)
-print(f"{adapter}, 2 runs each\n")
-print("| scene | megakernel s | wavefront s | auto s (chose) | auto vs best (means) |")
-print("|---|---|---|---|---|")
+    runs[tag][asked].append((summary["seconds"], summary["pipeline_ms"] / 1e3, summary["integrator"]))
+mean = lambda xs, pipelines=False: sum(s + p * pipelines for s, p, _ in xs) / len(xs)
+def vs_best(r, pipelines):
+    best = min(mean(r["megakernel"], pipelines), mean(r["wavefront"], pipelines))
+    return f"{100 * (mean(r['auto'], pipelines) / best - 1):+.1f}%"
+print(f"{adapter}, 2 runs each; seconds are the render passes, pipelines the mean")
+print("pipeline creation of each; auto vs best by means\n")
+print("| scene | megakernel s | wavefront s | auto s (chose) | pipelines ms (m / w / auto) | auto vs best | with pipelines |")
+print("|---|---|---|---|---|---|---|")
 for tag, r in runs.items():
-    times = lambda k: " / ".join(f"{s:.3f}" for s, _ in r[k])
-    auto = " / ".join(f"{s:.3f} ({chose})" for s, chose in r["auto"])
-    best = min(mean(r["megakernel"]), mean(r["wavefront"]))
-    print(f"| {tag} | {times('megakernel')} | {times('wavefront')} | {auto} | {100 * (mean(r['auto']) / best - 1):+.1f}% |")
+    times = lambda k: " / ".join(f"{s:.3f}" for s, _, _ in r[k])
+    auto = " / ".join(f"{s:.3f} ({chose})" for s, _, chose in r["auto"])
+    pipelines = " / ".join(f"{1e3 * (mean(r[k], True) - mean(r[k])):.1f}" for k in ("megakernel", "wavefront", "auto"))
+    print(f"| {tag} | {times('megakernel')} | {times('wavefront')} | {auto} | {pipelines} | {vs_best(r, False)} | {vs_best(r, True)} |")
 EOF
 cat "$OUT/summary.md"

@@ -251,15 +251,21 @@ fn bench_writes_results_summary_and_plots() {
     let auto = results["auto"].as_array().unwrap();
     assert_eq!(auto.len(), 2, "a whole-render check per scene: {auto:?}");
     for check in auto {
-        for key in ["megakernel_seconds", "wavefront_seconds", "auto_seconds"] {
+        for key in [
+            "megakernel_seconds",
+            "wavefront_seconds",
+            "auto_seconds",
+            "megakernel_pipeline_seconds",
+            "wavefront_pipeline_seconds",
+            "auto_pipeline_seconds",
+        ] {
             let runs = check[key].as_array().unwrap();
             assert_eq!(runs.len(), 2, "{key}: {check}");
             assert!(runs.iter().all(|t| t.as_f64().unwrap() > 0.0), "{check}");
         }
-        assert!(
-            check["auto_vs_best"].as_f64().unwrap().is_finite(),
-            "{check}"
-        );
+        for key in ["auto_vs_best", "auto_vs_best_with_pipelines"] {
+            assert!(check[key].as_f64().unwrap().is_finite(), "{key}: {check}");
+        }
     }
     for file in [
         "summary.md",

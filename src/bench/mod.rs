@@ -327,7 +327,9 @@ pub struct BenchReport {
 }
 
 /// Whole renders of `spp` as the CLI runs them (fresh jobs, first passes
-/// included), `AUTO_CHECK_RUNS` of each integrator, interleaved.
+/// included), `AUTO_CHECK_RUNS` of each integrator, interleaved. `*_seconds`
+/// are the render passes; `*_pipeline_seconds` the pipeline creation of
+/// the same job (`auto` builds the wavefront too when it runs a trial).
 #[derive(Clone, Debug, Serialize)]
 pub struct AutoCheck {
     pub scene: String,
@@ -335,10 +337,16 @@ pub struct AutoCheck {
     pub megakernel_seconds: Vec<f64>,
     pub wavefront_seconds: Vec<f64>,
     pub auto_seconds: Vec<f64>,
+    pub megakernel_pipeline_seconds: Vec<f64>,
+    pub wavefront_pipeline_seconds: Vec<f64>,
+    pub auto_pipeline_seconds: Vec<f64>,
     /// The integrator `auto` chose in each run.
     pub auto_chose: Vec<IntegratorKind>,
-    /// `auto`'s mean time over the faster integrator's, minus one.
+    /// `auto`'s mean time over the faster integrator's, minus one: render
+    /// passes only.
     pub auto_vs_best: f64,
+    /// The same with each job's pipeline creation added.
+    pub auto_vs_best_with_pipelines: f64,
 }
 
 const AUTO_CHECK_RUNS: u32 = 2;
@@ -1088,29 +1096,51 @@ fn auto_check(
         IntegratorKind::Auto,
     ];
     let mut seconds: [Vec<f64>; 3] = Default::default();
+    let mut pipeline_seconds: [Vec<f64>; 3] = Default::default();
     let mut auto_chose = Vec::new();
     for run in 0..AUTO_CHECK_RUNS {
-        for (times, kind) in seconds.iter_mut().zip(kinds) {
+        for (i, kind) in kinds.into_iter().enumerate() {
             let mut job =
                 RenderJob::new(ctx, scene, settings(options, kind, options.max_spp, run))?;
             let stats = job.run(ctx, |_| {})?;
-            times.push(stats.elapsed.as_secs_f64());
+            seconds[i].push(stats.elapsed.as_secs_f64());
+            pipeline_seconds[i].push(stats.pipeline_time.as_secs_f64());
             if kind == IntegratorKind::Auto {
                 auto_chose.push(stats.integrator);
             }
         }
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let auto_vs_best = |with_pipelines: bool| {
+        let [megakernel, wavefront, auto] = std::array::from_fn(|i| {
+            mean(&seconds[i])
+                + if with_pipelines {
+                    mean(&pipeline_seconds[i])
+                } else {
+                    0.0
+                }
+        });
+        auto / megakernel.min(wavefront) - 1.0
+    };
+    let (auto_vs_best, auto_vs_best_with_pipelines) = (auto_vs_best(false), auto_vs_best(true));
     let [megakernel_seconds, wavefront_seconds, auto_seconds] = seconds;
-    let best = mean(&megakernel_seconds).min(mean(&wavefront_seconds));
+    let [
+        megakernel_pipeline_seconds,
+        wavefront_pipeline_seconds,
+        auto_pipeline_seconds,
+    ] = pipeline_seconds;
     Ok(AutoCheck {
         scene: name.to_string(),
         spp: options.max_spp,
-        auto_vs_best: mean(&auto_seconds) / best - 1.0,
         megakernel_seconds,
         wavefront_seconds,
         auto_seconds,
+        megakernel_pipeline_seconds,
+        wavefront_pipeline_seconds,
+        auto_pipeline_seconds,
         auto_chose,
+        auto_vs_best,
+        auto_vs_best_with_pipelines,
     })
 }
 
@@ -1239,31 +1269,38 @@ fn summary(report: &BenchReport) -> String {
     if !report.auto.is_empty() {
         let _ = writeln!(
             md,
-            "\nWhole renders (seconds of each run; `auto`'s choice per run):\n"
+            "\nWhole renders (render passes of each run, then the mean pipeline \
+             creation; `auto`'s choice per run; auto vs best by means, passes \
+             and passes + pipelines):\n"
         );
         let _ = writeln!(
             md,
-            "| scene | spp | megakernel s | wavefront s | auto s | auto chose | auto vs best |"
+            "| scene | spp | megakernel s | wavefront s | auto s | pipelines ms (m / w / auto) | auto chose | auto vs best | with pipelines |"
         );
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
         let runs = |v: &[f64]| {
             v.iter()
                 .map(|t| format!("{t:.3}"))
                 .collect::<Vec<_>>()
                 .join(" / ")
         };
+        let mean_ms = |v: &[f64]| 1e3 * v.iter().sum::<f64>() / v.len() as f64;
         for a in &report.auto {
             let chose: Vec<String> = a.auto_chose.iter().map(|k| format!("{k:?}")).collect();
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} | {:+.1}% |",
+                "| {} | {} | {} | {} | {} | {:.1} / {:.1} / {:.1} | {} | {:+.1}% | {:+.1}% |",
                 a.scene,
                 a.spp,
                 runs(&a.megakernel_seconds),
                 runs(&a.wavefront_seconds),
                 runs(&a.auto_seconds),
+                mean_ms(&a.megakernel_pipeline_seconds),
+                mean_ms(&a.wavefront_pipeline_seconds),
+                mean_ms(&a.auto_pipeline_seconds),
                 chose.join(" / "),
-                a.auto_vs_best * 100.0
+                a.auto_vs_best * 100.0,
+                a.auto_vs_best_with_pipelines * 100.0
             );
         }
     }
