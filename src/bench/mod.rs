@@ -260,6 +260,8 @@ pub struct RayCounts {
 #[derive(Clone, Debug, Serialize)]
 pub struct IntegratorResult {
     pub integrator: IntegratorKind,
+    /// Pipeline creation of the job, without caustic's pipeline cache (the
+    /// driver's own shader cache stays as it is).
     pub pipeline_ms: f64,
     pub points: Vec<Point>,
     /// Seconds, samples and rays of the timed samples (the warm-up sample
@@ -628,6 +630,9 @@ fn measure_scene(
         .enumerate()
     {
         let s = settings(options, kind, 1, i as u32);
+        // The reference render built these pipelines; time them as a
+        // fresh process would build them.
+        ctx.pipelines.clear();
         let (job, points, warm_up) = convergence(ctx, scene, s, reference, options.max_spp)?;
         let stats = job.stats();
         let live = job.live_paths_per_bounce(ctx)?;
@@ -1100,6 +1105,8 @@ fn auto_check(
     let mut auto_chose = Vec::new();
     for run in 0..AUTO_CHECK_RUNS {
         for (i, kind) in kinds.into_iter().enumerate() {
+            // As the CLI runs them: each job builds its pipelines.
+            ctx.pipelines.clear();
             let mut job =
                 RenderJob::new(ctx, scene, settings(options, kind, options.max_spp, run))?;
             let stats = job.run(ctx, |_| {})?;

@@ -5,6 +5,7 @@
 //! substring of the adapter's name.
 
 use crate::gpu::bindings::BindGroupLayouts;
+use crate::gpu::shaders::PipelineCache;
 use anyhow::{Context, Result, bail};
 use std::fmt;
 use std::str::FromStr;
@@ -57,6 +58,8 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     pub features: wgpu::Features,
     pub layouts: BindGroupLayouts,
+    /// The integrators' pipelines, shared by the jobs on this device.
+    pub pipelines: PipelineCache,
 }
 
 /// Lower is better.
@@ -201,6 +204,7 @@ impl GpuContext {
             limits,
             features,
             layouts,
+            pipelines: PipelineCache::default(),
         })
     }
 

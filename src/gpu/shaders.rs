@@ -9,6 +9,7 @@ use naga_oil::compose::{
 };
 use std::borrow::Cow;
 use std::collections::HashMap;
+use std::sync::Mutex;
 
 macro_rules! shader {
     ($path:literal) => {
@@ -176,4 +177,80 @@ pub fn pipeline_from_module(
         return Err(anyhow!("creating the {entry_point} pipeline: {err}"));
     }
     Ok(pipeline)
+}
+
+/// What a cached pipeline was built from. `layout` names the pipeline
+/// layout's shape: the bind group layouts a kernel binds are created with
+/// the same entries every time, and WebGPU treats bind group layouts with
+/// equal entries as interchangeable.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct PipelineKey {
+    pub kernel: &'static str,
+    pub defs: Vec<String>,
+    pub entry_point: &'static str,
+    pub layout: &'static str,
+}
+
+impl PipelineKey {
+    pub fn new(
+        kernel: &KernelSource,
+        defs: &[&str],
+        entry_point: &'static str,
+        layout: &'static str,
+    ) -> Self {
+        PipelineKey {
+            kernel: kernel.path,
+            defs: defs.iter().map(|d| d.to_string()).collect(),
+            entry_point,
+            layout,
+        }
+    }
+}
+
+/// The integrators' compiled pipelines on one device. Composing and
+/// compiling a kernel costs tens to hundreds of milliseconds (more than a
+/// short render on a fast GPU); jobs whose scenes specialise the kernels
+/// the same way (the server's usual case: one scene rendered again, or
+/// scenes of the same kind) reuse them.
+#[derive(Default)]
+pub struct PipelineCache {
+    pipelines: Mutex<HashMap<PipelineKey, wgpu::ComputePipeline>>,
+}
+
+impl PipelineCache {
+    /// The pipeline of `key`, created by `create` on a miss. The lock is
+    /// not held while creating: two jobs missing the same key at once each
+    /// build it, and one is kept.
+    pub fn get_or_create(
+        &self,
+        key: PipelineKey,
+        create: impl FnOnce() -> Result<wgpu::ComputePipeline>,
+    ) -> Result<wgpu::ComputePipeline> {
+        if let Some(pipeline) = self.lock().get(&key) {
+            return Ok(pipeline.clone());
+        }
+        let pipeline = create()?;
+        Ok(self.lock().entry(key).or_insert(pipeline).clone())
+    }
+
+    /// Forgets every pipeline, so that the next jobs create theirs as a
+    /// fresh process would (the bench's timings of pipeline creation).
+    pub fn clear(&self) {
+        self.lock().clear();
+    }
+
+    pub fn len(&self) -> usize {
+        self.lock().len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<PipelineKey, wgpu::ComputePipeline>> {
+        // A panic while holding the lock leaves the map whole.
+        self.pipelines
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
 }

@@ -3,7 +3,7 @@
 
 use super::{Integrator, IntegratorSetup, Pass, PassResources};
 use crate::gpu::GpuContext;
-use crate::gpu::shaders::{MEGAKERNEL, compute_pipeline};
+use crate::gpu::shaders::{MEGAKERNEL, PipelineKey, compute_pipeline};
 use anyhow::Result;
 
 pub struct Megakernel {
@@ -14,7 +14,6 @@ pub struct Megakernel {
 
 impl Megakernel {
     pub fn new(ctx: &GpuContext, setup: &IntegratorSetup) -> Result<Self> {
-        let layout = ctx.layouts.pipeline_layout(&ctx.device, "megakernel", &[]);
         let tile = setup.tuning.megakernel_tile;
         anyhow::ensure!(
             tile[0] > 0
@@ -31,7 +30,11 @@ impl Megakernel {
         ];
         let mut defs = setup.variant.shader_defs();
         defs.extend(sizes.iter().map(String::as_str));
-        let pipeline = compute_pipeline(&ctx.device, &MEGAKERNEL, &defs, "render", &layout)?;
+        let key = PipelineKey::new(&MEGAKERNEL, &defs, "render", "megakernel");
+        let pipeline = ctx.pipelines.get_or_create(key, || {
+            let layout = ctx.layouts.pipeline_layout(&ctx.device, "megakernel", &[]);
+            compute_pipeline(&ctx.device, &MEGAKERNEL, &defs, "render", &layout)
+        })?;
         Ok(Megakernel { pipeline, tile })
     }
 }

@@ -11,7 +11,7 @@ use crate::gpu::bindings::{
 };
 use crate::gpu::layout::{MAT_DIFFUSE, MAT_GLTF_PBR, SceneLayout};
 use crate::gpu::readback::read_buffers;
-use crate::gpu::shaders::{WAVEFRONT, pipeline_from_module, shader_module};
+use crate::gpu::shaders::{PipelineKey, WAVEFRONT, pipeline_from_module, shader_module};
 use anyhow::{Result, ensure};
 use bytemuck::{Pod, Zeroable};
 
@@ -224,17 +224,40 @@ impl Wavefront {
             defs.push("NO_COMPACTION");
         }
         // One composed module for every entry point but the class-specialised
-        // shade kernels (composing is most of the set-up time).
-        let module = shader_module(device, &WAVEFRONT, &defs)?;
-        let pipeline =
-            |entry: &str| pipeline_from_module(device, &module, entry, &paths_pipeline_layout);
-        let prepare =
-            |entry: &str| pipeline_from_module(device, &module, entry, &prepare_pipeline_layout);
+        // shade kernels (composing is most of the set-up time), composed only
+        // if one of them is not in the device's cache.
+        let mut module: Option<wgpu::ShaderModule> = None;
+        let paths = ("wavefront paths", &paths_pipeline_layout);
+        let prepare = ("wavefront prepare", &prepare_pipeline_layout);
+        let mut cached =
+            |entry: &'static str, (layout_name, layout): (_, &wgpu::PipelineLayout)| {
+                let key = PipelineKey::new(&WAVEFRONT, &defs, entry, layout_name);
+                ctx.pipelines.get_or_create(key, || {
+                    let composed = match &module {
+                        Some(m) => m.clone(),
+                        None => module
+                            .insert(shader_module(device, &WAVEFRONT, &defs)?)
+                            .clone(),
+                    };
+                    pipeline_from_module(device, &composed, entry, layout)
+                })
+            };
+        let begin_wave = cached("begin_wave", prepare)?;
+        let prepare_shade = cached("prepare_shade", prepare)?;
+        let prepare_next = cached("prepare_next", prepare)?;
+        let generate = cached("generate", paths)?;
+        let extend = cached("extend", paths)?;
+        let connect = cached("connect", paths)?;
+        let finish = cached("finish", paths)?;
+        let accumulate = cached("accumulate", paths)?;
         let shade_pipeline = |class_def: Option<&'static str>| -> Result<wgpu::ComputePipeline> {
             let mut all = defs.clone();
             all.extend(class_def);
-            let module = shader_module(device, &WAVEFRONT, &all)?;
-            pipeline_from_module(device, &module, "shade", &paths_pipeline_layout)
+            let key = PipelineKey::new(&WAVEFRONT, &all, "shade", paths.0);
+            ctx.pipelines.get_or_create(key, || {
+                let module = shader_module(device, &WAVEFRONT, &all)?;
+                pipeline_from_module(device, &module, "shade", &paths_pipeline_layout)
+            })
         };
         // Classes no primitive uses get no kernel and no dispatches.
         let shade = if options.material_sorting {
@@ -282,15 +305,15 @@ impl Wavefront {
             max_depth: setup.max_depth,
             tail_bounce: options.tail_bounce,
             sorted: options.material_sorting,
-            begin_wave: prepare("begin_wave")?,
-            generate: pipeline("generate")?,
-            extend: pipeline("extend")?,
-            prepare_shade: prepare("prepare_shade")?,
+            begin_wave,
+            generate,
+            extend,
+            prepare_shade,
             shade,
-            prepare_next: prepare("prepare_next")?,
-            connect: pipeline("connect")?,
-            finish: pipeline("finish")?,
-            accumulate: pipeline("accumulate")?,
+            prepare_next,
+            connect,
+            finish,
+            accumulate,
             params,
             control,
             dispatch_args,

@@ -6,7 +6,7 @@ use caustic::film::FilmSnapshot;
 use caustic::integrator::{IntegratorKind, WavefrontOptions};
 use caustic::metrics::{REL_MSE_EPSILON, block_z_test, block_z_test_images};
 use caustic::output::Image;
-use caustic::render::RenderSettings;
+use caustic::render::{RenderSettings, render};
 
 fn wavefront(options: WavefrontOptions, base: &RenderSettings) -> RenderSettings {
     RenderSettings {
@@ -194,5 +194,44 @@ fn auto_skips_the_trial_for_one_material_class_on_gpus_only() {
     } else {
         assert_eq!(stats.integrator, IntegratorKind::Megakernel);
         assert_eq!(stats.trial, None);
+    }
+}
+
+/// Jobs on one device share compiled pipelines by what specialises them. A
+/// scene rendered after one of another kind (the glTF BRDF's cornell.glb,
+/// then cornell_box.json's diffuse, mirror and glass) gets its own kernels:
+/// the same image as from an empty cache. A repeat builds nothing.
+#[test]
+fn cached_pipelines_serve_only_the_scenes_they_were_built_for() {
+    let gltf = load(&shared("scenes/cornell.glb"));
+    let box_scene = load(&repo("scenes/cornell_box.json"));
+    // Held throughout: other tests add to the cache between renders.
+    let ctx = gpu();
+    for integrator in [IntegratorKind::Megakernel, IntegratorKind::Wavefront] {
+        let s = RenderSettings {
+            integrator,
+            ..settings(16, 16, 2)
+        };
+        let image = |scene| render(&ctx, scene, s.clone()).unwrap().0.mean();
+        ctx.pipelines.clear();
+        let fresh = image(&box_scene);
+        ctx.pipelines.clear();
+        image(&gltf);
+        let after_gltf = ctx.pipelines.len();
+        let reused = image(&box_scene);
+        let after_both = ctx.pipelines.len();
+        assert_eq!(
+            differing_pixels(&fresh, &reused),
+            0.0,
+            "{integrator:?}: cornell_box after cornell.glb"
+        );
+        if integrator == IntegratorKind::Wavefront {
+            assert!(
+                after_both > after_gltf,
+                "cornell_box's shade kernels are its own"
+            );
+        }
+        image(&box_scene);
+        assert_eq!(ctx.pipelines.len(), after_both, "{integrator:?}: a repeat");
     }
 }
