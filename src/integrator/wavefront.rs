@@ -12,8 +12,9 @@ use crate::gpu::bindings::{
 use crate::gpu::layout::{MAT_DIFFUSE, MAT_GLTF_PBR, SceneLayout};
 use crate::gpu::readback::read_buffers;
 use crate::gpu::shaders::{PipelineKey, WAVEFRONT, pipeline_from_module, shader_module};
-use anyhow::{Result, ensure};
+use anyhow::{Result, anyhow, ensure};
 use bytemuck::{Pod, Zeroable};
+use std::sync::OnceLock;
 
 /// Scheduling choices, on by default; off only to measure what they buy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -225,32 +226,47 @@ impl Wavefront {
         }
         // One composed module for every entry point but the class-specialised
         // shade kernels (composing is most of the set-up time), composed only
-        // if one of them is not in the device's cache.
-        let mut module: Option<wgpu::ShaderModule> = None;
+        // if one of them is not in the device's cache. Every kernel compiles
+        // on its own thread (wgpu's error scopes are per thread): the shade
+        // modules compose beside the shared one, and its entry points compile
+        // side by side once it is there.
         let paths = ("wavefront paths", &paths_pipeline_layout);
         let prepare = ("wavefront prepare", &prepare_pipeline_layout);
-        let mut cached =
-            |entry: &'static str, (layout_name, layout): (_, &wgpu::PipelineLayout)| {
-                let key = PipelineKey::new(&WAVEFRONT, &defs, entry, layout_name);
-                ctx.pipelines.get_or_create(key, || {
-                    let composed = match &module {
-                        Some(m) => m.clone(),
-                        None => module
-                            .insert(shader_module(device, &WAVEFRONT, &defs)?)
-                            .clone(),
-                    };
-                    pipeline_from_module(device, &composed, entry, layout)
-                })
-            };
-        let begin_wave = cached("begin_wave", prepare)?;
-        let prepare_shade = cached("prepare_shade", prepare)?;
-        let prepare_next = cached("prepare_next", prepare)?;
-        let generate = cached("generate", paths)?;
-        let extend = cached("extend", paths)?;
-        let connect = cached("connect", paths)?;
-        let finish = cached("finish", paths)?;
-        let accumulate = cached("accumulate", paths)?;
-        let shade_pipeline = |class_def: Option<&'static str>| -> Result<wgpu::ComputePipeline> {
+        let kernels = [
+            ("begin_wave", prepare),
+            ("generate", paths),
+            ("extend", paths),
+            ("prepare_shade", prepare),
+            ("prepare_next", prepare),
+            ("connect", paths),
+            ("finish", paths),
+            ("accumulate", paths),
+        ];
+        // Classes no primitive uses get no kernel and no dispatches.
+        let shade_classes: Vec<(usize, Option<&str>)> = if options.material_sorting {
+            ["SHADE_DIFFUSE", "SHADE_SPECULAR", "SHADE_PBR"]
+                .into_iter()
+                .enumerate()
+                .filter(|(class, _)| setup.material_classes[*class])
+                .map(|(class, def)| (class, Some(def)))
+                .collect()
+        } else {
+            vec![(0, None)]
+        };
+        let module: OnceLock<std::result::Result<wgpu::ShaderModule, String>> = OnceLock::new();
+        let kernel = |entry: &'static str, (layout_name, layout): (_, &wgpu::PipelineLayout)| {
+            let key = PipelineKey::new(&WAVEFRONT, &defs, entry, layout_name);
+            ctx.pipelines.get_or_create(key, || {
+                let composed = module
+                    .get_or_init(|| {
+                        shader_module(device, &WAVEFRONT, &defs).map_err(|e| format!("{e:#}"))
+                    })
+                    .as_ref()
+                    .map_err(|e| anyhow!("{e}"))?;
+                pipeline_from_module(device, composed, entry, layout)
+            })
+        };
+        let shade_kernel = |class_def: Option<&str>| {
             let mut all = defs.clone();
             all.extend(class_def);
             let key = PipelineKey::new(&WAVEFRONT, &all, "shade", paths.0);
@@ -259,17 +275,37 @@ impl Wavefront {
                 pipeline_from_module(device, &module, "shade", &paths_pipeline_layout)
             })
         };
-        // Classes no primitive uses get no kernel and no dispatches.
-        let shade = if options.material_sorting {
-            ["SHADE_DIFFUSE", "SHADE_SPECULAR", "SHADE_PBR"]
+        let (shade, built) = std::thread::scope(|scope| {
+            let shade: Vec<_> = shade_classes
                 .iter()
-                .enumerate()
-                .filter(|(class, _)| setup.material_classes[*class])
-                .map(|(class, def)| Ok((class, shade_pipeline(Some(def))?)))
-                .collect::<Result<Vec<_>>>()?
-        } else {
-            vec![(0, shade_pipeline(None)?)]
-        };
+                .map(|&(class, def)| (class, scope.spawn(move || shade_kernel(def))))
+                .collect();
+            let built: Vec<_> = kernels
+                .map(|(entry, layout)| scope.spawn(move || kernel(entry, layout)))
+                .into_iter()
+                .collect();
+            let join = |h: std::thread::ScopedJoinHandle<'_, Result<wgpu::ComputePipeline>>| {
+                h.join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            };
+            let shade = shade
+                .into_iter()
+                .map(|(class, h)| Ok((class, join(h)?)))
+                .collect::<Result<Vec<_>>>();
+            let built = built.into_iter().map(join).collect::<Result<Vec<_>>>();
+            (shade, built)
+        });
+        let (shade, built) = (shade?, built?);
+        let [
+            begin_wave,
+            generate,
+            extend,
+            prepare_shade,
+            prepare_next,
+            connect,
+            finish,
+            accumulate,
+        ]: [wgpu::ComputePipeline; 8] = built.try_into().expect("one pipeline per kernel");
         let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
