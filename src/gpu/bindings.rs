@@ -5,6 +5,7 @@
 pub const SCENE_BINDINGS: u32 = 11;
 pub const FILM_BINDINGS: u32 = 4;
 
+#[derive(Clone)]
 pub struct BindGroupLayouts {
     pub scene: wgpu::BindGroupLayout,
     pub film: wgpu::BindGroupLayout,

@@ -9,6 +9,7 @@ use crate::gpu::shaders::PipelineCache;
 use anyhow::{Context, Result, bail};
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
 
 /// Storage buffers one kernel binds at most (scene 11, film 4).
 pub const REQUIRED_STORAGE_BUFFERS: u32 = 15;
@@ -51,6 +52,8 @@ impl fmt::Display for AdapterChoice {
     }
 }
 
+/// Cheap to clone: wgpu's handles and the cache are shared.
+#[derive(Clone)]
 pub struct GpuContext {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
@@ -59,7 +62,7 @@ pub struct GpuContext {
     pub features: wgpu::Features,
     pub layouts: BindGroupLayouts,
     /// The integrators' pipelines, shared by the jobs on this device.
-    pub pipelines: PipelineCache,
+    pub pipelines: Arc<PipelineCache>,
 }
 
 /// Lower is better.
@@ -204,7 +207,7 @@ impl GpuContext {
             limits,
             features,
             layouts,
-            pipelines: PipelineCache::default(),
+            pipelines: Arc::default(),
         })
     }
 

@@ -21,11 +21,14 @@
 //!   runs no trial.
 //!
 //! Both integrators give every sample the same value, so every pass,
-//! warm-up and trial included, is part of the image.
+//! warm-up and trial included, is part of the image. A job that may run the
+//! trial builds the wavefront on a thread from its start (`WavefrontBuild`).
 
 use super::schedule::{Schedule, units};
-use crate::integrator::{Integrator, IntegratorKind, IntegratorSetup};
-use anyhow::Result;
+use crate::gpu::GpuContext;
+use crate::integrator::{self, Integrator, IntegratorKind, IntegratorSetup};
+use anyhow::{Result, anyhow};
+use std::thread::JoinHandle;
 use std::time::Duration;
 
 /// Passes before the trial: the first ones are short and carry one-time
@@ -44,6 +47,29 @@ const TRIAL_LATEST_PASS: u32 = 12;
 /// means the megakernel.
 pub(super) fn needs_trial(material_classes: [bool; 3], adapter: wgpu::DeviceType) -> bool {
     adapter == wgpu::DeviceType::Cpu || material_classes.iter().filter(|&&used| used).count() > 1
+}
+
+/// The wavefront of a job that may run the trial, built on a thread of its
+/// own from the job's start: on a GPU it compiles while the megakernel's
+/// first passes render, so the trial rarely waits for it.
+pub(super) struct WavefrontBuild(JoinHandle<Result<Box<dyn Integrator + Send>>>);
+
+impl WavefrontBuild {
+    pub fn spawn(ctx: &GpuContext, setup: &IntegratorSetup) -> Self {
+        let ctx = ctx.clone();
+        let setup = IntegratorSetup {
+            kind: IntegratorKind::Wavefront,
+            ..*setup
+        };
+        WavefrontBuild(std::thread::spawn(move || integrator::create(&ctx, &setup)))
+    }
+
+    /// Waits for the build.
+    pub fn finish(self) -> Result<Box<dyn Integrator + Send>> {
+        self.0
+            .join()
+            .unwrap_or_else(|_| Err(anyhow!("building the wavefront integrator panicked")))
+    }
 }
 
 /// The integrator rendering a job's passes, and which one it is.

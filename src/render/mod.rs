@@ -23,7 +23,7 @@ mod auto;
 mod schedule;
 
 pub use auto::TrialTimes;
-use auto::{Active, AutoTrial, Role};
+use auto::{Active, AutoTrial, Role, WavefrontBuild};
 use schedule::{Schedule, units};
 
 pub const DEFAULT_WIDTH: u32 = 512;
@@ -128,6 +128,8 @@ pub struct RenderStats {
     pub non_finite: u64,
     pub passes: u32,
     pub bvh_build_time: Duration,
+    /// Time the job waited for pipelines: building its integrator and, for
+    /// `auto`, the wait for the wavefront built beside the first passes.
     pub pipeline_time: Duration,
     pub scene_bytes: u64,
 }
@@ -141,6 +143,8 @@ pub struct RenderJob {
     /// swapped `active` for the next one.
     latest_pass_integrator: IntegratorKind,
     trial: Option<AutoTrial>,
+    /// The wavefront `trial` will switch to, while it builds.
+    wavefront_build: Option<WavefrontBuild>,
     trial_times: Option<TrialTimes>,
     profiler: Option<KernelProfiler>,
     frame_buffer: wgpu::Buffer,
@@ -222,14 +226,15 @@ impl RenderJob {
             material_classes: integrator::wavefront::material_classes(layout),
             tuning: settings.tuning,
         };
-        let t = Instant::now();
-        let integrator = integrator::create(ctx, &setup)?;
         let trial = (settings.integrator == IntegratorKind::Auto
             && auto::needs_trial(setup.material_classes, ctx.info.device_type))
         .then(|| {
             let pool = integrator::wavefront::pool_paths(&ctx.limits, &setup);
             AutoTrial::new(setup, pool, settings.pass_target)
         });
+        let wavefront_build = trial.as_ref().map(|_| WavefrontBuild::spawn(ctx, &setup));
+        let t = Instant::now();
+        let integrator = integrator::create(ctx, &setup)?;
         let pipeline_time = t.elapsed();
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
@@ -272,6 +277,7 @@ impl RenderJob {
             },
             latest_pass_integrator: setup.kind,
             trial,
+            wavefront_build,
             trial_times: None,
             profiler,
             frame_buffer,
@@ -300,9 +306,13 @@ impl RenderJob {
         let role = match &mut self.trial {
             Some(trial) => {
                 let pipeline_time = &mut self.pipeline_time;
+                let build = &mut self.wavefront_build;
                 trial.before_pass(self.passes, &mut self.active, &mut self.schedule, |setup| {
                     let t = Instant::now();
-                    let built = integrator::create(ctx, setup);
+                    let built = match build.take() {
+                        Some(build) => build.finish(),
+                        None => integrator::create(ctx, setup),
+                    };
                     *pipeline_time += t.elapsed();
                     built
                 })
