@@ -2,12 +2,11 @@
 //! itself (the measurements behind each rule are in docs/benchmarks.md,
 //! "The `auto` policy").
 //!
-//! - On a GPU, a scene whose surfaces all shade with one material class
-//!   renders with the megakernel: with nothing to sort, the wavefront only
-//!   adds its memory traffic. (On lavapipe the wavefront wins such scenes
-//!   too, so a CPU adapter always runs the trial.)
-//! - Otherwise the megakernel renders two warm-up passes and the wavefront
-//!   one (untimed: some drivers compile a pipeline at its first dispatch).
+//! - The wavefront builds on a thread of its own from the job's start
+//!   (`WavefrontBuild`) while the megakernel renders; the trial never
+//!   waits for it, it starts at the first pass after the build is done.
+//! - After at least two megakernel passes the wavefront renders one warm-up
+//!   pass (untimed: some drivers compile a pipeline at its first dispatch).
 //!   Then the megakernel renders a trial pass that fills the wavefront's
 //!   path pool, the wavefront one of the same size, and the integrator
 //!   with the lower time per row-sample renders the rest. A pass of a full
@@ -21,8 +20,11 @@
 //!   runs no trial.
 //!
 //! Both integrators give every sample the same value, so every pass,
-//! warm-up and trial included, is part of the image. A job that may run the
-//! trial builds the wavefront on a thread from its start (`WavefrontBuild`).
+//! warm-up and trial included, is part of the image.
+//!
+//! Every scene runs the trial, one material class included: on the H100
+//! the wavefront renders the bunny box (diffuse only, 69k triangles) 1.3x
+//! faster at 512², and a one-class rule sent it to the megakernel.
 
 use super::schedule::{Schedule, units};
 use crate::gpu::GpuContext;
@@ -42,16 +44,8 @@ const TRIAL_SHARE: f64 = 4.0;
 /// The fallback trial runs at this pass at the latest.
 const TRIAL_LATEST_PASS: u32 = 12;
 
-/// Whether `auto` needs a trial for a scene that uses these material
-/// classes (`wavefront::material_classes`) on this kind of adapter; false
-/// means the megakernel.
-pub(super) fn needs_trial(material_classes: [bool; 3], adapter: wgpu::DeviceType) -> bool {
-    adapter == wgpu::DeviceType::Cpu || material_classes.iter().filter(|&&used| used).count() > 1
-}
-
-/// The wavefront of a job that may run the trial, built on a thread of its
-/// own from the job's start: on a GPU it compiles while the megakernel's
-/// first passes render, so the trial rarely waits for it.
+/// The wavefront of an `auto` job, built on a thread of its own from the
+/// job's start: it compiles while the megakernel renders.
 pub(super) struct WavefrontBuild(JoinHandle<Result<Box<dyn Integrator + Send>>>);
 
 impl WavefrontBuild {
@@ -62,6 +56,10 @@ impl WavefrontBuild {
             ..*setup
         };
         WavefrontBuild(std::thread::spawn(move || integrator::create(&ctx, &setup)))
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.0.is_finished()
     }
 
     /// Waits for the build.
@@ -174,14 +172,14 @@ impl AutoTrial {
     }
 
     /// Plans the next pass after `passes` passes: may switch the active
-    /// integrator (building the wavefront with `build_wavefront`) and size
-    /// the pass.
+    /// integrator and size the pass. `built_wavefront` gives the wavefront
+    /// built for the given setup, or None while it is still building.
     pub fn before_pass(
         &mut self,
         passes: u32,
         active: &mut Active,
         schedule: &mut Schedule,
-        build_wavefront: impl FnOnce(&IntegratorSetup) -> Result<Box<dyn Integrator + Send>>,
+        built_wavefront: impl FnOnce(&IntegratorSetup) -> Option<Result<Box<dyn Integrator + Send>>>,
     ) -> Role {
         let Some(last) = self
             .megakernel_last
@@ -195,17 +193,19 @@ impl AutoTrial {
                     self.stage = Stage::Done;
                     return Role::Render;
                 }
-                let built = build_wavefront(&IntegratorSetup {
+                let built = built_wavefront(&IntegratorSetup {
                     kind: IntegratorKind::Wavefront,
                     ..self.setup
                 });
                 match built {
-                    Ok(wavefront) => {
+                    // Still compiling: the megakernel renders on.
+                    None => Role::Render,
+                    Some(Ok(wavefront)) => {
                         let megakernel = active.swap(wavefront, IntegratorKind::Wavefront);
                         self.stage = Stage::WarmingWavefront(megakernel);
                         Role::WarmUp
                     }
-                    Err(e) => {
+                    Some(Err(e)) => {
                         tracing::warn!("auto keeps the megakernel: {e:#}");
                         self.stage = Stage::Done;
                         Role::Render
@@ -347,6 +347,8 @@ mod tests {
         megakernel: f64,
         wavefront: f64,
         warm_up_factor: f64,
+        /// Passes rendered before the wavefront's build is done.
+        build_passes: u32,
     }
 
     /// The megakernel's trial pass (its index and shape), what the trial
@@ -376,7 +378,7 @@ mod tests {
         while !schedule.finished() {
             let role = trial.before_pass(passes, &mut active, &mut schedule, |setup| {
                 assert_eq!(setup.kind, IntegratorKind::Wavefront);
-                Ok(Box::new(Idle))
+                (passes >= speeds.build_passes).then(|| Ok(Box::new(Idle) as _))
             });
             let pass = schedule.next();
             if role == Role::Trial && active.kind == IntegratorKind::Megakernel {
@@ -414,6 +416,7 @@ mod tests {
             megakernel: 1.8e-3 / 512.0,
             wavefront: 1.15e-3 / 512.0,
             warm_up_factor: 3.0,
+            build_passes: 0,
         };
         let (pass, times, last) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
         let (index, pass) = pass.expect("a trial pass");
@@ -439,6 +442,7 @@ mod tests {
             megakernel: 6.5e-3 / 1080.0,
             wavefront: 5e-3 / 1080.0,
             warm_up_factor: 3.0,
+            build_passes: 0,
         };
         let (pass, _, _) = simulate((1920, 1080, 256), hd, 1 << 21);
         let (index, pass) = pass.expect("a trial pass");
@@ -460,6 +464,7 @@ mod tests {
                 megakernel: seconds_per_unit,
                 wavefront: seconds_per_unit,
                 warm_up_factor: 50.0,
+                build_passes: 0,
             };
             let (pass, times, _) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
             let (_, pass) = pass.expect("a trial pass");
@@ -481,6 +486,7 @@ mod tests {
             megakernel: 1.8e-3 / 512.0,
             wavefront: 1e-3 / 512.0,
             warm_up_factor: 1.0,
+            build_passes: 0,
         };
         let (pass, times, last) = simulate((512, 512, 16), speeds, 8 * 512 * 512);
         assert!(pass.is_none() && times.is_none(), "{pass:?}");
@@ -488,11 +494,27 @@ mod tests {
     }
 
     #[test]
-    fn one_material_class_needs_no_trial_on_a_gpu() {
-        let gpu = wgpu::DeviceType::DiscreteGpu;
-        assert!(!needs_trial([false, false, true], gpu));
-        assert!(!needs_trial([true, false, false], gpu));
-        assert!(needs_trial([true, true, false], gpu));
-        assert!(needs_trial([false, false, true], wgpu::DeviceType::Cpu));
+    fn the_trial_waits_for_the_wavefront_build_without_blocking() {
+        // The build is done only after pass 6: the megakernel renders
+        // until then, and the trial follows.
+        let speeds = Speeds {
+            megakernel: 1.8e-3 / 512.0,
+            wavefront: 1.15e-3 / 512.0,
+            warm_up_factor: 3.0,
+            build_passes: 6,
+        };
+        let (pass, times, last) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
+        let (index, _) = pass.expect("a trial pass");
+        assert!(index > 6, "trial at pass {index}");
+        assert!(times.is_some());
+        assert_eq!(last, IntegratorKind::Wavefront);
+        // A build that outlasts the job: no trial, the megakernel throughout.
+        let never = Speeds {
+            build_passes: u32::MAX,
+            ..speeds
+        };
+        let (pass, times, last) = simulate((512, 512, 256), never, 8 * 512 * 512);
+        assert!(pass.is_none() && times.is_none());
+        assert_eq!(last, IntegratorKind::Megakernel);
     }
 }

@@ -226,9 +226,7 @@ impl RenderJob {
             material_classes: integrator::wavefront::material_classes(layout),
             tuning: settings.tuning,
         };
-        let trial = (settings.integrator == IntegratorKind::Auto
-            && auto::needs_trial(setup.material_classes, ctx.info.device_type))
-        .then(|| {
+        let trial = (settings.integrator == IntegratorKind::Auto).then(|| {
             let pool = integrator::wavefront::pool_paths(&ctx.limits, &setup);
             AutoTrial::new(setup, pool, settings.pass_target)
         });
@@ -308,13 +306,16 @@ impl RenderJob {
                 let pipeline_time = &mut self.pipeline_time;
                 let build = &mut self.wavefront_build;
                 trial.before_pass(self.passes, &mut self.active, &mut self.schedule, |setup| {
+                    if build.as_ref().is_some_and(|b| !b.is_finished()) {
+                        return None;
+                    }
                     let t = Instant::now();
                     let built = match build.take() {
                         Some(build) => build.finish(),
                         None => integrator::create(ctx, setup),
                     };
                     *pipeline_time += t.elapsed();
-                    built
+                    Some(built)
                 })
             }
             None => Role::Render,
