@@ -2,9 +2,11 @@
 //! itself (the measurements behind each rule are in docs/benchmarks.md,
 //! "The `auto` policy").
 //!
-//! - The wavefront builds on a thread of its own from the job's start
-//!   (`WavefrontBuild`) while the megakernel renders; the trial never
-//!   waits for it, it starts at the first pass after the build is done.
+//! - On a GPU the wavefront builds on a thread of its own from the job's
+//!   start (`WavefrontBuild`) while the megakernel renders; the trial never
+//!   waits for it, it starts at the first pass after the build is done. (A
+//!   CPU adapter renders on the cores the build would take: it builds the
+//!   wavefront when the trial starts.)
 //! - After at least two megakernel passes the wavefront renders one warm-up
 //!   pass (untimed: some drivers compile a pipeline at its first dispatch).
 //!   Then the megakernel renders a trial pass that fills the wavefront's

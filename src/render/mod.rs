@@ -230,7 +230,10 @@ impl RenderJob {
             let pool = integrator::wavefront::pool_paths(&ctx.limits, &setup);
             AutoTrial::new(setup, pool, settings.pass_target)
         });
-        let wavefront_build = trial.as_ref().map(|_| WavefrontBuild::spawn(ctx, &setup));
+        // On a CPU adapter the build would take the cores the render runs
+        // on: there the wavefront is built when the trial starts.
+        let wavefront_build = (trial.is_some() && ctx.info.device_type != wgpu::DeviceType::Cpu)
+            .then(|| WavefrontBuild::spawn(ctx, &setup));
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;
         let pipeline_time = t.elapsed();

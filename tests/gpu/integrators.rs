@@ -176,11 +176,10 @@ fn auto_measures_both_integrators_and_renders_the_same_image() {
     assert!(share <= 0.01, "{:.1}% of pixels differ", share * 100.0);
 }
 
-/// The furnace's one surface is diffuse: with one material class `auto`
-/// renders with the megakernel on a GPU and spends no trial; on a CPU
-/// adapter (lavapipe, where the wavefront wins such scenes too) it measures.
+/// The furnace's one surface is diffuse: with nothing to sort `auto` still
+/// measures (on the H100 the wavefront wins the diffuse-only bunny box).
 #[test]
-fn auto_skips_the_trial_for_one_material_class_on_gpus_only() {
+fn auto_measures_a_scene_of_one_material_class_too() {
     let scene = load(&repo("scenes/furnace.json"));
     let (_, stats) = render_checked(
         &scene,
@@ -189,12 +188,8 @@ fn auto_skips_the_trial_for_one_material_class_on_gpus_only() {
             ..settings(32, 32, 64)
         },
     );
-    if gpu().info.device_type == wgpu::DeviceType::Cpu {
-        assert!(stats.trial.is_some(), "{stats:?}");
-    } else {
-        assert_eq!(stats.integrator, IntegratorKind::Megakernel);
-        assert_eq!(stats.trial, None);
-    }
+    let trial = stats.trial.expect("the trial ran within 64 spp");
+    assert_eq!(stats.integrator, trial.faster());
 }
 
 /// Jobs on one device share compiled pipelines by what specialises them. A
