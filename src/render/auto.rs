@@ -406,20 +406,23 @@ mod tests {
         (trial_pass, times, active.kind)
     }
 
+    /// 512² on a fast GPU: 1.8 ms per sample of the image for the
+    /// megakernel, 1.15 for the wavefront.
+    const FAST_512: Speeds = Speeds {
+        megakernel: 1.8e-3 / 512.0,
+        wavefront: 1.15e-3 / 512.0,
+        warm_up_factor: 3.0,
+        build_passes: 0,
+    };
+
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() <= 1e-9 * b.abs()
     }
 
     #[test]
     fn a_fast_gpu_measures_a_full_pool_early_and_keeps_the_faster() {
-        // 512², 1.8 ms per sample of the image for the megakernel, 1.15 for
-        // the wavefront; the pool holds 8 spp.
-        let speeds = Speeds {
-            megakernel: 1.8e-3 / 512.0,
-            wavefront: 1.15e-3 / 512.0,
-            warm_up_factor: 3.0,
-            build_passes: 0,
-        };
+        // The pool holds 8 spp.
+        let speeds = FAST_512;
         let (pass, times, last) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
         let (index, pass) = pass.expect("a trial pass");
         assert_eq!(
@@ -500,10 +503,8 @@ mod tests {
         // The build is done only after pass 6: the megakernel renders
         // until then, and the trial follows.
         let speeds = Speeds {
-            megakernel: 1.8e-3 / 512.0,
-            wavefront: 1.15e-3 / 512.0,
-            warm_up_factor: 3.0,
             build_passes: 6,
+            ..FAST_512
         };
         let (pass, times, last) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
         let (index, _) = pass.expect("a trial pass");
