@@ -173,6 +173,12 @@ impl AutoTrial {
         }
     }
 
+    /// Whether the trial ended without measuring (the job is too short for
+    /// it, or the wavefront failed to build): the megakernel renders the rest.
+    pub fn gave_up(&self) -> bool {
+        matches!(self.stage, Stage::Done)
+    }
+
     /// Plans the next pass after `passes` passes: may switch the active
     /// integrator and size the pass. `built_wavefront` gives the wavefront
     /// built for the given setup, or None while it is still building.
@@ -382,6 +388,15 @@ mod tests {
                 assert_eq!(setup.kind, IntegratorKind::Wavefront);
                 (passes >= speeds.build_passes).then(|| Ok(Box::new(Idle) as _))
             });
+            // The job drops a trial that gave up (and the wavefront's pool):
+            // it must not be mid-way.
+            if trial.gave_up() && times.is_none() {
+                assert_eq!(
+                    (role, active.kind),
+                    (Role::Render, IntegratorKind::Megakernel),
+                    "pass {passes}"
+                );
+            }
             let pass = schedule.next();
             if role == Role::Trial && active.kind == IntegratorKind::Megakernel {
                 trial_pass = Some((passes, pass));

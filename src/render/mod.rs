@@ -323,6 +323,12 @@ impl RenderJob {
             }
             None => Role::Render,
         };
+        if self.trial.as_ref().is_some_and(AutoTrial::gave_up) {
+            // Frees the wavefront's path pool (hundreds of MiB) once its
+            // build is done, instead of at the job's end.
+            self.trial = None;
+            self.wavefront_build = None;
+        }
         let start = Instant::now();
         self.started.get_or_insert(start);
         let pass = self.schedule.next();
