@@ -615,6 +615,13 @@ fn convergence(
     }
 }
 
+/// Empties the device's pipeline cache and the idle shader composers, so
+/// the next job composes and compiles its kernels as a fresh process does.
+fn forget_compiled_shaders(ctx: &GpuContext) {
+    ctx.pipelines.clear();
+    crate::gpu::shaders::forget_composers();
+}
+
 fn measure_scene(
     ctx: &GpuContext,
     bench_scene: &BenchScene,
@@ -632,7 +639,7 @@ fn measure_scene(
         let s = settings(options, kind, 1, i as u32);
         // The reference render built these pipelines; time them as a
         // fresh process would build them.
-        ctx.pipelines.clear();
+        forget_compiled_shaders(ctx);
         let (job, points, warm_up) = convergence(ctx, scene, s, reference, options.max_spp)?;
         let stats = job.stats();
         let live = job.live_paths_per_bounce(ctx)?;
@@ -1106,7 +1113,7 @@ fn auto_check(
     for run in 0..AUTO_CHECK_RUNS {
         for (i, kind) in kinds.into_iter().enumerate() {
             // As the CLI runs them: each job builds its pipelines.
-            ctx.pipelines.clear();
+            forget_compiled_shaders(ctx);
             let mut job =
                 RenderJob::new(ctx, scene, settings(options, kind, options.max_spp, run))?;
             let stats = job.run(ctx, |_| {})?;

@@ -84,6 +84,18 @@ const fn kernel(path: &'static str, source: &'static str) -> KernelSource {
 
 /// Composes `kernel` with the given defs into a validated naga module.
 pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Module> {
+    let mut composer = COMPOSERS.take()?;
+    let module = compose_with(&mut composer, kernel, defs)?;
+    // A composer whose composition failed is dropped, not trusted again.
+    COMPOSERS.put_back(composer);
+    Ok(module)
+}
+
+fn compose_with(
+    composer: &mut Composer,
+    kernel: &KernelSource,
+    defs: &[&str],
+) -> Result<wgpu::naga::Module> {
     // "NAME" switches an #ifdef on; "NAME=8" also substitutes #{NAME} by 8.
     let mut shader_defs: HashMap<String, ShaderDefValue> = HashMap::new();
     for d in defs {
@@ -99,6 +111,61 @@ pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Modul
             }
         }
     }
+    let made = composer.make_naga_module(NagaModuleDescriptor {
+        source: kernel.source,
+        file_path: kernel.path,
+        shader_type: ShaderType::Wgsl,
+        shader_defs,
+        additional_imports: &[],
+    });
+    made.map_err(|e| anyhow!("shader {}: {}", kernel.path, e.emit_to_string(composer)))
+}
+
+/// Drops the idle composers, so the next composition starts from the
+/// unspecialised modules as a fresh process does (the bench's timings).
+pub fn forget_composers() {
+    COMPOSERS.forget();
+}
+
+/// Composers holding every module of `MODULES`, kept between compositions:
+/// adding the modules is about a quarter of a first composition, and a
+/// composer keeps each module it has specialised to a set of defs, so a
+/// later kernel importing it with the same defs composes in a tenth of the
+/// time. A composer serves one composition at a time; parallel compositions
+/// each take one (a new one when none is idle).
+struct ComposerPool {
+    idle: Mutex<Vec<Composer>>,
+}
+
+static COMPOSERS: ComposerPool = ComposerPool {
+    idle: Mutex::new(Vec::new()),
+};
+
+impl ComposerPool {
+    fn take(&self) -> Result<Composer> {
+        match self.lock().pop() {
+            Some(composer) => Ok(composer),
+            None => new_composer(),
+        }
+    }
+
+    fn forget(&self) {
+        self.lock().clear();
+    }
+
+    fn put_back(&self, composer: Composer) {
+        self.lock().push(composer);
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Composer>> {
+        self.idle
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+/// A composer holding every module of `MODULES` (unspecialised).
+fn new_composer() -> Result<Composer> {
     let mut composer = Composer::default();
     for (path, source) in MODULES {
         let added = composer.add_composable_module(ComposableModuleDescriptor {
@@ -116,14 +183,7 @@ pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Modul
             ));
         }
     }
-    let made = composer.make_naga_module(NagaModuleDescriptor {
-        source: kernel.source,
-        file_path: kernel.path,
-        shader_type: ShaderType::Wgsl,
-        shader_defs,
-        additional_imports: &[],
-    });
-    made.map_err(|e| anyhow!("shader {}: {}", kernel.path, e.emit_to_string(&composer)))
+    Ok(composer)
 }
 
 /// Compiles `kernel` to a compute pipeline, turning wgpu validation errors
@@ -252,5 +312,43 @@ impl PipelineCache {
         self.pipelines
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A composer that has specialised the modules to other defs composes
+    /// exactly the module a fresh one does: its cache of specialised modules
+    /// must key on every def a module reads.
+    #[test]
+    fn a_reused_composer_composes_what_a_fresh_one_does() {
+        let base = ["TILE_WIDTH=8", "TILE_HEIGHT=8", "WAVEFRONT_GROUP=64"];
+        let scenes: [&[&str]; 4] = [
+            &[],
+            &["WIDE_BVH", "NEXT_EVENT_ESTIMATION"],
+            &[
+                "INSTANCES",
+                "ALPHA_TESTS",
+                "TRANSMISSION",
+                "ABSORBING_MEDIA",
+            ],
+            &["WIDE_BVH", "PUNCTUAL_LIGHTS", "SHADE_PBR"],
+        ];
+        let mut reused = new_composer().unwrap();
+        for kernel in [&MEGAKERNEL, &WAVEFRONT] {
+            let mut distinct = std::collections::HashSet::new();
+            for scene in scenes {
+                let defs: Vec<&str> = base.iter().chain(scene).copied().collect();
+                let fresh = compose_with(&mut new_composer().unwrap(), kernel, &defs).unwrap();
+                let again = compose_with(&mut reused, kernel, &defs).unwrap();
+                let fresh = format!("{fresh:?}");
+                assert_eq!(fresh, format!("{again:?}"), "{} with {defs:?}", kernel.path);
+                distinct.insert(fresh);
+            }
+            // The comparison sees the defs at all: each scene's module differs.
+            assert_eq!(distinct.len(), scenes.len(), "{}", kernel.path);
+        }
     }
 }
