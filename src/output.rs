@@ -191,9 +191,8 @@ mod tests {
 
     #[test]
     fn exr_round_trips_linear_values() {
-        let dir = std::env::temp_dir().join(format!("caustic-exr-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.exr");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.exr");
         let img = Image::new(2, 1, vec![[0.25, 1.5, 100.0], [0.0, 1e-3, 7.0]]);
         img.write_exr(&path).unwrap();
         assert_eq!(Image::read_exr(&path).unwrap(), img);
