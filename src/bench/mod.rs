@@ -329,7 +329,9 @@ pub struct BenchReport {
 }
 
 /// Whole renders of `spp` as the CLI runs them (fresh jobs, first passes
-/// included), `AUTO_CHECK_RUNS` of each integrator, interleaved. `*_seconds`
+/// included), `AUTO_CHECK_RUNS` of each integrator, interleaved, after one
+/// unrecorded round (on the H100 Avocado's first round once ran 20-30%
+/// slower for every integrator, more than the 5% it checks). `*_seconds`
 /// are the render passes; `*_pipeline_seconds` the pipeline creation of
 /// the same job (`auto` builds the wavefront too when it runs a trial).
 #[derive(Clone, Debug, Serialize)]
@@ -1110,13 +1112,16 @@ fn auto_check(
     let mut seconds: [Vec<f64>; 3] = Default::default();
     let mut pipeline_seconds: [Vec<f64>; 3] = Default::default();
     let mut auto_chose = Vec::new();
-    for run in 0..AUTO_CHECK_RUNS {
+    for run in 0..=AUTO_CHECK_RUNS {
         for (i, kind) in kinds.into_iter().enumerate() {
             // As the CLI runs them: each job builds its pipelines.
             forget_compiled_shaders(ctx);
             let mut job =
                 RenderJob::new(ctx, scene, settings(options, kind, options.max_spp, run))?;
             let stats = job.run(ctx, |_| {})?;
+            if run == 0 {
+                continue;
+            }
             seconds[i].push(stats.elapsed.as_secs_f64());
             pipeline_seconds[i].push(stats.pipeline_time.as_secs_f64());
             if kind == IntegratorKind::Auto {
