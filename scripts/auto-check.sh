@@ -55,7 +55,12 @@ for line in open(sys.argv[1]):
     tag, asked, summary = line.split(" ", 2)
     summary = json.loads(summary)
     adapter = summary["adapter"]
-    runs[tag][asked].append((summary["seconds"], summary["pipeline_ms"] / 1e3, summary["integrator"]))
+    # What the trial chose; the integrator of the job's last pass can be a
+    # trial or warm-up pass.
+    trial = summary["auto_trial_seconds_per_row_sample"]
+    chose = summary["integrator"] if asked != "auto" else (
+        "no trial" if trial is None else min(trial, key=trial.get))
+    runs[tag][asked].append((summary["seconds"], summary["pipeline_ms"] / 1e3, chose))
 mean = lambda xs, pipelines=False: sum(s + p * pipelines for s, p, _ in xs) / len(xs)
 def vs_best(r, pipelines):
     best = min(mean(r["megakernel"], pipelines), mean(r["wavefront"], pipelines))

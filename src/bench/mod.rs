@@ -344,8 +344,10 @@ pub struct AutoCheck {
     pub megakernel_pipeline_seconds: Vec<f64>,
     pub wavefront_pipeline_seconds: Vec<f64>,
     pub auto_pipeline_seconds: Vec<f64>,
-    /// The integrator `auto` chose in each run.
-    pub auto_chose: Vec<IntegratorKind>,
+    /// The integrator `auto`'s trial chose in each run; null where the job
+    /// ended without a trial (the megakernel rendered it, but for a
+    /// wavefront warm-up pass if the trial started too late to finish).
+    pub auto_chose: Vec<Option<IntegratorKind>>,
     /// `auto`'s mean time over the faster integrator's, minus one: render
     /// passes only.
     pub auto_vs_best: f64,
@@ -1125,7 +1127,7 @@ fn auto_check(
             seconds[i].push(stats.elapsed.as_secs_f64());
             pipeline_seconds[i].push(stats.pipeline_time.as_secs_f64());
             if kind == IntegratorKind::Auto {
-                auto_chose.push(stats.integrator);
+                auto_chose.push(stats.trial.map(|t| t.faster()));
             }
         }
     }
@@ -1305,7 +1307,11 @@ fn summary(report: &BenchReport) -> String {
         };
         let mean_ms = |v: &[f64]| 1e3 * v.iter().sum::<f64>() / v.len() as f64;
         for a in &report.auto {
-            let chose: Vec<String> = a.auto_chose.iter().map(|k| format!("{k:?}")).collect();
+            let chose: Vec<String> = a
+                .auto_chose
+                .iter()
+                .map(|k| k.map_or("no trial".to_string(), |k| format!("{k:?}")))
+                .collect();
             let _ = writeln!(
                 md,
                 "| {} | {} | {} | {} | {} | {:.1} / {:.1} / {:.1} | {} | {:+.1}% | {:+.1}% |",

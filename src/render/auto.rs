@@ -8,13 +8,14 @@
 //!   CPU adapter renders on the cores the build would take: it builds the
 //!   wavefront when the trial starts.)
 //! - After at least two megakernel passes the wavefront renders one warm-up
-//!   pass (untimed: some drivers compile a pipeline at its first dispatch).
-//!   Then the megakernel renders a trial pass that fills the wavefront's
-//!   path pool, the wavefront one of the same size, and the integrator
-//!   with the lower time per row-sample renders the rest. A pass of a full
-//!   pool has only full waves, so the wavefront's time per path is the one
-//!   it keeps for the whole job; on a fast GPU at 512² the trial ends at
-//!   sample 21 of a 256 spp job.
+//!   pass (untimed: some drivers compile a pipeline at its first dispatch)
+//!   no larger than a job's first pass, however far the schedule has grown
+//!   by then. Then the megakernel renders a trial pass that fills the
+//!   wavefront's path pool once, the wavefront one of the same size, and
+//!   the integrator with the lower time per row-sample renders the rest. A
+//!   pass of a full pool has only full waves, so the wavefront's time per
+//!   path is the one it keeps for the whole job; on a fast GPU at 512² the
+//!   trial ends at sample 18 of a 256 spp job.
 //! - Where a pool-filling pass would run too long (slow adapters), or the
 //!   job is too short to spare one, the trial waits for a pass of half the
 //!   target length and measures the largest pass that fits in a few pass
@@ -28,7 +29,7 @@
 //! the wavefront renders the bunny box (diffuse only, 69k triangles) 1.3x
 //! faster at 512², and a one-class rule sent it to the megakernel.
 
-use super::schedule::{Schedule, units};
+use super::schedule::{Schedule, first_pass_units, units};
 use crate::gpu::GpuContext;
 use crate::integrator::{self, Integrator, IntegratorKind, IntegratorSetup};
 use anyhow::{Result, anyhow};
@@ -152,6 +153,11 @@ pub(super) struct AutoTrial {
     setup: IntegratorSetup,
     /// Row-samples of a pass that fills the wavefront's pool.
     pool_units: f64,
+    /// The schedule's pass size while the wavefront's warm-up pass runs at
+    /// the size of a job's first pass (a trial that starts late would
+    /// otherwise warm up on a pass grown to the target, rendering much of
+    /// the job with an integrator not yet measured).
+    resume_work: Option<f64>,
     /// The wall time a pass aims for.
     target: Duration,
     stage: Stage,
@@ -166,6 +172,7 @@ impl AutoTrial {
     pub fn new(setup: IntegratorSetup, pool_paths: u32, target: Duration) -> Self {
         AutoTrial {
             pool_units: pool_units(pool_paths, setup.width, setup.height),
+            resume_work: None,
             setup,
             target,
             stage: Stage::Warming,
@@ -211,6 +218,9 @@ impl AutoTrial {
                     Some(Ok(wavefront)) => {
                         let megakernel = active.swap(wavefront, IntegratorKind::Wavefront);
                         self.stage = Stage::WarmingWavefront(megakernel);
+                        self.resume_work = Some(schedule.work);
+                        let first = first_pass_units(self.setup.width, self.setup.height);
+                        schedule.work = schedule.work.min(first);
                         Role::WarmUp
                     }
                     Some(Err(e)) => {
@@ -221,6 +231,9 @@ impl AutoTrial {
                 }
             }
             Stage::MeasuringMegakernel(_) => {
+                if let Some(work) = self.resume_work.take() {
+                    schedule.work = work;
+                }
                 match megakernel_trial_work(self.pool_units, schedule, passes, last, self.target) {
                     Some(work) => {
                         schedule.work = work;
@@ -321,7 +334,7 @@ fn megakernel_trial_work(
     last: (Duration, f64),
     target: Duration,
 ) -> Option<f64> {
-    let work = schedule.work.max(pool_units);
+    let work = pool_units;
     let pool_pass = units(&schedule.pass_of(work));
     let estimate = last.0.as_secs_f64() / last.1 * pool_pass;
     let in_time = estimate <= TRIAL_STRETCH * target.as_secs_f64();
@@ -359,9 +372,18 @@ mod tests {
         build_passes: u32,
     }
 
-    /// The megakernel's trial pass (its index and shape), what the trial
-    /// measured, and the integrator that rendered the last pass.
-    type Outcome = (Option<(u32, Pass)>, Option<TrialTimes>, IntegratorKind);
+    /// What a simulated job did.
+    struct Outcome {
+        /// The megakernel's trial pass: its index and shape.
+        trial_pass: Option<(u32, Pass)>,
+        /// The wavefront's warm-up pass.
+        warm_up: Option<Pass>,
+        times: Option<TrialTimes>,
+        /// The integrator that rendered the last pass.
+        last: IntegratorKind,
+        /// The job's simulated wall time.
+        seconds: f64,
+    }
 
     /// Runs a whole job through the real trial on a simulated clock.
     fn simulate((width, height, spp): (u32, u32, u32), speeds: Speeds, pool_paths: u32) -> Outcome {
@@ -381,7 +403,8 @@ mod tests {
             kind: IntegratorKind::Megakernel,
         };
         let mut schedule = Schedule::new(width, height, spp);
-        let (mut trial_pass, mut times, mut warmed) = (None, None, false);
+        let (mut trial_pass, mut times, mut warm_up) = (None, None, None);
+        let mut total = 0.0;
         let mut passes = 0;
         while !schedule.finished() {
             let role = trial.before_pass(passes, &mut active, &mut schedule, |setup| {
@@ -406,11 +429,12 @@ mod tests {
                     IntegratorKind::Wavefront => speeds.wavefront,
                     _ => speeds.megakernel,
                 };
-            if active.kind == IntegratorKind::Wavefront && !warmed {
+            if active.kind == IntegratorKind::Wavefront && warm_up.is_none() {
                 assert_eq!(role, Role::WarmUp, "the wavefront's first pass is untimed");
                 seconds *= speeds.warm_up_factor;
-                warmed = true;
+                warm_up = Some(pass);
             }
+            total += seconds;
             let took = Duration::from_secs_f64(seconds);
             schedule.record(&pass, took, TARGET, role.resizes_schedule(active.kind));
             if let Some(t) = trial.after_pass(&mut active, role, took, units(&pass)) {
@@ -418,7 +442,13 @@ mod tests {
             }
             passes += 1;
         }
-        (trial_pass, times, active.kind)
+        Outcome {
+            trial_pass,
+            warm_up,
+            times,
+            last: active.kind,
+            seconds: total,
+        }
     }
 
     /// 512² on a fast GPU: 1.8 ms per sample of the image for the
@@ -438,11 +468,16 @@ mod tests {
     fn a_fast_gpu_measures_a_full_pool_early_and_keeps_the_faster() {
         // The pool holds 8 spp.
         let speeds = FAST_512;
-        let (pass, times, last) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
-        let (index, pass) = pass.expect("a trial pass");
+        let Outcome {
+            trial_pass,
+            times,
+            last,
+            ..
+        } = simulate((512, 512, 256), speeds, 8 * 512 * 512);
+        let (index, pass) = trial_pass.expect("a trial pass");
         assert_eq!(
             (index, pass.samples, pass.band_rows, pass.sample_offset),
-            (3, 8, 512, 5),
+            (4, 8, 512, 2),
             "{pass:?}"
         );
         let times = times.expect("both measured");
@@ -454,21 +489,21 @@ mod tests {
             wavefront: 2.5e-3 / 512.0,
             ..speeds
         };
-        let (_, _, last) = simulate((512, 512, 256), slower, 8 * 512 * 512);
+        let last = simulate((512, 512, 256), slower, 8 * 512 * 512).last;
         assert_eq!(last, IntegratorKind::Megakernel);
         // 1080p: the pool holds one sample round; the trial waits for the
-        // start of a round and takes the pass the schedule has grown to.
+        // start of a round and measures one.
         let hd = Speeds {
             megakernel: 6.5e-3 / 1080.0,
             wavefront: 5e-3 / 1080.0,
             warm_up_factor: 3.0,
             build_passes: 0,
         };
-        let (pass, _, _) = simulate((1920, 1080, 256), hd, 1 << 21);
-        let (index, pass) = pass.expect("a trial pass");
-        assert_eq!(pass.band_rows, 1080, "{pass:?}");
+        let trial_pass = simulate((1920, 1080, 256), hd, 1 << 21).trial_pass;
+        let (index, pass) = trial_pass.expect("a trial pass");
+        assert_eq!((pass.band_rows, pass.samples), (1080, 1), "{pass:?}");
         assert!(
-            pass.sample_offset + pass.samples <= 8 && index <= 7,
+            pass.sample_offset <= 8 && index <= 7,
             "pass {index}: {pass:?}"
         );
     }
@@ -486,8 +521,8 @@ mod tests {
                 warm_up_factor: 50.0,
                 build_passes: 0,
             };
-            let (pass, times, _) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
-            let (_, pass) = pass.expect("a trial pass");
+            let outcome = simulate((512, 512, 256), speeds, 8 * 512 * 512);
+            let (times, (_, pass)) = (outcome.times, outcome.trial_pass.expect("a trial pass"));
             let seconds = units(&pass) * seconds_per_unit;
             assert!(
                 seconds >= 2.0 * TARGET.as_secs_f64()
@@ -508,31 +543,54 @@ mod tests {
             warm_up_factor: 1.0,
             build_passes: 0,
         };
-        let (pass, times, last) = simulate((512, 512, 16), speeds, 8 * 512 * 512);
-        assert!(pass.is_none() && times.is_none(), "{pass:?}");
-        assert_eq!(last, IntegratorKind::Megakernel);
+        let outcome = simulate((512, 512, 16), speeds, 8 * 512 * 512);
+        assert!(outcome.trial_pass.is_none() && outcome.times.is_none());
+        assert_eq!(outcome.last, IntegratorKind::Megakernel);
     }
 
     #[test]
     fn the_trial_waits_for_the_wavefront_build_without_blocking() {
-        // The build is done only after pass 6: the megakernel renders
-        // until then, and the trial follows.
+        // The build is done only after pass 6, when the megakernel's passes
+        // have grown to the target: the trial follows, warming the
+        // wavefront up on a short pass and measuring one pool each.
         let speeds = Speeds {
             build_passes: 6,
             ..FAST_512
         };
-        let (pass, times, last) = simulate((512, 512, 256), speeds, 8 * 512 * 512);
-        let (index, _) = pass.expect("a trial pass");
+        let megakernel_only = 256.0 * 512.0 * speeds.megakernel;
+        let outcome = simulate((512, 512, 256), speeds, 8 * 512 * 512);
+        let (index, pass) = outcome.trial_pass.expect("a trial pass");
         assert!(index > 6, "trial at pass {index}");
-        assert!(times.is_some());
-        assert_eq!(last, IntegratorKind::Wavefront);
+        assert_eq!(
+            (pass.band_rows, pass.samples),
+            (512, 8),
+            "one pool: {pass:?}"
+        );
+        let warm_up = outcome.warm_up.expect("a warm-up pass");
+        assert!(units(&warm_up) <= 128.0, "{warm_up:?}");
+        assert!(outcome.times.is_some());
+        assert_eq!(outcome.last, IntegratorKind::Wavefront);
+        assert!(outcome.seconds < megakernel_only, "{} s", outcome.seconds);
+        // Where the wavefront is slower, the late trial costs under 5%.
+        let slower = Speeds {
+            wavefront: 2.5e-3 / 512.0,
+            ..speeds
+        };
+        let outcome = simulate((512, 512, 256), slower, 8 * 512 * 512);
+        assert!(outcome.times.is_some());
+        assert_eq!(outcome.last, IntegratorKind::Megakernel);
+        assert!(
+            outcome.seconds < 1.05 * megakernel_only,
+            "{} s against {megakernel_only} s",
+            outcome.seconds
+        );
         // A build that outlasts the job: no trial, the megakernel throughout.
         let never = Speeds {
             build_passes: u32::MAX,
             ..speeds
         };
-        let (pass, times, last) = simulate((512, 512, 256), never, 8 * 512 * 512);
-        assert!(pass.is_none() && times.is_none());
-        assert_eq!(last, IntegratorKind::Megakernel);
+        let outcome = simulate((512, 512, 256), never, 8 * 512 * 512);
+        assert!(outcome.trial_pass.is_none() && outcome.times.is_none());
+        assert_eq!(outcome.last, IntegratorKind::Megakernel);
     }
 }

@@ -230,13 +230,15 @@ impl RenderJob {
             let pool = integrator::wavefront::pool_paths(&ctx.limits, &setup);
             AutoTrial::new(setup, pool, settings.pass_target)
         });
-        // On a CPU adapter the build would take the cores the render runs
-        // on: there the wavefront is built when the trial starts.
-        let wavefront_build = (trial.is_some() && ctx.info.device_type != wgpu::DeviceType::Cpu)
-            .then(|| WavefrontBuild::spawn(ctx, &setup));
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;
         let pipeline_time = t.elapsed();
+        // Started after the megakernel: built beside it, the megakernel's
+        // pipeline took 63-66 ms instead of 43 on the H100, delaying the
+        // first pixels. On a CPU adapter the build would take the cores the
+        // render runs on: there the wavefront is built when the trial starts.
+        let wavefront_build = (trial.is_some() && ctx.info.device_type != wgpu::DeviceType::Cpu)
+            .then(|| WavefrontBuild::spawn(ctx, &setup));
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
             camera: GpuCamera::new(&scene.camera, layout.origin, aspect),

@@ -10,6 +10,12 @@ pub(super) fn units(pass: &Pass) -> f64 {
     pass.band_rows as f64 * pass.samples as f64
 }
 
+/// Row-samples of a job's first pass: about 64k pixel-samples, short on
+/// any adapter.
+pub(super) fn first_pass_units(width: u32, height: u32) -> f64 {
+    (65_536.0 / width as f64).clamp(1.0, height as f64)
+}
+
 #[derive(Clone, Debug)]
 pub(super) struct Schedule {
     height: u32,
@@ -24,14 +30,12 @@ pub(super) struct Schedule {
 
 impl Schedule {
     pub fn new(width: u32, height: u32, spp_target: u32) -> Self {
-        // A first pass of about 64k pixel-samples is short anywhere.
-        let work = (65_536.0 / width as f64).clamp(1.0, height as f64);
         Schedule {
             height,
             spp_target,
             spp_done: 0,
             rows_done: 0,
-            work,
+            work: first_pass_units(width, height),
         }
     }
 
