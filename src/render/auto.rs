@@ -2,11 +2,11 @@
 //! itself (the measurements behind each rule are in docs/benchmarks.md,
 //! "The `auto` policy").
 //!
-//! - On a GPU the wavefront builds on a thread of its own from the job's
-//!   start (`WavefrontBuild`) while the megakernel renders; the trial never
-//!   waits for it, it starts at the first pass after the build is done. (A
-//!   CPU adapter renders on the cores the build would take: it builds the
-//!   wavefront when the trial starts.)
+//! - On a GPU the wavefront builds on a thread of its own once the
+//!   megakernel's pipeline is made (`WavefrontBuild`), while the megakernel
+//!   renders; the trial never waits for it, it starts at the first pass
+//!   after the build is done. (A CPU adapter renders on the cores the build
+//!   would take: it builds the wavefront when the trial starts.)
 //! - After at least two megakernel passes the wavefront renders one warm-up
 //!   pass (untimed: some drivers compile a pipeline at its first dispatch)
 //!   no larger than a job's first pass, however far the schedule has grown
@@ -47,8 +47,8 @@ const TRIAL_SHARE: f64 = 4.0;
 /// The fallback trial runs at this pass at the latest.
 const TRIAL_LATEST_PASS: u32 = 12;
 
-/// The wavefront of an `auto` job, built on a thread of its own from the
-/// job's start: it compiles while the megakernel renders.
+/// The wavefront of an `auto` job, built on a thread of its own: it
+/// compiles while the megakernel renders.
 pub(super) struct WavefrontBuild(JoinHandle<Result<Box<dyn Integrator + Send>>>);
 
 impl WavefrontBuild {
