@@ -233,9 +233,9 @@ impl RenderJob {
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;
         let pipeline_time = t.elapsed();
-        // Started after the megakernel: built beside a wavefront with three
-        // shade kernels, the megakernel's pipeline took 63-66 ms instead of
-        // 43-46 on the H100, delaying the first pixels. On a CPU adapter the build would take the cores the
+        // Started after the megakernel: built beside the wavefront, the
+        // megakernel's pipeline took up to 63-66 ms instead of 43-46 on
+        // the H100, delaying the first pixels. On a CPU adapter the build would take the cores the
         // render runs on: there the wavefront is built when the trial starts.
         let wavefront_build = (trial.is_some() && ctx.info.device_type != wgpu::DeviceType::Cpu)
             .then(|| WavefrontBuild::spawn(ctx, &setup));
