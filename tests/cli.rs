@@ -266,6 +266,15 @@ fn bench_writes_results_summary_and_plots() {
         for key in ["auto_vs_best", "auto_vs_best_with_pipelines"] {
             assert!(check[key].as_f64().unwrap().is_finite(), "{key}: {check}");
         }
+        // The trial's choice per run, null where no trial finished.
+        let chose = check["auto_chose"].as_array().unwrap();
+        assert_eq!(chose.len(), 2, "{check}");
+        assert!(
+            chose
+                .iter()
+                .all(|c| c.is_null() || *c == "megakernel" || *c == "wavefront"),
+            "{check}"
+        );
     }
     for file in [
         "summary.md",
