@@ -334,13 +334,12 @@ fn megakernel_trial_work(
     last: (Duration, f64),
     target: Duration,
 ) -> Option<f64> {
-    let work = pool_units;
-    let pool_pass = units(&schedule.pass_of(work));
+    let pool_pass = units(&schedule.pass_of(pool_units));
     let estimate = last.0.as_secs_f64() / last.1 * pool_pass;
     let in_time = estimate <= TRIAL_STRETCH * target.as_secs_f64();
     let long_job = schedule.remaining_units() >= TRIAL_SHARE * pool_units;
     if pool_pass >= pool_units && in_time && long_job {
-        return Some(work);
+        return Some(pool_units);
     }
     let waited = last.0 >= target / 2 || passes >= TRIAL_LATEST_PASS;
     let longest = TRIAL_STRETCH * target.as_secs_f64() * last.1 / last.0.as_secs_f64().max(1e-6);
