@@ -296,38 +296,39 @@ impl Worker {
                 continue;
             }
             self.registry.dequeue(&s.job.id());
-            match RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone()) {
-                Ok(render) => {
-                    let denoiser = if self.oidn.is_some() {
-                        Some("oidn".to_string())
-                    } else {
-                        self.atrous.as_ref().map(|_| "atrous".to_string())
-                    };
-                    let integrator = render.progress().integrator;
-                    s.job.update(
-                        |i| {
-                            i.denoiser = denoiser;
-                            i.integrator = Some(integrator);
-                        },
-                        None,
-                    );
-                    s.job.set_state(JobState::Running, None);
-                    self.running.push_back(Active {
-                        job: s.job.clone(),
-                        render,
-                        time_limit: s.time_limit,
-                        tile_size: s.tile_size,
-                        stream_interval: s.stream_interval,
-                        last_publish: None,
-                        last_image: None,
-                        seq: 0,
-                        checkpoints: s.checkpoints.clone(),
-                        denoised: None,
-                        final_denoised: None,
-                    });
-                }
-                Err(e) => fail(&s.job, &format!("{e:#}")),
-            }
+            let started = guarded(&s.job, "starting", || {
+                RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone())
+            });
+            let Some(render) = started else {
+                continue;
+            };
+            let denoiser = if self.oidn.is_some() {
+                Some("oidn".to_string())
+            } else {
+                self.atrous.as_ref().map(|_| "atrous".to_string())
+            };
+            let integrator = render.progress().integrator;
+            s.job.update(
+                |i| {
+                    i.denoiser = denoiser;
+                    i.integrator = Some(integrator);
+                },
+                None,
+            );
+            s.job.set_state(JobState::Running, None);
+            self.running.push_back(Active {
+                job: s.job.clone(),
+                render,
+                time_limit: s.time_limit,
+                tile_size: s.tile_size,
+                stream_interval: s.stream_interval,
+                last_publish: None,
+                last_image: None,
+                seq: 0,
+                checkpoints: s.checkpoints.clone(),
+                denoised: None,
+                final_denoised: None,
+            });
         }
     }
 
@@ -335,15 +336,20 @@ impl Worker {
         let Some(mut active) = self.running.pop_front() else {
             return;
         };
+        let job = active.job.clone();
+        // A failed job is dropped here, with its GPU resources.
+        match guarded(&job, "rendering", || self.advance(&mut active)) {
+            Some(true) => self.finish(active),
+            Some(false) => self.running.push_back(active),
+            None => {}
+        }
+    }
+
+    /// Renders one pass of `active`, publishes and denoises where due.
+    /// Returns whether the job is finished.
+    fn advance(&self, active: &mut Active) -> anyhow::Result<bool> {
         let before = active.render.progress();
-        let step = active.render.step(&self.ctx);
-        let progress = match step {
-            Ok(p) => p,
-            Err(e) => {
-                fail(&active.job, &format!("{e:#}"));
-                return;
-            }
-        };
+        let progress = active.render.step(&self.ctx)?;
         let pixels = active.render.settings.width as u64 * active.render.settings.height as u64;
         let new_samples = (progress.spp_done - before.spp_done) as u64 * pixels;
         self.status
@@ -359,21 +365,14 @@ impl Worker {
             .last_publish
             .is_none_or(|t| t.elapsed() >= active.stream_interval);
         if due || finished {
-            if let Err(e) = publish(&self.ctx, &mut active) {
-                fail(&active.job, &format!("{e:#}"));
-                return;
-            }
-            if let Err(e) = self.checkpoint(&mut active, finished) {
+            publish(&self.ctx, active)?;
+            if let Err(e) = self.checkpoint(active, finished) {
                 tracing::warn!(job = %active.job.id(), "denoising failed: {e:#}");
             }
         } else {
-            update_progress(&active);
+            update_progress(active);
         }
-        if finished {
-            self.finish(active);
-        } else {
-            self.running.push_back(active);
-        }
+        Ok(finished)
     }
 
     /// Denoises at the job's checkpoints and at the end.
@@ -443,6 +442,30 @@ impl Worker {
                 Err(e) => fail(&job, &format!("saving the result: {e:#}")),
             }
         });
+    }
+}
+
+/// Runs a step of `job`'s work (`doing` names it): an error fails the
+/// job, and so does a panic (a bug, or a wgpu error no error scope caught,
+/// which wgpu raises as a panic), so that the worker renders on with the
+/// other jobs instead of dying with this one.
+fn guarded<T>(job: &Job, doing: &str, step: impl FnOnce() -> anyhow::Result<T>) -> Option<T> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(step)) {
+        Ok(Ok(value)) => Some(value),
+        Ok(Err(e)) => {
+            fail(job, &format!("{e:#}"));
+            None
+        }
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "no message".into());
+            tracing::error!(job = %job.id(), "internal error while {doing}: {what}");
+            fail(job, &format!("internal error while {doing}: {what}"));
+            None
+        }
     }
 }
 
@@ -521,4 +544,59 @@ fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
         .job
         .update(|i| set_progress(i, &progress, w, h), Some(frame));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::server::jobs::{JobInfo, JobSettings, new_job_id};
+
+    fn queued_job() -> Arc<Job> {
+        Job::new(JobInfo {
+            id: new_job_id(),
+            state: JobState::Queued,
+            queue_position: None,
+            width: 8,
+            height: 8,
+            spp_done: 0,
+            spp_target: 1,
+            elapsed_ms: 0,
+            samples_per_second: 0.0,
+            scene_format: "native".into(),
+            error: None,
+            warnings: Vec::new(),
+            denoiser: None,
+            integrator: None,
+            denoised_spp: None,
+            created: 0.0,
+            settings: JobSettings::default(),
+        })
+    }
+
+    /// A job whose work panics fails with the panic's message; the worker
+    /// goes on, and another job's step runs and returns its value.
+    #[test]
+    fn a_job_that_panics_fails_alone() {
+        let (job, other) = (queued_job(), queued_job());
+        let out: Option<()> = guarded(&job, "rendering", || panic!("index 9 out of bounds"));
+        assert_eq!(out, None);
+        let info = job.info();
+        assert_eq!(info.state, JobState::Failed);
+        assert_eq!(
+            info.error.as_deref(),
+            Some("internal error while rendering: index 9 out of bounds")
+        );
+        let formatted: Option<()> = guarded(&other, "starting", || panic!("pass {}", 3));
+        assert_eq!(formatted, None);
+        assert_eq!(
+            other.info().error.as_deref(),
+            Some("internal error while starting: pass 3")
+        );
+        let third = queued_job();
+        assert_eq!(guarded(&third, "rendering", || Ok(7)), Some(7));
+        assert_eq!(third.state(), JobState::Queued);
+        let failed: Option<()> = guarded(&third, "rendering", || anyhow::bail!("device lost"));
+        assert_eq!(failed, None);
+        assert_eq!(third.info().error.as_deref(), Some("device lost"));
+    }
 }
