@@ -15,3 +15,13 @@ pub mod output;
 pub mod render;
 pub mod scene;
 pub mod server;
+
+/// The message of a caught panic (`std::panic::catch_unwind`'s payload):
+/// the text of `panic!` with or without format arguments.
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
+    payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("no message")
+}

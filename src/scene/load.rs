@@ -34,14 +34,7 @@ pub fn load_scene_from_bytes(bytes: &[u8], assets: &dyn Assets) -> Result<(Scene
     }));
     match attempt {
         Ok(result) => result,
-        Err(panic) => {
-            let why = panic
-                .downcast_ref::<String>()
-                .map(String::as_str)
-                .or_else(|| panic.downcast_ref::<&str>().copied())
-                .unwrap_or("unknown error");
-            bail!("malformed scene file: {why}")
-        }
+        Err(panic) => bail!("malformed scene file: {}", crate::panic_message(&*panic)),
     }
 }
 

@@ -457,11 +457,7 @@ fn guarded<T>(job: &Job, doing: &str, step: impl FnOnce() -> anyhow::Result<T>) 
             None
         }
         Err(panic) => {
-            let what = panic
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "no message".into());
+            let what = crate::panic_message(&*panic);
             tracing::error!(job = %job.id(), "internal error while {doing}: {what}");
             fail(job, &format!("internal error while {doing}: {what}"));
             None
