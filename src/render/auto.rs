@@ -502,7 +502,7 @@ mod tests {
         let (index, pass) = trial_pass.expect("a trial pass");
         assert_eq!((pass.band_rows, pass.samples), (1080, 1), "{pass:?}");
         assert!(
-            pass.sample_offset <= 8 && index <= 7,
+            pass.sample_offset + pass.samples <= 8 && index <= 7,
             "pass {index}: {pass:?}"
         );
     }

@@ -129,7 +129,8 @@ pub struct RenderStats {
     pub passes: u32,
     pub bvh_build_time: Duration,
     /// Time the job waited for pipelines: building its integrator and, for
-    /// `auto`, the wait for the wavefront built beside the first passes.
+    /// `auto`, taking the wavefront (a finished build thread's on a GPU,
+    /// built there and then on a CPU adapter).
     pub pipeline_time: Duration,
     pub scene_bytes: u64,
 }
@@ -235,8 +236,9 @@ impl RenderJob {
         let pipeline_time = t.elapsed();
         // Started after the megakernel: built beside the wavefront, the
         // megakernel's pipeline took up to 63-66 ms instead of 43-46 on
-        // the H100, delaying the first pixels. On a CPU adapter the build would take the cores the
-        // render runs on: there the wavefront is built when the trial starts.
+        // the H100, delaying the first pixels. On a CPU adapter the build
+        // would take the cores the render runs on: there the wavefront is
+        // built when the trial starts.
         let wavefront_build = (trial.is_some() && ctx.info.device_type != wgpu::DeviceType::Cpu)
             .then(|| WavefrontBuild::spawn(ctx, &setup));
         let aspect = settings.width as f64 / settings.height as f64;
