@@ -12,7 +12,9 @@
 //!   no larger than a job's first pass, however far the schedule has grown
 //!   by then. Then the megakernel renders a trial pass that fills the
 //!   wavefront's path pool once, the wavefront one of the same size, and
-//!   the integrator with the lower time per row-sample renders the rest. A
+//!   the integrator with the lower time per row-sample renders the rest
+//!   (both are measured again, once, if the wavefront's trial pass was
+//!   slower than its warm-up: the adapter was busy with something else). A
 //!   pass of a full pool has only full waves, so the wavefront's time per
 //!   path is the one it keeps for the whole job; on a fast GPU at 512² the
 //!   trial ends at sample 18 of a 256 spp job.
@@ -164,6 +166,12 @@ pub(super) struct AutoTrial {
     /// The megakernel's last pass: wall time and row-samples (its speed
     /// sizes the trial; the wavefront's warm-up may have compiled).
     megakernel_last: Option<(Duration, f64)>,
+    /// Seconds per row-sample of the wavefront's warm-up pass: with its
+    /// compilation and a pool not yet full, more than a sound trial pass
+    /// of it takes.
+    wavefront_warm_up: Option<f64>,
+    /// Whether the trial was run again after a disturbed wavefront pass.
+    retried: bool,
 }
 
 impl AutoTrial {
@@ -177,6 +185,8 @@ impl AutoTrial {
             target,
             stage: Stage::Warming,
             megakernel_last: None,
+            wavefront_warm_up: None,
+            retried: false,
         }
     }
 
@@ -267,6 +277,7 @@ impl AutoTrial {
         let seconds_per_unit = took.as_secs_f64() / units;
         match std::mem::replace(&mut self.stage, Stage::Done) {
             Stage::WarmingWavefront(megakernel) => {
+                self.wavefront_warm_up = Some(seconds_per_unit);
                 let wavefront = active.swap(megakernel, IntegratorKind::Megakernel);
                 self.stage = Stage::MeasuringMegakernel(wavefront);
                 None
@@ -283,6 +294,20 @@ impl AutoTrial {
                 megakernel,
                 seconds_per_unit: megakernel_time,
             } => {
+                // Slower than its own warm-up: something else took the
+                // adapter (lavapipe shares the CPU; once in twelve bench
+                // jobs it ran 15x slower). Both integrators are measured
+                // again, once.
+                let disturbed = self
+                    .wavefront_warm_up
+                    .is_some_and(|warm_up| seconds_per_unit > warm_up);
+                if disturbed && !self.retried {
+                    tracing::debug!(seconds_per_unit, "auto trial disturbed; measuring again");
+                    self.retried = true;
+                    let wavefront = active.swap(megakernel, IntegratorKind::Megakernel);
+                    self.stage = Stage::MeasuringMegakernel(wavefront);
+                    return None;
+                }
                 let times = TrialTimes {
                     megakernel: megakernel_time,
                     wavefront: seconds_per_unit,
@@ -369,6 +394,8 @@ mod tests {
         warm_up_factor: f64,
         /// Passes rendered before the wavefront's build is done.
         build_passes: u32,
+        /// The wavefront's first trial passes, this many, take 15x longer.
+        disturbed_trials: u32,
     }
 
     /// What a simulated job did.
@@ -405,6 +432,7 @@ mod tests {
         let (mut trial_pass, mut times, mut warm_up) = (None, None, None);
         let mut total = 0.0;
         let mut passes = 0;
+        let mut wavefront_trials = 0;
         while !schedule.finished() {
             let role = trial.before_pass(passes, &mut active, &mut schedule, |setup| {
                 assert_eq!(setup.kind, IntegratorKind::Wavefront);
@@ -433,6 +461,12 @@ mod tests {
                 seconds *= speeds.warm_up_factor;
                 warm_up = Some(pass);
             }
+            if active.kind == IntegratorKind::Wavefront && role == Role::Trial {
+                if wavefront_trials < speeds.disturbed_trials {
+                    seconds *= 15.0;
+                }
+                wavefront_trials += 1;
+            }
             total += seconds;
             let took = Duration::from_secs_f64(seconds);
             schedule.record(&pass, took, TARGET, role.resizes_schedule(active.kind));
@@ -457,6 +491,7 @@ mod tests {
         wavefront: 1.15e-3 / 512.0,
         warm_up_factor: 3.0,
         build_passes: 0,
+        disturbed_trials: 0,
     };
 
     fn close(a: f64, b: f64) -> bool {
@@ -497,6 +532,7 @@ mod tests {
             wavefront: 5e-3 / 1080.0,
             warm_up_factor: 3.0,
             build_passes: 0,
+            disturbed_trials: 0,
         };
         let trial_pass = simulate((1920, 1080, 256), hd, 1 << 21).trial_pass;
         let (index, pass) = trial_pass.expect("a trial pass");
@@ -519,6 +555,7 @@ mod tests {
                 wavefront: seconds_per_unit,
                 warm_up_factor: 50.0,
                 build_passes: 0,
+                disturbed_trials: 0,
             };
             let outcome = simulate((512, 512, 256), speeds, 8 * 512 * 512);
             let (times, (_, pass)) = (outcome.times, outcome.trial_pass.expect("a trial pass"));
@@ -541,6 +578,7 @@ mod tests {
             wavefront: 1e-3 / 512.0,
             warm_up_factor: 1.0,
             build_passes: 0,
+            disturbed_trials: 0,
         };
         let outcome = simulate((512, 512, 16), speeds, 8 * 512 * 512);
         assert!(outcome.trial_pass.is_none() && outcome.times.is_none());
@@ -590,6 +628,35 @@ mod tests {
         };
         let outcome = simulate((512, 512, 256), never, 8 * 512 * 512);
         assert!(outcome.trial_pass.is_none() && outcome.times.is_none());
+        assert_eq!(outcome.last, IntegratorKind::Megakernel);
+    }
+
+    #[test]
+    fn a_disturbed_wavefront_trial_is_measured_again() {
+        // Lavapipe at 128², 64 spp (the pool holds the image): the
+        // wavefront twice as fast, its warm-up 4.6x slower than its
+        // passes, and its first trial pass 15x slower (the CPU was busy).
+        let speeds = Speeds {
+            megakernel: 6e-4,
+            wavefront: 3e-4,
+            warm_up_factor: 4.6,
+            build_passes: 0,
+            disturbed_trials: 1,
+        };
+        let outcome = simulate((128, 128, 64), speeds, 128 * 128);
+        let times = outcome.times.expect("both measured");
+        assert!(close(times.wavefront, speeds.wavefront), "{times:?}");
+        assert_eq!(outcome.last, IntegratorKind::Wavefront);
+        // Measured again once only: a second disturbed pass decides.
+        let outcome = simulate(
+            (128, 128, 64),
+            Speeds {
+                disturbed_trials: 2,
+                ..speeds
+            },
+            128 * 128,
+        );
+        assert!(outcome.times.is_some());
         assert_eq!(outcome.last, IntegratorKind::Megakernel);
     }
 }
