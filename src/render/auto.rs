@@ -13,8 +13,9 @@
 //!   by then. Then the megakernel renders a trial pass that fills the
 //!   wavefront's path pool once, the wavefront one of the same size, and
 //!   the integrator with the lower time per row-sample renders the rest
-//!   (both are measured again, once, if the wavefront's trial pass was
-//!   slower than its warm-up: the adapter was busy with something else). A
+//!   (CPU adapters measure two such pairs and keep each integrator's
+//!   faster pass; a pair whose wavefront pass was slower than its warm-up,
+//!   when the adapter was busy with something else, gets one pair more). A
 //!   pass of a full pool has only full waves, so the wavefront's time per
 //!   path is the one it keeps for the whole job; on a fast GPU at 512² the
 //!   trial ends at sample 18 of a 256 spp job.
@@ -170,14 +171,21 @@ pub(super) struct AutoTrial {
     /// compilation and a pool not yet full, more than a sound trial pass
     /// of it takes.
     wavefront_warm_up: Option<f64>,
-    /// Whether the trial was run again after a disturbed wavefront pass.
-    retried: bool,
+    /// Trial rounds (a pass of each integrator) still to measure after
+    /// the one under way.
+    rounds_left: u32,
+    /// Whether a disturbed round has been given a round more.
+    extra_round_given: bool,
+    /// Each integrator's fastest trial pass of the rounds measured.
+    best: Option<TrialTimes>,
 }
 
 impl AutoTrial {
     /// The trial for a job whose wavefront would hold `pool_paths` paths;
-    /// the megakernel renders first.
-    pub fn new(setup: IntegratorSetup, pool_paths: u32, target: Duration) -> Self {
+    /// the megakernel renders first. It measures `rounds` passes of each
+    /// integrator and keeps each one's fastest: more than one where pass
+    /// times vary (lavapipe's vary by up to 2x, as it shares the CPU).
+    pub fn new(setup: IntegratorSetup, pool_paths: u32, target: Duration, rounds: u32) -> Self {
         AutoTrial {
             pool_units: pool_units(pool_paths, setup.width, setup.height),
             resume_work: None,
@@ -186,7 +194,9 @@ impl AutoTrial {
             stage: Stage::Warming,
             megakernel_last: None,
             wavefront_warm_up: None,
-            retried: false,
+            rounds_left: rounds.max(1) - 1,
+            extra_round_given: false,
+            best: None,
         }
     }
 
@@ -294,24 +304,35 @@ impl AutoTrial {
                 megakernel,
                 seconds_per_unit: megakernel_time,
             } => {
+                let round = TrialTimes {
+                    megakernel: megakernel_time,
+                    wavefront: seconds_per_unit,
+                };
+                let times = match self.best {
+                    Some(best) => TrialTimes {
+                        megakernel: best.megakernel.min(round.megakernel),
+                        wavefront: best.wavefront.min(round.wavefront),
+                    },
+                    None => round,
+                };
                 // Slower than its own warm-up: something else took the
-                // adapter (lavapipe shares the CPU; once in twelve bench
-                // jobs it ran 15x slower). Both integrators are measured
-                // again, once.
+                // adapter (once in twelve lavapipe bench jobs the
+                // wavefront's pass ran 15x slower). A round more, once.
                 let disturbed = self
                     .wavefront_warm_up
                     .is_some_and(|warm_up| seconds_per_unit > warm_up);
-                if disturbed && !self.retried {
-                    tracing::debug!(seconds_per_unit, "auto trial disturbed; measuring again");
-                    self.retried = true;
+                if disturbed && !self.extra_round_given {
+                    self.extra_round_given = true;
+                    self.rounds_left += 1;
+                }
+                if self.rounds_left > 0 {
+                    tracing::debug!(?round, disturbed, "auto trial round");
+                    self.rounds_left -= 1;
+                    self.best = Some(times);
                     let wavefront = active.swap(megakernel, IntegratorKind::Megakernel);
                     self.stage = Stage::MeasuringMegakernel(wavefront);
                     return None;
                 }
-                let times = TrialTimes {
-                    megakernel: megakernel_time,
-                    wavefront: seconds_per_unit,
-                };
                 if times.faster() == IntegratorKind::Megakernel {
                     active.swap(megakernel, IntegratorKind::Megakernel);
                 }
@@ -396,6 +417,8 @@ mod tests {
         build_passes: u32,
         /// The wavefront's first trial passes, this many, take 15x longer.
         disturbed_trials: u32,
+        /// Trial rounds asked for (two on CPU adapters).
+        trial_rounds: u32,
     }
 
     /// What a simulated job did.
@@ -423,7 +446,7 @@ mod tests {
             material_classes: [true, true, true],
             tuning: Default::default(),
         };
-        let mut trial = AutoTrial::new(setup, pool_paths, TARGET);
+        let mut trial = AutoTrial::new(setup, pool_paths, TARGET, speeds.trial_rounds);
         let mut active = Active {
             integrator: Box::new(Idle),
             kind: IntegratorKind::Megakernel,
@@ -492,6 +515,7 @@ mod tests {
         warm_up_factor: 3.0,
         build_passes: 0,
         disturbed_trials: 0,
+        trial_rounds: 1,
     };
 
     fn close(a: f64, b: f64) -> bool {
@@ -533,6 +557,7 @@ mod tests {
             warm_up_factor: 3.0,
             build_passes: 0,
             disturbed_trials: 0,
+            trial_rounds: 1,
         };
         let trial_pass = simulate((1920, 1080, 256), hd, 1 << 21).trial_pass;
         let (index, pass) = trial_pass.expect("a trial pass");
@@ -556,6 +581,7 @@ mod tests {
                 warm_up_factor: 50.0,
                 build_passes: 0,
                 disturbed_trials: 0,
+                trial_rounds: 1,
             };
             let outcome = simulate((512, 512, 256), speeds, 8 * 512 * 512);
             let (times, (_, pass)) = (outcome.times, outcome.trial_pass.expect("a trial pass"));
@@ -579,6 +605,7 @@ mod tests {
             warm_up_factor: 1.0,
             build_passes: 0,
             disturbed_trials: 0,
+            trial_rounds: 1,
         };
         let outcome = simulate((512, 512, 16), speeds, 8 * 512 * 512);
         assert!(outcome.trial_pass.is_none() && outcome.times.is_none());
@@ -642,6 +669,7 @@ mod tests {
             warm_up_factor: 4.6,
             build_passes: 0,
             disturbed_trials: 1,
+            trial_rounds: 1,
         };
         let outcome = simulate((128, 128, 64), speeds, 128 * 128);
         let times = outcome.times.expect("both measured");
@@ -657,6 +685,31 @@ mod tests {
             128 * 128,
         );
         assert!(outcome.times.is_some());
+        assert_eq!(outcome.last, IntegratorKind::Megakernel);
+    }
+
+    #[test]
+    fn a_cpu_adapter_keeps_each_integrators_faster_of_two_rounds() {
+        // As above, but the disturbance is not caught by the warm-up (which
+        // compiled for 20 passes' time): the second round is.
+        let speeds = Speeds {
+            megakernel: 6e-4,
+            wavefront: 3e-4,
+            warm_up_factor: 20.0,
+            build_passes: 0,
+            disturbed_trials: 1,
+            trial_rounds: 2,
+        };
+        let outcome = simulate((128, 128, 64), speeds, 128 * 128);
+        let times = outcome.times.expect("both measured");
+        assert!(close(times.wavefront, speeds.wavefront), "{times:?}");
+        assert!(close(times.megakernel, speeds.megakernel), "{times:?}");
+        assert_eq!(outcome.last, IntegratorKind::Wavefront);
+        let one_round = Speeds {
+            trial_rounds: 1,
+            ..speeds
+        };
+        let outcome = simulate((128, 128, 64), one_round, 128 * 128);
         assert_eq!(outcome.last, IntegratorKind::Megakernel);
     }
 }

@@ -227,9 +227,12 @@ impl RenderJob {
             material_classes: integrator::wavefront::material_classes(layout),
             tuning: settings.tuning,
         };
+        let cpu_adapter = ctx.info.device_type == wgpu::DeviceType::Cpu;
+        // lavapipe's pass times vary by up to 2x: two trial rounds there.
+        let trial_rounds = if cpu_adapter { 2 } else { 1 };
         let trial = (settings.integrator == IntegratorKind::Auto).then(|| {
             let pool = integrator::wavefront::pool_paths(&ctx.limits, &setup);
-            AutoTrial::new(setup, pool, settings.pass_target)
+            AutoTrial::new(setup, pool, settings.pass_target, trial_rounds)
         });
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;
@@ -239,8 +242,8 @@ impl RenderJob {
         // the H100, delaying the first pixels. On a CPU adapter the build
         // would take the cores the render runs on: there the wavefront is
         // built when the trial starts.
-        let wavefront_build = (trial.is_some() && ctx.info.device_type != wgpu::DeviceType::Cpu)
-            .then(|| WavefrontBuild::spawn(ctx, &setup));
+        let wavefront_build =
+            (trial.is_some() && !cpu_adapter).then(|| WavefrontBuild::spawn(ctx, &setup));
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
             camera: GpuCamera::new(&scene.camera, layout.origin, aspect),
