@@ -658,18 +658,23 @@ mod tests {
         assert_eq!(outcome.last, IntegratorKind::Megakernel);
     }
 
+    /// Lavapipe at 128² (a pool holds the image): the wavefront twice as
+    /// fast, its warm-up 4.6x slower than its passes.
+    const LAVAPIPE_128: Speeds = Speeds {
+        megakernel: 6e-4,
+        wavefront: 3e-4,
+        warm_up_factor: 4.6,
+        build_passes: 0,
+        disturbed_trials: 0,
+        trial_rounds: 1,
+    };
+
     #[test]
     fn a_disturbed_wavefront_trial_is_measured_again() {
-        // Lavapipe at 128², 64 spp (the pool holds the image): the
-        // wavefront twice as fast, its warm-up 4.6x slower than its
-        // passes, and its first trial pass 15x slower (the CPU was busy).
+        // The wavefront's first trial pass 15x slower (the CPU was busy).
         let speeds = Speeds {
-            megakernel: 6e-4,
-            wavefront: 3e-4,
-            warm_up_factor: 4.6,
-            build_passes: 0,
             disturbed_trials: 1,
-            trial_rounds: 1,
+            ..LAVAPIPE_128
         };
         let outcome = simulate((128, 128, 64), speeds, 128 * 128);
         let times = outcome.times.expect("both measured");
@@ -693,12 +698,10 @@ mod tests {
         // As above, but the disturbance is not caught by the warm-up (which
         // compiled for 20 passes' time): the second round is.
         let speeds = Speeds {
-            megakernel: 6e-4,
-            wavefront: 3e-4,
             warm_up_factor: 20.0,
-            build_passes: 0,
             disturbed_trials: 1,
             trial_rounds: 2,
+            ..LAVAPIPE_128
         };
         let outcome = simulate((128, 128, 64), speeds, 128 * 128);
         let times = outcome.times.expect("both measured");
