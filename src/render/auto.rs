@@ -178,6 +178,9 @@ pub(super) struct AutoTrial {
     extra_round_given: bool,
     /// Each integrator's fastest trial pass of the rounds measured.
     best: Option<TrialTimes>,
+    /// The row-samples the first round's passes asked for: later rounds
+    /// follow at once with the same, however short the rest of the job.
+    round_work: Option<f64>,
 }
 
 impl AutoTrial {
@@ -197,6 +200,7 @@ impl AutoTrial {
             rounds_left: rounds.max(1) - 1,
             extra_round_given: false,
             best: None,
+            round_work: None,
         }
     }
 
@@ -254,8 +258,12 @@ impl AutoTrial {
                 if let Some(work) = self.resume_work.take() {
                     schedule.work = work;
                 }
-                match megakernel_trial_work(self.pool_units, schedule, passes, last, self.target) {
+                let work = self.round_work.or_else(|| {
+                    megakernel_trial_work(self.pool_units, schedule, passes, last, self.target)
+                });
+                match work {
                     Some(work) => {
+                        self.round_work = Some(work);
                         schedule.work = work;
                         Role::Trial
                     }
@@ -427,6 +435,8 @@ mod tests {
         trial_pass: Option<(u32, Pass)>,
         /// The wavefront's warm-up pass.
         warm_up: Option<Pass>,
+        /// The indices of the trial's passes, both integrators'.
+        trial_indices: Vec<u32>,
         times: Option<TrialTimes>,
         /// The integrator that rendered the last pass.
         last: IntegratorKind,
@@ -456,6 +466,7 @@ mod tests {
         let mut total = 0.0;
         let mut passes = 0;
         let mut wavefront_trials = 0;
+        let mut trial_indices = Vec::new();
         while !schedule.finished() {
             let role = trial.before_pass(passes, &mut active, &mut schedule, |setup| {
                 assert_eq!(setup.kind, IntegratorKind::Wavefront);
@@ -484,6 +495,9 @@ mod tests {
                 seconds *= speeds.warm_up_factor;
                 warm_up = Some(pass);
             }
+            if role == Role::Trial {
+                trial_indices.push(passes);
+            }
             if active.kind == IntegratorKind::Wavefront && role == Role::Trial {
                 if wavefront_trials < speeds.disturbed_trials {
                     seconds *= 15.0;
@@ -501,6 +515,7 @@ mod tests {
         Outcome {
             trial_pass,
             warm_up,
+            trial_indices,
             times,
             last: active.kind,
             seconds: total,
@@ -708,6 +723,12 @@ mod tests {
         assert!(close(times.wavefront, speeds.wavefront), "{times:?}");
         assert!(close(times.megakernel, speeds.megakernel), "{times:?}");
         assert_eq!(outcome.last, IntegratorKind::Wavefront);
+        // The rounds follow one another: four passes in a row.
+        let first = outcome.trial_indices[0];
+        assert_eq!(
+            outcome.trial_indices,
+            (first..first + 4).collect::<Vec<_>>()
+        );
         let one_round = Speeds {
             trial_rounds: 1,
             ..speeds
