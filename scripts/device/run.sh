@@ -19,11 +19,10 @@ cp /tmp/bench/results.json $OUT/; python3 scripts/device/auto-table.py /tmp/benc
 timeout 70 scripts/auto-check.sh $B $D/assets /tmp/ac > $OUT/ac.log 2>&1; echo "ac rc $? at $SECONDS"
 cat /tmp/ac/summary.md; cp /tmp/ac/summary.md /tmp/ac/renders.txt $OUT/
 S=/tmp/ac/bench-scenes/scenes
-cp scenes/materials.json $S/materials.json 2>/dev/null
 : > $OUT/bvh.txt
 for round in 1 2; do
   for s in showcase bunny materials hdri_spheres; do
-    scene=$S/$s/scene.json; [ $s = materials ] && scene=$S/materials.json
+    scene=$S/$s/scene.json; [ $s = materials ] && scene=/tmp/ac/materials.json
     for bvh in wide binary; do for i in megakernel wavefront; do
       [ $SECONDS -lt 200 ] || break 4
       t=$($B --adapter gpu render $scene --width 1920 --height 1080 --spp 256 --integrator $i --bvh $bvh -o /tmp/x.png | tr -d '\n')
