@@ -213,6 +213,31 @@ impl Film {
         Ok(snapshot.mean())
     }
 
+    /// Loads an accumulation taken by `snapshot` (with AOVs), so a job can
+    /// go on from it after a restart.
+    pub fn restore(&self, ctx: &GpuContext, snapshot: &FilmSnapshot) -> Result<()> {
+        let pixels = self.pixel_count() as usize;
+        anyhow::ensure!(
+            (snapshot.width, snapshot.height) == (self.width, self.height)
+                && snapshot.sum.len() == pixels
+                && snapshot.sum_sq.len() == pixels
+                && snapshot.aov.len() == 2 * pixels,
+            "the saved accumulation is {}x{}, the film {}x{}",
+            snapshot.width,
+            snapshot.height,
+            self.width,
+            self.height
+        );
+        ctx.queue
+            .write_buffer(&self.sum, 0, bytemuck::cast_slice(&snapshot.sum));
+        ctx.queue
+            .write_buffer(&self.sum_sq, 0, bytemuck::cast_slice(&snapshot.sum_sq));
+        ctx.queue
+            .write_buffer(&self.aov, 0, bytemuck::cast_slice(&snapshot.aov));
+        ctx.queue.submit([]);
+        Ok(())
+    }
+
     pub fn snapshot(&self, ctx: &GpuContext) -> Result<FilmSnapshot> {
         let bytes = self.pixel_count() * 16;
         let data = read_buffers(

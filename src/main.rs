@@ -13,6 +13,7 @@ use clap::{Args, Parser, Subcommand};
 use glam::Vec3;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use caustic::scene::DEFAULT_SCENE;
 
@@ -144,6 +145,35 @@ struct ServeArgs {
     /// Denoise checkpoints with the built-in a-trous filter even where Intel OIDN loads.
     #[arg(long, env = "CAUSTIC_NO_OIDN")]
     no_oidn: bool,
+    /// Decoded texture memory one scene may use (images at 4 bytes a texel,
+    /// environment maps at 12); larger scenes are refused with 413.
+    #[arg(long, env = "CAUSTIC_MAX_TEXTURE_MB", default_value_t = 256)]
+    max_texture_mb: u64,
+    /// Uploads read and parsed at once.
+    #[arg(long, env = "CAUSTIC_MAX_PARSING", default_value_t = 2)]
+    max_parsing: usize,
+    /// Open HTTP connections (capped below the process's descriptor limit).
+    #[arg(long, env = "CAUSTIC_MAX_CONNECTIONS", default_value_t = 1024)]
+    max_connections: usize,
+    /// Open WebSocket viewers.
+    #[arg(long, env = "CAUSTIC_MAX_VIEWERS", default_value_t = 256)]
+    max_viewers: usize,
+    /// Seconds a client has to send a request's headers (and that an idle
+    /// keep-alive connection stays open).
+    #[arg(long, env = "CAUSTIC_HEADER_TIMEOUT_S", default_value_t = 15)]
+    header_timeout_s: u64,
+    /// Seconds a client has to send a request's body.
+    #[arg(long, env = "CAUSTIC_BODY_TIMEOUT_S", default_value_t = 120)]
+    body_timeout_s: u64,
+    /// Finished jobs kept (the oldest beyond are deleted with their files).
+    #[arg(long, env = "CAUSTIC_KEEP_JOBS", default_value_t = 1000)]
+    keep_jobs: usize,
+    /// Disk space finished jobs may take, in GiB.
+    #[arg(long, env = "CAUSTIC_KEEP_GB", default_value_t = 20)]
+    keep_gb: u64,
+    /// Days a finished job is kept [forever].
+    #[arg(long, env = "CAUSTIC_KEEP_DAYS")]
+    keep_days: Option<f64>,
 }
 
 #[derive(Args)]
@@ -299,6 +329,15 @@ fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         if v == 0 {
             bail!("{name} must be at least 1");
         }
+    }
+    if let Some(c) = settings.environment {
+        scene.environment = scene::Environment::Constant(c);
+    }
+    // The flags changed the scene (camera, environment): its ranges again.
+    scene::validate::check(&scene).context("the scene with the command's options")?;
+    let aspect = settings.width as f64 / settings.height as f64;
+    for w in scene::validate::emptiness_warnings(&scene, aspect, settings.environment) {
+        eprintln!("warning: {w}");
     }
 
     let ctx = GpuContext::new(adapter)?;
@@ -470,10 +509,25 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
             max_height: args.max_resolution,
             max_spp: args.max_spp,
             max_triangles: args.max_triangles,
+            max_texture_bytes: args.max_texture_mb << 20,
         },
         max_running: args.max_running.max(1),
         initial_scene: (!args.no_default_scene).then(|| DEFAULT_SCENE.to_string()),
         oidn: !args.no_oidn,
+        max_parsing: args.max_parsing.max(1),
+        max_connections: caustic::server::connection_limit(args.max_connections),
+        max_viewers: args.max_viewers,
+        header_timeout: Duration::from_secs(args.header_timeout_s.max(1)),
+        body_timeout: Duration::from_secs(args.body_timeout_s.max(1)),
+        retention: caustic::server::Retention {
+            max_jobs: args.keep_jobs,
+            max_bytes: args.keep_gb << 30,
+            max_age: match args.keep_days {
+                Some(d) if !(d > 0.0 && d < 1e6) => bail!("--keep-days must be in (0, 1e6)"),
+                Some(d) => Some(Duration::from_secs_f64(d * 86_400.0)),
+                None => None,
+            },
+        },
         ..Default::default()
     };
     tracing::info!(data_dir = %config.data_dir.display(), "starting the server");

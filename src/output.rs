@@ -87,6 +87,17 @@ impl Image {
             .with_context(|| format!("writing {}", path.display()))
     }
 
+    /// The linear image as OpenEXR bytes (RGB, f32).
+    pub fn encode_exr(&self) -> Result<Vec<u8>> {
+        let data: Vec<f32> = self.pixels.iter().flatten().copied().collect();
+        let img = image::Rgb32FImage::from_raw(self.width, self.height, data)
+            .expect("pixel count matches size");
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::OpenExr)
+            .context("encoding EXR")?;
+        Ok(out.into_inner())
+    }
+
     pub fn write_exr(&self, path: &Path) -> Result<()> {
         let data: Vec<f32> = self.pixels.iter().flatten().copied().collect();
         let img = image::Rgb32FImage::from_raw(self.width, self.height, data)

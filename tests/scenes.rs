@@ -231,7 +231,7 @@ fn native_bad_input_names_the_field() {
                 r#"{ "type": "diffuse", "albedo": [0.5, 0.5, 0.5] }"#,
                 r#"{ "type": "dielectric", "ior": 1.5, "attenuation_color": [1, 0.5, 0.5], "attenuation_distance": 0 }"#,
             ),
-            "attenuation_distance above 0",
+            "attenuation_distance must be above 0",
         ),
         (
             NATIVE.replace(

@@ -135,6 +135,18 @@ pub struct RenderStats {
     pub scene_bytes: u64,
 }
 
+/// Where a job stands, enough to go on after a restart: the film's
+/// accumulation and the schedule's place (whole sample rounds done, rows of
+/// the next). The sampler is indexed by (pixel, sample index, seed), so the
+/// resumed job renders exactly the samples it had not.
+#[derive(Clone, Debug)]
+pub struct Resume {
+    pub film: FilmSnapshot,
+    pub spp_done: u32,
+    pub rows_done: u32,
+    pub elapsed: Duration,
+}
+
 pub struct RenderJob {
     pub settings: RenderSettings,
     scene: GpuScene,
@@ -424,6 +436,33 @@ impl RenderJob {
 
     pub fn snapshot(&self, ctx: &GpuContext) -> Result<FilmSnapshot> {
         self.film.snapshot(ctx)
+    }
+
+    /// The job's state for `resume` (reads the film back).
+    pub fn resume_state(&self, ctx: &GpuContext) -> Result<Resume> {
+        Ok(Resume {
+            film: self.film.snapshot(ctx)?,
+            spp_done: self.schedule.spp_done,
+            rows_done: self.schedule.rows_done,
+            elapsed: self.elapsed,
+        })
+    }
+
+    /// Goes on from a saved state of the same scene and settings.
+    pub fn resume(&mut self, ctx: &GpuContext, state: &Resume) -> Result<()> {
+        anyhow::ensure!(
+            state.spp_done <= self.schedule.spp_target && state.rows_done < self.settings.height,
+            "the saved state ({} spp and {} rows) is past this job's {} spp x {} rows",
+            state.spp_done,
+            state.rows_done,
+            self.schedule.spp_target,
+            self.settings.height
+        );
+        self.film.restore(ctx, &state.film)?;
+        self.schedule.spp_done = state.spp_done;
+        self.schedule.rows_done = state.rows_done;
+        self.elapsed = state.elapsed;
+        Ok(())
     }
 
     /// The current mean image.

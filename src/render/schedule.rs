@@ -23,7 +23,7 @@ pub(super) struct Schedule {
     /// Samples every pixel has.
     pub spp_done: u32,
     /// Rows of the current sample round that have it already.
-    rows_done: u32,
+    pub rows_done: u32,
     /// Row-samples per pass, adapted to the measured speed.
     pub work: f64,
 }

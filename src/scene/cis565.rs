@@ -155,7 +155,7 @@ fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<String>) -> Re
         ),
     };
     let m = Material::new(name, bsdf, emission);
-    super::native::validate_material(&m).with_context(|| at.to_owned())?;
+    super::validate::check_material(&m).with_context(|| at.to_owned())?;
     Ok(m)
 }
 

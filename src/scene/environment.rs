@@ -38,10 +38,8 @@ impl EnvironmentMap {
         if width < 2 || height < 1 {
             bail!("{name}: a {width}x{height} image is too small for an environment map");
         }
-        let texels: Vec<[f32; 3]> = rgb
-            .pixels()
-            .map(|p| p.0.map(|c| if c.is_finite() { c.max(0.0) } else { 0.0 }))
-            .collect();
+        // Out-of-range pixels are refused by scene::validate, naming them.
+        let texels: Vec<[f32; 3]> = rgb.pixels().map(|p| p.0).collect();
         Ok(EnvironmentMap {
             width,
             height,

@@ -4,6 +4,7 @@
 //! until the metallic-roughness BRDF lands.
 
 use super::assets::{Assets, confined_path};
+use super::budget::{self, Budget};
 use super::{
     AlphaMode, Attenuation, Bsdf, Camera, Coverage, Environment, GltfPbr, Material, Mesh,
     NamedCamera, PunctualKind, PunctualLight, Scene, SceneSettings, Shape, Texture, TextureRef,
@@ -34,7 +35,10 @@ pub(super) const UNLIT_WARNING: &str =
     "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
 
 /// Parses glTF JSON or GLB bytes; `assets` provides external buffers.
-pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
+pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene> {
+    if bytes.starts_with(b"glTF") {
+        check_glb_length(bytes)?;
+    }
     let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).context("invalid glTF")?;
     let mut warnings = Vec::new();
     for ext in document.extensions_required() {
@@ -53,7 +57,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets) -> Result<Scene> {
         ));
     }
     let buffers = load_buffers(&document, blob, assets)?;
-    let textures = load_textures(&document, &buffers, assets)?;
+    let textures = load_textures(&document, &buffers, assets, budget)?;
 
     let mut materials: Vec<Material> = document
         .materials()
@@ -673,6 +677,22 @@ fn load_buffers(
     Ok(out)
 }
 
+/// Refuses a GLB whose header's total length is not the file's: a shorter
+/// one would let chunks run past the declared end unnoticed.
+fn check_glb_length(bytes: &[u8]) -> Result<()> {
+    let declared = bytes
+        .get(8..12)
+        .map(|b| u32::from_le_bytes(b.try_into().expect("four bytes")) as usize)
+        .context("invalid glTF: the GLB header is shorter than 12 bytes")?;
+    if declared != bytes.len() {
+        bail!(
+            "invalid glTF: the GLB header declares {declared} bytes, the file has {}",
+            bytes.len()
+        );
+    }
+    Ok(())
+}
+
 /// A glTF URI: an embedded base64 `data:` URI, or a relative file reference.
 pub(super) fn read_uri(uri: &str, assets: &dyn Assets) -> Result<Vec<u8>> {
     if let Some(rest) = uri.strip_prefix("data:") {
@@ -759,6 +779,7 @@ fn load_textures(
     document: &gltf::Document,
     buffers: &[Vec<u8>],
     assets: &dyn Assets,
+    budget: &Budget,
 ) -> Result<Vec<Texture>> {
     let mut images = Vec::new();
     for image in document.images() {
@@ -778,14 +799,23 @@ fn load_textures(
                 read_uri(uri, assets).with_context(|| at.clone())?
             }
         };
+        let (declared_w, declared_h) = budget::image_dimensions(&bytes)
+            .with_context(|| format!("{at}: cannot read the image's header"))?;
+        budget.take_image(&at, declared_w, declared_h, 4)?;
         let decoded = image::load_from_memory(&bytes)
             .with_context(|| format!("{at}: cannot decode the image"))?;
-        let rgba = decoded.to_rgba8();
+        let rgba = decoded.into_rgba8();
+        let (width, height) = rgba.dimensions();
+        let texels = rgba
+            .chunks_exact(4)
+            .map(|p| [p[0], p[1], p[2], p[3]])
+            .collect();
+        drop(rgba);
         images.push(Texture {
             name: image.name().map_or_else(|| at.clone(), str::to_owned),
-            width: rgba.width(),
-            height: rgba.height(),
-            texels: std::sync::Arc::new(rgba.pixels().map(|p| p.0).collect()),
+            width,
+            height,
+            texels: std::sync::Arc::new(texels),
         });
     }
     document

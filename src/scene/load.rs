@@ -1,7 +1,8 @@
 //! Format detection and the one entry point every front end uses.
 
 use super::assets::{Assets, Directory};
-use super::{Scene, cis565, gltf, native};
+use super::budget::Budget;
+use super::{Scene, cis565, gltf, native, validate};
 use anyhow::{Context, Result, bail};
 use std::path::Path;
 
@@ -29,18 +30,36 @@ pub fn load_scene_from_str(text: &str, base_dir: &Path) -> Result<(Scene, SceneF
 /// A loader that panics on malformed input (a third-party parser meeting
 /// data it did not expect) yields an error, never a crash.
 pub fn load_scene_from_bytes(bytes: &[u8], assets: &dyn Assets) -> Result<(Scene, SceneFormat)> {
+    load_scene_within(bytes, assets, &Budget::unlimited())
+}
+
+/// As `load_scene_from_bytes`, refusing scenes that would decode more than
+/// `budget` allows (the server's per-job limit).
+pub fn load_scene_within(
+    bytes: &[u8],
+    assets: &dyn Assets,
+    budget: &Budget,
+) -> Result<(Scene, SceneFormat)> {
     let attempt = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        detect_and_load(bytes, assets)
+        detect_and_load(bytes, assets, budget)
     }));
     match attempt {
-        Ok(result) => result,
+        Ok(Ok((scene, format))) => {
+            validate::check(&scene)?;
+            Ok((scene, format))
+        }
+        Ok(Err(e)) => Err(e),
         Err(panic) => bail!("malformed scene file: {}", crate::panic_message(&*panic)),
     }
 }
 
-fn detect_and_load(bytes: &[u8], assets: &dyn Assets) -> Result<(Scene, SceneFormat)> {
+fn detect_and_load(
+    bytes: &[u8],
+    assets: &dyn Assets,
+    budget: &Budget,
+) -> Result<(Scene, SceneFormat)> {
     if bytes.starts_with(b"glTF") {
-        return Ok((gltf::parse(bytes, assets)?, SceneFormat::Gltf));
+        return Ok((gltf::parse(bytes, assets, budget)?, SceneFormat::Gltf));
     }
     let text = std::str::from_utf8(bytes).context("not UTF-8 text, and not a GLB file")?;
     let root: serde_json::Value = serde_json::from_str(text).context("invalid JSON")?;
@@ -48,13 +67,13 @@ fn detect_and_load(bytes: &[u8], assets: &dyn Assets) -> Result<(Scene, SceneFor
         .get("asset")
         .is_some_and(|a| a.get("version").is_some())
     {
-        return Ok((gltf::parse(bytes, assets)?, SceneFormat::Gltf));
+        return Ok((gltf::parse(bytes, assets, budget)?, SceneFormat::Gltf));
     }
     if cis565::detect(&root) {
         return Ok((cis565::parse(&root)?, SceneFormat::Cis565));
     }
     if root.get("camera").is_some() && root.get("shapes").is_some() {
-        return Ok((native::parse(text, assets)?, SceneFormat::Native));
+        return Ok((native::parse(text, assets, budget)?, SceneFormat::Native));
     }
     bail!(
         "unrecognised scene: expected caustic JSON (camera, shapes), CIS 565 JSON (Materials, Camera, Objects) or glTF"

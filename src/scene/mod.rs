@@ -3,6 +3,7 @@
 //! so that `gpu::layout` can rebase it to the camera before converting to f32.
 
 pub mod assets;
+pub mod budget;
 mod cis565;
 mod environment;
 pub use environment::EnvironmentMap;
@@ -14,8 +15,11 @@ mod ply;
 mod shapes;
 pub use shapes::sphere_bounds;
 mod tangents;
+pub mod validate;
 
-pub use load::{SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str};
+pub use load::{
+    SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str, load_scene_within,
+};
 
 /// The scene rendered when none is given (scenes/cornell_box.json).
 pub const DEFAULT_SCENE: &str = include_str!("../../scenes/cornell_box.json");

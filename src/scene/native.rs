@@ -2,6 +2,7 @@
 //! scenes/caustic-scene.schema.json.
 
 use super::assets::{Assets, Subfolder, confined_path};
+use super::budget::Budget;
 use super::shapes::{quad, trs_degrees, unit_cube};
 use super::{
     Bsdf, Camera, Environment, Material, PunctualKind, PunctualLight, Scene, SceneSettings, Shape,
@@ -258,7 +259,7 @@ fn one() -> f64 {
 }
 
 /// Parses a native scene; `assets` provides its mesh files.
-pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
+pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> {
     let de = &mut serde_json::Deserializer::from_str(text);
     let file: File = serde_path_to_error::deserialize(de)
         .map_err(|e| anyhow::anyhow!("at `{}`: {}", e.path(), e.inner()))?;
@@ -350,7 +351,8 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                     .to_matrix()
                     .with_context(|| format!("{at}.transform"))?;
                 check_invertible(&m, &at)?;
-                let asset = load_gltf(assets, gltf_file).with_context(|| format!("{at}.file"))?;
+                let asset =
+                    load_gltf(assets, gltf_file, budget).with_context(|| format!("{at}.file"))?;
                 place_gltf(asset, &m, gltf_file, &mut scene);
             }
             ShapeDef::Mesh {
@@ -411,6 +413,11 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
                 bail!("environment: intensity must be finite and non-negative, rotation finite");
             }
             let bytes = assets.read(&file).context("environment.file")?;
+            let (width, height) =
+                super::budget::image_dimensions(&bytes).context("environment.file")?;
+            budget
+                .take_image(&file, width, height, 12)
+                .context("environment.file")?;
             let mut map =
                 super::EnvironmentMap::decode(&bytes, &file).context("environment.file")?;
             map.intensity = intensity;
@@ -436,7 +443,7 @@ pub fn parse(text: &str, assets: &dyn Assets) -> Result<Scene> {
 }
 
 /// A glTF file of the scene's folder, its own files resolved beside it.
-fn load_gltf(assets: &dyn Assets, name: &str) -> Result<Scene> {
+fn load_gltf(assets: &dyn Assets, name: &str, budget: &Budget) -> Result<Scene> {
     let path = confined_path(name)?;
     let bytes = assets.read(&path)?;
     let prefix = path
@@ -449,6 +456,7 @@ fn load_gltf(assets: &dyn Assets, name: &str) -> Result<Scene> {
             parent: assets,
             prefix,
         },
+        budget,
     )
 }
 
@@ -652,56 +660,8 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
         ),
     };
     let m = Material::new(name, bsdf, emission);
-    validate_material(&m)?;
+    super::validate::check_material(&m)?;
     Ok(m)
-}
-
-/// Rejects negative or non-finite colours, which would put NaN on the film.
-pub(super) fn validate_material(m: &Material) -> Result<()> {
-    let attenuation = match &m.bsdf {
-        Bsdf::Dielectric { attenuation, .. } => Some(attenuation),
-        Bsdf::GltfPbr(p) => p.volume.as_ref(),
-        _ => None,
-    };
-    if let Some(a) = attenuation
-        && (!(a.distance > 0.0)
-            || !a.color.is_finite()
-            || a.color.min_element() < 0.0
-            || a.color.max_element() > 1.0)
-    {
-        bail!(
-            "material `{}`: attenuation_color must be in [0, 1] and attenuation_distance above 0",
-            m.name
-        );
-    }
-    let colour = match &m.bsdf {
-        Bsdf::Diffuse { albedo } => *albedo,
-        Bsdf::Mirror { tint } | Bsdf::Dielectric { tint, .. } => *tint,
-        Bsdf::MirrorSchlick { f0 } => *f0,
-        Bsdf::GltfPbr(p) => {
-            let scalars = [p.metallic, p.roughness, p.specular, p.transmission];
-            if scalars.iter().any(|v| !(0.0..=1.0).contains(v))
-                || !(p.ior >= 1.0)
-                || !p.specular_color.is_finite()
-                || p.specular_color.min_element() < 0.0
-            {
-                bail!(
-                    "material `{}`: metallic, roughness, specular and transmission must be in [0, 1], ior at least 1",
-                    m.name
-                );
-            }
-            p.base_color
-        }
-    };
-    for (what, c) in [("colour", colour), ("emission", m.emission)] {
-        if !c.is_finite() || c.min_element() < 0.0 {
-            bail!(
-                "material `{}`: {what} {c} must be finite and non-negative",
-                m.name
-            );
-        }
-    }
-    Ok(())
 }
 
 /// Meshes of an OBJ (one per group) or PLY file, in file coordinates.

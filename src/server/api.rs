@@ -2,15 +2,17 @@
 
 use super::error::{ApiError, ErrorBody};
 use super::jobs::{Job, JobInfo, JobSettings, JobState, new_job_id, unix_seconds};
-use super::worker::{Checkpoints, Command, Submission};
+use super::worker::{Command, Submission};
 use super::{App, persist};
 use crate::gpu::layout;
 use crate::output::Tonemap;
 use crate::render::RenderSettings;
 use crate::scene::assets::{Uploads, confined_path};
-use crate::scene::{SceneFormat, load_scene_from_bytes};
+use crate::scene::budget::Budget;
+use crate::scene::{SceneFormat, load_scene_within, validate};
 use axum::Json;
 use axum::body::{Body, Bytes};
+use axum::extract::rejection::QueryRejection;
 use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -41,27 +43,52 @@ pub async fn create_job(
     if let Some(why) = app.status.failure.lock().unwrap().clone() {
         return Err(ApiError::unavailable(format!("no GPU session: {why}")));
     }
-    if app.registry.queue_len() >= app.config.max_queue {
-        return Err(ApiError::unavailable(format!(
-            "the queue is full ({} jobs waiting)",
-            app.config.max_queue
-        )));
+    if app.draining.load(std::sync::atomic::Ordering::SeqCst) {
+        return Err(ApiError::busy("the server is shutting down", 10));
     }
+    // An early refusal that saves reading the body; the binding check is
+    // the atomic one at enqueueing.
+    if app.registry.queue_len() >= app.config.max_queue {
+        return Err(queue_full(&app));
+    }
+    // Bounds the memory of uploads being read and parsed at once.
+    let _parsing = tokio::time::timeout(PARSE_WAIT, app.parsing.acquire())
+        .await
+        .map_err(|_| {
+            ApiError::busy(
+                format!(
+                    "{} uploads are being parsed; try again shortly",
+                    app.config.max_parsing
+                ),
+                5,
+            )
+        })?
+        .expect("the semaphore is never closed");
     let content_type = request
         .headers()
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
         .to_ascii_lowercase();
-    let upload = if content_type.starts_with("application/json") {
-        json_upload(&app, request).await?
-    } else if content_type.starts_with("multipart/form-data") {
-        multipart_upload(&app, request).await?
-    } else {
-        return Err(ApiError::unsupported_media_type(format!(
-            "send application/json or multipart/form-data, not `{content_type}`"
-        )));
+    let reading = async {
+        if content_type.starts_with("application/json") {
+            json_upload(&app, request).await
+        } else if content_type.starts_with("multipart/form-data") {
+            multipart_upload(&app, request).await
+        } else {
+            Err(ApiError::unsupported_media_type(format!(
+                "send application/json or multipart/form-data, not `{content_type}`"
+            )))
+        }
     };
+    let upload = tokio::time::timeout(app.config.body_timeout, reading)
+        .await
+        .map_err(|_| {
+            ApiError::timeout(format!(
+                "the request body did not arrive within {} s",
+                app.config.body_timeout.as_secs()
+            ))
+        })??;
     let job_settings: JobSettings = match upload.settings {
         None => JobSettings::default(),
         Some(v) => serde_path_to_error::deserialize(v).map_err(|e| {
@@ -71,69 +98,58 @@ pub async fn create_job(
     };
     check_limits(&job_settings)?;
     let limits = app.config.limits.clone();
-    let prepared = tokio::task::spawn_blocking(move || -> Result<_, ApiError> {
-        let (mut scene, format) =
-            load_scene_from_bytes(&upload.scene, &upload.files).map_err(scene_error)?;
-        if let Some(camera) = &job_settings.camera {
-            scene
-                .select_camera(camera)
-                .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("settings.camera"))?;
-        }
-        let mut settings = RenderSettings::for_scene(&scene);
-        apply(&mut settings, &job_settings);
-        check_render(&limits, &settings)?;
-        // Memory is what the limit protects: shared meshes are stored once.
-        if scene.stored_triangle_count() > limits.max_triangles {
-            return Err(ApiError::invalid(format!(
-                "the scene has {} triangles, the server accepts at most {}",
-                scene.stored_triangle_count(),
-                limits.max_triangles
-            ))
-            .with_field("scene"));
-        }
-        let layout = layout::build(&scene)
-            .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("scene"))?;
-        Ok((scene, format, settings, job_settings, layout))
-    })
-    .await
-    .map_err(|e| ApiError::internal(format!("scene preparation panicked: {e}")))??;
-    let (scene, format, settings, job_settings, layout) = prepared;
+    let (scene_bytes, files) = (Arc::new(upload.scene), Arc::new(upload.files));
+    let (bytes, assets, for_prepare) = (scene_bytes.clone(), files.clone(), job_settings.clone());
+    let prepared =
+        tokio::task::spawn_blocking(move || prepare(&limits, &bytes, &assets, &for_prepare))
+            .await
+            .map_err(|e| ApiError::internal(format!("scene preparation panicked: {e}")))??;
 
+    let id = new_job_id();
     let info = JobInfo {
-        id: new_job_id(),
+        id: id.clone(),
         state: JobState::Queued,
         queue_position: None,
-        width: settings.width,
-        height: settings.height,
+        width: prepared.settings.width,
+        height: prepared.settings.height,
         spp_done: 0,
-        spp_target: settings.spp,
+        spp_target: prepared.settings.spp,
         elapsed_ms: 0,
         samples_per_second: 0.0,
-        scene_format: format_name(format).into(),
+        scene_format: format_name(prepared.format).into(),
         error: None,
-        warnings: scene.warnings.clone(),
+        warnings: prepared.warnings.clone(),
         denoiser: None,
         denoised_spp: None,
         integrator: None,
         created: unix_seconds(SystemTime::now()),
         settings: job_settings.clone(),
     };
-    let job = Job::new(info);
-    let id = job.id();
-    app.registry.insert(job.clone());
-    app.registry.enqueue(id.clone());
-    let submission = Submission {
-        job: job.clone(),
-        scene,
-        layout,
-        settings,
-        time_limit: job_settings.time_limit_s.map(Duration::from_secs_f64),
-        tile_size: job_settings.tile_size.unwrap_or(64),
-        stream_interval: Duration::from_millis(job_settings.stream_interval_ms.unwrap_or(250)),
-        checkpoints: Checkpoints::new(job_settings.checkpoints.as_deref()),
-    };
-    app.send(Command::Submit(Box::new(submission)))?;
-    tracing::info!(job = %id, format = format_name(format), "job queued");
+    // Recorded durably before it is accepted: a restart from here on runs it.
+    let dir = persist::job_dir(&app.config.data_dir, &id);
+    let (record_dir, record_info) = (dir.clone(), info.clone());
+    tokio::task::spawn_blocking(move || {
+        let recorded = persist::record_new(&record_dir, &record_info, &scene_bytes, &files);
+        if recorded.is_err() {
+            let _ = std::fs::remove_dir_all(&record_dir);
+        }
+        recorded
+    })
+    .await
+    .map_err(|e| ApiError::internal(e.to_string()))?
+    .map_err(|e| ApiError::internal(format!("recording the job: {e:#}")))?;
+    let job = Job::durable(info, dir.clone());
+    if !app.registry.try_enqueue(job.clone(), app.config.max_queue) {
+        let _ = tokio::fs::remove_dir_all(&dir).await;
+        return Err(queue_full(&app));
+    }
+    app.send(Command::Submit(Box::new(Submission::new(
+        job.clone(),
+        prepared,
+        &job_settings,
+        None,
+    ))))?;
+    tracing::info!(job = %id, "job queued");
     let location = format!("/api/v1/jobs/{id}");
     Ok((
         StatusCode::CREATED,
@@ -141,6 +157,71 @@ pub async fn create_job(
         Json(app.registry.info(&job)),
     )
         .into_response())
+}
+
+/// How long a submission waits for a free parser before a 503.
+const PARSE_WAIT: Duration = Duration::from_secs(10);
+/// The longest `time_limit_s` accepted: 30 days.
+const MAX_TIME_LIMIT_S: f64 = 30.0 * 86_400.0;
+
+fn queue_full(app: &App) -> ApiError {
+    ApiError::busy(
+        format!("the queue is full ({} jobs waiting)", app.config.max_queue),
+        30,
+    )
+}
+
+/// A submission parsed, validated against the limits and laid out for the
+/// GPU: everything that can refuse it has run.
+pub struct Prepared {
+    pub scene: crate::scene::Scene,
+    pub format: SceneFormat,
+    pub settings: RenderSettings,
+    pub layout: layout::SceneLayout,
+    /// The loader's warnings and what would render black.
+    pub warnings: Vec<String>,
+}
+
+/// Parses and checks a submission (blocking: run it off the async threads).
+/// The same steps serve new jobs and jobs restored after a restart.
+pub fn prepare(
+    limits: &Limits,
+    scene_bytes: &[u8],
+    files: &Uploads,
+    job_settings: &JobSettings,
+) -> Result<Prepared, ApiError> {
+    let budget = Budget::texels(limits.max_texture_bytes);
+    let (mut scene, format) =
+        load_scene_within(scene_bytes, files, &budget).map_err(scene_error)?;
+    if let Some(camera) = &job_settings.camera {
+        scene
+            .select_camera(camera)
+            .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("settings.camera"))?;
+    }
+    let mut settings = RenderSettings::for_scene(&scene);
+    apply(&mut settings, job_settings);
+    check_render(limits, &settings)?;
+    // Memory is what the limit protects: shared meshes are stored once.
+    if scene.stored_triangle_count() > limits.max_triangles {
+        return Err(ApiError::invalid(format!(
+            "the scene has {} triangles, the server accepts at most {}",
+            scene.stored_triangle_count(),
+            limits.max_triangles
+        ))
+        .with_field("scene"));
+    }
+    let layout = layout::build(&scene)
+        .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("scene"))?;
+    let aspect = settings.width as f64 / settings.height as f64;
+    let mut warnings = scene.warnings.clone();
+    warnings.extend(validate::emptiness_warnings(&scene, aspect, None));
+    Ok(Prepared {
+        scene,
+        format,
+        settings,
+        layout,
+        warnings,
+    })
 }
 
 fn format_name(f: SceneFormat) -> &'static str {
@@ -151,9 +232,13 @@ fn format_name(f: SceneFormat) -> &'static str {
     }
 }
 
-/// A scene that fails to load: malformed containers are 400, the rest 422.
+/// A scene that fails to load: malformed containers are 400, scenes over
+/// the memory budget 413, the rest 422.
 fn scene_error(e: anyhow::Error) -> ApiError {
     let message = format!("{e:#}");
+    if message.contains("over the texture budget") {
+        return ApiError::too_large(message).with_field("scene");
+    }
     let malformed = ["invalid JSON", "not UTF-8 text", "invalid glTF"]
         .iter()
         .any(|m| message.contains(m));
@@ -182,6 +267,9 @@ pub struct Limits {
     pub max_height: u32,
     pub max_spp: u32,
     pub max_triangles: usize,
+    /// Decoded texels (glTF images at 4 bytes, environment maps at 12) one
+    /// scene may hold; counted from the images' headers before decoding.
+    pub max_texture_bytes: u64,
 }
 
 impl Default for Limits {
@@ -191,6 +279,7 @@ impl Default for Limits {
             max_height: 8192,
             max_spp: 1 << 20,
             max_triangles: 20_000_000,
+            max_texture_bytes: 256 << 20,
         }
     }
 }
@@ -201,11 +290,13 @@ fn check_limits(s: &JobSettings) -> Result<(), ApiError> {
             .with_field(format!("settings.{field}")))
     };
     if let Some(t) = s.time_limit_s
-        && !(t > 0.0 && t.is_finite())
+        && !(t > 0.0 && t <= MAX_TIME_LIMIT_S)
     {
         return bad(
             "time_limit_s",
-            format!("must be a positive number of seconds, got {t}"),
+            format!(
+                "must be a positive number of seconds up to {MAX_TIME_LIMIT_S} (30 days), got {t}"
+            ),
         );
     }
     if let Some(c) = &s.checkpoints
@@ -330,8 +421,14 @@ async fn multipart_upload(app: &App, request: Request) -> Result<Upload, ApiErro
         };
         let name = field.name().unwrap_or("").to_owned();
         let bytes = field.bytes().await.map_err(|e| multipart_error(app, e))?;
+        let duplicate = || {
+            ApiError::bad_request(format!("the multipart body has two `{name}` parts"))
+                .with_field(name.clone())
+        };
         match name.as_str() {
+            "scene" if scene.is_some() => return Err(duplicate()),
             "scene" => scene = Some(bytes.to_vec()),
+            "settings" if settings.is_some() => return Err(duplicate()),
             "settings" => {
                 let v = serde_json::from_slice(&bytes).map_err(|e| {
                     ApiError::bad_request(format!("the settings part is malformed JSON: {e}"))
@@ -344,7 +441,9 @@ async fn multipart_upload(app: &App, request: Request) -> Result<Upload, ApiErro
                 let key = confined_path(other).map_err(|e| {
                     ApiError::invalid(format!("part `{other}`: {e:#}")).with_field(other.to_owned())
                 })?;
-                files.0.insert(key, bytes.to_vec());
+                if files.0.insert(key, bytes.to_vec()).is_some() {
+                    return Err(duplicate());
+                }
             }
         }
     }
@@ -391,17 +490,30 @@ pub async fn get_job(
 }
 
 #[utoipa::path(delete, path = "/api/v1/jobs/{id}", tag = "jobs",
-    responses((status = 200, description = "Cancelled (or already finished)", body = JobInfo), (status = 404, body = ErrorBody)))]
+    responses((status = 200, description = "A queued or running job: cancelled (it stays listed, with its image so far)", body = JobInfo),
+              (status = 204, description = "A finished, failed or cancelled job: removed with its files"),
+              (status = 404, body = ErrorBody)))]
 pub async fn cancel_job(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
-) -> Result<Json<JobInfo>, ApiError> {
+) -> Result<Response, ApiError> {
     let job = job_or_404(&app, &id)?;
-    if job.set_state(JobState::Cancelled, None) {
+    if job.state().is_terminal() {
+        let app = app.clone();
+        tokio::task::spawn_blocking(move || super::restore::remove_job(&app, &id))
+            .await
+            .map_err(|e| ApiError::internal(e.to_string()))?;
+        return Ok(StatusCode::NO_CONTENT.into_response());
+    }
+    let cancel = job.clone();
+    let moved = tokio::task::spawn_blocking(move || cancel.set_state(JobState::Cancelled, None))
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))?;
+    if moved {
         app.registry.dequeue(&id);
         app.send(Command::Cancel(id))?;
     }
-    Ok(Json(app.registry.info(&job)))
+    Ok(Json(app.registry.info(&job)).into_response())
 }
 
 #[derive(Clone, Copy)]
@@ -426,7 +538,9 @@ async fn image(app: &App, id: &str, kind: ImageKind, denoised: bool) -> Result<R
                 "job `{id}` failed: it has no image"
             )));
         }
-        JobState::Cancelled if job.frame().is_none() => {
+        JobState::Cancelled
+            if job.frame().is_none() && job.result_dir.lock().unwrap().is_none() =>
+        {
             return Err(ApiError::conflict(format!(
                 "job `{id}` was cancelled before its first image"
             )));
@@ -445,6 +559,7 @@ async fn image(app: &App, id: &str, kind: ImageKind, denoised: bool) -> Result<R
     } else {
         job.frame()
     };
+    // A finished job's files are the result (encoded once, at the end).
     if denoised && in_memory.is_none() && dir.as_ref().is_none_or(|d| !d.join(file).exists()) {
         return Err(ApiError::conflict(format!(
             "job `{id}` has no denoised checkpoint yet"
@@ -496,9 +611,9 @@ fn encode(image: &crate::output::Image, kind: ImageKind) -> Result<Vec<u8>, ApiE
 pub async fn image_png(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
-    query: Query<ImageQuery>,
+    query: Result<Query<ImageQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    image(&app, &id, ImageKind::Png, query.denoised).await
+    image(&app, &id, ImageKind::Png, image_query(query)?.denoised).await
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/image.exr", tag = "jobs",
@@ -507,18 +622,27 @@ pub async fn image_png(
 pub async fn image_exr(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
-    query: Query<ImageQuery>,
+    query: Result<Query<ImageQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
-    image(&app, &id, ImageKind::Exr, query.denoised).await
+    image(&app, &id, ImageKind::Exr, image_query(query)?.denoised).await
+}
+
+/// A malformed query (`?denoised=maybe`) is a 400 with the usual JSON body.
+fn image_query(query: Result<Query<ImageQuery>, QueryRejection>) -> Result<ImageQuery, ApiError> {
+    query.map(|Query(q)| q).map_err(|e| {
+        ApiError::bad_request(format!("the query string: {}", e.body_text())).with_field("denoised")
+    })
 }
 
 /// Bearer token check for `/api/` routes (header, or `?token=` for browsers' WebSockets).
 pub fn authorized(expected: &str, headers: &HeaderMap, query: Option<&str>) -> bool {
+    // RFC 9110: the scheme is case-insensitive, followed by one or more spaces.
     let header_ok = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .is_some_and(|t| constant_time_eq(t.as_bytes(), expected.as_bytes()));
+        .and_then(|v| v.split_once(' '))
+        .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+        .is_some_and(|(_, t)| constant_time_eq(t.trim_start().as_bytes(), expected.as_bytes()));
     let query_ok = query.is_some_and(|q| {
         q.split('&')
             .filter_map(|kv| kv.split_once('='))

@@ -136,10 +136,11 @@ impl Frame {
         }
     }
 
-    /// A frame whose tiles are all new (an image loaded from disk).
+    /// A frame loaded from disk, whose tiles count as newer than any a
+    /// viewer has: one watching as it was evicted from memory gets them all.
     pub fn whole(image: Image, spp: u32, tile_size: u32) -> Self {
         let tiles = (image.width.div_ceil(tile_size) * image.height.div_ceil(tile_size)) as usize;
-        Frame::new(image, spp, tile_size, vec![1; tiles])
+        Frame::new(image, spp, tile_size, vec![u64::MAX; tiles])
     }
 
     pub fn tile_count(&self) -> usize {
@@ -191,12 +192,26 @@ pub struct JobView {
 pub struct Job {
     info: Mutex<JobInfo>,
     view: watch::Sender<Arc<JobView>>,
+    /// The job's folder (persist.rs), where every change of state is
+    /// recorded; None for a job kept only in memory.
+    pub dir: Option<PathBuf>,
     /// Where the finished job's files are, once written.
     pub result_dir: Mutex<Option<PathBuf>>,
 }
 
 impl Job {
+    /// A job kept only in memory (the worker's tests).
+    #[cfg(test)]
     pub fn new(info: JobInfo) -> Arc<Job> {
+        Job::build(info, None)
+    }
+
+    /// A job recorded in `dir` (persist::record_new wrote it).
+    pub fn durable(info: JobInfo, dir: PathBuf) -> Arc<Job> {
+        Job::build(info, Some(dir))
+    }
+
+    fn build(info: JobInfo, dir: Option<PathBuf>) -> Arc<Job> {
         let (view, _) = watch::channel(Arc::new(JobView {
             info: info.clone(),
             frame: None,
@@ -205,8 +220,34 @@ impl Job {
         Arc::new(Job {
             info: Mutex::new(info),
             view,
+            dir,
             result_dir: Mutex::new(None),
         })
+    }
+
+    /// Marks the job done with its files in `dir`, and drops its images from
+    /// memory: readers take them from disk (through the server's cache).
+    pub fn finish_with_result(&self, dir: PathBuf) {
+        *self.result_dir.lock().unwrap() = Some(dir);
+        if self.set_state(JobState::Done, None) {
+            self.release_frames();
+        }
+    }
+
+    /// A cancelled job's image so far is in `dir`: dropped from memory.
+    pub fn images_saved(&self, dir: PathBuf) {
+        *self.result_dir.lock().unwrap() = Some(dir);
+        self.release_frames();
+    }
+
+    fn release_frames(&self) {
+        self.view.send_modify(|v| {
+            *v = Arc::new(JobView {
+                info: v.info.clone(),
+                frame: None,
+                denoised: None,
+            });
+        });
     }
 
     pub fn id(&self) -> JobId {
@@ -258,6 +299,14 @@ impl Job {
             },
             None,
         );
+        // `done` is recorded by persist::save_result, after the images.
+        if moved
+            && state != JobState::Done
+            && let Some(dir) = &self.dir
+            && let Err(e) = super::persist::write_info(dir, &self.info())
+        {
+            tracing::error!(job = %self.id(), "recording the job's state: {e:#}");
+        }
         moved
     }
 
@@ -297,13 +346,10 @@ impl Registry {
 
     /// All jobs, oldest first.
     pub fn list(&self) -> Vec<JobInfo> {
-        let mut infos: Vec<JobInfo> = self
-            .jobs
-            .lock()
-            .unwrap()
-            .values()
-            .map(|j| self.with_position(j.info()))
-            .collect();
+        // The jobs lock is released before the queue's is taken (try_enqueue
+        // takes them the other way round).
+        let jobs: Vec<Arc<Job>> = self.jobs.lock().unwrap().values().cloned().collect();
+        let mut infos: Vec<JobInfo> = jobs.iter().map(|j| self.with_position(j.info())).collect();
         infos.sort_by(|a, b| a.created.total_cmp(&b.created).then(a.id.cmp(&b.id)));
         infos
     }
@@ -325,8 +371,44 @@ impl Registry {
         info
     }
 
+    /// Adds a queued job unless `max_queue` jobs wait already: the check and
+    /// the insertion under one lock, so concurrent submissions cannot
+    /// overfill the queue.
+    pub fn try_enqueue(&self, job: Arc<Job>, max_queue: usize) -> bool {
+        let mut queue = self.queue.lock().unwrap();
+        if queue.len() >= max_queue {
+            return false;
+        }
+        queue.push_back(job.id());
+        self.insert(job);
+        true
+    }
+
+    /// Adds a restored job to the queue whatever its length (it was accepted).
     pub fn enqueue(&self, id: JobId) {
         self.queue.lock().unwrap().push_back(id);
+    }
+
+    pub fn remove(&self, id: &str) -> Option<Arc<Job>> {
+        self.dequeue(id);
+        self.jobs.lock().unwrap().remove(id)
+    }
+
+    /// Jobs that have ended, oldest first.
+    pub fn finished(&self) -> Vec<Arc<Job>> {
+        let mut jobs: Vec<Arc<Job>> = self
+            .jobs
+            .lock()
+            .unwrap()
+            .values()
+            .filter(|j| j.state().is_terminal())
+            .cloned()
+            .collect();
+        jobs.sort_by(|a, b| {
+            let (a, b) = (a.info(), b.info());
+            a.created.total_cmp(&b.created).then(a.id.cmp(&b.id))
+        });
+        jobs
     }
 
     pub fn dequeue(&self, id: &str) {
@@ -371,6 +453,13 @@ pub fn unix_seconds(t: SystemTime) -> f64 {
     t.duration_since(SystemTime::UNIX_EPOCH)
         .unwrap_or_default()
         .as_secs_f64()
+}
+
+/// PNG with the default compression: for results kept on disk.
+pub fn encode_png(rgb: &image::RgbImage) -> anyhow::Result<Vec<u8>> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    rgb.write_to(&mut out, image::ImageFormat::Png)?;
+    Ok(out.into_inner())
 }
 
 /// PNG with the fastest compression: for streaming, where latency matters more than bytes.

@@ -4,14 +4,18 @@
 //! (persist.rs) and the embedded web viewer (web.rs).
 
 mod api;
+mod cache;
+mod connections;
 mod error;
 mod jobs;
 mod persist;
+mod restore;
 mod stream;
 mod web;
 mod worker;
 
 pub use api::Limits;
+pub use connections::connection_limit;
 pub use error::ApiError;
 pub use jobs::{JobInfo, JobSettings, JobState};
 
@@ -25,7 +29,7 @@ use axum::{Json, Router};
 use jobs::Registry;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use utoipa::OpenApi;
 use worker::{Command, SessionStatus};
@@ -46,6 +50,42 @@ pub struct ServeConfig {
     /// Denoise checkpoints with Intel OIDN where its library loads; false:
     /// always the built-in a-trous filter.
     pub oidn: bool,
+    /// Uploads read and parsed at once (each holds its body and scene).
+    pub max_parsing: usize,
+    /// Open HTTP connections; more are closed on arrival.
+    pub max_connections: usize,
+    /// Open WebSocket viewers; more are refused with 503.
+    pub max_viewers: usize,
+    /// How long a client may take to send a request's headers, and how long
+    /// an idle keep-alive connection stays open.
+    pub header_timeout: std::time::Duration,
+    /// How long a client may take to send a request's body.
+    pub body_timeout: std::time::Duration,
+    /// How long one WebSocket send may stall before the viewer is dropped.
+    pub viewer_send_timeout: std::time::Duration,
+    /// Which finished jobs are kept (oldest removed first).
+    pub retention: Retention,
+    /// Decoded finished images kept in memory for viewers and downloads.
+    pub result_cache_bytes: usize,
+}
+
+/// Limits on the finished jobs kept on disk; the oldest beyond any of them
+/// are deleted with their files.
+#[derive(Clone, Debug)]
+pub struct Retention {
+    pub max_jobs: usize,
+    pub max_bytes: u64,
+    pub max_age: Option<std::time::Duration>,
+}
+
+impl Default for Retention {
+    fn default() -> Self {
+        Retention {
+            max_jobs: 1000,
+            max_bytes: 20 << 30,
+            max_age: None,
+        }
+    }
 }
 
 impl Default for ServeConfig {
@@ -60,6 +100,14 @@ impl Default for ServeConfig {
             max_queue: 64,
             initial_scene: None,
             oidn: true,
+            max_parsing: 2,
+            max_connections: 1024,
+            max_viewers: 256,
+            header_timeout: std::time::Duration::from_secs(15),
+            body_timeout: std::time::Duration::from_secs(120),
+            viewer_send_timeout: std::time::Duration::from_secs(10),
+            retention: Retention::default(),
+            result_cache_bytes: 256 << 20,
         }
     }
 }
@@ -72,6 +120,13 @@ pub struct App {
     commands: Mutex<std::sync::mpsc::Sender<Command>>,
     viewers: AtomicUsize,
     bytes_streamed: AtomicU64,
+    /// Permits to read and parse an upload (ServeConfig::max_parsing).
+    parsing: tokio::sync::Semaphore,
+    /// Set on SIGTERM: new jobs are refused while running ones checkpoint.
+    draining: AtomicBool,
+    /// Finished images decoded from disk, shared by viewers.
+    results: Arc<cache::ResultCache>,
+    connections: AtomicUsize,
 }
 
 impl App {
@@ -103,14 +158,18 @@ struct ApiDoc;
 /// A running server: its address, and a way to stop it.
 pub struct Server {
     pub addr: SocketAddr,
-    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
-    task: tokio::task::JoinHandle<std::io::Result<()>>,
+    shutdown: tokio::sync::watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+    housekeeping: tokio::task::JoinHandle<()>,
     worker: Option<std::thread::JoinHandle<()>>,
+    saving: Arc<AtomicUsize>,
     app: Arc<App>,
 }
 
 impl Server {
-    /// Starts serving on `listener` (bind port 0 for tests).
+    /// Starts serving on `listener` (bind port 0 for tests). Jobs recorded in
+    /// the data dir come back: finished ones as they were, queued and running
+    /// ones queued again (running ones from their last checkpoint).
     pub async fn start(
         config: ServeConfig,
         listener: tokio::net::TcpListener,
@@ -122,11 +181,9 @@ impl Server {
             )
         })?;
         let registry = Arc::new(Registry::default());
-        for (job, dir) in persist::load_finished(&config.data_dir) {
-            *job.result_dir.lock().unwrap() = Some(dir);
-            registry.insert(job);
-        }
         let status = Arc::new(SessionStatus::default());
+        let saving = Arc::new(AtomicUsize::new(0));
+        let results = Arc::new(cache::ResultCache::new(config.result_cache_bytes));
         let (tx, rx) = std::sync::mpsc::channel();
         let worker = worker::spawn(
             worker::WorkerConfig {
@@ -134,20 +191,29 @@ impl Server {
                 max_running: config.max_running,
                 data_dir: config.data_dir.clone(),
                 oidn: config.oidn,
+                results: results.clone(),
             },
             registry.clone(),
             status.clone(),
             rx,
+            saving.clone(),
         );
         let app = Arc::new(App {
+            parsing: tokio::sync::Semaphore::new(config.max_parsing.max(1)),
+            results,
             config,
             registry,
             status,
             commands: Mutex::new(tx),
             viewers: AtomicUsize::new(0),
             bytes_streamed: AtomicU64::new(0),
+            draining: AtomicBool::new(false),
+            connections: AtomicUsize::new(0),
         });
-        if let Some(scene) = app.config.initial_scene.clone() {
+        let restored = restore::restore_jobs(&app).await?;
+        if let Some(scene) = app.config.initial_scene.clone()
+            && restored == 0
+        {
             let body = format!(r#"{{"scene": {scene}}}"#);
             let request = Request::builder()
                 .method("POST")
@@ -160,42 +226,53 @@ impl Server {
         }
         let router = router(app.clone());
         let addr = listener.local_addr()?;
-        let (shutdown, on_shutdown) = tokio::sync::oneshot::channel::<()>();
-        let task = tokio::spawn(async move {
-            axum::serve(listener, router)
-                .with_graceful_shutdown(async {
-                    let _ = on_shutdown.await;
-                })
-                .await
-        });
+        let (shutdown, on_shutdown) = tokio::sync::watch::channel(false);
+        let task = tokio::spawn(connections::serve(
+            listener,
+            router,
+            app.clone(),
+            on_shutdown.clone(),
+        ));
+        let housekeeping = tokio::spawn(restore::housekeeping(app.clone(), on_shutdown));
         tracing::info!("serving on http://{addr}");
         Ok(Server {
             addr,
-            shutdown: Some(shutdown),
+            shutdown,
             task,
+            housekeeping,
             worker: Some(worker),
+            saving,
             app,
         })
     }
 
-    /// Stops accepting requests, lets the worker finish its pass, and returns.
+    /// The drain: stops accepting connections and jobs, lets the worker
+    /// checkpoint its running jobs and finish writing results, then returns.
+    /// Queued and running jobs stay recorded and resume on the next start.
     pub async fn stop(mut self) -> anyhow::Result<()> {
-        if let Some(s) = self.shutdown.take() {
-            let _ = s.send(());
-        }
+        self.app.draining.store(true, Ordering::SeqCst);
+        let _ = self.shutdown.send(true);
         let _ = self.app.send(Command::Shutdown);
         if let Some(worker) = self.worker.take() {
             tokio::task::spawn_blocking(move || worker.join())
                 .await?
                 .ok();
         }
-        // Open WebSockets do not hold the shutdown up for long.
+        // Results being written finish (OIDN's final denoise may hold one).
+        for _ in 0..1200 {
+            if self.saving.load(Ordering::SeqCst) == 0 {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+        self.housekeeping.abort();
+        // Open connections get a moment to finish; WebSockets are dropped.
         let _ = tokio::time::timeout(std::time::Duration::from_secs(5), &mut self.task).await;
         Ok(())
     }
 }
 
-/// Serves until SIGINT or SIGTERM.
+/// Serves until SIGINT or SIGTERM, then drains (Server::stop).
 pub async fn serve(config: ServeConfig, addr: SocketAddr) -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(addr)
         .await
@@ -203,7 +280,7 @@ pub async fn serve(config: ServeConfig, addr: SocketAddr) -> anyhow::Result<()> 
     let server = Server::start(config, listener).await?;
     println!("caustic is serving on http://{}", server.addr);
     shutdown_signal().await;
-    tracing::info!("shutting down");
+    tracing::info!("shutting down: checkpointing running jobs");
     server.stop().await
 }
 
@@ -231,6 +308,13 @@ fn router(app: Arc<App>) -> Router {
         .route("/jobs/{id}/stream", get(stream_job))
         .route("/openapi.json", get(openapi))
         .fallback(|| async { ApiError::not_found("no such API route") })
+        .method_not_allowed_fallback(|request: Request| async move {
+            ApiError::method_not_allowed(format!(
+                "{} is not allowed on {}",
+                request.method(),
+                request.uri().path()
+            ))
+        })
         .route_layer(middleware::from_fn_with_state(app.clone(), require_token))
         // Limits are enforced while reading (413 with a JSON body); this only
         // lifts axum's 2 MB default.
@@ -262,7 +346,7 @@ async fn stream_job(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
     Query(query): Query<std::collections::HashMap<String, String>>,
-    ws: WebSocketUpgrade,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let job = app
         .registry
@@ -278,6 +362,18 @@ async fn stream_job(
             );
         }
     };
+    let ws = ws.map_err(|e| {
+        ApiError::bad_request(format!(
+            "a WebSocket upgrade is required: {}",
+            e.body_text()
+        ))
+    })?;
+    if app.viewers.load(Ordering::Relaxed) >= app.config.max_viewers {
+        return Err(ApiError::busy(
+            format!("{} viewers are connected already", app.config.max_viewers),
+            10,
+        ));
+    }
     Ok(ws.on_upgrade(move |socket| stream::viewer(socket, job, app, view)))
 }
 
@@ -341,6 +437,21 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
         out,
         "# HELP caustic_viewers Open WebSocket viewers.\n# TYPE caustic_viewers gauge\ncaustic_viewers {}",
         app.viewers.load(Ordering::Relaxed)
+    );
+    let _ = writeln!(
+        out,
+        "# HELP caustic_connections Open HTTP connections.\n# TYPE caustic_connections gauge\ncaustic_connections {}",
+        app.connections.load(Ordering::Relaxed)
+    );
+    let _ = writeln!(
+        out,
+        "# HELP caustic_uploads_parsing Uploads being read or parsed.\n# TYPE caustic_uploads_parsing gauge\ncaustic_uploads_parsing {}",
+        app.config.max_parsing.max(1) - app.parsing.available_permits()
+    );
+    let _ = writeln!(
+        out,
+        "# HELP caustic_result_cache_bytes Finished images held in memory.\n# TYPE caustic_result_cache_bytes gauge\ncaustic_result_cache_bytes {}",
+        app.results.bytes()
     );
     let adapter = app
         .status

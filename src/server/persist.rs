@@ -1,71 +1,312 @@
-//! Finished jobs on disk: `DATA_DIR/jobs/ID/{job.json,image.png,image.exr}`,
-//! read back at start-up so a restart loses no finished work.
+//! Jobs on disk, so that no accepted work is lost on a restart (graceful or
+//! `kill -9`): `DATA_DIR/jobs/ID/` holds
+//!
+//! - `job.json`: the job's record (JobInfo), rewritten on every change of
+//!   state; its presence makes the folder a job;
+//! - `scene` and `assets/...`: the submission as uploaded, parsed again on
+//!   restart;
+//! - `checkpoint.bin`: a running job's accumulation (the film's sums, second
+//!   moments and AOVs) with its place in the sample schedule, written at its
+//!   denoising checkpoints and when the server drains;
+//! - `image.png`, `image.exr` (and the denoised pair): the result.
+//!
+//! Every file is written to a temporary name, fsynced, renamed over the old
+//! one and the folder fsynced, so a crash at any point leaves the previous
+//! good version readable. `crash_point` lets tests abort the process between
+//! those steps.
 
 use super::jobs::{Frame, Job, JobInfo, JobState};
+use crate::film::FilmSnapshot;
 use crate::output::Tonemap;
-use anyhow::{Context, Result};
+use crate::render::Resume;
+use crate::scene::assets::Uploads;
+use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 pub const PNG: &str = "image.png";
 pub const EXR: &str = "image.exr";
 pub const DENOISED_PNG: &str = "image.denoised.png";
 pub const DENOISED_EXR: &str = "image.denoised.exr";
 const INFO: &str = "job.json";
+const SCENE: &str = "scene";
+const ASSETS: &str = "assets";
+const CHECKPOINT: &str = "checkpoint.bin";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"cstckpt1";
 
-fn job_dir(data_dir: &Path, id: &str) -> PathBuf {
+pub fn job_dir(data_dir: &Path, id: &str) -> PathBuf {
     data_dir.join("jobs").join(id)
 }
 
-/// Writes the final image and the job JSON; returns the job's folder.
-pub fn save(
-    data_dir: &Path,
-    job: &Job,
-    frame: &Frame,
-    denoised: Option<&Frame>,
-) -> Result<PathBuf> {
-    let mut info = job.info();
-    info.state = JobState::Done;
-    let dir = job_dir(data_dir, &info.id);
-    let partial = dir.with_extension("partial");
-    std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
-    frame
-        .image
-        .write_png(&partial.join(PNG), 0.0, Tonemap::Aces)?;
-    frame.image.write_exr(&partial.join(EXR))?;
-    if let Some(d) = denoised {
-        d.image
-            .write_png(&partial.join(DENOISED_PNG), 0.0, Tonemap::Aces)?;
-        d.image.write_exr(&partial.join(DENOISED_EXR))?;
+/// Aborts the process at the named point when `CAUSTIC_CRASH_AT` names it:
+/// the fault-injection hook of the durability tests (`kill -9` at a chosen
+/// instant). Unset, it costs one cached lookup.
+pub fn crash_point(name: &str) {
+    static AT: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
+    let at = AT.get_or_init(|| std::env::var("CAUSTIC_CRASH_AT").ok());
+    if at.as_deref() == Some(name) {
+        eprintln!("caustic: crashing at `{name}` (CAUSTIC_CRASH_AT)");
+        std::process::abort();
     }
-    std::fs::write(partial.join(INFO), serde_json::to_vec_pretty(&info)?)?;
-    // The folder appears complete or not at all.
-    std::fs::rename(&partial, &dir)
-        .with_context(|| format!("moving results into {}", dir.display()))?;
-    Ok(dir)
 }
 
-/// The finished jobs found under `data_dir`.
-pub fn load_finished(data_dir: &Path) -> Vec<(Arc<Job>, PathBuf)> {
+/// Writes `bytes` to `path` so that a crash leaves either the old file or
+/// the new one, never a torn one.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let name = path.file_name().context("a file name")?.to_string_lossy();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let mut file =
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    file.write_all(bytes)
+        .and_then(|_| file.sync_all())
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    drop(file);
+    crash_point("before-rename");
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming onto {}", path.display()))?;
+    sync_dir(path.parent().context("a parent folder")?)
+}
+
+fn sync_dir(dir: &Path) -> Result<()> {
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .with_context(|| format!("syncing {}", dir.display()))
+}
+
+/// Records an accepted job: its submission first, its record last, so a
+/// folder with a `job.json` always has the scene it names.
+pub fn record_new(dir: &Path, info: &JobInfo, scene: &[u8], files: &Uploads) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    write_atomic(&dir.join(SCENE), scene)?;
+    for (name, bytes) in &files.0 {
+        // Names passed confined_path: relative, without `..`.
+        let path = dir.join(ASSETS).join(name);
+        std::fs::create_dir_all(path.parent().expect("under assets/"))?;
+        write_atomic(&path, bytes)?;
+    }
+    crash_point("accepted-before-record");
+    write_info(dir, info)
+}
+
+pub fn write_info(dir: &Path, info: &JobInfo) -> Result<()> {
+    write_atomic(&dir.join(INFO), &serde_json::to_vec_pretty(info)?)
+}
+
+/// The submission of a job recorded by `record_new`.
+pub fn read_submission(dir: &Path) -> Result<(Vec<u8>, Uploads)> {
+    let scene = std::fs::read(dir.join(SCENE))
+        .with_context(|| format!("reading {}", dir.join(SCENE).display()))?;
+    let mut files = Uploads::default();
+    let root = dir.join(ASSETS);
+    let mut stack = vec![root.clone()];
+    while let Some(folder) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&folder) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if path.is_dir() {
+                stack.push(path);
+            } else if !name.starts_with('.') {
+                let key = path
+                    .strip_prefix(&root)
+                    .expect("under assets/")
+                    .to_string_lossy()
+                    .replace('\\', "/");
+                files.0.insert(key, std::fs::read(&path)?);
+            }
+        }
+    }
+    Ok((scene, files))
+}
+
+/// Writes the final images, then the record as `done`.
+pub fn save_result(dir: &Path, job: &Job, frame: &Frame, denoised: Option<&Frame>) -> Result<()> {
+    save_images(dir, frame, denoised)?;
+    crash_point("result-before-record");
+    let mut info = job.info();
+    info.state = JobState::Done;
+    write_info(dir, &info)?;
+    // The result supersedes the accumulation.
+    let _ = std::fs::remove_file(dir.join(CHECKPOINT));
+    Ok(())
+}
+
+/// Writes a job's images (a cancelled job's image so far, or the result).
+pub fn save_images(dir: &Path, frame: &Frame, denoised: Option<&Frame>) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let encode_png =
+        |image: &crate::output::Image| super::jobs::encode_png(&image.to_srgb8(0.0, Tonemap::Aces));
+    write_atomic(&dir.join(PNG), &encode_png(&frame.image)?)?;
+    write_atomic(&dir.join(EXR), &frame.image.encode_exr()?)?;
+    if let Some(d) = denoised {
+        write_atomic(&dir.join(DENOISED_PNG), &encode_png(&d.image)?)?;
+        write_atomic(&dir.join(DENOISED_EXR), &d.image.encode_exr()?)?;
+    }
+    Ok(())
+}
+
+/// A job found on disk at start-up.
+pub struct Stored {
+    pub info: JobInfo,
+    pub dir: PathBuf,
+}
+
+/// Every job under `data_dir`, oldest first. Unreadable folders are
+/// skipped with a warning (never deleted: an operator may want them).
+pub fn load_all(data_dir: &Path) -> Vec<Stored> {
     let Ok(entries) = std::fs::read_dir(data_dir.join("jobs")) else {
         return Vec::new();
     };
     let mut jobs = Vec::new();
     for entry in entries.flatten() {
         let dir = entry.path();
-        if dir.extension().is_some() {
-            continue; // an interrupted save
+        if !dir.is_dir() || dir.extension().is_some() {
+            continue; // a save of an older version interrupted
         }
         let read = std::fs::read(dir.join(INFO))
             .map_err(anyhow::Error::from)
             .and_then(|b| Ok(serde_json::from_slice::<JobInfo>(&b)?));
         match read {
-            Ok(info) if dir.join(PNG).exists() && dir.join(EXR).exists() => {
-                jobs.push((Job::new(info), dir))
+            Ok(info) if info.state == JobState::Done && !has_result(&dir) => {
+                tracing::warn!(
+                    "{}: done but its images are missing, skipped",
+                    dir.display()
+                )
             }
-            Ok(_) => tracing::warn!("{}: incomplete result, skipped", dir.display()),
+            Ok(info) => jobs.push(Stored { info, dir }),
             Err(e) => tracing::warn!("{}: unreadable job ({e:#}), skipped", dir.display()),
         }
     }
+    jobs.sort_by(|a, b| {
+        (a.info.created.total_cmp(&b.info.created)).then_with(|| a.info.id.cmp(&b.info.id))
+    });
     jobs
+}
+
+pub fn has_result(dir: &Path) -> bool {
+    dir.join(PNG).exists() && dir.join(EXR).exists()
+}
+
+/// Bytes of every file in the job's folder.
+pub fn folder_bytes(dir: &Path) -> u64 {
+    let mut total = 0;
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(folder) = stack.pop() {
+        for entry in std::fs::read_dir(&folder).into_iter().flatten().flatten() {
+            match entry.metadata() {
+                Ok(m) if m.is_dir() => stack.push(entry.path()),
+                Ok(m) => total += m.len(),
+                Err(_) => {}
+            }
+        }
+    }
+    total
+}
+
+/// Saves a running job's accumulation and its place in the schedule.
+pub fn write_checkpoint(dir: &Path, resume: &Resume) -> Result<()> {
+    let s = &resume.film;
+    let mut out = Vec::with_capacity(48 + (s.sum.len() * 2 + s.aov.len()) * 16);
+    out.extend_from_slice(CHECKPOINT_MAGIC);
+    for word in [s.width, s.height, resume.spp_done, resume.rows_done] {
+        out.extend_from_slice(&word.to_le_bytes());
+    }
+    out.extend_from_slice(&(resume.elapsed.as_nanos() as u64).to_le_bytes());
+    out.extend_from_slice(&(s.aov.len() as u64).to_le_bytes());
+    for part in [&s.sum, &s.sum_sq, &s.aov] {
+        out.extend_from_slice(bytemuck::cast_slice(part));
+    }
+    crash_point("checkpoint-before-write");
+    write_atomic(&dir.join(CHECKPOINT), &out)
+}
+
+/// The checkpoint of the job in `dir`, if one was written.
+pub fn read_checkpoint(dir: &Path) -> Result<Option<Resume>> {
+    let bytes = match std::fs::read(dir.join(CHECKPOINT)) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).context("reading the checkpoint"),
+    };
+    decode_checkpoint(&bytes).map(Some)
+}
+
+fn decode_checkpoint(bytes: &[u8]) -> Result<Resume> {
+    if bytes.len() < 40 || &bytes[..8] != CHECKPOINT_MAGIC {
+        bail!("not a caustic checkpoint");
+    }
+    let word = |i: usize| u32::from_le_bytes(bytes[8 + 4 * i..12 + 4 * i].try_into().unwrap());
+    let long = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+    let (width, height, spp_done, rows_done) = (word(0), word(1), word(2), word(3));
+    let elapsed = std::time::Duration::from_nanos(long(24));
+    let aov_len = long(32) as usize;
+    let pixels = width as usize * height as usize;
+    let floats = &bytes[40..];
+    if floats.len() != (2 * pixels + aov_len) * 16 || rows_done >= height.max(1) {
+        bail!("the checkpoint is truncated or does not match its header");
+    }
+    let vec4s: Vec<[f32; 4]> = bytemuck::pod_collect_to_vec(floats);
+    Ok(Resume {
+        film: FilmSnapshot {
+            width,
+            height,
+            sum: vec4s[..pixels].to_vec(),
+            sum_sq: vec4s[pixels..2 * pixels].to_vec(),
+            aov: vec4s[2 * pixels..].to_vec(),
+        },
+        spp_done,
+        rows_done,
+        elapsed,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_reads_back_as_written_and_a_torn_one_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let film = FilmSnapshot {
+            width: 3,
+            height: 2,
+            sum: (0..6).map(|i| [i as f32, 1.0, 2.0, 4.0]).collect(),
+            sum_sq: (0..6).map(|i| [i as f32 * 2.0, 1.0, 4.0, 0.0]).collect(),
+            aov: (0..12).map(|i| [i as f32; 4]).collect(),
+        };
+        let resume = Resume {
+            film,
+            spp_done: 4,
+            rows_done: 1,
+            elapsed: std::time::Duration::from_millis(1234),
+        };
+        write_checkpoint(dir.path(), &resume).unwrap();
+        let back = read_checkpoint(dir.path()).unwrap().unwrap();
+        assert_eq!(back.film.sum, resume.film.sum);
+        assert_eq!(back.film.sum_sq, resume.film.sum_sq);
+        assert_eq!(back.film.aov, resume.film.aov);
+        assert_eq!((back.spp_done, back.rows_done), (4, 1));
+        assert_eq!(back.elapsed, resume.elapsed);
+        let bytes = std::fs::read(dir.path().join(CHECKPOINT)).unwrap();
+        assert!(decode_checkpoint(&bytes[..bytes.len() - 4]).is_err());
+        assert!(decode_checkpoint(b"cstckpt0").is_err());
+    }
+
+    #[test]
+    fn a_submission_reads_back_with_its_nested_assets() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut files = Uploads::default();
+        files.0.insert("textures/a.png".into(), vec![1, 2, 3]);
+        files.0.insert("model.bin".into(), vec![4]);
+        std::fs::create_dir_all(dir.path().join(ASSETS)).unwrap();
+        write_atomic(&dir.path().join(SCENE), b"{}").unwrap();
+        for (name, bytes) in &files.0 {
+            let path = dir.path().join(ASSETS).join(name);
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            write_atomic(&path, bytes).unwrap();
+        }
+        let (scene, back) = read_submission(dir.path()).unwrap();
+        assert_eq!(scene, b"{}");
+        assert_eq!(back.0, files.0);
+    }
 }

@@ -26,21 +26,26 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, wanted:
     app.viewers.fetch_add(1, Ordering::Relaxed);
     let mut rx = job.subscribe();
     let mut sent = Sent::default();
-    // A finished job restored from disk has no frame in memory: stream its file.
-    let stored = match job.frame() {
-        Some(_) => None,
-        None => stored_frame(&job).await,
-    };
+    // A finished job keeps its image in the result cache or on disk.
+    let mut stored = None;
     loop {
         let view: Arc<JobView> = rx.borrow_and_update().clone();
-        if send_view(&mut socket, &app, &view, stored.as_ref(), wanted, &mut sent)
+        if view.frame.is_none() && stored.is_none() {
+            stored = stored_frame(&app, &job, wanted == View::Denoised).await;
+        }
+        let stored_view = stored.as_ref().map(|(f, d)| (f, *d));
+        if send_view(&mut socket, &app, &view, stored_view, wanted, &mut sent)
             .await
             .is_err()
         {
             break;
         }
         if view.info.state.is_terminal() {
-            let _ = socket.send(Message::Close(None)).await;
+            let _ = tokio::time::timeout(
+                app.config.viewer_send_timeout,
+                socket.send(Message::Close(None)),
+            )
+            .await;
             break;
         }
         tokio::select! {
@@ -54,13 +59,31 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, wanted:
     app.viewers.fetch_sub(1, Ordering::Relaxed);
 }
 
-async fn stored_frame(job: &Job) -> Option<Arc<Frame>> {
+/// The finished image of `job` (its denoised one if asked and kept), from
+/// the server's cache or decoded from disk into it.
+pub async fn stored_frame(app: &Arc<App>, job: &Job, denoised: bool) -> Option<(Arc<Frame>, bool)> {
     let dir = job.result_dir.lock().unwrap().clone()?;
     let info = job.info();
     let tile = info.settings.tile_size.unwrap_or(64);
+    let app = app.clone();
     tokio::task::spawn_blocking(move || {
-        let image = crate::output::Image::read_exr(&dir.join(persist::EXR)).ok()?;
-        Some(Arc::new(Frame::whole(image, info.spp_done, tile)))
+        let file = if denoised && dir.join(persist::DENOISED_EXR).exists() {
+            persist::DENOISED_EXR
+        } else {
+            persist::EXR
+        };
+        let denoised = file == persist::DENOISED_EXR;
+        let spp = if denoised {
+            info.denoised_spp.unwrap_or(info.spp_done)
+        } else {
+            info.spp_done
+        };
+        app.results
+            .get_or_load(&info.id, denoised, || {
+                let image = crate::output::Image::read_exr(&dir.join(file)).ok()?;
+                Some(Arc::new(Frame::whole(image, spp, tile)))
+            })
+            .map(|frame| (frame, denoised))
     })
     .await
     .ok()
@@ -81,7 +104,7 @@ async fn send_view(
     socket: &mut WebSocket,
     app: &App,
     view: &JobView,
-    stored: Option<&Arc<Frame>>,
+    stored: Option<(&Arc<Frame>, bool)>,
     wanted: View,
     sent: &mut Sent,
 ) -> Result<(), axum::Error> {
@@ -103,11 +126,10 @@ async fn send_view(
         send_text(socket, app, event.to_string()).await?;
         sent.checkpoint_spp = Some(d.spp);
     }
-    let denoised = wanted == View::Denoised && view.denoised.is_some();
-    let chosen = if denoised {
-        view.denoised.as_ref()
-    } else {
-        view.frame.as_ref().or(stored)
+    let (chosen, denoised) = match (&view.frame, stored) {
+        (None, Some((frame, denoised))) => (Some(frame), denoised),
+        _ if wanted == View::Denoised && view.denoised.is_some() => (view.denoised.as_ref(), true),
+        _ => (view.frame.as_ref(), false),
     };
     if let Some(frame) = chosen {
         let sent_versions = if denoised {
@@ -135,7 +157,7 @@ async fn send_view(
         for (t, bytes) in messages {
             app.bytes_streamed
                 .fetch_add(bytes.len() as u64, Ordering::Relaxed);
-            socket.send(Message::Binary(bytes.into())).await?;
+            send(socket, app, Message::Binary(bytes.into())).await?;
             sent_versions[t] = frame.tile_versions[t];
         }
     }
@@ -161,7 +183,22 @@ async fn send_view(
 async fn send_text(socket: &mut WebSocket, app: &App, text: String) -> Result<(), axum::Error> {
     app.bytes_streamed
         .fetch_add(text.len() as u64, Ordering::Relaxed);
-    socket.send(Message::Text(text.into())).await
+    send(socket, app, Message::Text(text.into())).await
+}
+
+/// One send, given up (and the viewer with it) when it stalls: a viewer
+/// that stops reading must not hold its connection and buffers forever.
+async fn send(socket: &mut WebSocket, app: &App, message: Message) -> Result<(), axum::Error> {
+    match tokio::time::timeout(app.config.viewer_send_timeout, socket.send(message)).await {
+        Ok(sent) => sent,
+        Err(_) => {
+            tracing::info!("a viewer stopped reading: dropped");
+            Err(axum::Error::new(std::io::Error::new(
+                std::io::ErrorKind::TimedOut,
+                "the viewer stopped reading",
+            )))
+        }
+    }
 }
 
 /// A binary tile message: length-prefixed JSON header, then the PNG.

@@ -3,12 +3,13 @@
 //! the GPU. Running jobs share the GPU in time slices of whole passes (round
 //! robin); the rest wait in a bounded queue.
 
-use super::jobs::{Frame, Job, JobState, Registry};
+use super::api::Prepared;
+use super::jobs::{Frame, Job, JobSettings, JobState, Registry};
 use super::persist;
 use crate::denoise::{Atrous, AtrousSettings};
 use crate::gpu::layout::SceneLayout;
 use crate::gpu::{AdapterChoice, GpuContext};
-use crate::render::{RenderJob, RenderSettings};
+use crate::render::{RenderJob, RenderSettings, Resume};
 use crate::scene::Scene;
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -27,6 +28,34 @@ pub struct Submission {
     pub tile_size: u32,
     pub stream_interval: Duration,
     pub checkpoints: Checkpoints,
+    /// Where a job restored after a restart goes on from.
+    pub resume: Option<Resume>,
+}
+
+impl Submission {
+    pub fn new(
+        job: Arc<Job>,
+        prepared: Prepared,
+        settings: &JobSettings,
+        resume: Option<Resume>,
+    ) -> Self {
+        let mut checkpoints = Checkpoints::new(settings.checkpoints.as_deref());
+        if let Some(r) = &resume {
+            checkpoints.reached(r.spp_done);
+        }
+        Submission {
+            job,
+            scene: prepared.scene,
+            layout: prepared.layout,
+            settings: prepared.settings,
+            // Bounded by check_limits, so the conversion cannot panic.
+            time_limit: settings.time_limit_s.map(Duration::from_secs_f64),
+            tile_size: settings.tile_size.unwrap_or(64),
+            stream_interval: Duration::from_millis(settings.stream_interval_ms.unwrap_or(250)),
+            checkpoints,
+            resume,
+        }
+    }
 }
 
 /// When a running job's image is denoised (besides at its end): at the
@@ -153,6 +182,8 @@ pub struct WorkerConfig {
     pub data_dir: PathBuf,
     /// Try to load Intel OIDN for the checkpoints (ServeConfig::oidn).
     pub oidn: bool,
+    /// Where finished images go for their viewers.
+    pub results: Arc<super::cache::ResultCache>,
 }
 
 pub fn spawn(
@@ -160,6 +191,7 @@ pub fn spawn(
     registry: Arc<Registry>,
     status: Arc<SessionStatus>,
     commands: Receiver<Command>,
+    saving: Arc<std::sync::atomic::AtomicUsize>,
 ) -> std::thread::JoinHandle<()> {
     std::thread::Builder::new()
         .name("caustic-render".into())
@@ -216,6 +248,8 @@ pub fn spawn(
                 status,
                 pending: VecDeque::new(),
                 running: VecDeque::new(),
+                checkpoint_writer: spawn_checkpoint_writer(),
+                saving,
             }
             .run(commands);
         })
@@ -245,6 +279,29 @@ struct Worker {
     status: Arc<SessionStatus>,
     pending: VecDeque<Box<Submission>>,
     running: VecDeque<Active>,
+    checkpoint_writer: std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Resume)>,
+    /// Results being written (the drain waits for them).
+    saving: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+/// Writes checkpoints in the order they were taken, skipping jobs that
+/// ended meanwhile (their result supersedes the checkpoint).
+fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Resume)> {
+    let (tx, rx) = std::sync::mpsc::channel::<(Arc<Job>, PathBuf, Resume)>();
+    std::thread::Builder::new()
+        .name("caustic-checkpoints".into())
+        .spawn(move || {
+            for (job, dir, resume) in rx {
+                if job.state().is_terminal() {
+                    continue;
+                }
+                if let Err(e) = persist::write_checkpoint(&dir, &resume) {
+                    tracing::error!(job = %job.id(), "checkpoint failed: {e:#}");
+                }
+            }
+        })
+        .expect("spawning the checkpoint writer");
+    tx
 }
 
 impl Worker {
@@ -268,6 +325,7 @@ impl Worker {
                 Some(Command::Cancel(id)) => self.cancel(&id),
                 Some(Command::Shutdown) => {
                     tracing::info!(running = self.running.len(), "render worker stopping");
+                    self.checkpoint_all();
                     return;
                 }
                 None => {}
@@ -277,14 +335,55 @@ impl Worker {
         }
     }
 
+    /// Saves every running job's accumulation (the drain on SIGTERM), so a
+    /// restart goes on where they are now.
+    fn checkpoint_all(&mut self) {
+        for active in &self.running {
+            let Some(dir) = &active.job.dir else {
+                continue;
+            };
+            let saved = active
+                .render
+                .resume_state(&self.ctx)
+                .and_then(|state| persist::write_checkpoint(dir, &state));
+            match saved {
+                Ok(()) => tracing::info!(job = %active.job.id(), "checkpointed for the restart"),
+                Err(e) => tracing::error!(job = %active.job.id(), "checkpoint failed: {e:#}"),
+            }
+        }
+    }
+
     fn cancel(&mut self, id: &str) {
         let before = self.pending.len() + self.running.len();
         self.pending.retain(|s| s.job.id() != id);
-        self.running.retain(|a| a.job.id() != id);
+        if let Some(i) = self.running.iter().position(|a| a.job.id() == id) {
+            let active = self.running.remove(i).expect("found");
+            self.save_cancelled(active);
+        }
         if self.pending.len() + self.running.len() < before {
             self.registry.dequeue(id);
             tracing::info!(job = id, "cancelled");
         }
+    }
+
+    /// Keeps a cancelled job's image so far on disk (and out of memory).
+    fn save_cancelled(&self, active: Active) {
+        let (Some(frame), Some(dir)) = (active.last_image, active.job.dir.clone()) else {
+            return;
+        };
+        let (job, denoised, results) = (active.job, active.denoised, self.config.results.clone());
+        let saving = self.saving.clone();
+        saving.fetch_add(1, Ordering::SeqCst);
+        std::thread::spawn(move || {
+            match persist::save_images(&dir, &frame, denoised.as_deref()) {
+                Ok(()) => {
+                    results.insert(&job.id(), false, frame);
+                    job.images_saved(dir);
+                }
+                Err(e) => tracing::error!(job = %job.id(), "saving the cancelled image: {e:#}"),
+            }
+            saving.fetch_sub(1, Ordering::SeqCst);
+        });
     }
 
     fn start_pending(&mut self) {
@@ -297,7 +396,13 @@ impl Worker {
             }
             self.registry.dequeue(&s.job.id());
             let started = guarded(&s.job, "starting", || {
-                RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone())
+                let mut render =
+                    RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone())?;
+                if let Some(resume) = &s.resume {
+                    render.resume(&self.ctx, resume)?;
+                    tracing::info!(job = %s.job.id(), spp = resume.spp_done, rows = resume.rows_done, "resumed from its checkpoint");
+                }
+                Ok(render)
             });
             let Some(render) = started else {
                 continue;
@@ -360,6 +465,12 @@ impl Worker {
         {
             active.render.stop_early();
         }
+        let non_finite = active.render.stats().non_finite;
+        if non_finite > 0 {
+            anyhow::bail!(
+                "the render produced {non_finite} non-finite samples (a numerical fault: the scene's values overflow, or a bug)"
+            );
+        }
         let finished = active.render.finished();
         let due = active
             .last_publish
@@ -384,7 +495,14 @@ impl Worker {
         if spp == 0 || (!active.checkpoints.reached(spp) && !finished) {
             return Ok(());
         }
-        let snapshot = active.render.snapshot(&self.ctx)?;
+        let resume = active.render.resume_state(&self.ctx)?;
+        if !finished && let Some(dir) = &active.job.dir {
+            // Written off the render thread, in order (persist.rs).
+            let _ = self
+                .checkpoint_writer
+                .send((active.job.clone(), dir.clone(), resume.clone()));
+        }
+        let snapshot = resume.film;
         active.seq += 1;
         if let Some(oidn) = &self.oidn {
             let reply = finished.then(|| {
@@ -428,19 +546,30 @@ impl Worker {
         let frame = active.last_image.expect("published before finishing");
         let denoised = active.denoised;
         let pending = active.final_denoised;
-        let dir = self.config.data_dir.clone();
+        let dir = job
+            .dir
+            .clone()
+            .unwrap_or_else(|| persist::job_dir(&self.config.data_dir, &job.id()));
+        let saving = self.saving.clone();
+        let results = self.config.results.clone();
+        saving.fetch_add(1, Ordering::SeqCst);
         // Encoding and writing run off the render thread; the job is `done`
         // once its files exist, so a restart can always serve it.
         std::thread::spawn(move || {
             let denoised = denoised
                 .or_else(|| pending.and_then(|rx| rx.recv_timeout(Duration::from_secs(120)).ok()));
-            match persist::save(&dir, &job, &frame, denoised.as_deref()) {
-                Ok(path) => {
-                    *job.result_dir.lock().unwrap() = Some(path);
-                    job.set_state(JobState::Done, None);
+            match persist::save_result(&dir, &job, &frame, denoised.as_deref()) {
+                Ok(()) => {
+                    // Viewers watching now get the same tiles from the cache.
+                    results.insert(&job.id(), false, frame);
+                    if let Some(d) = denoised {
+                        results.insert(&job.id(), true, d);
+                    }
+                    job.finish_with_result(dir)
                 }
                 Err(e) => fail(&job, &format!("saving the result: {e:#}")),
             }
+            saving.fetch_sub(1, Ordering::SeqCst);
         });
     }
 }
@@ -506,6 +635,14 @@ fn set_progress(
 /// Reads the image back, marks the tiles that changed, and publishes it.
 fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
     let image = active.render.mean(ctx)?;
+    if let Some(i) = image
+        .pixels
+        .iter()
+        .position(|p| !p.iter().all(|c| c.is_finite()))
+    {
+        let (x, y) = (i as u32 % image.width, i as u32 / image.width);
+        anyhow::bail!("the image is not finite at pixel ({x}, {y}): the film's sums overflowed");
+    }
     active.seq += 1;
     let seq = active.seq;
     let tile = active.tile_size;
