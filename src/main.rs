@@ -527,6 +527,7 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
                 Some(d) => Some(Duration::from_secs_f64(d * 86_400.0)),
                 None => None,
             },
+            ..Default::default()
         },
         ..Default::default()
     };

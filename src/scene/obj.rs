@@ -5,6 +5,7 @@
 //! only through a .mtl library, while scenes here bind them by name.
 
 use super::Mesh;
+use super::validate::MAX_COORDINATE;
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use std::collections::HashMap;
@@ -60,6 +61,12 @@ pub fn parse(
                     .with_context(|| format!("{}: bad number in `{line}`", at()))?;
                 if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
                     bail!("{}: `{keyword}` needs three finite numbers", at());
+                }
+                if v.iter().any(|x| x.abs() > MAX_COORDINATE) {
+                    bail!(
+                        "{}: `{keyword}` {v:?} is outside the renderable range of +-{MAX_COORDINATE:e}",
+                        at()
+                    );
                 }
                 let p = DVec3::new(v[0], v[1], v[2]);
                 if keyword == "v" {

@@ -3,6 +3,7 @@
 //! fan-triangulated.
 
 use super::Mesh;
+use super::validate::MAX_COORDINATE;
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use ply_rs_bw::parser::Parser;
@@ -57,6 +58,11 @@ fn parse(payload: &ply_rs_bw::ply::Payload<DefaultElement>) -> Result<Mesh> {
         };
         if !p.is_finite() {
             bail!("vertex {i}: non-finite position");
+        }
+        if p.abs().max_element() > MAX_COORDINATE {
+            bail!(
+                "vertex {i}: position {p} is outside the renderable range of +-{MAX_COORDINATE:e}"
+            );
         }
         positions.push(p);
         if let (Some(x), Some(y), Some(z)) = (get("nx"), get("ny"), get("nz")) {

@@ -76,6 +76,8 @@ pub struct Retention {
     pub max_jobs: usize,
     pub max_bytes: u64,
     pub max_age: Option<std::time::Duration>,
+    /// How often the limits are applied.
+    pub check_every: std::time::Duration,
 }
 
 impl Default for Retention {
@@ -84,6 +86,7 @@ impl Default for Retention {
             max_jobs: 1000,
             max_bytes: 20 << 30,
             max_age: None,
+            check_every: std::time::Duration::from_secs(30),
         }
     }
 }

@@ -61,7 +61,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .and_then(|_| file.sync_all())
         .with_context(|| format!("writing {}", tmp.display()))?;
     drop(file);
-    crash_point("before-rename");
+    crash_point(&format!("before-rename:{name}"));
     std::fs::rename(&tmp, path).with_context(|| format!("renaming onto {}", path.display()))?;
     sync_dir(path.parent().context("a parent folder")?)
 }
@@ -83,7 +83,6 @@ pub fn record_new(dir: &Path, info: &JobInfo, scene: &[u8], files: &Uploads) -> 
         std::fs::create_dir_all(path.parent().expect("under assets/"))?;
         write_atomic(&path, bytes)?;
     }
-    crash_point("accepted-before-record");
     write_info(dir, info)
 }
 
@@ -217,7 +216,6 @@ pub fn write_checkpoint(dir: &Path, resume: &Resume) -> Result<()> {
     for part in [&s.sum, &s.sum_sq, &s.aov] {
         out.extend_from_slice(bytemuck::cast_slice(part));
     }
-    crash_point("checkpoint-before-write");
     write_atomic(&dir.join(CHECKPOINT), &out)
 }
 

@@ -6,7 +6,7 @@ use super::jobs::{Job, JobState};
 use super::worker::{Command, Submission};
 use super::{App, persist};
 use std::sync::Arc;
-use std::time::{Duration, SystemTime};
+use std::time::SystemTime;
 
 /// Registers every job of the data dir; queued and running ones are
 /// prepared again and submitted, running ones from their checkpoint.
@@ -54,6 +54,8 @@ pub async fn restore_jobs(app: &Arc<App>) -> anyhow::Result<usize> {
                 match prepared {
                     Ok((prepared, resume)) => {
                         info.spp_done = resume.as_ref().map_or(0, |r| r.spp_done);
+                        info.elapsed_ms =
+                            resume.as_ref().map_or(0, |r| r.elapsed.as_millis() as u64);
                         let job = Job::durable(info.clone(), dir);
                         requeue(app, job, prepared, &info.settings, resume)?;
                     }
@@ -99,7 +101,7 @@ pub async fn housekeeping(app: Arc<App>, mut stop: tokio::sync::watch::Receiver<
             tracing::error!("retention: {e}");
         }
         tokio::select! {
-            _ = tokio::time::sleep(Duration::from_secs(30)) => {}
+            _ = tokio::time::sleep(app.config.retention.check_every) => {}
             _ = stop.changed() => return,
         }
     }

@@ -1,0 +1,160 @@
+//! Nothing accepted is lost: jobs survive `kill -9`, SIGTERM and crashes in
+//! the middle of a save, and resumed jobs finish with exactly the asked
+//! samples and the image an uninterrupted render gives.
+
+use crate::support::*;
+use serde_json::{Value, json};
+
+/// A job long enough to be caught mid-render on lavapipe, with early
+/// checkpoints (each one writes the accumulation to disk).
+fn long_settings(seed: u32) -> Value {
+    json!({"width": 32, "height": 32, "spp": 1500, "seed": seed, "checkpoints": [2, 8, 32]})
+}
+
+async fn states(client: &Client) -> Vec<(String, String)> {
+    let jobs: Vec<Value> = client
+        .http
+        .get(client.url("/api/v1/jobs"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    jobs.iter()
+        .map(|j| {
+            (
+                j["id"].as_str().unwrap().to_owned(),
+                j["state"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_loses_no_job_and_a_resumed_job_matches_an_uninterrupted_one() {
+    let data = tempfile::tempdir().unwrap();
+    let _serial = SERIAL.lock().await;
+    let server = Process::start(data.path(), &[]);
+    let client = server.client();
+    let running = client.submit(small_scene(), long_settings(7)).await;
+    let cancelled = client.submit(small_scene(), long_settings(8)).await;
+    let r = client
+        .http
+        .delete(client.url(&format!("/api/v1/jobs/{cancelled}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let queued = client
+        .submit(small_scene(), json!({"width": 16, "height": 16, "spp": 4}))
+        .await;
+    // Past the checkpoint at 8 spp (denoised, and written to disk by the
+    // checkpoint thread a moment later), then killed.
+    let before = client
+        .wait_until(&running, |j| {
+            j["denoised_spp"].as_u64().is_some_and(|s| s >= 8)
+        })
+        .await;
+    assert_eq!(before["state"], "running");
+    tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+    server.kill();
+
+    let server = Process::start(data.path(), &[]);
+    let client = server.client();
+    let listed = states(&client).await;
+    assert_eq!(listed.len(), 3, "{listed:?}");
+    assert_eq!(client.job(&cancelled).await["state"], "cancelled");
+    let resumed = client.job(&running).await;
+    assert!(
+        resumed["spp_done"].as_u64() >= before["denoised_spp"].as_u64(),
+        "resumed from its checkpoint: {resumed}, before: {before}"
+    );
+    client.wait_for(&queued, "done").await;
+    let done = client.wait_for(&running, "done").await;
+    assert_eq!(done["spp_done"], 1500);
+    let interrupted = client.exr(&running).await;
+
+    // The same job rendered without interruption.
+    let fresh = client.submit(small_scene(), long_settings(7)).await;
+    client.wait_for(&fresh, "done").await;
+    let uninterrupted = client.exr(&fresh).await;
+    let difference = max_relative_difference(&interrupted, &uninterrupted);
+    assert!(
+        difference < 1e-4,
+        "largest relative difference {difference}"
+    );
+    server.kill();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_drains_and_the_restart_resumes() {
+    let data = tempfile::tempdir().unwrap();
+    let _serial = SERIAL.lock().await;
+    let server = Process::start(data.path(), &[]);
+    let client = server.client();
+    let id = client.submit(small_scene(), long_settings(3)).await;
+    let before = client
+        .wait_until(&id, |j| j["spp_done"].as_u64().unwrap() >= 3)
+        .await;
+    let status = server.terminate();
+    assert!(status.success(), "{status:?}");
+    assert!(
+        data.path()
+            .join("jobs")
+            .join(&id)
+            .join("checkpoint.bin")
+            .exists(),
+        "the drain checkpoints running jobs"
+    );
+
+    let server = Process::start(data.path(), &[]);
+    let client = server.client();
+    let resumed = client.job(&id).await;
+    assert!(
+        resumed["spp_done"].as_u64().unwrap() >= before["spp_done"].as_u64().unwrap(),
+        "{resumed} went back from {before}"
+    );
+    let done = client.wait_for(&id, "done").await;
+    assert_eq!(done["spp_done"], 1500);
+    server.kill();
+}
+
+/// The process aborts at `point`; the restart finds the previous good state
+/// and finishes the job.
+async fn crash_then_finish(point: &str) {
+    let data = tempfile::tempdir().unwrap();
+    let server = Process::start(data.path(), &[("CAUSTIC_CRASH_AT", point)]);
+    let client = server.client();
+    let id = client
+        .submit(
+            small_scene(),
+            json!({"width": 16, "height": 16, "spp": 400, "checkpoints": [2]}),
+        )
+        .await;
+    let status = server.wait_for_crash();
+    assert!(!status.success(), "{point}: {status:?}");
+
+    let server = Process::start(data.path(), &[]);
+    let client = server.client();
+    let done = client.wait_for(&id, "done").await;
+    assert_eq!(done["spp_done"], 400, "{point}");
+    let leftovers: Vec<String> = std::fs::read_dir(data.path().join("jobs").join(&id))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        leftovers.contains(&"image.png".to_string()),
+        "{leftovers:?}"
+    );
+    server.kill();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crash_in_the_middle_of_a_save_leaves_the_previous_state_readable() {
+    let _serial = SERIAL.lock().await;
+    // The checkpoint written but not yet renamed into place.
+    crash_then_finish("before-rename:checkpoint.bin").await;
+    // The images written, the record not yet `done`.
+    crash_then_finish("result-before-record").await;
+}

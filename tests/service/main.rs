@@ -1,0 +1,8 @@
+//! The render service's promises to its clients (issue 18): strict input,
+//! bounded resources, and no accepted work lost across restarts and
+//! crashes. Renders on lavapipe in CI.
+
+mod bounds;
+mod durability;
+mod strict_input;
+mod support;
