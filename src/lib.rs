@@ -8,6 +8,7 @@ pub mod bench;
 pub mod bvh;
 pub mod denoise;
 pub mod film;
+pub mod fuzzing;
 pub mod gpu;
 pub mod integrator;
 pub mod metrics;

@@ -4,14 +4,14 @@
 
 pub mod assets;
 pub mod budget;
-mod cis565;
+pub(crate) mod cis565;
 mod environment;
 pub use environment::EnvironmentMap;
-mod gltf;
+pub(crate) mod gltf;
 mod load;
-mod native;
-mod obj;
-mod ply;
+pub(crate) mod native;
+pub(crate) mod obj;
+pub(crate) mod ply;
 mod shapes;
 pub use shapes::sphere_bounds;
 mod tangents;

@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime};
 
 /// The parts of a submission before validation.
-struct Upload {
+pub(crate) struct Upload {
     scene: Vec<u8>,
     settings: Option<serde_json::Value>,
     files: Uploads,
@@ -74,7 +74,7 @@ pub async fn create_job(
         if content_type.starts_with("application/json") {
             json_upload(&app, request).await
         } else if content_type.starts_with("multipart/form-data") {
-            multipart_upload(&app, request).await
+            read_multipart(request, app.config.max_upload_bytes).await
         } else {
             Err(ApiError::unsupported_media_type(format!(
                 "send application/json or multipart/form-data, not `{content_type}`"
@@ -406,7 +406,12 @@ fn too_large_or_bad(
     ApiError::bad_request(format!("reading the request body: {message}"))
 }
 
-async fn multipart_upload(app: &App, request: Request) -> Result<Upload, ApiError> {
+/// The parts of a multipart submission: one `scene`, at most one
+/// `settings`, and files named by their confined relative paths.
+pub(crate) async fn read_multipart(
+    request: Request,
+    max_upload_bytes: usize,
+) -> Result<Upload, ApiError> {
     let mut multipart = Multipart::from_request(request, &())
         .await
         .map_err(|e| ApiError::bad_request(format!("malformed multipart: {e}")))?;
@@ -417,10 +422,13 @@ async fn multipart_upload(app: &App, request: Request) -> Result<Upload, ApiErro
         let field = match multipart.next_field().await {
             Ok(Some(f)) => f,
             Ok(None) => break,
-            Err(e) => return Err(multipart_error(app, e)),
+            Err(e) => return Err(multipart_error(max_upload_bytes, e)),
         };
         let name = field.name().unwrap_or("").to_owned();
-        let bytes = field.bytes().await.map_err(|e| multipart_error(app, e))?;
+        let bytes = field
+            .bytes()
+            .await
+            .map_err(|e| multipart_error(max_upload_bytes, e))?;
         let duplicate = || {
             ApiError::bad_request(format!("the multipart body has two `{name}` parts"))
                 .with_field(name.clone())
@@ -457,12 +465,12 @@ async fn multipart_upload(app: &App, request: Request) -> Result<Upload, ApiErro
     })
 }
 
-fn multipart_error(app: &App, e: axum::extract::multipart::MultipartError) -> ApiError {
+fn multipart_error(
+    max_upload_bytes: usize,
+    e: axum::extract::multipart::MultipartError,
+) -> ApiError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::too_large(format!(
-            "the upload exceeds {} MiB",
-            app.config.max_upload_bytes >> 20
-        ))
+        ApiError::too_large(format!("the upload exceeds {} MiB", max_upload_bytes >> 20))
     } else {
         ApiError::bad_request(format!("malformed multipart: {}", e.body_text()))
     }

@@ -15,6 +15,7 @@ mod web;
 mod worker;
 
 pub use api::Limits;
+pub(crate) use api::read_multipart;
 pub use connections::connection_limit;
 pub use error::ApiError;
 pub use jobs::{JobInfo, JobSettings, JobState};
