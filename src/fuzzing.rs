@@ -86,13 +86,16 @@ pub fn multipart(bytes: &[u8]) -> bool {
 
 #[cfg(test)]
 mod tests {
+    /// A target's entry point: whether it accepted the input.
+    type Target = fn(&[u8]) -> bool;
+
     /// Every target refuses the empty input and accepts its seeds in
     /// fuzz/seeds, except those named `bad_*`, which it refuses (the test
     /// command's smoke run drives the instrumented targets themselves).
     #[test]
     fn every_target_takes_its_seeds() {
         let seeds = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds");
-        let targets: [(&str, fn(&[u8]) -> bool); 9] = [
+        let targets: [(&str, Target); 9] = [
             ("native_json", super::native_json),
             ("cis565_json", super::cis565_json),
             ("gltf", super::gltf),
@@ -119,6 +122,24 @@ mod tests {
                     .starts_with("bad_");
                 let accepted = target(&std::fs::read(&path).unwrap());
                 assert_eq!(accepted, !bad, "{name}: {}", path.display());
+            }
+        }
+    }
+
+    /// Inputs the fuzzers found crashing a target (fuzz/regressions/NAME/):
+    /// each is now refused with an error.
+    #[test]
+    fn the_crashes_found_by_fuzzing_are_refused() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions");
+        let targets: [(&str, Target); 1] = [("gltf", super::gltf)];
+        for (name, target) in targets {
+            for entry in std::fs::read_dir(root.join(name)).unwrap() {
+                let path = entry.unwrap().path();
+                assert!(
+                    !target(&std::fs::read(&path).unwrap()),
+                    "{}",
+                    path.display()
+                );
             }
         }
     }

@@ -15,10 +15,6 @@ use glam::{DMat4, DVec3, Vec3};
 use serde_json::{Map, Value};
 
 /// True when the JSON looks like a CIS 565 scene (its three upper-case sections).
-pub fn detect(root: &Value) -> bool {
-    root.get("Materials").is_some() && root.get("Camera").is_some() && root.get("Objects").is_some()
-}
-
 pub fn parse(root: &Value) -> Result<Scene> {
     let mut warnings = Vec::new();
     let materials_json = object(root, "Materials", "")?;

@@ -39,6 +39,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
     if bytes.starts_with(b"glTF") {
         check_glb_length(bytes)?;
     }
+    check_what_validation_misses(bytes)?;
     let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).context("invalid glTF")?;
     let mut warnings = Vec::new();
     for ext in document.extensions_required() {
@@ -689,6 +690,60 @@ fn check_glb_length(bytes: &[u8]) -> Result<()> {
             "invalid glTF: the GLB header declares {declared} bytes, the file has {}",
             bytes.len()
         );
+    }
+    Ok(())
+}
+
+/// Refuses what the gltf crate would panic on instead of reporting (each
+/// found by fuzzing, fuzz/regressions/gltf): a primitive whose POSITION
+/// names an accessor the file does not have (its validation indexes it
+/// unchecked), an image with neither `uri` nor `bufferView`, or with a
+/// `bufferView` and no `mimeType` (`Image::source` unwraps them).
+fn check_what_validation_misses(bytes: &[u8]) -> Result<()> {
+    let json = if bytes.starts_with(b"glTF") {
+        let length = bytes
+            .get(12..16)
+            .map(|b| u32::from_le_bytes(b.try_into().expect("four bytes")) as usize)
+            .context("invalid glTF: the GLB has no JSON chunk")?;
+        bytes
+            .get(20..20 + length)
+            .context("invalid glTF: the JSON chunk runs past the file")?
+    } else {
+        bytes
+    };
+    let Ok(root) = serde_json::from_slice::<serde_json::Value>(json) else {
+        return Ok(()); // the gltf crate reports malformed JSON
+    };
+    let accessors = root
+        .get("accessors")
+        .and_then(|a| a.as_array())
+        .map_or(0, Vec::len);
+    let images = root.get("images").and_then(|m| m.as_array());
+    for (i, image) in images.into_iter().flatten().enumerate() {
+        let (uri, view) = (image.get("uri"), image.get("bufferView"));
+        if uri.is_none() && view.is_none() {
+            bail!("invalid glTF: images[{i}] has neither `uri` nor `bufferView`");
+        }
+        if view.is_some() && image.get("mimeType").is_none() {
+            bail!("invalid glTF: images[{i}] has a `bufferView` and no `mimeType`");
+        }
+    }
+    let meshes = root.get("meshes").and_then(|m| m.as_array());
+    for (m, mesh) in meshes.into_iter().flatten().enumerate() {
+        let primitives = mesh.get("primitives").and_then(|p| p.as_array());
+        for (p, primitive) in primitives.into_iter().flatten().enumerate() {
+            let position = primitive
+                .get("attributes")
+                .and_then(|a| a.get("POSITION"))
+                .and_then(|i| i.as_u64());
+            if let Some(i) = position
+                && i as usize >= accessors
+            {
+                bail!(
+                    "invalid glTF: meshes[{m}].primitives[{p}].attributes.POSITION names accessor {i}, the file has {accessors}"
+                );
+            }
+        }
     }
     Ok(())
 }

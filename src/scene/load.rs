@@ -4,6 +4,7 @@ use super::assets::{Assets, Directory};
 use super::budget::Budget;
 use super::{Scene, cis565, gltf, native, validate};
 use anyhow::{Context, Result, bail};
+use serde::de::IgnoredAny;
 use std::path::Path;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -62,20 +63,34 @@ fn detect_and_load(
         return Ok((gltf::parse(bytes, assets, budget)?, SceneFormat::Gltf));
     }
     let text = std::str::from_utf8(bytes).context("not UTF-8 text, and not a GLB file")?;
-    let root: serde_json::Value = serde_json::from_str(text).context("invalid JSON")?;
-    if root
-        .get("asset")
-        .is_some_and(|a| a.get("version").is_some())
-    {
+    // The top-level keys decide the format; nothing else is kept, so a large
+    // native scene is not held as a JSON tree beside its typed parse.
+    let probe: Probe = serde_json::from_str(text).context("invalid JSON")?;
+    if probe.asset.is_some_and(|a| a.get("version").is_some()) {
         return Ok((gltf::parse(bytes, assets, budget)?, SceneFormat::Gltf));
     }
-    if cis565::detect(&root) {
+    if probe.materials_cis.is_some() && probe.camera_cis.is_some() && probe.objects.is_some() {
+        let root: serde_json::Value = serde_json::from_str(text).context("invalid JSON")?;
         return Ok((cis565::parse(&root)?, SceneFormat::Cis565));
     }
-    if root.get("camera").is_some() && root.get("shapes").is_some() {
+    if probe.camera.is_some() && probe.shapes.is_some() {
         return Ok((native::parse(text, assets, budget)?, SceneFormat::Native));
     }
     bail!(
         "unrecognised scene: expected caustic JSON (camera, shapes), CIS 565 JSON (Materials, Camera, Objects) or glTF"
     )
+}
+
+/// The keys that tell the JSON formats apart (values skipped, not stored).
+#[derive(serde::Deserialize)]
+struct Probe {
+    asset: Option<serde_json::Value>,
+    camera: Option<IgnoredAny>,
+    shapes: Option<IgnoredAny>,
+    #[serde(rename = "Materials")]
+    materials_cis: Option<IgnoredAny>,
+    #[serde(rename = "Camera")]
+    camera_cis: Option<IgnoredAny>,
+    #[serde(rename = "Objects")]
+    objects: Option<IgnoredAny>,
 }

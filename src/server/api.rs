@@ -357,26 +357,33 @@ fn check_render(limits: &Limits, s: &RenderSettings) -> Result<(), ApiError> {
 
 async fn json_upload(app: &App, request: Request) -> Result<Upload, ApiError> {
     let bytes = read_body(app, request.into_body()).await?;
-    let value: serde_json::Value = serde_json::from_slice(&bytes)
-        .map_err(|e| ApiError::bad_request(format!("malformed JSON: {e}")))?;
+    // The scene stays text (a borrowed raw value): the loader parses it once,
+    // typed, instead of a JSON tree of the whole body being built first.
     #[derive(Deserialize)]
     #[serde(deny_unknown_fields)]
-    struct Body {
-        scene: serde_json::Value,
+    struct Body<'a> {
+        #[serde(borrow)]
+        scene: &'a serde_json::value::RawValue,
         settings: Option<serde_json::Value>,
     }
-    let body: Body = serde_path_to_error::deserialize(value).map_err(|e| {
+    let de = &mut serde_json::Deserializer::from_slice(&bytes);
+    let body: Body = serde_path_to_error::deserialize(de).map_err(|e| {
         let field = e.path().to_string();
-        ApiError::invalid(format!("request body: {}", e.inner())).with_field(field)
+        let inner = e.into_inner();
+        if inner.is_syntax() || inner.is_eof() {
+            ApiError::bad_request(format!("malformed JSON: {inner}"))
+        } else {
+            ApiError::invalid(format!("request body: {inner}")).with_field(field)
+        }
     })?;
-    if !body.scene.is_object() {
+    if !body.scene.get().starts_with('{') {
         return Err(
             ApiError::invalid("`scene` must be a JSON object (native or CIS 565 scene)")
                 .with_field("scene"),
         );
     }
     Ok(Upload {
-        scene: serde_json::to_vec(&body.scene).expect("re-serialising JSON"),
+        scene: body.scene.get().as_bytes().to_vec(),
         settings: body.settings,
         files: Uploads::default(),
     })

@@ -4,5 +4,6 @@
 
 mod bounds;
 mod durability;
+mod soak;
 mod strict_input;
 mod support;
