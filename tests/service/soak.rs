@@ -3,7 +3,8 @@
 //! vanish, against a server process that is drained (SIGTERM) and restarted
 //! halfway. At the end every accepted job is done (with its image) or
 //! cancelled, `/healthz` answered whenever the process was up, memory is
-//! back near where it started and no descriptor leaked. The figures go to
+//! back near where it was once warm (within 64 MiB of its size a quarter of
+//! the way into the second half) and no descriptor leaked. The figures go to
 //! `target/soak.json` (docs/benchmarks.md quotes a run).
 
 use crate::support::*;
@@ -234,19 +235,27 @@ async fn soak_mixed_clients_and_a_restart() {
     tokio::time::sleep(Duration::from_millis(500)).await;
     let (start_rss, start_fds) = (rss_kib(pid), open_descriptors(pid));
     up.store(true, Ordering::SeqCst);
+    // Memory after warming up (pipelines compiled, buffers pooled): what
+    // the end must come back to.
+    let warm_at = Instant::now() + (until - Instant::now()) / 4;
     let sampler = tokio::spawn(async move {
-        let mut peak = 0;
+        let (mut peak, mut warm) = (0, 0);
         while Instant::now() < until {
-            peak = peak.max(rss_kib(pid));
+            let rss = rss_kib(pid);
+            peak = peak.max(rss);
+            if warm == 0 && Instant::now() >= warm_at {
+                warm = rss;
+            }
             tokio::time::sleep(Duration::from_millis(250)).await;
         }
-        peak
+        (peak, warm)
     });
     for c in clients {
         c.await.unwrap();
     }
     health.await.unwrap();
-    peak_rss = peak_rss.max(sampler.await.unwrap());
+    let (peak_after_restart, warm_rss) = sampler.await.unwrap();
+    peak_rss = peak_rss.max(peak_after_restart);
 
     // Every accepted job ends done with its image, or cancelled.
     let client = server.client();
@@ -299,6 +308,7 @@ async fn soak_mixed_clients_and_a_restart() {
         "restarts": 1,
         "peak_rss_mib": peak_rss / 1024,
         "rss_after_restart_mib": start_rss / 1024,
+        "rss_warm_mib": warm_rss / 1024,
         "rss_at_end_mib": end_rss / 1024,
         "descriptors_after_restart": start_fds,
         "descriptors_at_end": end_fds,
@@ -314,7 +324,7 @@ async fn soak_mixed_clients_and_a_restart() {
     assert!(done > 0 && !accepted.is_empty(), "{report}");
     assert!(end_fds <= start_fds + 4, "descriptors leaked: {report}");
     assert!(
-        end_rss <= start_rss + 200 * 1024,
+        end_rss <= warm_rss + 64 * 1024,
         "memory did not come back: {report}"
     );
     server.kill();
