@@ -34,7 +34,13 @@ if [ ! -d ../shared/scenes ]; then
     exit 1
 fi
 
+cargo fmt --check
+cargo clippy --locked --all-targets -- -D warnings
 cargo test --locked "$@"
+
+# Every fuzz target for a few seconds from its seeds (stable Rust, no
+# sanitizer): the instrumented builds run, and no seed regressed.
+./scripts/fuzz.sh 10
 
 # The container recipe, run natively (no Docker engine here): same build, same
 # start-up, health check and one render through the API.

@@ -149,6 +149,9 @@ struct ServeArgs {
     /// environment maps at 12); larger scenes are refused with 413.
     #[arg(long, env = "CAUSTIC_MAX_TEXTURE_MB", default_value_t = 256)]
     max_texture_mb: u64,
+    /// Memory the waiting jobs' prepared scenes may hold, in MiB.
+    #[arg(long, env = "CAUSTIC_MAX_QUEUED_MB", default_value_t = 4096)]
+    max_queued_mb: u64,
     /// Uploads read and parsed at once.
     #[arg(long, env = "CAUSTIC_MAX_PARSING", default_value_t = 2)]
     max_parsing: usize,
@@ -515,6 +518,7 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
         initial_scene: (!args.no_default_scene).then(|| DEFAULT_SCENE.to_string()),
         oidn: !args.no_oidn,
         max_parsing: args.max_parsing.max(1),
+        max_queued_bytes: args.max_queued_mb << 20,
         max_connections: caustic::server::connection_limit(args.max_connections),
         max_viewers: args.max_viewers,
         header_timeout: Duration::from_secs(args.header_timeout_s.max(1)),

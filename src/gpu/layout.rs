@@ -249,6 +249,24 @@ impl SceneLayout {
     pub fn prim_count(&self) -> usize {
         self.info.len()
     }
+
+    /// Bytes of the arrays (what the GPU upload and the waiting job hold).
+    pub fn memory_bytes(&self) -> u64 {
+        fn size<T>(v: &[T]) -> u64 {
+            std::mem::size_of_val(v) as u64
+        }
+        self.nodes.bytes().len() as u64
+            + size(&self.geometry)
+            + size(&self.info)
+            + size(&self.attributes)
+            + size(&self.materials)
+            + size(&self.lights)
+            + size(&self.punctual_lights)
+            + size(&self.env_texels)
+            + size(&self.env_cdf)
+            + size(&self.texels)
+            + size(&self.texture_slots)
+    }
 }
 
 pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {

@@ -463,6 +463,33 @@ impl Scene {
             .sum()
     }
 
+    /// Bytes of its geometry (each shared mesh once) and decoded images.
+    pub fn memory_bytes(&self) -> u64 {
+        let mut seen = std::collections::HashSet::new();
+        let meshes: usize = self
+            .shapes
+            .iter()
+            .map(|s| match s {
+                Shape::Mesh { mesh, .. } if seen.insert(std::sync::Arc::as_ptr(mesh)) => {
+                    let v = mesh.positions.len();
+                    v * 24
+                        + mesh.normals.as_ref().map_or(0, |_| v * 24)
+                        + mesh.uvs.iter().flatten().count() * v * 8
+                        + mesh.colors.as_ref().map_or(0, |_| v * 16)
+                        + mesh.tangents.as_ref().map_or(0, |_| v * 16)
+                        + mesh.triangles.len() * 12
+                }
+                _ => std::mem::size_of::<Shape>(),
+            })
+            .sum();
+        let textures: usize = self.textures.iter().map(|t| t.texels.len() * 4).sum();
+        let environment = match &self.environment {
+            Environment::Map(m) => m.texels.len() * 12,
+            _ => 0,
+        };
+        (meshes + textures + environment) as u64
+    }
+
     /// World-space bounds of all geometry, or None for an empty scene.
     pub fn bounds(&self) -> Option<(DVec3, DVec3)> {
         let mut lo = DVec3::splat(f64::INFINITY);

@@ -1,7 +1,7 @@
 //! REST handlers of `/api/v1`: submitting, listing, reading and cancelling jobs.
 
 use super::error::{ApiError, ErrorBody};
-use super::jobs::{Job, JobInfo, JobSettings, JobState, new_job_id, unix_seconds};
+use super::jobs::{Job, JobInfo, JobSettings, JobState, QueueFull, new_job_id, unix_seconds};
 use super::worker::{Command, Submission};
 use super::{App, persist};
 use crate::gpu::layout;
@@ -139,9 +139,27 @@ pub async fn create_job(
     .map_err(|e| ApiError::internal(e.to_string()))?
     .map_err(|e| ApiError::internal(format!("recording the job: {e:#}")))?;
     let job = Job::durable(info, dir.clone());
-    if !app.registry.try_enqueue(job.clone(), app.config.max_queue) {
+    let bytes = prepared.memory_bytes();
+    let queued = app.registry.try_enqueue(
+        job.clone(),
+        bytes,
+        app.config.max_queue,
+        app.config.max_queued_bytes,
+    );
+    if let Err(full) = queued {
         let _ = tokio::fs::remove_dir_all(&dir).await;
-        return Err(queue_full(&app));
+        return Err(match full {
+            QueueFull::Jobs => queue_full(&app),
+            QueueFull::Bytes(queued) => ApiError::busy(
+                format!(
+                    "the queued scenes hold {} MiB; this one needs {} MiB more than the {} MiB the queue may hold",
+                    queued >> 20,
+                    bytes >> 20,
+                    app.config.max_queued_bytes >> 20
+                ),
+                30,
+            ),
+        });
     }
     app.send(Command::Submit(Box::new(Submission::new(
         job.clone(),
@@ -180,6 +198,14 @@ pub struct Prepared {
     pub layout: layout::SceneLayout,
     /// The loader's warnings and what would render black.
     pub warnings: Vec<String>,
+}
+
+impl Prepared {
+    /// What the prepared job holds in memory while it waits: the scene's
+    /// geometry and texels and its GPU layout.
+    pub fn memory_bytes(&self) -> u64 {
+        self.scene.memory_bytes() + self.layout.memory_bytes()
+    }
 }
 
 /// Parses and checks a submission (blocking: run it off the async threads).

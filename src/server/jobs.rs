@@ -328,11 +328,20 @@ impl Job {
     }
 }
 
+/// Why a job was not queued.
+#[derive(Debug, PartialEq)]
+pub enum QueueFull {
+    Jobs,
+    /// The queued scenes hold this many bytes already.
+    Bytes(u64),
+}
+
 /// All jobs by id, and the queue order.
 #[derive(Default)]
 pub struct Registry {
     jobs: Mutex<BTreeMap<JobId, Arc<Job>>>,
-    queue: Mutex<VecDeque<JobId>>,
+    /// Queued jobs in order, with the memory their prepared scenes hold.
+    queue: Mutex<VecDeque<(JobId, u64)>>,
 }
 
 impl Registry {
@@ -365,7 +374,7 @@ impl Registry {
                 .lock()
                 .unwrap()
                 .iter()
-                .position(|id| *id == info.id)
+                .position(|(id, _)| *id == info.id)
                 .map(|p| p + 1);
         }
         info
@@ -374,19 +383,35 @@ impl Registry {
     /// Adds a queued job unless `max_queue` jobs wait already: the check and
     /// the insertion under one lock, so concurrent submissions cannot
     /// overfill the queue.
-    pub fn try_enqueue(&self, job: Arc<Job>, max_queue: usize) -> bool {
+    /// Adds a queued job whose prepared scene holds `bytes`, unless
+    /// `max_queue` jobs wait already or their scenes would exceed
+    /// `max_bytes`: the checks and the insertion under one lock, so
+    /// concurrent submissions cannot overfill the queue.
+    pub fn try_enqueue(
+        &self,
+        job: Arc<Job>,
+        bytes: u64,
+        max_queue: usize,
+        max_bytes: u64,
+    ) -> Result<(), QueueFull> {
         let mut queue = self.queue.lock().unwrap();
         if queue.len() >= max_queue {
-            return false;
+            return Err(QueueFull::Jobs);
         }
-        queue.push_back(job.id());
+        let queued: u64 = queue.iter().map(|(_, b)| b).sum();
+        // One job alone is always admitted: the texel and triangle limits
+        // bound it.
+        if !queue.is_empty() && queued + bytes > max_bytes {
+            return Err(QueueFull::Bytes(queued));
+        }
+        queue.push_back((job.id(), bytes));
         self.insert(job);
-        true
+        Ok(())
     }
 
     /// Adds a restored job to the queue whatever its length (it was accepted).
-    pub fn enqueue(&self, id: JobId) {
-        self.queue.lock().unwrap().push_back(id);
+    pub fn enqueue(&self, id: JobId, bytes: u64) {
+        self.queue.lock().unwrap().push_back((id, bytes));
     }
 
     pub fn remove(&self, id: &str) -> Option<Arc<Job>> {
@@ -412,7 +437,7 @@ impl Registry {
     }
 
     pub fn dequeue(&self, id: &str) {
-        self.queue.lock().unwrap().retain(|q| q != id);
+        self.queue.lock().unwrap().retain(|(q, _)| q != id);
     }
 
     pub fn queue_len(&self) -> usize {
@@ -476,4 +501,52 @@ pub fn encode_png_fast(rgb: &image::RgbImage) -> Vec<u8> {
         )
         .expect("encoding PNG into memory");
     out
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A queued 8x8 job kept in memory.
+    pub(crate) fn queued_job() -> Arc<Job> {
+        Job::new(JobInfo {
+            id: new_job_id(),
+            state: JobState::Queued,
+            queue_position: None,
+            width: 8,
+            height: 8,
+            spp_done: 0,
+            spp_target: 1,
+            elapsed_ms: 0,
+            samples_per_second: 0.0,
+            scene_format: "native".into(),
+            error: None,
+            warnings: Vec::new(),
+            denoiser: None,
+            integrator: None,
+            denoised_spp: None,
+            created: 0.0,
+            settings: JobSettings::default(),
+        })
+    }
+
+    #[test]
+    fn the_queue_refuses_beyond_its_count_and_its_bytes_but_takes_one_large_job() {
+        let registry = Registry::default();
+        let enqueue = |bytes| registry.try_enqueue(queued_job(), bytes, 3, 100);
+        // One job alone is admitted whatever it holds.
+        assert_eq!(enqueue(500), Ok(()));
+        assert_eq!(enqueue(1), Err(QueueFull::Bytes(500)));
+        let first = registry.list()[0].id.clone();
+        registry.dequeue(&first);
+        assert_eq!(enqueue(60), Ok(()));
+        assert_eq!(enqueue(40), Ok(()));
+        assert_eq!(enqueue(1), Err(QueueFull::Bytes(100)));
+        assert_eq!(enqueue(0), Ok(()));
+        assert_eq!(enqueue(0), Err(QueueFull::Jobs));
+        assert_eq!(registry.queue_len(), 3);
+        let listed = registry.list();
+        let positions: Vec<Option<usize>> = listed.iter().map(|j| j.queue_position).collect();
+        assert_eq!(positions, [None, Some(1), Some(2), Some(3)]);
+    }
 }

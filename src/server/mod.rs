@@ -46,6 +46,9 @@ pub struct ServeConfig {
     pub max_running: usize,
     /// Jobs waiting beyond those; more are refused with 503.
     pub max_queue: usize,
+    /// Memory the waiting jobs' prepared scenes may hold (geometry, texels,
+    /// GPU layout); more is refused with 503.
+    pub max_queued_bytes: u64,
     /// A scene to submit at start-up (the embedded default scene for `caustic serve`).
     pub initial_scene: Option<String>,
     /// Denoise checkpoints with Intel OIDN where its library loads; false:
@@ -102,6 +105,7 @@ impl Default for ServeConfig {
             limits: Limits::default(),
             max_running: 4,
             max_queue: 64,
+            max_queued_bytes: 4 << 30,
             initial_scene: None,
             oidn: true,
             max_parsing: 2,
@@ -184,6 +188,7 @@ impl Server {
                 config.data_dir.display()
             )
         })?;
+        check_memory_plan(&config);
         let registry = Arc::new(Registry::default());
         let status = Arc::new(SessionStatus::default());
         let saving = Arc::new(AtomicUsize::new(0));
@@ -273,6 +278,36 @@ impl Server {
         // Open connections get a moment to finish; WebSockets are dropped.
         let _ = tokio::time::timeout(std::time::Duration::from_secs(5), &mut self.task).await;
         Ok(())
+    }
+}
+
+/// Logs what the memory bounds add up to in the worst case, and warns when
+/// that exceeds three quarters of the machine's memory.
+fn check_memory_plan(config: &ServeConfig) {
+    let uploads = config.max_parsing.max(1) as u64
+        * (config.max_upload_bytes as u64 + 2 * config.limits.max_texture_bytes);
+    let worst = uploads + config.max_queued_bytes + config.result_cache_bytes as u64;
+    let total = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        m.lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map(|kib| kib << 10)
+    });
+    tracing::info!(
+        uploads_mib = uploads >> 20,
+        queued_mib = config.max_queued_bytes >> 20,
+        result_cache_mib = config.result_cache_bytes >> 20,
+        machine_mib = total.map(|t| t >> 20),
+        "memory bounds (running jobs come on top, bounded by the texel and triangle limits)"
+    );
+    if let Some(total) = total
+        && worst > total / 4 * 3
+    {
+        tracing::warn!(
+            worst_mib = worst >> 20,
+            machine_mib = total >> 20,
+            "the memory bounds add up to more than 3/4 of this machine's memory: lower --max-parsing, --max-upload-mb, --max-texture-mb or --max-queued-mb"
+        );
     }
 }
 

@@ -86,7 +86,7 @@ fn requeue(
         persist::write_info(dir, &job.info())?;
     }
     app.registry.insert(job.clone());
-    app.registry.enqueue(job.id());
+    app.registry.enqueue(job.id(), prepared.memory_bytes());
     app.send(Command::Submit(Box::new(Submission::new(
         job, prepared, settings, resume,
     ))))

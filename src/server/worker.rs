@@ -682,29 +682,7 @@ fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::server::jobs::{JobInfo, JobSettings, new_job_id};
-
-    fn queued_job() -> Arc<Job> {
-        Job::new(JobInfo {
-            id: new_job_id(),
-            state: JobState::Queued,
-            queue_position: None,
-            width: 8,
-            height: 8,
-            spp_done: 0,
-            spp_target: 1,
-            elapsed_ms: 0,
-            samples_per_second: 0.0,
-            scene_format: "native".into(),
-            error: None,
-            warnings: Vec::new(),
-            denoiser: None,
-            integrator: None,
-            denoised_spp: None,
-            created: 0.0,
-            settings: JobSettings::default(),
-        })
-    }
+    use crate::server::jobs::tests::queued_job;
 
     /// A job whose work panics fails with the panic's message; the worker
     /// goes on, and another job's step runs and returns its value.
