@@ -285,3 +285,54 @@ fn bench_writes_results_summary_and_plots() {
         assert!(!body.is_empty(), "{file} is written");
     }
 }
+
+/// A scene that renders black is rendered, with a warning on stderr; one
+/// whose `up` is parallel to the view is refused, naming the camera.
+#[test]
+fn render_warns_about_a_dark_scene_and_refuses_a_degenerate_camera() {
+    let dir = temp_dir("warnings");
+    let mut scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("scenes/cornell_box.json").unwrap()).unwrap();
+    scene["materials"]["light"]["emission"] = serde_json::json!([0, 0, 0]);
+    let dark = dir.path().join("dark.json");
+    std::fs::write(&dark, scene.to_string()).unwrap();
+    let png = dir.path().join("dark.png");
+    let args = [
+        "render",
+        dark.to_str().unwrap(),
+        "--spp",
+        "1",
+        "--width",
+        "8",
+        "--height",
+        "8",
+        "-o",
+        png.to_str().unwrap(),
+    ];
+    let out = caustic(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("warning: the scene has no light"),
+        "{}",
+        stderr(&out)
+    );
+    // An environment lights it: no warning.
+    let lit = caustic(&[&args[..], &["--env-color", "1,1,1"]].concat());
+    assert!(lit.status.success(), "{}", stderr(&lit));
+    assert!(!stderr(&lit).contains("no light"), "{}", stderr(&lit));
+
+    scene["camera"]["up"] = serde_json::json!([0, 0, -2]);
+    std::fs::write(&dark, scene.to_string()).unwrap();
+    let out = caustic(&args);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("parallel to the view direction"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(
+        stderr(&out).contains("dark.json"),
+        "names the file: {}",
+        stderr(&out)
+    );
+}
