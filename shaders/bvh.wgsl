@@ -52,16 +52,22 @@ fn ray_box(o: vec3f, inv_d: vec3f, bmin: vec3f, bmax: vec3f, t_max: f32) -> f32 
     return select(F32_MAX, t_enter, t_enter <= t_exit);
 }
 
+// Whether the ray being traced is a camera ray, which alone misses
+// single-sided surfaces from behind (trace_closest sets it).
+var<private> tracing_camera_ray: bool;
+
 // (t, b1, b2) of the nearest hit in (0, t_max) of a triangle or sphere
 // (`flags`: PrimInfo.kind), t < 0 for a miss. A single-sided triangle is
-// missed from behind: glTF's back-face culling, and in an instance's object
-// space too, whose map keeps the front side.
+// missed from behind by camera rays: glTF's back-face culling, and in an
+// instance's object space too, whose map keeps the front side. Every other
+// ray sees both sides, so a one-sided surface still blocks light.
 fn intersect_prim(prim: u32, flags: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3f {
     let g0 = prim_geometry[3u * prim];
     let g1 = prim_geometry[3u * prim + 1u];
     let g2 = prim_geometry[3u * prim + 2u];
     if ((flags & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
-        return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max, (flags & SURFACE_SINGLE_SIDED) != 0u);
+        let cull_back = tracing_camera_ray && (flags & SURFACE_SINGLE_SIDED) != 0u;
+        return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max, cull_back);
     }
     return vec3f(intersect_sphere(o, d, Affine(g0, g1, g2), t_max), 0.0, 0.0);
 }
@@ -390,10 +396,13 @@ fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> H
 }
 #endif
 
-fn trace_closest(o: vec3f, d: vec3f, t_max: f32) -> Hit {
+// The nearest hit; `from_camera`: the ray leaves the camera (depth 0).
+fn trace_closest(o: vec3f, d: vec3f, t_max: f32, from_camera: bool) -> Hit {
+    tracing_camera_ray = from_camera;
     return traverse(o, d, t_max, false);
 }
 
 fn trace_occluded(o: vec3f, d: vec3f, t_max: f32) -> bool {
+    tracing_camera_ray = false;
     return traverse(o, d, t_max, true).prim != NO_HIT;
 }

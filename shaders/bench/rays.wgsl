@@ -41,7 +41,7 @@ fn primary(@builtin(global_invocation_id) id: vec3u) {
     let i = pixel(id);
     let film = (vec2f(id.xy) + 0.5) / vec2f(f32(params.width), f32(params.height));
     let ray = camera_ray(params.camera, film, vec2f(0.5));
-    let hit = trace_closest(ray.o, ray.d, F32_MAX);
+    let hit = trace_closest(ray.o, ray.d, F32_MAX, true);
     results[i] = hit.t;
     if (hit.prim == NO_HIT) {
         surfaces[2u * i] = vec4f(0.0);
@@ -69,6 +69,6 @@ fn secondary(@builtin(global_invocation_id) id: vec3u) {
 #ifdef OCCLUSION
     results[i] = select(0.0, 1.0, trace_occluded(surfaces[2u * i].xyz, d, F32_MAX));
 #else
-    results[i] = trace_closest(surfaces[2u * i].xyz, d, F32_MAX).t;
+    results[i] = trace_closest(surfaces[2u * i].xyz, d, F32_MAX, false).t;
 #endif
 }

@@ -275,7 +275,7 @@ fn path_bounce(p: ptr<function, PathState>, rng: ptr<function, Rng>, s: SurfaceH
 fn path_trace(p: ptr<function, PathState>, rng: ptr<function, Rng>) -> vec2u {
     var rays = vec2u(0u);
     loop {
-        let hit = trace_closest((*p).o, (*p).d, F32_MAX);
+        let hit = trace_closest((*p).o, (*p).d, F32_MAX, (*p).depth == 0u);
         rays.x += 1u;
         if (hit.prim == NO_HIT) {
             path_miss(p);

@@ -298,7 +298,8 @@ fn reserve_range(list: u32, counter: u32) {
 fn extend_path(i: u32) -> u32 {
     let o = state[slot(F_ORIGIN, i)].xyz;
     let d = state[slot(F_DIRECTION, i)].xyz;
-    let hit = trace_closest(o, d, F32_MAX);
+    let depth = bitcast<u32>(state[slot(F_RADIANCE, i)].w) & DEPTH_MASK;
+    let hit = trace_closest(o, d, F32_MAX, depth == 0u);
     if (hit.prim == NO_HIT) {
         var p = load_path(i);
         let aov_was_open = p.aov_open;

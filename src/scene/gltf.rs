@@ -427,6 +427,52 @@ fn read_floats(
     Ok(rows)
 }
 
+/// Refuses attributes and indices whose accessor type the glTF spec does not
+/// allow for them: the gltf crate's readers meet them with `unreachable!`
+/// (found by fuzzing, fuzz/regressions/gltf).
+fn check_accessor_types(prim: &gltf::Primitive) -> Result<()> {
+    use gltf::Semantic;
+    use gltf::accessor::{DataType::*, Dimensions::*};
+    let check = |what: String, a: &gltf::Accessor| -> Result<()> {
+        let (t, d, n) = (a.data_type(), a.dimensions(), a.normalized());
+        let allowed = match what.as_str() {
+            "indices" => d == Scalar && matches!(t, U8 | U16 | U32),
+            "POSITION" | "NORMAL" => d == Vec3 && t == F32,
+            "TANGENT" => d == Vec4 && t == F32,
+            w if w.starts_with("TEXCOORD") => {
+                d == Vec2 && (t == F32 || (n && matches!(t, U8 | U16)))
+            }
+            w if w.starts_with("COLOR") => {
+                matches!(d, Vec3 | Vec4) && (t == F32 || (n && matches!(t, U8 | U16)))
+            }
+            _ => true,
+        };
+        if !allowed {
+            bail!(
+                "accessor {} for {what} is {d:?} of {t:?}{}, which glTF does not allow there",
+                a.index(),
+                if n { " normalized" } else { "" }
+            );
+        }
+        Ok(())
+    };
+    if let Some(indices) = prim.indices() {
+        check("indices".into(), &indices)?;
+    }
+    for (semantic, accessor) in prim.attributes() {
+        let name = match semantic {
+            Semantic::Positions => "POSITION".to_string(),
+            Semantic::Normals => "NORMAL".to_string(),
+            Semantic::Tangents => "TANGENT".to_string(),
+            Semantic::TexCoords(i) => format!("TEXCOORD_{i}"),
+            Semantic::Colors(i) => format!("COLOR_{i}"),
+            _ => continue,
+        };
+        check(name, &accessor)?;
+    }
+    Ok(())
+}
+
 /// The primitive as a mesh; `tangent_set` (when the file has normal maps)
 /// generates MikkTSpace tangents on that UV set where it gives none.
 fn primitive_mesh(
@@ -434,6 +480,7 @@ fn primitive_mesh(
     buffers: &[Vec<u8>],
     tangent_set: Option<u32>,
 ) -> Result<Option<Mesh>> {
+    check_accessor_types(prim)?;
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
     let positions: Vec<DVec3> = reader
         .read_positions()

@@ -10,6 +10,7 @@ mod instancing;
 mod integrators;
 mod lights;
 mod models;
+mod one_sided;
 mod reference;
 mod robustness;
 mod sampling;

@@ -53,7 +53,25 @@ fn matches_reference(scene_path: &std::path::Path, name: &str, spp: u32) -> Imag
 
 #[test]
 fn cornell_lambert_glb_matches_the_reference() {
-    matches_reference(&shared("scenes/cornell_lambert.glb"), "cornell_lambert", 16);
+    let image = matches_reference(&shared("scenes/cornell_lambert.glb"), "cornell_lambert", 16);
+    // The light is a single-sided quad 1 cm under the ceiling: the ceiling
+    // above its back (rows 35-37) is dark in the reference. Culling the
+    // quad for shadow and bounce rays let light through there.
+    let reference = Image::read_exr(&shared("refs/cornell_lambert.exr")).unwrap();
+    let luminance = |p: &[f32; 3]| (p[0] + p[1] + p[2]) as f64 / 3.0;
+    let dark: Vec<usize> = (35 * 512..38 * 512)
+        .filter(|&i| luminance(&reference.pixels[i]) < 0.014)
+        .collect();
+    assert!(dark.len() > 100, "{} dark pixels", dark.len());
+    let mean = |img: &Image| {
+        dark.iter().map(|&i| luminance(&img.pixels[i])).sum::<f64>() / dark.len() as f64
+    };
+    let (ours, theirs) = (mean(&image), mean(&reference));
+    assert!(
+        ours < theirs + 0.01,
+        "the ceiling above the light's back: {ours}, the reference {theirs} ({} pixels)",
+        dark.len()
+    );
 }
 
 #[test]
