@@ -137,7 +137,8 @@ pub async fn create_job(
     })
     .await
     .map_err(|e| ApiError::internal(e.to_string()))?
-    .map_err(|e| ApiError::internal(format!("recording the job: {e:#}")))?;
+    // Not the client's fault, and maybe passing (a full disk): retry later.
+    .map_err(|e| ApiError::busy(format!("the job could not be recorded: {e:#}"), 60))?;
     let job = Job::durable(info, dir.clone());
     let bytes = prepared.memory_bytes();
     let queued = app.registry.try_enqueue(
