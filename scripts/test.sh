@@ -29,11 +29,6 @@ if [ ! -e "$oidn_dir/pyoidn/oidn/lib/libOpenImageDenoise.so.2" ]; then
 fi
 export CAUSTIC_OIDN_LIB="$PWD/$oidn_dir/pyoidn/oidn/lib"
 
-if [ ! -d ../shared/scenes ]; then
-    echo "scripts/test.sh: the shared test data (../shared beside the checkout) is missing" >&2
-    exit 1
-fi
-
 cargo fmt --check
 cargo clippy --locked --all-targets -- -D warnings
 cargo test --locked "$@"

@@ -145,8 +145,8 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
     .await
     .unwrap();
     let glb: PathBuf =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/gltf/BoxTextured/BoxTextured.glb");
-    assert!(glb.exists(), "shared test data missing: {}", glb.display());
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/gltf/BoxTextured/BoxTextured.glb");
+    assert!(glb.exists(), "test data missing: {}", glb.display());
 
     let mut browser = Browser::launch(&dir.join("profile")).await;
     browser.call("Page.enable", json!({})).await;

@@ -122,7 +122,7 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
         (
             vec![
                 "render",
-                "../shared/gltf/Cameras/glTF-Embedded/Cameras.gltf",
+                "tests/data/gltf/Cameras/glTF-Embedded/Cameras.gltf",
                 "--camera",
                 "5",
             ],
@@ -204,6 +204,8 @@ fn bench_writes_results_summary_and_plots() {
     let dir = temp_dir("bench");
     let out = caustic(&[
         "bench",
+        "--assets",
+        "tests/data",
         "--out",
         dir.path().to_str().unwrap(),
         "--size",

@@ -6,21 +6,17 @@ use caustic::scene::assets::Directory;
 use caustic::scene::{load_scene, load_scene_from_bytes};
 use std::path::{Path, PathBuf};
 
-fn shared(p: &str) -> PathBuf {
+fn test_data(p: &str) -> PathBuf {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared")
+        .join("tests/data")
         .join(p);
-    assert!(
-        path.exists(),
-        "shared test data missing: {}",
-        path.display()
-    );
+    assert!(path.exists(), "test data missing: {}", path.display());
     path
 }
 
 /// `<Model>/<Model>.glb`, else `<Model>/glTF*/<Model>.gltf`.
 pub fn model_path(model: &str) -> PathBuf {
-    let dir = shared(&format!("gltf/{model}"));
+    let dir = test_data(&format!("gltf/{model}"));
     let glb = dir.join(format!("{model}.glb"));
     if glb.exists() {
         return glb;
@@ -67,7 +63,7 @@ const ROUTINE: &[&str] = &[
 
 #[test]
 fn every_shared_model_loads_with_the_expected_warnings() {
-    let on_disk: Vec<String> = std::fs::read_dir(shared("gltf"))
+    let on_disk: Vec<String> = std::fs::read_dir(test_data("gltf"))
         .unwrap()
         .filter_map(|e| e.ok())
         .filter(|e| e.path().is_dir())
@@ -76,7 +72,7 @@ fn every_shared_model_loads_with_the_expected_warnings() {
     for model in &on_disk {
         assert!(
             MODELS.iter().any(|(m, _)| m == model),
-            "{model} is in ../shared/gltf but not in the table"
+            "{model} is in tests/data/gltf but not in the table"
         );
     }
     for (model, expected) in MODELS {
@@ -124,10 +120,10 @@ fn shared_geometry_is_loaded_once() {
 
 #[test]
 fn malformed_gltf_is_an_error_not_a_panic() {
-    let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
-    let gltf_text = std::fs::read_to_string(shared("scenes/cornell_lambert.gltf")).unwrap();
+    let glb = std::fs::read(test_data("scenes/cornell_lambert.glb")).unwrap();
+    let gltf_text = std::fs::read_to_string(test_data("scenes/cornell_lambert.gltf")).unwrap();
     let json: serde_json::Value = serde_json::from_str(&gltf_text).unwrap();
-    let dir = Directory(shared("scenes"));
+    let dir = Directory(test_data("scenes"));
     let with = |edit: &dyn Fn(&mut serde_json::Value)| {
         let mut j = json.clone();
         edit(&mut j);

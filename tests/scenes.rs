@@ -33,12 +33,8 @@ fn every_shipped_scene_loads_in_its_format() {
         assert_eq!(got, format, "{file}");
         assert!(!scene.shapes.is_empty(), "{file} has shapes");
     }
-    let shared = repo("../shared/scenes/cornell_lambert.glb");
-    assert!(
-        shared.exists(),
-        "shared test data missing: {}",
-        shared.display()
-    );
+    let shared = repo("tests/data/scenes/cornell_lambert.glb");
+    assert!(shared.exists(), "test data missing: {}", shared.display());
     let (glb, format) = load_scene(&shared).unwrap();
     assert_eq!(format, SceneFormat::Gltf);
     let (twin, _) = load_scene(&repo("scenes/cornell_lambert.json")).unwrap();
@@ -267,7 +263,7 @@ fn native_scenes_place_gltf_models() {
     let dir = temp.path();
     let model_dir = dir.join("models/avocado");
     std::fs::create_dir_all(&model_dir).unwrap();
-    let source = repo("../shared/gltf/Avocado/glTF");
+    let source = repo("tests/data/gltf/Avocado/glTF");
     for entry in std::fs::read_dir(&source).unwrap() {
         let entry = entry.unwrap();
         std::fs::copy(entry.path(), model_dir.join(entry.file_name())).unwrap();
@@ -334,7 +330,7 @@ fn native_scenes_place_gltf_models() {
 /// by the generated name, and a wrong choice lists what exists.
 #[test]
 fn a_gltf_camera_is_chosen_by_index_or_name() {
-    let path = repo("../shared/gltf/Cameras/glTF-Embedded/Cameras.gltf");
+    let path = repo("tests/data/gltf/Cameras/glTF-Embedded/Cameras.gltf");
     let (mut scene, _) = load_scene(&path).unwrap_or_else(|e| panic!("{e:#}"));
     let names: Vec<&str> = scene.cameras.iter().map(|c| c.name.as_str()).collect();
     assert_eq!(names, ["camera 0", "camera 1"]);

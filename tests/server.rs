@@ -15,13 +15,9 @@ fn repo(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
 }
 
-fn shared(p: &str) -> PathBuf {
-    let path = repo("../shared").join(p);
-    assert!(
-        path.exists(),
-        "shared test data missing: {}",
-        path.display()
-    );
+fn test_data(p: &str) -> PathBuf {
+    let path = repo("tests/data").join(p);
+    assert!(path.exists(), "test data missing: {}", path.display());
     path
 }
 
@@ -261,7 +257,7 @@ async fn a_glb_upload_renders_and_its_exr_is_linear_radiance() {
     let _serial = SERIAL.lock().await;
     let server = start(config(&data)).await;
     let client = Client::new(&server);
-    let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
+    let glb = std::fs::read(test_data("scenes/cornell_lambert.glb")).unwrap();
     let form = reqwest::multipart::Form::new()
         .part(
             "scene",
@@ -465,7 +461,7 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     let error = error_of(r.json().await.unwrap());
     assert_eq!(error["field"], "settings.camera", "{error}");
 
-    let glb = std::fs::read(shared("scenes/cornell_lambert.glb")).unwrap();
+    let glb = std::fs::read(test_data("scenes/cornell_lambert.glb")).unwrap();
     let truncated = reqwest::multipart::Form::new().part(
         "scene",
         reqwest::multipart::Part::bytes(glb[..glb.len() / 2].to_vec()).file_name("t.glb"),

@@ -26,10 +26,10 @@ pub fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
 
-/// A file of the shared test data beside the checkout. Missing data fails
+/// A file of the test data in tests/data (tests/data/README.md). Missing data fails
 /// the test: it never silently skips.
-pub fn shared(path: &str) -> PathBuf {
-    let p = repo("../shared").join(path);
+pub fn test_data(path: &str) -> PathBuf {
+    let p = repo("tests/data").join(path);
     assert!(p.exists(), "test data {} is missing", p.display());
     p
 }

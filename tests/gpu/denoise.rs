@@ -1,6 +1,6 @@
 //! The a-trous denoiser and the AOVs that guide it.
 
-use crate::common::{gpu, load, native, render_checked, repo, settings, shared};
+use crate::common::{gpu, load, native, render_checked, repo, settings, test_data};
 use caustic::denoise::{Atrous, AtrousSettings};
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
 use caustic::output::Image;
@@ -124,7 +124,7 @@ fn noisy_cornell_128() -> caustic::film::FilmSnapshot {
 
 /// The reference at 512x512 averaged 4x4: the box-filtered image at 128x128.
 fn reference_128() -> Image {
-    let r = Image::read_exr(&shared("refs/cornell_lambert.exr")).unwrap();
+    let r = Image::read_exr(&test_data("refs/cornell_lambert.exr")).unwrap();
     flat(128, 128, |x, y| {
         let mut acc = [0.0f32; 3];
         for dy in 0..4 {

@@ -2,7 +2,7 @@
 //! texels, and a sphere lit by the shared HDRI against a numerical integral.
 
 use crate::common::{
-    chi_square, chi_square_p_value, gpu, grand_mean, native, render_checked, settings, shared,
+    chi_square, chi_square_p_value, gpu, grand_mean, native, render_checked, settings, test_data,
 };
 use caustic::gpu::layout;
 use caustic::gpu::probe::Probe;
@@ -13,7 +13,7 @@ use glam::Vec3;
 use std::f64::consts::PI;
 
 fn studio() -> EnvironmentMap {
-    let path = shared("hdri/studio_small_03_1k.hdr");
+    let path = test_data("hdri/studio_small_03_1k.hdr");
     let mut map = EnvironmentMap::decode(&std::fs::read(path).unwrap(), "studio").unwrap();
     map.rotation_degrees = 40.0;
     map

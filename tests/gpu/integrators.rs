@@ -1,6 +1,6 @@
 //! The wavefront integrator against the megakernel and the references.
 
-use crate::common::{gpu, load, render_checked, repo, settings, shared};
+use crate::common::{gpu, load, render_checked, repo, settings, test_data};
 use crate::reference::reference_noise;
 use caustic::film::FilmSnapshot;
 use caustic::integrator::{IntegratorKind, WavefrontOptions};
@@ -62,7 +62,7 @@ fn wavefront_and_megakernel_trace_the_same_paths_for_a_seed() {
     ];
     for (scene, spp) in [
         (repo("scenes/cornell_box.json"), 8),
-        (shared("scenes/cornell.glb"), 4),
+        (test_data("scenes/cornell.glb"), 4),
     ] {
         let scene_name = scene.display().to_string();
         let scene = load(&scene);
@@ -100,7 +100,7 @@ fn wavefront_and_megakernel_trace_the_same_paths_for_a_seed() {
 /// relMSE estimate spread over pixels as var = relMSE (r^2 + eps), divided
 /// by the 16 pixels averaged.
 fn downsampled_reference(name: &str) -> (Image, Image) {
-    let reference = Image::read_exr(&shared(&format!("refs/{name}.exr")))
+    let reference = Image::read_exr(&test_data(&format!("refs/{name}.exr")))
         .unwrap()
         .box_downsample(4);
     let (self_noise, _) = reference_noise(name);
@@ -130,7 +130,7 @@ fn z_test_against(film: &FilmSnapshot, reference: &(Image, Image)) -> caustic::m
 /// z = -4.6, which was at -0.6 with 128 spp of the same seed.
 #[test]
 fn both_integrators_converge_to_the_reference() {
-    let scene = load(&shared("scenes/cornell_lambert.glb"));
+    let scene = load(&test_data("scenes/cornell_lambert.glb"));
     let reference = downsampled_reference("cornell_lambert");
     let mega_settings = RenderSettings {
         seed: 11,
@@ -198,7 +198,7 @@ fn auto_measures_a_scene_of_one_material_class_too() {
 /// the same image as from an empty cache. A repeat builds nothing.
 #[test]
 fn cached_pipelines_serve_only_the_scenes_they_were_built_for() {
-    let gltf = load(&shared("scenes/cornell.glb"));
+    let gltf = load(&test_data("scenes/cornell.glb"));
     let box_scene = load(&repo("scenes/cornell_box.json"));
     // Held throughout: other tests add to the cache between renders.
     let ctx = gpu();

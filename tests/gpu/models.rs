@@ -1,11 +1,11 @@
 //! Every shared glTF sample model renders a few samples without NaN or Inf,
 //! and textures land where the specification puts them.
 
-use crate::common::{load, render_checked, settings, shared};
+use crate::common::{load, render_checked, settings, test_data};
 use std::path::PathBuf;
 
 fn model_path(model: &str) -> PathBuf {
-    let dir = shared(&format!("gltf/{model}"));
+    let dir = test_data(&format!("gltf/{model}"));
     let glb = dir.join(format!("{model}.glb"));
     if glb.exists() {
         return glb;
@@ -19,7 +19,7 @@ fn model_path(model: &str) -> PathBuf {
 
 #[test]
 fn every_shared_model_renders_without_non_finite_samples() {
-    let mut models: Vec<String> = std::fs::read_dir(shared("gltf"))
+    let mut models: Vec<String> = std::fs::read_dir(test_data("gltf"))
         .unwrap()
         .filter_map(|e| e.ok())
         .filter(|e| e.path().is_dir())
@@ -329,7 +329,7 @@ fn normal_maps_reproduce_the_geometry_they_were_baked_from() {
 /// and checks that the render has the arrow's black shaft along that line.
 #[test]
 fn texture_transforms_point_the_arrows_at_the_correct_markers() {
-    let arrow = image::open(shared("gltf/TextureTransformTest/glTF/Arrow.png"))
+    let arrow = image::open(test_data("gltf/TextureTransformTest/glTF/Arrow.png"))
         .unwrap()
         .to_rgba8();
     let (w, h) = (arrow.width() as f64, arrow.height() as f64);

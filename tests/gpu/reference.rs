@@ -1,13 +1,13 @@
 //! Against the shared Mitsuba 3 references, and NEE against BSDF sampling.
 
-use crate::common::{load, render_checked, repo, settings, shared};
+use crate::common::{load, render_checked, repo, settings, test_data};
 use caustic::metrics::{REL_MSE_EPSILON, block_z_test, rel_mse};
 use caustic::output::Image;
 use caustic::render::RenderSettings;
 
 /// The reference's own noise, `est_relmse_self` in its JSON, and its spp.
 pub fn reference_noise(name: &str) -> (f64, f64) {
-    let text = std::fs::read_to_string(shared(&format!("refs/{name}.json"))).unwrap();
+    let text = std::fs::read_to_string(test_data(&format!("refs/{name}.json"))).unwrap();
     let json: serde_json::Value = serde_json::from_str(&text).unwrap();
     (
         json["est_relmse_self"].as_f64().unwrap(),
@@ -30,7 +30,7 @@ fn matches_reference(scene_path: &std::path::Path, name: &str, spp: u32) -> Imag
     let scene = load(scene_path);
     let (film, _) = render_checked(&scene, settings(512, 512, spp));
     let image = film.mean();
-    let reference = Image::read_exr(&shared(&format!("refs/{name}.exr"))).unwrap();
+    let reference = Image::read_exr(&test_data(&format!("refs/{name}.exr"))).unwrap();
     let (ours, theirs) = (image.mean_rgb(), reference.mean_rgb());
     for c in 0..3 {
         let ratio = ours[c] / theirs[c];
@@ -53,11 +53,15 @@ fn matches_reference(scene_path: &std::path::Path, name: &str, spp: u32) -> Imag
 
 #[test]
 fn cornell_lambert_glb_matches_the_reference() {
-    let image = matches_reference(&shared("scenes/cornell_lambert.glb"), "cornell_lambert", 16);
+    let image = matches_reference(
+        &test_data("scenes/cornell_lambert.glb"),
+        "cornell_lambert",
+        16,
+    );
     // The light is a single-sided quad 1 cm under the ceiling: the ceiling
     // above its back (rows 35-37) is dark in the reference. Culling the
     // quad for shadow and bounce rays let light through there.
-    let reference = Image::read_exr(&shared("refs/cornell_lambert.exr")).unwrap();
+    let reference = Image::read_exr(&test_data("refs/cornell_lambert.exr")).unwrap();
     let luminance = |p: &[f32; 3]| (p[0] + p[1] + p[2]) as f64 / 3.0;
     let dark: Vec<usize> = (35 * 512..38 * 512)
         .filter(|&i| luminance(&reference.pixels[i]) < 0.014)
@@ -83,17 +87,17 @@ fn cornell_lambert_native_twin_matches_the_reference() {
 /// 4% GGX dielectric layer at roughness 1 (the reference's exact glTF BRDF).
 #[test]
 fn cornell_with_the_gltf_brdf_matches_the_reference() {
-    matches_reference(&shared("scenes/cornell.glb"), "cornell", 16);
+    matches_reference(&test_data("scenes/cornell.glb"), "cornell", 16);
 }
 
 /// A glTF sphere (albedo 0.8 with the 4% specular layer) in a white furnace:
 /// the answer varies with angle, about 0.780 at the centre and 0.790 at the rim.
 #[test]
 fn gltf_furnace_matches_the_reference() {
-    let image = matches_reference(&shared("scenes/furnace_gltf.glb"), "furnace_gltf", 8);
+    let image = matches_reference(&test_data("scenes/furnace_gltf.glb"), "furnace_gltf", 8);
     // The centre of the sphere (a 32x32 block, 8k samples) against the
     // reference's same block: within 1%, and below the albedo of 0.8.
-    let reference = Image::read_exr(&shared("refs/furnace_gltf.exr")).unwrap();
+    let reference = Image::read_exr(&test_data("refs/furnace_gltf.exr")).unwrap();
     let block = |img: &Image| {
         let mut sum = 0.0;
         for y in 240..272 {
