@@ -193,6 +193,12 @@ impl Wavefront {
             "the wavefront workgroup size must be a power of two from 32 to the adapter's {}, got {group}",
             ctx.limits.max_compute_invocations_per_workgroup
         );
+        // The path state's status word keeps the depth in 16 bits.
+        ensure!(
+            setup.max_depth < 1 << 16,
+            "the wavefront integrator tracks depths below 65536, got a max depth of {}",
+            setup.max_depth
+        );
         let pool = pool_paths(&ctx.limits, setup);
         let mut entries = vec![
             uniform_entry(0),
@@ -404,7 +410,7 @@ impl Wavefront {
             steps.push(single("begin_wave", &self.begin_wave));
             steps.push(indirect("generate", &self.generate, ARGS_GENERATE));
             // Bounce b extends the rays of paths with b scattering events;
-            // path_scatter ends every path at max_depth.
+            // path_hit (shaders/integrator/path.wgsl) ends every path at max_depth.
             for bounce in 0..=self.max_depth {
                 if Some(bounce) == self.tail_bounce {
                     // Its rays are those prepare_next sized ARGS_EXTEND for.

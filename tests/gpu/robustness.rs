@@ -51,3 +51,29 @@ fn a_fixed_seed_gives_the_same_image_and_another_seed_does_not() {
     );
     assert!(!close(&a.sum, &c.sum), "another seed gave the same image");
 }
+
+/// The wavefront's path state keeps the depth in 16 bits: a deeper limit is
+/// refused with a message; the megakernel (where `auto` starts) renders it.
+#[test]
+fn a_max_depth_past_the_wavefronts_16_bits_is_refused_there_only() {
+    let scene = load(&repo("scenes/cornell_box.json"));
+    let deep = |integrator| RenderSettings {
+        max_depth: 70_000,
+        integrator,
+        ..settings(8, 8, 2)
+    };
+    let ctx = crate::common::gpu();
+    let refused = caustic::render::RenderJob::new(
+        &ctx,
+        &scene,
+        deep(caustic::integrator::IntegratorKind::Wavefront),
+    );
+    let message = format!("{:#}", refused.err().expect("refused"));
+    assert!(message.contains("depths below 65536"), "{message}");
+    drop(ctx);
+    let (_, stats) = render_checked(
+        &scene,
+        deep(caustic::integrator::IntegratorKind::Megakernel),
+    );
+    assert_eq!(stats.spp, 2);
+}
