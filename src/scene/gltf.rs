@@ -745,7 +745,8 @@ fn check_glb_length(bytes: &[u8]) -> Result<()> {
 /// found by fuzzing, fuzz/regressions/gltf): a primitive whose POSITION
 /// names an accessor the file does not have (its validation indexes it
 /// unchecked), an image with neither `uri` nor `bufferView`, or with a
-/// `bufferView` and no `mimeType` (`Image::source` unwraps them).
+/// `bufferView` and no `mimeType` (`Image::source` unwraps them), and JSON
+/// that is not strictly valid (invalid UTF-8 in a value the crate skips).
 fn check_what_validation_misses(bytes: &[u8]) -> Result<()> {
     let json = if bytes.starts_with(b"glTF") {
         let length = bytes
@@ -758,9 +759,10 @@ fn check_what_validation_misses(bytes: &[u8]) -> Result<()> {
     } else {
         bytes
     };
-    let Ok(root) = serde_json::from_slice::<serde_json::Value>(json) else {
-        return Ok(()); // the gltf crate reports malformed JSON
-    };
+    // Strict JSON (UTF-8 everywhere): the gltf crate's parser skips what it
+    // ignores unchecked, so a file it accepts could escape these checks.
+    let root: serde_json::Value =
+        serde_json::from_slice(json).map_err(|e| anyhow::anyhow!("invalid glTF: {e}"))?;
     let accessors = root
         .get("accessors")
         .and_then(|a| a.as_array())
