@@ -191,22 +191,7 @@ async fn over_budget_textures_full_queues_and_old_results_are_refused_or_removed
         "scene",
         reqwest::multipart::Part::bytes(gltf_with_image(11000)).file_name("big.gltf"),
     );
-    let r = client
-        .http
-        .post(client.url("/api/v1/jobs"))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 413);
-    let body: Value = r.json().await.unwrap();
-    assert!(
-        body["error"]["message"]
-            .as_str()
-            .unwrap()
-            .contains("texture budget"),
-        "{body}"
-    );
+    expect_error(client.post_multipart(form).await, 413, "texture budget").await;
 
     // Concurrent submissions never overfill the queue, and refusals say
     // when to come back.
@@ -226,15 +211,7 @@ async fn over_budget_textures_full_queues_and_old_results_are_refused_or_removed
             other => panic!("unexpected {other}"),
         }
     }
-    let jobs: Vec<Value> = client
-        .http
-        .get(client.url("/api/v1/jobs"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let jobs = client.list().await;
     // In the queue (a job the worker is starting has left it).
     let queued = jobs.iter().filter(|j| j["queue_position"].is_u64()).count();
     assert!(queued <= 2, "{queued} queued");
@@ -284,15 +261,7 @@ async fn over_budget_textures_full_queues_and_old_results_are_refused_or_removed
         ids.push(id);
     }
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let jobs: Vec<Value> = client
-        .http
-        .get(client.url("/api/v1/jobs"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let jobs = client.list().await;
     let listed: Vec<&str> = jobs.iter().map(|j| j["id"].as_str().unwrap()).collect();
     assert_eq!(listed, &[ids[2].as_str(), ids[3].as_str()], "{jobs:?}");
     assert!(!data.path().join("jobs").join(&ids[0]).exists());

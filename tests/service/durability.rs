@@ -12,15 +12,7 @@ fn long_settings(seed: u32) -> Value {
 }
 
 async fn states(client: &Client) -> Vec<(String, String)> {
-    let jobs: Vec<Value> = client
-        .http
-        .get(client.url("/api/v1/jobs"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let jobs = client.list().await;
     jobs.iter()
         .map(|j| {
             (

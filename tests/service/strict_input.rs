@@ -5,22 +5,10 @@ use crate::support::*;
 use caustic::server::ServeConfig;
 use serde_json::{Value, json};
 
-fn field_and_message(v: &Value) -> (String, String) {
-    (
-        v["error"]["field"].as_str().unwrap_or("").to_owned(),
-        v["error"]["message"].as_str().unwrap_or("").to_owned(),
-    )
-}
-
 /// Posts `body` and expects `status`, an error body whose message contains
 /// `says`; returns the body.
 async fn refused(client: &Client, body: Value, status: u16, says: &str) -> Value {
-    let r = client.post(body).await;
-    assert_eq!(r.status().as_u16(), status, "{says}");
-    let body: Value = r.json().await.unwrap();
-    let (_, message) = field_and_message(&body);
-    assert!(message.contains(says), "expected `{says}` in {body}");
-    body
+    expect_error(client.post(body).await, status, says).await
 }
 
 fn multipart(parts: Vec<(&str, Vec<u8>)>) -> reqwest::multipart::Form {
@@ -100,19 +88,7 @@ async fn out_of_range_numbers_are_refused_in_every_format() {
         ("scene", serde_json::to_vec(&s).unwrap()),
         ("m.obj", obj),
     ]);
-    let r = client
-        .http
-        .post(client.url("/api/v1/jobs"))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 422);
-    let body: Value = r.json().await.unwrap();
-    assert!(
-        body["error"]["message"].as_str().unwrap().contains("m.obj"),
-        "{body}"
-    );
+    expect_error(client.post_multipart(form).await, 422, "m.obj").await;
 
     // An environment map with a NaN pixel.
     let mut pixels = vec![0.5f32; 4 * 2 * 3];
@@ -127,33 +103,10 @@ async fn out_of_range_numbers_are_refused_in_every_format() {
         ("scene", serde_json::to_vec(&s).unwrap()),
         ("sky.exr", bytes.into_inner()),
     ]);
-    let r = client
-        .http
-        .post(client.url("/api/v1/jobs"))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 422);
-    let body: Value = r.json().await.unwrap();
-    assert!(
-        body["error"]["message"]
-            .as_str()
-            .unwrap()
-            .contains("pixel (2, 0)"),
-        "{body}"
-    );
+    expect_error(client.post_multipart(form).await, 422, "pixel (2, 0)").await;
 
     // Nothing above was queued; a valid job renders at once.
-    let jobs: Vec<Value> = client
-        .http
-        .get(client.url("/api/v1/jobs"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let jobs = client.list().await;
     assert!(jobs.is_empty(), "{jobs:?}");
     let id = client
         .submit(small_scene(), json!({"width": 16, "height": 16, "spp": 2}))

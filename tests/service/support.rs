@@ -62,6 +62,28 @@ impl Client {
             .unwrap()
     }
 
+    /// Posts a multipart submission.
+    pub async fn post_multipart(&self, form: reqwest::multipart::Form) -> reqwest::Response {
+        self.http
+            .post(self.url("/api/v1/jobs"))
+            .multipart(form)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    /// Every job the server lists.
+    pub async fn list(&self) -> Vec<Value> {
+        self.http
+            .get(self.url("/api/v1/jobs"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap()
+    }
+
     /// Submits and expects a 201; returns the job's id.
     pub async fn submit(&self, scene: Value, settings: Value) -> String {
         let r = self
@@ -227,4 +249,14 @@ pub fn max_relative_difference(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
         .flat_map(|(p, q)| (0..3).map(move |c| (p[c], q[c])))
         .map(|(x, y)| (x - y).abs() / y.abs().max(1e-3))
         .fold(0.0, f32::max)
+}
+
+/// Expects `status` and an error body whose message contains `says`;
+/// returns the body.
+pub async fn expect_error(r: reqwest::Response, status: u16, says: &str) -> Value {
+    assert_eq!(r.status().as_u16(), status, "{says}");
+    let body: Value = r.json().await.unwrap();
+    let message = body["error"]["message"].as_str().unwrap_or("");
+    assert!(message.contains(says), "expected `{says}` in {body}");
+    body
 }
