@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Runs every fuzz target (fuzz/fuzz_targets) for SECONDS each (default 10),
-# PARALLEL at a time (default 1), from its seeds (fuzz/seeds/NAME) and its
-# growing corpus (fuzz/corpus/NAME, ignored by git). Stable Rust: libFuzzer's
+# PARALLEL at a time (default 1), from its seeds (fuzz/seeds/NAME), the
+# inputs that once crashed it (fuzz/regressions/NAME) and its growing corpus
+# (fuzz/corpus/NAME, ignored by git). SEED fixes libFuzzer's random seed
+# (the test command's smoke run passes 1, so a fresh clone runs the same
+# mutations each time); without it each run draws its own. Stable Rust: libFuzzer's
 # coverage instrumentation without a sanitizer (`-s none`). A crash, a
 # timeout or an out-of-memory input fails the run; its input is left in
 # fuzz/artifacts/NAME. Prints one line per target: runs, seconds, coverage.
@@ -9,15 +12,18 @@ set -euo pipefail
 cd "$(dirname "$0")/../fuzz"
 seconds=${1:-10}
 parallel=${2:-1}
+seed=${3:-0}
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --version 0.13.2
 cargo fuzz build -s none -O
 mkdir -p logs
 run() {
     local t=$1
     mkdir -p "corpus/$t"
-    cargo fuzz run -s none -O "$t" "corpus/$t" "seeds/$t" -- \
+    local inputs=("corpus/$t" "seeds/$t")
+    [ -d "regressions/$t" ] && inputs+=("regressions/$t")
+    cargo fuzz run -s none -O "$t" "${inputs[@]}" -- \
         -max_total_time="$seconds" -rss_limit_mb=2048 -timeout=20 -print_final_stats=1 \
-        >"logs/$t.log" 2>&1
+        -seed="$seed" >"logs/$t.log" 2>&1
 }
 failed=0
 pids=()

@@ -35,7 +35,7 @@ cargo test --locked "$@"
 
 # Every fuzz target for a few seconds from its seeds (stable Rust, no
 # sanitizer): the instrumented builds run, and no seed regressed.
-./scripts/fuzz.sh 10
+./scripts/fuzz.sh 10 1 1
 
 # The container recipe, run natively (no Docker engine here): same build, same
 # start-up, health check and one render through the API.

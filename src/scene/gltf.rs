@@ -89,8 +89,17 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
     let normal_mapped = document.materials().any(|m| m.normal_texture().is_some());
     // Primitives reading the same accessors share one mesh (None: not triangles).
     let mut geometries: HashMap<GeometryKey, Option<Arc<Mesh>>> = HashMap::new();
+    // glTF's nodes form disjoint trees: a node met twice is a cycle (which
+    // would never end) or a shared child, both invalid.
+    let mut visited = vec![false; document.nodes().len()];
     // Depth-first, in document order: "the first camera" is well defined.
     while let Some((node, parent)) = stack.pop() {
+        if std::mem::replace(&mut visited[node.index()], true) {
+            bail!(
+                "nodes[{}] is reached twice from the scene: glTF's node hierarchy must be a forest, without cycles or shared children",
+                node.index()
+            );
+        }
         let local = Mat4::from_cols_array_2d(&node.transform().matrix()).as_dmat4();
         let world = parent * local;
         if let Some(cam) = node.camera() {
