@@ -58,6 +58,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         ));
     }
     let buffers = load_buffers(&document, blob, assets)?;
+    check_accessor_bounds(&document, &buffers)?;
     let textures = load_textures(&document, &buffers, assets, budget)?;
 
     let mut materials: Vec<Material> = document
@@ -704,6 +705,76 @@ fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Result<Material> 
         coverage,
         double_sided: m.double_sided(),
     })
+}
+
+/// Refuses accessors whose elements run past their buffer view, and views
+/// past their buffer: the gltf crate's readers assert on them (found by
+/// fuzzing, fuzz/regressions/gltf).
+fn check_accessor_bounds(document: &gltf::Document, buffers: &[Vec<u8>]) -> Result<()> {
+    let view_fits = |view: &gltf::buffer::View, at: &str| -> Result<()> {
+        let held = buffers.get(view.buffer().index()).map_or(0, Vec::len);
+        if view.offset().saturating_add(view.length()) > held {
+            bail!(
+                "{at}: bufferViews[{}] ends at byte {}, its buffer holds {held}",
+                view.index(),
+                view.offset().saturating_add(view.length())
+            );
+        }
+        Ok(())
+    };
+    // Bytes `count` elements of `element` bytes take from `offset` at `stride`.
+    let span = |offset: usize, count: usize, element: usize, stride: usize| {
+        if count == 0 {
+            offset
+        } else {
+            offset
+                .saturating_add(stride.saturating_mul(count - 1))
+                .saturating_add(element)
+        }
+    };
+    for accessor in document.accessors() {
+        let at = format!("accessors[{}]", accessor.index());
+        let element = accessor.size();
+        if let Some(view) = accessor.view() {
+            view_fits(&view, &at)?;
+            let stride = view.stride().unwrap_or(element);
+            if stride < element {
+                bail!("{at}: a byteStride of {stride} is shorter than its {element}-byte elements");
+            }
+            let end = span(accessor.offset(), accessor.count(), element, stride);
+            if end > view.length() {
+                bail!(
+                    "{at}: {} elements need {end} bytes of bufferViews[{}], which has {}",
+                    accessor.count(),
+                    view.index(),
+                    view.length()
+                );
+            }
+        }
+        if let Some(sparse) = accessor.sparse() {
+            let (indices, values) = (sparse.indices(), sparse.values());
+            let index_size = match indices.index_type() {
+                gltf::accessor::sparse::IndexType::U8 => 1,
+                gltf::accessor::sparse::IndexType::U16 => 2,
+                gltf::accessor::sparse::IndexType::U32 => 4,
+            };
+            for (view, offset, size) in [
+                (indices.view(), indices.offset(), index_size),
+                (values.view(), values.offset(), element),
+            ] {
+                view_fits(&view, &at)?;
+                let end = span(offset, sparse.count(), size, size);
+                if end > view.length() {
+                    bail!(
+                        "{at}: its sparse part needs {end} bytes of bufferViews[{}], which has {}",
+                        view.index(),
+                        view.length()
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The bytes of every buffer: the GLB's binary chunk, `data:` URIs, or files
