@@ -99,10 +99,7 @@ impl Image {
     }
 
     pub fn write_exr(&self, path: &Path) -> Result<()> {
-        let data: Vec<f32> = self.pixels.iter().flatten().copied().collect();
-        let img = image::Rgb32FImage::from_raw(self.width, self.height, data)
-            .expect("pixel count matches size");
-        img.save_with_format(path, image::ImageFormat::OpenExr)
+        std::fs::write(path, self.encode_exr()?)
             .with_context(|| format!("writing {}", path.display()))
     }
 

@@ -418,6 +418,11 @@ impl RenderJob {
         }
     }
 
+    /// Samples dropped from the film as NaN or infinite so far.
+    pub fn non_finite_samples(&self) -> u64 {
+        self.non_finite
+    }
+
     pub fn stats(&self) -> RenderStats {
         RenderStats {
             integrator: self.latest_pass_integrator,

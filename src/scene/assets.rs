@@ -37,15 +37,34 @@ impl Assets for Directory {
     }
 }
 
-/// Uploaded files by their relative name; nothing else exists.
+/// Uploaded files by their relative name; nothing else exists. It notes
+/// which were read, so the ones a scene never names can be reported.
 #[derive(Default)]
-pub struct Uploads(pub HashMap<String, Vec<u8>>);
+pub struct Uploads(pub HashMap<String, Vec<u8>>, std::sync::Mutex<Vec<String>>);
+
+impl Uploads {
+    /// The uploaded files nothing has read, sorted.
+    pub fn unread(&self) -> Vec<String> {
+        let read = self.1.lock().unwrap();
+        let mut names: Vec<String> = self
+            .0
+            .keys()
+            .filter(|k| !read.contains(k))
+            .cloned()
+            .collect();
+        names.sort();
+        names
+    }
+}
 
 impl Assets for Uploads {
     fn read(&self, name: &str) -> Result<Vec<u8>> {
         let key = confined_path(name)?;
         match self.0.get(&key) {
-            Some(bytes) => Ok(bytes.clone()),
+            Some(bytes) => {
+                self.1.lock().unwrap().push(key);
+                Ok(bytes.clone())
+            }
             None => bail!("`{name}` was not uploaded with the scene"),
         }
     }

@@ -242,6 +242,13 @@ pub fn prepare(
     let aspect = settings.width as f64 / settings.height as f64;
     let mut warnings = scene.warnings.clone();
     warnings.extend(validate::emptiness_warnings(&scene, aspect, None));
+    let unread = files.unread();
+    if !unread.is_empty() {
+        warnings.push(format!(
+            "uploaded parts the scene does not use: {}",
+            unread.join(", ")
+        ));
+    }
     Ok(Prepared {
         scene,
         format,
@@ -635,15 +642,9 @@ fn encode(image: &crate::output::Image, kind: ImageKind) -> Result<Vec<u8>, ApiE
         ImageKind::Png => Ok(super::jobs::encode_png_fast(
             &image.to_srgb8(0.0, Tonemap::Aces),
         )),
-        ImageKind::Exr => {
-            let data: Vec<f32> = image.pixels.iter().flatten().copied().collect();
-            let img = image::Rgb32FImage::from_raw(image.width, image.height, data)
-                .expect("size matches");
-            let mut out = std::io::Cursor::new(Vec::new());
-            img.write_to(&mut out, image::ImageFormat::OpenExr)
-                .map_err(|e| ApiError::internal(format!("encoding EXR: {e}")))?;
-            Ok(out.into_inner())
-        }
+        ImageKind::Exr => image
+            .encode_exr()
+            .map_err(|e| ApiError::internal(format!("{e:#}"))),
     }
 }
 

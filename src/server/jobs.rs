@@ -359,7 +359,7 @@ impl Registry {
         // takes them the other way round).
         let jobs: Vec<Arc<Job>> = self.jobs.lock().unwrap().values().cloned().collect();
         let mut infos: Vec<JobInfo> = jobs.iter().map(|j| self.with_position(j.info())).collect();
-        infos.sort_by(|a, b| a.created.total_cmp(&b.created).then(a.id.cmp(&b.id)));
+        infos.sort_by(oldest_first);
         infos
     }
 
@@ -380,9 +380,6 @@ impl Registry {
         info
     }
 
-    /// Adds a queued job unless `max_queue` jobs wait already: the check and
-    /// the insertion under one lock, so concurrent submissions cannot
-    /// overfill the queue.
     /// Adds a queued job whose prepared scene holds `bytes`, unless
     /// `max_queue` jobs wait already or their scenes would exceed
     /// `max_bytes`: the checks and the insertion under one lock, so
@@ -429,10 +426,7 @@ impl Registry {
             .filter(|j| j.state().is_terminal())
             .cloned()
             .collect();
-        jobs.sort_by(|a, b| {
-            let (a, b) = (a.info(), b.info());
-            a.created.total_cmp(&b.created).then(a.id.cmp(&b.id))
-        });
+        jobs.sort_by(|a, b| oldest_first(&a.info(), &b.info()));
         jobs
     }
 
@@ -460,6 +454,11 @@ impl Registry {
         }
         counts
     }
+}
+
+/// Submission order: by creation time, then id (ids are time-ordered too).
+pub fn oldest_first(a: &JobInfo, b: &JobInfo) -> std::cmp::Ordering {
+    a.created.total_cmp(&b.created).then(a.id.cmp(&b.id))
 }
 
 /// A new, unique, URL-safe job id (time-ordered).

@@ -177,9 +177,7 @@ pub fn load_all(data_dir: &Path) -> Vec<Stored> {
             Err(e) => tracing::warn!("{}: unreadable job ({e:#}), skipped", dir.display()),
         }
     }
-    jobs.sort_by(|a, b| {
-        (a.info.created.total_cmp(&b.info.created)).then_with(|| a.info.id.cmp(&b.info.id))
-    });
+    jobs.sort_by(|a, b| super::jobs::oldest_first(&a.info, &b.info));
     jobs
 }
 

@@ -372,9 +372,7 @@ impl Worker {
             return;
         };
         let (job, denoised, results) = (active.job, active.denoised, self.config.results.clone());
-        let saving = self.saving.clone();
-        saving.fetch_add(1, Ordering::SeqCst);
-        std::thread::spawn(move || {
+        self.save_in_background(move || {
             match persist::save_images(&dir, &frame, denoised.as_deref()) {
                 Ok(()) => {
                     results.insert(&job.id(), false, frame);
@@ -382,6 +380,16 @@ impl Worker {
                 }
                 Err(e) => tracing::error!(job = %job.id(), "saving the cancelled image: {e:#}"),
             }
+        });
+    }
+
+    /// Runs `save` on its own thread, counted in `saving` until it ends so
+    /// that the drain waits for it.
+    fn save_in_background(&self, save: impl FnOnce() + Send + 'static) {
+        let saving = self.saving.clone();
+        saving.fetch_add(1, Ordering::SeqCst);
+        std::thread::spawn(move || {
+            save();
             saving.fetch_sub(1, Ordering::SeqCst);
         });
     }
@@ -465,7 +473,7 @@ impl Worker {
         {
             active.render.stop_early();
         }
-        let non_finite = active.render.stats().non_finite;
+        let non_finite = active.render.non_finite_samples();
         if non_finite > 0 {
             anyhow::bail!(
                 "the render produced {non_finite} non-finite samples (a numerical fault: the scene's values overflow, or a bug)"
@@ -550,12 +558,10 @@ impl Worker {
             .dir
             .clone()
             .unwrap_or_else(|| persist::job_dir(&self.config.data_dir, &job.id()));
-        let saving = self.saving.clone();
         let results = self.config.results.clone();
-        saving.fetch_add(1, Ordering::SeqCst);
         // Encoding and writing run off the render thread; the job is `done`
         // once its files exist, so a restart can always serve it.
-        std::thread::spawn(move || {
+        self.save_in_background(move || {
             let denoised = denoised
                 .or_else(|| pending.and_then(|rx| rx.recv_timeout(Duration::from_secs(120)).ok()));
             match persist::save_result(&dir, &job, &frame, denoised.as_deref()) {
@@ -569,7 +575,6 @@ impl Worker {
                 }
                 Err(e) => fail(&job, &format!("saving the result: {e:#}")),
             }
-            saving.fetch_sub(1, Ordering::SeqCst);
         });
     }
 }

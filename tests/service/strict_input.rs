@@ -143,6 +143,20 @@ async fn scenes_that_render_black_are_accepted_with_a_warning() {
         "{job}"
     );
 
+    // An uploaded file the scene never names is reported, not ignored.
+    let form = multipart(vec![
+        ("scene", serde_json::to_vec(&small_scene()).unwrap()),
+        ("extra.bin", vec![1, 2, 3]),
+    ]);
+    let r = client.post_multipart(form).await;
+    assert_eq!(r.status(), 201);
+    let job: Value = r.json().await.unwrap();
+    assert_eq!(
+        job["warnings"],
+        json!(["uploaded parts the scene does not use: extra.bin"]),
+        "{job}"
+    );
+
     let id = client
         .submit(small_scene(), json!({"width": 8, "height": 8, "spp": 1}))
         .await;
