@@ -137,7 +137,8 @@ struct Active {
 /// A checkpoint for the OIDN thread; `reply` gets the final one.
 struct DenoiseRequest {
     job: Arc<Job>,
-    snapshot: crate::film::FilmSnapshot,
+    /// The checkpoint, shared with the checkpoint writer.
+    snapshot: Arc<Resume>,
     spp: u32,
     tile_size: u32,
     version: u64,
@@ -152,7 +153,7 @@ fn spawn_oidn_thread(
         .name("caustic-oidn".into())
         .spawn(move || {
             for r in rx {
-                match oidn.denoise(&r.snapshot, crate::denoise::oidn::Quality::Balanced) {
+                match oidn.denoise(&r.snapshot.film, crate::denoise::oidn::Quality::Balanced) {
                     Ok(image) => {
                         let tiles = (image.width.div_ceil(r.tile_size)
                             * image.height.div_ceil(r.tile_size))
@@ -279,15 +280,15 @@ struct Worker {
     status: Arc<SessionStatus>,
     pending: VecDeque<Box<Submission>>,
     running: VecDeque<Active>,
-    checkpoint_writer: std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Resume)>,
+    checkpoint_writer: std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Arc<Resume>)>,
     /// Results being written (the drain waits for them).
     saving: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 /// Writes checkpoints in the order they were taken, skipping jobs that
 /// ended meanwhile (their result supersedes the checkpoint).
-fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Resume)> {
-    let (tx, rx) = std::sync::mpsc::channel::<(Arc<Job>, PathBuf, Resume)>();
+fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Arc<Resume>)> {
+    let (tx, rx) = std::sync::mpsc::channel::<(Arc<Job>, PathBuf, Arc<Resume>)>();
     std::thread::Builder::new()
         .name("caustic-checkpoints".into())
         .spawn(move || {
@@ -503,14 +504,13 @@ impl Worker {
         if spp == 0 || (!active.checkpoints.reached(spp) && !finished) {
             return Ok(());
         }
-        let resume = active.render.resume_state(&self.ctx)?;
+        let snapshot = Arc::new(active.render.resume_state(&self.ctx)?);
         if !finished && let Some(dir) = &active.job.dir {
             // Written off the render thread, in order (persist.rs).
-            let _ = self
-                .checkpoint_writer
-                .send((active.job.clone(), dir.clone(), resume.clone()));
+            let _ =
+                self.checkpoint_writer
+                    .send((active.job.clone(), dir.clone(), snapshot.clone()));
         }
-        let snapshot = resume.film;
         active.seq += 1;
         if let Some(oidn) = &self.oidn {
             let reply = finished.then(|| {
@@ -535,7 +535,7 @@ impl Worker {
             return Ok(());
         }
         let atrous = self.atrous.as_ref().expect("checked above");
-        let image = atrous.run(&self.ctx, &snapshot, &AtrousSettings::default())?;
+        let image = atrous.run(&self.ctx, &snapshot.film, &AtrousSettings::default())?;
         let tiles = (image.width.div_ceil(active.tile_size)
             * image.height.div_ceil(active.tile_size)) as usize;
         let frame = Arc::new(Frame::new(
