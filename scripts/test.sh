@@ -11,6 +11,10 @@ ldconfig -p 2>/dev/null | grep -q libvulkan.so.1 || need_apt+=(libvulkan1)
 # The browser test drives headless Chromium.
 command -v chromium >/dev/null || need_apt+=(chromium)
 command -v curl >/dev/null || need_apt+=(curl)
+# The cluster tests (tests/cluster) start a nats-server of their own per
+# test (JetStream, a temporary store, a free loopback port); they fail
+# without one.
+command -v nats-server >/dev/null || need_apt+=(nats-server)
 if [ ${#need_apt[@]} -gt 0 ]; then
     if [ "$(id -u)" -ne 0 ]; then
         echo "scripts/test.sh: please install ${need_apt[*]} (needs root)" >&2

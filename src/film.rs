@@ -37,7 +37,7 @@ pub struct FilmStats {
 }
 
 /// A CPU copy of the accumulation.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FilmSnapshot {
     pub width: u32,
     pub height: u32,

@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod bvh;
+pub mod cluster;
 pub mod denoise;
 pub mod film;
 pub mod fuzzing;

@@ -47,6 +47,26 @@ enum Command {
     /// Benchmark run time against error for both integrators, with ablations:
     /// writes results.json, summary.md and SVG plots.
     Bench(BenchArgs),
+    /// Render work units of the cluster's jobs on one GPU (`--adapter gpu:N`
+    /// names the N-th of a host's GPUs; run one worker per GPU).
+    Worker(WorkerArgs),
+}
+
+#[derive(Args)]
+struct WorkerArgs {
+    /// The NATS server (JetStream enabled) the front end uses.
+    #[arg(long, env = "CAUSTIC_CLUSTER")]
+    cluster: String,
+    /// Names this worker in reports and metrics [default: host name and process id].
+    #[arg(long, env = "CAUSTIC_WORKER_NAME")]
+    name: Option<String>,
+    /// Seconds of work to take at once, at this worker's measured speed.
+    #[arg(long, default_value_t = 1.0)]
+    unit_seconds: f64,
+    /// Seconds a unit may go unacknowledged before it is delivered again
+    /// (must match the front end's).
+    #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = 30)]
+    ack_wait_s: u64,
 }
 
 #[derive(Args)]
@@ -145,6 +165,18 @@ struct ServeArgs {
     /// Denoise checkpoints with the built-in a-trous filter even where Intel OIDN loads.
     #[arg(long, env = "CAUSTIC_NO_OIDN")]
     no_oidn: bool,
+    /// Render every job on the workers of this NATS server (JetStream
+    /// enabled): `nats://HOST:PORT`. Without it jobs render here.
+    #[arg(long, env = "CAUSTIC_CLUSTER")]
+    cluster: Option<String>,
+    /// Seconds a cluster unit or report may go unacknowledged before it is
+    /// delivered again.
+    #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = 30)]
+    ack_wait_s: u64,
+    /// Samples per cluster work unit [default: sized by the job: at most
+    /// 4096 units, each at least 64k pixel-samples].
+    #[arg(long)]
+    unit_spp: Option<u32>,
     /// Decoded texture memory one scene may use (images at 4 bytes a texel,
     /// environment maps at 12); larger scenes are refused with 413.
     #[arg(long, env = "CAUSTIC_MAX_TEXTURE_MB", default_value_t = 256)]
@@ -533,11 +565,40 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
             },
             ..Default::default()
         },
+        cluster: args.cluster.map(|url| {
+            let mut c = caustic::cluster::ClusterConfig::new(&url);
+            c.ack_wait = Duration::from_secs(args.ack_wait_s.max(1));
+            c.unit_spp = args.unit_spp.filter(|&n| n > 0);
+            c
+        }),
         ..Default::default()
     };
     tracing::info!(data_dir = %config.data_dir.display(), "starting the server");
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(caustic::server::serve(config, addr))
+}
+
+fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
+    if !(args.unit_seconds > 0.0 && args.unit_seconds <= 600.0) {
+        bail!("--unit-seconds must be in (0, 600]");
+    }
+    let name = match args.name {
+        Some(n) => n,
+        None => {
+            let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+            format!("{}-{}", host.trim(), std::process::id())
+        }
+    };
+    let mut cluster = caustic::cluster::ClusterConfig::new(&args.cluster);
+    cluster.ack_wait = Duration::from_secs(args.ack_wait_s.max(1));
+    let options = caustic::cluster::worker::WorkerOptions {
+        cluster,
+        adapter: adapter.clone(),
+        name,
+        unit_seconds: args.unit_seconds,
+    };
+    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    runtime.block_on(caustic::cluster::worker::run(options))
 }
 
 fn main() {
@@ -547,6 +608,8 @@ fn main() {
                 .unwrap_or_else(|_| "caustic=info,wgpu=error,naga=warn".into()),
         )
         .with_writer(std::io::stderr)
+        // Colour codes only for a terminal, not in log files and collectors.
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
@@ -563,6 +626,7 @@ fn main() {
         Some(Command::Compare { image, reference }) => compare(&image, &reference),
         Some(Command::Bench(args)) => bench(&cli.adapter, args),
         Some(Command::Healthcheck { addr }) => healthcheck(addr),
+        Some(Command::Worker(args)) => worker(&cli.adapter, args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

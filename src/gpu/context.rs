@@ -23,6 +23,9 @@ pub enum AdapterChoice {
     Gpu,
     Cpu,
     Gl,
+    /// The i-th Vulkan GPU (not CPU) in the driver's order: `gpu:0`,
+    /// `gpu:1`, ... (one worker per GPU of a host).
+    GpuIndex(usize),
     /// Case-insensitive substring of the adapter name.
     Name(String),
 }
@@ -35,7 +38,10 @@ impl FromStr for AdapterChoice {
             "gpu" => AdapterChoice::Gpu,
             "cpu" => AdapterChoice::Cpu,
             "gl" => AdapterChoice::Gl,
-            _ => AdapterChoice::Name(s.to_string()),
+            lower => match lower.strip_prefix("gpu:").map(str::parse) {
+                Some(Ok(i)) => AdapterChoice::GpuIndex(i),
+                _ => AdapterChoice::Name(s.to_string()),
+            },
         })
     }
 }
@@ -47,6 +53,7 @@ impl fmt::Display for AdapterChoice {
             AdapterChoice::Gpu => write!(f, "gpu"),
             AdapterChoice::Cpu => write!(f, "cpu"),
             AdapterChoice::Gl => write!(f, "gl"),
+            AdapterChoice::GpuIndex(i) => write!(f, "gpu:{i}"),
             AdapterChoice::Name(n) => write!(f, "{n}"),
         }
     }
@@ -83,7 +90,7 @@ fn matches(choice: &AdapterChoice, info: &wgpu::AdapterInfo) -> bool {
     use wgpu::{Backend, DeviceType};
     match choice {
         AdapterChoice::Auto => true,
-        AdapterChoice::Gpu => {
+        AdapterChoice::Gpu | AdapterChoice::GpuIndex(_) => {
             info.backend == Backend::Vulkan && !matches!(info.device_type, DeviceType::Cpu)
         }
         AdapterChoice::Cpu => {
@@ -155,7 +162,12 @@ impl GpuContext {
                 }
             }
             candidates.sort_by_key(|(r, _)| *r);
-            if let Some((_, adapter)) = candidates.into_iter().next() {
+            let pick = match choice {
+                // The stable sort keeps the driver's order among equal ranks.
+                AdapterChoice::GpuIndex(i) => candidates.into_iter().nth(*i),
+                _ => candidates.into_iter().next(),
+            };
+            if let Some((_, adapter)) = pick {
                 chosen = Some(adapter);
                 break;
             }

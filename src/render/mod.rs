@@ -470,6 +470,19 @@ impl RenderJob {
         Ok(())
     }
 
+    /// Starts over on the samples [first, end) of every pixel, on a cleared
+    /// film: a cluster work unit. The scene, integrator and pass sizes stay.
+    pub fn begin_samples(&mut self, ctx: &GpuContext, first: u32, end: u32) -> Result<()> {
+        anyhow::ensure!(first < end, "the sample range [{first}, {end}) is empty");
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.film.clear(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        self.schedule.spp_done = first;
+        self.schedule.rows_done = 0;
+        self.schedule.spp_target = end;
+        Ok(())
+    }
+
     /// The current mean image.
     pub fn mean(&self, ctx: &GpuContext) -> Result<crate::output::Image> {
         self.film.mean(ctx)

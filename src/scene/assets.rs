@@ -43,6 +43,10 @@ impl Assets for Directory {
 pub struct Uploads(pub HashMap<String, Vec<u8>>, std::sync::Mutex<Vec<String>>);
 
 impl Uploads {
+    pub fn new(files: HashMap<String, Vec<u8>>) -> Self {
+        Uploads(files, Default::default())
+    }
+
     /// The uploaded files nothing has read, sorted.
     pub fn unread(&self) -> Vec<String> {
         let read = self.1.lock().unwrap();

@@ -105,6 +105,18 @@ pub async fn create_job(
             .await
             .map_err(|e| ApiError::internal(format!("scene preparation panicked: {e}")))??;
 
+    // A cluster job's scene goes to the object store before it is accepted.
+    let digest = match &app.remote {
+        Some(remote) => Some(
+            remote
+                .store_submission(&scene_bytes, &files)
+                .await
+                .map_err(|e| {
+                    ApiError::busy(format!("the cluster cannot store the scene: {e:#}"), 10)
+                })?,
+        ),
+        None => None,
+    };
     let id = new_job_id();
     let info = JobInfo {
         id: id.clone(),
@@ -162,12 +174,9 @@ pub async fn create_job(
             ),
         });
     }
-    app.send(Command::Submit(Box::new(Submission::new(
-        job.clone(),
-        prepared,
-        &job_settings,
-        None,
-    ))))?;
+    app.send(Command::Submit(Box::new(
+        Submission::new(job.clone(), prepared, &job_settings, None).on_cluster(digest),
+    )))?;
     tracing::info!(job = %id, "job queued");
     let location = format!("/api/v1/jobs/{id}");
     Ok((

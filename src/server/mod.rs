@@ -9,13 +9,15 @@ mod connections;
 mod error;
 mod jobs;
 mod persist;
+mod remote;
 mod restore;
+mod source;
 mod stream;
 mod web;
 mod worker;
 
 pub use api::Limits;
-pub(crate) use api::read_multipart;
+pub(crate) use api::{prepare, read_multipart};
 pub use connections::connection_limit;
 pub use error::ApiError;
 pub use jobs::{JobInfo, JobSettings, JobState};
@@ -71,6 +73,8 @@ pub struct ServeConfig {
     pub retention: Retention,
     /// Decoded finished images kept in memory for viewers and downloads.
     pub result_cache_bytes: usize,
+    /// Render every job on the cluster's workers (NATS JetStream).
+    pub cluster: Option<crate::cluster::ClusterConfig>,
 }
 
 /// Limits on the finished jobs kept on disk; the oldest beyond any of them
@@ -116,6 +120,7 @@ impl Default for ServeConfig {
             viewer_send_timeout: std::time::Duration::from_secs(10),
             retention: Retention::default(),
             result_cache_bytes: 256 << 20,
+            cluster: None,
         }
     }
 }
@@ -135,6 +140,8 @@ pub struct App {
     /// Finished images decoded from disk, shared by viewers.
     results: Arc<cache::ResultCache>,
     connections: AtomicUsize,
+    /// The cluster the jobs render on, with `--cluster`.
+    remote: Option<Arc<remote::Remote>>,
 }
 
 impl App {
@@ -172,6 +179,8 @@ pub struct Server {
     worker: Option<std::thread::JoinHandle<()>>,
     saving: Arc<AtomicUsize>,
     app: Arc<App>,
+    /// Routes the cluster's reports to the jobs (with `--cluster`).
+    router: Option<tokio::task::JoinHandle<()>>,
 }
 
 impl Server {
@@ -193,6 +202,12 @@ impl Server {
         let status = Arc::new(SessionStatus::default());
         let saving = Arc::new(AtomicUsize::new(0));
         let results = Arc::new(cache::ResultCache::new(config.result_cache_bytes));
+        let remote = match &config.cluster {
+            Some(c) => Some(remote::Remote::new(
+                crate::cluster::Cluster::connect(c.clone()).await?,
+            )),
+            None => None,
+        };
         let (tx, rx) = std::sync::mpsc::channel();
         let worker = worker::spawn(
             worker::WorkerConfig {
@@ -201,6 +216,7 @@ impl Server {
                 data_dir: config.data_dir.clone(),
                 oidn: config.oidn,
                 results: results.clone(),
+                remote: remote.clone(),
             },
             registry.clone(),
             status.clone(),
@@ -218,7 +234,9 @@ impl Server {
             bytes_streamed: AtomicU64::new(0),
             draining: AtomicBool::new(false),
             connections: AtomicUsize::new(0),
+            remote: remote.clone(),
         });
+        let report_router = remote.map(|r| tokio::spawn(r.route_reports(app.registry.clone())));
         let restored = restore::restore_jobs(&app).await?;
         if let Some(scene) = app.config.initial_scene.clone()
             && restored == 0
@@ -233,12 +251,12 @@ impl Server {
                 anyhow::bail!("the initial scene was rejected: {}", e.detail.message);
             }
         }
-        let router = router(app.clone());
+        let routes = router(app.clone());
         let addr = listener.local_addr()?;
         let (shutdown, on_shutdown) = tokio::sync::watch::channel(false);
         let task = tokio::spawn(connections::serve(
             listener,
-            router,
+            routes,
             app.clone(),
             on_shutdown.clone(),
         ));
@@ -252,6 +270,7 @@ impl Server {
             worker: Some(worker),
             saving,
             app,
+            router: report_router,
         })
     }
 
@@ -275,6 +294,9 @@ impl Server {
             tokio::time::sleep(std::time::Duration::from_millis(50)).await;
         }
         self.housekeeping.abort();
+        if let Some(router) = &self.router {
+            router.abort();
+        }
         // Open connections get a moment to finish; WebSockets are dropped.
         let _ = tokio::time::timeout(std::time::Duration::from_secs(5), &mut self.task).await;
         Ok(())
@@ -430,7 +452,11 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
         Some(Err(why)) => serde_json::json!({ "available": false, "reason": why }),
         None => serde_json::Value::Null,
     };
-    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "denoiser": denoiser, "oidn": oidn, "error": failure });
+    let cluster = app.remote.as_ref().map(
+        |r| serde_json::json!({ "url": r.cluster.config.url, "connected": r.cluster.connected() }),
+    );
+    let ready = ready && app.remote.as_ref().is_none_or(|r| r.cluster.connected());
+    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "denoiser": denoiser, "oidn": oidn, "cluster": cluster, "error": failure });
     let status = if ready {
         StatusCode::OK
     } else {
@@ -505,5 +531,8 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
         "# HELP caustic_gpu_info The GPU adapter of the render session.\n# TYPE caustic_gpu_info gauge\ncaustic_gpu_info{{adapter=\"{adapter}\"}} {}",
         u8::from(app.status.ready.load(Ordering::SeqCst))
     );
+    if let Some(remote) = &app.remote {
+        remote.write_metrics(&mut out);
+    }
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response()
 }

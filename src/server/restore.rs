@@ -39,6 +39,7 @@ pub async fn restore_jobs(app: &Arc<App>) -> anyhow::Result<usize> {
                     let (scene, files) = persist::read_submission(&folder)?;
                     let prepared = api::prepare(&limits, &scene, &files, &settings)
                         .map_err(|e| anyhow::anyhow!("{}", e.detail.message))?;
+                    let submission = (scene, files);
                     let resume = match persist::read_checkpoint(&folder) {
                         Ok(r) => r,
                         Err(e) => {
@@ -46,18 +47,27 @@ pub async fn restore_jobs(app: &Arc<App>) -> anyhow::Result<usize> {
                             None
                         }
                     };
-                    Ok((prepared, resume))
+                    Ok((prepared, resume, submission))
                 })
                 .await?;
+                // A cluster job's scene is stored again (a no-op where it is).
+                let prepared = match (prepared, &app.remote) {
+                    (Ok((prepared, resume, (scene, files))), Some(remote)) => remote
+                        .store_submission(&scene, &files)
+                        .await
+                        .map(|digest| (prepared, resume, Some(digest))),
+                    (Ok((prepared, resume, _)), None) => Ok((prepared, resume, None)),
+                    (Err(e), _) => Err(e),
+                };
                 info.state = JobState::Queued;
                 let id = info.id.clone();
                 match prepared {
-                    Ok((prepared, resume)) => {
+                    Ok((prepared, resume, digest)) => {
                         info.spp_done = resume.as_ref().map_or(0, |r| r.spp_done);
                         info.elapsed_ms =
                             resume.as_ref().map_or(0, |r| r.elapsed.as_millis() as u64);
                         let job = Job::durable(info.clone(), dir);
-                        requeue(app, job, prepared, &info.settings, resume)?;
+                        requeue(app, job, prepared, &info.settings, resume, digest)?;
                     }
                     Err(e) => {
                         let job = Job::durable(info, dir);
@@ -81,15 +91,16 @@ fn requeue(
     prepared: Prepared,
     settings: &super::JobSettings,
     resume: Option<crate::render::Resume>,
+    digest: Option<String>,
 ) -> anyhow::Result<()> {
     if let Some(dir) = &job.dir {
         persist::write_info(dir, &job.info())?;
     }
     app.registry.insert(job.clone());
     app.registry.enqueue(job.id(), prepared.memory_bytes());
-    app.send(Command::Submit(Box::new(Submission::new(
-        job, prepared, settings, resume,
-    ))))
+    app.send(Command::Submit(Box::new(
+        Submission::new(job, prepared, settings, resume).on_cluster(digest),
+    )))
     .map_err(|e| anyhow::anyhow!("{}", e.detail.message))
 }
 

@@ -6,6 +6,9 @@
 use super::api::Prepared;
 use super::jobs::{Frame, Job, JobSettings, JobState, Registry};
 use super::persist;
+use super::remote::{ClusterRender, Remote};
+use super::source::Source;
+use crate::cluster::unit::RecordState;
 use crate::denoise::{Atrous, AtrousSettings};
 use crate::gpu::layout::SceneLayout;
 use crate::gpu::{AdapterChoice, GpuContext};
@@ -30,6 +33,8 @@ pub struct Submission {
     pub checkpoints: Checkpoints,
     /// Where a job restored after a restart goes on from.
     pub resume: Option<Resume>,
+    /// The scene's digest in the cluster's store: the cluster renders it.
+    pub cluster: Option<String>,
 }
 
 impl Submission {
@@ -54,7 +59,14 @@ impl Submission {
             stream_interval: Duration::from_millis(settings.stream_interval_ms.unwrap_or(250)),
             checkpoints,
             resume,
+            cluster: None,
         }
+    }
+
+    /// Renders on the cluster's workers (the scene stored under `digest`).
+    pub fn on_cluster(mut self, digest: Option<String>) -> Self {
+        self.cluster = digest;
+        self
     }
 }
 
@@ -120,7 +132,7 @@ pub struct SessionStatus {
 
 struct Active {
     job: Arc<Job>,
-    render: RenderJob,
+    render: Source,
     time_limit: Option<Duration>,
     tile_size: u32,
     stream_interval: Duration,
@@ -185,6 +197,8 @@ pub struct WorkerConfig {
     pub oidn: bool,
     /// Where finished images go for their viewers.
     pub results: Arc<super::cache::ResultCache>,
+    /// The cluster, when jobs render there (`serve --cluster`).
+    pub remote: Option<Arc<Remote>>,
 }
 
 pub fn spawn(
@@ -339,7 +353,8 @@ impl Worker {
     /// Saves every running job's accumulation (the drain on SIGTERM), so a
     /// restart goes on where they are now.
     fn checkpoint_all(&mut self) {
-        for active in &self.running {
+        for active in &mut self.running {
+            active.render.checkpoint_cluster();
             let Some(dir) = &active.job.dir else {
                 continue;
             };
@@ -358,7 +373,8 @@ impl Worker {
         let before = self.pending.len() + self.running.len();
         self.pending.retain(|s| s.job.id() != id);
         if let Some(i) = self.running.iter().position(|a| a.job.id() == id) {
-            let active = self.running.remove(i).expect("found");
+            let mut active = self.running.remove(i).expect("found");
+            active.render.abandon(RecordState::Cancelled);
             self.save_cancelled(active);
         }
         if self.pending.len() + self.running.len() < before {
@@ -405,13 +421,27 @@ impl Worker {
             }
             self.registry.dequeue(&s.job.id());
             let started = guarded(&s.job, "starting", || {
+                if let Some(digest) = &s.cluster {
+                    let remote = self.config.remote.as_ref().ok_or_else(|| {
+                        anyhow::anyhow!("a cluster job on a server without --cluster")
+                    })?;
+                    let settings = s.job.info().settings;
+                    let render = ClusterRender::start(
+                        remote,
+                        &s.job.id(),
+                        digest,
+                        s.settings.clone(),
+                        &settings,
+                    )?;
+                    return Ok(Source::Cluster(render));
+                }
                 let mut render =
                     RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone())?;
                 if let Some(resume) = &s.resume {
                     render.resume(&self.ctx, resume)?;
                     tracing::info!(job = %s.job.id(), spp = resume.spp_done, rows = resume.rows_done, "resumed from its checkpoint");
                 }
-                Ok(render)
+                Ok(Source::Local(render))
             });
             let Some(render) = started else {
                 continue;
@@ -455,7 +485,7 @@ impl Worker {
         match guarded(&job, "rendering", || self.advance(&mut active)) {
             Some(true) => self.finish(active),
             Some(false) => self.running.push_back(active),
-            None => {}
+            None => active.render.abandon(RecordState::Failed),
         }
     }
 
@@ -464,7 +494,7 @@ impl Worker {
     fn advance(&self, active: &mut Active) -> anyhow::Result<bool> {
         let before = active.render.progress();
         let progress = active.render.step(&self.ctx)?;
-        let pixels = active.render.settings.width as u64 * active.render.settings.height as u64;
+        let pixels = active.render.settings().width as u64 * active.render.settings().height as u64;
         let new_samples = (progress.spp_done - before.spp_done) as u64 * pixels;
         self.status
             .samples_total
@@ -611,8 +641,8 @@ fn update_progress(active: &Active) {
             set_progress(
                 i,
                 &p,
-                active.render.settings.width,
-                active.render.settings.height,
+                active.render.settings().width,
+                active.render.settings().height,
             )
         },
         None,
@@ -677,7 +707,10 @@ fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
     let frame = Arc::new(Frame::new(image, progress.spp_done, tile, versions));
     active.last_image = Some(frame.clone());
     active.last_publish = Some(Instant::now());
-    let (w, h) = (active.render.settings.width, active.render.settings.height);
+    let (w, h) = (
+        active.render.settings().width,
+        active.render.settings().height,
+    );
     active
         .job
         .update(|i| set_progress(i, &progress, w, h), Some(frame));

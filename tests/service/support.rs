@@ -148,6 +148,11 @@ impl Process {
     /// Starts the server on `data` with extra environment `env` (the crash
     /// hook) and waits until it listens.
     pub fn start(data: &Path, env: &[(&str, &str)]) -> Process {
+        Self::start_with(data, &[], env)
+    }
+
+    /// `start` with more arguments for `caustic serve`.
+    pub fn start_with(data: &Path, args: &[&str], env: &[(&str, &str)]) -> Process {
         let mut command = Command::new(env!("CARGO_BIN_EXE_caustic"));
         command
             .args([
@@ -159,6 +164,7 @@ impl Process {
             ])
             .arg("--data-dir")
             .arg(data)
+            .args(args)
             .env("RUST_LOG", "caustic=info")
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit());

@@ -1,0 +1,38 @@
+# caustic as a cluster on one host: NATS JetStream, the front end and two
+# workers (docs/cluster.md). `docker compose -f deploy/compose.yaml up`, then
+# open http://localhost:8080. Workers find the GPU through the NVIDIA
+# container toolkit where it is installed, else render on lavapipe.
+services:
+  nats:
+    image: nats:2.10-alpine
+    command: ["-js", "-sd", "/data"]
+    volumes:
+      - nats-data:/data
+
+  front-end:
+    build: ..
+    image: caustic
+    command: ["serve", "--cluster", "nats://nats:4222"]
+    environment:
+      CAUSTIC_ADDR: 0.0.0.0:8080
+    ports:
+      - "8080:8080"
+    volumes:
+      - caustic-data:/var/lib/caustic/data
+    depends_on: [nats]
+    restart: unless-stopped
+
+  worker:
+    image: caustic
+    command: ["worker", "--cluster", "nats://nats:4222"]
+    deploy:
+      replicas: 2
+    depends_on: [nats, front-end]
+    # The image's HEALTHCHECK asks the HTTP server, which workers do not run.
+    healthcheck:
+      disable: true
+    restart: unless-stopped
+
+volumes:
+  nats-data:
+  caustic-data:

@@ -1,0 +1,274 @@
+//! caustic on NATS JetStream: many GPUs and hosts render one job together.
+//! The front end (`caustic serve --cluster`) stores each submission in an
+//! object store by digest (bundle.rs), the job's record in a key-value
+//! bucket and its work units (unit.rs) in a work-queue stream; workers
+//! (`caustic worker`, worker.rs) pull units, render their sample ranges and
+//! put the accumulations (accumulation.rs) in the object store, reporting
+//! each on a second work-queue stream that the front end merges from
+//! (server/remote.rs). docs/cluster.md has the protocol and its faults.
+
+pub mod accumulation;
+pub mod bundle;
+pub mod merge;
+pub mod unit;
+pub mod worker;
+
+use anyhow::{Context, Result};
+use async_nats::jetstream::{self, consumer, kv, object_store, stream};
+use std::time::Duration;
+use tokio::io::AsyncReadExt;
+use unit::{JobRecord, Report, Unit};
+
+const UNITS_STREAM: &str = "CAUSTIC_UNITS";
+const REPORTS_STREAM: &str = "CAUSTIC_REPORTS";
+const JOBS_BUCKET: &str = "caustic_jobs";
+const OBJECTS_BUCKET: &str = "caustic_objects";
+const WORKERS_CONSUMER: &str = "workers";
+const FRONT_END_CONSUMER: &str = "front_end";
+
+/// How a process joins the cluster.
+#[derive(Clone, Debug)]
+pub struct ClusterConfig {
+    /// nats://HOST:PORT
+    pub url: String,
+    /// How long a pulled message may go unacknowledged before JetStream
+    /// delivers it again (workers extend it while they render).
+    pub ack_wait: Duration,
+    /// Deliveries of a unit before it is given up (its job fails).
+    pub max_deliver: i64,
+    /// Samples per unit; None sizes units by the job (at most 4096 units,
+    /// each at least 64k pixel-samples).
+    pub unit_spp: Option<u32>,
+}
+
+impl ClusterConfig {
+    pub fn new(url: &str) -> Self {
+        ClusterConfig {
+            url: url.to_owned(),
+            ack_wait: Duration::from_secs(30),
+            max_deliver: 10,
+            unit_spp: None,
+        }
+    }
+}
+
+/// A connection with the streams, buckets and consumers the roles share,
+/// created where missing (with file storage, so a restart of nats-server
+/// loses nothing).
+#[derive(Clone)]
+pub struct Cluster {
+    pub client: async_nats::Client,
+    js: jetstream::Context,
+    jobs: kv::Store,
+    objects: object_store::ObjectStore,
+    units: stream::Stream,
+    reports: stream::Stream,
+    pub config: ClusterConfig,
+}
+
+/// Job ids and worker names become subject tokens and object names.
+pub fn valid_token(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+}
+
+impl Cluster {
+    pub async fn connect(config: ClusterConfig) -> Result<Cluster> {
+        let client = async_nats::ConnectOptions::new()
+            .connection_timeout(Duration::from_secs(5))
+            .connect(config.url.as_str())
+            .await
+            .with_context(|| format!("connecting to NATS at {}", config.url))?;
+        let js = jetstream::new(client.clone());
+        let work_queue = |name: &str, subjects: &str| stream::Config {
+            name: name.to_owned(),
+            subjects: vec![subjects.to_owned()],
+            retention: stream::RetentionPolicy::WorkQueue,
+            storage: stream::StorageType::File,
+            duplicate_window: Duration::from_secs(120),
+            ..Default::default()
+        };
+        let units = js
+            .get_or_create_stream(work_queue(UNITS_STREAM, "caustic.units.*"))
+            .await
+            .context("creating the work-unit stream (is JetStream enabled on the server?)")?;
+        let reports = js
+            .get_or_create_stream(work_queue(REPORTS_STREAM, "caustic.reports.*"))
+            .await
+            .context("creating the report stream")?;
+        // The bucket's stream as async-nats would make it; its own
+        // create_key_value first reads the account info, which it cannot
+        // parse from nats-server 2.9.
+        js.get_or_create_stream(stream::Config {
+            name: format!("KV_{JOBS_BUCKET}"),
+            subjects: vec![format!("$KV.{JOBS_BUCKET}.>")],
+            max_messages_per_subject: 1,
+            storage: stream::StorageType::File,
+            allow_rollup: true,
+            deny_delete: true,
+            allow_direct: true,
+            discard: stream::DiscardPolicy::New,
+            ..Default::default()
+        })
+        .await
+        .context("creating the job bucket")?;
+        let jobs = js
+            .get_key_value(JOBS_BUCKET)
+            .await
+            .context("opening the job bucket")?;
+        let objects = match js.get_object_store(OBJECTS_BUCKET).await {
+            Ok(store) => store,
+            Err(_) => js
+                .create_object_store(object_store::Config {
+                    bucket: OBJECTS_BUCKET.to_owned(),
+                    storage: stream::StorageType::File,
+                    ..Default::default()
+                })
+                .await
+                .context("creating the object store")?,
+        };
+        Ok(Cluster {
+            client,
+            js,
+            jobs,
+            objects,
+            units,
+            reports,
+            config,
+        })
+    }
+
+    pub fn connected(&self) -> bool {
+        self.client.connection_state() == async_nats::connection::State::Connected
+    }
+
+    fn consumer_config(&self, name: &str) -> consumer::pull::Config {
+        consumer::pull::Config {
+            durable_name: Some(name.to_owned()),
+            ack_policy: consumer::AckPolicy::Explicit,
+            ack_wait: self.config.ack_wait,
+            max_deliver: self.config.max_deliver,
+            max_ack_pending: 10_000,
+            ..Default::default()
+        }
+    }
+
+    /// The workers' shared consumer of units (each unit goes to one of them).
+    pub async fn unit_consumer(&self) -> Result<consumer::PullConsumer> {
+        Ok(self
+            .units
+            .get_or_create_consumer(WORKERS_CONSUMER, self.consumer_config(WORKERS_CONSUMER))
+            .await?)
+    }
+
+    /// The front end's consumer of reports.
+    pub async fn report_consumer(&self) -> Result<consumer::PullConsumer> {
+        Ok(self
+            .reports
+            .get_or_create_consumer(FRONT_END_CONSUMER, self.consumer_config(FRONT_END_CONSUMER))
+            .await?)
+    }
+
+    /// Publishes a unit, deduplicated by its id within two minutes.
+    pub async fn publish_unit(&self, unit: &Unit, attempt: u32) -> Result<()> {
+        let payload = serde_json::to_vec(unit)?;
+        let publish = jetstream::message::PublishMessage::build()
+            .payload(payload.into())
+            .message_id(unit.message_id(attempt));
+        self.js
+            .send_publish(format!("caustic.units.{}", unit.job), publish)
+            .await?
+            .await
+            .context("publishing a work unit")?;
+        Ok(())
+    }
+
+    /// Drops the job's units not yet delivered (a cancel).
+    pub async fn purge_units(&self, job: &str) -> Result<()> {
+        self.units
+            .purge()
+            .filter(format!("caustic.units.{job}"))
+            .await
+            .context("purging the job's units")?;
+        Ok(())
+    }
+
+    pub async fn publish_report(&self, report: &Report) -> Result<()> {
+        let payload = serde_json::to_vec(report)?;
+        self.js
+            .publish(format!("caustic.reports.{}", report.job), payload.into())
+            .await?
+            .await
+            .context("publishing a report")?;
+        Ok(())
+    }
+
+    pub async fn record(&self, job: &str) -> Result<Option<JobRecord>> {
+        match self.jobs.get(job).await.context("reading a job record")? {
+            None => Ok(None),
+            Some(bytes) => Ok(Some(
+                serde_json::from_slice(&bytes).context("a job record in the bucket")?,
+            )),
+        }
+    }
+
+    pub async fn put_record(&self, record: &JobRecord) -> Result<()> {
+        self.jobs
+            .put(&record.job, serde_json::to_vec(record)?.into())
+            .await
+            .context("writing a job record")?;
+        Ok(())
+    }
+
+    pub async fn put_object(&self, name: &str, bytes: &[u8]) -> Result<()> {
+        let mut reader = bytes;
+        self.objects
+            .put(name, &mut reader)
+            .await
+            .with_context(|| format!("storing object {name}"))?;
+        Ok(())
+    }
+
+    /// Stores `bytes` under `name` unless an object of that name exists.
+    pub async fn put_object_once(&self, name: &str, bytes: &[u8]) -> Result<()> {
+        if self.objects.info(name).await.is_ok() {
+            return Ok(());
+        }
+        self.put_object(name, bytes).await
+    }
+
+    /// The object's bytes; None when there is no such object.
+    pub async fn get_object(&self, name: &str) -> Result<Option<Vec<u8>>> {
+        let mut object = match self.objects.get(name).await {
+            Ok(o) => o,
+            Err(e) if e.kind() == object_store::GetErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e).with_context(|| format!("reading object {name}")),
+        };
+        let mut bytes = Vec::new();
+        object
+            .read_to_end(&mut bytes)
+            .await
+            .with_context(|| format!("reading object {name}"))?;
+        Ok(Some(bytes))
+    }
+
+    pub async fn delete_object(&self, name: &str) {
+        if let Err(e) = self.objects.delete(name).await {
+            tracing::debug!(object = name, "deleting: {e}");
+        }
+    }
+}
+
+pub fn scene_object(digest: &str) -> String {
+    format!("scene/{digest}")
+}
+
+pub fn accumulation_object(job: &str, samples: (u32, u32)) -> String {
+    format!("acc/{job}/{}-{}", samples.0, samples.1)
+}
+
+pub fn checkpoint_object(job: &str) -> String {
+    format!("film/{job}")
+}

@@ -1,0 +1,672 @@
+//! Cluster jobs on the front end (`caustic serve --cluster`). A job's
+//! render is a `ClusterRender` in place of a `RenderJob`: the render thread
+//! steps it like any job (publishing frames, denoising, saving), but its
+//! samples come from workers. `Remote` routes the workers' reports to the
+//! jobs; a job merges each accumulation once (by sample range) and commits
+//! its film to the object store and its merged ranges to the job's record
+//! before the reports are acknowledged, so a restart of any process loses
+//! no finished unit and renders none twice.
+
+use super::jobs::{JobSettings, Registry};
+use crate::cluster::accumulation::Accumulation;
+use crate::cluster::merge::MergedFilm;
+use crate::cluster::unit::{JobRecord, RangeSet, RecordState, Report, Unit};
+use crate::cluster::{Cluster, checkpoint_object, scene_object};
+use crate::render::{Progress, RenderSettings, Resume};
+use crate::scene::assets::Uploads;
+use anyhow::{Context, Result};
+use async_nats::jetstream::{AckKind, Message};
+use futures_util::StreamExt;
+use std::collections::{BTreeMap, HashMap};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Units of one job at most (larger jobs get units of several samples).
+const MAX_UNITS: u32 = 4096;
+/// A unit's least work, in pixel-samples, so tiny images are not all overhead.
+const MIN_UNIT_WORK: u64 = 1 << 16;
+/// Accumulations of a range refused (corrupted, wrong size) before the job fails.
+const MAX_REFUSALS: u32 = 3;
+
+/// What the report router hands a job.
+enum Delivery {
+    Merge {
+        accumulation: Accumulation,
+        message: Message,
+        object: String,
+    },
+    /// Samples whose accumulation was refused: render them again.
+    Again((u32, u32)),
+    Fail(String),
+}
+
+struct Route {
+    tx: Sender<Delivery>,
+    /// Units not yet merged.
+    in_flight: Arc<AtomicUsize>,
+    width: u32,
+    height: u32,
+    refusals: HashMap<(u32, u32), u32>,
+}
+
+/// What /metrics shows of the cluster.
+#[derive(Default)]
+pub struct ClusterMetrics {
+    /// Pixel-samples per second of each worker's latest report.
+    pub workers: Mutex<BTreeMap<String, f64>>,
+    pub redeliveries: AtomicU64,
+    pub merges: AtomicU64,
+    pub merge_nanos: AtomicU64,
+    pub refused: AtomicU64,
+}
+
+pub struct Remote {
+    pub cluster: Cluster,
+    runtime: tokio::runtime::Handle,
+    routes: Mutex<HashMap<String, Route>>,
+    pub metrics: ClusterMetrics,
+}
+
+impl Remote {
+    pub fn new(cluster: Cluster) -> Arc<Remote> {
+        Arc::new(Remote {
+            cluster,
+            runtime: tokio::runtime::Handle::current(),
+            routes: Mutex::new(HashMap::new()),
+            metrics: ClusterMetrics::default(),
+        })
+    }
+
+    /// Units published and not yet merged, over the running jobs.
+    pub fn units_in_flight(&self) -> usize {
+        let routes = self.routes.lock().unwrap();
+        routes
+            .values()
+            .map(|r| r.in_flight.load(Ordering::Relaxed))
+            .sum()
+    }
+
+    /// Stores a submission in the object store; returns its digest.
+    pub async fn store_submission(&self, scene: &[u8], files: &Uploads) -> Result<String> {
+        let (digest, bytes) = crate::cluster::bundle::encode(scene, files);
+        self.cluster
+            .put_object_once(&scene_object(&digest), &bytes)
+            .await?;
+        Ok(digest)
+    }
+
+    /// Hands the workers' reports to their jobs until the process ends.
+    pub async fn route_reports(self: Arc<Self>, registry: Arc<Registry>) {
+        loop {
+            let consumer = match self.cluster.report_consumer().await {
+                Ok(c) => c,
+                Err(e) => {
+                    tracing::warn!("the report consumer: {e:#}; retrying");
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    continue;
+                }
+            };
+            let mut messages = match consumer.messages().await {
+                Ok(m) => m,
+                Err(e) => {
+                    tracing::warn!("reading reports: {e}; retrying");
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    continue;
+                }
+            };
+            while let Some(message) = messages.next().await {
+                match message {
+                    Ok(m) => self.route(m, &registry).await,
+                    Err(e) => {
+                        tracing::warn!("reading reports: {e}");
+                        break;
+                    }
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    async fn route(&self, message: Message, registry: &Registry) {
+        let report: Report = match serde_json::from_slice(&message.payload) {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::error!(subject = %message.subject, "dropping a message that is not a report: {e}");
+                let _ = message.ack_with(AckKind::Term).await;
+                return;
+            }
+        };
+        self.metrics
+            .workers
+            .lock()
+            .unwrap()
+            .insert(report.worker.clone(), report.samples_per_second);
+        self.metrics
+            .redeliveries
+            .fetch_add(report.redelivered as u64, Ordering::Relaxed);
+        let route = self
+            .routes
+            .lock()
+            .unwrap()
+            .get(&report.job)
+            .map(|r| (r.tx.clone(), r.width, r.height));
+        let Some((tx, width, height)) = route else {
+            let waiting = registry
+                .get(&report.job)
+                .is_some_and(|j| !j.state().is_terminal());
+            if waiting {
+                // The job is being restored or started: its report waits.
+                let _ = message
+                    .ack_with(AckKind::Nak(Some(Duration::from_secs(1))))
+                    .await;
+            } else {
+                tracing::info!(job = %report.job, "a report of a job that ended: dropped");
+                if let Some(object) = &report.object {
+                    self.cluster.delete_object(object).await;
+                }
+                let _ = message.ack().await;
+            }
+            return;
+        };
+        if let Some(why) = report.error {
+            let _ = tx.send(Delivery::Fail(format!(
+                "worker {} cannot render samples [{}, {}): {why}",
+                report.worker, report.samples.0, report.samples.1
+            )));
+            let _ = message.ack().await;
+            return;
+        }
+        let accumulation = match &report.object {
+            None => Err(anyhow::anyhow!("the report names no accumulation")),
+            Some(object) => match self.cluster.get_object(object).await {
+                Ok(Some(bytes)) => {
+                    let samples = report.samples;
+                    tokio::task::spawn_blocking(move || {
+                        Accumulation::decode(&bytes, width, height, samples)
+                    })
+                    .await
+                    .expect("decoding does not panic")
+                }
+                Ok(None) => Err(anyhow::anyhow!(
+                    "the accumulation {object} is not in the store"
+                )),
+                Err(e) => {
+                    tracing::warn!("{e:#}; the report waits");
+                    let _ = message
+                        .ack_with(AckKind::Nak(Some(Duration::from_secs(1))))
+                        .await;
+                    return;
+                }
+            },
+        };
+        match accumulation {
+            Ok(accumulation) => {
+                let object = report.object.expect("read above");
+                let _ = tx.send(Delivery::Merge {
+                    accumulation,
+                    message,
+                    object,
+                });
+            }
+            Err(e) => {
+                self.metrics.refused.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(job = %report.job, worker = %report.worker, s0 = report.samples.0, s1 = report.samples.1, "refusing an accumulation: {e:#}");
+                let refusals = {
+                    let mut routes = self.routes.lock().unwrap();
+                    routes.get_mut(&report.job).map_or(0, |r| {
+                        let n = r.refusals.entry(report.samples).or_default();
+                        *n += 1;
+                        *n
+                    })
+                };
+                let _ = tx.send(if refusals >= MAX_REFUSALS {
+                    Delivery::Fail(format!(
+                        "the accumulation of samples [{}, {}) was refused {refusals} times, last: {e:#}",
+                        report.samples.0, report.samples.1
+                    ))
+                } else {
+                    Delivery::Again(report.samples)
+                });
+                if let Some(object) = &report.object {
+                    self.cluster.delete_object(object).await;
+                }
+                let _ = message.ack().await;
+            }
+        }
+    }
+}
+
+/// A cluster job as the render thread sees it.
+pub struct ClusterRender {
+    remote: Arc<Remote>,
+    pub settings: RenderSettings,
+    record: JobRecord,
+    film: MergedFilm,
+    merged: RangeSet,
+    rx: Receiver<Delivery>,
+    /// Reports merged since the last commit, acknowledged by the next one.
+    uncommitted: Vec<(Message, String)>,
+    committing: Arc<AtomicBool>,
+    last_commit: Instant,
+    started: Instant,
+    /// Samples the job ends at (lowered by a time limit).
+    target: u32,
+    in_flight: Arc<AtomicUsize>,
+}
+
+impl ClusterRender {
+    /// Starts a job on the cluster, or goes on with it where its record
+    /// says (a restart of the front end). Blocks on NATS: call it from the
+    /// render thread, not an async task.
+    pub fn start(
+        remote: &Arc<Remote>,
+        job: &str,
+        digest: &str,
+        settings: RenderSettings,
+        job_settings: &JobSettings,
+    ) -> Result<ClusterRender> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let in_flight = Arc::new(AtomicUsize::new(0));
+        remote.routes.lock().unwrap().insert(
+            job.to_owned(),
+            Route {
+                tx,
+                in_flight: in_flight.clone(),
+                width: settings.width,
+                height: settings.height,
+                refusals: HashMap::new(),
+            },
+        );
+        let started = remote.runtime.block_on(Self::resume_or_publish(
+            remote,
+            job,
+            digest,
+            &settings,
+            job_settings,
+        ));
+        let (record, film) = match started {
+            Ok(s) => s,
+            Err(e) => {
+                remote.routes.lock().unwrap().remove(job);
+                // Units published before the error must not render for nothing.
+                remote.runtime.block_on(async {
+                    if let Ok(Some(mut record)) = remote.cluster.record(job).await {
+                        record.state = RecordState::Failed;
+                        let _ = remote.cluster.put_record(&record).await;
+                        let _ = remote.cluster.purge_units(job).await;
+                    }
+                });
+                return Err(e);
+            }
+        };
+        let render = ClusterRender {
+            remote: remote.clone(),
+            target: settings.spp,
+            settings,
+            merged: record.checkpoint.clone(),
+            record,
+            film,
+            rx,
+            uncommitted: Vec::new(),
+            committing: Arc::new(AtomicBool::new(false)),
+            last_commit: Instant::now(),
+            started: Instant::now(),
+            in_flight,
+        };
+        render.count_in_flight();
+        Ok(render)
+    }
+
+    fn count_in_flight(&self) {
+        let open = self
+            .record
+            .units()
+            .filter(|&u| !self.merged.covers(u))
+            .count();
+        self.in_flight.store(open, Ordering::Relaxed);
+    }
+
+    async fn resume_or_publish(
+        remote: &Remote,
+        job: &str,
+        digest: &str,
+        settings: &RenderSettings,
+        job_settings: &JobSettings,
+    ) -> Result<(JobRecord, MergedFilm)> {
+        let cluster = &remote.cluster;
+        let (width, height) = (settings.width, settings.height);
+        let mut film = MergedFilm::new(width, height);
+        let existing = cluster.record(job).await?;
+        let mut record = match existing {
+            Some(r) if r.digest == digest && r.state == RecordState::Running => {
+                if r.checkpoint.total() > 0 {
+                    let bytes = cluster
+                        .get_object(&checkpoint_object(job))
+                        .await?
+                        .context("the job's record names a checkpoint the store does not hold")?;
+                    film = MergedFilm::decode(&bytes, width, height)?;
+                }
+                tracing::info!(
+                    job,
+                    merged = r.checkpoint.total(),
+                    "cluster job resumed from its record"
+                );
+                r
+            }
+            _ => {
+                let pixels = width as u64 * height as u64;
+                let by_work = MIN_UNIT_WORK.div_ceil(pixels) as u32;
+                let unit_spp = cluster
+                    .config
+                    .unit_spp
+                    .unwrap_or_else(|| settings.spp.div_ceil(MAX_UNITS).max(by_work))
+                    .clamp(1, settings.spp);
+                let record = JobRecord {
+                    job: job.to_owned(),
+                    digest: digest.to_owned(),
+                    settings: job_settings.clone(),
+                    width,
+                    height,
+                    spp: settings.spp,
+                    unit_spp,
+                    state: RecordState::Running,
+                    published: false,
+                    checkpoint: RangeSet::default(),
+                };
+                cluster.put_record(&record).await?;
+                record
+            }
+        };
+        if !record.published {
+            let units: Vec<(u32, u32)> = record
+                .units()
+                .filter(|&u| !record.checkpoint.covers(u))
+                .collect();
+            let template = Unit {
+                job: job.to_owned(),
+                digest: digest.to_owned(),
+                settings: record.settings.clone(),
+                samples: (0, 0),
+            };
+            let published = futures_util::stream::iter(units.iter().map(|&samples| {
+                let unit = Unit {
+                    samples,
+                    ..template.clone()
+                };
+                async move { cluster.publish_unit(&unit, 0).await }
+            }))
+            .buffer_unordered(64)
+            .collect::<Vec<_>>()
+            .await;
+            published.into_iter().collect::<Result<Vec<()>>>()?;
+            record.published = true;
+            cluster.put_record(&record).await?;
+            tracing::info!(
+                job,
+                units = units.len(),
+                unit_spp = record.unit_spp,
+                "units published"
+            );
+        }
+        Ok((record, film))
+    }
+
+    pub fn finished(&self) -> bool {
+        self.merged.total() >= self.target
+    }
+
+    /// Merges what arrived (waiting a little for the first); commits now and
+    /// then, and when the job is complete.
+    pub fn step(&mut self) -> Result<Progress> {
+        let mut wait = Duration::from_millis(20);
+        loop {
+            let delivery = match self.rx.recv_timeout(wait) {
+                Ok(d) => d,
+                Err(RecvTimeoutError::Timeout) => break,
+                Err(RecvTimeoutError::Disconnected) => anyhow::bail!("the report router stopped"),
+            };
+            wait = Duration::ZERO;
+            match delivery {
+                Delivery::Merge {
+                    accumulation,
+                    message,
+                    object,
+                } => self.merge(accumulation, message, object),
+                Delivery::Again(samples) => self.publish_again(samples),
+                Delivery::Fail(why) => anyhow::bail!(why),
+            }
+        }
+        let due = self.last_commit.elapsed() >= self.remote.cluster.config.ack_wait / 3;
+        if self.finished() || (due && !self.uncommitted.is_empty()) {
+            self.commit(self.finished());
+        }
+        Ok(self.progress())
+    }
+
+    fn merge(&mut self, accumulation: Accumulation, message: Message, object: String) {
+        let samples = accumulation.samples;
+        let job = self.record.job.clone();
+        if self.merged.overlaps(samples) {
+            // A unit rendered twice (a redelivery after its report was sent):
+            // merged once, by sample range.
+            let again = self.merged.missing(samples);
+            tracing::info!(
+                job,
+                s0 = samples.0,
+                s1 = samples.1,
+                "a duplicate accumulation: not merged"
+            );
+            let cluster = self.remote.cluster.clone();
+            self.remote.runtime.spawn(async move {
+                cluster.delete_object(&object).await;
+                let _ = message.ack().await;
+            });
+            for part in again {
+                self.publish_again(part);
+            }
+            return;
+        }
+        let t = Instant::now();
+        self.film.add(&accumulation.film);
+        self.merged.insert(samples);
+        let metrics = &self.remote.metrics;
+        metrics.merges.fetch_add(1, Ordering::Relaxed);
+        metrics
+            .merge_nanos
+            .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        self.uncommitted.push((message, object));
+        self.count_in_flight();
+    }
+
+    fn publish_again(&self, samples: (u32, u32)) {
+        let unit = Unit {
+            job: self.record.job.clone(),
+            digest: self.record.digest.clone(),
+            settings: self.record.settings.clone(),
+            samples,
+        };
+        let cluster = self.remote.cluster.clone();
+        // A fresh message id, so JetStream does not drop it as a duplicate.
+        let attempt = (self.started.elapsed().as_millis() as u32).max(1);
+        self.remote.runtime.spawn(async move {
+            if let Err(e) = cluster.publish_unit(&unit, attempt).await {
+                tracing::error!(job = %unit.job, "publishing a unit again: {e:#}");
+            }
+        });
+    }
+
+    /// Stores the film and the merged ranges, then acknowledges the
+    /// reports they hold. One commit per job at a time; `last` waits for
+    /// the one in flight and marks the record finished.
+    fn commit(&mut self, last: bool) {
+        if self.committing.load(Ordering::SeqCst) {
+            if !last {
+                return;
+            }
+            while self.committing.load(Ordering::SeqCst) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        let mut record = self.record.clone();
+        record.checkpoint = self.merged.clone();
+        if last {
+            record.state = RecordState::Finished;
+        }
+        let film = self.film.clone();
+        let acks = std::mem::take(&mut self.uncommitted);
+        let cluster = self.remote.cluster.clone();
+        let committing = self.committing.clone();
+        committing.store(true, Ordering::SeqCst);
+        self.last_commit = Instant::now();
+        let job = record.job.clone();
+        let commit = async move {
+            let stored = async {
+                let bytes = tokio::task::spawn_blocking(move || film.encode()).await?;
+                cluster.put_object(&checkpoint_object(&job), &bytes).await?;
+                cluster.put_record(&record).await
+            };
+            match stored.await {
+                Ok(()) => {
+                    for (message, object) in acks {
+                        let _ = message.ack().await;
+                        cluster.delete_object(&object).await;
+                    }
+                    if last {
+                        let _ = cluster.purge_units(&job).await;
+                    }
+                }
+                // The reports stay unacknowledged: JetStream delivers them
+                // again, and the duplicates are recognised by sample range.
+                Err(e) => tracing::warn!(job, "cluster checkpoint failed: {e:#}"),
+            }
+            committing.store(false, Ordering::SeqCst);
+        };
+        if last {
+            self.remote.runtime.block_on(commit);
+            self.remote.routes.lock().unwrap().remove(&self.record.job);
+        } else {
+            self.remote.runtime.spawn(commit);
+        }
+    }
+
+    /// Commits now and waits (the drain before a shutdown).
+    pub fn checkpoint_now(&mut self) {
+        self.commit(false);
+        while self.committing.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Ends the job at the samples merged so far (a time limit).
+    pub fn stop_early(&mut self) {
+        self.target = self.merged.total().max(1).min(self.target);
+    }
+
+    /// The job was cancelled or failed: workers drop its units from now on.
+    pub fn abandon(&mut self, state: RecordState) {
+        self.remote.routes.lock().unwrap().remove(&self.record.job);
+        let mut record = self.record.clone();
+        record.state = state;
+        let cluster = self.remote.cluster.clone();
+        let acks = std::mem::take(&mut self.uncommitted);
+        self.remote.runtime.spawn(async move {
+            if let Err(e) = cluster.put_record(&record).await {
+                tracing::error!(job = %record.job, "recording the end of a cluster job: {e:#}");
+            }
+            let _ = cluster.purge_units(&record.job).await;
+            for (message, object) in acks {
+                let _ = message.ack().await;
+                cluster.delete_object(&object).await;
+            }
+            cluster.delete_object(&checkpoint_object(&record.job)).await;
+        });
+    }
+
+    pub fn progress(&self) -> Progress {
+        Progress {
+            integrator: self.settings.integrator,
+            spp_done: self.merged.total(),
+            spp_target: self.target,
+            elapsed: self.started.elapsed(),
+            rays: 0,
+        }
+    }
+
+    pub fn mean(&self) -> crate::output::Image {
+        self.film.mean()
+    }
+
+    pub fn resume_state(&self) -> Resume {
+        Resume {
+            film: self.film.snapshot(),
+            spp_done: self.merged.total(),
+            rows_done: 0,
+            elapsed: self.started.elapsed(),
+        }
+    }
+}
+
+impl Remote {
+    /// The cluster's lines of /metrics (Prometheus text format).
+    pub fn write_metrics(&self, out: &mut String) {
+        use std::fmt::Write;
+        let m = &self.metrics;
+        let _ = writeln!(
+            out,
+            "# HELP caustic_cluster_connected Whether the front end is connected to NATS.\n# TYPE caustic_cluster_connected gauge\ncaustic_cluster_connected {}",
+            u8::from(self.cluster.connected())
+        );
+        let _ = writeln!(
+            out,
+            "# HELP caustic_cluster_worker_samples_per_second Pixel-samples per second of each worker's latest units.\n# TYPE caustic_cluster_worker_samples_per_second gauge"
+        );
+        for (worker, rate) in m.workers.lock().unwrap().iter() {
+            let name = worker.replace(['"', '\\', '\n'], "_");
+            let _ = writeln!(
+                out,
+                "caustic_cluster_worker_samples_per_second{{worker=\"{name}\"}} {rate}"
+            );
+        }
+        let merges = m.merges.load(Ordering::Relaxed);
+        let merge_seconds = m.merge_nanos.load(Ordering::Relaxed) as f64 * 1e-9;
+        for (name, kind, help, value) in [
+            (
+                "units_in_flight",
+                "gauge",
+                "Units of running jobs not merged yet.",
+                self.units_in_flight() as f64,
+            ),
+            (
+                "redeliveries_total",
+                "counter",
+                "Unit deliveries beyond the first, as workers reported them.",
+                m.redeliveries.load(Ordering::Relaxed) as f64,
+            ),
+            (
+                "merges_total",
+                "counter",
+                "Accumulations merged into jobs' films.",
+                merges as f64,
+            ),
+            (
+                "merge_seconds_total",
+                "counter",
+                "Time spent merging accumulations.",
+                merge_seconds,
+            ),
+            (
+                "refused_total",
+                "counter",
+                "Accumulations refused (corrupted, truncated, the wrong size).",
+                m.refused.load(Ordering::Relaxed) as f64,
+            ),
+        ] {
+            let _ = writeln!(
+                out,
+                "# HELP caustic_cluster_{name} {help}\n# TYPE caustic_cluster_{name} {kind}\ncaustic_cluster_{name} {value}"
+            );
+        }
+    }
+}

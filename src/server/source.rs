@@ -1,0 +1,89 @@
+//! What renders a job: this process's GPU, or the cluster's workers. The
+//! render thread treats both alike (passes, frames, denoising, saving).
+
+use super::remote::ClusterRender;
+use crate::cluster::unit::RecordState;
+use crate::gpu::GpuContext;
+use crate::output::Image;
+use crate::render::{Progress, RenderJob, RenderSettings, Resume};
+use anyhow::Result;
+
+pub enum Source {
+    Local(RenderJob),
+    Cluster(ClusterRender),
+}
+
+impl Source {
+    pub fn settings(&self) -> &RenderSettings {
+        match self {
+            Source::Local(r) => &r.settings,
+            Source::Cluster(c) => &c.settings,
+        }
+    }
+
+    /// One pass here, or the accumulations that arrived from the cluster.
+    pub fn step(&mut self, ctx: &GpuContext) -> Result<Progress> {
+        match self {
+            Source::Local(r) => r.step(ctx),
+            Source::Cluster(c) => c.step(),
+        }
+    }
+
+    pub fn progress(&self) -> Progress {
+        match self {
+            Source::Local(r) => r.progress(),
+            Source::Cluster(c) => c.progress(),
+        }
+    }
+
+    pub fn finished(&self) -> bool {
+        match self {
+            Source::Local(r) => r.finished(),
+            Source::Cluster(c) => c.finished(),
+        }
+    }
+
+    pub fn stop_early(&mut self) {
+        match self {
+            Source::Local(r) => r.stop_early(),
+            Source::Cluster(c) => c.stop_early(),
+        }
+    }
+
+    /// Samples dropped as NaN or infinite (a worker fails its units instead).
+    pub fn non_finite_samples(&self) -> u64 {
+        match self {
+            Source::Local(r) => r.non_finite_samples(),
+            Source::Cluster(_) => 0,
+        }
+    }
+
+    pub fn mean(&self, ctx: &GpuContext) -> Result<Image> {
+        match self {
+            Source::Local(r) => r.mean(ctx),
+            Source::Cluster(c) => Ok(c.mean()),
+        }
+    }
+
+    pub fn resume_state(&self, ctx: &GpuContext) -> Result<Resume> {
+        match self {
+            Source::Local(r) => r.resume_state(ctx),
+            Source::Cluster(c) => Ok(c.resume_state()),
+        }
+    }
+
+    /// Saves where the job is for a restart: the cluster's record (the
+    /// local checkpoint is written by the caller).
+    pub fn checkpoint_cluster(&mut self) {
+        if let Source::Cluster(c) = self {
+            c.checkpoint_now();
+        }
+    }
+
+    /// The job ended unfinished: the cluster stops rendering it.
+    pub fn abandon(&mut self, state: RecordState) {
+        if let Source::Cluster(c) = self {
+            c.abandon(state);
+        }
+    }
+}

@@ -1,0 +1,288 @@
+//! Each fault of issue 19 as a test: a worker killed mid-unit, the front
+//! end and nats-server restarted mid-job, a cancel, and messages that are
+//! not what they claim to be.
+
+use super::nats::{Nats, Worker};
+use super::support::{SERIAL, small_scene};
+use super::{assert_same_image, coverage, front_end, metric, reference, settings};
+use caustic::cluster::accumulation::Accumulation;
+use caustic::film::FilmSnapshot;
+use serde_json::{Value, json};
+use std::time::Duration;
+
+async fn record(nats: &Nats, job: &str) -> Option<Value> {
+    let kv = nats
+        .jetstream()
+        .await
+        .get_key_value("caustic_jobs")
+        .await
+        .ok()?;
+    let bytes = kv.get(job).await.unwrap()?;
+    Some(serde_json::from_slice(&bytes).unwrap())
+}
+
+async fn units_waiting(nats: &Nats) -> u64 {
+    let js = nats.jetstream().await;
+    let mut stream = js.get_stream("CAUSTIC_UNITS").await.unwrap();
+    stream.info().await.unwrap().state.messages
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_killed_mid_unit_is_redelivered_and_nothing_counts_twice() {
+    let _serial = SERIAL.lock().await;
+    let nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let front = front_end(&nats, data.path());
+    let client = front.client();
+    let first = Worker::start(&nats, "doomed", logs.path());
+    let job_settings = settings(64, 64, 48);
+    let id = client.submit(small_scene(), job_settings.clone()).await;
+    client
+        .wait_until(&id, |j| j["spp_done"].as_u64().unwrap_or(0) >= 2)
+        .await;
+    first.kill();
+    let second = Worker::start(&nats, "second", logs.path());
+    let job = client.wait_for(&id, "done").await;
+    assert_eq!(job["spp_done"], 48, "{job}");
+    assert!(
+        metric(&client, "caustic_cluster_redeliveries_total").await > 0.0,
+        "the killed worker held units, delivered again to the second"
+    );
+    let image = client.exr(&id).await;
+    drop((front, second));
+    assert_same_image(&image, &reference(&job_settings).await, 1e-5);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_front_end_restarted_mid_job_resumes_from_the_bucket() {
+    let _serial = SERIAL.lock().await;
+    let nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let front = front_end(&nats, data.path());
+    let worker = Worker::start(&nats, "w", logs.path());
+    let job_settings = settings(64, 64, 64);
+    let id = front
+        .client()
+        .submit(small_scene(), job_settings.clone())
+        .await;
+    // Until a checkpoint holds some samples, then kill -9.
+    let mut committed = Vec::new();
+    for _ in 0..1200 {
+        if let Some(r) = record(&nats, &id).await {
+            committed = serde_json::from_value::<Vec<(u32, u32)>>(r["checkpoint"].clone()).unwrap();
+            if !committed.is_empty() {
+                break;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    front.kill();
+    let committed = match record(&nats, &id).await {
+        Some(r) => serde_json::from_value::<Vec<(u32, u32)>>(r["checkpoint"].clone()).unwrap(),
+        None => committed,
+    };
+    assert!(
+        !committed.is_empty(),
+        "a checkpoint was committed before the kill"
+    );
+    let front = front_end(&nats, data.path());
+    let client = front.client();
+    let job = client.wait_for(&id, "done").await;
+    assert_eq!(job["spp_done"], 64, "{job}");
+    let image = client.exr(&id).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let rendered = worker.rendered();
+    let count = coverage(&rendered, 64);
+    for &(a, b) in &committed {
+        for s in a..b {
+            assert_eq!(
+                count[s as usize], 1,
+                "sample {s} was committed before the restart and rendered again: {rendered:?}"
+            );
+        }
+    }
+    drop((front, worker));
+    assert_same_image(&image, &reference(&job_settings).await, 1e-5);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_nats_server_restarted_mid_job_loses_nothing() {
+    let _serial = SERIAL.lock().await;
+    let mut nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let front = front_end(&nats, data.path());
+    let worker = Worker::start(&nats, "w", logs.path());
+    let client = front.client();
+    let job_settings = settings(64, 64, 48);
+    let id = client.submit(small_scene(), job_settings.clone()).await;
+    client
+        .wait_until(&id, |j| j["spp_done"].as_u64().unwrap_or(0) >= 4)
+        .await;
+    nats.restart();
+    let job = client.wait_for(&id, "done").await;
+    assert_eq!(job["spp_done"], 48, "{job}");
+    let image = client.exr(&id).await;
+    drop((front, worker));
+    assert_same_image(&image, &reference(&job_settings).await, 1e-5);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancel_reaches_the_workers() {
+    let _serial = SERIAL.lock().await;
+    let nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let front = front_end(&nats, data.path());
+    let worker = Worker::start(&nats, "w", logs.path());
+    let client = front.client();
+    let id = client.submit(small_scene(), settings(64, 64, 2000)).await;
+    client
+        .wait_until(&id, |j| j["spp_done"].as_u64().unwrap_or(0) >= 2)
+        .await;
+    let r = client
+        .http
+        .delete(client.url(&format!("/api/v1/jobs/{id}")))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.status().is_success(), "{}", r.status());
+    client.wait_for(&id, "cancelled").await;
+    // A unit already being rendered may finish; then nothing more.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let after_cancel = worker.rendered().len();
+    assert_eq!(record(&nats, &id).await.unwrap()["state"], "cancelled");
+    assert_eq!(units_waiting(&nats).await, 0, "the job's units were purged");
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert_eq!(
+        worker.rendered().len(),
+        after_cancel,
+        "the worker renders no unit of the cancelled job"
+    );
+    let rendered: u32 = worker.rendered().iter().map(|(a, b)| b - a).sum();
+    assert!(rendered < 2000, "rendered {rendered} of 2000 samples");
+}
+
+/// A report for the job's samples `samples` pointing at `bytes`.
+async fn inject_report(nats: &Nats, job: &str, samples: (u32, u32), bytes: Option<Vec<u8>>) {
+    let js = nats.jetstream().await;
+    let object = format!("acc/{job}/forged-{}", samples.0);
+    if let Some(bytes) = bytes {
+        let store = js.get_object_store("caustic_objects").await.unwrap();
+        store
+            .put(object.as_str(), &mut bytes.as_slice())
+            .await
+            .unwrap();
+    }
+    let report = json!({"job": job, "worker": "forger", "samples": samples, "object": object,
+        "error": null, "seconds": 0.1, "samples_per_second": 1.0, "redelivered": 0});
+    js.publish(
+        format!("caustic.reports.{job}"),
+        serde_json::to_vec(&report).unwrap().into(),
+    )
+    .await
+    .unwrap()
+    .await
+    .unwrap();
+}
+
+fn film(width: u32, height: u32, samples: (u32, u32)) -> Accumulation {
+    let n = (width * height) as usize;
+    let s = [0.5, 0.5, 0.5, (samples.1 - samples.0) as f32];
+    Accumulation {
+        samples,
+        film: FilmSnapshot {
+            width,
+            height,
+            sum: vec![s; n],
+            sum_sq: vec![s; n],
+            aov: vec![s; 2 * n],
+        },
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
+    let _serial = SERIAL.lock().await;
+    let nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let front = front_end(&nats, data.path());
+    let worker = Worker::start(&nats, "w", logs.path());
+    let client = front.client();
+    let js = nats.jetstream().await;
+    // Not units, and a unit of no job: dropped by the worker.
+    for (subject, payload) in [
+        ("caustic.units.zzz", b"not json".to_vec()),
+        (
+            "caustic.units.zzz",
+            br#"{"job":"zzz","digest":"d","settings":{},"samples":[3,1]}"#.to_vec(),
+        ),
+        (
+            "caustic.units.nojob",
+            br#"{"job":"nojob","digest":"d","settings":{},"samples":[0,1]}"#.to_vec(),
+        ),
+        ("caustic.reports.zzz", b"\x00\x01 not a report".to_vec()),
+    ] {
+        js.publish(subject, payload.into())
+            .await
+            .unwrap()
+            .await
+            .unwrap();
+    }
+    let job_settings = settings(64, 64, 96);
+    let id = client.submit(small_scene(), job_settings.clone()).await;
+    client.wait_for(&id, "running").await;
+    // Forged accumulations: garbage, truncated, the wrong size, missing.
+    let good = film(64, 64, (2, 4)).encode();
+    inject_report(&nats, &id, (0, 2), Some(b"garbage".to_vec())).await;
+    inject_report(&nats, &id, (2, 4), Some(good[..good.len() / 2].to_vec())).await;
+    inject_report(&nats, &id, (4, 6), Some(film(32, 64, (4, 6)).encode())).await;
+    inject_report(&nats, &id, (6, 8), None).await;
+    // A duplicate unit: rendered, and merged once.
+    let unit = json!({"job": id, "digest": record(&nats, &id).await.unwrap()["digest"],
+        "settings": job_settings, "samples": [8, 10]});
+    let publish = async_nats::jetstream::message::PublishMessage::build()
+        .payload(serde_json::to_vec(&unit).unwrap().into())
+        .message_id("a-second-copy");
+    js.send_publish(format!("caustic.units.{id}"), publish)
+        .await
+        .unwrap()
+        .await
+        .unwrap();
+    let job = client.wait_for(&id, "done").await;
+    assert_eq!(job["spp_done"], 96, "{job}");
+    assert!(metric(&client, "caustic_cluster_refused_total").await >= 4.0);
+    let image = client.exr(&id).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(
+        worker
+            .rendered()
+            .iter()
+            .filter(|r| r.0 <= 8 && 10 <= r.1)
+            .count()
+            >= 2,
+        "the duplicate unit was rendered too"
+    );
+    assert_eq!(units_waiting(&nats).await, 0, "every bad unit was dropped");
+
+    // A unit naming a scene the cluster does not hold fails its job, with the reason.
+    let long = client.submit(small_scene(), settings(64, 64, 4000)).await;
+    client.wait_for(&long, "running").await;
+    let rogue = json!({"job": long, "digest": "0".repeat(64), "settings": {}, "samples": [0, 1]});
+    js.publish(
+        format!("caustic.units.{long}"),
+        serde_json::to_vec(&rogue).unwrap().into(),
+    )
+    .await
+    .unwrap()
+    .await
+    .unwrap();
+    let failed = client.wait_until(&long, |j| j["state"] == "failed").await;
+    assert!(
+        failed["error"]
+            .as_str()
+            .unwrap()
+            .contains("no scene with digest"),
+        "{failed}"
+    );
+    drop((front, worker));
+    assert_same_image(&image, &reference(&job_settings).await, 1e-5);
+}

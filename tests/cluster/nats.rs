@@ -1,0 +1,146 @@
+//! nats-server for a test (JetStream on, a temporary store, a free loopback
+//! port), `caustic worker` processes, and a JetStream client to look at or
+//! tamper with what the cluster holds.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+pub struct Nats {
+    child: Option<Child>,
+    pub port: u16,
+    store: tempfile::TempDir,
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The nats-server binary: CAUSTIC_NATS_SERVER, else `nats-server` on the
+/// PATH. The cluster tests fail without it; scripts/test.sh installs it.
+fn binary() -> PathBuf {
+    if let Some(path) = std::env::var_os("CAUSTIC_NATS_SERVER") {
+        return PathBuf::from(path);
+    }
+    // Debian's package puts it in /usr/sbin, off a user's PATH.
+    let debian = Path::new("/usr/sbin/nats-server");
+    if debian.exists() {
+        return debian.to_path_buf();
+    }
+    PathBuf::from("nats-server")
+}
+
+impl Nats {
+    pub fn start() -> Nats {
+        let mut nats = Nats {
+            child: None,
+            port: free_port(),
+            store: tempfile::tempdir().unwrap(),
+        };
+        nats.launch();
+        nats
+    }
+
+    fn launch(&mut self) {
+        let child = Command::new(binary())
+            .args(["-js", "-a", "127.0.0.1", "-p", &self.port.to_string(), "-sd"])
+            .arg(self.store.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap_or_else(|e| {
+                panic!(
+                    "cannot start nats-server ({e}): install it (Debian: apt-get install nats-server) or set CAUSTIC_NATS_SERVER"
+                )
+            });
+        self.child = Some(child);
+        for _ in 0..200 {
+            if std::net::TcpStream::connect(("127.0.0.1", self.port)).is_ok() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+        panic!("nats-server did not listen on port {}", self.port);
+    }
+
+    pub fn url(&self) -> String {
+        format!("nats://127.0.0.1:{}", self.port)
+    }
+
+    /// kill -9, then the same server again on the same store and port.
+    pub fn restart(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            c.kill().unwrap();
+            c.wait().unwrap();
+        }
+        self.launch();
+    }
+
+    pub async fn jetstream(&self) -> async_nats::jetstream::Context {
+        let client = async_nats::connect(self.url()).await.unwrap();
+        async_nats::jetstream::new(client)
+    }
+}
+
+impl Drop for Nats {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// `caustic worker` on lavapipe, its log in `log`.
+pub struct Worker {
+    child: Child,
+    pub log: PathBuf,
+}
+
+impl Worker {
+    pub fn start(nats: &Nats, name: &str, logs: &Path) -> Worker {
+        let log = logs.join(format!("{name}.log"));
+        let file = std::fs::File::create(&log).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_caustic"))
+            .args(["--adapter", "cpu", "worker", "--cluster", &nats.url()])
+            .args(["--name", name, "--ack-wait-s", "3"])
+            .env("RUST_LOG", "caustic=info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::from(file))
+            .spawn()
+            .expect("starting caustic worker");
+        Worker { child, log }
+    }
+
+    /// kill -9.
+    pub fn kill(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+
+    /// The sample ranges this worker reported rendered, from its log.
+    pub fn rendered(&self) -> Vec<(u32, u32)> {
+        let text = std::fs::read_to_string(&self.log).unwrap();
+        text.lines()
+            .filter(|l| l.contains("units rendered"))
+            .map(|l| {
+                let field = |name: &str| -> u32 {
+                    let at = l.find(&format!(" {name}=")).unwrap() + name.len() + 2;
+                    l[at..].split(' ').next().unwrap().parse().unwrap()
+                };
+                (field("s0"), field("s1"))
+            })
+            .collect()
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
