@@ -269,6 +269,9 @@ pub fn accumulation_object(job: &str, samples: (u32, u32)) -> String {
     format!("acc/{job}/{}-{}", samples.0, samples.1)
 }
 
-pub fn checkpoint_object(job: &str) -> String {
-    format!("film/{job}")
+/// A job's merged film at its `generation`-th commit: each commit writes a
+/// new object and the record names it, so a crash between the two writes
+/// leaves the record with the film it describes.
+pub fn checkpoint_object(job: &str, generation: u64) -> String {
+    format!("film/{job}/{generation}")
 }

@@ -84,8 +84,10 @@ pub struct JobRecord {
     pub state: RecordState,
     /// Whether every unit was published (else a restart publishes them).
     pub published: bool,
-    /// The sample ranges in the checkpoint object `film/<job>`.
+    /// The sample ranges in the checkpoint object `film/<job>/<generation>`.
     pub checkpoint: RangeSet,
+    /// Commits so far (0: none, no checkpoint object).
+    pub generation: u64,
 }
 
 impl JobRecord {
@@ -188,6 +190,7 @@ mod tests {
             state: RecordState::Running,
             published: false,
             checkpoint: RangeSet::default(),
+            generation: 0,
         };
         let units: Vec<_> = record.units().collect();
         assert_eq!(units, vec![(0, 4), (4, 8), (8, 10)]);

@@ -236,8 +236,10 @@ impl Server {
             connections: AtomicUsize::new(0),
             remote: remote.clone(),
         });
-        let report_router = remote.map(|r| tokio::spawn(r.route_reports(app.registry.clone())));
         let restored = restore::restore_jobs(&app).await?;
+        // After the restore: a report of a job not yet registered would be
+        // taken for one of a job that ended.
+        let report_router = remote.map(|r| tokio::spawn(r.route_reports(app.registry.clone())));
         if let Some(scene) = app.config.initial_scene.clone()
             && restored == 0
         {

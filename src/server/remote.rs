@@ -249,6 +249,8 @@ pub struct ClusterRender {
     /// Reports merged since the last commit, acknowledged by the next one.
     uncommitted: Vec<(Message, String)>,
     committing: Arc<AtomicBool>,
+    /// The generation of the last commit that reached the record.
+    committed: Arc<AtomicU64>,
     last_commit: Instant,
     started: Instant,
     /// Samples the job ends at (lowered by a time limit).
@@ -301,6 +303,7 @@ impl ClusterRender {
                 return Err(e);
             }
         };
+        let generation = record.generation;
         let render = ClusterRender {
             remote: remote.clone(),
             target: settings.spp,
@@ -311,6 +314,7 @@ impl ClusterRender {
             rx,
             uncommitted: Vec::new(),
             committing: Arc::new(AtomicBool::new(false)),
+            committed: Arc::new(AtomicU64::new(generation)),
             last_commit: Instant::now(),
             started: Instant::now(),
             in_flight,
@@ -341,9 +345,9 @@ impl ClusterRender {
         let existing = cluster.record(job).await?;
         let mut record = match existing {
             Some(r) if r.digest == digest && r.state == RecordState::Running => {
-                if r.checkpoint.total() > 0 {
+                if r.generation > 0 {
                     let bytes = cluster
-                        .get_object(&checkpoint_object(job))
+                        .get_object(&checkpoint_object(job, r.generation))
                         .await?
                         .context("the job's record names a checkpoint the store does not hold")?;
                     film = MergedFilm::decode(&bytes, width, height)?;
@@ -374,6 +378,7 @@ impl ClusterRender {
                     state: RecordState::Running,
                     published: false,
                     checkpoint: RangeSet::default(),
+                    generation: 0,
                 };
                 cluster.put_record(&record).await?;
                 record
@@ -509,11 +514,13 @@ impl ClusterRender {
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
+        self.record.generation += 1;
         let mut record = self.record.clone();
         record.checkpoint = self.merged.clone();
         if last {
             record.state = RecordState::Finished;
         }
+        let committed = self.committed.clone();
         let film = self.film.clone();
         let acks = std::mem::take(&mut self.uncommitted);
         let cluster = self.remote.cluster.clone();
@@ -524,11 +531,19 @@ impl ClusterRender {
         let commit = async move {
             let stored = async {
                 let bytes = tokio::task::spawn_blocking(move || film.encode()).await?;
-                cluster.put_object(&checkpoint_object(&job), &bytes).await?;
+                cluster
+                    .put_object(&checkpoint_object(&job, record.generation), &bytes)
+                    .await?;
                 cluster.put_record(&record).await
             };
             match stored.await {
                 Ok(()) => {
+                    let previous = committed.swap(record.generation, Ordering::SeqCst);
+                    if previous > 0 {
+                        cluster
+                            .delete_object(&checkpoint_object(&job, previous))
+                            .await;
+                    }
                     for (message, object) in acks {
                         let _ = message.ack().await;
                         cluster.delete_object(&object).await;
@@ -571,6 +586,7 @@ impl ClusterRender {
         record.state = state;
         let cluster = self.remote.cluster.clone();
         let acks = std::mem::take(&mut self.uncommitted);
+        let committed = self.committed.load(Ordering::SeqCst);
         self.remote.runtime.spawn(async move {
             if let Err(e) = cluster.put_record(&record).await {
                 tracing::error!(job = %record.job, "recording the end of a cluster job: {e:#}");
@@ -580,7 +596,11 @@ impl ClusterRender {
                 let _ = message.ack().await;
                 cluster.delete_object(&object).await;
             }
-            cluster.delete_object(&checkpoint_object(&record.job)).await;
+            if committed > 0 {
+                cluster
+                    .delete_object(&checkpoint_object(&record.job, committed))
+                    .await;
+            }
         });
     }
 
