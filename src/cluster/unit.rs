@@ -82,8 +82,6 @@ pub struct JobRecord {
     /// Samples per unit (the last unit may hold fewer).
     pub unit_spp: u32,
     pub state: RecordState,
-    /// Whether every unit was published (else a restart publishes them).
-    pub published: bool,
     /// The sample ranges in the checkpoint object `film/<job>/<generation>`.
     pub checkpoint: RangeSet,
     /// Commits so far (0: none, no checkpoint object).
@@ -188,7 +186,6 @@ mod tests {
             spp: 10,
             unit_spp: 4,
             state: RecordState::Running,
-            published: false,
             checkpoint: RangeSet::default(),
             generation: 0,
         };

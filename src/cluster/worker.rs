@@ -63,7 +63,21 @@ pub async fn run(options: WorkerOptions) -> Result<()> {
         unit_seconds: options.unit_seconds,
         speed: None,
     };
+    // SIGTERM ends the worker between runs: the run in hand (about
+    // `unit_seconds` of work) is finished and reported, nothing is dropped.
+    let stopping = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    tokio::spawn({
+        let stopping = stopping.clone();
+        async move {
+            crate::server::shutdown_signal().await;
+            stopping.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+    });
     loop {
+        if stopping.load(std::sync::atomic::Ordering::SeqCst) {
+            tracing::info!(worker = %worker.name, "worker stopping");
+            return Ok(());
+        }
         let want = worker.batch_size();
         let batch = consumer
             .fetch()
@@ -179,6 +193,7 @@ impl Worker {
             .iter()
             .filter_map(|(_, m)| m.info().ok().map(|i| (i.delivered - 1).max(0) as u32))
             .sum();
+        tracing::info!(job, s0 = samples.0, s1 = samples.1, "rendering units");
         let started = Instant::now();
         let rendered = self.render(first, samples, &run).await;
         let seconds = started.elapsed().as_secs_f64();

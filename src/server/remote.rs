@@ -30,13 +30,17 @@ const MIN_UNIT_WORK: u64 = 1 << 16;
 /// Accumulations of a range refused (corrupted, wrong size) before the job fails.
 const MAX_REFUSALS: u32 = 3;
 
+/// An accumulation checked against its unit, with its report (acknowledged
+/// once a commit holds it) and its object (deleted then).
+struct Arrival {
+    accumulation: Accumulation,
+    message: Message,
+    object: String,
+}
+
 /// What the report router hands a job.
 enum Delivery {
-    Merge {
-        accumulation: Accumulation,
-        message: Message,
-        object: String,
-    },
+    Merge(Box<Arrival>),
     /// Samples whose accumulation was refused: render them again.
     Again((u32, u32)),
     Fail(String),
@@ -60,6 +64,10 @@ pub struct ClusterMetrics {
     pub merges: AtomicU64,
     pub merge_nanos: AtomicU64,
     pub refused: AtomicU64,
+    /// Late units published a second time at a job's end.
+    pub reissued: AtomicU64,
+    /// Compressed bytes of the accumulations read from the store.
+    pub accumulation_bytes: AtomicU64,
 }
 
 pub struct Remote {
@@ -182,12 +190,20 @@ impl Remote {
             None => Err(anyhow::anyhow!("the report names no accumulation")),
             Some(object) => match self.cluster.get_object(object).await {
                 Ok(Some(bytes)) => {
+                    self.metrics
+                        .accumulation_bytes
+                        .fetch_add(bytes.len() as u64, Ordering::Relaxed);
                     let samples = report.samples;
-                    tokio::task::spawn_blocking(move || {
+                    let t = Instant::now();
+                    let decoded = tokio::task::spawn_blocking(move || {
                         Accumulation::decode(&bytes, width, height, samples)
                     })
                     .await
-                    .expect("decoding does not panic")
+                    .expect("decoding does not panic");
+                    self.metrics
+                        .merge_nanos
+                        .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                    decoded
                 }
                 Ok(None) => Err(anyhow::anyhow!(
                     "the accumulation {object} is not in the store"
@@ -204,11 +220,11 @@ impl Remote {
         match accumulation {
             Ok(accumulation) => {
                 let object = report.object.expect("read above");
-                let _ = tx.send(Delivery::Merge {
+                let _ = tx.send(Delivery::Merge(Box::new(Arrival {
                     accumulation,
                     message,
                     object,
-                });
+                })));
             }
             Err(e) => {
                 self.metrics.refused.fetch_add(1, Ordering::Relaxed);
@@ -238,6 +254,15 @@ impl Remote {
     }
 }
 
+/// The first sample the job's checkpoint lacks.
+fn merged_until_gap(record: &JobRecord) -> u32 {
+    record
+        .checkpoint
+        .missing((0, record.spp))
+        .first()
+        .map_or(record.spp, |gap| gap.0)
+}
+
 /// A cluster job as the render thread sees it.
 pub struct ClusterRender {
     remote: Arc<Remote>,
@@ -256,6 +281,14 @@ pub struct ClusterRender {
     /// Samples the job ends at (lowered by a time limit).
     target: u32,
     in_flight: Arc<AtomicUsize>,
+    /// Units of samples [0, published) are on the queue (or done).
+    published: u32,
+    /// The job's own channel, for units whose publishing failed.
+    requeue: Sender<Delivery>,
+    last_merge: Instant,
+    /// Mean time between merges (an exponential average), in seconds.
+    merge_interval: Option<f64>,
+    tail_reissued: bool,
 }
 
 impl ClusterRender {
@@ -270,6 +303,7 @@ impl ClusterRender {
         job_settings: &JobSettings,
     ) -> Result<ClusterRender> {
         let (tx, rx) = std::sync::mpsc::channel();
+        let requeue = tx.clone();
         let in_flight = Arc::new(AtomicUsize::new(0));
         remote.routes.lock().unwrap().insert(
             job.to_owned(),
@@ -281,7 +315,7 @@ impl ClusterRender {
                 refusals: HashMap::new(),
             },
         );
-        let started = remote.runtime.block_on(Self::resume_or_publish(
+        let started = remote.runtime.block_on(Self::resume_or_create(
             remote,
             job,
             digest,
@@ -304,6 +338,7 @@ impl ClusterRender {
             }
         };
         let generation = record.generation;
+        let published = merged_until_gap(&record);
         let render = ClusterRender {
             remote: remote.clone(),
             target: settings.spp,
@@ -318,21 +353,94 @@ impl ClusterRender {
             last_commit: Instant::now(),
             started: Instant::now(),
             in_flight,
+            // After a restart the units from the first missing sample on are
+            // published again: JetStream drops those it still holds (their
+            // message ids), and a unit rendered twice is merged once.
+            published,
+            requeue,
+            last_merge: Instant::now(),
+            merge_interval: None,
+            tail_reissued: false,
         };
-        render.count_in_flight();
+        let mut render = render;
+        render.top_up();
         Ok(render)
     }
 
-    fn count_in_flight(&self) {
+    /// Units published and not merged.
+    fn count_in_flight(&self) -> usize {
         let open = self
             .record
             .units()
+            .take_while(|u| u.0 < self.published)
             .filter(|&u| !self.merged.covers(u))
             .count();
         self.in_flight.store(open, Ordering::Relaxed);
+        open
     }
 
-    async fn resume_or_publish(
+    /// Units a job keeps on the queue: about two seconds of the workers'
+    /// measured speed (at least two a worker), so that jobs share the
+    /// workers in turn instead of one job's units queueing before another's,
+    /// and a cancel or a failure leaves little on the queue.
+    fn window(&self) -> usize {
+        let speeds = self.remote.metrics.workers.lock().unwrap();
+        let total: f64 = speeds.values().sum();
+        let unit_work =
+            self.settings.width as f64 * self.settings.height as f64 * self.record.unit_spp as f64;
+        let floor = (2 * speeds.len()).max(4);
+        ((2.0 * total / unit_work).ceil() as usize).clamp(floor, MAX_UNITS as usize)
+    }
+
+    /// Publishes the next units while fewer than a window are out.
+    fn top_up(&mut self) {
+        let open = self.count_in_flight();
+        let window = self.window();
+        if open >= window || self.published >= self.record.spp || self.finished() {
+            return;
+        }
+        let from = self.published;
+        let units: Vec<(u32, u32)> = self
+            .record
+            .units()
+            .filter(|u| u.0 >= from)
+            .take(window - open)
+            .collect();
+        let Some(last) = units.last() else {
+            return;
+        };
+        self.published = last.1;
+        self.count_in_flight();
+        let template = Unit {
+            job: self.record.job.clone(),
+            digest: self.record.digest.clone(),
+            settings: self.record.settings.clone(),
+            samples: (0, 0),
+        };
+        let (cluster, requeue) = (self.remote.cluster.clone(), self.requeue.clone());
+        self.remote.runtime.spawn(async move {
+            let published = futures_util::stream::iter(units.into_iter().map(|samples| {
+                let unit = Unit {
+                    samples,
+                    ..template.clone()
+                };
+                let cluster = cluster.clone();
+                async move { (samples, cluster.publish_unit(&unit, 0).await) }
+            }))
+            .buffer_unordered(64)
+            .collect::<Vec<_>>()
+            .await;
+            for (samples, result) in published {
+                if let Err(e) = result {
+                    tracing::warn!(job = %template.job, "publishing a unit: {e:#}; retrying");
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                    let _ = requeue.send(Delivery::Again(samples));
+                }
+            }
+        });
+    }
+
+    async fn resume_or_create(
         remote: &Remote,
         job: &str,
         digest: &str,
@@ -343,7 +451,7 @@ impl ClusterRender {
         let (width, height) = (settings.width, settings.height);
         let mut film = MergedFilm::new(width, height);
         let existing = cluster.record(job).await?;
-        let mut record = match existing {
+        let record = match existing {
             Some(r) if r.digest == digest && r.state == RecordState::Running => {
                 if r.generation > 0 {
                     let bytes = cluster
@@ -376,7 +484,6 @@ impl ClusterRender {
                     spp: settings.spp,
                     unit_spp,
                     state: RecordState::Running,
-                    published: false,
                     checkpoint: RangeSet::default(),
                     generation: 0,
                 };
@@ -384,37 +491,6 @@ impl ClusterRender {
                 record
             }
         };
-        if !record.published {
-            let units: Vec<(u32, u32)> = record
-                .units()
-                .filter(|&u| !record.checkpoint.covers(u))
-                .collect();
-            let template = Unit {
-                job: job.to_owned(),
-                digest: digest.to_owned(),
-                settings: record.settings.clone(),
-                samples: (0, 0),
-            };
-            let published = futures_util::stream::iter(units.iter().map(|&samples| {
-                let unit = Unit {
-                    samples,
-                    ..template.clone()
-                };
-                async move { cluster.publish_unit(&unit, 0).await }
-            }))
-            .buffer_unordered(64)
-            .collect::<Vec<_>>()
-            .await;
-            published.into_iter().collect::<Result<Vec<()>>>()?;
-            record.published = true;
-            cluster.put_record(&record).await?;
-            tracing::info!(
-                job,
-                units = units.len(),
-                unit_spp = record.unit_spp,
-                "units published"
-            );
-        }
         Ok((record, film))
     }
 
@@ -434,15 +510,20 @@ impl ClusterRender {
             };
             wait = Duration::ZERO;
             match delivery {
-                Delivery::Merge {
-                    accumulation,
-                    message,
-                    object,
-                } => self.merge(accumulation, message, object),
+                Delivery::Merge(arrival) => {
+                    let Arrival {
+                        accumulation,
+                        message,
+                        object,
+                    } = *arrival;
+                    self.merge(accumulation, message, object)
+                }
                 Delivery::Again(samples) => self.publish_again(samples),
                 Delivery::Fail(why) => anyhow::bail!(why),
             }
         }
+        self.top_up();
+        self.reissue_tail();
         let due = self.last_commit.elapsed() >= self.remote.cluster.config.ack_wait / 3;
         if self.finished() || (due && !self.uncommitted.is_empty()) {
             self.commit(self.finished());
@@ -483,6 +564,46 @@ impl ClusterRender {
             .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
         self.uncommitted.push((message, object));
         self.count_in_flight();
+        let dt = self.last_merge.elapsed().as_secs_f64();
+        self.merge_interval = Some(self.merge_interval.map_or(dt, |m| 0.8 * m + 0.2 * dt));
+        self.last_merge = Instant::now();
+    }
+
+    /// Near the end, units still out after several merge intervals are
+    /// published once more, so a slow or stalled worker does not hold the
+    /// job up; whichever copy arrives first is merged, the other dropped.
+    fn reissue_tail(&mut self) {
+        if self.tail_reissued || self.finished() {
+            return;
+        }
+        let Some(interval) = self.merge_interval else {
+            return;
+        };
+        if self.published < self.record.spp {
+            return;
+        }
+        let workers = self.remote.metrics.workers.lock().unwrap().len().max(1);
+        if self.in_flight.load(Ordering::Relaxed) > workers {
+            return;
+        }
+        let patience = Duration::from_secs_f64((4.0 * interval).max(1.0));
+        if self.last_merge.elapsed() < patience {
+            return;
+        }
+        let open: Vec<(u32, u32)> = self
+            .record
+            .units()
+            .filter(|&u| !self.merged.covers(u))
+            .collect();
+        tracing::info!(job = %self.record.job, units = open.len(), "the job's last units are late: published again");
+        self.remote
+            .metrics
+            .reissued
+            .fetch_add(open.len() as u64, Ordering::Relaxed);
+        for unit in open {
+            self.publish_again(unit);
+        }
+        self.tail_reissued = true;
     }
 
     fn publish_again(&self, samples: (u32, u32)) {
@@ -673,7 +794,7 @@ impl Remote {
             (
                 "merge_seconds_total",
                 "counter",
-                "Time spent merging accumulations.",
+                "Time spent decoding, checking and adding accumulations.",
                 merge_seconds,
             ),
             (
@@ -681,6 +802,18 @@ impl Remote {
                 "counter",
                 "Accumulations refused (corrupted, truncated, the wrong size).",
                 m.refused.load(Ordering::Relaxed) as f64,
+            ),
+            (
+                "accumulation_bytes_total",
+                "counter",
+                "Compressed bytes of the accumulations read from the store.",
+                m.accumulation_bytes.load(Ordering::Relaxed) as f64,
+            ),
+            (
+                "reissued_total",
+                "counter",
+                "Late units published again at the end of a job.",
+                m.reissued.load(Ordering::Relaxed) as f64,
             ),
         ] {
             let _ = writeln!(

@@ -9,8 +9,8 @@ use crate::render::{Progress, RenderJob, RenderSettings, Resume};
 use anyhow::Result;
 
 pub enum Source {
-    Local(RenderJob),
-    Cluster(ClusterRender),
+    Local(Box<RenderJob>),
+    Cluster(Box<ClusterRender>),
 }
 
 impl Source {

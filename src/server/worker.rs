@@ -433,7 +433,7 @@ impl Worker {
                         s.settings.clone(),
                         &settings,
                     )?;
-                    return Ok(Source::Cluster(render));
+                    return Ok(Source::Cluster(Box::new(render)));
                 }
                 let mut render =
                     RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone())?;
@@ -441,7 +441,7 @@ impl Worker {
                     render.resume(&self.ctx, resume)?;
                     tracing::info!(job = %s.job.id(), spp = resume.spp_done, rows = resume.rows_done, "resumed from its checkpoint");
                 }
-                Ok(Source::Local(render))
+                Ok(Source::Local(Box::new(render)))
             });
             let Some(render) = started else {
                 continue;

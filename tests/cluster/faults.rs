@@ -286,3 +286,46 @@ async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
     drop((front, worker));
     assert_same_image(&image, &reference(&job_settings).await, 1e-5);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stalled_worker_does_not_hold_up_the_end_of_a_job() {
+    let _serial = SERIAL.lock().await;
+    let nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    // An ack wait far longer than the job: only the tail's reissue ends it soon.
+    let front = super::support::Process::start_with(
+        data.path(),
+        &[
+            "--cluster",
+            &nats.url(),
+            "--ack-wait-s",
+            "120",
+            "--unit-spp",
+            "2",
+        ],
+        &[],
+    );
+    let client = front.client();
+    let (stalled, healthy) = (
+        Worker::start(&nats, "stalled", logs.path()),
+        Worker::start(&nats, "healthy", logs.path()),
+    );
+    let job_settings = settings(64, 64, 48);
+    let id = client.submit(small_scene(), job_settings.clone()).await;
+    client
+        .wait_until(&id, |j| j["spp_done"].as_u64().unwrap_or(0) >= 8)
+        .await;
+    stalled.stall_mid_run();
+    let t = std::time::Instant::now();
+    let job = client.wait_for(&id, "done").await;
+    assert_eq!(job["spp_done"], 48, "{job}");
+    assert!(
+        t.elapsed() < Duration::from_secs(60),
+        "the job waited {:?} for the stalled worker",
+        t.elapsed()
+    );
+    assert!(metric(&client, "caustic_cluster_reissued_total").await > 0.0);
+    let image = client.exr(&id).await;
+    drop((front, stalled, healthy));
+    assert_same_image(&image, &reference(&job_settings).await, 1e-5);
+}

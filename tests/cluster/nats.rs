@@ -116,6 +116,36 @@ impl Worker {
         Worker { child, log }
     }
 
+    /// SIGSTOP while it renders: the worker holds its units and answers
+    /// nothing. (A worker stopped between runs is let go and stopped again.)
+    pub fn stall_mid_run(&self) {
+        let signal = |s| {
+            // SAFETY: sends a signal to our own child.
+            unsafe { libc::kill(self.child.id() as i32, s) };
+        };
+        for _ in 0..2000 {
+            if self.rendering() {
+                signal(libc::SIGSTOP);
+                std::thread::sleep(Duration::from_millis(50));
+                if self.rendering() {
+                    return;
+                }
+                signal(libc::SIGCONT);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        panic!("the worker never rendered");
+    }
+
+    /// Whether its log's latest run has started and not ended.
+    fn rendering(&self) -> bool {
+        let text = std::fs::read_to_string(&self.log).unwrap();
+        let last = text
+            .lines()
+            .rfind(|l| l.contains("rendering units") || l.contains("units rendered"));
+        last.is_some_and(|l| l.contains("rendering units"))
+    }
+
     /// kill -9.
     pub fn kill(mut self) {
         self.child.kill().unwrap();
