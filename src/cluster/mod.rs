@@ -157,18 +157,36 @@ impl Cluster {
 
     /// The workers' shared consumer of units (each unit goes to one of them).
     pub async fn unit_consumer(&self) -> Result<consumer::PullConsumer> {
-        Ok(self
-            .units
-            .get_or_create_consumer(WORKERS_CONSUMER, self.consumer_config(WORKERS_CONSUMER))
-            .await?)
+        self.consumer(&self.units, WORKERS_CONSUMER).await
     }
 
     /// The front end's consumer of reports.
     pub async fn report_consumer(&self) -> Result<consumer::PullConsumer> {
-        Ok(self
-            .reports
-            .get_or_create_consumer(FRONT_END_CONSUMER, self.consumer_config(FRONT_END_CONSUMER))
-            .await?)
+        self.consumer(&self.reports, FRONT_END_CONSUMER).await
+    }
+
+    /// The durable consumer `name`, created with this process's settings
+    /// where missing; an existing one keeps its own (the first process to
+    /// start made it), which is logged when they differ.
+    async fn consumer(
+        &self,
+        stream: &stream::Stream,
+        name: &str,
+    ) -> Result<consumer::PullConsumer> {
+        let mut consumer: consumer::PullConsumer = stream
+            .get_or_create_consumer(name, self.consumer_config(name))
+            .await
+            .with_context(|| format!("the consumer {name}"))?;
+        let ack_wait = consumer.info().await?.config.ack_wait;
+        if ack_wait != self.config.ack_wait {
+            tracing::warn!(
+                consumer = name,
+                existing_s = ack_wait.as_secs_f64(),
+                asked_s = self.config.ack_wait.as_secs_f64(),
+                "the consumer exists with another ack wait, which it keeps (--ack-wait-s should match across the cluster)"
+            );
+        }
+        Ok(consumer)
     }
 
     /// Publishes a unit, deduplicated by its id within two minutes.

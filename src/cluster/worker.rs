@@ -209,6 +209,13 @@ impl Worker {
         };
         match rendered {
             Ok(accumulation) => {
+                tracing::info!(
+                    job,
+                    s0 = samples.0,
+                    s1 = samples.1,
+                    seconds,
+                    "units rendered"
+                );
                 let pixels = (accumulation.film.width * accumulation.film.height) as f64;
                 let per_unit = pixels * (first.samples.1 - first.samples.0) as f64;
                 let rate = pixels * (samples.1 - samples.0) as f64 / seconds.max(1e-6);
@@ -233,13 +240,7 @@ impl Worker {
                                 tracing::warn!(job, "acknowledging a unit: {e}");
                             }
                         }
-                        tracing::info!(
-                            job,
-                            s0 = samples.0,
-                            s1 = samples.1,
-                            seconds,
-                            "units rendered"
-                        );
+                        tracing::debug!(job, s0 = samples.0, s1 = samples.1, "units reported");
                     }
                     Err(e) => {
                         tracing::warn!(

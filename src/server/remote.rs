@@ -569,9 +569,10 @@ impl ClusterRender {
         self.last_merge = Instant::now();
     }
 
-    /// Near the end, units still out after several merge intervals are
-    /// published once more, so a slow or stalled worker does not hold the
-    /// job up; whichever copy arrives first is merged, the other dropped.
+    /// Once every unit is published, units still out after four merge
+    /// intervals without a merge are published once more, so a slow or
+    /// stalled worker does not hold the job up (the idle ones take them);
+    /// whichever copy arrives first is merged, the other dropped.
     fn reissue_tail(&mut self) {
         if self.tail_reissued || self.finished() {
             return;
@@ -580,10 +581,6 @@ impl ClusterRender {
             return;
         };
         if self.published < self.record.spp {
-            return;
-        }
-        let workers = self.remote.metrics.workers.lock().unwrap().len().max(1);
-        if self.in_flight.load(Ordering::Relaxed) > workers {
             return;
         }
         let patience = Duration::from_secs_f64((4.0 * interval).max(1.0));

@@ -35,15 +35,18 @@ async fn a_worker_killed_mid_unit_is_redelivered_and_nothing_counts_twice() {
     let front = front_end(&nats, data.path());
     let client = front.client();
     let first = Worker::start(&nats, "doomed", logs.path());
-    let job_settings = settings(64, 64, 48);
+    // Long enough that the redelivery (after 3 s) comes before the job's tail.
+    let job_settings = settings(64, 64, 160);
     let id = client.submit(small_scene(), job_settings.clone()).await;
     client
         .wait_until(&id, |j| j["spp_done"].as_u64().unwrap_or(0) >= 2)
         .await;
+    // Stopped while it renders, so it holds units when it dies.
+    first.stall_mid_run();
     first.kill();
     let second = Worker::start(&nats, "second", logs.path());
     let job = client.wait_for(&id, "done").await;
-    assert_eq!(job["spp_done"], 48, "{job}");
+    assert_eq!(job["spp_done"], 160, "{job}");
     assert!(
         metric(&client, "caustic_cluster_redeliveries_total").await > 0.0,
         "the killed worker held units, delivered again to the second"
@@ -307,8 +310,8 @@ async fn a_stalled_worker_does_not_hold_up_the_end_of_a_job() {
     );
     let client = front.client();
     let (stalled, healthy) = (
-        Worker::start(&nats, "stalled", logs.path()),
-        Worker::start(&nats, "healthy", logs.path()),
+        Worker::start_with(&nats, "stalled", logs.path(), 120),
+        Worker::start_with(&nats, "healthy", logs.path(), 120),
     );
     let job_settings = settings(64, 64, 48);
     let id = client.submit(small_scene(), job_settings.clone()).await;

@@ -179,10 +179,15 @@ async fn one_job_over_three_workers_equals_the_single_process_render() {
     for w in &workers {
         println!("{}: {:?}", w.log.display(), w.rendered());
     }
-    assert_eq!(
-        coverage(&rendered, 24),
-        vec![1; 24],
-        "each sample rendered once: {rendered:?}"
+    // Each sample rendered; more than once only where a late tail was
+    // published again (the merge takes one copy: the image check below).
+    let count = coverage(&rendered, 24);
+    let twice = count.iter().filter(|&&c| c > 1).count() as f64;
+    assert!(count.iter().all(|&c| c >= 1), "{rendered:?}");
+    let reissued = metric(&client, "caustic_cluster_reissued_total").await;
+    assert!(
+        twice <= reissued * 2.0,
+        "{twice} samples rendered twice, {reissued} units reissued: {rendered:?}"
     );
     drop((front, workers));
     assert_same_image(&image, &reference(&job_settings).await, 1e-5);

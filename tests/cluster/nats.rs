@@ -103,11 +103,16 @@ pub struct Worker {
 
 impl Worker {
     pub fn start(nats: &Nats, name: &str, logs: &Path) -> Worker {
+        Self::start_with(nats, name, logs, 3)
+    }
+
+    /// `start` with the consumers' ack wait in seconds.
+    pub fn start_with(nats: &Nats, name: &str, logs: &Path, ack_wait_s: u32) -> Worker {
         let log = logs.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).unwrap();
         let child = Command::new(env!("CARGO_BIN_EXE_caustic"))
             .args(["--adapter", "cpu", "worker", "--cluster", &nats.url()])
-            .args(["--name", name, "--ack-wait-s", "3"])
+            .args(["--name", name, "--ack-wait-s", &ack_wait_s.to_string()])
             .env("RUST_LOG", "caustic=info")
             .stdout(Stdio::null())
             .stderr(Stdio::from(file))
