@@ -36,7 +36,7 @@ def start_server(args, data, extra):
                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     line = p.stdout.readline()
     assert line.startswith("caustic is serving on "), line
-    return p, line.split("serving on ")[1].strip()
+    return p, line.split("serving on http://")[1].strip()
 
 
 def metrics(base):

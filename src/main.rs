@@ -24,7 +24,7 @@ use caustic::scene::DEFAULT_SCENE;
     about = "A GPU path tracer and render server on wgpu"
 )]
 struct Cli {
-    /// GPU adapter: auto, gpu, cpu (lavapipe), gl, or part of an adapter's name.
+    /// GPU adapter: auto, gpu, gpu:N (the N-th GPU), cpu (lavapipe), gl, or part of an adapter's name.
     #[arg(long, env = "CAUSTIC_ADAPTER", default_value = "auto", global = true)]
     adapter: AdapterChoice,
     #[command(subcommand)]

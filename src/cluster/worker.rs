@@ -12,6 +12,7 @@ use crate::gpu::{AdapterChoice, GpuContext};
 use crate::render::RenderJob;
 use crate::server::{JobSettings, Limits};
 use anyhow::Result;
+use async_nats::jetstream::consumer::PullConsumer;
 use async_nats::jetstream::{AckKind, Message};
 use futures_util::StreamExt;
 use std::collections::VecDeque;
@@ -32,6 +33,8 @@ pub struct WorkerOptions {
 const CACHED_JOBS: usize = 2;
 /// The most units taken at once.
 const MAX_BATCH: usize = 256;
+/// Runs encoded and uploaded while the next renders.
+const UPLOADS: usize = 2;
 
 /// Why a run could not be rendered.
 enum RenderError {
@@ -62,6 +65,7 @@ pub async fn run(options: WorkerOptions) -> Result<()> {
         name: options.name,
         unit_seconds: options.unit_seconds,
         speed: None,
+        uploads: Arc::new(tokio::sync::Semaphore::new(UPLOADS)),
     };
     // SIGTERM ends the worker between runs: the run in hand (about
     // `unit_seconds` of work) is finished and reported, nothing is dropped.
@@ -76,32 +80,21 @@ pub async fn run(options: WorkerOptions) -> Result<()> {
     loop {
         if stopping.load(std::sync::atomic::Ordering::SeqCst) {
             tracing::info!(worker = %worker.name, "worker stopping");
+            // The runs being uploaded are reported first.
+            let _ = worker.uploads.acquire_many(UPLOADS as u32).await;
             return Ok(());
         }
         let want = worker.batch_size();
-        let batch = consumer
-            .fetch()
-            .max_messages(want)
-            .expires(Duration::from_secs(1))
-            .messages()
-            .await;
-        let mut batch = match batch {
-            Ok(b) => b,
+        let messages = match pull(&consumer, want).await {
+            Ok(m) => m,
             Err(e) => {
-                tracing::warn!("fetching units: {e}; retrying");
+                tracing::warn!("fetching units: {e:#}; retrying");
                 tokio::time::sleep(Duration::from_secs(1)).await;
                 continue;
             }
         };
         let mut units = Vec::new();
-        while let Some(message) = batch.next().await {
-            let message = match message {
-                Ok(m) => m,
-                Err(e) => {
-                    tracing::warn!("receiving a unit: {e}");
-                    continue;
-                }
-            };
+        for message in messages {
             match Unit::parse(&message.payload) {
                 Ok(unit) => units.push((unit, message)),
                 Err(e) => {
@@ -119,6 +112,37 @@ pub async fn run(options: WorkerOptions) -> Result<()> {
     }
 }
 
+/// Up to `want` units: those waiting now, else the next one to arrive
+/// (waiting at most 5 s, so the stop flag is seen).
+async fn pull(consumer: &PullConsumer, want: usize) -> Result<Vec<Message>> {
+    let waiting = consumer.fetch().max_messages(want).messages().await?;
+    let got = collect(waiting).await;
+    if !got.is_empty() {
+        return Ok(got);
+    }
+    let next = consumer
+        .batch()
+        .max_messages(1)
+        .expires(Duration::from_secs(5))
+        .messages()
+        .await?;
+    Ok(collect(next).await)
+}
+
+async fn collect<E: std::fmt::Display>(
+    messages: impl futures_util::Stream<Item = Result<Message, E>>,
+) -> Vec<Message> {
+    let mut messages = std::pin::pin!(messages);
+    let mut got = Vec::new();
+    while let Some(message) = messages.next().await {
+        match message {
+            Ok(m) => got.push(m),
+            Err(e) => tracing::warn!("receiving a unit: {e}"),
+        }
+    }
+    got
+}
+
 struct Worker {
     cluster: Cluster,
     gpu: std::sync::mpsc::Sender<RenderRequest>,
@@ -127,6 +151,8 @@ struct Worker {
     /// Measured pixel-samples per second, and the pixel-samples of one unit
     /// of the latest job.
     speed: Option<(f64, f64)>,
+    /// Permits for accumulations being encoded and uploaded.
+    uploads: Arc<tokio::sync::Semaphore>,
 }
 
 impl Worker {
@@ -224,32 +250,19 @@ impl Worker {
                     None => (rate, per_unit),
                 });
                 report.samples_per_second = rate;
-                let name = accumulation_object(job, samples);
-                let bytes = tokio::task::spawn_blocking(move || accumulation.encode())
+                // Encoding and uploading overlap the next render; at most
+                // UPLOADS at once bound the memory they hold.
+                let permit = self
+                    .uploads
+                    .clone()
+                    .acquire_owned()
                     .await
-                    .expect("encoding does not panic");
-                let sent = async {
-                    self.cluster.put_object(&name, &bytes).await?;
-                    report.object = Some(name);
-                    self.cluster.publish_report(&report).await
-                };
-                match sent.await {
-                    Ok(()) => {
-                        for (_, m) in &run {
-                            if let Err(e) = m.double_ack().await {
-                                tracing::warn!(job, "acknowledging a unit: {e}");
-                            }
-                        }
-                        tracing::debug!(job, s0 = samples.0, s1 = samples.1, "units reported");
-                    }
-                    Err(e) => {
-                        tracing::warn!(
-                            job,
-                            "publishing the accumulation: {e:#}; the units go back"
-                        );
-                        nak_all(&run).await;
-                    }
-                }
+                    .expect("the semaphore is never closed");
+                let cluster = self.cluster.clone();
+                tokio::spawn(async move {
+                    publish_accumulation(&cluster, report, accumulation, &run).await;
+                    drop(permit);
+                });
             }
             Err(RenderError::Worker(why)) if delivered < self.cluster.config.max_deliver => {
                 tracing::warn!(job, "render failed here: {why}; the units go back");
@@ -323,6 +336,40 @@ impl Worker {
                 }
                 Ok(other) => return other,
             }
+        }
+    }
+}
+
+/// Stores a run's accumulation, reports it and acknowledges its units
+/// (or gives them back when the cluster cannot take it).
+async fn publish_accumulation(
+    cluster: &Cluster,
+    mut report: Report,
+    accumulation: Accumulation,
+    run: &[(Unit, Message)],
+) {
+    let (job, samples) = (report.job.clone(), report.samples);
+    let name = accumulation_object(&job, samples);
+    let bytes = tokio::task::spawn_blocking(move || accumulation.encode())
+        .await
+        .expect("encoding does not panic");
+    let sent = async {
+        cluster.put_object(&name, &bytes).await?;
+        report.object = Some(name);
+        cluster.publish_report(&report).await
+    };
+    match sent.await {
+        Ok(()) => {
+            for (_, m) in run {
+                if let Err(e) = m.double_ack().await {
+                    tracing::warn!(job, "acknowledging a unit: {e}");
+                }
+            }
+            tracing::debug!(job, s0 = samples.0, s1 = samples.1, "units reported");
+        }
+        Err(e) => {
+            tracing::warn!(job, "publishing the accumulation: {e:#}; the units go back");
+            nak_all(run).await;
         }
     }
 }

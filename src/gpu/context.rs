@@ -236,3 +236,19 @@ impl GpuContext {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adapters_are_named_by_kind_index_or_name() {
+        let parse = |s: &str| s.parse::<AdapterChoice>().unwrap();
+        assert_eq!(parse("gpu:1"), AdapterChoice::GpuIndex(1));
+        assert_eq!(parse("GPU:0"), AdapterChoice::GpuIndex(0));
+        assert_eq!(parse("gpu"), AdapterChoice::Gpu);
+        assert_eq!(parse("gpu:x"), AdapterChoice::Name("gpu:x".into()));
+        assert_eq!(parse("H100"), AdapterChoice::Name("H100".into()));
+        assert_eq!(AdapterChoice::GpuIndex(3).to_string(), "gpu:3");
+    }
+}

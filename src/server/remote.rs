@@ -116,7 +116,7 @@ impl Remote {
                     continue;
                 }
             };
-            let mut messages = match consumer.messages().await {
+            let messages = match consumer.messages().await {
                 Ok(m) => m,
                 Err(e) => {
                     tracing::warn!("reading reports: {e}; retrying");
@@ -124,15 +124,21 @@ impl Remote {
                     continue;
                 }
             };
-            while let Some(message) = messages.next().await {
-                match message {
-                    Ok(m) => self.route(m, &registry).await,
-                    Err(e) => {
+            // Reports are decoded and checked on as many threads as there
+            // are cores: at large images that is the front end's main cost.
+            let parallel = std::thread::available_parallelism().map_or(2, |n| n.get());
+            messages
+                .take_while(|m| {
+                    if let Err(e) = m {
                         tracing::warn!("reading reports: {e}");
-                        break;
                     }
-                }
-            }
+                    std::future::ready(m.is_ok())
+                })
+                .for_each_concurrent(parallel, |m| async {
+                    self.route(m.expect("errors end the stream above"), &registry)
+                        .await
+                })
+                .await;
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
     }
@@ -452,7 +458,12 @@ impl ClusterRender {
         let mut film = MergedFilm::new(width, height);
         let existing = cluster.record(job).await?;
         let record = match existing {
-            Some(r) if r.digest == digest && r.state == RecordState::Running => {
+            // A finished record whose result did not reach the disk (a crash
+            // in between) resumes complete.
+            Some(r)
+                if r.digest == digest
+                    && matches!(r.state, RecordState::Running | RecordState::Finished) =>
+            {
                 if r.generation > 0 {
                     let bytes = cluster
                         .get_object(&checkpoint_object(job, r.generation))

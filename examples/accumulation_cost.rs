@@ -1,0 +1,75 @@
+//! The cluster's per-unit costs at a given size: one unit's accumulation
+//! rendered for real (the Cornell box), then its encoding (size, time), its
+//! decoding and checks and its merge into the front end's f64 film (time),
+//! and the front end's checkpoint of that film (size, time).
+//!
+//! cargo run --release --example accumulation_cost -- [WIDTH HEIGHT SPP]
+//! Prints one JSON object; docs/benchmarks.md ("The cluster") uses it.
+
+use caustic::cluster::accumulation::Accumulation;
+use caustic::cluster::merge::MergedFilm;
+use caustic::gpu::{AdapterChoice, GpuContext};
+use caustic::render::{RenderJob, RenderSettings};
+use std::time::Instant;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<u32> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse().expect("WIDTH HEIGHT SPP"))
+        .collect();
+    let (width, height, spp) = match args[..] {
+        [w, h, s] => (w, h, s),
+        _ => (1920, 1080, 1),
+    };
+    let adapter: AdapterChoice = std::env::var("CAUSTIC_ADAPTER")
+        .unwrap_or_default()
+        .parse()
+        .unwrap();
+    let ctx = GpuContext::new(&adapter)?;
+    let scene = caustic::scene::load_scene_from_bytes(
+        caustic::scene::DEFAULT_SCENE.as_bytes(),
+        &caustic::scene::assets::Uploads::default(),
+    )?
+    .0;
+    let settings = RenderSettings {
+        width,
+        height,
+        spp,
+        ..RenderSettings::for_scene(&scene)
+    };
+    let mut job = RenderJob::new(&ctx, &scene, settings)?;
+    let t = Instant::now();
+    job.begin_samples(&ctx, 0, spp)?;
+    while !job.finished() {
+        job.step(&ctx)?;
+    }
+    let render_s = t.elapsed().as_secs_f64();
+    let unit = Accumulation {
+        samples: (0, spp),
+        film: job.snapshot(&ctx)?,
+    };
+    let t = Instant::now();
+    let bytes = unit.encode();
+    let encode_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let decoded = Accumulation::decode(&bytes, width, height, (0, spp))?;
+    let decode_s = t.elapsed().as_secs_f64();
+    let mut film = MergedFilm::new(width, height);
+    let t = Instant::now();
+    film.add(&decoded.film);
+    let add_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let checkpoint = film.encode();
+    let checkpoint_s = t.elapsed().as_secs_f64();
+    let raw = width as u64 * height as u64 * 64;
+    println!(
+        "{}",
+        serde_json::json!({
+            "adapter": ctx.adapter_name(), "width": width, "height": height, "spp": spp,
+            "render_s": render_s, "raw_bytes": raw, "accumulation_bytes": bytes.len(),
+            "encode_s": encode_s, "decode_and_check_s": decode_s, "add_s": add_s,
+            "checkpoint_bytes": checkpoint.len(), "checkpoint_encode_s": checkpoint_s,
+        })
+    );
+    Ok(())
+}
