@@ -39,20 +39,30 @@ impl MergedFilm {
         }
     }
 
-    /// Adds a unit's film, which must be of this size (Accumulation::decode checked it).
+    /// Adds a unit's film, which must be of this size (Accumulation::decode
+    /// checked it), on every core: at large images this sum is the front
+    /// end's one serial step per unit.
     pub fn add(&mut self, unit: &FilmSnapshot) {
         assert_eq!((unit.width, unit.height), (self.width, self.height));
-        for (into, from) in [
-            (&mut self.sum, &unit.sum),
-            (&mut self.sum_sq, &unit.sum_sq),
-            (&mut self.aov, &unit.aov),
-        ] {
-            for (a, b) in into.iter_mut().zip(widen(from)) {
-                for c in 0..4 {
-                    a[c] += b[c];
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let chunk = self.sum.len().div_ceil(threads).max(4096);
+        std::thread::scope(|scope| {
+            for (into, from, chunk) in [
+                (&mut self.sum, &unit.sum, chunk),
+                (&mut self.sum_sq, &unit.sum_sq, chunk),
+                (&mut self.aov, &unit.aov, 2 * chunk),
+            ] {
+                for (a, b) in into.chunks_mut(chunk).zip(from.chunks(chunk)) {
+                    scope.spawn(move || {
+                        for (a, b) in a.iter_mut().zip(widen(b)) {
+                            for c in 0..4 {
+                                a[c] += b[c];
+                            }
+                        }
+                    });
                 }
             }
-        }
+        });
     }
 
     /// The film as a single-process job holds it (f32), for the denoiser,
