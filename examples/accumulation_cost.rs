@@ -55,6 +55,11 @@ fn main() -> anyhow::Result<()> {
     let decoded = Accumulation::decode(&bytes, width, height, (0, spp))?;
     let decode_s = t.elapsed().as_secs_f64();
     let mut film = MergedFilm::new(width, height);
+    // The first add also faults the new film's pages in; the second is the
+    // steady cost of every later unit.
+    let t = Instant::now();
+    film.add(&decoded.film);
+    let first_add_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     film.add(&decoded.film);
     let add_s = t.elapsed().as_secs_f64();
@@ -67,7 +72,7 @@ fn main() -> anyhow::Result<()> {
         serde_json::json!({
             "adapter": ctx.adapter_name(), "width": width, "height": height, "spp": spp,
             "render_s": render_s, "raw_bytes": raw, "accumulation_bytes": bytes.len(),
-            "encode_s": encode_s, "decode_and_check_s": decode_s, "add_s": add_s,
+            "encode_s": encode_s, "decode_and_check_s": decode_s, "first_add_s": first_add_s, "add_s": add_s,
             "checkpoint_bytes": checkpoint.len(), "checkpoint_encode_s": checkpoint_s,
         })
     );
