@@ -240,6 +240,14 @@ impl Cluster {
         Ok(())
     }
 
+    pub async fn delete_record(&self, job: &str) -> Result<()> {
+        self.jobs
+            .purge(job)
+            .await
+            .context("deleting a job record")?;
+        Ok(())
+    }
+
     pub async fn put_object(&self, name: &str, bytes: &[u8]) -> Result<()> {
         let mut reader = bytes;
         self.objects

@@ -260,6 +260,35 @@ impl Remote {
     }
 }
 
+/// A finished job's record and last film in the cluster. (Scene bundles
+/// stay: they are shared by every job of the same upload.)
+pub struct Leftovers {
+    remote: Arc<Remote>,
+    job: String,
+    generation: u64,
+}
+
+impl Leftovers {
+    pub fn delete(self) {
+        let Leftovers {
+            remote,
+            job,
+            generation,
+        } = self;
+        let cluster = remote.cluster.clone();
+        remote.runtime.spawn(async move {
+            if generation > 0 {
+                cluster
+                    .delete_object(&checkpoint_object(&job, generation))
+                    .await;
+            }
+            if let Err(e) = cluster.delete_record(&job).await {
+                tracing::warn!(job, "deleting the finished job's record: {e:#}");
+            }
+        });
+    }
+}
+
 /// The first sample the job's checkpoint lacks.
 fn merged_until_gap(record: &JobRecord) -> u32 {
     record
@@ -731,6 +760,14 @@ impl ClusterRender {
                     .await;
             }
         });
+    }
+
+    pub fn leftovers(&self) -> Leftovers {
+        Leftovers {
+            remote: self.remote.clone(),
+            job: self.record.job.clone(),
+            generation: self.committed.load(Ordering::SeqCst),
+        }
     }
 
     pub fn progress(&self) -> Progress {

@@ -80,6 +80,15 @@ impl Source {
         }
     }
 
+    /// What a finished cluster job leaves in the cluster, to delete once its
+    /// result is on disk.
+    pub fn cluster_leftovers(&self) -> Option<super::remote::Leftovers> {
+        match self {
+            Source::Local(_) => None,
+            Source::Cluster(c) => Some(c.leftovers()),
+        }
+    }
+
     /// The job ended unfinished: the cluster stops rendering it.
     pub fn abandon(&mut self, state: RecordState) {
         if let Source::Cluster(c) = self {

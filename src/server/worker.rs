@@ -580,6 +580,7 @@ impl Worker {
     }
 
     fn finish(&self, active: Active) {
+        let leftovers = active.render.cluster_leftovers();
         let job = active.job;
         let frame = active.last_image.expect("published before finishing");
         let denoised = active.denoised;
@@ -601,7 +602,11 @@ impl Worker {
                     if let Some(d) = denoised {
                         results.insert(&job.id(), true, d);
                     }
-                    job.finish_with_result(dir)
+                    job.finish_with_result(dir);
+                    // The result is on disk: the cluster's copy can go.
+                    if let Some(leftovers) = leftovers {
+                        leftovers.delete();
+                    }
                 }
                 Err(e) => fail(&job, &format!("saving the result: {e:#}")),
             }

@@ -124,6 +124,16 @@ async fn a_nats_server_restarted_mid_job_loses_nothing() {
     nats.restart();
     let job = client.wait_for(&id, "done").await;
     assert_eq!(job["spp_done"], 48, "{job}");
+    // Once the result is on disk the cluster keeps nothing of the job but its scene.
+    let mut gone = false;
+    for _ in 0..100 {
+        if record(&nats, &id).await.is_none() {
+            gone = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(gone, "the finished job's record was deleted");
     let image = client.exr(&id).await;
     drop((front, worker));
     assert_same_image(&image, &reference(&job_settings).await, 1e-5);
