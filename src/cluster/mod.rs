@@ -5,7 +5,7 @@
 //! (`caustic worker`, worker.rs) pull units, render their sample ranges and
 //! put the accumulations (accumulation.rs) in the object store, reporting
 //! each on a second work-queue stream that the front end merges from
-//! (server/remote.rs). docs/cluster.md has the protocol and its faults.
+//! (server/remote/). docs/cluster.md has the protocol and its faults.
 
 pub mod accumulation;
 pub mod bundle;

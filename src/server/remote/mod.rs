@@ -1,0 +1,338 @@
+//! Cluster jobs on the front end (`caustic serve --cluster`). A job's
+//! render is a `ClusterRender` in place of a `RenderJob`: the render thread
+//! steps it like any job (publishing frames, denoising, saving), but its
+//! samples come from workers. `Remote` routes the workers' reports to the
+//! jobs; a job merges each accumulation once (by sample range) and commits
+//! its film to the object store and its merged ranges to the job's record
+//! before the reports are acknowledged, so a restart of any process loses
+//! no finished unit and renders none twice.
+
+use super::jobs::Registry;
+use crate::cluster::accumulation::Accumulation;
+use crate::cluster::unit::Report;
+use crate::cluster::{Cluster, scene_object};
+use crate::scene::assets::Uploads;
+use anyhow::Result;
+use async_nats::jetstream::{AckKind, Message};
+use futures_util::StreamExt;
+use std::collections::{BTreeMap, HashMap};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::Sender;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Units of one job at most (larger jobs get units of several samples).
+const MAX_UNITS: u32 = 4096;
+/// A unit's least work, in pixel-samples, so tiny images are not all overhead.
+const MIN_UNIT_WORK: u64 = 1 << 16;
+/// Accumulations of a range refused (corrupted, wrong size) before the job fails.
+const MAX_REFUSALS: u32 = 3;
+
+/// An accumulation checked against its unit, with its report (acknowledged
+/// once a commit holds it) and its object (deleted then).
+struct Arrival {
+    accumulation: Accumulation,
+    message: Message,
+    object: String,
+}
+
+/// What the report router hands a job.
+enum Delivery {
+    Merge(Box<Arrival>),
+    /// Samples whose accumulation was refused: render them again.
+    Again((u32, u32)),
+    Fail(String),
+}
+
+struct Route {
+    tx: Sender<Delivery>,
+    /// Units not yet merged.
+    in_flight: Arc<AtomicUsize>,
+    width: u32,
+    height: u32,
+    refusals: HashMap<(u32, u32), u32>,
+}
+
+/// What /metrics shows of the cluster.
+#[derive(Default)]
+pub struct ClusterMetrics {
+    /// Pixel-samples per second of each worker's latest report.
+    pub workers: Mutex<BTreeMap<String, f64>>,
+    pub redeliveries: AtomicU64,
+    pub merges: AtomicU64,
+    pub merge_nanos: AtomicU64,
+    pub refused: AtomicU64,
+    /// Late units published a second time at a job's end.
+    pub reissued: AtomicU64,
+    /// Compressed bytes of the accumulations read from the store.
+    pub accumulation_bytes: AtomicU64,
+}
+
+pub struct Remote {
+    pub cluster: Cluster,
+    runtime: tokio::runtime::Handle,
+    routes: Mutex<HashMap<String, Route>>,
+    pub metrics: ClusterMetrics,
+}
+
+impl Remote {
+    pub fn new(cluster: Cluster) -> Arc<Remote> {
+        Arc::new(Remote {
+            cluster,
+            runtime: tokio::runtime::Handle::current(),
+            routes: Mutex::new(HashMap::new()),
+            metrics: ClusterMetrics::default(),
+        })
+    }
+
+    /// Units published and not yet merged, over the running jobs.
+    pub fn units_in_flight(&self) -> usize {
+        let routes = self.routes.lock().unwrap();
+        routes
+            .values()
+            .map(|r| r.in_flight.load(Ordering::Relaxed))
+            .sum()
+    }
+
+    /// Stores a submission in the object store; returns its digest.
+    pub async fn store_submission(&self, scene: &[u8], files: &Uploads) -> Result<String> {
+        let (digest, bytes) = crate::cluster::bundle::encode(scene, files);
+        self.cluster
+            .put_object_once(&scene_object(&digest), &bytes)
+            .await?;
+        Ok(digest)
+    }
+
+    /// Hands the workers' reports to their jobs until the process ends.
+    pub async fn route_reports(self: Arc<Self>, registry: Arc<Registry>) {
+        loop {
+            let consumer = match self.cluster.report_consumer().await {
+                Ok(c) => c,
+                Err(e) => {
+                    tracing::warn!("the report consumer: {e:#}; retrying");
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    continue;
+                }
+            };
+            let messages = match consumer.messages().await {
+                Ok(m) => m,
+                Err(e) => {
+                    tracing::warn!("reading reports: {e}; retrying");
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    continue;
+                }
+            };
+            // Reports are decoded and checked on as many threads as there
+            // are cores: at large images that is the front end's main cost.
+            let parallel = std::thread::available_parallelism().map_or(2, |n| n.get());
+            messages
+                .take_while(|m| {
+                    if let Err(e) = m {
+                        tracing::warn!("reading reports: {e}");
+                    }
+                    std::future::ready(m.is_ok())
+                })
+                .for_each_concurrent(parallel, |m| async {
+                    self.route(m.expect("errors end the stream above"), &registry)
+                        .await
+                })
+                .await;
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    async fn route(&self, message: Message, registry: &Registry) {
+        let report: Report = match serde_json::from_slice(&message.payload) {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::error!(subject = %message.subject, "dropping a message that is not a report: {e}");
+                let _ = message.ack_with(AckKind::Term).await;
+                return;
+            }
+        };
+        self.metrics
+            .workers
+            .lock()
+            .unwrap()
+            .insert(report.worker.clone(), report.samples_per_second);
+        self.metrics
+            .redeliveries
+            .fetch_add(report.redelivered as u64, Ordering::Relaxed);
+        let route = self
+            .routes
+            .lock()
+            .unwrap()
+            .get(&report.job)
+            .map(|r| (r.tx.clone(), r.width, r.height));
+        let Some((tx, width, height)) = route else {
+            let waiting = registry
+                .get(&report.job)
+                .is_some_and(|j| !j.state().is_terminal());
+            if waiting {
+                // The job is being restored or started: its report waits.
+                let _ = message
+                    .ack_with(AckKind::Nak(Some(Duration::from_secs(1))))
+                    .await;
+            } else {
+                tracing::info!(job = %report.job, "a report of a job that ended: dropped");
+                if let Some(object) = &report.object {
+                    self.cluster.delete_object(object).await;
+                }
+                let _ = message.ack().await;
+            }
+            return;
+        };
+        if let Some(why) = report.error {
+            let _ = tx.send(Delivery::Fail(format!(
+                "worker {} cannot render samples [{}, {}): {why}",
+                report.worker, report.samples.0, report.samples.1
+            )));
+            let _ = message.ack().await;
+            return;
+        }
+        let accumulation = match &report.object {
+            None => Err(anyhow::anyhow!("the report names no accumulation")),
+            Some(object) => match self.cluster.get_object(object).await {
+                Ok(Some(bytes)) => {
+                    self.metrics
+                        .accumulation_bytes
+                        .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+                    let samples = report.samples;
+                    let t = Instant::now();
+                    let decoded = tokio::task::spawn_blocking(move || {
+                        Accumulation::decode(&bytes, width, height, samples)
+                    })
+                    .await
+                    .expect("decoding does not panic");
+                    self.metrics
+                        .merge_nanos
+                        .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                    decoded
+                }
+                Ok(None) => Err(anyhow::anyhow!(
+                    "the accumulation {object} is not in the store"
+                )),
+                Err(e) => {
+                    tracing::warn!("{e:#}; the report waits");
+                    let _ = message
+                        .ack_with(AckKind::Nak(Some(Duration::from_secs(1))))
+                        .await;
+                    return;
+                }
+            },
+        };
+        match accumulation {
+            Ok(accumulation) => {
+                let object = report.object.expect("read above");
+                let _ = tx.send(Delivery::Merge(Box::new(Arrival {
+                    accumulation,
+                    message,
+                    object,
+                })));
+            }
+            Err(e) => {
+                self.metrics.refused.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(job = %report.job, worker = %report.worker, s0 = report.samples.0, s1 = report.samples.1, "refusing an accumulation: {e:#}");
+                let refusals = {
+                    let mut routes = self.routes.lock().unwrap();
+                    routes.get_mut(&report.job).map_or(0, |r| {
+                        let n = r.refusals.entry(report.samples).or_default();
+                        *n += 1;
+                        *n
+                    })
+                };
+                let _ = tx.send(if refusals >= MAX_REFUSALS {
+                    Delivery::Fail(format!(
+                        "the accumulation of samples [{}, {}) was refused {refusals} times, last: {e:#}",
+                        report.samples.0, report.samples.1
+                    ))
+                } else {
+                    Delivery::Again(report.samples)
+                });
+                if let Some(object) = &report.object {
+                    self.cluster.delete_object(object).await;
+                }
+                let _ = message.ack().await;
+            }
+        }
+    }
+}
+
+mod job;
+
+pub use job::{ClusterRender, Leftovers};
+
+impl Remote {
+    /// The cluster's lines of /metrics (Prometheus text format).
+    pub fn write_metrics(&self, out: &mut String) {
+        use std::fmt::Write;
+        let m = &self.metrics;
+        let _ = writeln!(
+            out,
+            "# HELP caustic_cluster_connected Whether the front end is connected to NATS.\n# TYPE caustic_cluster_connected gauge\ncaustic_cluster_connected {}",
+            u8::from(self.cluster.connected())
+        );
+        let _ = writeln!(
+            out,
+            "# HELP caustic_cluster_worker_samples_per_second Pixel-samples per second of each worker's latest units.\n# TYPE caustic_cluster_worker_samples_per_second gauge"
+        );
+        for (worker, rate) in m.workers.lock().unwrap().iter() {
+            let name = worker.replace(['"', '\\', '\n'], "_");
+            let _ = writeln!(
+                out,
+                "caustic_cluster_worker_samples_per_second{{worker=\"{name}\"}} {rate}"
+            );
+        }
+        let merges = m.merges.load(Ordering::Relaxed);
+        let merge_seconds = m.merge_nanos.load(Ordering::Relaxed) as f64 * 1e-9;
+        for (name, kind, help, value) in [
+            (
+                "units_in_flight",
+                "gauge",
+                "Units of running jobs not merged yet.",
+                self.units_in_flight() as f64,
+            ),
+            (
+                "redeliveries_total",
+                "counter",
+                "Unit deliveries beyond the first, as workers reported them.",
+                m.redeliveries.load(Ordering::Relaxed) as f64,
+            ),
+            (
+                "merges_total",
+                "counter",
+                "Accumulations merged into jobs' films.",
+                merges as f64,
+            ),
+            (
+                "merge_seconds_total",
+                "counter",
+                "Time spent decoding, checking and adding accumulations.",
+                merge_seconds,
+            ),
+            (
+                "refused_total",
+                "counter",
+                "Accumulations refused (corrupted, truncated, the wrong size).",
+                m.refused.load(Ordering::Relaxed) as f64,
+            ),
+            (
+                "accumulation_bytes_total",
+                "counter",
+                "Compressed bytes of the accumulations read from the store.",
+                m.accumulation_bytes.load(Ordering::Relaxed) as f64,
+            ),
+            (
+                "reissued_total",
+                "counter",
+                "Late units published again at the end of a job.",
+                m.reissued.load(Ordering::Relaxed) as f64,
+            ),
+        ] {
+            let _ = writeln!(
+                out,
+                "# HELP caustic_cluster_{name} {help}\n# TYPE caustic_cluster_{name} {kind}\ncaustic_cluster_{name} {value}"
+            );
+        }
+    }
+}
