@@ -498,6 +498,10 @@ impl ClusterRender {
     /// The job was cancelled or failed: workers drop its units from now on.
     pub fn abandon(&mut self, state: RecordState) {
         self.remote.routes.lock().unwrap().remove(&self.record.job);
+        // A commit in flight would write the record back to `running`.
+        while self.committing.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
         let mut record = self.record.clone();
         record.state = state;
         let cluster = self.remote.cluster.clone();
