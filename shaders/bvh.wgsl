@@ -13,9 +13,10 @@
 // the default: faster on lavapipe and the H100), at both levels alike. Two
 // levels: the top tree's leaves hold world-space triangles and spheres and
 // instances of shared meshes, each of which has its own tree in object
-// space (src/gpu/layout.rs). Shader defs compile in the instance
+// space (src/layout/instances.rs). Shader defs compile in the instance
 // walk (INSTANCES) and the alpha tests (ALPHA_TESTS) only for scenes that
-// have them: lavapipe ran this loop 3x slower with them always in.
+// have them: lavapipe ran this loop much slower with them always in
+// (docs/benchmarks.md).
 const STACK_SIZE: u32 = 64u;
 const NO_HIT: u32 = 0xffffffffu;
 // A stack entry with this bit set is an instance to enter, not a node.

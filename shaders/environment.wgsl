@@ -6,7 +6,7 @@
 // Radiance arriving from directions that leave the scene: a constant colour,
 // or an equirectangular map (src/scene/environment.rs states its convention)
 // sampled by a piecewise-constant 2D distribution over its texels weighted by
-// radiance * sin(theta), laid out by src/gpu/layout.rs in `env_cdf`: the
+// radiance * sin(theta), laid out by src/layout/environment.rs in `env_cdf`: the
 // marginal CDF over rows (`height` entries), then each row's conditional CDF
 // (`width` entries), all inclusive.
 const ENV_CONSTANT: u32 = 0u;

@@ -12,7 +12,7 @@
 
 // Lights: every emissive triangle or sphere, sampled uniformly by area, and
 // the punctual lights, all picked by emitted power from the CDF built in
-// src/gpu/layout.rs.
+// src/layout/lights.rs.
 struct LightSample {
     p: vec3f,
     // Unit normal on the emitting side.

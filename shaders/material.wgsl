@@ -1,6 +1,6 @@
 #define_import_path caustic::material
 
-// One definition shared by the BSDFs, the lights and src/gpu/layout.rs.
+// One definition shared by the BSDFs, the lights and src/layout/materials.rs.
 const MAT_DIFFUSE: u32 = 0u;
 // Perfect mirror tinted by `base`.
 const MAT_MIRROR: u32 = 1u;

@@ -3,11 +3,11 @@
 #import caustic::material::Material
 #import caustic::geometry::affine::Affine
 
-// Scene buffers laid out by src/gpu/layout.rs. Primitives are stored in BVH leaf
+// Scene buffers laid out by src/layout/. Primitives are stored in BVH leaf
 // order, so a leaf's range indexes them directly.
 const PRIM_TRIANGLE: u32 = 0u;
 const PRIM_SPHERE: u32 = 1u;
-// A placement of a shared mesh (PRIM_INSTANCE in src/gpu/layout.rs): its
+// A placement of a shared mesh (PRIM_INSTANCE in src/layout/geometry.rs): its
 // geometry is the world-to-object map, `attributes` the root node of the
 // mesh's own BVH, `material` the placement's material.
 const PRIM_INSTANCE: u32 = 2u;
@@ -18,7 +18,7 @@ const ATTR_NORMAL: u32 = 0x100u;
 const ATTR_UV: u32 = 0x200u;
 const ATTR_COLOR: u32 = 0x400u;
 const ATTR_TANGENT: u32 = 0x2000u;
-// Surface flags (SURFACE_* in src/gpu/layout.rs): the traversal evaluates
+// Surface flags (SURFACE_* in src/layout/geometry.rs): the traversal evaluates
 // the material's coverage at a hit, or ignores back-face hits.
 const SURFACE_ALPHA_TESTED: u32 = 0x800u;
 const SURFACE_SINGLE_SIDED: u32 = 0x1000u;
@@ -56,7 +56,7 @@ const PUNCTUAL_POINT: u32 = 0u;
 const PUNCTUAL_SPOT: u32 = 1u;
 const PUNCTUAL_DIRECTIONAL: u32 = 2u;
 
-// A light of zero size (GpuPunctualLight in src/gpu/layout.rs).
+// A light of zero size (GpuPunctualLight in src/layout/lights.rs).
 struct PunctualLight {
     position: vec3f,
     kind: u32,
@@ -93,7 +93,7 @@ struct PunctualLight {
 @group(0) @binding(9) var<storage, read> texture_slots: array<TextureSlot>;
 @group(0) @binding(10) var<storage, read> punctual_lights: array<PunctualLight>;
 
-// One material slot's texture (GpuTextureSlot in src/gpu/layout.rs).
+// One material slot's texture (GpuTextureSlot in src/layout/textures.rs).
 struct TextureSlot {
     offset: u32,
     width: u32,

@@ -7,12 +7,12 @@
 //! - 8-wide compressed (obvhs' CWBVH, Ylitie et al. 2017: 80-byte nodes with
 //!   child boxes quantised to 8 bits, children ordered per ray octant).
 //!
-//! Either serves both levels of an instanced scene (src/gpu/layout.rs).
-//! docs/benchmarks.md compares them: the wide tree (the default) traces
-//! rays 1.3-2.5x faster on lavapipe and 1.2-1.8x faster on the H100.
+//! Either serves both levels of an instanced scene (src/layout/tree.rs).
+//! docs/benchmarks.md compares them ("BVH layouts"): the wide tree, the
+//! default, traces every kind of ray faster on lavapipe and on the H100.
 
-use crate::gpu::layout::GpuBvhNode;
 use anyhow::{Result, bail};
+use bytemuck::{Pod, Zeroable};
 use obvhs::BvhBuildParams;
 use obvhs::aabb::Aabb;
 use obvhs::cwbvh::node::CwBvhNode;
@@ -25,6 +25,16 @@ pub const MAX_DEPTH: usize = 64;
 pub const MAX_WIDE_DEPTH: usize = 32;
 /// obvhs' limit: a leaf's primitive count is stored in 3 unary bits.
 const MAX_WIDE_LEAF: u32 = 3;
+
+/// `BvhNode` in shaders/scene.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct GpuBvhNode {
+    pub min: [f32; 3],
+    pub prim_count: u32,
+    pub max: [f32; 3],
+    pub first: u32,
+}
 
 pub struct Bvh {
     pub nodes: Vec<GpuBvhNode>,

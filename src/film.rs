@@ -257,3 +257,18 @@ impl Film {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn statistics_words_match_the_shader() {
+        let wgsl = crate::gpu::reflect::Reflected::module("film/accumulate.wgsl", &[]);
+        wgsl.assert_constants(
+            None,
+            &crate::rust_constants![STAT_NON_FINITE, STAT_RAYS, STAT_SHADOW_RAYS],
+        );
+        assert!((STAT_SHADOW_RAYS as u64) < STAT_WORDS);
+    }
+}

@@ -1,6 +1,6 @@
 //! caustic: a GPU path tracer on wgpu. The library holds everything; the
 //! `caustic` binary is a thin CLI over it. Data flows
-//! scene (load) -> gpu::layout (rebase, BVH) -> gpu::scene (buffers) ->
+//! scene (load) -> layout (rebase, BVH) -> gpu::scene (buffers) ->
 //! integrator (passes) -> film (accumulation) -> output (PNG/EXR);
 //! docs/ARCHITECTURE.md walks through it.
 
@@ -12,6 +12,7 @@ pub mod film;
 pub mod fuzzing;
 pub mod gpu;
 pub mod integrator;
+pub mod layout;
 pub mod metrics;
 pub mod output;
 pub mod render;

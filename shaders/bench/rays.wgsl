@@ -1,5 +1,5 @@
 // Ray throughput: batches of one kind of ray, traced and nothing else, for
-// the Grays/s by kind of `caustic bench` (src/bench/rays.rs). Primary rays
+// the Grays/s by kind of `caustic bench` (src/render/rays.rs). Primary rays
 // leave the camera through each pixel's centre; diffuse rays leave the
 // primary hits in cosine-distributed directions (closest hit); occlusion
 // rays are the same kind of directions as any-hit queries without a range

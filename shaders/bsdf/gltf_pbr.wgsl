@@ -1,10 +1,11 @@
 #define_import_path caustic::bsdf::gltf_pbr
 
-#import caustic::math::{INV_PI, F32_MAX, luminance, max_component}
+#import caustic::math::{INV_PI, F32_MAX, luminance, max_component, frame_from_normal, frame_to_world, frame_to_local}
 #import caustic::material::Material
 #import caustic::sampling::cosine_hemisphere
 #import caustic::bsdf::ggx::{ggx_d, ggx_g1, ggx_visibility, ggx_sample_visible_normal, ggx_reflection_pdf}
 #import caustic::bsdf::dielectric::refract_direction
+#import caustic::bsdf::sample::{BsdfSample, failed_sample}
 
 // The glTF 2.0 metallic-roughness BRDF exactly as the specification's
 // appendix B writes it (with KHR_materials_ior and KHR_materials_specular):
@@ -273,4 +274,25 @@ fn facet_sample(m: Material, wo: vec3f, u: vec2f, u_split: f32, p_facets: f32, f
         return FAILED_SAMPLE;
     }
     return LocalSample(wi, e.xyz / e.w, e.w);
+}
+
+// The BSDF in world space, as bsdf.wgsl dispatches to it: `n` is the
+// shading normal on the side of wo, `ng` the stored geometric normal (the
+// caller has checked that both agree on whether wi is transmitted).
+fn gltf_pbr_eval(m: Material, wo: vec3f, wi: vec3f, ng: vec3f, n: vec3f) -> vec4f {
+    let f = frame_from_normal(n);
+    return gltf_eval(m, frame_to_local(f, wo), frame_to_local(f, wi), dot(wo, ng) >= 0.0);
+}
+
+fn gltf_pbr_sample(m: Material, wo: vec3f, ng: vec3f, n: vec3f, u: vec2f, u_lobe: f32) -> BsdfSample {
+    let f = frame_from_normal(n);
+    let front = dot(wo, ng) >= 0.0;
+    let ls = gltf_sample(m, frame_to_local(f, wo), u, u_lobe, front);
+    let wi = frame_to_world(f, ls.wi);
+    let transmits = dot(wo, ng) * dot(wi, ng) <= 0.0;
+    if (ls.pdf <= 0.0 || transmits != (ls.wi.z < 0.0)) {
+        return failed_sample(wi);
+    }
+    let eta = select(1.0, transmitted_eta(m, front), transmits && m.volume != 0u);
+    return BsdfSample(wi, ls.weight, ls.pdf, eta * eta);
 }

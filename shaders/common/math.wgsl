@@ -45,6 +45,10 @@ fn frame_to_world(f: Frame, v: vec3f) -> vec3f {
     return f.t * v.x + f.b * v.y + f.n * v.z;
 }
 
+fn frame_to_local(f: Frame, v: vec3f) -> vec3f {
+    return vec3f(dot(v, f.t), dot(v, f.b), dot(v, f.n));
+}
+
 // Veach's power heuristic with beta = 2, written so that an infinite pdf (a delta
 // lobe) gives weight 1 without producing NaN.
 fn power_heuristic(pdf_a: f32, pdf_b: f32) -> f32 {

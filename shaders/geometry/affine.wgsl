@@ -2,7 +2,7 @@
 
 // A world-to-object affine map as three rows (r.xyz = linear part, r.w =
 // translation): how spheres and instances of shared meshes are placed
-// (`affine_rows` in src/gpu/layout.rs writes them).
+// (`affine_rows` in src/layout/geometry.rs writes them).
 struct Affine {
     row_x: vec4f,
     row_y: vec4f,

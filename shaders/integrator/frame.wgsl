@@ -4,7 +4,7 @@
 #import caustic::environment::Environment
 
 // Per-pass parameters shared by the integrators; `GpuFrameParams` in
-// src/integrator/mod.rs is its twin.
+// src/layout/frame.rs is its twin.
 struct FrameParams {
     camera: Camera,
     environment: Environment,

@@ -8,8 +8,8 @@
 use super::accumulation::Accumulation;
 use super::unit::{RecordState, Report, Unit};
 use super::{Cluster, ClusterConfig, accumulation_object, bundle, scene_object};
-use crate::gpu::{AdapterChoice, GpuContext};
 use crate::render::RenderJob;
+use crate::render::{AdapterChoice, GpuContext};
 use crate::server::{JobSettings, Limits};
 use anyhow::Result;
 use async_nats::jetstream::consumer::PullConsumer;

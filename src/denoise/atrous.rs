@@ -208,3 +208,25 @@ impl Atrous {
         Ok(Image::new(w, h, pixels))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_match_the_shader() {
+        let wgsl = crate::gpu::reflect::Reflected::compose(&ATROUS, &[]);
+        assert_eq!(
+            wgsl.struct_layout(None, "AtrousParams"),
+            crate::rust_layout!(Params {
+                width,
+                height,
+                step,
+                edge_stopping,
+                sigma_luminance,
+                sigma_normal,
+                sigma_depth,
+            })
+        );
+    }
+}

@@ -223,6 +223,14 @@ impl GpuContext {
         })
     }
 
+    /// Empties the pipeline cache and the idle shader composers, so the
+    /// next job composes and compiles its kernels as a fresh process does
+    /// (the bench's timings of pipeline creation).
+    pub fn forget_compiled_shaders(&self) {
+        self.pipelines.clear();
+        super::shaders::forget_composers();
+    }
+
     /// "name (backend)" for logs and result files.
     pub fn adapter_name(&self) -> String {
         format!("{} ({:?})", self.info.name, self.info.backend)

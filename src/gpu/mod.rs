@@ -3,10 +3,11 @@
 
 pub mod bindings;
 pub mod context;
-pub mod layout;
 pub mod probe;
 pub mod profiler;
 pub mod readback;
+#[cfg(test)]
+pub mod reflect;
 pub mod scene;
 pub mod shaders;
 

@@ -3,11 +3,11 @@
 
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::{storage_entry, uniform_entry};
-use crate::gpu::layout::GpuMaterial;
 use crate::gpu::readback::read_buffers;
 use crate::gpu::scene::GpuScene;
 use crate::gpu::shaders::{SAMPLING_PROBE, compute_pipeline};
-use crate::integrator::GpuEnvironment;
+use crate::layout::GpuEnvironment;
+use crate::layout::GpuMaterial;
 use crate::scene::EnvironmentMap;
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
@@ -275,5 +275,28 @@ impl Probe {
                 n: Vec3::new(c[1][0], c[1][1], c[1][2]),
             })
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_match_the_shader() {
+        let wgsl = crate::gpu::reflect::Reflected::compose(&SAMPLING_PROBE, &[]);
+        assert_eq!(
+            wgsl.struct_layout(None, "ProbeParams"),
+            crate::rust_layout!(ProbeParams {
+                material,
+                wo,
+                count,
+                ng,
+                seed,
+                ns,
+                light_count,
+                environment,
+            })
+        );
     }
 }

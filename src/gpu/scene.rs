@@ -2,7 +2,7 @@
 
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::bind_buffers;
-use crate::gpu::layout::SceneLayout;
+use crate::layout::SceneLayout;
 use anyhow::{Result, bail};
 use wgpu::util::DeviceExt;
 
@@ -76,8 +76,7 @@ impl GpuScene {
 /// The light table, padded to one entry when the scene has no lights
 /// (wgpu rejects empty bindings; `light_count` stays 0).
 fn lights_bytes(layout: &SceneLayout) -> &[u8] {
-    const EMPTY: [crate::gpu::layout::GpuLight; 1] =
-        [crate::gpu::layout::GpuLight { cdf: 1.0, prim: 0 }];
+    const EMPTY: [crate::layout::GpuLight; 1] = [crate::layout::GpuLight { cdf: 1.0, prim: 0 }];
     if layout.lights.is_empty() {
         bytemuck::cast_slice(&EMPTY)
     } else {

@@ -39,6 +39,7 @@ const MODULES: &[(&str, &str)] = &[
     shader!("bvh.wgsl"),
     shader!("surface.wgsl"),
     shader!("shading.wgsl"),
+    shader!("bsdf/sample.wgsl"),
     shader!("bsdf/lambert.wgsl"),
     shader!("bsdf/mirror.wgsl"),
     shader!("bsdf/dielectric.wgsl"),
@@ -82,8 +83,26 @@ const fn kernel(path: &'static str, source: &'static str) -> KernelSource {
     KernelSource { path, source }
 }
 
+/// An importable module composed on its own, as a kernel without entry
+/// points: its items keep their names, and naga keeps the unused ones
+/// (src/gpu/reflect.rs reads them).
+pub fn module_as_kernel(path: &str) -> Option<KernelSource> {
+    MODULES
+        .iter()
+        .find(|(p, _)| *p == path)
+        .map(|&(path, source)| kernel(path, source))
+}
+
+/// One shader def: a flag that switches an `#ifdef` on, or a value that
+/// also replaces `#{NAME}` in the source.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ShaderDef {
+    Flag(&'static str),
+    UInt(&'static str, u32),
+}
+
 /// Composes `kernel` with the given defs into a validated naga module.
-pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Module> {
+pub fn compose(kernel: &KernelSource, defs: &[ShaderDef]) -> Result<wgpu::naga::Module> {
     let mut composer = COMPOSERS.take()?;
     let module = compose_with(&mut composer, kernel, defs)?;
     // A composer whose composition failed is dropped, not trusted again.
@@ -94,23 +113,15 @@ pub fn compose(kernel: &KernelSource, defs: &[&str]) -> Result<wgpu::naga::Modul
 fn compose_with(
     composer: &mut Composer,
     kernel: &KernelSource,
-    defs: &[&str],
+    defs: &[ShaderDef],
 ) -> Result<wgpu::naga::Module> {
-    // "NAME" switches an #ifdef on; "NAME=8" also substitutes #{NAME} by 8.
-    let mut shader_defs: HashMap<String, ShaderDefValue> = HashMap::new();
-    for d in defs {
-        match d.split_once('=') {
-            Some((name, value)) => {
-                let value = value
-                    .parse()
-                    .map_err(|_| anyhow!("shader def {d}: the value must be a u32"))?;
-                shader_defs.insert(name.to_string(), ShaderDefValue::UInt(value));
-            }
-            None => {
-                shader_defs.insert(d.to_string(), ShaderDefValue::Bool(true));
-            }
-        }
-    }
+    let shader_defs: HashMap<String, ShaderDefValue> = defs
+        .iter()
+        .map(|d| match *d {
+            ShaderDef::Flag(name) => (name.to_string(), ShaderDefValue::Bool(true)),
+            ShaderDef::UInt(name, value) => (name.to_string(), ShaderDefValue::UInt(value)),
+        })
+        .collect();
     let made = composer.make_naga_module(NagaModuleDescriptor {
         source: kernel.source,
         file_path: kernel.path,
@@ -191,7 +202,7 @@ fn new_composer() -> Result<Composer> {
 pub fn compute_pipeline(
     device: &wgpu::Device,
     kernel: &KernelSource,
-    defs: &[&str],
+    defs: &[ShaderDef],
     entry_point: &str,
     layout: &wgpu::PipelineLayout,
 ) -> Result<wgpu::ComputePipeline> {
@@ -203,7 +214,7 @@ pub fn compute_pipeline(
 pub fn shader_module(
     device: &wgpu::Device,
     kernel: &KernelSource,
-    defs: &[&str],
+    defs: &[ShaderDef],
 ) -> Result<wgpu::ShaderModule> {
     let module = compose(kernel, defs)?;
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -246,7 +257,7 @@ pub fn pipeline_from_module(
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub struct PipelineKey {
     pub kernel: &'static str,
-    pub defs: Vec<String>,
+    pub defs: Vec<ShaderDef>,
     pub entry_point: &'static str,
     pub layout: &'static str,
 }
@@ -254,13 +265,13 @@ pub struct PipelineKey {
 impl PipelineKey {
     pub fn new(
         kernel: &KernelSource,
-        defs: &[&str],
+        defs: &[ShaderDef],
         entry_point: &'static str,
         layout: &'static str,
     ) -> Self {
         PipelineKey {
             kernel: kernel.path,
-            defs: defs.iter().map(|d| d.to_string()).collect(),
+            defs: defs.to_vec(),
             entry_point,
             layout,
         }
@@ -324,23 +335,28 @@ mod tests {
     /// must key on every def a module reads.
     #[test]
     fn a_reused_composer_composes_what_a_fresh_one_does() {
-        let base = ["TILE_WIDTH=8", "TILE_HEIGHT=8", "WAVEFRONT_GROUP=64"];
-        let scenes: [&[&str]; 4] = [
+        use ShaderDef::{Flag, UInt};
+        let base = [
+            UInt("TILE_WIDTH", 8),
+            UInt("TILE_HEIGHT", 8),
+            UInt("WAVEFRONT_GROUP", 64),
+        ];
+        let scenes: [&[ShaderDef]; 4] = [
             &[],
-            &["WIDE_BVH", "NEXT_EVENT_ESTIMATION"],
+            &[Flag("WIDE_BVH"), Flag("NEXT_EVENT_ESTIMATION")],
             &[
-                "INSTANCES",
-                "ALPHA_TESTS",
-                "TRANSMISSION",
-                "ABSORBING_MEDIA",
+                Flag("INSTANCES"),
+                Flag("ALPHA_TESTS"),
+                Flag("TRANSMISSION"),
+                Flag("ABSORBING_MEDIA"),
             ],
-            &["WIDE_BVH", "PUNCTUAL_LIGHTS", "SHADE_PBR"],
+            &[Flag("WIDE_BVH"), Flag("PUNCTUAL_LIGHTS"), Flag("SHADE_PBR")],
         ];
         let mut reused = new_composer().unwrap();
         for kernel in [&MEGAKERNEL, &WAVEFRONT] {
             let mut distinct = std::collections::HashSet::new();
             for scene in scenes {
-                let defs: Vec<&str> = base.iter().chain(scene).copied().collect();
+                let defs: Vec<ShaderDef> = base.iter().chain(scene).copied().collect();
                 let fresh = compose_with(&mut new_composer().unwrap(), kernel, &defs).unwrap();
                 let again = compose_with(&mut reused, kernel, &defs).unwrap();
                 let fresh = format!("{fresh:?}");

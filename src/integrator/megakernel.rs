@@ -3,7 +3,7 @@
 
 use super::{Integrator, IntegratorSetup, Pass, PassResources};
 use crate::gpu::GpuContext;
-use crate::gpu::shaders::{MEGAKERNEL, PipelineKey, compute_pipeline};
+use crate::gpu::shaders::{MEGAKERNEL, PipelineKey, ShaderDef, compute_pipeline};
 use anyhow::Result;
 
 pub struct Megakernel {
@@ -24,12 +24,11 @@ impl Megakernel {
             tile[1],
             ctx.limits.max_compute_invocations_per_workgroup
         );
-        let sizes = [
-            format!("TILE_WIDTH={}", tile[0]),
-            format!("TILE_HEIGHT={}", tile[1]),
-        ];
         let mut defs = setup.variant.shader_defs();
-        defs.extend(sizes.iter().map(String::as_str));
+        defs.extend([
+            ShaderDef::UInt("TILE_WIDTH", tile[0]),
+            ShaderDef::UInt("TILE_HEIGHT", tile[1]),
+        ]);
         let key = PipelineKey::new(&MEGAKERNEL, &defs, "render", "megakernel");
         let pipeline = ctx.pipelines.get_or_create(key, || {
             let layout = ctx.layouts.pipeline_layout(&ctx.device, "megakernel", &[]);

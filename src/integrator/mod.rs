@@ -8,11 +8,11 @@ pub mod wavefront;
 
 use crate::film::Film;
 use crate::gpu::GpuContext;
-use crate::gpu::layout::{GpuCamera, MAT_GLTF_PBR, SceneLayout};
 use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
+use crate::gpu::shaders::ShaderDef;
+use crate::layout::{MAT_GLTF_PBR, SceneLayout};
 use anyhow::Result;
-use bytemuck::{Pod, Zeroable};
 
 pub use megakernel::Megakernel;
 pub use wavefront::{Wavefront, WavefrontOptions};
@@ -36,66 +36,6 @@ pub enum IntegratorKind {
     /// each, and the faster renders the rest (src/render/auto.rs).
     #[default]
     Auto,
-}
-
-/// `FrameParams` in shaders/integrator/frame.wgsl.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct GpuFrameParams {
-    pub camera: GpuCamera,
-    pub environment: GpuEnvironment,
-    pub width: u32,
-    pub height: u32,
-    pub band_start: u32,
-    pub band_rows: u32,
-    pub sample_offset: u32,
-    pub samples_per_pass: u32,
-    pub seed: u32,
-    pub max_depth: u32,
-    pub light_count: u32,
-    pub rr_start: u32,
-    pub _pad: [u32; 2],
-}
-
-pub const ENV_CONSTANT: u32 = 0;
-pub const ENV_MAP: u32 = 1;
-
-/// `Environment` in shaders/environment.wgsl.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct GpuEnvironment {
-    pub color: [f32; 3],
-    pub kind: u32,
-    pub rotation: f32,
-    pub width: u32,
-    pub height: u32,
-    pub sampled: u32,
-}
-
-impl GpuEnvironment {
-    pub fn constant(color: glam::Vec3) -> Self {
-        GpuEnvironment {
-            color: color.to_array(),
-            kind: ENV_CONSTANT,
-            rotation: 0.0,
-            width: 0,
-            height: 0,
-            sampled: 0,
-        }
-    }
-
-    /// The map's parameters; its texels and CDFs are in the scene buffers.
-    /// `sampled`: light-sample it in next-event estimation.
-    pub fn map(map: &crate::scene::EnvironmentMap, sampled: bool) -> Self {
-        GpuEnvironment {
-            color: [map.intensity; 3],
-            kind: ENV_MAP,
-            rotation: map.rotation_degrees.to_radians(),
-            width: map.width,
-            height: map.height,
-            sampled: sampled as u32,
-        }
-    }
 }
 
 /// What a kernel is specialised for (its shader defs).
@@ -157,33 +97,22 @@ impl KernelVariant {
         }
     }
 
-    pub fn shader_defs(&self) -> Vec<&'static str> {
-        let mut defs = Vec::new();
-        if self.next_event_estimation {
-            defs.push("NEXT_EVENT_ESTIMATION");
-        }
-        if self.brute_force_traversal {
-            defs.push("BRUTE_FORCE_TRAVERSAL");
-        }
-        if self.instances {
-            defs.push("INSTANCES");
-        }
-        if self.alpha_tests {
-            defs.push("ALPHA_TESTS");
-        }
-        if self.punctual_lights {
-            defs.push("PUNCTUAL_LIGHTS");
-        }
-        if self.absorbing_media {
-            defs.push("ABSORBING_MEDIA");
-        }
-        if self.wide_bvh {
-            defs.push("WIDE_BVH");
-        }
-        if self.transmission {
-            defs.push("TRANSMISSION");
-        }
-        defs
+    pub fn shader_defs(&self) -> Vec<ShaderDef> {
+        let flags = [
+            (self.next_event_estimation, "NEXT_EVENT_ESTIMATION"),
+            (self.brute_force_traversal, "BRUTE_FORCE_TRAVERSAL"),
+            (self.instances, "INSTANCES"),
+            (self.alpha_tests, "ALPHA_TESTS"),
+            (self.punctual_lights, "PUNCTUAL_LIGHTS"),
+            (self.absorbing_media, "ABSORBING_MEDIA"),
+            (self.wide_bvh, "WIDE_BVH"),
+            (self.transmission, "TRANSMISSION"),
+        ];
+        flags
+            .into_iter()
+            .filter(|(on, _)| *on)
+            .map(|(_, name)| ShaderDef::Flag(name))
+            .collect()
     }
 }
 

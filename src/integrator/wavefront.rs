@@ -9,9 +9,9 @@ use crate::gpu::GpuContext;
 use crate::gpu::bindings::{
     FILM_BINDINGS, SCENE_BINDINGS, bind_buffers, storage_entry, uniform_entry,
 };
-use crate::gpu::layout::{MAT_DIFFUSE, MAT_GLTF_PBR, SceneLayout};
 use crate::gpu::readback::read_buffers;
-use crate::gpu::shaders::{PipelineKey, WAVEFRONT, pipeline_from_module, shader_module};
+use crate::gpu::shaders::{PipelineKey, ShaderDef, WAVEFRONT, pipeline_from_module, shader_module};
+use crate::layout::{MAT_DIFFUSE, MAT_GLTF_PBR, SceneLayout};
 use anyhow::{Result, anyhow, ensure};
 use bytemuck::{Pod, Zeroable};
 use std::sync::OnceLock;
@@ -43,15 +43,16 @@ impl Default for WavefrontOptions {
     }
 }
 
-/// Three bounces after Russian roulette starts (DEFAULT_RR_START) about 4%
-/// of the paths are alive (docs/benchmarks.md, live paths per bounce).
+/// A few bounces after Russian roulette starts (DEFAULT_RR_START) few paths
+/// are alive, and a wave of them no longer fills the device
+/// (docs/benchmarks.md, live paths per bounce).
 pub const DEFAULT_TAIL_BOUNCE: u32 = 8;
 
 /// vec4 fields of path state (F_* in the shader).
 const STATE_FIELDS: u64 = 13;
 /// Queues of `pool` entries: two of rays, three of material classes, shadows.
 const QUEUES: u64 = 6;
-/// Largest pool: 2M paths (369 MB of state) fills an H100 at 1080p.
+/// Largest pool: enough paths to fill an H100 at 1080p (docs/benchmarks.md).
 const MAX_POOL: u64 = 1 << 21;
 
 // Indirect dispatch arguments (ARGS_* in the shader), in words.
@@ -221,14 +222,13 @@ impl Wavefront {
         let prepare_pipeline_layout =
             ctx.layouts
                 .pipeline_layout(device, "wavefront prepare", &[&prepare_layout]);
-        let group_def = format!("WAVEFRONT_GROUP={group}");
         let mut defs = setup.variant.shader_defs();
-        defs.push(&group_def);
+        defs.push(ShaderDef::UInt("WAVEFRONT_GROUP", group));
         if options.material_sorting {
-            defs.push("SORT_MATERIALS");
+            defs.push(ShaderDef::Flag("SORT_MATERIALS"));
         }
         if !options.compaction {
-            defs.push("NO_COMPACTION");
+            defs.push(ShaderDef::Flag("NO_COMPACTION"));
         }
         // One composed module for every entry point but the class-specialised
         // shade kernels (composing is most of the set-up time), composed only
@@ -249,12 +249,12 @@ impl Wavefront {
             ("accumulate", paths),
         ];
         // Classes no primitive uses get no kernel and no dispatches.
-        let shade_classes: Vec<(usize, Option<&str>)> = if options.material_sorting {
+        let shade_classes: Vec<(usize, Option<ShaderDef>)> = if options.material_sorting {
             ["SHADE_DIFFUSE", "SHADE_SPECULAR", "SHADE_PBR"]
                 .into_iter()
                 .enumerate()
                 .filter(|(class, _)| setup.material_classes[*class])
-                .map(|(class, def)| (class, Some(def)))
+                .map(|(class, def)| (class, Some(ShaderDef::Flag(def))))
                 .collect()
         } else {
             vec![(0, None)]
@@ -272,7 +272,7 @@ impl Wavefront {
                 pipeline_from_module(device, composed, entry, layout)
             })
         };
-        let shade_kernel = |class_def: Option<&str>| {
+        let shade_kernel = |class_def: Option<ShaderDef>| {
             let mut all = defs.clone();
             all.extend(class_def);
             let key = PipelineKey::new(&WAVEFRONT, &all, "shade", paths.0);
@@ -498,6 +498,49 @@ impl Integrator for Wavefront {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The buffer sizes and offsets here against the shader's F_*, Q_*,
+    /// ARGS_* and CTRL_* constants, and `GpuWaveParams` against `WaveParams`.
+    #[test]
+    fn layouts_match_the_shader() {
+        use crate::gpu::reflect::Reflected;
+        use crate::{rust_constants, rust_layout};
+        let wgsl = Reflected::compose(&WAVEFRONT, &[ShaderDef::UInt("WAVEFRONT_GROUP", 64)]);
+        assert_eq!(
+            wgsl.struct_layout(None, "WaveParams"),
+            rust_layout!(GpuWaveParams {
+                pool,
+                pixels_per_wave,
+                samples_per_wave,
+                chunks_per_round,
+            })
+        );
+        wgsl.assert_constants(
+            None,
+            &rust_constants![
+                ARGS_GENERATE,
+                ARGS_EXTEND,
+                ARGS_SHADE,
+                ARGS_CONNECT,
+                ARGS_ACCUMULATE
+            ],
+        );
+        // Each dispatch is three words; the shade dispatches one per class.
+        assert_eq!(ARGS_WORDS, ARGS_ACCUMULATE + 3);
+        assert_eq!(ARGS_CONNECT, ARGS_SHADE + 3 * 3);
+        assert_eq!(STATE_FIELDS, wgsl.constant(None, "F_MEDIUM") + 1);
+        assert_eq!(QUEUES, wgsl.constant(None, "Q_SHADOW") + 1);
+        wgsl.assert_constants(
+            None,
+            &[
+                ("CTRL_LIVE_PER_BOUNCE", LIVE_PER_BOUNCE),
+                ("LIVE_BOUNCES", LIVE_BOUNCES as u64),
+            ],
+        );
+        // The words reset per pass hold every per-pass control word.
+        assert!(wgsl.constant(None, "CTRL_BOUNCE") < PASS_WORDS);
+        const { assert!(PASS_WORDS <= LIVE_PER_BOUNCE) };
+    }
 
     #[test]
     fn waves_cover_every_pixel_sample_once() {

@@ -324,8 +324,8 @@ impl AutoTrial {
                     None => round,
                 };
                 // Slower than its own warm-up: something else took the
-                // adapter (once in twelve lavapipe bench jobs the
-                // wavefront's pass ran 15x slower). A round more, once.
+                // adapter (seen in lavapipe bench jobs; docs/benchmarks.md).
+                // A round more, once.
                 let disturbed = self
                     .wavefront_warm_up
                     .is_some_and(|warm_up| seconds_per_unit > warm_up);

@@ -5,22 +5,26 @@
 //! (pixel, i, seed), so the image does not depend on how passes were cut.
 
 use crate::film::{Film, FilmSnapshot};
-use crate::gpu::GpuContext;
 use crate::gpu::bindings::bind_buffers;
-use crate::gpu::layout::{self, GpuCamera, SceneLayout};
-use crate::gpu::profiler::{KernelProfiler, KernelTime};
+use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
-use crate::integrator::{
-    self, GpuEnvironment, GpuFrameParams, IntegratorKind, IntegratorSetup, KernelTuning,
-    KernelVariant, PassResources, WavefrontOptions,
-};
+use crate::integrator::{self, IntegratorSetup, KernelVariant, PassResources};
+use crate::layout::{self, GpuCamera, GpuEnvironment, GpuFrameParams};
 use crate::scene::{Environment, Scene};
 use anyhow::Result;
 use glam::Vec3;
 use std::time::{Duration, Instant};
 
 mod auto;
+pub mod command;
+pub mod rays;
 mod schedule;
+
+// What the layers above (CLI, server, cluster, bench) render with.
+pub use crate::gpu::profiler::KernelTime;
+pub use crate::gpu::{AdapterChoice, GpuContext};
+pub use crate::integrator::{IntegratorKind, KernelTuning, WavefrontOptions};
+pub use crate::layout::{BvhWidth, DEFAULT_BINDING_BYTES, Instancing, LayoutOptions, SceneLayout};
 
 pub use auto::TrialTimes;
 use auto::{Active, AutoTrial, Role, WavefrontBuild};
@@ -52,8 +56,8 @@ pub struct RenderSettings {
     pub brute_force_traversal: bool,
     /// Which meshes placed several times are stored once, under a
     /// two-level BVH (the others are copied per placement).
-    pub instancing: layout::Instancing,
-    pub bvh: layout::BvhWidth,
+    pub instancing: Instancing,
+    pub bvh: BvhWidth,
     /// Time every kernel with timestamp queries (one compute pass per
     /// dispatch, so slower; where the adapter has them).
     pub profile_kernels: bool,
@@ -79,8 +83,8 @@ impl Default for RenderSettings {
             next_event_estimation: true,
             rr_start: DEFAULT_RR_START,
             brute_force_traversal: false,
-            instancing: layout::Instancing::default(),
-            bvh: layout::BvhWidth::default(),
+            instancing: Instancing::default(),
+            bvh: BvhWidth::default(),
             profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
@@ -99,6 +103,29 @@ impl RenderSettings {
             spp: s.spp.unwrap_or(d.spp),
             max_depth: s.max_depth.unwrap_or(d.max_depth),
             ..d
+        }
+    }
+}
+
+/// The scene's GPU layout (src/layout/).
+pub fn lay_out(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout> {
+    layout::build_with(scene, options)
+}
+
+impl LayoutOptions {
+    /// How a render with `settings` lays its scene out for a device whose
+    /// storage bindings hold `max_binding_bytes`: the one source of layout
+    /// options for the CLI, the server and the bench.
+    pub fn for_settings(settings: &RenderSettings, max_binding_bytes: u64) -> Self {
+        LayoutOptions {
+            max_texel_bytes: max_binding_bytes,
+            // Brute force tests every primitive in world space: no instances.
+            instancing: if settings.brute_force_traversal {
+                Instancing::Never
+            } else {
+                settings.instancing
+            },
+            bvh: settings.bvh,
         }
     }
 }
@@ -176,16 +203,8 @@ pub struct RenderJob {
 
 impl RenderJob {
     pub fn new(ctx: &GpuContext, scene: &Scene, settings: RenderSettings) -> Result<Self> {
-        // Brute force tests every primitive in world space: no instances.
-        let options = layout::LayoutOptions {
-            max_texel_bytes: ctx.limits.max_storage_buffer_binding_size,
-            instancing: if settings.brute_force_traversal {
-                layout::Instancing::Never
-            } else {
-                settings.instancing
-            },
-            bvh: settings.bvh,
-        };
+        let options =
+            LayoutOptions::for_settings(&settings, ctx.limits.max_storage_buffer_binding_size);
         let layout = layout::build_with(scene, &options)?;
         Self::from_layout(ctx, scene, &layout, settings)
     }
@@ -205,6 +224,17 @@ impl RenderJob {
             !(settings.brute_force_traversal && layout.instance_count > 0),
             "brute-force traversal needs a layout without instances (Instancing::Never)"
         );
+        let binding = ctx.limits.max_storage_buffer_binding_size;
+        // A layout made before the device was known (the server's, at
+        // submission, for wgpu's default binding size) is made again where
+        // that size changed its textures: as the CLI would render them.
+        let shrunk_needlessly =
+            !layout.downscaled_textures.is_empty() && layout.max_texel_bytes < binding;
+        if layout.texel_bytes() > binding || shrunk_needlessly {
+            tracing::info!("laying the scene out again for this device's texture binding");
+            let options = LayoutOptions::for_settings(&settings, binding);
+            return Self::from_layout(ctx, scene, &layout::build_with(scene, &options)?, settings);
+        }
         for name in &layout.downscaled_textures {
             tracing::warn!(texture = %name, "texture halved to fit the adapter's storage binding");
         }
@@ -250,8 +280,8 @@ impl RenderJob {
         let integrator = integrator::create(ctx, &setup)?;
         let pipeline_time = t.elapsed();
         // Started after the megakernel: built beside the wavefront, the
-        // megakernel's pipeline took up to 63-66 ms instead of 43-46 on
-        // the H100, delaying the first pixels. On a CPU adapter the build
+        // megakernel's pipeline took longer on the H100, delaying the first
+        // pixels (docs/benchmarks.md). On a CPU adapter the build
         // would take the cores the render runs on: there the wavefront is
         // built when the trial starts.
         let wavefront_build =

@@ -1,6 +1,6 @@
 //! The format-agnostic scene: what every loader produces and the GPU scene is
 //! built from. It knows nothing of wgpu. Geometry is kept in world space in f64
-//! so that `gpu::layout` can rebase it to the camera before converting to f32.
+//! so that `layout` can rebase it to the camera before converting to f32.
 
 pub mod assets;
 pub mod budget;
@@ -228,7 +228,7 @@ pub enum AlphaMode {
 
 /// Triangle geometry in its own (object) space. Shapes place it; shapes that
 /// share one `Arc<Mesh>` are instances of the same geometry, which the GPU
-/// layout stores once (src/gpu/layout.rs).
+/// layout stores once (src/layout/instances.rs).
 #[derive(Clone, Debug, Default)]
 pub struct Mesh {
     pub positions: Vec<DVec3>,

@@ -4,9 +4,8 @@ use super::error::{ApiError, ErrorBody};
 use super::jobs::{Job, JobInfo, JobSettings, JobState, QueueFull, new_job_id, unix_seconds};
 use super::worker::{Command, Submission};
 use super::{App, persist};
-use crate::gpu::layout;
 use crate::output::Tonemap;
-use crate::render::RenderSettings;
+use crate::render::{DEFAULT_BINDING_BYTES, LayoutOptions, RenderSettings, SceneLayout};
 use crate::scene::assets::{Uploads, confined_path};
 use crate::scene::budget::Budget;
 use crate::scene::{SceneFormat, load_scene_within, validate};
@@ -205,7 +204,7 @@ pub struct Prepared {
     pub scene: crate::scene::Scene,
     pub format: SceneFormat,
     pub settings: RenderSettings,
-    pub layout: layout::SceneLayout,
+    pub layout: SceneLayout,
     /// The loader's warnings and what would render black.
     pub warnings: Vec<String>,
 }
@@ -246,7 +245,11 @@ pub fn prepare(
         ))
         .with_field("scene"));
     }
-    let layout = layout::build(&scene)
+    // The device is not known here: laid out for the binding size every
+    // adapter offers (RenderJob::from_layout lays it out again where the
+    // device's differs and that changes the textures).
+    let options = LayoutOptions::for_settings(&settings, DEFAULT_BINDING_BYTES);
+    let layout = crate::render::lay_out(&scene, &options)
         .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("scene"))?;
     let aspect = settings.width as f64 / settings.height as f64;
     let mut warnings = scene.warnings.clone();
@@ -298,9 +301,7 @@ fn apply(settings: &mut RenderSettings, s: &JobSettings) {
     settings.spp = s.spp.unwrap_or(settings.spp);
     settings.max_depth = s.max_depth.unwrap_or(settings.max_depth);
     settings.seed = s.seed.unwrap_or(settings.seed);
-    settings.integrator = s
-        .integrator
-        .unwrap_or(crate::integrator::IntegratorKind::Auto);
+    settings.integrator = s.integrator.unwrap_or(crate::render::IntegratorKind::Auto);
 }
 
 /// Configurable ceilings on what one job may ask for.

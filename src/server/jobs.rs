@@ -1,8 +1,8 @@
 //! Jobs as the API sees them: settings, state, progress, and the registry the
 //! HTTP handlers and the render worker share.
 
-use crate::integrator::IntegratorKind;
 use crate::output::Image;
+use crate::render::IntegratorKind;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;

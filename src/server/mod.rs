@@ -22,7 +22,7 @@ pub use connections::connection_limit;
 pub use error::ApiError;
 pub use jobs::{JobInfo, JobSettings, JobState};
 
-use crate::gpu::AdapterChoice;
+use crate::render::AdapterChoice;
 use axum::extract::{Path, Query, Request, State, WebSocketUpgrade};
 use axum::http::{StatusCode, header};
 use axum::middleware::{self, Next};

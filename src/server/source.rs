@@ -3,8 +3,8 @@
 
 use super::remote::ClusterRender;
 use crate::cluster::unit::RecordState;
-use crate::gpu::GpuContext;
 use crate::output::Image;
+use crate::render::GpuContext;
 use crate::render::{Progress, RenderJob, RenderSettings, Resume};
 use anyhow::Result;
 

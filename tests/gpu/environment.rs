@@ -4,9 +4,9 @@
 use crate::common::{
     chi_square, chi_square_p_value, gpu, grand_mean, native, render_checked, settings, test_data,
 };
-use caustic::gpu::layout;
 use caustic::gpu::probe::Probe;
 use caustic::gpu::scene::GpuScene;
+use caustic::layout;
 use caustic::render::RenderSettings;
 use caustic::scene::{Environment, EnvironmentMap};
 use glam::Vec3;

@@ -2,8 +2,8 @@
 //! BVH: the image must be the one the world-space copies give.
 
 use crate::common::{load, render_checked, repo, settings};
-use caustic::gpu::layout::{self, BvhWidth, Instancing, LayoutOptions};
 use caustic::integrator::IntegratorKind;
+use caustic::layout::{self, BvhWidth, Instancing, LayoutOptions};
 use caustic::render::RenderSettings;
 use caustic::scene::{Mesh, Scene, Shape};
 use glam::{DMat4, DQuat, DVec3};

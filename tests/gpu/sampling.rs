@@ -2,9 +2,9 @@
 //! the GPU through the probe kernels (src/gpu/probe.rs).
 
 use crate::common::{chi_square, chi_square_p_value, gpu};
-use caustic::gpu::layout::{self, gpu_material};
 use caustic::gpu::probe::{BsdfQuery, Probe};
 use caustic::gpu::scene::GpuScene;
+use caustic::layout::{self, gpu_material};
 use caustic::scene::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
 use glam::{DMat4, DVec3, Vec3};
 use std::f64::consts::PI;
@@ -437,7 +437,7 @@ fn gltf_material(
     metallic: f32,
     roughness: f32,
     transmission: f32,
-) -> caustic::gpu::layout::GpuMaterial {
+) -> caustic::layout::GpuMaterial {
     gpu_material(
         &Bsdf::GltfPbr(caustic::scene::GltfPbr {
             base_color,

@@ -1,10 +1,10 @@
 //! The two BVH layouts (src/bvh.rs) find the same hits, closest and any, and
-//! the ray-throughput study (src/bench/rays.rs) traces what it counts.
+//! the ray-throughput study (src/render/rays.rs) traces what it counts.
 
 use crate::common::{gpu, render_checked, settings};
-use caustic::bench::rays;
-use caustic::gpu::layout::{BvhWidth, Instancing, LayoutOptions};
+use caustic::layout::{BvhWidth, Instancing, LayoutOptions};
 use caustic::render::RenderSettings;
+use caustic::render::rays;
 use caustic::scene::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
 use glam::{DMat4, DVec3, Vec3};
 

@@ -7,11 +7,11 @@
 
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::{bind_buffers, storage_entry, uniform_entry};
-use crate::gpu::layout::{self, GpuCamera, LayoutOptions};
 use crate::gpu::readback::read_buffers;
 use crate::gpu::scene::GpuScene;
-use crate::gpu::shaders::{RAYS, compute_pipeline};
+use crate::gpu::shaders::{RAYS, ShaderDef, compute_pipeline};
 use crate::integrator::KernelVariant;
+use crate::layout::{self, GpuCamera, LayoutOptions};
 use crate::scene::Scene;
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
@@ -59,7 +59,11 @@ pub fn measure(
     let layout = layout::build_with(scene, options)?;
     let gpu_scene = GpuScene::upload(ctx, &layout)?;
     let defs = KernelVariant::of_layout(&layout).shader_defs();
-    let occlusion_defs: Vec<&str> = defs.iter().copied().chain(["OCCLUSION"]).collect();
+    let occlusion_defs: Vec<ShaderDef> = defs
+        .iter()
+        .copied()
+        .chain([ShaderDef::Flag("OCCLUSION")])
+        .collect();
     let group_layout = ctx
         .device
         .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -77,7 +81,7 @@ pub fn measure(
             bind_group_layouts: &[Some(&ctx.layouts.scene), Some(&group_layout)],
             immediate_size: 0,
         });
-    let pipeline = |defs: &[&str], entry: &str| {
+    let pipeline = |defs: &[ShaderDef], entry: &str| {
         compute_pipeline(&ctx.device, &RAYS, defs, entry, &pipeline_layout)
     };
     let (primary, diffuse, occlusion) = (
@@ -172,4 +176,23 @@ pub fn measure(
         diffuse_grays_per_second: grays(&diffuse, primary_hits)?,
         occlusion_grays_per_second: grays(&occlusion, primary_hits)?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_match_the_shader() {
+        let wgsl = crate::gpu::reflect::Reflected::compose(&RAYS, &[]);
+        assert_eq!(
+            wgsl.struct_layout(None, "RayParams"),
+            crate::rust_layout!(RayParams {
+                camera,
+                width,
+                height,
+                seed,
+            })
+        );
+    }
 }

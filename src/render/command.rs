@@ -1,0 +1,276 @@
+//! The `render` command: a scene file and the CLI's flags to images and a
+//! JSON summary (main.rs parses the arguments and dispatches here).
+
+use super::{
+    AdapterChoice, BvhWidth, GpuContext, Instancing, IntegratorKind, RenderJob, RenderSettings,
+};
+use crate::denoise::{Atrous, AtrousSettings, DenoiserKind};
+use crate::output::Tonemap;
+use crate::scene::{self, DEFAULT_SCENE, Scene};
+use anyhow::{Context, Result, bail};
+use glam::Vec3;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+/// `caustic render`: one scene to a PNG (and EXR), with a JSON summary on stdout.
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// Scene file; the embedded Cornell box when omitted.
+    pub scene: Option<PathBuf>,
+    /// One of the file's cameras (glTF), by index or name [the first].
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// Samples per pixel [scene file, else 64].
+    #[arg(long)]
+    pub spp: Option<u32>,
+    /// Image width [scene file, else 512].
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Image height [scene file, else 512].
+    #[arg(long)]
+    pub height: Option<u32>,
+    /// Largest number of scattering events on a path: 0 shows emitters only, 1 is direct lighting [scene file, else 32].
+    #[arg(long)]
+    pub max_depth: Option<u32>,
+    /// Seed of the sample streams: the same seed gives the same image.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u32,
+    /// Constant environment radiance "R,G,B", replacing the scene's.
+    #[arg(long, value_parser = parse_rgb)]
+    pub env_color: Option<Vec3>,
+    /// Equirectangular environment map (.hdr or .exr), replacing the scene's environment.
+    #[arg(long)]
+    pub env_map: Option<PathBuf>,
+    /// Multiplier of the environment map.
+    #[arg(long, default_value_t = 1.0)]
+    pub env_intensity: f32,
+    /// Turn of the environment map about +y, degrees.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub env_rotation: f32,
+    /// megakernel, wavefront, or auto (picked per scene and adapter; see docs/benchmarks.md).
+    #[arg(long, value_enum, default_value_t = IntegratorKind::Auto)]
+    pub integrator: IntegratorKind,
+    /// Meshes placed several times stored once under a two-level BVH: when-worthwhile (saving 4096+ triangles), always, never.
+    #[arg(long, value_enum, default_value_t = Instancing::WhenWorthwhile)]
+    pub instancing: Instancing,
+    /// BVH layout: wide (8-wide compressed) or binary.
+    #[arg(long, value_enum, default_value_t = BvhWidth::Wide)]
+    pub bvh: BvhWidth,
+    /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
+    #[arg(long, default_value_t = crate::render::DEFAULT_RR_START)]
+    pub rr_start: u32,
+    /// Sample BSDFs only: no next-event estimation (a reference for MIS).
+    #[arg(long)]
+    pub no_nee: bool,
+    /// PNG output (sRGB after exposure and tonemapping).
+    #[arg(short, long, default_value = "out.png")]
+    pub output: PathBuf,
+    /// Linear HDR EXR output.
+    #[arg(long)]
+    pub exr: Option<PathBuf>,
+    /// Add the albedo, normal and depth layers to the EXR (albedo.R/G/B, normal.X/Y/Z, depth.Z).
+    #[arg(long, requires = "exr")]
+    pub aovs: bool,
+    /// Exposure in stops applied before tonemapping the PNG.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub exposure: f32,
+    #[arg(long, value_enum, default_value_t = Tonemap::Aces)]
+    pub tonemap: Tonemap,
+    /// Denoise the result: none, atrous, oidn or oidn:fast|balanced|high (the
+    /// raw image goes beside it as NAME.raw.png / NAME.raw.exr).
+    #[arg(long, default_value = "none", value_parser = |s: &str| DenoiserKind::parse(s).map_err(|e| e.to_string()))]
+    pub denoise: DenoiserKind,
+}
+
+/// `dir/name.raw.ext` for `dir/name.ext`.
+fn raw_path(path: &Path) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!("{stem}.raw.{ext}"))
+}
+
+fn parse_rgb(s: &str) -> Result<Vec3, String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!("expected R,G,B (three numbers), got {s:?}"));
+    }
+    let mut v = [0.0f32; 3];
+    for (dst, p) in v.iter_mut().zip(&parts) {
+        *dst = p
+            .trim()
+            .parse()
+            .map_err(|_| format!("{p:?} is not a number"))?;
+        if !dst.is_finite() || *dst < 0.0 {
+            return Err(format!("{p:?} must be finite and non-negative"));
+        }
+    }
+    Ok(Vec3::from_array(v))
+}
+
+fn load(path: Option<&Path>) -> Result<Scene> {
+    let scene = match path {
+        Some(p) => scene::load_scene(p)?.0,
+        None => {
+            scene::load_scene_from_str(DEFAULT_SCENE, Path::new("."))
+                .context("the embedded default scene")?
+                .0
+        }
+    };
+    for w in &scene.warnings {
+        tracing::warn!("{w}");
+    }
+    Ok(scene)
+}
+
+/// Renders `args.scene` on `adapter`, writes the images and prints the
+/// summary (what the CLI's tests and scripts read).
+pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
+    let load_started = std::time::Instant::now();
+    let mut scene = load(args.scene.as_deref())?;
+    let load_ms = load_started.elapsed().as_secs_f64() * 1e3;
+    if let Some(camera) = &args.camera {
+        scene.select_camera(camera).context("--camera")?;
+    }
+    if let Some(path) = &args.env_map {
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let mut map = scene::EnvironmentMap::decode(&bytes, &path.display().to_string())?;
+        if !(args.env_intensity >= 0.0 && args.env_intensity.is_finite()) {
+            bail!("--env-intensity must be finite and non-negative");
+        }
+        map.intensity = args.env_intensity;
+        map.rotation_degrees = args.env_rotation;
+        scene.environment = scene::Environment::Map(map);
+    }
+    let mut settings = RenderSettings::for_scene(&scene);
+    settings.width = args.width.unwrap_or(settings.width);
+    settings.height = args.height.unwrap_or(settings.height);
+    settings.spp = args.spp.unwrap_or(settings.spp);
+    settings.max_depth = args.max_depth.unwrap_or(settings.max_depth);
+    settings.seed = args.seed;
+    settings.integrator = args.integrator;
+    settings.instancing = args.instancing;
+    settings.bvh = args.bvh;
+    settings.next_event_estimation = !args.no_nee;
+    settings.rr_start = args.rr_start;
+    settings.environment = args.env_color;
+    for (name, v) in [
+        ("--width", settings.width),
+        ("--height", settings.height),
+        ("--spp", settings.spp),
+    ] {
+        if v == 0 {
+            bail!("{name} must be at least 1");
+        }
+    }
+    if let Some(c) = settings.environment {
+        scene.environment = scene::Environment::Constant(c);
+    }
+    // The flags changed the scene (camera, environment): its ranges again.
+    scene::validate::check(&scene).context("the scene with the command's options")?;
+    let aspect = settings.width as f64 / settings.height as f64;
+    for w in scene::validate::emptiness_warnings(&scene, aspect, settings.environment) {
+        eprintln!("warning: {w}");
+    }
+
+    let ctx = GpuContext::new(adapter)?;
+    let mut job = RenderJob::new(&ctx, &scene, settings.clone())?;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(settings.spp as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} spp  {elapsed} (eta {eta})  {msg}",
+            )
+            .expect("valid template"),
+        );
+        bar
+    });
+    let stats = job.run(&ctx, |p| {
+        if let Some(bar) = &bar {
+            bar.set_position(p.spp_done as u64);
+            let secs = p.elapsed.as_secs_f64().max(1e-9);
+            bar.set_message(format!("{:.1} Mrays/s", p.rays as f64 / secs / 1e6));
+        }
+    })?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    if stats.non_finite > 0 {
+        tracing::error!(
+            count = stats.non_finite,
+            "non-finite samples were dropped: this is a bug"
+        );
+    }
+    let snapshot = job.snapshot(&ctx)?;
+    let raw = snapshot.mean();
+    if args.denoise != DenoiserKind::None {
+        raw.write_png(&raw_path(&args.output), args.exposure, args.tonemap)?;
+        if let Some(exr) = &args.exr {
+            raw.write_exr(&raw_path(exr))?;
+        }
+    }
+    // The filter's own time, without loading the library or compiling the kernel.
+    let mut denoise_ms = None;
+    let mut timed =
+        |f: &mut dyn FnMut() -> Result<crate::output::Image>| -> Result<crate::output::Image> {
+            let t = std::time::Instant::now();
+            let out = f()?;
+            denoise_ms = Some(t.elapsed().as_secs_f64() * 1e3);
+            Ok(out)
+        };
+    let image = match args.denoise {
+        DenoiserKind::None => raw,
+        DenoiserKind::Atrous => {
+            let atrous = Atrous::new(&ctx)?;
+            timed(&mut || atrous.run(&ctx, &snapshot, &AtrousSettings::default()))?
+        }
+        DenoiserKind::Oidn(quality) => {
+            let mut oidn = crate::denoise::oidn::Oidn::load()?;
+            tracing::info!(library = %oidn.path().display(), device = oidn.device_kind(), "OIDN loaded");
+            timed(&mut || oidn.denoise(&snapshot, quality))?
+        }
+    };
+    image.write_png(&args.output, args.exposure, args.tonemap)?;
+    match (&args.exr, args.aovs) {
+        (Some(exr), true) => image.write_exr_with_aovs(
+            exr,
+            &snapshot.albedo(),
+            &snapshot.normal(),
+            &snapshot.depth(),
+        )?,
+        (Some(exr), false) => image.write_exr(exr)?,
+        (None, _) => {}
+    }
+    let seconds = stats.elapsed.as_secs_f64();
+    let pixels = settings.width as f64 * settings.height as f64;
+    let summary = serde_json::json!({
+        "spp": stats.spp,
+        "width": settings.width,
+        "height": settings.height,
+        "seconds": seconds,
+        "samples_per_second": pixels * stats.spp as f64 / seconds,
+        "integrator": stats.integrator,
+        "auto_trial_seconds_per_row_sample": stats.trial,
+        "rays": stats.rays,
+        "shadow_rays": stats.shadow_rays,
+        "mrays_per_second": stats.rays as f64 / seconds / 1e6,
+        "adapter": ctx.adapter_name(),
+        "non_finite": stats.non_finite,
+        "passes": stats.passes,
+        "load_ms": load_ms,
+        "triangles": scene.triangle_count(),
+        "stored_triangles": scene.stored_triangle_count(),
+        "scene_mib": stats.scene_bytes as f64 / (1 << 20) as f64,
+        "bvh_build_ms": stats.bvh_build_time.as_secs_f64() * 1e3,
+        "pipeline_ms": stats.pipeline_time.as_secs_f64() * 1e3,
+        "denoise_ms": denoise_ms,
+    });
+    println!("{summary}");
+    Ok(())
+}
