@@ -170,6 +170,11 @@ impl Film {
         })
     }
 
+    /// The per-pixel sums and sums of squares (adaptive sampling reads them).
+    pub fn sums(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
+        (&self.sum, &self.sum_sq)
+    }
+
     pub fn pixel_count(&self) -> u64 {
         self.width as u64 * self.height as u64
     }

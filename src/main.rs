@@ -100,6 +100,10 @@ struct BenchArgs {
     /// auto (two runs each) and report auto against the faster.
     #[arg(long)]
     auto: bool,
+    /// Also time adaptive sampling to each scene's relMSE target against
+    /// uniform sampling.
+    #[arg(long)]
+    adaptive: bool,
 }
 
 fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
@@ -114,6 +118,7 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
         denoisers: args.denoisers,
         rays: args.rays,
         auto: args.auto,
+        adaptive: args.adaptive,
         only: args.only,
     };
     caustic::bench::validate_assets(&options)?;

@@ -107,7 +107,7 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
     let dir = temp_dir("bad");
     let bad = dir.path().join("bad.json");
     std::fs::write(&bad, r#"{"camera": {"position": [0,0,1], "look_at": [0,0,0], "vfov": 40}, "materials": {}, "shapes": [{"type": "sphere", "material": "nope"}]}"#).unwrap();
-    let cases: [(Vec<&str>, &[&str]); 7] = [
+    let cases: [(Vec<&str>, &[&str]); 9] = [
         (vec!["render", bad.to_str().unwrap()], &["bad.json", "nope"]),
         (
             vec!["render", "does/not/exist.json"],
@@ -115,6 +115,11 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
         ),
         (vec!["render", "--env-color", "1,2"], &["R,G,B"]),
         (vec!["render", "--spp", "0"], &["--spp"]),
+        (
+            vec!["render", "--noise-threshold", "0"],
+            &["--noise-threshold", "positive"],
+        ),
+        (vec!["render", "--min-spp", "4"], &["--noise-threshold"]),
         (
             vec!["render", "--denoise", "oidn:best"],
             &["--denoise", "fast, balanced or high"],

@@ -766,3 +766,47 @@ async fn denoised_checkpoints(config: ServeConfig, expected: &str, at: Option<Ve
     );
     server.stop().await.unwrap();
 }
+
+/// A job with a noise threshold stops its converged tiles and reports it;
+/// bad adaptive settings are refused naming the field.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn adaptive_jobs_report_their_tiles_and_bad_thresholds_are_refused() {
+    let data = tempfile::tempdir().unwrap();
+    let _serial = SERIAL.lock().await;
+    let server = start(config(&data)).await;
+    let client = Client::new(&server);
+    for (settings, field) in [
+        (json!({"noise_threshold": -1.0}), "settings.noise_threshold"),
+        (json!({"noise_threshold": 0.0}), "settings.noise_threshold"),
+        (json!({"min_spp": 8}), "settings.min_spp"),
+        (
+            json!({"noise_threshold": 0.01, "min_spp": 1}),
+            "settings.min_spp",
+        ),
+    ] {
+        let r = client
+            .post_json(json!({"scene": small_scene(), "settings": settings}))
+            .await;
+        assert_eq!(r.status(), 422, "{settings}");
+        let body: Value = r.json().await.unwrap();
+        assert_eq!(body["error"]["field"], field, "{body}");
+    }
+    // Half the view black (the box's open front is outside it): those tiles
+    // stop at the first check.
+    let settings =
+        json!({"width": 32, "height": 32, "spp": 64, "noise_threshold": 0.05, "min_spp": 4});
+    let job = client.submit(small_scene(), settings).await;
+    let id = job["id"].as_str().unwrap();
+    let done = client.wait_for(id, "done").await;
+    let adaptive = &done["adaptive"];
+    assert_eq!(adaptive["tiles"], 4, "{done}");
+    assert!(adaptive["checks"].as_u64().unwrap() >= 1, "{done}");
+    let spent = adaptive["samples_spent"].as_u64().unwrap();
+    assert!(spent > 0 && spent < 32 * 32 * 64, "{done}");
+    assert!(
+        adaptive["estimated_rel_mse"].as_f64().unwrap() > 0.0,
+        "{done}"
+    );
+    assert_eq!(done["settings"]["noise_threshold"], 0.05);
+    server.stop().await.unwrap();
+}

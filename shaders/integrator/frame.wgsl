@@ -22,8 +22,31 @@ struct FrameParams {
     light_count: u32,
     // Russian roulette starts after this many scattering events.
     rr_start: u32,
-    _pad_a: u32,
-    _pad_b: u32,
+    // Adaptive sampling (ADAPTIVE): a pass renders the pixels
+    // active_pixel_list[band_start * width ..] of the `active_pixels` still
+    // sampled, instead of image rows.
+    active_pixels: u32,
+    // Tiles whose estimated relMSE is at most this stop (negative: none).
+    noise_threshold: f32,
 }
 
 @group(2) @binding(0) var<uniform> frame: FrameParams;
+// The pixels adaptive sampling still samples, tile by tile (src/render/adaptive.rs).
+@group(2) @binding(1) var<storage, read> active_pixel_list: array<u32>;
+
+// The film pixel of a pass's pixel slot v (v = row of the band * width + x):
+// the image's pixel itself, or under adaptive sampling the v-th active one
+// (NO_PIXEL past the list's end).
+const NO_PIXEL: u32 = 0xffffffffu;
+
+fn pass_pixel(v: u32) -> u32 {
+#ifdef ADAPTIVE
+    let i = frame.band_start * frame.width + v;
+    if (i >= frame.active_pixels) {
+        return NO_PIXEL;
+    }
+    return active_pixel_list[i];
+#else
+    return frame.band_start * frame.width + v;
+#endif
+}

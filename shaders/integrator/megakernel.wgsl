@@ -2,11 +2,12 @@
 // `samples_per_pass` of them, and adds them to the film. The per-vertex work
 // is integrator/path.wgsl's, shared with the wavefront integrator.
 // Shader defs: NEXT_EVENT_ESTIMATION (light sampling + MIS; off when the scene
-// has no lights or for the BSDF-sampling-only reference).
+// has no lights or for the BSDF-sampling-only reference); ADAPTIVE (the
+// pass's pixels come from the active-pixel list, frame.wgsl's pass_pixel).
 
 #import caustic::rng::{rng_init, next_2d}
 #import caustic::film::{accumulator_new, accumulator_add, film_commit}
-#import caustic::frame::frame
+#import caustic::frame::{frame, pass_pixel, NO_PIXEL}
 #import caustic::path::{path_start, path_trace}
 
 var<private> rays_traced: u32;
@@ -14,12 +15,24 @@ var<private> shadow_rays_traced: u32;
 
 @compute @workgroup_size(#{TILE_WIDTH}, #{TILE_HEIGHT}, 1)
 fn render(@builtin(global_invocation_id) id: vec3u) {
+#ifdef ADAPTIVE
+    if (id.x >= frame.width || id.y >= frame.band_rows) {
+        return;
+    }
+    let pixel = pass_pixel(id.y * frame.width + id.x);
+    if (pixel == NO_PIXEL) {
+        return;
+    }
+    let x = pixel % frame.width;
+    let y = pixel / frame.width;
+#else
     let x = id.x;
     let y = frame.band_start + id.y;
     if (x >= frame.width || id.y >= frame.band_rows || y >= frame.height) {
         return;
     }
     let pixel = y * frame.width + x;
+#endif
     rays_traced = 0u;
     shadow_rays_traced = 0u;
     var acc = accumulator_new();

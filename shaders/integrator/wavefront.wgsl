@@ -26,7 +26,7 @@
 #import caustic::surface::{hit_material, surface_at}
 #import caustic::shading::material_at
 #import caustic::film::{Aov, accumulator_new, accumulator_add, film_commit, film_count_rays}
-#import caustic::frame::frame
+#import caustic::frame::{frame, pass_pixel}
 #import caustic::path::{PathState, path_start, path_miss, path_hit, path_bounce, path_trace}
 
 // Paths per workgroup: shader def WAVEFRONT_GROUP (src/integrator/wavefront.rs).
@@ -216,14 +216,19 @@ fn specialised(m_in: Material) -> Material {
 fn begin_wave() {
     let w = ctrl(CTRL_WAVE_INDEX);
     atomicStore(&control[CTRL_WAVE_INDEX], w + 1u);
+#ifdef ADAPTIVE
+    // The band's last row of the active-pixel list may be partly filled.
+    let band_pixels = min(frame.width * frame.band_rows, frame.active_pixels - frame.band_start * frame.width);
+#else
     let band_pixels = frame.width * frame.band_rows;
+#endif
     let round = w / wave.chunks_per_round;
     let first = (w % wave.chunks_per_round) * wave.pixels_per_wave;
     let pixels = min(wave.pixels_per_wave, band_pixels - first);
     let first_sample = round * wave.samples_per_wave;
     let samples = min(wave.samples_per_wave, frame.samples_per_pass - first_sample);
     let paths = pixels * samples;
-    atomicStore(&control[CTRL_WAVE_FIRST_PIXEL], frame.band_start * frame.width + first);
+    atomicStore(&control[CTRL_WAVE_FIRST_PIXEL], first);
     atomicStore(&control[CTRL_WAVE_PIXELS], pixels);
     atomicStore(&control[CTRL_WAVE_SAMPLE], frame.sample_offset + first_sample);
     atomicStore(&control[CTRL_WAVE_SAMPLES], samples);
@@ -244,19 +249,24 @@ fn begin_wave() {
 // The film pixel of the wave's pixel slot k: 8x8 tiles one after the other
 // when the wave covers whole tiles of the band, so that neighbouring threads
 // trace neighbouring pixels as the megakernel's 8x8 workgroups do; else rows.
+// Under adaptive sampling the active-pixel list is already tile by tile.
 fn wave_pixel(k: u32) -> u32 {
     let first = ctrl(CTRL_WAVE_FIRST_PIXEL);
+#ifdef ADAPTIVE
+    return pass_pixel(first + k);
+#else
     let tiled = ctrl(CTRL_WAVE_PIXELS) == frame.width * frame.band_rows
         && frame.width % 8u == 0u && frame.band_rows % 8u == 0u;
     if (!tiled) {
-        return first + k;
+        return pass_pixel(first + k);
     }
     let tile = k / 64u;
     let within = k % 64u;
     let tiles_x = frame.width / 8u;
     let x = (tile % tiles_x) * 8u + within % 8u;
     let y = (tile / tiles_x) * 8u + within / 8u;
-    return first + y * frame.width + x;
+    return pass_pixel(first + y * frame.width + x);
+#endif
 }
 
 // Camera rays: path j * pixels + k is sample j of the wave's pixel slot k.

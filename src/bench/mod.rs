@@ -8,12 +8,14 @@
 //! what a box-filtered render at that resolution estimates), else one this
 //! tool renders once at high spp with the megakernel and caches in `refs/`.
 
+mod adaptive;
 mod convergence;
 mod plot;
 mod report;
 mod studies;
 mod suite;
 
+pub use adaptive::{AdaptiveAttempt, AdaptiveResult};
 pub use report::{
     Ablation, AutoCheck, BenchReport, DenoiseResult, DenoiseTiming, IntegratorResult, Point,
     RayCounts, SceneResult,
@@ -56,6 +58,8 @@ pub struct BenchOptions {
     pub rays: bool,
     /// Time whole renders of `max_spp` with `auto` against both integrators.
     pub auto: bool,
+    /// Time adaptive sampling to each scene's relMSE target against uniform.
+    pub adaptive: bool,
     /// Only the scenes whose names contain one of these (all when empty).
     pub only: Vec<String>,
 }
@@ -81,6 +85,7 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
         denoise_timing: Vec::new(),
         rays: Vec::new(),
         auto: Vec::new(),
+        adaptive: Vec::new(),
         oidn: String::new(),
     };
     let atrous = Atrous::new(ctx)?;
@@ -106,6 +111,12 @@ pub fn run(ctx: &GpuContext, options: &BenchOptions) -> Result<BenchReport> {
             reference_name,
             options,
         )?);
+        if options.adaptive {
+            let measured = report.scenes.last().expect("just pushed");
+            report.adaptive.push(adaptive::adaptive_study(
+                ctx, &scene, &reference, measured, options,
+            )?);
+        }
         if options.denoisers && ["cornell_gltf", "showcase"].contains(&bench_scene.name) {
             let mut denoisers = Denoisers {
                 atrous: &atrous,

@@ -1,6 +1,7 @@
 //! What the bench writes: the results (`results.json`) and their tables
 //! (`summary.md`).
 
+use super::adaptive::AdaptiveResult;
 use crate::render::rays;
 use crate::render::{IntegratorKind, KernelTime};
 use serde::Serialize;
@@ -89,6 +90,8 @@ pub struct BenchReport {
     pub denoise_timing: Vec<DenoiseTiming>,
     pub rays: Vec<rays::RayThroughput>,
     pub auto: Vec<AutoCheck>,
+    /// Adaptive against uniform sampling to the same relMSE (`--adaptive`).
+    pub adaptive: Vec<AdaptiveResult>,
     /// OIDN's library and device, or why it is unavailable.
     pub oidn: String,
 }
@@ -200,6 +203,13 @@ pub(super) fn summary(report: &BenchReport) -> String {
     if !report.denoising.is_empty() {
         md.push_str(&format!("\nDenoisers (OIDN: {}):\n\n", report.oidn));
         denoiser_tables(report, &mut md);
+    }
+    if !report.adaptive.is_empty() {
+        md.push_str(
+            "\nAdaptive sampling to each scene's relMSE target (the convergence table's; \
+             seconds of the first threshold that reached it):\n\n",
+        );
+        adaptive_table(report).write(&mut md);
     }
     if !report.rays.is_empty() {
         md.push_str(
@@ -374,6 +384,40 @@ fn denoiser_tables(report: &BenchReport, md: &mut String) {
         ]);
     }
     timing.write(md);
+}
+
+fn adaptive_table(report: &BenchReport) -> Table {
+    let mut table = Table::new(&[
+        "scene",
+        "integrator",
+        "target relMSE",
+        "uniform s",
+        "adaptive s",
+        "speed-up",
+        "thresholds tried: relMSE (estimate), samples share",
+    ]);
+    for a in &report.adaptive {
+        let tried: Vec<String> = a
+            .attempts
+            .iter()
+            .map(|t| {
+                format!(
+                    "{:.2e}: {:.2e} ({:.2e}), {:.2}",
+                    t.noise_threshold, t.rel_mse, t.estimated_rel_mse, t.samples_share
+                )
+            })
+            .collect();
+        table.row(vec![
+            a.scene.clone(),
+            format!("{:?}", a.integrator),
+            format!("{:.2e}", a.target_rel_mse),
+            format!("{:.3}", a.uniform_seconds),
+            format!("{:.3}", a.adaptive_seconds),
+            format!("{:.2}x", a.speedup),
+            tried.join("; "),
+        ]);
+    }
+    table
 }
 
 fn ray_table(report: &BenchReport) -> Table {

@@ -1,6 +1,7 @@
 //! The bind group layouts every kernel shares, created once per device:
 //! group 0 the scene (shaders/scene.wgsl), group 1 the film
-//! (shaders/film/accumulate.wgsl), group 2 the per-pass uniform.
+//! (shaders/film/accumulate.wgsl), group 2 the per-pass uniform and the
+//! active-pixel list of adaptive sampling.
 
 pub const SCENE_BINDINGS: u32 = 11;
 pub const FILM_BINDINGS: u32 = 4;
@@ -77,7 +78,7 @@ impl BindGroupLayouts {
         BindGroupLayouts {
             scene: layout("scene", &scene),
             film: layout("film", &film),
-            frame: layout("frame", &[uniform_entry(0)]),
+            frame: layout("frame", &[uniform_entry(0), storage_entry(1, true)]),
         }
     }
 

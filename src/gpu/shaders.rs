@@ -70,6 +70,10 @@ pub const ATROUS: KernelSource = kernel(
     "denoise/atrous.wgsl",
     include_str!("../../shaders/denoise/atrous.wgsl"),
 );
+pub const ADAPTIVE_TILES: KernelSource = kernel(
+    "film/adaptive.wgsl",
+    include_str!("../../shaders/film/adaptive.wgsl"),
+);
 pub const RAYS: KernelSource = kernel(
     "bench/rays.wgsl",
     include_str!("../../shaders/bench/rays.wgsl"),

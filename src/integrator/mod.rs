@@ -58,6 +58,8 @@ pub struct KernelVariant {
     pub wide_bvh: bool,
     /// Some glTF BRDF surface transmits (KHR_materials_transmission).
     pub transmission: bool,
+    /// Passes render the active-pixel list of adaptive sampling.
+    pub adaptive: bool,
 }
 
 /// Workgroup sizes (the benchmark's tuning sweeps them).
@@ -94,6 +96,7 @@ impl KernelVariant {
                 .materials
                 .iter()
                 .any(|m| m.kind == MAT_GLTF_PBR && m.transmission > 0.0),
+            adaptive: false,
         }
     }
 
@@ -107,6 +110,7 @@ impl KernelVariant {
             (self.absorbing_media, "ABSORBING_MEDIA"),
             (self.wide_bvh, "WIDE_BVH"),
             (self.transmission, "TRANSMISSION"),
+            (self.adaptive, "ADAPTIVE"),
         ];
         flags
             .into_iter()
@@ -117,11 +121,15 @@ impl KernelVariant {
 }
 
 /// One pass: rows `[band_start, band_start + band_rows)`, samples
-/// `[sample_offset, sample_offset + samples)` of each of their pixels.
+/// `[sample_offset, sample_offset + samples)` of each of their pixels. Under
+/// adaptive sampling the rows are rows of the active-pixel list (`width`
+/// entries each), and `pixels` says how many of the band's slots hold one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Pass {
     pub band_start: u32,
     pub band_rows: u32,
+    /// Pixels the band covers: width x band_rows but at the list's end.
+    pub pixels: u32,
     pub sample_offset: u32,
     pub samples: u32,
 }

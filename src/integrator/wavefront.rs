@@ -457,7 +457,7 @@ impl Integrator for Wavefront {
         resources: &PassResources,
         pass: &Pass,
     ) {
-        let band_pixels = resources.film.width * pass.band_rows;
+        let band_pixels = pass.pixels;
         let plan = WavePlan::new(band_pixels, pass.samples, self.pool);
         let params = GpuWaveParams {
             pool: self.pool,

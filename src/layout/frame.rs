@@ -21,5 +21,10 @@ pub struct GpuFrameParams {
     pub max_depth: u32,
     pub light_count: u32,
     pub rr_start: u32,
-    pub _pad: [u32; 2],
+    /// Adaptive sampling (shader def ADAPTIVE): the passes render pixels
+    /// `active_pixels[band_start * width ..]` of the active-pixel list
+    /// (group 2, binding 1), this many in all.
+    pub active_pixels: u32,
+    /// Tiles whose estimated relMSE is at most this stop (negative: none).
+    pub noise_threshold: f32,
 }

@@ -123,6 +123,8 @@ fn structs_match_their_wgsl_twins() {
                 max_depth,
                 light_count,
                 rr_start,
+                active_pixels,
+                noise_threshold,
             }),
         ),
     ];

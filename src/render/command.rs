@@ -59,6 +59,12 @@ pub struct RenderArgs {
     /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
     #[arg(long, default_value_t = crate::render::DEFAULT_RR_START)]
     pub rr_start: u32,
+    /// Adaptive sampling: tiles of 16x16 pixels stop once their estimated relMSE is at most this (`--spp` stays the upper bound).
+    #[arg(long)]
+    pub noise_threshold: Option<f32>,
+    /// Samples every pixel takes before adaptive sampling may stop its tile.
+    #[arg(long, requires = "noise_threshold", default_value_t = super::adaptive::DEFAULT_MIN_SPP)]
+    pub min_spp: u32,
     /// Sample BSDFs only: no next-event estimation (a reference for MIS).
     #[arg(long)]
     pub no_nee: bool,
@@ -160,6 +166,19 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     settings.next_event_estimation = !args.no_nee;
     settings.rr_start = args.rr_start;
     settings.environment = args.env_color;
+    settings.adaptive = match args.noise_threshold {
+        Some(noise_threshold) => {
+            let adaptive = super::AdaptiveSettings {
+                noise_threshold,
+                min_spp: args.min_spp,
+            };
+            adaptive
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--noise-threshold / --min-spp: {e}"))?;
+            Some(adaptive)
+        }
+        None => None,
+    };
     for (name, v) in [
         ("--width", settings.width),
         ("--height", settings.height),
@@ -270,6 +289,7 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         "bvh_build_ms": stats.bvh_build_time.as_secs_f64() * 1e3,
         "pipeline_ms": stats.pipeline_time.as_secs_f64() * 1e3,
         "denoise_ms": denoise_ms,
+        "adaptive": stats.adaptive,
     });
     println!("{summary}");
     Ok(())

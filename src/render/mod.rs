@@ -15,6 +15,7 @@ use anyhow::Result;
 use glam::Vec3;
 use std::time::{Duration, Instant};
 
+pub mod adaptive;
 mod auto;
 pub mod command;
 pub mod rays;
@@ -26,6 +27,8 @@ pub use crate::gpu::{AdapterChoice, GpuContext};
 pub use crate::integrator::{IntegratorKind, KernelTuning, WavefrontOptions};
 pub use crate::layout::{BvhWidth, DEFAULT_BINDING_BYTES, Instancing, LayoutOptions, SceneLayout};
 
+use adaptive::AdaptiveSampler;
+pub use adaptive::{AdaptiveSettings, AdaptiveStats};
 pub use auto::TrialTimes;
 use auto::{Active, AutoTrial, Role, WavefrontBuild};
 use schedule::{Schedule, units};
@@ -65,6 +68,8 @@ pub struct RenderSettings {
     pub environment: Option<Vec3>,
     /// Wall time one pass aims for.
     pub pass_target: Duration,
+    /// Stop sampling tiles that reach a noise threshold (src/render/adaptive.rs).
+    pub adaptive: Option<AdaptiveSettings>,
 }
 
 impl Default for RenderSettings {
@@ -88,6 +93,7 @@ impl Default for RenderSettings {
             profile_kernels: false,
             environment: None,
             pass_target: Duration::from_millis(40),
+            adaptive: None,
         }
     }
 }
@@ -138,6 +144,8 @@ pub struct Progress {
     pub spp_target: u32,
     pub elapsed: Duration,
     pub rays: u64,
+    /// Under adaptive sampling: tiles active, samples spent, the estimate.
+    pub adaptive: Option<AdaptiveStats>,
 }
 
 #[derive(Clone, Debug)]
@@ -160,6 +168,7 @@ pub struct RenderStats {
     /// built there and then on a CPU adapter).
     pub pipeline_time: Duration,
     pub scene_bytes: u64,
+    pub adaptive: Option<AdaptiveStats>,
 }
 
 /// Where a job stands, enough to go on after a restart: the film's
@@ -172,6 +181,9 @@ pub struct Resume {
     pub spp_done: u32,
     pub rows_done: u32,
     pub elapsed: Duration,
+    /// Adaptive sampling's tile estimates at its last check, which chose
+    /// the pixels the rows above count in.
+    pub adaptive: Option<adaptive::AdaptiveResume>,
 }
 
 pub struct RenderJob {
@@ -189,6 +201,7 @@ pub struct RenderJob {
     profiler: Option<KernelProfiler>,
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
+    adaptive: Option<AdaptiveSampler>,
     params: GpuFrameParams,
     schedule: Schedule,
     started: Option<Instant>,
@@ -253,6 +266,7 @@ impl RenderJob {
                 && (gpu_scene.light_count > 0 || environment.sampled == 1),
             brute_force_traversal: settings.brute_force_traversal,
             punctual_lights: !scene.lights.is_empty(),
+            adaptive: settings.adaptive.is_some(),
             ..KernelVariant::of_layout(layout)
         };
         let setup = IntegratorSetup {
@@ -300,7 +314,8 @@ impl RenderJob {
             max_depth: settings.max_depth,
             light_count: gpu_scene.light_count,
             rr_start: settings.rr_start,
-            _pad: [0; 2],
+            active_pixels: settings.width * settings.height,
+            noise_threshold: settings.adaptive.map_or(-1.0, |a| a.noise_threshold),
         };
         let frame_buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame params"),
@@ -308,7 +323,33 @@ impl RenderJob {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let frame_group = bind_buffers(&ctx.device, "frame", &ctx.layouts.frame, &[&frame_buffer]);
+        let adaptive = match settings.adaptive {
+            Some(a) => {
+                a.validate().map_err(anyhow::Error::msg)?;
+                Some(AdaptiveSampler::new(ctx, &film, a)?)
+            }
+            None => None,
+        };
+        // Without adaptive sampling the kernels never read the list.
+        let no_list = (adaptive.is_none()).then(|| {
+            ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("no active-pixel list"),
+                size: 4,
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: false,
+            })
+        });
+        let list = adaptive
+            .as_ref()
+            .map(|a| &a.active_pixel_list)
+            .or(no_list.as_ref())
+            .expect("one of the two");
+        let frame_group = bind_buffers(
+            &ctx.device,
+            "frame",
+            &ctx.layouts.frame,
+            &[&frame_buffer, list],
+        );
         let profiler = settings
             .profile_kernels
             .then(|| KernelProfiler::new(ctx))
@@ -316,8 +357,10 @@ impl RenderJob {
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         film.clear(&mut encoder);
         ctx.queue.submit([encoder.finish()]);
+        let mut schedule = Schedule::new(settings.width, settings.height, settings.spp);
+        schedule.pause_at = adaptive.as_ref().map(|a| a.next_check());
         Ok(RenderJob {
-            schedule: Schedule::new(settings.width, settings.height, settings.spp),
+            schedule,
             settings,
             scene: gpu_scene,
             film,
@@ -332,6 +375,7 @@ impl RenderJob {
             profiler,
             frame_buffer,
             frame_group,
+            adaptive,
             params,
             started: None,
             elapsed: Duration::ZERO,
@@ -428,6 +472,13 @@ impl RenderJob {
         let adapt = role.resizes_schedule(self.active.kind);
         self.schedule
             .record(&pass, took, self.settings.pass_target, adapt);
+        if let Some(adaptive) = &mut self.adaptive {
+            adaptive.record(pass.pixels as u64 * pass.samples as u64);
+            if self.schedule.rows_done == 0 && adaptive.due(self.schedule.spp_done) {
+                let pixels = adaptive.check(ctx, self.schedule.spp_done)?;
+                self.cover_pixels(pixels);
+            }
+        }
         if let Some(trial) = &mut self.trial {
             if let Some(times) = trial.after_pass(&mut self.active, role, took, units(&pass)) {
                 tracing::info!(chosen = ?self.active.kind, ?times, "auto integrator");
@@ -438,6 +489,14 @@ impl RenderJob {
         Ok(self.progress())
     }
 
+    /// Later passes cover `pixels` of the active-pixel list, until the
+    /// next check.
+    fn cover_pixels(&mut self, pixels: u32) {
+        self.schedule.cover_pixels(pixels);
+        self.schedule.pause_at = self.adaptive.as_ref().map(|a| a.next_check());
+        self.params.active_pixels = pixels;
+    }
+
     pub fn progress(&self) -> Progress {
         Progress {
             integrator: self.latest_pass_integrator,
@@ -445,6 +504,7 @@ impl RenderJob {
             spp_target: self.schedule.spp_target,
             elapsed: self.elapsed,
             rays: self.rays,
+            adaptive: self.adaptive.as_ref().map(|a| a.stats),
         }
     }
 
@@ -466,6 +526,7 @@ impl RenderJob {
             bvh_build_time: self.bvh_build_time,
             pipeline_time: self.pipeline_time,
             scene_bytes: self.scene.memory_bytes,
+            adaptive: self.adaptive.as_ref().map(|a| a.stats),
         }
     }
 
@@ -480,6 +541,10 @@ impl RenderJob {
             spp_done: self.schedule.spp_done,
             rows_done: self.schedule.rows_done,
             elapsed: self.elapsed,
+            adaptive: match &self.adaptive {
+                Some(a) => Some(a.resume_state(ctx)?),
+                None => None,
+            },
         })
     }
 
@@ -495,8 +560,18 @@ impl RenderJob {
         );
         self.film.restore(ctx, &state.film)?;
         self.schedule.spp_done = state.spp_done;
-        self.schedule.rows_done = state.rows_done;
         self.elapsed = state.elapsed;
+        match (&mut self.adaptive, &state.adaptive) {
+            (Some(adaptive), Some(saved)) => {
+                let pixels = adaptive.resume(ctx, saved)?;
+                self.cover_pixels(pixels);
+            }
+            (None, None) => {}
+            (Some(_), None) | (None, Some(_)) => {
+                anyhow::bail!("the saved state and the job disagree on adaptive sampling")
+            }
+        }
+        self.schedule.rows_done = state.rows_done;
         Ok(())
     }
 

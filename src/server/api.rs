@@ -5,7 +5,10 @@ use super::jobs::{Job, JobInfo, JobSettings, JobState, QueueFull, new_job_id, un
 use super::worker::{Command, Submission};
 use super::{App, persist};
 use crate::output::Tonemap;
-use crate::render::{DEFAULT_BINDING_BYTES, LayoutOptions, RenderSettings, SceneLayout};
+use crate::render::adaptive::DEFAULT_MIN_SPP;
+use crate::render::{
+    AdaptiveSettings, DEFAULT_BINDING_BYTES, LayoutOptions, RenderSettings, SceneLayout,
+};
 use crate::scene::assets::{Uploads, confined_path};
 use crate::scene::budget::Budget;
 use crate::scene::{SceneFormat, load_scene_within, validate};
@@ -96,6 +99,13 @@ pub async fn create_job(
         })?,
     };
     check_limits(&job_settings)?;
+    if app.remote.is_some() && job_settings.noise_threshold.is_some() {
+        // Work units are sample ranges of every pixel, merged by range.
+        return Err(ApiError::invalid(
+            "settings.noise_threshold: adaptive sampling is not available for cluster jobs",
+        )
+        .with_field("settings.noise_threshold"));
+    }
     let limits = app.config.limits.clone();
     let (scene_bytes, files) = (Arc::new(upload.scene), Arc::new(upload.files));
     let (bytes, assets, for_prepare) = (scene_bytes.clone(), files.clone(), job_settings.clone());
@@ -132,6 +142,7 @@ pub async fn create_job(
         warnings: prepared.warnings.clone(),
         denoiser: None,
         denoised_spp: None,
+        adaptive: None,
         integrator: None,
         created: unix_seconds(SystemTime::now()),
         settings: job_settings.clone(),
@@ -302,6 +313,7 @@ fn apply(settings: &mut RenderSettings, s: &JobSettings) {
     settings.max_depth = s.max_depth.unwrap_or(settings.max_depth);
     settings.seed = s.seed.unwrap_or(settings.seed);
     settings.integrator = s.integrator.unwrap_or(crate::render::IntegratorKind::Auto);
+    settings.adaptive = adaptive_settings(s);
 }
 
 /// Configurable ceilings on what one job may ask for.
@@ -364,7 +376,34 @@ fn check_limits(s: &JobSettings) -> Result<(), ApiError> {
             format!("must be 10..=60000, got {ms}"),
         );
     }
+    match (s.noise_threshold, s.min_spp) {
+        (None, Some(_)) => {
+            return bad(
+                "min_spp",
+                "applies to adaptive sampling only: set noise_threshold too".into(),
+            );
+        }
+        (Some(_), _) => {
+            if let Err(e) = adaptive_settings(s).expect("set").validate() {
+                let field = if e.starts_with("min_spp") {
+                    "min_spp"
+                } else {
+                    "noise_threshold"
+                };
+                return bad(field, e);
+            }
+        }
+        (None, None) => {}
+    }
     Ok(())
+}
+
+/// The job's adaptive sampling, when it asks for it.
+fn adaptive_settings(s: &JobSettings) -> Option<AdaptiveSettings> {
+    s.noise_threshold.map(|noise_threshold| AdaptiveSettings {
+        noise_threshold,
+        min_spp: s.min_spp.unwrap_or(DEFAULT_MIN_SPP),
+    })
 }
 
 fn check_render(limits: &Limits, s: &RenderSettings) -> Result<(), ApiError> {

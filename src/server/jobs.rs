@@ -46,6 +46,14 @@ pub struct JobSettings {
     /// Least time between two streamed versions of the image (default 250).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stream_interval_ms: Option<u64>,
+    /// Adaptive sampling: 16x16 tiles stop once their estimated relMSE is
+    /// at most this (`spp` and `time_limit_s` stay upper bounds).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_threshold: Option<f32>,
+    /// Samples every pixel takes before its tile may stop (default 16;
+    /// only with `noise_threshold`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_spp: Option<u32>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -106,6 +114,11 @@ pub struct JobInfo {
     /// Samples per pixel of the newest denoised checkpoint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub denoised_spp: Option<u32>,
+    /// Under adaptive sampling: tiles still sampled, samples spent and the
+    /// estimated relMSE at the last check.
+    #[schema(value_type = Option<Object>)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive: Option<crate::render::AdaptiveStats>,
     /// Seconds since the Unix epoch.
     pub created: f64,
     pub settings: JobSettings,
@@ -524,6 +537,7 @@ pub(crate) mod tests {
             denoiser: None,
             integrator: None,
             denoised_spp: None,
+            adaptive: None,
             created: 0.0,
             settings: JobSettings::default(),
         })

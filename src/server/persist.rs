@@ -19,6 +19,7 @@ use super::jobs::{Frame, Job, JobInfo, JobState};
 use crate::film::FilmSnapshot;
 use crate::output::Tonemap;
 use crate::render::Resume;
+use crate::render::adaptive::{AdaptiveResume, AdaptiveStats};
 use crate::scene::assets::Uploads;
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -31,7 +32,10 @@ const INFO: &str = "job.json";
 const SCENE: &str = "scene";
 const ASSETS: &str = "assets";
 const CHECKPOINT: &str = "checkpoint.bin";
-const CHECKPOINT_MAGIC: &[u8; 8] = b"cstckpt1";
+/// Version 2 adds adaptive sampling's state after the header; version 1
+/// checkpoints (written before it) still restore.
+const CHECKPOINT_MAGIC: &[u8; 8] = b"cstckpt2";
+const CHECKPOINT_MAGIC_V1: &[u8; 8] = b"cstckpt1";
 
 pub fn job_dir(data_dir: &Path, id: &str) -> PathBuf {
     data_dir.join("jobs").join(id)
@@ -211,6 +215,13 @@ pub fn write_checkpoint(dir: &Path, resume: &Resume) -> Result<()> {
     }
     out.extend_from_slice(&(resume.elapsed.as_nanos() as u64).to_le_bytes());
     out.extend_from_slice(&(s.aov.len() as u64).to_le_bytes());
+    let adaptive = resume
+        .adaptive
+        .as_ref()
+        .map(encode_adaptive)
+        .unwrap_or_default();
+    out.extend_from_slice(&(adaptive.len() as u64).to_le_bytes());
+    out.extend_from_slice(&adaptive);
     for part in [&s.sum, &s.sum_sq, &s.aov] {
         out.extend_from_slice(bytemuck::cast_slice(part));
     }
@@ -227,9 +238,61 @@ pub fn read_checkpoint(dir: &Path) -> Result<Option<Resume>> {
     decode_checkpoint(&bytes).map(Some)
 }
 
+/// Adaptive sampling's part: next check, the stats' counters, then the
+/// tile estimates.
+fn encode_adaptive(a: &AdaptiveResume) -> Vec<u8> {
+    let mut out = Vec::with_capacity(48 + 4 * a.tile_errors.len());
+    let s = &a.stats;
+    for word in [
+        a.next_check,
+        s.tiles,
+        s.active_tiles,
+        s.active_pixels,
+        s.checks,
+    ] {
+        out.extend_from_slice(&word.to_le_bytes());
+    }
+    out.extend_from_slice(&[0; 4]);
+    out.extend_from_slice(&s.samples_spent.to_le_bytes());
+    out.extend_from_slice(&s.estimated_rel_mse.to_le_bytes());
+    out.extend_from_slice(bytemuck::cast_slice(&a.tile_errors));
+    out
+}
+
+fn decode_adaptive(bytes: &[u8]) -> Result<AdaptiveResume> {
+    if bytes.len() < 40 || !bytes.len().is_multiple_of(4) {
+        bail!("the checkpoint's adaptive sampling state is truncated");
+    }
+    let word = |i: usize| u32::from_le_bytes(bytes[4 * i..4 * i + 4].try_into().unwrap());
+    let long = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+    let stats = AdaptiveStats {
+        tiles: word(1),
+        active_tiles: word(2),
+        active_pixels: word(3),
+        checks: word(4),
+        samples_spent: long(24),
+        estimated_rel_mse: f64::from_bits(long(32)),
+    };
+    let tile_errors: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[40..]);
+    if tile_errors.len() != stats.tiles as usize {
+        bail!("the checkpoint's adaptive sampling state does not match its tile count");
+    }
+    Ok(AdaptiveResume {
+        tile_errors,
+        next_check: word(0),
+        stats,
+    })
+}
+
 fn decode_checkpoint(bytes: &[u8]) -> Result<Resume> {
-    if bytes.len() < 40 || &bytes[..8] != CHECKPOINT_MAGIC {
-        bail!("not a caustic checkpoint");
+    let version = match bytes.get(..8) {
+        Some(m) if m == CHECKPOINT_MAGIC => 2,
+        Some(m) if m == CHECKPOINT_MAGIC_V1 => 1,
+        _ => bail!("not a caustic checkpoint"),
+    };
+    let header = if version == 2 { 48 } else { 40 };
+    if bytes.len() < header {
+        bail!("the checkpoint is truncated");
     }
     let word = |i: usize| u32::from_le_bytes(bytes[8 + 4 * i..12 + 4 * i].try_into().unwrap());
     let long = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
@@ -237,7 +300,18 @@ fn decode_checkpoint(bytes: &[u8]) -> Result<Resume> {
     let elapsed = std::time::Duration::from_nanos(long(24));
     let aov_len = long(32) as usize;
     let pixels = width as usize * height as usize;
-    let floats = &bytes[40..];
+    let (adaptive, floats) = if version == 2 {
+        let len = long(40) as usize;
+        if bytes.len() < header + len {
+            bail!("the checkpoint is truncated");
+        }
+        let adaptive = (len > 0)
+            .then(|| decode_adaptive(&bytes[header..header + len]))
+            .transpose()?;
+        (adaptive, &bytes[header + len..])
+    } else {
+        (None, &bytes[header..])
+    };
     if floats.len() != (2 * pixels + aov_len) * 16 || rows_done >= height.max(1) {
         bail!("the checkpoint is truncated or does not match its header");
     }
@@ -253,6 +327,7 @@ fn decode_checkpoint(bytes: &[u8]) -> Result<Resume> {
         spp_done,
         rows_done,
         elapsed,
+        adaptive,
     })
 }
 
@@ -275,6 +350,18 @@ mod tests {
             spp_done: 4,
             rows_done: 1,
             elapsed: std::time::Duration::from_millis(1234),
+            adaptive: Some(AdaptiveResume {
+                tile_errors: vec![0.5, 1e-4],
+                next_check: 20,
+                stats: AdaptiveStats {
+                    tiles: 2,
+                    active_tiles: 1,
+                    active_pixels: 3,
+                    samples_spent: 77,
+                    estimated_rel_mse: 0.25,
+                    checks: 2,
+                },
+            }),
         };
         write_checkpoint(dir.path(), &resume).unwrap();
         let back = read_checkpoint(dir.path()).unwrap().unwrap();
@@ -283,9 +370,36 @@ mod tests {
         assert_eq!(back.film.aov, resume.film.aov);
         assert_eq!((back.spp_done, back.rows_done), (4, 1));
         assert_eq!(back.elapsed, resume.elapsed);
+        assert_eq!(back.adaptive, resume.adaptive);
         let bytes = std::fs::read(dir.path().join(CHECKPOINT)).unwrap();
         assert!(decode_checkpoint(&bytes[..bytes.len() - 4]).is_err());
         assert!(decode_checkpoint(b"cstckpt0").is_err());
+    }
+
+    /// A job checkpointed by a version before adaptive sampling resumes.
+    #[test]
+    fn a_version_1_checkpoint_still_reads() {
+        let dir = tempfile::tempdir().unwrap();
+        let resume = Resume {
+            film: FilmSnapshot {
+                width: 1,
+                height: 1,
+                sum: vec![[1.0, 2.0, 3.0, 4.0]],
+                sum_sq: vec![[1.0; 4]],
+                aov: vec![[0.5; 4]; 2],
+            },
+            spp_done: 4,
+            rows_done: 0,
+            elapsed: std::time::Duration::from_millis(5),
+            adaptive: None,
+        };
+        write_checkpoint(dir.path(), &resume).unwrap();
+        let v2 = std::fs::read(dir.path().join(CHECKPOINT)).unwrap();
+        // Version 1: its magic, and no length of an adaptive part.
+        let v1 = [CHECKPOINT_MAGIC_V1.as_slice(), &v2[8..40], &v2[48..]].concat();
+        let back = decode_checkpoint(&v1).unwrap();
+        assert_eq!((back.film.sum, back.spp_done), (resume.film.sum, 4));
+        assert!(back.adaptive.is_none());
     }
 
     #[test]

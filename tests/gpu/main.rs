@@ -2,6 +2,7 @@
 //! (lavapipe in CI; `CAUSTIC_ADAPTER` chooses another). One binary, so one
 //! device is shared, and a lock runs one render at a time.
 
+mod adaptive;
 mod common;
 mod denoise;
 mod environment;

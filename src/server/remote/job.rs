@@ -539,6 +539,7 @@ impl ClusterRender {
             spp_target: self.target,
             elapsed: self.started.elapsed(),
             rays: 0,
+            adaptive: None,
         }
     }
 
@@ -552,6 +553,7 @@ impl ClusterRender {
             spp_done: self.merged.total(),
             rows_done: 0,
             elapsed: self.started.elapsed(),
+            adaptive: None,
         }
     }
 }

@@ -9,7 +9,7 @@ use super::persist;
 use super::remote::{ClusterRender, Remote};
 use super::source::Source;
 use crate::cluster::unit::RecordState;
-use crate::denoise::{Atrous, AtrousSettings};
+use crate::denoise::Atrous;
 use crate::render::{AdapterChoice, GpuContext, SceneLayout};
 use crate::render::{RenderJob, RenderSettings, Resume};
 use crate::scene::Scene;
@@ -19,6 +19,13 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+mod denoising;
+mod frames;
+
+pub use denoising::Checkpoints;
+use denoising::{DenoiseRequest, spawn_checkpoint_writer, spawn_oidn_thread};
+use frames::{publish, update_progress};
 
 /// A job ready to render: its scene is parsed and its BVH built.
 pub struct Submission {
@@ -69,46 +76,6 @@ impl Submission {
     }
 }
 
-/// When a running job's image is denoised (besides at its end): at the
-/// given sample counts, or at 1, 4, 16, 64, ... spp by default.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Checkpoints {
-    Geometric { next: u32 },
-    At(std::collections::VecDeque<u32>),
-}
-
-impl Checkpoints {
-    pub fn new(list: Option<&[u32]>) -> Self {
-        match list {
-            Some(l) => Checkpoints::At(l.iter().copied().collect()),
-            None => Checkpoints::Geometric { next: 1 },
-        }
-    }
-
-    /// Whether `spp` samples reached a checkpoint not yet taken (taking it).
-    fn reached(&mut self, spp: u32) -> bool {
-        match self {
-            Checkpoints::Geometric { next } => {
-                if spp < *next {
-                    return false;
-                }
-                while *next <= spp {
-                    *next = next.saturating_mul(4);
-                }
-                true
-            }
-            Checkpoints::At(list) => {
-                let mut reached = false;
-                while list.front().is_some_and(|&c| c <= spp) {
-                    list.pop_front();
-                    reached = true;
-                }
-                reached
-            }
-        }
-    }
-}
-
 pub enum Command {
     Submit(Box<Submission>),
     Cancel(String),
@@ -143,49 +110,6 @@ struct Active {
     checkpoints: Checkpoints,
     denoised: Option<Arc<Frame>>,
     final_denoised: Option<Receiver<Arc<Frame>>>,
-}
-
-/// A checkpoint for the OIDN thread; `reply` gets the final one.
-struct DenoiseRequest {
-    job: Arc<Job>,
-    /// The checkpoint, shared with the checkpoint writer.
-    snapshot: Arc<Resume>,
-    spp: u32,
-    tile_size: u32,
-    version: u64,
-    reply: Option<std::sync::mpsc::Sender<Arc<Frame>>>,
-}
-
-fn spawn_oidn_thread(
-    mut oidn: crate::denoise::oidn::Oidn,
-) -> std::sync::mpsc::SyncSender<DenoiseRequest> {
-    let (tx, rx) = std::sync::mpsc::sync_channel::<DenoiseRequest>(2);
-    std::thread::Builder::new()
-        .name("caustic-oidn".into())
-        .spawn(move || {
-            for r in rx {
-                match oidn.denoise(&r.snapshot.film, crate::denoise::oidn::Quality::Balanced) {
-                    Ok(image) => {
-                        let tiles = (image.width.div_ceil(r.tile_size)
-                            * image.height.div_ceil(r.tile_size))
-                            as usize;
-                        let frame = Arc::new(Frame::new(
-                            image,
-                            r.spp,
-                            r.tile_size,
-                            vec![r.version; tiles],
-                        ));
-                        r.job.publish_denoised(frame.clone());
-                        if let Some(reply) = r.reply {
-                            let _ = reply.send(frame);
-                        }
-                    }
-                    Err(e) => tracing::warn!(job = %r.job.id(), "OIDN failed: {e:#}"),
-                }
-            }
-        })
-        .expect("spawning the OIDN thread");
-    tx
 }
 
 pub struct WorkerConfig {
@@ -296,26 +220,6 @@ struct Worker {
     checkpoint_writer: std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Arc<Resume>)>,
     /// Results being written (the drain waits for them).
     saving: Arc<std::sync::atomic::AtomicUsize>,
-}
-
-/// Writes checkpoints in the order they were taken, skipping jobs that
-/// ended meanwhile (their result supersedes the checkpoint).
-fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Arc<Resume>)> {
-    let (tx, rx) = std::sync::mpsc::channel::<(Arc<Job>, PathBuf, Arc<Resume>)>();
-    std::thread::Builder::new()
-        .name("caustic-checkpoints".into())
-        .spawn(move || {
-            for (job, dir, resume) in rx {
-                if job.state().is_terminal() {
-                    continue;
-                }
-                if let Err(e) = persist::write_checkpoint(&dir, &resume) {
-                    tracing::error!(job = %job.id(), "checkpoint failed: {e:#}");
-                }
-            }
-        })
-        .expect("spawning the checkpoint writer");
-    tx
 }
 
 impl Worker {
@@ -524,60 +428,6 @@ impl Worker {
         Ok(finished)
     }
 
-    /// Denoises at the job's checkpoints and at the end.
-    fn checkpoint(&self, active: &mut Active, finished: bool) -> anyhow::Result<()> {
-        if self.oidn.is_none() && self.atrous.is_none() {
-            return Ok(());
-        }
-        let spp = active.render.progress().spp_done;
-        if spp == 0 || (!active.checkpoints.reached(spp) && !finished) {
-            return Ok(());
-        }
-        let snapshot = Arc::new(active.render.resume_state(&self.ctx)?);
-        if !finished && let Some(dir) = &active.job.dir {
-            // Written off the render thread, in order (persist.rs).
-            let _ =
-                self.checkpoint_writer
-                    .send((active.job.clone(), dir.clone(), snapshot.clone()));
-        }
-        active.seq += 1;
-        if let Some(oidn) = &self.oidn {
-            let reply = finished.then(|| {
-                let (tx, rx) = std::sync::mpsc::channel();
-                active.final_denoised = Some(rx);
-                tx
-            });
-            let request = DenoiseRequest {
-                job: active.job.clone(),
-                snapshot,
-                spp,
-                tile_size: active.tile_size,
-                version: active.seq,
-                reply,
-            };
-            // A busy denoiser skips intermediate checkpoints; the final one waits.
-            if finished {
-                let _ = oidn.send(request);
-            } else {
-                let _ = oidn.try_send(request);
-            }
-            return Ok(());
-        }
-        let atrous = self.atrous.as_ref().expect("checked above");
-        let image = atrous.run(&self.ctx, &snapshot.film, &AtrousSettings::default())?;
-        let tiles = (image.width.div_ceil(active.tile_size)
-            * image.height.div_ceil(active.tile_size)) as usize;
-        let frame = Arc::new(Frame::new(
-            image,
-            spp,
-            active.tile_size,
-            vec![active.seq; tiles],
-        ));
-        active.denoised = Some(frame.clone());
-        active.job.publish_denoised(frame);
-        Ok(())
-    }
-
     fn finish(&self, active: Active) {
         let leftovers = active.render.cluster_leftovers();
         let job = active.job;
@@ -636,89 +486,6 @@ fn guarded<T>(job: &Job, doing: &str, step: impl FnOnce() -> anyhow::Result<T>) 
 fn fail(job: &Job, message: &str) {
     tracing::warn!(job = %job.id(), "job failed: {message}");
     job.set_state(JobState::Failed, Some(message.to_owned()));
-}
-
-fn update_progress(active: &Active) {
-    let p = active.render.progress();
-    active.job.update(
-        |i| {
-            set_progress(
-                i,
-                &p,
-                active.render.settings().width,
-                active.render.settings().height,
-            )
-        },
-        None,
-    );
-}
-
-fn set_progress(
-    info: &mut super::jobs::JobInfo,
-    p: &crate::render::Progress,
-    width: u32,
-    height: u32,
-) {
-    info.integrator = Some(p.integrator);
-    info.spp_done = p.spp_done;
-    info.spp_target = p.spp_target;
-    info.elapsed_ms = p.elapsed.as_millis() as u64;
-    let secs = p.elapsed.as_secs_f64();
-    info.samples_per_second = if secs > 0.0 {
-        p.spp_done as f64 * width as f64 * height as f64 / secs
-    } else {
-        0.0
-    };
-}
-
-/// Reads the image back, marks the tiles that changed, and publishes it.
-fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
-    let image = active.render.mean(ctx)?;
-    if let Some(i) = image
-        .pixels
-        .iter()
-        .position(|p| !p.iter().all(|c| c.is_finite()))
-    {
-        let (x, y) = (i as u32 % image.width, i as u32 / image.width);
-        anyhow::bail!("the image is not finite at pixel ({x}, {y}): the film's sums overflowed");
-    }
-    active.seq += 1;
-    let seq = active.seq;
-    let tile = active.tile_size;
-    let (tx, ty) = (image.width.div_ceil(tile), image.height.div_ceil(tile));
-    let previous = active.last_image.as_ref();
-    let mut versions = Vec::with_capacity((tx * ty) as usize);
-    for t in 0..tx * ty {
-        let (x0, y0) = ((t % tx) * tile, (t / tx) * tile);
-        let changed = match previous {
-            None => true,
-            Some(prev) => (y0..(y0 + tile).min(image.height)).any(|y| {
-                let row = (y * image.width) as usize;
-                let (a, b) = (
-                    row + x0 as usize,
-                    row + (x0 + tile).min(image.width) as usize,
-                );
-                image.pixels[a..b] != prev.image.pixels[a..b]
-            }),
-        };
-        versions.push(if changed {
-            seq
-        } else {
-            previous.map_or(seq, |p| p.tile_versions[t as usize])
-        });
-    }
-    let progress = active.render.progress();
-    let frame = Arc::new(Frame::new(image, progress.spp_done, tile, versions));
-    active.last_image = Some(frame.clone());
-    active.last_publish = Some(Instant::now());
-    let (w, h) = (
-        active.render.settings().width,
-        active.render.settings().height,
-    );
-    active
-        .job
-        .update(|i| set_progress(i, &progress, w, h), Some(frame));
-    Ok(())
 }
 
 #[cfg(test)]

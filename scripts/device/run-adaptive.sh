@@ -1,0 +1,19 @@
+#!/bin/bash
+# Runs on the device machine (staged by scripts/device/stage.sh): adaptive
+# against uniform sampling, the time each takes to every quick-suite scene's
+# relMSE target at 512x512 (`caustic bench --adaptive`). $OUT gets
+# adaptive.json and the summary; docs/benchmarks.md, "Adaptive sampling",
+# takes the table.
+set -u
+for f in .gl/*.deb; do dpkg -x "$f" /; done
+ldconfig
+export XDG_RUNTIME_DIR=/tmp
+D=.dev/device B=/tmp/caustic
+gunzip -c $D/caustic.gz > $B; chmod +x $B
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
+timeout ${ADAPTIVE_SECONDS:-240} $B --adapter gpu bench --assets $D/assets --suite quick --size 512 \
+    --max-spp 256 --no-ablations --adaptive -o /tmp/adaptive > $OUT/adaptive.log 2>&1
+echo "adaptive bench rc $? at $SECONDS"
+cp /tmp/adaptive/results.json $OUT/adaptive.json
+cp /tmp/adaptive/summary.md $OUT/adaptive-summary.md
+cat /tmp/adaptive/summary.md

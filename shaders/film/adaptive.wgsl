@@ -1,0 +1,112 @@
+// Adaptive sampling's check (src/render/adaptive.rs): each tile's estimated
+// relMSE from the film's per-pixel sums and sums of squares, then the list
+// of pixels of the tiles still above the noise threshold, tile by tile, for
+// the integrators' next passes (frame.wgsl's pass_pixel).
+
+// Tile side in pixels: ADAPTIVE_TILE in src/render/adaptive.rs.
+const TILE: u32 = 16u;
+// The relMSE's epsilon (REL_MSE_EPSILON in src/metrics.rs): dark pixels
+// count their absolute error, as the bench's relMSE does.
+const REL_MSE_EPSILON: f32 = 1e-2;
+const NOT_LISTED: u32 = 0xffffffffu;
+
+struct TileParams {
+    width: u32,
+    height: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    // Tiles at or below it stop; negative lists every tile.
+    threshold: f32,
+    _pad_a: u32,
+    _pad_b: u32,
+    _pad_c: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: TileParams;
+@group(0) @binding(1) var<storage, read> film_sum: array<vec4f>;
+@group(0) @binding(2) var<storage, read> film_sum_sq: array<vec4f>;
+// Estimated relMSE of each tile's mean (the mean over its pixels and channels).
+@group(0) @binding(3) var<storage, read_write> tile_error: array<f32>;
+// Where each listed tile's pixels start in active_pixels (NOT_LISTED: stopped).
+@group(0) @binding(4) var<storage, read_write> tile_base: array<u32>;
+// [0]: pixels listed, [1]: tiles listed.
+@group(0) @binding(5) var<storage, read_write> listed: array<u32, 2>;
+@group(0) @binding(6) var<storage, read_write> active_pixels: array<u32>;
+
+var<workgroup> partial: array<f32, 256>;
+
+// The estimated relMSE of a pixel's mean: per channel the variance of the
+// mean (sample variance / n) over mean^2 + eps. A pixel with fewer than two
+// samples has no estimate and counts as unconverged.
+fn pixel_error(p: u32) -> f32 {
+    let s = film_sum[p];
+    let n = s.w;
+    if (n < 2.0) {
+        return 3.4e38;
+    }
+    let mean = s.xyz / n;
+    let variance = max((film_sum_sq[p].xyz - n * mean * mean) / (n - 1.0), vec3f(0.0));
+    let e = variance / n / (mean * mean + vec3f(REL_MSE_EPSILON));
+    return (e.x + e.y + e.z) / 3.0;
+}
+
+fn tile_extent(tile: u32) -> vec4u {
+    let x0 = (tile % params.tiles_x) * TILE;
+    let y0 = (tile / params.tiles_x) * TILE;
+    return vec4u(x0, y0, min(TILE, params.width - x0), min(TILE, params.height - y0));
+}
+
+// One workgroup per tile: the mean of its pixels' estimates.
+@compute @workgroup_size(16, 16, 1)
+fn tile_errors(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_index) lid: u32, @builtin(local_invocation_id) local: vec3u) {
+    let tile = group.y * params.tiles_x + group.x;
+    let t = tile_extent(tile);
+    var e = 0.0;
+    if (local.x < t.z && local.y < t.w) {
+        e = min(pixel_error((t.y + local.y) * params.width + t.x + local.x), 1e30);
+    }
+    partial[lid] = e;
+    workgroupBarrier();
+    for (var stride = 128u; stride > 0u; stride /= 2u) {
+        if (lid < stride) {
+            partial[lid] += partial[lid + stride];
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        tile_error[tile] = partial[0] / f32(t.z * t.w);
+    }
+}
+
+// One thread: the tiles above the threshold in order, and where each one's
+// pixels start in the list.
+@compute @workgroup_size(1, 1, 1)
+fn list_tiles() {
+    var pixels = 0u;
+    var tiles = 0u;
+    for (var tile = 0u; tile < params.tiles_x * params.tiles_y; tile++) {
+        if (tile_error[tile] > params.threshold) {
+            let t = tile_extent(tile);
+            tile_base[tile] = pixels;
+            pixels += t.z * t.w;
+            tiles += 1u;
+        } else {
+            tile_base[tile] = NOT_LISTED;
+        }
+    }
+    listed[0] = pixels;
+    listed[1] = tiles;
+}
+
+// One thread per pixel of the image (16x16 workgroups, one per tile): a
+// listed tile's pixels, row by row within it.
+@compute @workgroup_size(16, 16, 1)
+fn list_pixels(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_id) local: vec3u) {
+    let tile = group.y * params.tiles_x + group.x;
+    let base = tile_base[tile];
+    let t = tile_extent(tile);
+    if (base == NOT_LISTED || local.x >= t.z || local.y >= t.w) {
+        return;
+    }
+    active_pixels[base + local.y * t.z + local.x] = (t.y + local.y) * params.width + t.x + local.x;
+}

@@ -1,0 +1,360 @@
+//! Adaptive sampling: after `min_spp`, tiles of ADAPTIVE_TILE² pixels whose
+//! estimated relMSE is at or below the noise threshold stop taking samples.
+//! A check (shaders/film/adaptive.wgsl) estimates every tile's error from
+//! the film's per-pixel sums and sums of squares and lists the pixels of the
+//! tiles still above it; the integrators' passes then cover that list (the
+//! ADAPTIVE shader def, frame.wgsl's `pass_pixel`) instead of image rows, so
+//! the wavefront's path pool fills with active pixels only. The film counts
+//! each pixel's samples, so the mean image needs nothing more.
+//!
+//! The estimate comes from the same samples it stops (docs/benchmarks.md,
+//! "Adaptive sampling", measures what that costs in bias).
+
+use super::GpuContext;
+use crate::film::Film;
+use crate::gpu::bindings::{bind_buffers, storage_entry, uniform_entry};
+use crate::gpu::readback::read_buffers;
+use crate::gpu::shaders::{ADAPTIVE_TILES, compute_pipeline};
+use anyhow::Result;
+use bytemuck::{Pod, Zeroable};
+
+/// Tile side in pixels (`TILE` in the shader).
+pub const ADAPTIVE_TILE: u32 = 16;
+/// Samples every pixel takes before its tile may stop, unless set.
+pub const DEFAULT_MIN_SPP: u32 = 16;
+
+/// The noise threshold and when it starts to apply.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdaptiveSettings {
+    /// A tile stops once its estimated relMSE is at most this.
+    pub noise_threshold: f32,
+    /// Samples every pixel takes first.
+    pub min_spp: u32,
+}
+
+impl AdaptiveSettings {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.noise_threshold.is_finite() && self.noise_threshold > 0.0) {
+            return Err(format!(
+                "noise_threshold must be a positive number, got {}",
+                self.noise_threshold
+            ));
+        }
+        if self.min_spp < 2 {
+            return Err(format!(
+                "min_spp must be at least 2 (a variance needs two samples), got {}",
+                self.min_spp
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Where adaptive sampling stands, for progress and summaries.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AdaptiveStats {
+    pub tiles: u32,
+    pub active_tiles: u32,
+    pub active_pixels: u32,
+    /// Pixel-samples rendered (what a uniform render of `spp` would spend
+    /// is width x height x spp).
+    pub samples_spent: u64,
+    /// The image's estimated relMSE at the last check: the mean of the
+    /// tiles' estimates weighted by their pixels.
+    pub estimated_rel_mse: f64,
+    pub checks: u32,
+}
+
+/// What a checkpoint keeps of adaptive sampling: the tiles' estimates at
+/// the last check (which chose the pixels still sampled) and when the next
+/// check comes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdaptiveResume {
+    pub tile_errors: Vec<f32>,
+    pub next_check: u32,
+    pub stats: AdaptiveStats,
+}
+
+/// `TileParams` in shaders/film/adaptive.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct GpuTileParams {
+    width: u32,
+    height: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    threshold: f32,
+    _pad: [u32; 3],
+}
+
+/// The GPU side of adaptive sampling for one film.
+pub struct AdaptiveSampler {
+    pub settings: AdaptiveSettings,
+    width: u32,
+    height: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    params: wgpu::Buffer,
+    tile_error: wgpu::Buffer,
+    listed: wgpu::Buffer,
+    /// The pixels still sampled, tile by tile (group 2, binding 1 of the passes).
+    pub active_pixel_list: wgpu::Buffer,
+    group: wgpu::BindGroup,
+    tile_errors: wgpu::ComputePipeline,
+    list_tiles: wgpu::ComputePipeline,
+    list_pixels: wgpu::ComputePipeline,
+    /// The spp at which the next check runs.
+    next_check: u32,
+    pub stats: AdaptiveStats,
+}
+
+impl AdaptiveSampler {
+    pub fn new(ctx: &GpuContext, film: &Film, settings: AdaptiveSettings) -> Result<Self> {
+        let (width, height) = (film.width, film.height);
+        let (tiles_x, tiles_y) = (
+            width.div_ceil(ADAPTIVE_TILE),
+            height.div_ceil(ADAPTIVE_TILE),
+        );
+        let tiles = (tiles_x * tiles_y) as u64;
+        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+        let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let params = buffer(
+            "adaptive params",
+            std::mem::size_of::<GpuTileParams>() as u64,
+            wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        );
+        let tile_error = buffer(
+            "tile errors",
+            tiles * 4,
+            storage | wgpu::BufferUsages::COPY_DST,
+        );
+        let tile_base = buffer("tile bases", tiles * 4, storage);
+        let listed = buffer("listed", 8, storage);
+        let active_pixel_list = buffer("active pixels", width as u64 * height as u64 * 4, storage);
+        let layout = ctx
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("adaptive"),
+                entries: &[
+                    uniform_entry(0),
+                    storage_entry(1, true),
+                    storage_entry(2, true),
+                    storage_entry(3, false),
+                    storage_entry(4, false),
+                    storage_entry(5, false),
+                    storage_entry(6, false),
+                ],
+            });
+        let (sum, sum_sq) = film.sums();
+        let group = bind_buffers(
+            &ctx.device,
+            "adaptive",
+            &layout,
+            &[
+                &params,
+                sum,
+                sum_sq,
+                &tile_error,
+                &tile_base,
+                &listed,
+                &active_pixel_list,
+            ],
+        );
+        let pipeline_layout = ctx
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("adaptive"),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+        let pipeline = |entry: &str| {
+            compute_pipeline(&ctx.device, &ADAPTIVE_TILES, &[], entry, &pipeline_layout)
+        };
+        let mut sampler = AdaptiveSampler {
+            settings,
+            width,
+            height,
+            tiles_x,
+            tiles_y,
+            params,
+            tile_error,
+            listed,
+            active_pixel_list,
+            group,
+            tile_errors: pipeline("tile_errors")?,
+            list_tiles: pipeline("list_tiles")?,
+            list_pixels: pipeline("list_pixels")?,
+            next_check: settings.min_spp,
+            stats: AdaptiveStats {
+                tiles: tiles as u32,
+                ..Default::default()
+            },
+        };
+        // Every pixel, tile by tile, until the first check.
+        sampler.list(ctx, -1.0, true)?;
+        sampler.stats.checks = 0;
+        Ok(sampler)
+    }
+
+    /// The state a checkpoint keeps (reads the tile estimates back).
+    pub fn resume_state(&self, ctx: &GpuContext) -> Result<AdaptiveResume> {
+        let tiles = (self.tiles_x * self.tiles_y) as u64;
+        let data = read_buffers(ctx, &[(&self.tile_error, tiles * 4)])?;
+        Ok(AdaptiveResume {
+            tile_errors: bytemuck::pod_collect_to_vec(&data[0]),
+            next_check: self.next_check,
+            stats: self.stats,
+        })
+    }
+
+    /// Lists the pixels the saved estimates chose, as the last check before
+    /// the checkpoint did; returns how many.
+    pub fn resume(&mut self, ctx: &GpuContext, saved: &AdaptiveResume) -> Result<u32> {
+        anyhow::ensure!(
+            saved.tile_errors.len() == (self.tiles_x * self.tiles_y) as usize,
+            "the saved adaptive state has {} tiles, the film {}",
+            saved.tile_errors.len(),
+            self.tiles_x * self.tiles_y
+        );
+        ctx.queue.write_buffer(
+            &self.tile_error,
+            0,
+            bytemuck::cast_slice(&saved.tile_errors),
+        );
+        let checks = saved.stats.checks;
+        let pixels = self.list(ctx, self.settings.noise_threshold, false)?;
+        self.next_check = saved.next_check;
+        self.stats = AdaptiveStats {
+            active_pixels: pixels,
+            checks,
+            ..saved.stats
+        };
+        Ok(pixels)
+    }
+
+    /// The sample count of the next check.
+    pub fn next_check(&self) -> u32 {
+        self.next_check
+    }
+
+    /// Whether a check is due once every active pixel has `spp` samples.
+    pub fn due(&self, spp: u32) -> bool {
+        spp >= self.next_check && self.stats.active_pixels > 0
+    }
+
+    /// Estimates every tile's error, lists the pixels of the tiles above the
+    /// threshold and returns how many there are; the next check comes after
+    /// a fifth more samples.
+    pub fn check(&mut self, ctx: &GpuContext, spp: u32) -> Result<u32> {
+        self.next_check = (spp + spp.div_ceil(5)).max(spp + 1);
+        self.list(ctx, self.settings.noise_threshold, true)
+    }
+
+    /// Adds a pass's pixel-samples to the count spent.
+    pub fn record(&mut self, pixel_samples: u64) {
+        self.stats.samples_spent += pixel_samples;
+    }
+
+    /// Lists the pixels of the tiles above `threshold`, estimating the
+    /// tiles' errors first (`estimate`) or taking those in the buffer.
+    fn list(&mut self, ctx: &GpuContext, threshold: f32, estimate: bool) -> Result<u32> {
+        let params = GpuTileParams {
+            width: self.width,
+            height: self.height,
+            tiles_x: self.tiles_x,
+            tiles_y: self.tiles_y,
+            threshold,
+            _pad: [0; 3],
+        };
+        ctx.queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("adaptive check"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.group, &[]);
+            if estimate {
+                pass.set_pipeline(&self.tile_errors);
+                pass.dispatch_workgroups(self.tiles_x, self.tiles_y, 1);
+            }
+            pass.set_pipeline(&self.list_tiles);
+            pass.dispatch_workgroups(1, 1, 1);
+            pass.set_pipeline(&self.list_pixels);
+            pass.dispatch_workgroups(self.tiles_x, self.tiles_y, 1);
+        }
+        ctx.queue.submit([encoder.finish()]);
+        let tiles = (self.tiles_x * self.tiles_y) as u64;
+        let data = read_buffers(ctx, &[(&self.listed, 8), (&self.tile_error, tiles * 4)])?;
+        let listed: Vec<u32> = bytemuck::pod_collect_to_vec(&data[0]);
+        let errors: Vec<f32> = bytemuck::pod_collect_to_vec(&data[1]);
+        self.stats.active_pixels = listed[0];
+        self.stats.active_tiles = listed[1];
+        self.stats.estimated_rel_mse = self.weighted_error(&errors);
+        self.stats.checks += 1;
+        Ok(listed[0])
+    }
+
+    /// The tiles' estimates weighted by their pixels (edge tiles are smaller).
+    fn weighted_error(&self, errors: &[f32]) -> f64 {
+        let mut sum = 0.0;
+        for (tile, &e) in errors.iter().enumerate() {
+            let tile = tile as u32;
+            let w = ADAPTIVE_TILE.min(self.width - (tile % self.tiles_x) * ADAPTIVE_TILE);
+            let h = ADAPTIVE_TILE.min(self.height - (tile / self.tiles_x) * ADAPTIVE_TILE);
+            sum += e as f64 * (w * h) as f64;
+        }
+        sum / (self.width as f64 * self.height as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_and_constants_match_the_shader() {
+        let wgsl = crate::gpu::reflect::Reflected::compose(&ADAPTIVE_TILES, &[]);
+        assert_eq!(
+            wgsl.struct_layout(None, "TileParams"),
+            crate::rust_layout!(GpuTileParams {
+                width,
+                height,
+                tiles_x,
+                tiles_y,
+                threshold,
+            })
+        );
+        wgsl.assert_constants(None, &[("TILE", ADAPTIVE_TILE as u64)]);
+    }
+
+    #[test]
+    fn settings_are_checked() {
+        let ok = AdaptiveSettings {
+            noise_threshold: 1e-3,
+            min_spp: 16,
+        };
+        assert!(ok.validate().is_ok());
+        for bad in [
+            AdaptiveSettings {
+                noise_threshold: 0.0,
+                ..ok
+            },
+            AdaptiveSettings {
+                noise_threshold: f32::NAN,
+                ..ok
+            },
+            AdaptiveSettings { min_spp: 1, ..ok },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+    }
+}

@@ -1,0 +1,181 @@
+//! Adaptive sampling (src/render/adaptive.rs): tiles stop where the image
+//! has converged, the rest keep sampling, the threshold holds, and the
+//! image stays unbiased.
+
+use crate::common::{gpu, grand_mean, load, native, repo};
+use caustic::film::FilmSnapshot;
+use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
+use caustic::render::{AdaptiveSettings, AdaptiveStats, IntegratorKind, RenderSettings, render};
+use caustic::scene::Scene;
+
+fn adaptive(noise_threshold: f32, min_spp: u32) -> Option<AdaptiveSettings> {
+    Some(AdaptiveSettings {
+        noise_threshold,
+        min_spp,
+    })
+}
+
+fn render_with(scene: &Scene, settings: RenderSettings) -> (FilmSnapshot, Option<AdaptiveStats>) {
+    let ctx = gpu();
+    let (film, stats) = render(&ctx, scene, settings).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(stats.non_finite, 0);
+    (film, stats.adaptive)
+}
+
+fn samples_at(film: &FilmSnapshot, x: u32, y: u32) -> u32 {
+    film.sum[(y * film.width + x) as usize][3] as u32
+}
+
+/// Left half of the view a constant emitter (every sample the same), right
+/// half a wall lit by an area light out of view (noisy).
+fn half_constant_half_noisy() -> Scene {
+    native(
+        r#"{
+        "camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "up": [0, 1, 0], "vfov": 60},
+        "render": {"max_depth": 4},
+        "materials": {
+            "glow": {"type": "emissive", "emission": [1, 1, 1]},
+            "wall": {"type": "diffuse", "albedo": [0.8, 0.8, 0.8]},
+            "lamp": {"type": "emissive", "emission": [20, 20, 20]}
+        },
+        "shapes": [
+            {"type": "quad", "corner": [-10, -10, 0], "edge_u": [10, 0, 0], "edge_v": [0, 20, 0], "material": "glow"},
+            {"type": "quad", "corner": [0, -10, 0], "edge_u": [10, 0, 0], "edge_v": [0, 20, 0], "material": "wall"},
+            {"type": "quad", "corner": [2, -0.5, 2], "edge_u": [0, 1, 0], "edge_v": [1, 0, 0], "material": "lamp"}
+        ]
+    }"#,
+    )
+}
+
+#[test]
+fn converged_tiles_stop_at_min_spp_and_noisy_ones_go_on() {
+    let scene = half_constant_half_noisy();
+    for integrator in [IntegratorKind::Megakernel, IntegratorKind::Wavefront] {
+        let settings = RenderSettings {
+            width: 64,
+            height: 32,
+            spp: 64,
+            integrator,
+            adaptive: adaptive(1e-9, 8),
+            ..RenderSettings::default()
+        };
+        let (film, stats) = render_with(&scene, settings);
+        let stats = stats.expect("adaptive stats");
+        for y in 0..32 {
+            for x in 0..16 {
+                assert_eq!(
+                    samples_at(&film, x, y),
+                    8,
+                    "{integrator:?}: constant pixel ({x}, {y})"
+                );
+            }
+            for x in 48..64 {
+                assert_eq!(
+                    samples_at(&film, x, y),
+                    64,
+                    "{integrator:?}: noisy pixel ({x}, {y})"
+                );
+            }
+        }
+        // The constant half is what it emits, sample for sample.
+        let mean = film.mean();
+        assert!((mean.pixels[5 * 64 + 3][1] - 1.0).abs() < 1e-6);
+        assert_eq!(stats.tiles, 8);
+        // The two left columns of tiles stopped, at least the right two did not.
+        assert!(
+            stats.active_tiles <= 4 && stats.active_tiles >= 2,
+            "{stats:?}"
+        );
+        let uniform = 64 * 32 * 64;
+        assert!(stats.samples_spent < uniform, "{stats:?}");
+    }
+}
+
+/// A threshold no tile meets: every pixel gets every sample, and the image
+/// is the uniform render's (up to the order passes summed the samples in).
+#[test]
+fn an_unreachable_threshold_renders_the_uniform_image() {
+    let scene = load(&repo("scenes/cornell_box.json"));
+    let base = RenderSettings {
+        width: 32,
+        height: 32,
+        spp: 32,
+        integrator: IntegratorKind::Wavefront,
+        ..RenderSettings::default()
+    };
+    let (uniform, _) = render_with(&scene, base.clone());
+    let (listed, stats) = render_with(
+        &scene,
+        RenderSettings {
+            adaptive: adaptive(1e-12, 4),
+            ..base
+        },
+    );
+    assert_eq!(listed.min_samples(), 32);
+    assert_eq!(stats.unwrap().samples_spent, 32 * 32 * 32);
+    let (a, b) = (uniform.mean(), listed.mean());
+    for (p, q) in a.pixels.iter().zip(&b.pixels) {
+        for c in 0..3 {
+            let tolerance = 1e-5 * p[c].abs().max(1e-3);
+            assert!((p[c] - q[c]).abs() <= tolerance, "{p:?} vs {q:?}");
+        }
+    }
+}
+
+/// Against a high-spp reference: the image's relMSE is at the threshold's
+/// level (within the estimate's own error) and its mean is unbiased. The
+/// Lambertian box: where caustics make the radiance heavy-tailed (the glass
+/// and mirror box) the sample variance understates the error at any spp
+/// (docs/benchmarks.md, "Adaptive sampling").
+#[test]
+fn the_threshold_holds_and_the_mean_stays_unbiased() {
+    let scene = load(&repo("scenes/cornell_lambert.json"));
+    let base = RenderSettings {
+        width: 48,
+        height: 48,
+        spp: 512,
+        integrator: IntegratorKind::Wavefront,
+        seed: 7,
+        ..RenderSettings::default()
+    };
+    let (reference, _) = render_with(&scene, base.clone());
+    let threshold = 0.005;
+    let (film, stats) = render_with(
+        &scene,
+        RenderSettings {
+            adaptive: adaptive(threshold, 16),
+            seed: 1,
+            ..base
+        },
+    );
+    let stats = stats.unwrap();
+    assert!(
+        stats.samples_spent < 48 * 48 * 512 / 2,
+        "most tiles should stop well before 512 spp: {stats:?}"
+    );
+    assert!(stats.estimated_rel_mse <= threshold as f64, "{stats:?}");
+    // The measured error includes the reference's own.
+    let reference_error = estimated_rel_mse(&reference);
+    let measured = rel_mse(&film.mean(), &reference.mean(), REL_MSE_EPSILON);
+    assert!(
+        measured <= 1.5 * threshold as f64 + reference_error,
+        "relMSE {measured} against the reference (its own {reference_error}), threshold {threshold}"
+    );
+    let (m, se) = grand_mean(&film);
+    let (r, se_r) = grand_mean(&reference);
+    let z = (m - r) / (se * se + se_r * se_r).sqrt();
+    assert!(z.abs() < 4.0, "mean {m} against {r}: z = {z}");
+}
+
+/// The relMSE a film's own variance predicts for its mean image.
+fn estimated_rel_mse(film: &FilmSnapshot) -> f64 {
+    let mean = film.mean();
+    let var = film.variance_of_mean();
+    let mut sum = 0.0;
+    for (m, v) in mean.pixels.iter().zip(&var.pixels) {
+        for c in 0..3 {
+            sum += v[c] as f64 / ((m[c] * m[c]) as f64 + REL_MSE_EPSILON);
+        }
+    }
+    sum / (3.0 * mean.pixels.len() as f64)
+}
