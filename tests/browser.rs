@@ -206,6 +206,47 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
     }
     assert!(finished, "the canvas never filled to 100%: {last}");
     assert_eq!(last["width"], 48);
+
+    // Adaptive sampling: the threshold field, and the overlay of the tiles
+    // still sampled (3 x 2 tiles of 16 pixels at 48 x 32).
+    browser
+        .eval(
+            "document.querySelector('[name=spp]').value = 64;
+             document.querySelector('[name=noise_threshold]').value = 0.05;
+             document.getElementById('show-tiles').click();
+             document.querySelector('#submit button').click(); true",
+        )
+        .await;
+    let mut adaptive = Value::Null;
+    for _ in 0..600 {
+        adaptive = browser
+            .eval(
+                "(() => { const m = document.getElementById('mask');
+                  return { text: document.getElementById('progress-text').textContent, hidden: m.hidden,
+                           tiles: m.width * m.height, active: m.dataset.active,
+                           error: document.getElementById('error').textContent }; })()",
+            )
+            .await;
+        assert_eq!(
+            adaptive["error"], "",
+            "the viewer shows an error: {adaptive}"
+        );
+        let text = adaptive["text"].as_str().unwrap_or("");
+        if text.starts_with("done") && text.contains("tiles active") {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(
+        adaptive["text"]
+            .as_str()
+            .unwrap()
+            .contains("/6 tiles active"),
+        "{adaptive}"
+    );
+    assert_eq!(adaptive["hidden"], false, "{adaptive}");
+    assert_eq!(adaptive["tiles"], 6, "{adaptive}");
+    assert!(adaptive["active"].is_string(), "{adaptive}");
     drop(browser);
     server.stop().await.unwrap();
 }

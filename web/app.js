@@ -10,6 +10,7 @@ const ctx2d = canvas.getContext("2d");
 let selected = null;
 let socket = null;
 let chosenFiles = [];
+let lastProgress = null;
 
 function authHeaders() {
   return token ? { Authorization: `Bearer ${token}` } : {};
@@ -31,14 +32,40 @@ async function errorText(r) {
   }
 }
 
+// Adaptive sampling: the tiles still sampled, one mask pixel per tile
+// (the stream's `active_tiles`: one bit per tile, hex, least significant first).
+function showActiveTiles(p) {
+  const mask = $("mask");
+  const tiles = p.active_tiles;
+  mask.hidden = !tiles || !$("show-tiles").checked;
+  if (!tiles) return;
+  mask.width = tiles.tiles_x;
+  mask.height = tiles.tiles_y;
+  const m = mask.getContext("2d");
+  const img = m.createImageData(tiles.tiles_x, tiles.tiles_y);
+  let active = 0;
+  for (let t = 0; t < tiles.tiles_x * tiles.tiles_y; t++) {
+    const byte = parseInt(tiles.bits.substr(2 * (t >> 3), 2), 16);
+    const on = (byte >> (t & 7)) & 1;
+    active += on;
+    img.data.set(on ? [240, 165, 58, 255] : [0, 0, 0, 0], 4 * t);
+  }
+  m.putImageData(img, 0, 0);
+  mask.dataset.active = String(active);
+}
+
 function showProgress(p) {
+  showActiveTiles(p);
   const done = p.spp_done || 0, target = p.spp_target || 1;
-  $("progress").value = done / target;
+  // An adaptive job may end before its spp once every tile converged.
+  $("progress").value = p.state === "done" ? 1 : done / target;
   const sps = p.samples_per_second || 0;
   const remaining = sps > 0 ? ((target - done) * canvas.width * canvas.height) / sps : NaN;
   const eta = Number.isFinite(remaining) && p.state === "running" ? `, ETA ${remaining.toFixed(0)} s` : "";
+  const a = p.adaptive;
+  const adaptive = a ? ` · ${a.active_tiles}/${a.tiles} tiles active, est. relMSE ${a.estimated_rel_mse.toExponential(2)}` : "";
   $("progress-text").textContent =
-    `${p.state} · ${done}/${target} spp · ${(sps / 1e6).toFixed(2)} Msamples/s${eta}`;
+    `${p.state} · ${done}/${target} spp · ${(sps / 1e6).toFixed(2)} Msamples/s${eta}${adaptive}`;
 }
 
 function showDownloads(job) {
@@ -66,6 +93,8 @@ async function drawTile(buffer) {
 function watch(job) {
   if (socket) socket.close();
   selected = job.id;
+  lastProgress = null;
+  $("mask").hidden = true;
   canvas.width = job.width;
   canvas.height = job.height;
   canvas.dataset.tiles = "0";
@@ -83,7 +112,7 @@ function watch(job) {
     if (typeof m.data !== "string") return void drawTile(m.data);
     const event = JSON.parse(m.data);
     if (event.job !== selected) return;
-    if (event.type === "progress") showProgress(event);
+    if (event.type === "progress") { lastProgress = event; showProgress(event); }
     if (event.type === "state") { refreshJobs(); if (event.state !== "running") getJson(`/jobs/${job.id}`).then(showDownloads); }
     if (event.type === "error") $("error").textContent = event.message;
     if (event.type === "checkpoint") getJson(`/jobs/${job.id}`).then(showDownloads);
@@ -123,6 +152,7 @@ function choose(files) {
 }
 
 $("file").onchange = (e) => choose(e.target.files);
+$("show-tiles").onchange = () => { if (lastProgress) showActiveTiles(lastProgress); };
 $("denoised").onchange = () => {
   const job = lastJobs.find((j) => j.id === selected);
   if (job) watch(job);
@@ -139,7 +169,7 @@ $("submit").onsubmit = async (e) => {
   if (!scene) return void ($("error").textContent = "choose a .glb, .gltf or .json scene first");
   const form = new FormData(e.target);
   const settings = {};
-  for (const key of ["width", "height", "spp"]) if (form.get(key)) settings[key] = Number(form.get(key));
+  for (const key of ["width", "height", "spp", "noise_threshold"]) if (form.get(key)) settings[key] = Number(form.get(key));
   if (form.get("integrator")) settings.integrator = form.get("integrator");
   const body = new FormData();
   body.append("scene", scene, scene.name);

@@ -35,10 +35,31 @@ struct TileParams {
 
 var<workgroup> partial: array<f32, 256>;
 
+fn pixel_mean(p: u32) -> vec3f {
+    let s = film_sum[p];
+    return s.xyz / max(s.w, 1.0);
+}
+
+// The mean of the pixel's neighbours (4-connected, those in the image).
+fn neighbour_mean(x: u32, y: u32) -> vec3f {
+    var sum = vec3f(0.0);
+    var n = 0.0;
+    if (x > 0u) { sum += pixel_mean(y * params.width + x - 1u); n += 1.0; }
+    if (x + 1u < params.width) { sum += pixel_mean(y * params.width + x + 1u); n += 1.0; }
+    if (y > 0u) { sum += pixel_mean((y - 1u) * params.width + x); n += 1.0; }
+    if (y + 1u < params.height) { sum += pixel_mean((y + 1u) * params.width + x); n += 1.0; }
+    return sum / max(n, 1.0);
+}
+
 // The estimated relMSE of a pixel's mean: per channel the variance of the
-// mean (sample variance / n) over mean^2 + eps. A pixel with fewer than two
-// samples has no estimate and counts as unconverged.
-fn pixel_error(p: u32) -> f32 {
+// mean (sample variance / n) over value^2 + eps, where the value is the
+// smaller of the pixel's mean and its neighbours': a rare bright sample
+// inflates the pixel's own mean as much as its variance, which would hide
+// it (the error it adds is relative to what the pixel converges to). A
+// pixel with fewer than two samples has no estimate and counts as
+// unconverged.
+fn pixel_error(x: u32, y: u32) -> f32 {
+    let p = y * params.width + x;
     let s = film_sum[p];
     let n = s.w;
     if (n < 2.0) {
@@ -46,7 +67,8 @@ fn pixel_error(p: u32) -> f32 {
     }
     let mean = s.xyz / n;
     let variance = max((film_sum_sq[p].xyz - n * mean * mean) / (n - 1.0), vec3f(0.0));
-    let e = variance / n / (mean * mean + vec3f(REL_MSE_EPSILON));
+    let value = min(mean, neighbour_mean(x, y));
+    let e = variance / n / (value * value + vec3f(REL_MSE_EPSILON));
     return (e.x + e.y + e.z) / 3.0;
 }
 
@@ -63,7 +85,7 @@ fn tile_errors(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_in
     let t = tile_extent(tile);
     var e = 0.0;
     if (local.x < t.z && local.y < t.w) {
-        e = min(pixel_error((t.y + local.y) * params.width + t.x + local.x), 1e30);
+        e = min(pixel_error(t.x + local.x, t.y + local.y), 1e30);
     }
     partial[lid] = e;
     workgroupBarrier();

@@ -4,9 +4,10 @@
 use super::convergence::{seconds_to, warmed_up};
 use super::suite::settings;
 use super::{BenchOptions, SceneResult};
-use crate::metrics::{REL_MSE_EPSILON, rel_mse};
+use crate::film::FilmSnapshot;
+use crate::metrics::{REL_MSE_EPSILON, block_z_test_images, rel_mse};
 use crate::output::Image;
-use crate::render::{AdaptiveSettings, GpuContext};
+use crate::render::{AdaptiveSettings, GpuContext, RenderSettings, RenderStats};
 use crate::scene::Scene;
 use anyhow::Result;
 use serde::Serialize;
@@ -14,8 +15,52 @@ use serde::Serialize;
 /// Thresholds tried per scene: the first is the target itself, each next
 /// one scaled by how far the previous render missed.
 const ATTEMPTS: usize = 4;
-/// Samples every pixel takes before its tile may stop.
-const MIN_SPP: u32 = 8;
+/// Every pixel takes this share of the uniform render's samples before its
+/// tile may stop (1/4): rare bright paths (caustics) must have had a chance
+/// to show in a pixel's variance.
+const MIN_SPP_SHARE: u32 = 4;
+
+/// How a render compares with the reference beyond its relMSE: bias shows
+/// as mean ratios away from 1 and blocks whose difference exceeds noise.
+#[derive(Clone, Debug, Serialize)]
+pub struct BiasCheck {
+    /// Per channel, the image's sum over the reference's.
+    pub mean_ratio: [f64; 3],
+    /// 16x16 blocks: the largest |z| of the difference over the render's
+    /// own standard error (the reference taken as exact), and the |z| a
+    /// block may reach at an overall level of 1%.
+    pub block_max_abs_z: f64,
+    pub block_z_threshold: f64,
+}
+
+impl BiasCheck {
+    fn of(film: &FilmSnapshot, reference: &Image) -> Self {
+        let mean = film.mean();
+        let mut sums = [[0.0f64; 3]; 2];
+        for (p, r) in mean.pixels.iter().zip(&reference.pixels) {
+            for c in 0..3 {
+                sums[0][c] += p[c] as f64;
+                sums[1][c] += r[c] as f64;
+            }
+        }
+        let exact = Image::new(
+            reference.width,
+            reference.height,
+            vec![[0.0; 3]; reference.pixels.len()],
+        );
+        let z = block_z_test_images(
+            (&mean, &film.variance_of_mean()),
+            (reference, &exact),
+            16,
+            0.01,
+        );
+        BiasCheck {
+            mean_ratio: std::array::from_fn(|c| sums[0][c] / sums[1][c]),
+            block_max_abs_z: z.max_abs_z,
+            block_z_threshold: z.threshold,
+        }
+    }
+}
 
 #[derive(Clone, Debug, Serialize)]
 pub struct AdaptiveAttempt {
@@ -23,28 +68,53 @@ pub struct AdaptiveAttempt {
     pub seconds: f64,
     pub rel_mse: f64,
     pub estimated_rel_mse: f64,
-    /// Pixel-samples spent over those of a uniform render of `max_spp`.
+    /// Pixel-samples spent over those of the uniform render.
     pub samples_share: f64,
     pub spp: u32,
+    pub bias: BiasCheck,
 }
 
 #[derive(Clone, Debug, Serialize)]
 pub struct AdaptiveResult {
     pub scene: String,
     pub integrator: crate::render::IntegratorKind,
+    /// The uniform render's relMSE against the reference.
     pub target_rel_mse: f64,
-    /// Uniform sampling's time to the target (from its convergence curve).
+    /// Uniform sampling's time for its `max_spp` (the faster of two runs).
     pub uniform_seconds: f64,
+    pub min_spp: u32,
     pub attempts: Vec<AdaptiveAttempt>,
     /// The first attempt at or under the target (NaN if none was).
     pub adaptive_seconds: f64,
     /// uniform_seconds / adaptive_seconds.
     pub speedup: f64,
+    /// The same checks of the uniform render, for comparison.
+    pub uniform_bias: BiasCheck,
 }
 
-/// Renders `scene` with thresholds until its relMSE against `reference`
-/// reaches the target of `measured` (the scene's convergence result), with
-/// the integrator that reached it sooner there.
+/// One render as the bench times them: an untimed warm-up sample, then the
+/// rest (`spp` in all) timed; the film and the render's statistics.
+fn timed_render(
+    ctx: &GpuContext,
+    scene: &Scene,
+    settings: RenderSettings,
+    spp: u32,
+) -> Result<(FilmSnapshot, f64, RenderStats)> {
+    let (mut job, warm_up) = warmed_up(ctx, scene, settings)?;
+    job.extend_to(spp);
+    let stats = job.run(ctx, |_| {})?;
+    Ok((
+        job.snapshot(ctx)?,
+        stats.elapsed.as_secs_f64() - warm_up,
+        stats,
+    ))
+}
+
+/// Uniform renders of `max_spp` before and after the adaptive ones (the
+/// faster counts: lavapipe's speed drifts), with the integrator that reached
+/// the scene's target sooner in its convergence run; the target is the
+/// uniform render's own relMSE. Adaptive renders try thresholds until their
+/// relMSE against `reference` reaches it.
 pub(super) fn adaptive_study(
     ctx: &GpuContext,
     scene: &Scene,
@@ -52,47 +122,53 @@ pub(super) fn adaptive_study(
     measured: &SceneResult,
     options: &BenchOptions,
 ) -> Result<AdaptiveResult> {
-    let (integrator, uniform_seconds) = measured
+    let integrator = measured
         .integrators
         .iter()
         .map(|r| (r.integrator, seconds_to(&r.points, measured.target_rel_mse)))
         .min_by(|a, b| a.1.total_cmp(&b.1))
-        .expect("two integrators");
-    let target = measured.target_rel_mse;
-    // The spp cap leaves room: adaptive sampling may spend more on the
-    // hardest tiles than the uniform render's max spp.
+        .expect("two integrators")
+        .0;
+    let uniform_settings = settings(options, integrator, 1, 6);
+    let spp = 1 + options.max_spp;
+    let (uniform, first_seconds, _) = timed_render(ctx, scene, uniform_settings.clone(), spp)?;
+    let target = rel_mse(&uniform.mean(), reference, REL_MSE_EPSILON);
+    // The cap leaves room: adaptive sampling may spend more on the hardest
+    // tiles than the uniform render's spp.
     let cap = 4 * options.max_spp;
+    let min_spp = (options.max_spp / MIN_SPP_SHARE).max(2);
     let mut threshold = target as f32;
     let mut attempts = Vec::new();
     for _ in 0..ATTEMPTS {
-        let s = crate::render::RenderSettings {
+        let s = RenderSettings {
             adaptive: Some(AdaptiveSettings {
                 noise_threshold: threshold,
-                min_spp: MIN_SPP,
+                min_spp,
             }),
             ..settings(options, integrator, 1, 5)
         };
-        let (mut job, warm_up) = warmed_up(ctx, scene, s)?;
-        job.extend_to(cap);
-        let stats = job.run(ctx, |_| {})?;
+        let (film, seconds, stats) = timed_render(ctx, scene, s, cap)?;
         let adaptive = stats.adaptive.unwrap_or_default();
-        let err = rel_mse(&job.mean(ctx)?, reference, REL_MSE_EPSILON);
-        let uniform_samples = (options.size as f64).powi(2) * options.max_spp as f64;
+        let err = rel_mse(&film.mean(), reference, REL_MSE_EPSILON);
+        let uniform_samples = (options.size as f64).powi(2) * spp as f64;
         attempts.push(AdaptiveAttempt {
             noise_threshold: threshold,
-            seconds: stats.elapsed.as_secs_f64() - warm_up,
+            seconds,
             rel_mse: err,
             estimated_rel_mse: adaptive.estimated_rel_mse,
             samples_share: adaptive.samples_spent as f64 / uniform_samples,
             spp: stats.spp,
+            bias: BiasCheck::of(&film, reference),
         });
         if err <= target {
             break;
         }
-        // The estimate leaves out the reference's error and what fireflies
-        // not yet sampled add: aim lower by the miss.
+        // The estimate leaves out the reference's error and what rare
+        // bright paths not yet sampled add: aim lower by the miss.
         threshold *= (0.9 * target / err) as f32;
     }
+    let (_, second_seconds, _) = timed_render(ctx, scene, uniform_settings, spp)?;
+    let uniform_seconds = first_seconds.min(second_seconds);
     let adaptive_seconds = attempts
         .iter()
         .find(|a| a.rel_mse <= target)
@@ -102,8 +178,10 @@ pub(super) fn adaptive_study(
         integrator,
         target_rel_mse: target,
         uniform_seconds,
+        min_spp,
         attempts,
         adaptive_seconds,
         speedup: uniform_seconds / adaptive_seconds,
+        uniform_bias: BiasCheck::of(&uniform, reference),
     })
 }

@@ -15,7 +15,7 @@ mod report;
 mod studies;
 mod suite;
 
-pub use adaptive::{AdaptiveAttempt, AdaptiveResult};
+pub use adaptive::{AdaptiveAttempt, AdaptiveResult, BiasCheck};
 pub use report::{
     Ablation, AutoCheck, BenchReport, DenoiseResult, DenoiseTiming, IntegratorResult, Point,
     RayCounts, SceneResult,

@@ -206,8 +206,9 @@ pub(super) fn summary(report: &BenchReport) -> String {
     }
     if !report.adaptive.is_empty() {
         md.push_str(
-            "\nAdaptive sampling to each scene's relMSE target (the convergence table's; \
-             seconds of the first threshold that reached it):\n\n",
+            "\nAdaptive sampling to the relMSE of a uniform render of max spp (the \
+             faster of two uniform runs interleaved with the adaptive ones; seconds of \
+             the first threshold that reached it):\n\n",
         );
         adaptive_table(report).write(&mut md);
     }
@@ -391,10 +392,12 @@ fn adaptive_table(report: &BenchReport) -> Table {
         "scene",
         "integrator",
         "target relMSE",
+        "min spp",
         "uniform s",
         "adaptive s",
         "speed-up",
-        "thresholds tried: relMSE (estimate), samples share",
+        "thresholds tried: relMSE (estimate), samples share, mean ratio G, block max z",
+        "uniform: mean ratio G, block max z (limit)",
     ]);
     for a in &report.adaptive {
         let tried: Vec<String> = a
@@ -402,8 +405,13 @@ fn adaptive_table(report: &BenchReport) -> Table {
             .iter()
             .map(|t| {
                 format!(
-                    "{:.2e}: {:.2e} ({:.2e}), {:.2}",
-                    t.noise_threshold, t.rel_mse, t.estimated_rel_mse, t.samples_share
+                    "{:.2e}: {:.2e} ({:.2e}), {:.2}, {:.4}, {:.1}",
+                    t.noise_threshold,
+                    t.rel_mse,
+                    t.estimated_rel_mse,
+                    t.samples_share,
+                    t.bias.mean_ratio[1],
+                    t.bias.block_max_abs_z
                 )
             })
             .collect();
@@ -411,10 +419,17 @@ fn adaptive_table(report: &BenchReport) -> Table {
             a.scene.clone(),
             format!("{:?}", a.integrator),
             format!("{:.2e}", a.target_rel_mse),
+            a.min_spp.to_string(),
             format!("{:.3}", a.uniform_seconds),
             format!("{:.3}", a.adaptive_seconds),
             format!("{:.2}x", a.speedup),
             tried.join("; "),
+            format!(
+                "{:.4}, {:.1} ({:.1})",
+                a.uniform_bias.mean_ratio[1],
+                a.uniform_bias.block_max_abs_z,
+                a.uniform_bias.block_z_threshold
+            ),
         ]);
     }
     table

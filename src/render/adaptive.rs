@@ -65,6 +65,27 @@ pub struct AdaptiveStats {
     pub checks: u32,
 }
 
+/// Which tiles still take samples, for viewers.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ActiveTiles {
+    pub tile: u32,
+    pub tiles_x: u32,
+    pub tiles_y: u32,
+    /// One bit per tile, row-major, least significant bit first.
+    pub bits: Vec<u8>,
+}
+
+impl ActiveTiles {
+    pub fn is_active(&self, tile: usize) -> bool {
+        self.bits[tile / 8] >> (tile % 8) & 1 == 1
+    }
+
+    /// The bits as lowercase hex, two digits a byte (the stream's `active_tiles`).
+    pub fn hex(&self) -> String {
+        self.bits.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
 /// What a checkpoint keeps of adaptive sampling: the tiles' estimates at
 /// the last check (which chose the pixels still sampled) and when the next
 /// check comes.
@@ -105,6 +126,9 @@ pub struct AdaptiveSampler {
     list_pixels: wgpu::ComputePipeline,
     /// The spp at which the next check runs.
     next_check: u32,
+    /// The tiles' estimates at the last check, and the threshold it used.
+    last_errors: Vec<f32>,
+    threshold_in_use: f32,
     pub stats: AdaptiveStats,
 }
 
@@ -192,6 +216,8 @@ impl AdaptiveSampler {
             list_tiles: pipeline("list_tiles")?,
             list_pixels: pipeline("list_pixels")?,
             next_check: settings.min_spp,
+            last_errors: Vec::new(),
+            threshold_in_use: -1.0,
             stats: AdaptiveStats {
                 tiles: tiles as u32,
                 ..Default::default()
@@ -237,6 +263,22 @@ impl AdaptiveSampler {
             ..saved.stats
         };
         Ok(pixels)
+    }
+
+    /// The tiles the last check left sampling.
+    pub fn active_tiles(&self) -> ActiveTiles {
+        let mut bits = vec![0u8; self.last_errors.len().div_ceil(8)];
+        for (i, &e) in self.last_errors.iter().enumerate() {
+            if e > self.threshold_in_use {
+                bits[i / 8] |= 1 << (i % 8);
+            }
+        }
+        ActiveTiles {
+            tile: ADAPTIVE_TILE,
+            tiles_x: self.tiles_x,
+            tiles_y: self.tiles_y,
+            bits,
+        }
     }
 
     /// The sample count of the next check.
@@ -300,6 +342,8 @@ impl AdaptiveSampler {
         self.stats.active_tiles = listed[1];
         self.stats.estimated_rel_mse = self.weighted_error(&errors);
         self.stats.checks += 1;
+        self.last_errors = errors;
+        self.threshold_in_use = threshold;
         Ok(listed[0])
     }
 

@@ -508,6 +508,11 @@ impl RenderJob {
         }
     }
 
+    /// Under adaptive sampling, the tiles still taking samples.
+    pub fn active_tiles(&self) -> Option<adaptive::ActiveTiles> {
+        self.adaptive.as_ref().map(AdaptiveSampler::active_tiles)
+    }
+
     /// Samples dropped from the film as NaN or infinite so far.
     pub fn non_finite_samples(&self) -> u64 {
         self.non_finite

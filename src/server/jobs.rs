@@ -3,6 +3,7 @@
 
 use crate::output::Image;
 use crate::render::IntegratorKind;
+use crate::render::adaptive::ActiveTiles;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
@@ -199,6 +200,8 @@ pub struct JobView {
     pub frame: Option<Arc<Frame>>,
     /// The newest denoised checkpoint.
     pub denoised: Option<Arc<Frame>>,
+    /// Under adaptive sampling, which tiles still take samples.
+    pub active_tiles: Option<Arc<ActiveTiles>>,
 }
 
 /// One job, shared between the handlers and the worker.
@@ -229,6 +232,7 @@ impl Job {
             info: info.clone(),
             frame: None,
             denoised: None,
+            active_tiles: None,
         }));
         Arc::new(Job {
             info: Mutex::new(info),
@@ -259,6 +263,7 @@ impl Job {
                 info: v.info.clone(),
                 frame: None,
                 denoised: None,
+                active_tiles: None,
             });
         });
     }
@@ -288,6 +293,19 @@ impl Job {
     }
 
     /// Publishes a denoised checkpoint of `spp` samples.
+    /// Publishes adaptive sampling's tiles when they changed.
+    pub fn publish_active_tiles(&self, tiles: ActiveTiles) {
+        self.view.send_if_modified(|v| {
+            if v.active_tiles.as_deref() == Some(&tiles) {
+                return false;
+            }
+            let mut next = JobView::clone(v);
+            next.active_tiles = Some(Arc::new(tiles));
+            *v = Arc::new(next);
+            true
+        });
+    }
+
     pub fn publish_denoised(&self, frame: Arc<Frame>) {
         let spp = frame.spp;
         self.update(|i| i.denoised_spp = Some(spp), None);
@@ -336,6 +354,7 @@ impl Job {
                 info,
                 frame,
                 denoised: v.denoised.clone(),
+                active_tiles: v.active_tiles.clone(),
             });
         });
     }

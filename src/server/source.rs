@@ -58,6 +58,14 @@ impl Source {
         }
     }
 
+    /// Under adaptive sampling, the tiles still taking samples.
+    pub fn active_tiles(&self) -> Option<crate::render::adaptive::ActiveTiles> {
+        match self {
+            Source::Local(r) => r.active_tiles(),
+            Source::Cluster(_) => None,
+        }
+    }
+
     pub fn mean(&self, ctx: &GpuContext) -> Result<Image> {
         match self {
             Source::Local(r) => r.mean(ctx),

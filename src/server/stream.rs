@@ -117,6 +117,10 @@ async fn send_view(
         "spp_target": info.spp_target,
         "elapsed_ms": info.elapsed_ms,
         "samples_per_second": info.samples_per_second,
+        "adaptive": info.adaptive,
+        "active_tiles": view.active_tiles.as_ref().map(|t| serde_json::json!({
+            "tile": t.tile, "tiles_x": t.tiles_x, "tiles_y": t.tiles_y, "bits": t.hex(),
+        })),
     });
     send_text(socket, app, progress.to_string()).await?;
     if let Some(d) = &view.denoised

@@ -88,5 +88,8 @@ pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<(
     active
         .job
         .update(|i| set_progress(i, &progress, w, h), Some(frame));
+    if let Some(tiles) = active.render.active_tiles() {
+        active.job.publish_active_tiles(tiles);
+    }
     Ok(())
 }
