@@ -1,5 +1,6 @@
 #!/bin/bash
-# Runs on the device machine (staged by scripts/device/stage.sh): adaptive
+# Runs on the device machine (the binary staged by scripts/device/stage.sh;
+# the quick suite's assets are the repository's tests/data): adaptive
 # against uniform sampling, the time each takes to every quick-suite scene's
 # relMSE target at 512x512 (`caustic bench --adaptive`). $OUT gets
 # adaptive.json and the summary; docs/benchmarks.md, "Adaptive sampling",
@@ -11,7 +12,7 @@ export XDG_RUNTIME_DIR=/tmp
 D=.dev/device B=/tmp/caustic
 gunzip -c $D/caustic.gz > $B; chmod +x $B
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-timeout ${ADAPTIVE_SECONDS:-240} $B --adapter gpu bench --assets $D/assets --suite quick --size 512 \
+timeout ${ADAPTIVE_SECONDS:-240} $B --adapter gpu bench --assets tests/data --suite quick --size 512 \
     --max-spp 256 --no-ablations --adaptive -o /tmp/adaptive > $OUT/adaptive.log 2>&1
 echo "adaptive bench rc $? at $SECONDS"
 cp /tmp/adaptive/results.json $OUT/adaptive.json

@@ -13,7 +13,7 @@ use anyhow::Result;
 use serde::Serialize;
 
 /// Thresholds tried per scene: the first is the target itself, each next
-/// one scaled by how far the previous render missed.
+/// one scaled by how far the previous render's relMSE was from the target.
 const ATTEMPTS: usize = 4;
 /// Every pixel takes this share of the uniform render's samples before its
 /// tile may stop (1/4): rare bright paths (caustics) must have had a chance
@@ -84,7 +84,7 @@ pub struct AdaptiveResult {
     pub uniform_seconds: f64,
     pub min_spp: u32,
     pub attempts: Vec<AdaptiveAttempt>,
-    /// The first attempt at or under the target (NaN if none was).
+    /// The fastest attempt at or under the target (NaN if none was).
     pub adaptive_seconds: f64,
     /// uniform_seconds / adaptive_seconds.
     pub speedup: f64,
@@ -160,19 +160,21 @@ pub(super) fn adaptive_study(
             spp: stats.spp,
             bias: BiasCheck::of(&film, reference),
         });
-        if err <= target {
+        // Every tile at or under the threshold leaves the image under it:
+        // aim higher while the error stays under the target, lower (by the
+        // miss) once it goes over.
+        if err <= target && err >= 0.9 * target {
             break;
         }
-        // The estimate leaves out the reference's error and what rare
-        // bright paths not yet sampled add: aim lower by the miss.
-        threshold *= (0.9 * target / err) as f32;
+        threshold *= (0.95 * target / err) as f32;
     }
     let (_, second_seconds, _) = timed_render(ctx, scene, uniform_settings, spp)?;
     let uniform_seconds = first_seconds.min(second_seconds);
     let adaptive_seconds = attempts
         .iter()
-        .find(|a| a.rel_mse <= target)
-        .map_or(f64::NAN, |a| a.seconds);
+        .filter(|a| a.rel_mse <= target)
+        .map(|a| a.seconds)
+        .fold(f64::NAN, f64::min);
     Ok(AdaptiveResult {
         scene: measured.name.clone(),
         integrator,

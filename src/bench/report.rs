@@ -208,7 +208,7 @@ pub(super) fn summary(report: &BenchReport) -> String {
         md.push_str(
             "\nAdaptive sampling to the relMSE of a uniform render of max spp (the \
              faster of two uniform runs interleaved with the adaptive ones; seconds of \
-             the first threshold that reached it):\n\n",
+             the fastest threshold that reached it):\n\n",
         );
         adaptive_table(report).write(&mut md);
     }

@@ -7,8 +7,9 @@
 //! the wavefront's path pool fills with active pixels only. The film counts
 //! each pixel's samples, so the mean image needs nothing more.
 //!
-//! The estimate comes from the same samples it stops (docs/benchmarks.md,
-//! "Adaptive sampling", measures what that costs in bias).
+//! The estimate comes from the same samples it stops; docs/benchmarks.md,
+//! "Adaptive sampling", measures what that costs in bias, and how the
+//! estimate compares with the error against references.
 
 use super::GpuContext;
 use crate::film::Film;
