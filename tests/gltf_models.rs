@@ -321,3 +321,46 @@ fn normal_textures_take_their_texture_transform() {
     assert_eq!(normal.tex_coord, 1);
     assert_eq!(normal.transform, [2.0, 0.0, 0.25, 0.0, 3.0, 0.5]);
 }
+
+/// A GLB whose JSON chunk is `json` and whose other chunks are `glb`'s.
+fn with_json(glb: &[u8], json: &serde_json::Value) -> Vec<u8> {
+    let old = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let mut chunk = serde_json::to_vec(json).unwrap();
+    chunk.resize(chunk.len().next_multiple_of(4), b' ');
+    let rest = &glb[20 + old..];
+    let total = 20 + chunk.len() + rest.len();
+    let mut out = glb[..8].to_vec();
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(chunk.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&chunk);
+    out.extend_from_slice(rest);
+    out
+}
+
+/// `extensionsRequired` naming an extension caustic implements loads (the
+/// gltf crate alone refuses EXT_mesh_gpu_instancing there); one it does not
+/// is refused by name.
+#[test]
+fn required_extensions_caustic_implements_load_and_others_are_named() {
+    let glb = std::fs::read(model_path("SimpleInstancing")).unwrap();
+    let length = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + length]).unwrap();
+    let dir = Directory(PathBuf::from("."));
+    let (plain, _) = load_scene_from_bytes(&glb, &dir).unwrap();
+
+    json["extensionsRequired"] = serde_json::json!(["EXT_mesh_gpu_instancing"]);
+    let (required, _) =
+        load_scene_from_bytes(&with_json(&glb, &json), &dir).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(required.shapes.len(), plain.shapes.len());
+    assert_eq!(required.triangle_count(), plain.triangle_count());
+
+    json["extensionsRequired"] =
+        serde_json::json!(["EXT_mesh_gpu_instancing", "KHR_draco_mesh_compression"]);
+    let err = load_scene_from_bytes(&with_json(&glb, &json), &dir).unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("KHR_draco_mesh_compression") && !msg.contains("EXT_mesh_gpu_instancing"),
+        "{msg}"
+    );
+}

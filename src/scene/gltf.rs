@@ -17,18 +17,7 @@ use gltf::mesh::Mode;
 use std::collections::HashMap;
 use std::sync::Arc;
 
-/// Extensions whose meaning this loader honours (the rest are reported).
-const SUPPORTED_EXTENSIONS: &[&str] = &[
-    "KHR_texture_transform",
-    "KHR_materials_specular",
-    "KHR_materials_emissive_strength",
-    "KHR_materials_ior",
-    "KHR_materials_transmission",
-    "KHR_materials_volume",
-    "EXT_mesh_gpu_instancing",
-    "KHR_lights_punctual",
-    "KHR_materials_unlit",
-];
+use super::gltf_extensions::{SUPPORTED_EXTENSIONS, accept_requirements};
 
 pub(super) const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
 pub(super) const UNLIT_WARNING: &str =
@@ -40,13 +29,9 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         check_glb_length(bytes)?;
     }
     check_what_validation_misses(bytes)?;
-    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).context("invalid glTF")?;
+    let bytes = accept_requirements(bytes)?;
+    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(&bytes).context("invalid glTF")?;
     let mut warnings = Vec::new();
-    for ext in document.extensions_required() {
-        if !SUPPORTED_EXTENSIONS.contains(&ext) {
-            bail!("the file requires the unsupported extension {ext}");
-        }
-    }
     let unsupported: Vec<&str> = document
         .extensions_used()
         .filter(|e| !SUPPORTED_EXTENSIONS.contains(e))
