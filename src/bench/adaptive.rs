@@ -36,13 +36,7 @@ pub struct BiasCheck {
 impl BiasCheck {
     fn of(film: &FilmSnapshot, reference: &Image) -> Self {
         let mean = film.mean();
-        let mut sums = [[0.0f64; 3]; 2];
-        for (p, r) in mean.pixels.iter().zip(&reference.pixels) {
-            for c in 0..3 {
-                sums[0][c] += p[c] as f64;
-                sums[1][c] += r[c] as f64;
-            }
-        }
+        let (m, r) = (mean.mean_rgb(), reference.mean_rgb());
         let exact = Image::new(
             reference.width,
             reference.height,
@@ -55,7 +49,7 @@ impl BiasCheck {
             0.01,
         );
         BiasCheck {
-            mean_ratio: std::array::from_fn(|c| sums[0][c] / sums[1][c]),
+            mean_ratio: std::array::from_fn(|c| m[c] / r[c]),
             block_max_abs_z: z.max_abs_z,
             block_z_threshold: z.threshold,
         }

@@ -243,7 +243,10 @@ impl RenderJob {
         // that size changed its textures: as the CLI would render them.
         let shrunk_needlessly =
             !layout.downscaled_textures.is_empty() && layout.max_texel_bytes < binding;
-        if layout.texel_bytes() > binding || shrunk_needlessly {
+        // Once laid out for this size, textures that still do not fit are
+        // GpuScene::upload's error, not another layout.
+        let laid_out_elsewhere = layout.max_texel_bytes != binding;
+        if laid_out_elsewhere && (layout.texel_bytes() > binding || shrunk_needlessly) {
             tracing::info!("laying the scene out again for this device's texture binding");
             let options = LayoutOptions::for_settings(&settings, binding);
             return Self::from_layout(ctx, scene, &layout::build_with(scene, &options)?, settings);
