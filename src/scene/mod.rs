@@ -8,7 +8,6 @@ pub(crate) mod cis565;
 mod environment;
 pub use environment::EnvironmentMap;
 pub(crate) mod gltf;
-mod gltf_extensions;
 mod load;
 pub(crate) mod native;
 pub(crate) mod obj;
