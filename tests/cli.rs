@@ -323,6 +323,8 @@ fn render_warns_about_a_dark_scene_and_refuses_a_degenerate_camera() {
         "{}",
         stderr(&out)
     );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["warnings"][0]["kind"], "renders_empty", "{summary}");
     // An environment lights it: no warning.
     let lit = caustic(&[&args[..], &["--env-color", "1,1,1"]].concat());
     assert!(lit.status.success(), "{}", stderr(&lit));
@@ -342,4 +344,49 @@ fn render_warns_about_a_dark_scene_and_refuses_a_degenerate_camera() {
         "names the file: {}",
         stderr(&out)
     );
+}
+
+/// A glTF file without lights is lit by a white environment, said once as a
+/// `default_lighting` warning; given an environment on the command line it
+/// is not, and the warning is gone.
+#[test]
+fn the_default_lighting_warning_goes_when_an_environment_is_given() {
+    let dir = temp_dir("lighting");
+    let png = dir.path().join("box.png");
+    let args = [
+        "render",
+        "tests/data/gltf/Box/Box.glb",
+        "--spp",
+        "1",
+        "--width",
+        "8",
+        "--height",
+        "8",
+        "-o",
+        png.to_str().unwrap(),
+    ];
+    let kinds = |o: &Output| -> Vec<String> {
+        let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let list = summary["warnings"].as_array().unwrap().clone();
+        list.iter()
+            .map(|w| w["kind"].as_str().unwrap().to_owned())
+            .collect()
+    };
+    let unlit = caustic(&args);
+    assert!(unlit.status.success(), "{}", stderr(&unlit));
+    assert!(stderr(&unlit).contains("uniform white environment"));
+    assert!(kinds(&unlit).contains(&"default_lighting".to_owned()));
+    for extra in [
+        ["--env-color", "0.5,0.5,0.5"],
+        ["--env-map", "tests/data/hdri/studio_small_03_1k.hdr"],
+    ] {
+        let lit = caustic(&[&args[..], &extra[..]].concat());
+        assert!(lit.status.success(), "{}", stderr(&lit));
+        assert!(
+            !stderr(&lit).contains("uniform white environment"),
+            "{extra:?}: {}",
+            stderr(&lit)
+        );
+        assert!(!kinds(&lit).contains(&"default_lighting".to_owned()));
+    }
 }

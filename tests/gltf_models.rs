@@ -81,13 +81,16 @@ fn every_shared_model_loads_with_the_expected_warnings() {
         assert!(scene.triangle_count() > 0, "{model} has triangles");
         for phrase in *expected {
             assert!(
-                scene.warnings.iter().any(|w| w.contains(phrase)),
+                scene.warnings.iter().any(|w| w.message.contains(phrase)),
                 "{model}: no warning about {phrase:?} in {:?}",
                 scene.warnings
             );
         }
         for w in &scene.warnings {
-            let known = expected.iter().chain(ROUTINE).any(|p| w.contains(p));
+            let known = expected
+                .iter()
+                .chain(ROUTINE)
+                .any(|p| w.message.contains(p));
             assert!(known, "{model}: unexpected warning {w:?}");
         }
     }
@@ -274,7 +277,10 @@ fn punctual_lights_are_placed_by_their_nodes() {
     assert!((inner_cone - 0.2).abs() < 1e-6 && (outer_cone - 0.4).abs() < 1e-6);
     assert_eq!(scene.environment, Environment::None);
     assert!(
-        scene.warnings.iter().all(|w| !w.contains("extension")),
+        scene
+            .warnings
+            .iter()
+            .all(|w| !w.message.contains("extension")),
         "{:?}",
         scene.warnings
     );

@@ -339,8 +339,11 @@ fn a_gltf_camera_is_chosen_by_index_or_name() {
         (scene.camera.vfov_degrees - perspective).abs() < 1e-5,
         "the first camera by default"
     );
-    let orthographic =
-        |s: &caustic::scene::Scene| s.warnings.iter().any(|w| w.contains("orthographic"));
+    let orthographic = |s: &caustic::scene::Scene| {
+        s.warnings
+            .iter()
+            .any(|w| w.message.contains("orthographic"))
+    };
     assert!(!orthographic(&scene), "{:?}", scene.warnings);
     scene.select_camera("1").unwrap();
     assert_eq!(scene.camera.vfov_degrees, 40.0);

@@ -128,9 +128,6 @@ fn load(path: Option<&Path>) -> Result<Scene> {
                 .0
         }
     };
-    for w in &scene.warnings {
-        tracing::warn!("{w}");
-    }
     Ok(scene)
 }
 
@@ -191,11 +188,21 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     if let Some(c) = settings.environment {
         scene.environment = scene::Environment::Constant(c);
     }
+    if args.env_map.is_some() || args.env_color.is_some() {
+        // The file's missing light is no longer what lights it.
+        scene.forget_warnings(scene::WarningKind::DefaultLighting);
+    }
     // The flags changed the scene (camera, environment): its ranges again.
     scene::validate::check(&scene).context("the scene with the command's options")?;
     let aspect = settings.width as f64 / settings.height as f64;
-    for w in scene::validate::emptiness_warnings(&scene, aspect, settings.environment) {
-        eprintln!("warning: {w}");
+    let mut warnings = scene.warnings.clone();
+    warnings.extend(scene::validate::emptiness_warnings(
+        &scene,
+        aspect,
+        settings.environment,
+    ));
+    for w in &warnings {
+        eprintln!("warning: {}", w.message);
     }
 
     let ctx = GpuContext::new(adapter)?;
@@ -290,6 +297,7 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         "pipeline_ms": stats.pipeline_time.as_secs_f64() * 1e3,
         "denoise_ms": denoise_ms,
         "adaptive": stats.adaptive,
+        "warnings": warnings,
     });
     println!("{summary}");
     Ok(())

@@ -9,7 +9,9 @@
 //! - `Emitting` radiance is `RGB * EMITTANCE`.
 
 use super::shapes::{trs_degrees, unit_cube};
-use super::{Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape};
+use super::{
+    Bsdf, Camera, Environment, Material, Scene, SceneSettings, Shape, Warning, WarningKind,
+};
 use anyhow::{Context, Result, bail};
 use glam::{DMat4, DVec3, Vec3};
 use serde_json::{Map, Value};
@@ -108,7 +110,7 @@ pub fn parse(root: &Value) -> Result<Scene> {
     })
 }
 
-fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<String>) -> Result<Material> {
+fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<Warning>) -> Result<Material> {
     let def = def
         .as_object()
         .with_context(|| format!("{at}: expected an object"))?;
@@ -125,8 +127,9 @@ fn material(name: &str, def: &Value, at: &str, warnings: &mut Vec<String>) -> Re
             if let Some(r) = def.get("ROUGHNESS").and_then(Value::as_f64)
                 && r > 0.0
             {
-                warnings.push(format!(
-                    "{at}: ROUGHNESS {r} is rendered as a perfect mirror (rough specular comes with the PBR materials)"
+                warnings.push(Warning::new(
+                    WarningKind::Approximated,
+                    format!("{at}: ROUGHNESS {r} is rendered as a perfect mirror (rough specular comes with the PBR materials)"),
                 ));
             }
             let tint = match def.get("SPECRGB") {

@@ -16,6 +16,8 @@ mod shapes;
 pub use shapes::sphere_bounds;
 mod tangents;
 pub mod validate;
+mod warning;
+pub use warning::{Warning, WarningKind};
 
 pub use load::{
     SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str, load_scene_within,
@@ -380,11 +382,16 @@ pub struct Scene {
     pub lights: Vec<PunctualLight>,
     pub environment: Environment,
     pub textures: Vec<Texture>,
-    /// What the loader approximated or skipped, one sentence each.
-    pub warnings: Vec<String>,
+    /// What the loader approximated, skipped or did not use.
+    pub warnings: Vec<Warning>,
     /// Every camera the file defines, in its order (glTF: scene traversal
     /// order); `camera` is the first, or a framing of the bounds without one.
     pub cameras: Vec<NamedCamera>,
+}
+
+/// A camera's note as the warning it becomes once the camera is chosen.
+pub(crate) fn camera_note(note: String) -> Warning {
+    Warning::new(WarningKind::Approximated, note)
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -407,8 +414,8 @@ impl Scene {
                 self.camera = c.camera.clone();
                 let notes: Vec<String> =
                     self.cameras.iter().filter_map(|c| c.note.clone()).collect();
-                self.warnings.retain(|w| !notes.contains(w));
-                self.warnings.extend(c.note.clone());
+                self.warnings.retain(|w| !notes.contains(&w.message));
+                self.warnings.extend(c.note.clone().map(camera_note));
                 Ok(())
             }
             None if self.cameras.is_empty() => {
@@ -427,6 +434,11 @@ impl Scene {
                 )
             }
         }
+    }
+
+    /// Drops the warnings of `kind` (what the command's options made moot).
+    pub fn forget_warnings(&mut self, kind: WarningKind) {
+        self.warnings.retain(|w| w.kind != kind);
     }
 
     /// Triangles as rendered: an instanced mesh counts once per placement.

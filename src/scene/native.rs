@@ -516,8 +516,13 @@ fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
         asset
             .warnings
             .into_iter()
-            .filter(|w| w != super::gltf::UNLIT_WARNING && w != super::gltf::NO_CAMERA_WARNING)
-            .map(|w| format!("{name}: {w}")),
+            .filter(|w| {
+                !matches!(
+                    w.kind,
+                    super::WarningKind::DefaultLighting | super::WarningKind::DefaultCamera
+                )
+            })
+            .map(|w| super::Warning::new(w.kind, format!("{name}: {}", w.message))),
     );
 }
 

@@ -248,7 +248,12 @@ fn check_environment(environment: &Environment) -> Result<()> {
 /// What would make the image black without being an error: no light at
 /// all (`env_override`: the renderer was given an environment), or no
 /// geometry in the camera's view for an image of `aspect` (width / height).
-pub fn emptiness_warnings(scene: &Scene, aspect: f64, env_override: Option<Vec3>) -> Vec<String> {
+pub fn emptiness_warnings(
+    scene: &Scene,
+    aspect: f64,
+    env_override: Option<Vec3>,
+) -> Vec<super::Warning> {
+    let empty = |message: String| super::Warning::new(super::WarningKind::RendersEmpty, message);
     let mut warnings = Vec::new();
     let environment_lit = match (env_override, &scene.environment) {
         (Some(c), _) => c.max_element() > 0.0,
@@ -264,16 +269,16 @@ pub fn emptiness_warnings(scene: &Scene, aspect: f64, env_override: Option<Vec3>
     });
     let punctual = scene.lights.iter().any(|l| l.intensity.max_element() > 0.0);
     if !(environment_lit || used_emitter || punctual) {
-        warnings.push(
+        warnings.push(empty(
             "the scene has no light: no emitting surface, no punctual light and no environment, so it renders black"
                 .to_string(),
-        );
+        ));
     }
     match scene.bounds() {
-        None => warnings.push("the scene has no geometry".to_string()),
-        Some((lo, hi)) if !box_in_view(&scene.camera, aspect, lo, hi) => warnings.push(format!(
+        None => warnings.push(empty("the scene has no geometry".to_string())),
+        Some((lo, hi)) if !box_in_view(&scene.camera, aspect, lo, hi) => warnings.push(empty(format!(
             "no geometry is in the camera's view (the scene's bounds {lo} to {hi} are outside it)"
-        )),
+        ))),
         Some(_) => {}
     }
     warnings
@@ -336,14 +341,14 @@ mod tests {
         let w = emptiness_warnings(&scene, 1.0, None);
         assert!(
             w.iter()
-                .any(|w| w.contains("no geometry is in the camera's view")),
+                .any(|w| w.message.contains("no geometry is in the camera's view")),
             "{w:?}"
         );
         // Looking sideways out of a wide image still sees the box.
         let mut sideways = default_scene();
         sideways.camera.forward = DVec3::new(1.0, 0.0, -0.2);
         let narrow = emptiness_warnings(&sideways, 0.01, None);
-        assert!(narrow.iter().any(|w| w.contains("view")), "{narrow:?}");
+        assert!(narrow.iter().any(|w| w.message.contains("view")), "{narrow:?}");
     }
 
     #[test]
@@ -353,7 +358,7 @@ mod tests {
             m.emission = Vec3::ZERO;
         }
         let w = emptiness_warnings(&scene, 1.0, None);
-        assert!(w.iter().any(|w| w.contains("no light")), "{w:?}");
+        assert!(w.iter().any(|w| w.message.contains("no light")), "{w:?}");
         assert!(emptiness_warnings(&scene, 1.0, Some(Vec3::ONE)).is_empty());
     }
 

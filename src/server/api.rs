@@ -217,7 +217,7 @@ pub struct Prepared {
     pub settings: RenderSettings,
     pub layout: SceneLayout,
     /// The loader's warnings and what would render black.
-    pub warnings: Vec<String>,
+    pub warnings: Vec<crate::scene::Warning>,
 }
 
 impl Prepared {
@@ -267,9 +267,12 @@ pub fn prepare(
     warnings.extend(validate::emptiness_warnings(&scene, aspect, None));
     let unread = files.unread();
     if !unread.is_empty() {
-        warnings.push(format!(
-            "uploaded parts the scene does not use: {}",
-            unread.join(", ")
+        warnings.push(crate::scene::Warning::new(
+            crate::scene::WarningKind::UnusedUpload,
+            format!(
+                "uploaded parts the scene does not use: {}",
+                unread.join(", ")
+            ),
         ));
     }
     Ok(Prepared {

@@ -104,7 +104,7 @@ pub struct JobInfo {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
     /// What the scene loader approximated or skipped.
-    pub warnings: Vec<String>,
+    pub warnings: Vec<crate::scene::Warning>,
     /// The denoiser run at checkpoints (settings.checkpoints and the end).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub denoiser: Option<String>,

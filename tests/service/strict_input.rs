@@ -153,7 +153,7 @@ async fn scenes_that_render_black_are_accepted_with_a_warning() {
     let job: Value = r.json().await.unwrap();
     assert_eq!(
         job["warnings"],
-        json!(["uploaded parts the scene does not use: extra.bin"]),
+        json!([{"kind": "unused_upload", "message": "uploaded parts the scene does not use: extra.bin"}]),
         "{job}"
     );
 

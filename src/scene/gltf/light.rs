@@ -1,6 +1,6 @@
 //! KHR_lights_punctual lights placed by their nodes.
 
-use crate::scene::{PunctualKind, PunctualLight};
+use crate::scene::{PunctualKind, PunctualLight, Warning, WarningKind};
 use glam::{DMat4, DVec3, Vec3};
 
 /// A KHR_lights_punctual light placed by its node (lights shine down their
@@ -8,7 +8,7 @@ use glam::{DMat4, DVec3, Vec3};
 pub(super) fn punctual_light(
     light: &gltf::khr_lights_punctual::Light,
     world: &DMat4,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<Warning>,
 ) -> Option<PunctualLight> {
     use gltf::khr_lights_punctual::Kind;
     let name = light
@@ -16,8 +16,9 @@ pub(super) fn punctual_light(
         .map_or_else(|| format!("light {}", light.index()), str::to_owned);
     let intensity = Vec3::from(light.color()) * light.intensity();
     if !intensity.is_finite() || intensity.min_element() < 0.0 {
-        warnings.push(format!(
-            "light `{name}`: negative or non-finite intensity, skipped"
+        warnings.push(Warning::new(
+            WarningKind::Skipped,
+            format!("light `{name}`: negative or non-finite intensity, skipped"),
         ));
         return None;
     }
@@ -38,8 +39,9 @@ pub(super) fn punctual_light(
     let range = light.range().map(|r| r as f64).filter(|r| *r > 0.0);
     let direction = world.transform_vector3(-DVec3::Z).normalize();
     if !direction.is_finite() {
-        warnings.push(format!(
-            "light `{name}`: its node's transform is singular, skipped"
+        warnings.push(Warning::new(
+            WarningKind::Skipped,
+            format!("light `{name}`: its node's transform is singular, skipped"),
         ));
         return None;
     }

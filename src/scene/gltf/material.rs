@@ -2,11 +2,13 @@
 //! rest as the metallic-roughness BRDF with its extensions.
 
 use super::texture::{UvTransform, texture_ref};
-use crate::scene::{AlphaMode, Attenuation, Bsdf, Coverage, GltfPbr, Material};
+use crate::scene::{
+    AlphaMode, Attenuation, Bsdf, Coverage, GltfPbr, Material, Warning, WarningKind,
+};
 use anyhow::{Result, bail};
 use glam::Vec3;
 
-pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Result<Material> {
+pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<Warning>) -> Result<Material> {
     let name = m
         .name()
         .map(str::to_owned)
@@ -133,8 +135,11 @@ pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<String>) -> Result
         })
     };
     if m.occlusion_texture().is_some() {
-        warnings.push(format!(
-            "material `{name}`: the occlusion texture is ignored (a path tracer computes occlusion)"
+        warnings.push(Warning::new(
+            WarningKind::Skipped,
+            format!(
+                "material `{name}`: the occlusion texture is ignored (a path tracer computes occlusion)"
+            ),
         ));
     }
     Ok(Material {

@@ -19,6 +19,7 @@ mod texture;
 use super::assets::Assets;
 use super::budget::Budget;
 use super::{Bsdf, Camera, Environment, Material, Mesh, NamedCamera, Scene, SceneSettings, Shape};
+use super::{Warning, WarningKind, camera_note};
 use anyhow::{Context, Result, bail};
 use glam::{DMat4, DVec3, Mat4, Vec3};
 use std::collections::HashMap;
@@ -27,8 +28,8 @@ use std::sync::Arc;
 use extensions::{SUPPORTED_EXTENSIONS, accept_requirements};
 use mesh::GeometryKey;
 
-pub(super) const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
-pub(super) const UNLIT_WARNING: &str =
+const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
+const UNLIT_WARNING: &str =
     "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
 
 /// Parses glTF JSON or GLB bytes; `assets` provides external buffers.
@@ -45,9 +46,9 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         .filter(|e| !SUPPORTED_EXTENSIONS.contains(e))
         .collect();
     if !unsupported.is_empty() {
-        warnings.push(format!(
-            "ignored glTF extensions: {}",
-            unsupported.join(", ")
+        warnings.push(Warning::new(
+            WarningKind::UnsupportedExtension,
+            format!("ignored glTF extensions: {}", unsupported.join(", ")),
         ));
     }
     let buffers = document::load_buffers(&document, blob, assets)?;
@@ -157,9 +158,12 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
     }
     if !skipped_modes.is_empty() {
         skipped_modes.dedup();
-        warnings.push(format!(
-            "skipped point and line primitives of meshes: {}",
-            skipped_modes.join(", ")
+        warnings.push(Warning::new(
+            WarningKind::Skipped,
+            format!(
+                "skipped point and line primitives of meshes: {}",
+                skipped_modes.join(", ")
+            ),
         ));
     }
 
@@ -169,7 +173,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
     let environment = if shapes.iter().any(emits) || !lights.is_empty() {
         Environment::None
     } else {
-        warnings.push(UNLIT_WARNING.to_owned());
+        warnings.push(Warning::new(WarningKind::DefaultLighting, UNLIT_WARNING));
         Environment::Constant(Vec3::ONE)
     };
     let mut out = Scene {
@@ -185,11 +189,12 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
     };
     out.camera = match out.cameras.first() {
         Some(c) => {
-            out.warnings.extend(c.note.clone());
+            out.warnings.extend(c.note.clone().map(camera_note));
             c.camera.clone()
         }
         None => {
-            out.warnings.push(NO_CAMERA_WARNING.into());
+            out.warnings
+                .push(Warning::new(WarningKind::DefaultCamera, NO_CAMERA_WARNING));
             frame_bounds(&out)
         }
     };
