@@ -370,3 +370,152 @@ fn required_extensions_caustic_implements_load_and_others_are_named() {
         "{msg}"
     );
 }
+
+/// Area-weighted statistics of a scene's surface: total area, bounds, and
+/// the mean and second moment of the base colour texture's UV (after its
+/// texture transform), which do not depend on vertex order.
+struct Surface {
+    area: f64,
+    bounds: (glam::DVec3, glam::DVec3),
+    uv_mean: glam::DVec2,
+    uv_square: glam::DVec2,
+}
+
+fn surface(scene: &caustic::scene::Scene) -> Surface {
+    use caustic::scene::{Bsdf, Shape};
+    let (mut area, mut uv_sum, mut uv_sq) = (0.0, glam::DVec2::ZERO, glam::DVec2::ZERO);
+    for shape in &scene.shapes {
+        let Shape::Mesh {
+            mesh,
+            object_to_world,
+            material,
+        } = shape
+        else {
+            continue;
+        };
+        let transform = match &scene.materials[*material].bsdf {
+            Bsdf::GltfPbr(p) => p.base_color_texture.map(|t| t.transform),
+            _ => None,
+        };
+        let uv_of = |i: u32| {
+            let uv = mesh.uvs[0]
+                .as_ref()
+                .map_or(glam::Vec2::ZERO, |u| u[i as usize]);
+            let [a, b, c, d, e, f] = transform.unwrap_or([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+            glam::DVec2::new(
+                (a * uv.x + b * uv.y + c) as f64,
+                (d * uv.x + e * uv.y + f) as f64,
+            )
+        };
+        for t in &mesh.triangles {
+            let p = t.map(|i| object_to_world.transform_point3(mesh.positions[i as usize]));
+            let a = 0.5 * (p[1] - p[0]).cross(p[2] - p[0]).length();
+            let uv = (uv_of(t[0]) + uv_of(t[1]) + uv_of(t[2])) / 3.0;
+            area += a;
+            uv_sum += uv * a;
+            uv_sq += uv * uv * a;
+        }
+    }
+    Surface {
+        area,
+        bounds: scene.bounds().unwrap(),
+        uv_mean: uv_sum / area,
+        uv_square: uv_sq / area,
+    }
+}
+
+/// Files as compressing pipelines write them (tests/data/pipelines: mesh
+/// quantization, meshopt compression, WebP textures) load as their
+/// uncompressed twins: the same triangles, the same surface within the
+/// quantization step, the same texels.
+#[test]
+fn pipeline_extensions_load_as_their_uncompressed_twins() {
+    let pipelines = test_data("pipelines");
+    let cases = [
+        ("BoxTextured", &["quantized", "meshopt", "webp"][..]),
+        ("Avocado", &["quantized", "meshopt"][..]),
+    ];
+    for (model, variants) in cases {
+        let (twin, _) = load_scene(&pipelines.join(format!("{model}.glb"))).unwrap();
+        let want = surface(&twin);
+        let size = (want.bounds.1 - want.bounds.0).length();
+        for variant in variants {
+            let file = format!("{model}.{variant}.glb");
+            let (scene, _) =
+                load_scene(&pipelines.join(&file)).unwrap_or_else(|e| panic!("{file}: {e:#}"));
+            assert!(
+                scene
+                    .warnings
+                    .iter()
+                    .all(|w| !w.message.contains("extension")),
+                "{file}: {:?}",
+                scene.warnings
+            );
+            assert_eq!(scene.triangle_count(), twin.triangle_count(), "{file}");
+            let got = surface(&scene);
+            let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
+            assert!(
+                close(got.area, want.area, 2e-3 * want.area),
+                "{file}: area {} against {}",
+                got.area,
+                want.area
+            );
+            for (g, w) in [(got.bounds.0, want.bounds.0), (got.bounds.1, want.bounds.1)] {
+                assert!(
+                    (g - w).length() < 1e-3 * size,
+                    "{file}: bounds {g} against {w}"
+                );
+            }
+            for (g, w) in [(got.uv_mean, want.uv_mean), (got.uv_square, want.uv_square)] {
+                assert!(
+                    (g - w).length() < 2e-3 * w.length().max(1.0),
+                    "{file}: UV {g} against {w}"
+                );
+            }
+            let normals = |s: &caustic::scene::Scene| {
+                s.shapes.iter().all(|shape| match shape {
+                    caustic::scene::Shape::Mesh { mesh, .. } => mesh
+                        .normals
+                        .as_ref()
+                        .is_some_and(|n| n.iter().all(|v| (v.length() - 1.0).abs() < 1e-6)),
+                    _ => true,
+                })
+            };
+            assert!(normals(&scene), "{file}: unit normals");
+            assert_eq!(scene.textures.len(), twin.textures.len(), "{file}");
+            if *variant == "webp" {
+                assert_eq!(
+                    scene.textures[0].texels, twin.textures[0].texels,
+                    "lossless WebP"
+                );
+            }
+        }
+    }
+}
+
+/// KHR_texture_basisu (KTX2) images are not decoded: a file requiring the
+/// extension is refused naming it; one that lists it as optional renders
+/// its PNG fallback, with a warning saying so.
+#[test]
+fn ktx2_textures_are_refused_when_required_and_fall_back_when_optional() {
+    let pipelines = test_data("pipelines");
+    let err = load_scene(&pipelines.join("BoxTextured.basisu.gltf"))
+        .map(|_| ())
+        .unwrap_err();
+    let message = format!("{err:#}");
+    assert!(message.contains("KHR_texture_basisu"), "{message}");
+    let (scene, _) = load_scene(&pipelines.join("BoxTextured.basisu-optional.gltf")).unwrap();
+    let (twin, _) = load_scene(&pipelines.join("BoxTextured.glb")).unwrap();
+    assert_eq!(
+        scene.textures[0].texels, twin.textures[0].texels,
+        "the PNG fallback"
+    );
+    assert!(
+        scene
+            .warnings
+            .iter()
+            .any(|w| w.message.contains("KHR_texture_basisu") && w.message.contains("fallback")),
+        "{:?}",
+        scene.warnings
+    );
+}

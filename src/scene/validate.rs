@@ -348,7 +348,10 @@ mod tests {
         let mut sideways = default_scene();
         sideways.camera.forward = DVec3::new(1.0, 0.0, -0.2);
         let narrow = emptiness_warnings(&sideways, 0.01, None);
-        assert!(narrow.iter().any(|w| w.message.contains("view")), "{narrow:?}");
+        assert!(
+            narrow.iter().any(|w| w.message.contains("view")),
+            "{narrow:?}"
+        );
     }
 
     #[test]

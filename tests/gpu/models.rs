@@ -435,3 +435,44 @@ fn texture_transforms_point_the_arrows_at_the_correct_markers() {
         }
     }
 }
+
+/// The pipeline files (quantized, meshopt-compressed, WebP) render as their
+/// uncompressed twins within noise: the image means and every 4x4 block's
+/// mean agree.
+#[test]
+fn pipeline_extension_files_render_as_their_twins() {
+    let pipelines = test_data("pipelines");
+    let (size, spp) = (32u32, 32);
+    let blocks = |scene: &caustic::scene::Scene| {
+        let (film, _) = render_checked(scene, settings(size, size, spp));
+        let image = film.mean();
+        let mut out = vec![0.0f64; 16];
+        for (i, p) in image.pixels.iter().enumerate() {
+            let (x, y) = (i as u32 % size, i as u32 / size);
+            let b = (y / (size / 4) * 4 + x / (size / 4)) as usize;
+            out[b] += (p[0] + p[1] + p[2]) as f64 / (size * size / 16 * 3) as f64;
+        }
+        out
+    };
+    for (model, variants) in [
+        ("BoxTextured", &["quantized", "meshopt", "webp"][..]),
+        ("Avocado", &["quantized", "meshopt"][..]),
+    ] {
+        let want = blocks(&load(&pipelines.join(format!("{model}.glb"))));
+        let want_mean = want.iter().sum::<f64>() / 16.0;
+        for variant in variants {
+            let got = blocks(&load(&pipelines.join(format!("{model}.{variant}.glb"))));
+            let mean = got.iter().sum::<f64>() / 16.0;
+            assert!(
+                (mean - want_mean).abs() < 0.02 * want_mean,
+                "{model}.{variant}: mean {mean} against {want_mean}"
+            );
+            for (b, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    (g - w).abs() < 0.05 * w.max(0.05),
+                    "{model}.{variant}: block {b}: {g} against {w}"
+                );
+            }
+        }
+    }
+}

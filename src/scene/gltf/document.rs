@@ -86,6 +86,8 @@ pub(super) fn load_buffers(
     for buffer in document.buffers() {
         let at = format!("buffers[{}]", buffer.index());
         let data = match buffer.source() {
+            // Filled by decoding the views compressed elsewhere.
+            _ if super::meshopt::is_fallback(&buffer) => vec![0; buffer.length()],
             gltf::buffer::Source::Bin => blob
                 .take()
                 .with_context(|| format!("{at}: the GLB has no binary chunk"))?,

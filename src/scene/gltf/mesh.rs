@@ -52,25 +52,36 @@ pub(super) fn gpu_instances(
         .get("attributes")
         .and_then(|a| a.as_object())
         .with_context(|| format!("{at}: no attributes"))?;
-    let read = |name: &str, width: usize| -> Result<Option<Vec<Vec<f64>>>> {
+    let accessor = |name: &str| -> Result<Option<gltf::Accessor>> {
         let Some(index) = attributes.get(name) else {
             return Ok(None);
         };
-        let accessor = index
+        index
             .as_u64()
             .and_then(|i| document.accessors().nth(i as usize))
-            .with_context(|| format!("{at}.{name}: no such accessor {index}"))?;
-        read_floats(&accessor, width, buffers)
-            .with_context(|| format!("{at}.{name}"))
+            .with_context(|| format!("{at}.{name}: no such accessor {index}"))
             .map(Some)
     };
-    let translations = read("TRANSLATION", 3)?;
-    let rotations = read("ROTATION", 4)?;
-    let scales = read("SCALE", 3)?;
-    let counts: Vec<usize> = [&translations, &rotations, &scales]
-        .iter()
-        .filter_map(|a| a.as_ref().map(Vec::len))
-        .collect();
+    let translations: Option<Vec<[f64; 3]>> = match accessor("TRANSLATION")? {
+        Some(a) => Some(read_rows(&a, buffers).with_context(|| format!("{at}.TRANSLATION"))?),
+        None => None,
+    };
+    let rotations: Option<Vec<[f64; 4]>> = match accessor("ROTATION")? {
+        Some(a) => Some(read_rows(&a, buffers).with_context(|| format!("{at}.ROTATION"))?),
+        None => None,
+    };
+    let scales: Option<Vec<[f64; 3]>> = match accessor("SCALE")? {
+        Some(a) => Some(read_rows(&a, buffers).with_context(|| format!("{at}.SCALE"))?),
+        None => None,
+    };
+    let counts: Vec<usize> = [
+        translations.as_ref().map(Vec::len),
+        rotations.as_ref().map(Vec::len),
+        scales.as_ref().map(Vec::len),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     let Some(&count) = counts.first() else {
         bail!("{at}: needs TRANSLATION, ROTATION or SCALE");
     };
@@ -80,13 +91,13 @@ pub(super) fn gpu_instances(
     let instance = |i: usize| -> Result<DMat4> {
         let t = translations
             .as_ref()
-            .map_or(DVec3::ZERO, |v| DVec3::from_slice(&v[i]));
+            .map_or(DVec3::ZERO, |v| DVec3::from_array(v[i]));
         let r = rotations
             .as_ref()
-            .map_or(DQuat::IDENTITY, |v| DQuat::from_slice(&v[i]));
+            .map_or(DQuat::IDENTITY, |v| DQuat::from_array(v[i]));
         let s = scales
             .as_ref()
-            .map_or(DVec3::ONE, |v| DVec3::from_slice(&v[i]));
+            .map_or(DVec3::ONE, |v| DVec3::from_array(v[i]));
         let m = DMat4::from_scale_rotation_translation(s, r.normalize(), t);
         if !m.is_finite() || m.determinant() == 0.0 {
             bail!("{at}: instance {i} has a singular or non-finite transform");
@@ -96,60 +107,66 @@ pub(super) fn gpu_instances(
     (0..count).map(instance).collect::<Result<_>>().map(Some)
 }
 
-/// An accessor of `width` floats per element: f32, or normalized integers
-/// (read as the specification maps them to [-1, 1] or [0, 1]).
-fn read_floats(
-    accessor: &gltf::Accessor,
-    width: usize,
-    buffers: &[Vec<u8>],
-) -> Result<Vec<Vec<f64>>> {
-    use gltf::accessor::{DataType, Dimensions, Iter};
-    let dims = match accessor.dimensions() {
-        Dimensions::Vec3 => 3,
-        Dimensions::Vec4 => 4,
-        other => bail!("expected {width} components, the accessor is {other:?}"),
+/// Elements of an accessor as rows of f64: floats, normalized integers
+/// (mapped as the specification says, to [-1, 1] or [0, 1]) or plain
+/// integers (their values: KHR_mesh_quantization's attributes, dequantized
+/// by the node's transform or the texture transform).
+pub(super) trait Row: Sized {
+    fn read(accessor: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<Self>>;
+}
+
+macro_rules! row_of {
+    ($n:literal) => {
+        impl Row for [f64; $n] {
+            fn read(accessor: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<Self>> {
+                use gltf::accessor::{DataType, Iter};
+                let dims = accessor.dimensions().multiplicity();
+                if dims != $n {
+                    bail!("expected {} components, the accessor has {dims}", $n);
+                }
+                let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| d.as_slice());
+                let bad = || {
+                    anyhow::anyhow!(
+                        "accessor {} is out of its buffer's bounds",
+                        accessor.index()
+                    )
+                };
+                macro_rules! rows {
+                    ($t:ty, $to:expr) => {
+                        Iter::<[$t; $n]>::new(accessor.clone(), get)
+                            .ok_or_else(bad)?
+                            .map(|v| v.map($to))
+                            .collect::<Vec<Self>>()
+                    };
+                }
+                let rows = match (accessor.data_type(), accessor.normalized()) {
+                    (DataType::F32, _) => rows!(f32, |x: f32| x as f64),
+                    (DataType::I8, true) => rows!(i8, |x: i8| (x as f64 / 127.0).max(-1.0)),
+                    (DataType::U8, true) => rows!(u8, |x: u8| x as f64 / 255.0),
+                    (DataType::I16, true) => {
+                        rows!(i16, |x: i16| (x as f64 / 32767.0).max(-1.0))
+                    }
+                    (DataType::U16, true) => rows!(u16, |x: u16| x as f64 / 65535.0),
+                    (DataType::I8, false) => rows!(i8, |x: i8| x as f64),
+                    (DataType::U8, false) => rows!(u8, |x: u8| x as f64),
+                    (DataType::I16, false) => rows!(i16, |x: i16| x as f64),
+                    (DataType::U16, false) => rows!(u16, |x: u16| x as f64),
+                    (t, _) => bail!("component type {t:?} is not allowed here"),
+                };
+                if rows.iter().flatten().any(|x| !x.is_finite()) {
+                    bail!("non-finite value");
+                }
+                Ok(rows)
+            }
+        }
     };
-    if dims != width {
-        bail!("expected {width} components, the accessor has {dims}");
-    }
-    let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| d.as_slice());
-    let bad = || {
-        anyhow::anyhow!(
-            "accessor {} is out of its buffer's bounds",
-            accessor.index()
-        )
-    };
-    macro_rules! read {
-        ($t:ty, $scale:expr) => {{
-            let rows: Vec<Vec<f64>> = if width == 3 {
-                Iter::<[$t; 3]>::new(accessor.clone(), get)
-                    .ok_or_else(bad)?
-                    .map(|v| v.iter().map(|&x| $scale(x)).collect())
-                    .collect()
-            } else {
-                Iter::<[$t; 4]>::new(accessor.clone(), get)
-                    .ok_or_else(bad)?
-                    .map(|v| v.iter().map(|&x| $scale(x)).collect())
-                    .collect()
-            };
-            rows
-        }};
-    }
-    let rows = match (accessor.data_type(), accessor.normalized()) {
-        (DataType::F32, _) => read!(f32, |x: f32| x as f64),
-        (DataType::I8, true) => read!(i8, |x: i8| (x as f64 / 127.0).max(-1.0)),
-        (DataType::U8, true) => read!(u8, |x: u8| x as f64 / 255.0),
-        (DataType::I16, true) => read!(i16, |x: i16| (x as f64 / 32767.0).max(-1.0)),
-        (DataType::U16, true) => read!(u16, |x: u16| x as f64 / 65535.0),
-        (t, n) => bail!(
-            "component type {t:?}{} is not allowed here",
-            if n { " normalized" } else { "" }
-        ),
-    };
-    if rows.iter().flatten().any(|x| !x.is_finite()) {
-        bail!("non-finite value");
-    }
-    Ok(rows)
+}
+row_of!(2);
+row_of!(3);
+row_of!(4);
+
+fn read_rows<R: Row>(accessor: &gltf::Accessor, buffers: &[Vec<u8>]) -> Result<Vec<R>> {
+    R::read(accessor, buffers)
 }
 
 /// Refuses attributes and indices whose accessor type the glTF spec does not
@@ -162,11 +179,11 @@ fn check_accessor_types(prim: &gltf::Primitive) -> Result<()> {
         let (t, d, n) = (a.data_type(), a.dimensions(), a.normalized());
         let allowed = match what.as_str() {
             "indices" => d == Scalar && matches!(t, U8 | U16 | U32),
-            "POSITION" | "NORMAL" => d == Vec3 && t == F32,
-            "TANGENT" => d == Vec4 && t == F32,
-            w if w.starts_with("TEXCOORD") => {
-                d == Vec2 && (t == F32 || (n && matches!(t, U8 | U16)))
-            }
+            // With KHR_mesh_quantization's integer types beside F32.
+            "POSITION" => d == Vec3 && matches!(t, F32 | I8 | U8 | I16 | U16),
+            "NORMAL" => d == Vec3 && (t == F32 || (n && matches!(t, I8 | I16))),
+            "TANGENT" => d == Vec4 && (t == F32 || (n && matches!(t, I8 | I16))),
+            w if w.starts_with("TEXCOORD") => d == Vec2 && matches!(t, F32 | I8 | U8 | I16 | U16),
             w if w.starts_with("COLOR") => {
                 matches!(d, Vec3 | Vec4) && (t == F32 || (n && matches!(t, U8 | U16)))
             }
@@ -206,18 +223,28 @@ pub(super) fn primitive_mesh(
     tangent_set: Option<u32>,
 ) -> Result<Option<Mesh>> {
     check_accessor_types(prim)?;
+    use gltf::Semantic;
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
-    let positions: Vec<DVec3> = reader
-        .read_positions()
-        .context("no POSITION attribute")?
-        .map(|p| Vec3::from(p).as_dvec3())
-        .collect();
-    if positions.iter().any(|p| !p.is_finite()) {
-        bail!("non-finite vertex position");
-    }
-    let normals: Option<Vec<DVec3>> = reader
-        .read_normals()
-        .map(|n| n.map(|v| Vec3::from(v).as_dvec3()).collect());
+    let attribute = |semantic: Semantic| prim.get(&semantic);
+    let positions: Vec<DVec3> = read_rows::<[f64; 3]>(
+        &attribute(Semantic::Positions).context("no POSITION attribute")?,
+        buffers,
+    )
+    .context("POSITION")?
+    .into_iter()
+    .map(DVec3::from_array)
+    .collect();
+    // Quantized normals are only nearly unit length.
+    let normals: Option<Vec<DVec3>> = match attribute(Semantic::Normals) {
+        Some(a) => Some(
+            read_rows::<[f64; 3]>(&a, buffers)
+                .context("NORMAL")?
+                .into_iter()
+                .map(|n| DVec3::from_array(n).normalize_or_zero())
+                .collect(),
+        ),
+        None => None,
+    };
     let indices: Vec<u32> = match reader.read_indices() {
         Some(i) => i.into_u32().collect(),
         None => (0..positions.len() as u32).collect(),
@@ -242,26 +269,42 @@ pub(super) fn primitive_mesh(
             .collect(),
         Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip => return Ok(None),
     };
-    let normals = normals.filter(|n| n.len() == positions.len() && n.iter().all(|v| v.is_finite()));
-    let uv_set = |set: u32| {
-        reader
-            .read_tex_coords(set)
-            .map(|t| t.into_f32().map(glam::Vec2::from).collect::<Vec<_>>())
-            .filter(|t| t.len() == positions.len() && t.iter().all(|v| v.is_finite()))
+    let normals =
+        normals.filter(|n| n.len() == positions.len() && n.iter().all(|v| *v != DVec3::ZERO));
+    let uv_set = |set: u32| -> Result<Option<Vec<glam::Vec2>>> {
+        let Some(a) = attribute(Semantic::TexCoords(set)) else {
+            return Ok(None);
+        };
+        let uvs: Vec<glam::Vec2> = read_rows::<[f64; 2]>(&a, buffers)
+            .with_context(|| format!("TEXCOORD_{set}"))?
+            .into_iter()
+            .map(|[u, v]| glam::Vec2::new(u as f32, v as f32))
+            .collect();
+        Ok((uvs.len() == positions.len()).then_some(uvs))
     };
     let colors = reader
         .read_colors(0)
         .map(|c| c.into_rgba_f32().map(glam::Vec4::from).collect::<Vec<_>>())
         .filter(|c| c.len() == positions.len() && c.iter().all(|v| v.is_finite()));
-    let uvs = [uv_set(0), uv_set(1)];
-    let tangents = reader
-        .read_tangents()
-        .map(|t| t.map(glam::Vec4::from).collect::<Vec<_>>())
-        .filter(|t| {
-            t.len() == positions.len()
-                && t.iter()
-                    .all(|v| v.is_finite() && v.truncate() != Vec3::ZERO && v.w != 0.0)
-        });
+    let uvs = [uv_set(0)?, uv_set(1)?];
+    let tangents = match attribute(Semantic::Tangents) {
+        Some(a) => Some(
+            read_rows::<[f64; 4]>(&a, buffers)
+                .context("TANGENT")?
+                .into_iter()
+                .map(|[x, y, z, w]| {
+                    let xyz = DVec3::new(x, y, z).normalize_or_zero().as_vec3();
+                    xyz.extend(if w < 0.0 { -1.0 } else { 1.0 })
+                })
+                .collect::<Vec<_>>(),
+        ),
+        None => None,
+    }
+    .filter(|t| {
+        t.len() == positions.len()
+            && t.iter()
+                .all(|v| v.is_finite() && v.truncate() != Vec3::ZERO && v.w != 0.0)
+    });
     let mut mesh = Mesh {
         positions,
         normals,

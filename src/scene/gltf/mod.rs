@@ -14,6 +14,7 @@ mod extensions;
 mod light;
 mod material;
 mod mesh;
+mod meshopt;
 mod texture;
 
 use super::assets::Assets;
@@ -51,9 +52,10 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
             format!("ignored glTF extensions: {}", unsupported.join(", ")),
         ));
     }
-    let buffers = document::load_buffers(&document, blob, assets)?;
+    let mut buffers = document::load_buffers(&document, blob, assets)?;
+    meshopt::decode_views(&document, &mut buffers)?;
     document::check_accessor_bounds(&document, &buffers)?;
-    let textures = texture::load_textures(&document, &buffers, assets, budget)?;
+    let textures = texture::load_textures(&document, &buffers, assets, budget, &mut warnings)?;
 
     let mut materials: Vec<Material> = document
         .materials()

@@ -4,8 +4,9 @@
 use super::document::read_uri;
 use crate::scene::assets::Assets;
 use crate::scene::budget::{self, Budget};
-use crate::scene::{Texture, TextureRef, Wrap};
-use anyhow::{Context, Result};
+use crate::scene::{Texture, TextureRef, Warning, WarningKind, Wrap};
+use anyhow::{Context, Result, bail};
+use std::collections::HashMap;
 
 fn wrap(mode: gltf::texture::WrappingMode) -> Wrap {
     match mode {
@@ -73,59 +74,106 @@ pub(super) fn texture_ref(
     r
 }
 
-/// Every image of the file decoded to RGBA8, in texture order (a texture
-/// names its image). Images come from the GLB, data: URIs or files beside
-/// the scene.
+/// Every texture's image decoded to RGBA8, in texture order. A texture's
+/// image is its EXT_texture_webp source where it has one, else its core
+/// `source`; a KHR_texture_basisu (KTX2) image is never decoded (the
+/// extension is refused where required, and its fallback used where it is
+/// optional). Images come from the GLB, data: URIs or files beside the
+/// scene; each is decoded once, and only when a texture uses it.
 pub(super) fn load_textures(
     document: &gltf::Document,
     buffers: &[Vec<u8>],
     assets: &dyn Assets,
     budget: &Budget,
+    warnings: &mut Vec<Warning>,
 ) -> Result<Vec<Texture>> {
-    let mut images = Vec::new();
-    for image in document.images() {
-        let at = format!("images[{}]", image.index());
-        let bytes = match image.source() {
-            gltf::image::Source::View { view, .. } => {
-                let buffer = buffers
-                    .get(view.buffer().index())
-                    .with_context(|| format!("{at}: missing buffer"))?;
-                let end = view.offset() + view.length();
-                buffer
-                    .get(view.offset()..end)
-                    .with_context(|| format!("{at}: buffer view out of range"))?
-                    .to_vec()
-            }
-            gltf::image::Source::Uri { uri, .. } => {
-                read_uri(uri, assets).with_context(|| at.clone())?
+    let images: Vec<gltf::Image> = document.images().collect();
+    let mut decoded: HashMap<usize, Texture> = HashMap::new();
+    let mut basisu_fallbacks = Vec::new();
+    let mut out = Vec::new();
+    for t in document.textures() {
+        let at = format!("textures[{}]", t.index());
+        let webp = extension_source(&t, "EXT_texture_webp");
+        if extension_source(&t, "KHR_texture_basisu").is_some() && webp.is_none() {
+            basisu_fallbacks.push(t.index().to_string());
+        }
+        let index = match (webp, t.source()) {
+            (Some(i), _) => i,
+            (None, Some(image)) => image.index(),
+            (None, None) => {
+                bail!("{at}: no image caustic can decode (no `source`, no EXT_texture_webp source)")
             }
         };
-        let (declared_w, declared_h) = budget::image_dimensions(&bytes)
-            .with_context(|| format!("{at}: cannot read the image's header"))?;
-        budget.take_image(&at, declared_w, declared_h, 4)?;
-        let decoded = image::load_from_memory(&bytes)
-            .with_context(|| format!("{at}: cannot decode the image"))?;
-        let rgba = decoded.into_rgba8();
-        let (width, height) = rgba.dimensions();
-        let texels = rgba
-            .chunks_exact(4)
-            .map(|p| [p[0], p[1], p[2], p[3]])
-            .collect();
-        drop(rgba);
-        images.push(Texture {
-            name: image.name().map_or_else(|| at.clone(), str::to_owned),
-            width,
-            height,
-            texels: std::sync::Arc::new(texels),
-        });
+        let image = images
+            .get(index)
+            .with_context(|| format!("{at}: no image {index}"))?;
+        if let Some(texture) = decoded.get(&index) {
+            out.push(texture.clone());
+            continue;
+        }
+        let texture = decode(image, buffers, assets, budget)?;
+        decoded.insert(index, texture.clone());
+        out.push(texture);
     }
-    document
-        .textures()
-        .map(|t| {
-            images
-                .get(t.source().index())
-                .cloned()
-                .with_context(|| format!("textures[{}]: no image", t.index()))
-        })
-        .collect()
+    if !basisu_fallbacks.is_empty() {
+        warnings.push(Warning::new(
+            WarningKind::UnsupportedExtension,
+            format!(
+                "KHR_texture_basisu: caustic does not decode KTX2 images; textures {} render their fallback image",
+                basisu_fallbacks.join(", ")
+            ),
+        ));
+    }
+    Ok(out)
+}
+
+/// The image index an extension (EXT_texture_webp, KHR_texture_basisu)
+/// gives a texture.
+fn extension_source(texture: &gltf::Texture, extension: &str) -> Option<usize> {
+    texture
+        .extension_value(extension)
+        .and_then(|e| e.get("source"))
+        .and_then(|s| s.as_u64())
+        .map(|s| s as usize)
+}
+
+fn decode(
+    image: &gltf::Image,
+    buffers: &[Vec<u8>],
+    assets: &dyn Assets,
+    budget: &Budget,
+) -> Result<Texture> {
+    let at = format!("images[{}]", image.index());
+    let bytes = match image.source() {
+        gltf::image::Source::View { view, .. } => {
+            let buffer = buffers
+                .get(view.buffer().index())
+                .with_context(|| format!("{at}: missing buffer"))?;
+            let end = view.offset() + view.length();
+            buffer
+                .get(view.offset()..end)
+                .with_context(|| format!("{at}: buffer view out of range"))?
+                .to_vec()
+        }
+        gltf::image::Source::Uri { uri, .. } => {
+            read_uri(uri, assets).with_context(|| at.clone())?
+        }
+    };
+    let (declared_w, declared_h) = budget::image_dimensions(&bytes)
+        .with_context(|| format!("{at}: cannot read the image's header"))?;
+    budget.take_image(&at, declared_w, declared_h, 4)?;
+    let decoded = image::load_from_memory(&bytes)
+        .with_context(|| format!("{at}: cannot decode the image"))?;
+    let rgba = decoded.into_rgba8();
+    let (width, height) = rgba.dimensions();
+    let texels = rgba
+        .chunks_exact(4)
+        .map(|p| [p[0], p[1], p[2], p[3]])
+        .collect();
+    Ok(Texture {
+        name: image.name().map_or_else(|| at.clone(), str::to_owned),
+        width,
+        height,
+        texels: std::sync::Arc::new(texels),
+    })
 }
