@@ -192,9 +192,10 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         // The file's missing light is no longer what lights it.
         scene.forget_warnings(scene::WarningKind::DefaultLighting);
     }
+    let aspect = settings.width as f64 / settings.height as f64;
+    scene.frame_for_aspect(aspect);
     // The flags changed the scene (camera, environment): its ranges again.
     scene::validate::check(&scene).context("the scene with the command's options")?;
-    let aspect = settings.width as f64 / settings.height as f64;
     let mut warnings = scene.warnings.clone();
     warnings.extend(scene::validate::emptiness_warnings(
         &scene,

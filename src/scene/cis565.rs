@@ -106,6 +106,7 @@ pub fn parse(root: &Value) -> Result<Scene> {
         textures: Vec::new(),
         warnings,
         cameras: Vec::new(),
+        auto_camera: false,
         lights: Vec::new(),
     })
 }

@@ -6,6 +6,7 @@ pub mod assets;
 pub mod budget;
 pub(crate) mod cis565;
 mod environment;
+mod framing;
 pub use environment::EnvironmentMap;
 pub(crate) mod gltf;
 mod load;
@@ -387,6 +388,9 @@ pub struct Scene {
     /// Every camera the file defines, in its order (glTF: scene traversal
     /// order); `camera` is the first, or a framing of the bounds without one.
     pub cameras: Vec<NamedCamera>,
+    /// The file has no camera: `camera` frames the bounds, and
+    /// `frame_for_aspect` frames them again for the image's aspect.
+    pub auto_camera: bool,
 }
 
 /// A camera's note as the warning it becomes once the camera is chosen.
@@ -412,6 +416,7 @@ impl Scene {
         match found {
             Some(c) => {
                 self.camera = c.camera.clone();
+                self.auto_camera = false;
                 let notes: Vec<String> =
                     self.cameras.iter().filter_map(|c| c.note.clone()).collect();
                 self.warnings.retain(|w| !notes.contains(&w.message));
@@ -433,6 +438,14 @@ impl Scene {
                     list.join(", ")
                 )
             }
+        }
+    }
+
+    /// Frames the bounds for an image of `aspect` (width / height) when the
+    /// file has no camera of its own (src/scene/framing.rs).
+    pub fn frame_for_aspect(&mut self, aspect: f64) {
+        if self.auto_camera {
+            self.camera = framing::frame(self, aspect);
         }
     }
 

@@ -293,6 +293,7 @@ pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> 
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
+        auto_camera: false,
     };
     for (i, def) in file.shapes.iter().enumerate() {
         let at = format!("shapes[{i}]");

@@ -247,6 +247,7 @@ pub fn prepare(
     let mut settings = RenderSettings::for_scene(&scene);
     apply(&mut settings, job_settings);
     check_render(limits, &settings)?;
+    scene.frame_for_aspect(settings.width as f64 / settings.height as f64);
     // Memory is what the limit protects: shared meshes are stored once.
     if scene.stored_triangle_count() > limits.max_triangles {
         return Err(ApiError::invalid(format!(

@@ -47,7 +47,16 @@ fn every_shared_model_renders_without_non_finite_samples() {
 /// green bottom-right when UV (0, 0) is the image's top-left corner.
 #[test]
 fn texture_coordinates_follow_the_gltf_convention() {
-    let scene = load(&model_path("TextureCoordinateTest"));
+    let mut scene = load(&model_path("TextureCoordinateTest"));
+    // Head-on from +Z, as its labels are read (the file has no camera).
+    let (lo, hi) = scene.bounds().unwrap();
+    let (center, radius) = ((lo + hi) * 0.5, (hi - lo).length() * 0.5);
+    scene.camera = caustic::scene::Camera::look_at(
+        center + glam::DVec3::Z * radius / 20f64.to_radians().sin(),
+        center,
+        glam::DVec3::Y,
+        40.0,
+    );
     let size = 64;
     let (film, _) = render_checked(&scene, settings(size, size, 16));
     let image = film.mean();

@@ -49,6 +49,7 @@ fn light_scene() -> Scene {
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
+        auto_camera: false,
         lights: Vec::new(),
     }
 }

@@ -79,6 +79,7 @@ fn triangle_soup() -> Scene {
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
+        auto_camera: false,
         lights: Vec::new(),
     }
 }

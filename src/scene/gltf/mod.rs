@@ -188,6 +188,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         textures,
         warnings,
         cameras,
+        auto_camera: false,
     };
     out.camera = match out.cameras.first() {
         Some(c) => {
@@ -197,18 +198,11 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         None => {
             out.warnings
                 .push(Warning::new(WarningKind::DefaultCamera, NO_CAMERA_WARNING));
-            frame_bounds(&out)
+            out.auto_camera = true;
+            // Square until the image's aspect is known.
+            out.frame_for_aspect(1.0);
+            out.camera.clone()
         }
     };
     Ok(out)
-}
-
-/// A camera on +Z looking at the bounds' centre from far enough to see them whole.
-fn frame_bounds(scene: &Scene) -> Camera {
-    let (lo, hi) = scene.bounds().unwrap_or((-DVec3::ONE, DVec3::ONE));
-    let center = (lo + hi) * 0.5;
-    let radius = ((hi - lo).length() * 0.5).max(1e-6);
-    let vfov = 40.0f64;
-    let distance = radius / (vfov.to_radians() * 0.5).sin();
-    Camera::look_at(center + DVec3::Z * distance, center, DVec3::Y, vfov)
 }
