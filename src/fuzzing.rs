@@ -28,7 +28,8 @@ pub fn native_json(bytes: &[u8]) -> bool {
 /// CIS 565 path-tracer JSON.
 pub fn cis565_json(bytes: &[u8]) -> bool {
     serde_json::from_slice::<serde_json::Value>(bytes).is_ok_and(|root| {
-        scene::cis565::parse(&root).is_ok_and(|scene| validate::check(&scene).is_ok())
+        scene::cis565::parse(&root, &Uploads::default(), &budget())
+            .is_ok_and(|scene| validate::check(&scene).is_ok())
     })
 }
 

@@ -360,3 +360,244 @@ fn a_gltf_camera_is_chosen_by_index_or_name() {
     let err = format!("{:#}", native.select_camera("0").unwrap_err());
     assert!(err.contains("defines no cameras"), "{err}");
 }
+
+/// A CIS 565 scene with the keys its users add, in a folder of its own
+/// (the meshes beside it): every key maps onto caustic's scene.
+fn extended_cis565(dir: &Path, objects: &str) -> String {
+    std::fs::copy(repo("tests/data/gltf/Box/Box.glb"), dir.join("box.glb")).unwrap();
+    std::fs::write(dir.join("tri.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    format!(
+        r#"{{
+  "Materials": {{
+    "light": {{ "TYPE": "Emitting", "RGB": [1, 1, 1], "EMITTANCE": 4.0 }},
+    "white": {{ "TYPE": "Diffuse", "RGB": [0.8, 0.8, 0.8], "REFL": 0 }},
+    "glass": {{ "TYPE": "Glass", "ETA": 1.33 }},
+    "rough_glass": {{ "TYPE": "Dielectric", "IOR": 1.5, "ROUGHNESS": 0.3 }},
+    "gold": {{ "TYPE": "Metal", "SPECULAR_COLOR": [1.0, 0.8, 0.3], "ROUGHNESS": 0.2 }},
+    "plastic": {{ "TYPE": "Plastic", "RGB": [0.2, 0.3, 0.9], "SPECRGB": [0.5, 0.5, 0.5], "ROUGHNESS": 0.4 }},
+    "brushed": {{ "TYPE": "Microfacet", "RGB": [0.7, 0.7, 0.7], "METALLIC": 0.5, "ROUGHNESS": 0.6 }},
+    "rough_mirror": {{ "TYPE": "Specular", "RGB": [0.9, 0.9, 0.9], "ROUGHNESS": 0.25 }}
+  }},
+  "Camera": {{ "RES": [64, 48], "FOVY": 22.5, "ITERATIONS": 4, "DEPTH": 8, "FILE": "out",
+              "EYE": [0, 0, 10], "LOOKAT": [0, 0, 0], "UP": [0, 1, 0],
+              "LENS_RADIUS": 0.25, "FOCALDISTANCE": 7.5, "SHUTTER": 1 }},
+  "Environment": {{ "COLOR": [0.1, 0.2, 0.3] }},
+  "Objects": [{objects}]
+}}"#
+    )
+}
+
+#[test]
+fn cis565_extensions_map_onto_caustic() {
+    use caustic::scene::{Environment, WarningKind};
+    let dir = tempfile::tempdir().unwrap();
+    let objects = r#"
+    { "TYPE": "gltf", "FILE": "box.glb", "TRANS": [3, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] },
+    { "TYPE": "mesh", "PATH": "box.glb", "MATERIAL": "gold", "TRANS": [-3, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [2, 2, 2] },
+    { "TYPE": "obj", "FILE": "tri.obj", "MATERIAL": "white", "TRANS": [0, 0, 1], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] },
+    { "TYPE": "cube", "MATERIAL": "light", "TRANS": [0, 4, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 0.1, 1], "VELOCITY": [1, 0, 0] }"#;
+    let path = dir.path().join("scene.json");
+    std::fs::write(&path, extended_cis565(dir.path(), objects)).unwrap();
+    let (scene, _) = load_scene(&path).unwrap_or_else(|e| panic!("{e:#}"));
+
+    assert_eq!(scene.camera.aperture_radius, 0.25);
+    assert_eq!(scene.camera.focus_distance, 7.5);
+    assert_eq!(
+        scene.environment,
+        Environment::Constant(glam::Vec3::new(0.1, 0.2, 0.3))
+    );
+    let material = |name: &str| {
+        &scene
+            .materials
+            .iter()
+            .find(|m| m.name == name)
+            .unwrap()
+            .bsdf
+    };
+    assert!(
+        matches!(material("glass"), Bsdf::Dielectric { ior, .. } if (*ior - 1.33).abs() < 1e-6)
+    );
+    assert!(
+        matches!(material("rough_glass"), Bsdf::GltfPbr(p) if p.transmission == 1.0 && p.volume.is_some() && p.roughness == 0.3)
+    );
+    assert!(
+        matches!(material("gold"), Bsdf::GltfPbr(p) if p.metallic == 1.0 && p.base_color == glam::Vec3::new(1.0, 0.8, 0.3))
+    );
+    assert!(
+        matches!(material("plastic"), Bsdf::GltfPbr(p) if p.metallic == 0.0 && p.specular_color == glam::Vec3::splat(0.5))
+    );
+    assert!(
+        matches!(material("brushed"), Bsdf::GltfPbr(p) if p.metallic == 0.5 && p.roughness == 0.6)
+    );
+    assert!(
+        matches!(material("rough_mirror"), Bsdf::GltfPbr(p) if p.metallic == 1.0 && p.roughness == 0.25)
+    );
+
+    // The glTF box keeps its own material and sits where TRANS puts it; the
+    // second takes the scene's gold and is scaled by 2.
+    let placed: Vec<(glam::DVec3, glam::DVec3, String)> = scene
+        .shapes
+        .iter()
+        .filter_map(|s| match s {
+            Shape::Mesh {
+                mesh,
+                object_to_world,
+                material,
+            } => {
+                let world = mesh.transformed(object_to_world);
+                let lo = world
+                    .positions
+                    .iter()
+                    .fold(glam::DVec3::MAX, |a, p| a.min(*p));
+                let hi = world
+                    .positions
+                    .iter()
+                    .fold(glam::DVec3::MIN, |a, p| a.max(*p));
+                Some((
+                    (lo + hi) * 0.5,
+                    hi - lo,
+                    scene.materials[*material].name.clone(),
+                ))
+            }
+            _ => None,
+        })
+        .collect();
+    let (center, size, name) = &placed[0];
+    assert!(
+        (*center - glam::DVec3::new(3.0, 0.0, 0.0)).length() < 1e-9,
+        "{center}"
+    );
+    assert!(
+        name.starts_with("box.glb: "),
+        "the file's own material: {name}"
+    );
+    let (center, size_2, name) = &placed[1];
+    assert!(
+        (*center - glam::DVec3::new(-3.0, 0.0, 0.0)).length() < 1e-9,
+        "{center}"
+    );
+    assert!((*size_2 - *size * 2.0).length() < 1e-9);
+    assert_eq!(name, "gold");
+    assert_eq!(placed[2].2, "white", "the OBJ triangle");
+    assert_eq!(
+        placed.len(),
+        4,
+        "two boxes, the triangle and the light's cube"
+    );
+
+    // Keys caustic does not read are named, each once.
+    let unused: Vec<&str> = scene
+        .warnings
+        .iter()
+        .filter(|w| w.kind == WarningKind::UnusedKey)
+        .map(|w| w.message.as_str())
+        .collect();
+    for key in [
+        "Materials.white.REFL",
+        "Camera.SHUTTER",
+        "Camera.FILE",
+        "Objects[3].VELOCITY",
+    ] {
+        assert_eq!(
+            unused.iter().filter(|m| m.starts_with(key)).count(),
+            1,
+            "{key} in {unused:?}"
+        );
+    }
+    assert_eq!(unused.len(), 4, "{unused:?}");
+}
+
+/// A required key that is absent is reported as missing; aliases given
+/// twice, motion blur and files outside the scene's folder are refused.
+#[test]
+fn cis565_missing_keys_and_refusals_say_what_they_are() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (
+            r#"{ "TYPE": "cube", "MATERIAL": "white", "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+            "Objects[0].TRANS: missing",
+        ),
+        (
+            r#"{ "TYPE": "cube", "MATERIAL": "white", "TRANS": [0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+            "Objects[0].TRANS: expected 3 finite numbers, got an array of 2",
+        ),
+        (
+            r#"{ "TYPE": "cube", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+            "Objects[0].MATERIAL: missing",
+        ),
+        (
+            r#"{ "TYPE": "gltf", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+            "Objects[0].FILE: missing",
+        ),
+        (
+            r#"{ "TYPE": "gltf", "FILE": "box.glb", "PATH": "box.glb", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+            "Objects[0].FILE and Objects[0].PATH",
+        ),
+        (
+            r#"{ "TYPE": "gltf", "FILE": "../box.glb", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+            "outside the scene's folder",
+        ),
+        (
+            r#"{ "TYPE": "cube", "MATERIAL": "white", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1], "FRAMES": 2 }"#,
+            "Objects[0].FRAMES: motion blur",
+        ),
+    ];
+    for (object, expected) in cases {
+        let path = dir.path().join("scene.json");
+        std::fs::write(&path, extended_cis565(dir.path(), object)).unwrap();
+        let err = format!("{:#}", load_scene(&path).map(|_| ()).unwrap_err());
+        assert!(
+            err.contains(expected),
+            "{object}: {err:?} does not say {expected:?}"
+        );
+    }
+    let both = extended_cis565(dir.path(), "").replace(
+        "\"LENS_RADIUS\": 0.25",
+        "\"LENS_RADIUS\": 0.25, \"APERTURE\": 0.5",
+    );
+    let err = error_of(&both);
+    assert!(
+        err.contains("Camera.LENS_RADIUS and Camera.APERTURE"),
+        "{err}"
+    );
+    let no_camera_res = CIS565.replace("\"RES\": [320, 240], ", "");
+    assert!(error_of(&no_camera_res).contains("Camera.RES: missing"));
+}
+
+/// `Environment.FILE` is an HDR map beside the scene, tinted by `COLOR`.
+#[test]
+fn cis565_environment_maps_are_tinted_by_their_color() {
+    use caustic::scene::Environment;
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        repo("tests/data/hdri/studio_small_03_1k.hdr"),
+        dir.path().join("sky.hdr"),
+    )
+    .unwrap();
+    let map_of = |environment: &str| {
+        let json = extended_cis565(dir.path(), "").replace(
+            r#""Environment": { "COLOR": [0.1, 0.2, 0.3] }"#,
+            environment,
+        );
+        let path = dir.path().join("scene.json");
+        std::fs::write(&path, json).unwrap();
+        match load_scene(&path)
+            .unwrap_or_else(|e| panic!("{e:#}"))
+            .0
+            .environment
+        {
+            Environment::Map(m) => m,
+            other => panic!("{other:?}"),
+        }
+    };
+    let plain = map_of(r#""Environment": { "FILE": "sky.hdr" }"#);
+    let tinted = map_of(r#""Environment": { "FILE": "sky.hdr", "COLOR": [2, 1, 0] }"#);
+    for (p, t) in plain.texels.iter().zip(tinted.texels.iter()).step_by(997) {
+        assert_eq!([p[0] * 2.0, p[1], 0.0], *t);
+    }
+    let json = extended_cis565(dir.path(), "").replace(
+        r#""Environment": { "COLOR": [0.1, 0.2, 0.3] }"#,
+        r#""Environment": {}"#,
+    );
+    assert!(error_of(&json).contains("Environment: missing COLOR or FILE"));
+}

@@ -71,7 +71,7 @@ fn detect_and_load(
     }
     if probe.materials_cis.is_some() && probe.camera_cis.is_some() && probe.objects.is_some() {
         let root: serde_json::Value = serde_json::from_str(text).context("invalid JSON")?;
-        return Ok((cis565::parse(&root)?, SceneFormat::Cis565));
+        return Ok((cis565::parse(&root, assets, budget)?, SceneFormat::Cis565));
     }
     if probe.camera.is_some() && probe.shapes.is_some() {
         return Ok((native::parse(text, assets, budget)?, SceneFormat::Native));

@@ -354,7 +354,7 @@ pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> 
                 check_invertible(&m, &at)?;
                 let asset =
                     load_gltf(assets, gltf_file, budget).with_context(|| format!("{at}.file"))?;
-                place_gltf(asset, &m, gltf_file, &mut scene);
+                place_gltf(asset, &m, gltf_file, None, &mut scene);
             }
             ShapeDef::Mesh {
                 file: mesh_file,
@@ -444,7 +444,7 @@ pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> 
 }
 
 /// A glTF file of the scene's folder, its own files resolved beside it.
-fn load_gltf(assets: &dyn Assets, name: &str, budget: &Budget) -> Result<Scene> {
+pub(super) fn load_gltf(assets: &dyn Assets, name: &str, budget: &Budget) -> Result<Scene> {
     let path = confined_path(name)?;
     let bytes = assets.read(&path)?;
     let prefix = path
@@ -463,14 +463,26 @@ fn load_gltf(assets: &dyn Assets, name: &str, budget: &Budget) -> Result<Scene> 
 
 /// Appends a loaded glTF asset, transformed by `m`, to the scene being built:
 /// its materials and textures go after the scene's, and its shapes point at them.
-fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
+pub(super) fn place_gltf(
+    asset: Scene,
+    m: &DMat4,
+    name: &str,
+    material: Option<usize>,
+    scene: &mut Scene,
+) {
+    // `material` (the scene's) replaces the file's: its own are not kept.
     let (material_base, texture_base) = (scene.materials.len(), scene.textures.len());
+    let material_of = |own: usize| material.unwrap_or(own + material_base);
     let shift = |t: &mut Option<super::TextureRef>| {
         if let Some(t) = t {
             t.texture += texture_base;
         }
     };
-    for mut material in asset.materials {
+    let (materials, textures) = match material {
+        Some(_) => (Vec::new(), Vec::new()),
+        None => (asset.materials, asset.textures),
+    };
+    for mut material in materials {
         material.name = format!("{name}: {}", material.name);
         shift(&mut material.emission_texture);
         shift(&mut material.coverage.texture);
@@ -490,7 +502,7 @@ fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
             name: format!("{name}: {}", l.name),
             ..l.transformed(m)
         }));
-    scene.textures.extend(asset.textures);
+    scene.textures.extend(textures);
     for shape in asset.shapes {
         scene.shapes.push(match shape {
             Shape::Sphere {
@@ -498,7 +510,7 @@ fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
                 material,
             } => Shape::Sphere {
                 object_to_world: *m * object_to_world,
-                material: material + material_base,
+                material: material_of(material),
             },
             Shape::Mesh {
                 mesh,
@@ -507,7 +519,7 @@ fn place_gltf(asset: Scene, m: &DMat4, name: &str, scene: &mut Scene) {
             } => Shape::Mesh {
                 mesh,
                 object_to_world: *m * object_to_world,
-                material: material + material_base,
+                material: material_of(material),
             },
         });
     }
@@ -671,7 +683,7 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
 }
 
 /// Meshes of an OBJ (one per group) or PLY file, in file coordinates.
-fn load_mesh_file(
+pub(super) fn load_mesh_file(
     assets: &dyn Assets,
     name: &str,
     fixed_material: Option<usize>,

@@ -3,6 +3,7 @@
 //! device is shared, and a lock runs one render at a time.
 
 mod adaptive;
+mod cis565;
 mod common;
 mod denoise;
 mod environment;
