@@ -33,7 +33,8 @@ struct Material {
     transmission_texture: u32,
     // MATERIAL_* bits.
     flags: u32,
-    _pad: u32,
+    // KHR_materials_clearcoat's factor (0: no coat; bsdf/clearcoat.wgsl).
+    clearcoat: f32,
     // Texture slots: base colour (its alpha is coverage), metallic-roughness,
     // normal, emission (NO_TEXTURE when absent).
     textures: vec4u,
@@ -42,6 +43,20 @@ struct Material {
     // 1 when the surface bounds a solid of index `ior`: glTF transmission
     // refracts into it (0: a thin wall).
     volume: u32,
+    // The coat's GGX alpha and texture slots: factor (R), roughness (G),
+    // normal map.
+    clearcoat_alpha: f32,
+    clearcoat_texture: u32,
+    clearcoat_roughness_texture: u32,
+    clearcoat_normal_texture: u32,
+    // KHR_materials_specular's texture slots: weight (A), colour (RGB).
+    specular_texture: u32,
+    specular_color_texture: u32,
+    _pad: vec2u,
+    // The coat's shading normal in world space, set by material_at (zero:
+    // the shading normal).
+    coat_normal: vec3f,
+    _pad_coat: u32,
 }
 
 const NO_TEXTURE: u32 = 0xffffffffu;

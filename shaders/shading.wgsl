@@ -36,6 +36,31 @@ fn material_at(m_in: Material, s: ptr<function, SurfaceHit>) -> Material {
     // No surface of the scene transmits: the lobe folds away at compile time.
     m.transmission = 0.0;
 #endif
+    if (m.specular_texture != NO_TEXTURE) {
+        m.specular *= sample_texture(m.specular_texture, (*s).uv_main, (*s).uv_second).a;
+    }
+    if (m.specular_color_texture != NO_TEXTURE) {
+        m.specular_color *= sample_texture(m.specular_color_texture, (*s).uv_main, (*s).uv_second).rgb;
+    }
+#ifdef CLEARCOAT
+    if (m.clearcoat > 0.0) {
+        if (m.clearcoat_texture != NO_TEXTURE) {
+            m.clearcoat *= sample_texture(m.clearcoat_texture, (*s).uv_main, (*s).uv_second).r;
+        }
+        if (m.clearcoat_roughness_texture != NO_TEXTURE) {
+            let roughness = sqrt(m.clearcoat_alpha) * sample_texture(m.clearcoat_roughness_texture, (*s).uv_main, (*s).uv_second).g;
+            m.clearcoat_alpha = roughness * roughness;
+        }
+        // The coat's normal comes from the geometry (or its own map), not
+        // from the base's normal map below.
+        m.coat_normal = (*s).ns;
+        if (m.clearcoat_normal_texture != NO_TEXTURE) {
+            m.coat_normal = normal_mapped(m.clearcoat_normal_texture, s);
+        }
+    }
+#else
+    m.clearcoat = 0.0;
+#endif
     if (m.textures.z != NO_TEXTURE) {
         (*s).ns = normal_mapped(m.textures.z, s);
     }

@@ -6,15 +6,21 @@
 #import caustic::bsdf::lambert::{lambert_eval, lambert_sample}
 #import caustic::bsdf::mirror::{mirror_sample, mirror_schlick_sample}
 #import caustic::bsdf::dielectric::dielectric_sample
+#import caustic::bsdf::clearcoat::{clearcoat_eval, clearcoat_sample, clearcoat_is_delta}
 
 // The BSDF interface both integrators use: a switch over the material kind
 // to one file per BSDF (each holding its eval and sample; the pdf is eval's
-// w). Directions point away from the surface; `ng` is the unit geometric
+// w); a clear coat layers over the glTF BRDF (compiled in with CLEARCOAT). Directions point away from the surface; `ng` is the unit geometric
 // normal as stored (front = outside) and `ns` the unit shading normal.
 
 // True when every lobe is a delta: next-event estimation cannot help.
 fn bsdf_is_delta(m: Material) -> bool {
     if (m.kind == MAT_GLTF_PBR) {
+#ifdef CLEARCOAT
+        if (m.clearcoat > 0.0) {
+            return clearcoat_is_delta(m);
+        }
+#endif
         return gltf_is_delta(m);
     }
     return m.kind != MAT_DIFFUSE;
@@ -42,6 +48,11 @@ fn bsdf_eval(m: Material, wo: vec3f, wi: vec3f, ng: vec3f, ns: vec3f) -> vec4f {
         return vec4f(0.0);
     }
     if (m.kind == MAT_GLTF_PBR) {
+#ifdef CLEARCOAT
+        if (m.clearcoat > 0.0) {
+            return clearcoat_eval(m, wo, wi, ng, n);
+        }
+#endif
         return gltf_pbr_eval(m, wo, wi, ng, n);
     }
     // Lambert reflects only: a transmitted wi is below n, where it is zero.
@@ -55,6 +66,11 @@ fn bsdf_sample(m: Material, wo: vec3f, ng: vec3f, ns: vec3f, u: vec2f, u_lobe: f
             return lambert_sample(m.base, wo, ng, n, u);
         }
         case MAT_GLTF_PBR: {
+#ifdef CLEARCOAT
+            if (m.clearcoat > 0.0) {
+                return clearcoat_sample(m, wo, ng, n, u, u_lobe);
+            }
+#endif
             return gltf_pbr_sample(m, wo, ng, n, u, u_lobe);
         }
         case MAT_MIRROR: {

@@ -41,6 +41,13 @@ fn dielectric_f0(m: Material) -> vec3f {
     return min(vec3f(r * r) * m.specular_color, vec3f(1.0));
 }
 
+// The reflectance estimated at normal-to-view incidence (what lobe
+// selection weighs; a coat over this BRDF weighs it too).
+fn gltf_reflectance_estimate(m: Material, cos_o: f32) -> f32 {
+    let fr = fresnel(m, cos_o);
+    return luminance(specular_part(m, fr) + base_part(m, fr));
+}
+
 // (metal Fresnel, dielectric Fresnel) at v.h.
 struct Fresnel {
     metal: vec3f,

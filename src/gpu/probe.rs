@@ -101,17 +101,18 @@ impl Probe {
                 bind_group_layouts: &[Some(&ctx.layouts.scene), Some(&layout)],
                 immediate_size: 0,
             });
+        // The probe samples every BSDF, the clear coat included.
         let bsdf = compute_pipeline(
             &ctx.device,
             &SAMPLING_PROBE,
-            &[],
+            &[crate::gpu::shaders::ShaderDef::Flag("CLEARCOAT")],
             "probe_bsdf",
             &pipeline_layout,
         )?;
         let bsdf_eval = compute_pipeline(
             &ctx.device,
             &SAMPLING_PROBE,
-            &[],
+            &[crate::gpu::shaders::ShaderDef::Flag("CLEARCOAT")],
             "probe_bsdf_eval",
             &pipeline_layout,
         )?;

@@ -45,6 +45,7 @@ const MODULES: &[(&str, &str)] = &[
     shader!("bsdf/dielectric.wgsl"),
     shader!("bsdf/ggx.wgsl"),
     shader!("bsdf/gltf_pbr.wgsl"),
+    shader!("bsdf/clearcoat.wgsl"),
     shader!("bsdf/bsdf.wgsl"),
     shader!("lights.wgsl"),
     shader!("film/accumulate.wgsl"),

@@ -58,6 +58,8 @@ pub struct KernelVariant {
     pub wide_bvh: bool,
     /// Some glTF BRDF surface transmits (KHR_materials_transmission).
     pub transmission: bool,
+    /// Some glTF BRDF surface has a clear coat (KHR_materials_clearcoat).
+    pub clearcoat: bool,
     /// Passes render the active-pixel list of adaptive sampling.
     pub adaptive: bool,
 }
@@ -96,6 +98,10 @@ impl KernelVariant {
                 .materials
                 .iter()
                 .any(|m| m.kind == MAT_GLTF_PBR && m.transmission > 0.0),
+            clearcoat: layout
+                .materials
+                .iter()
+                .any(|m| m.kind == MAT_GLTF_PBR && m.clearcoat > 0.0),
             adaptive: false,
         }
     }
@@ -110,6 +116,7 @@ impl KernelVariant {
             (self.absorbing_media, "ABSORBING_MEDIA"),
             (self.wide_bvh, "WIDE_BVH"),
             (self.transmission, "TRANSMISSION"),
+            (self.clearcoat, "CLEARCOAT"),
             (self.adaptive, "ADAPTIVE"),
         ];
         flags

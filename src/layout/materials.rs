@@ -42,7 +42,8 @@ pub struct GpuMaterial {
     pub transmission_texture: u32,
     /// MATERIAL_* bits.
     pub flags: u32,
-    pub _pad: u32,
+    /// KHR_materials_clearcoat's factor (0: no coat).
+    pub clearcoat: f32,
     /// Indices into the texture slots: base colour (whose alpha is the
     /// coverage texture's), metallic-roughness, normal, emission
     /// (NO_TEXTURE when absent).
@@ -52,6 +53,20 @@ pub struct GpuMaterial {
     /// 1 when the surface bounds a solid of index `ior` (glTF transmission
     /// refracts instead of passing a thin wall).
     pub volume: u32,
+    /// The coat's GGX alpha and texture slots: factor (R), roughness (G),
+    /// normal map.
+    pub clearcoat_alpha: f32,
+    pub clearcoat_texture: u32,
+    pub clearcoat_roughness_texture: u32,
+    pub clearcoat_normal_texture: u32,
+    /// KHR_materials_specular's texture slots: weight (A), colour (RGB).
+    pub specular_texture: u32,
+    pub specular_color_texture: u32,
+    pub _pad: [u32; 2],
+    /// The coat's shading normal in world space, which the shader sets at a
+    /// hit (zero here: the shading normal).
+    pub coat_normal: [f32; 3],
+    pub _pad_coat: u32,
 }
 
 /// The scene's materials as the GPU reads them, with what the rest of the
@@ -87,6 +102,16 @@ pub(super) fn lay_out(scene: &Scene, textures: &PackedTextures) -> MaterialTable
                 Some((r, scale)) => slots.add(&Some(*r), false, *scale),
                 None => NO_TEXTURE,
             };
+            g.specular_texture = slots.add(&p.specular_texture, false, 1.0);
+            g.specular_color_texture = slots.add(&p.specular_color_texture, true, 1.0);
+            if let Some(c) = &p.clearcoat {
+                g.clearcoat_texture = slots.add(&c.texture, false, 1.0);
+                g.clearcoat_roughness_texture = slots.add(&c.roughness_texture, false, 1.0);
+                g.clearcoat_normal_texture = match &c.normal_texture {
+                    Some((r, scale)) => slots.add(&Some(*r), false, *scale),
+                    None => NO_TEXTURE,
+                };
+            }
         }
         g.textures[3] = slots.add(&m.emission_texture, true, 1.0);
         if m.emission_vertex_colored {
@@ -126,10 +151,19 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
         transmission: 0.0,
         transmission_texture: NO_TEXTURE,
         flags: 0,
-        _pad: 0,
+        clearcoat: 0.0,
         textures: [NO_TEXTURE; 4],
         absorption: [0.0; 3],
         volume: 0,
+        clearcoat_alpha: 0.0,
+        clearcoat_texture: NO_TEXTURE,
+        clearcoat_roughness_texture: NO_TEXTURE,
+        clearcoat_normal_texture: NO_TEXTURE,
+        specular_texture: NO_TEXTURE,
+        specular_color_texture: NO_TEXTURE,
+        _pad: [0; 2],
+        coat_normal: [0.0; 3],
+        _pad_coat: 0,
     };
     match *bsdf {
         Bsdf::Diffuse { albedo } => simple(albedo, MAT_DIFFUSE, 1.0),
@@ -152,6 +186,8 @@ pub fn gpu_material(bsdf: &Bsdf, emission: Vec3) -> GpuMaterial {
             transmission: p.transmission,
             absorption: p.volume.map_or(Vec3::ZERO, |a| a.coefficient()).to_array(),
             volume: p.volume.is_some() as u32,
+            clearcoat: p.clearcoat.map_or(0.0, |c| c.factor),
+            clearcoat_alpha: p.clearcoat.map_or(0.0, |c| c.roughness * c.roughness),
             ..simple(p.base_color, MAT_GLTF_PBR, p.ior)
         },
     }

@@ -57,6 +57,9 @@ impl Camera {
 }
 
 /// How a surface scatters light. Any material may also emit.
+// A scene holds a handful of these: boxing the glTF BRDF's parameters would
+// buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Bsdf {
     Diffuse {
@@ -108,6 +111,29 @@ pub struct GltfPbr {
     /// Linear; B multiplies `metallic`, G `roughness`.
     pub metallic_roughness_texture: Option<TextureRef>,
     /// Tangent-space normal map and its scale.
+    pub normal_texture: Option<(TextureRef, f32)>,
+    /// KHR_materials_specular's textures: A multiplies `specular`, and the
+    /// sRGB RGB `specular_color`.
+    pub specular_texture: Option<TextureRef>,
+    pub specular_color_texture: Option<TextureRef>,
+    /// KHR_materials_clearcoat: a smooth-to-rough dielectric layer on top.
+    pub clearcoat: Option<Clearcoat>,
+}
+
+/// A clear coat (KHR_materials_clearcoat): a GGX dielectric layer of index
+/// 1.5 over the material, weighted by `factor` times the coat's Fresnel at
+/// the view, with its own roughness and normal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Clearcoat {
+    pub factor: f32,
+    /// Perceptual roughness.
+    pub roughness: f32,
+    /// Linear; R multiplies `factor`.
+    pub texture: Option<TextureRef>,
+    /// Linear; G multiplies `roughness`.
+    pub roughness_texture: Option<TextureRef>,
+    /// Tangent-space normal map of the coat and its scale (without one the
+    /// coat follows the geometry's normal, not the base's normal map).
     pub normal_texture: Option<(TextureRef, f32)>,
 }
 

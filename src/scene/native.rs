@@ -490,8 +490,17 @@ pub(super) fn place_gltf(
             shift(&mut p.base_color_texture);
             shift(&mut p.metallic_roughness_texture);
             shift(&mut p.transmission_texture);
+            shift(&mut p.specular_texture);
+            shift(&mut p.specular_color_texture);
             if let Some((t, _)) = &mut p.normal_texture {
                 t.texture += texture_base;
+            }
+            if let Some(c) = &mut p.clearcoat {
+                shift(&mut c.texture);
+                shift(&mut c.roughness_texture);
+                if let Some((t, _)) = &mut c.normal_texture {
+                    t.texture += texture_base;
+                }
             }
         }
         scene.materials.push(material);
@@ -673,6 +682,9 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
                 base_color_texture: None,
                 metallic_roughness_texture: None,
                 normal_texture: None,
+                specular_texture: None,
+                specular_color_texture: None,
+                clearcoat: None,
             }),
             v(*emission),
         ),

@@ -11,6 +11,7 @@ mod furnace;
 mod instancing;
 mod integrators;
 mod lights;
+mod materials;
 mod models;
 mod one_sided;
 mod reference;

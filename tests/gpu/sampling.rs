@@ -453,6 +453,9 @@ fn gltf_material(
             base_color_texture: None,
             metallic_roughness_texture: None,
             normal_texture: None,
+            specular_texture: None,
+            specular_color_texture: None,
+            clearcoat: None,
         }),
         Vec3::ZERO,
     )
@@ -481,17 +484,17 @@ fn pool_small_bins(observed: &[f64], expected: &[f64]) -> (Vec<f64>, Vec<f64>) {
     (o, e)
 }
 
-/// The glTF BRDF's albedo for one view direction: the GPU's f * cos summed
+/// A material's albedo for the view at `cos_o`: the GPU's f * cos summed
 /// over a (cos theta, phi) grid of the upper hemisphere, and the same sum of
-/// the specification's formula evaluated here in f64 (appendix B: GGX,
-/// height-correlated Smith, Schlick; the dielectric's diffuse under
-/// 1 - max(F)).
-fn albedos(metallic: f32, roughness: f32, cos_o: f64) -> (f64, f64) {
+/// `formula` (f * cos at wi, evaluated here in f64).
+fn hemisphere_albedo(
+    material: caustic::layout::GpuMaterial,
+    cos_o: f64,
+    formula: impl Fn(DVec3, DVec3) -> f64,
+) -> (f64, f64) {
     let ctx = gpu();
     let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
     let probe = Probe::new(&ctx).unwrap();
-    let base = 1.0f64;
-    let material = gltf_material(Vec3::splat(base as f32), metallic, roughness, 0.0);
     let wo = DVec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o);
     let query = BsdfQuery {
         material,
@@ -518,23 +521,39 @@ fn albedos(metallic: f32, roughness: f32, cos_o: f64) -> (f64, f64) {
         )
         .unwrap();
     let gpu_albedo: f64 = gpu_values.iter().map(|(f, _)| f.x as f64).sum::<f64>() * cell;
+    let cpu_albedo: f64 = dirs.iter().map(|&d| formula(wo, d)).sum::<f64>() * cell;
+    (gpu_albedo, cpu_albedo)
+}
+
+/// GGX D times height-correlated Smith V (the specification's), times
+/// cos(wi), for GGX alpha `a`.
+fn ggx_specular(a: f64, wo: DVec3, wi: DVec3) -> f64 {
+    let h = (wo + wi).normalize();
+    let (nv, nl, nh) = (wo.z, wi.z, h.z);
+    let d = a * a / (PI * (nh * nh * (a * a - 1.0) + 1.0).powi(2));
+    let vis = 0.5
+        / (nl * (nv * nv * (1.0 - a * a) + a * a).sqrt()
+            + nv * (nl * nl * (1.0 - a * a) + a * a).sqrt());
+    d * vis * nl
+}
+
+/// The glTF BRDF's albedo against the specification's formula (appendix
+/// B: GGX, height-correlated Smith, Schlick; the dielectric's diffuse under
+/// 1 - max(F)).
+fn albedos(metallic: f32, roughness: f32, cos_o: f64) -> (f64, f64) {
+    let base = 1.0f64;
+    let material = gltf_material(Vec3::splat(base as f32), metallic, roughness, 0.0);
     let a = (roughness as f64).powi(2);
-    let spec_formula = |wi: DVec3| {
+    hemisphere_albedo(material, cos_o, |wo, wi| {
         let h = (wo + wi).normalize();
-        let (nv, nl, nh, vh) = (wo.z, wi.z, h.z, wo.dot(h));
-        let d = a * a / (PI * (nh * nh * (a * a - 1.0) + 1.0).powi(2));
-        let vis = 0.5
-            / (nl * (nv * nv * (1.0 - a * a) + a * a).sqrt()
-                + nv * (nl * nl * (1.0 - a * a) + a * a).sqrt());
-        let schlick = (1.0 - vh).powi(5);
+        let schlick = (1.0 - wo.dot(h)).powi(5);
         let f_metal = base + (1.0 - base) * schlick;
         let f_dielectric = 0.04 + 0.96 * schlick;
-        let metal = f_metal * vis * d;
-        let dielectric = (1.0 - f_dielectric) * base / PI + f_dielectric * vis * d;
-        (metallic as f64 * metal + (1.0 - metallic as f64) * dielectric) * nl
-    };
-    let cpu_albedo: f64 = dirs.iter().map(|&d| spec_formula(d)).sum::<f64>() * cell;
-    (gpu_albedo, cpu_albedo)
+        let spec = ggx_specular(a, wo, wi);
+        let metal = f_metal * spec;
+        let dielectric = (1.0 - f_dielectric) * base / PI * wi.z + f_dielectric * spec;
+        metallic as f64 * metal + (1.0 - metallic as f64) * dielectric
+    })
 }
 
 /// Per-lobe furnace: a white metal's GGX lobe reflects at most everything,
@@ -566,5 +585,79 @@ fn gltf_lobes_integrate_to_the_albedo_the_specification_gives() {
             (gpu_albedo - cpu_albedo).abs() < 2e-3 * cpu_albedo,
             "dielectric, roughness {roughness}, cos {cos_o}: GPU {gpu_albedo}, formula {cpu_albedo}"
         );
+    }
+}
+
+/// A clear-coated glTF BRDF: `factor` and the coat's perceptual roughness
+/// over a dielectric base of colour `base` without its own specular layer.
+fn coated(base: f32, factor: f32, coat_roughness: f32) -> caustic::layout::GpuMaterial {
+    let mut m = gltf_material(Vec3::splat(base), 0.0, 0.5, 0.0);
+    m.specular = 0.0;
+    m.clearcoat = factor;
+    m.clearcoat_alpha = coat_roughness * coat_roughness;
+    m
+}
+
+/// The clear coat's furnace (KHR_materials_clearcoat's layering formula):
+/// over a black base the coat alone reflects c Fc(wo) times its GGX lobe's
+/// albedo; over a white Lambertian base the two never exceed 1, and sum to
+/// (1 - c Fc) + c Fc E exactly.
+#[test]
+fn clearcoat_layers_integrate_to_the_albedo_the_extension_gives() {
+    for (factor, coat_roughness, cos_o) in
+        [(1.0f32, 0.3f32, 0.8), (0.6, 0.6, 0.4), (1.0, 0.8, 0.15)]
+    {
+        let a = (coat_roughness as f64).powi(2);
+        let fc = |wo: DVec3| factor as f64 * (0.04 + 0.96 * (1.0 - wo.z).powi(5));
+        let (gpu, cpu) = hemisphere_albedo(coated(0.0, factor, coat_roughness), cos_o, |wo, wi| {
+            fc(wo) * ggx_specular(a, wo, wi)
+        });
+        assert!(
+            (gpu - cpu).abs() < 2e-3 * cpu + 1e-5,
+            "coat {factor} roughness {coat_roughness} over black, cos {cos_o}: GPU {gpu}, formula {cpu}"
+        );
+        let (gpu, cpu) = hemisphere_albedo(coated(1.0, factor, coat_roughness), cos_o, |wo, wi| {
+            (1.0 - fc(wo)) * wi.z / PI + fc(wo) * ggx_specular(a, wo, wi)
+        });
+        assert!(gpu <= 1.0 + 2e-3, "coat over white: albedo {gpu} above 1");
+        assert!(
+            (gpu - cpu).abs() < 2e-3 * cpu,
+            "coat {factor} roughness {coat_roughness} over white, cos {cos_o}: GPU {gpu}, formula {cpu}"
+        );
+    }
+}
+
+/// The coated BRDF's sampler (the coat's GGX lobe or the base's, mixed by
+/// the coat's Fresnel weight) against its own pdf, the coat's normal tilted
+/// away from the base's in one case; weights against f cos / pdf.
+#[test]
+fn clearcoat_sampling_matches_its_pdf_and_weights_match_eval() {
+    let ctx = gpu();
+    let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
+    let probe = Probe::new(&ctx).unwrap();
+    for (k, &(factor, coat_roughness, metallic, tilted, cos_o)) in [
+        (1.0f32, 0.3f32, 0.0f32, false, 0.7f32),
+        (0.5, 0.25, 1.0, false, 0.4),
+        (1.0, 0.5, 0.0, true, 0.9),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut material = gltf_material(Vec3::new(0.8, 0.5, 0.3), metallic, 0.5, 0.0);
+        material.clearcoat = factor;
+        material.clearcoat_alpha = coat_roughness * coat_roughness;
+        if tilted {
+            material.coat_normal = Vec3::new(0.3, 0.1, 1.0).normalize().to_array();
+        }
+        let query = BsdfQuery {
+            material,
+            wo: Vec3::new((1.0 - cos_o * cos_o).sqrt(), 0.0, cos_o),
+            ng: Vec3::Z,
+            ns: Vec3::Z,
+        };
+        let name = format!(
+            "clear coat {factor} roughness {coat_roughness} over metallic {metallic}, tilted {tilted}"
+        );
+        assert_sampling_fits(&ctx, &scene, &probe, &query, 70 + k as u32, &name);
     }
 }

@@ -125,5 +125,8 @@ fn gltf_pbr(base: Vec3, metallic: f32, roughness: f32, ior: f32, specular_color:
         base_color_texture: None,
         metallic_roughness_texture: None,
         normal_texture: None,
+        specular_texture: None,
+        specular_color_texture: None,
+        clearcoat: None,
     }
 }

@@ -15,6 +15,7 @@ pub const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_ior",
     "KHR_materials_transmission",
     "KHR_materials_volume",
+    "KHR_materials_clearcoat",
     "EXT_mesh_gpu_instancing",
     "KHR_lights_punctual",
     "KHR_materials_unlit",

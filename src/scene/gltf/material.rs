@@ -3,12 +3,18 @@
 
 use super::texture::{UvTransform, texture_ref};
 use crate::scene::{
-    AlphaMode, Attenuation, Bsdf, Coverage, GltfPbr, Material, Warning, WarningKind,
+    AlphaMode, Attenuation, Bsdf, Clearcoat, Coverage, GltfPbr, Material, TextureRef, Warning,
+    WarningKind,
 };
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use glam::Vec3;
+use serde_json::Value;
 
-pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<Warning>) -> Result<Material> {
+pub(super) fn material(
+    m: &gltf::Material,
+    document: &gltf::Document,
+    warnings: &mut Vec<Warning>,
+) -> Result<Material> {
     let name = m
         .name()
         .map(str::to_owned)
@@ -59,6 +65,13 @@ pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<Warning>) -> Resul
     };
     let base_color_texture = info_ref(pbr.base_color_texture());
     let metallic_roughness_texture = info_ref(pbr.metallic_roughness_texture());
+    let specular_texture = info_ref(m.specular().and_then(|s| s.specular_texture()));
+    let specular_color_texture = info_ref(m.specular().and_then(|s| s.specular_color_texture()));
+    let clearcoat = match m.extension_value("KHR_materials_clearcoat") {
+        Some(ext) => clearcoat(ext, document)
+            .with_context(|| format!("material `{name}`: KHR_materials_clearcoat"))?,
+        None => None,
+    };
     // The crate types KHR_texture_transform on plain texture infos only; a
     // normal texture's comes as JSON.
     let normal_texture = m.normal_texture().map(|n| {
@@ -101,6 +114,9 @@ pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<Warning>) -> Resul
     let textured = base_color_texture.is_some()
         || metallic_roughness_texture.is_some()
         || normal_texture.is_some()
+        || specular_texture.is_some()
+        || specular_color_texture.is_some()
+        || clearcoat.is_some()
         || m.transmission()
             .is_some_and(|t| t.transmission_texture().is_some());
     let bsdf = if let (Some(attenuation), true) = (
@@ -132,6 +148,9 @@ pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<Warning>) -> Resul
             base_color_texture,
             metallic_roughness_texture,
             normal_texture,
+            specular_texture,
+            specular_color_texture,
+            clearcoat,
         })
     };
     if m.occlusion_texture().is_some() {
@@ -155,4 +174,50 @@ pub(super) fn material(m: &gltf::Material, warnings: &mut Vec<Warning>) -> Resul
         coverage,
         double_sided: m.double_sided(),
     })
+}
+
+/// KHR_materials_clearcoat from its JSON (the gltf crate does not type it);
+/// None for a coat of factor 0.
+fn clearcoat(ext: &Value, document: &gltf::Document) -> Result<Option<Clearcoat>> {
+    let number = |key: &str, default: f32| -> Result<f32> {
+        match ext.get(key) {
+            None => Ok(default),
+            Some(v) => v
+                .as_f64()
+                .filter(|x| (0.0..=1.0).contains(x))
+                .map(|x| x as f32)
+                .with_context(|| format!("{key}: expected a number in [0, 1], got {v}")),
+        }
+    };
+    let factor = number("clearcoatFactor", 0.0)?;
+    if factor == 0.0 {
+        return Ok(None);
+    }
+    let texture = |key: &str| -> Result<Option<(TextureRef, f32)>> {
+        let Some(info) = ext.get(key) else {
+            return Ok(None);
+        };
+        let index = info
+            .get("index")
+            .and_then(Value::as_u64)
+            .with_context(|| format!("{key}: no texture index"))?;
+        let texture = document
+            .textures()
+            .nth(index as usize)
+            .with_context(|| format!("{key}: no texture {index}"))?;
+        let tex_coord = info.get("texCoord").and_then(Value::as_u64).unwrap_or(0) as u32;
+        let transform = info
+            .get("extensions")
+            .and_then(|e| e.get("KHR_texture_transform"))
+            .map(UvTransform::from_json);
+        let scale = info.get("scale").and_then(Value::as_f64).unwrap_or(1.0) as f32;
+        Ok(Some((texture_ref(&texture, tex_coord, transform), scale)))
+    };
+    Ok(Some(Clearcoat {
+        factor,
+        roughness: number("clearcoatRoughnessFactor", 0.0)?,
+        texture: texture("clearcoatTexture")?.map(|(t, _)| t),
+        roughness_texture: texture("clearcoatRoughnessTexture")?.map(|(t, _)| t),
+        normal_texture: texture("clearcoatNormalTexture")?,
+    }))
 }

@@ -59,7 +59,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
 
     let mut materials: Vec<Material> = document
         .materials()
-        .map(|m| material::material(&m, &mut warnings))
+        .map(|m| material::material(&m, &document, &mut warnings))
         .collect::<Result<_>>()?;
     // Primitives without a material get the glTF default material.
     let default_material = materials.len();
