@@ -263,7 +263,8 @@ impl Job {
                 info: v.info.clone(),
                 frame: None,
                 denoised: None,
-                active_tiles: None,
+                // Small, and what viewers of the finished job still show.
+                active_tiles: v.active_tiles.clone(),
             });
         });
     }

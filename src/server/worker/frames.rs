@@ -85,11 +85,13 @@ pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<(
         active.render.settings().width,
         active.render.settings().height,
     );
-    active
-        .job
-        .update(|i| set_progress(i, &progress, w, h), Some(frame));
+    // The tiles first: the frame's update then reaches viewers with them,
+    // even when it is the job's last (every tile stopped at one check).
     if let Some(tiles) = active.render.active_tiles() {
         active.job.publish_active_tiles(tiles);
     }
+    active
+        .job
+        .update(|i| set_progress(i, &progress, w, h), Some(frame));
     Ok(())
 }
