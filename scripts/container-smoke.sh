@@ -9,7 +9,13 @@ cargo build --release --locked
 bin=target/release/caustic
 data=$(mktemp -d)
 port=$((20000 + RANDOM % 20000))
-export CAUSTIC_ADDR="127.0.0.1:$port" CAUSTIC_DATA_DIR="$data"
+export CAUSTIC_ADDR="127.0.0.1:$port" CAUSTIC_DATA_DIR="$data" MESA_SHADER_CACHE_DIR="$data/mesa-shader-cache"
+
+# The image's shader-cache warm-up.
+for integrator in megakernel wavefront; do
+    "$bin" --adapter cpu render --width 16 --height 16 --spp 1 --integrator $integrator -o "$data/warm.png" 2>/dev/null >/dev/null
+done
+[ -d "$MESA_SHADER_CACHE_DIR" ] || { echo "container smoke: no shader cache in $MESA_SHADER_CACHE_DIR"; exit 1; }
 
 "$bin" serve > "$data/server.log" 2>&1 &
 pid=$!
