@@ -14,6 +14,7 @@ pub mod gpu;
 pub mod integrator;
 pub mod layout;
 pub mod metrics;
+pub mod mitsuba;
 pub mod output;
 pub mod render;
 pub mod scene;

@@ -38,6 +38,19 @@ enum Command {
     },
     /// Compare an EXR with a reference EXR: relMSE and per-channel mean ratios, as JSON.
     Compare { image: PathBuf, reference: PathBuf },
+    /// Write a scene as Mitsuba 3 renders it exactly (scene.json + PLY meshes),
+    /// for scripts/mitsuba-compare.py; refuses what Mitsuba would render differently.
+    ExportMitsuba {
+        scene: PathBuf,
+        #[arg(long, default_value_t = 512)]
+        width: u32,
+        #[arg(long, default_value_t = 512)]
+        height: u32,
+        #[arg(long, default_value_t = 8)]
+        max_depth: u32,
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Benchmark run time against error for both integrators, with ablations:
     /// writes results.json, summary.md and SVG plots.
     Bench(BenchArgs),
@@ -363,6 +376,21 @@ fn main() {
         Some(Command::Serve(args)) => serve(&cli.adapter, args),
         Some(Command::Render(args)) => render(&cli.adapter, args),
         Some(Command::Compare { image, reference }) => compare(&image, &reference),
+        Some(Command::ExportMitsuba {
+            scene,
+            width,
+            height,
+            max_depth,
+            output,
+        }) => caustic::mitsuba::export_file(
+            &scene,
+            &caustic::mitsuba::ExportSettings {
+                width,
+                height,
+                max_depth,
+            },
+            &output,
+        ),
         Some(Command::Bench(args)) => bench(&cli.adapter, args),
         Some(Command::Healthcheck { addr }) => healthcheck(addr),
         Some(Command::Worker(args)) => worker(&cli.adapter, args),
