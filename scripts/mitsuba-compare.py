@@ -30,10 +30,15 @@ import time
 import numpy as np
 
 
-def run(cmd):
+def run(cmd, output=None):
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
-        sys.exit(f"{' '.join(cmd)} failed:\n{out.stderr[-2000:]}")
+        # The NVIDIA driver of the GPU machine can crash in its teardown at
+        # exit, after the render's summary and files are out.
+        if output and os.path.exists(output) and out.stdout.strip():
+            print(f"note: {cmd[0]} exited with {out.returncode} after writing its results", file=sys.stderr)
+            return out.stdout
+        sys.exit(f"{' '.join(cmd)} failed ({out.returncode}):\n{out.stderr[-2000:]}")
     return out.stdout
 
 
@@ -110,7 +115,8 @@ def main():
         caustic_exr = os.path.join(folder, "caustic.exr")
         summary = json.loads(run([a.caustic, "--adapter", a.adapter, "render", scene_path, *size,
                                   "--spp", str(a.spp), "--max-depth", str(a.max_depth),
-                                  "-o", os.path.join(folder, "caustic.png"), "--exr", caustic_exr]).splitlines()[-1])
+                                  "-o", os.path.join(folder, "caustic.png"), "--exr", caustic_exr],
+                                 output=caustic_exr).splitlines()[-1])
         scene = mi.load_dict(mitsuba_scene(mi, desc, folder, a.spp))
         if not reference:
             # No reference given: Mitsuba renders one (a distinct seed).

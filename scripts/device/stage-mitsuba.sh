@@ -5,7 +5,8 @@
 # .whl/ (ignored through .git/info/exclude), the mitsuba wheel cut to its
 # cuda_ad_rgb variant so that it fits the tool's 64 MiB with the binary
 # (scripts/device/stage.sh). Then, on the device, with carry
-# [".gl", ".dev/device/caustic.gz", ".whl"]: `bash scripts/device/run-mitsuba.sh`.
+# [".whl/a"] for a first call (`true`), then [".gl", ".dev/device/caustic.gz",
+# ".whl/b"]: `bash scripts/device/run-mitsuba.sh`.
 set -euo pipefail
 grep -qx '/.whl/' .git/info/exclude || echo /.whl/ >> .git/info/exclude
 rm -rf .whl && mkdir -p .whl
