@@ -72,7 +72,6 @@ def mitsuba_scene(mi, desc, folder, spp):
         entry = dict(shape)
         if entry["type"] == "ply":
             entry["filename"] = os.path.join(folder, entry["filename"])
-            entry["face_normals"] = False
         if entry["type"] == "sphere":
             entry["center"] = list(entry["center"])
         scene[f"shape_{i}"] = entry

@@ -53,7 +53,9 @@ pub fn export(scene: &Scene, settings: &ExportSettings, out: &Path) -> Result<Va
             } => {
                 let file = format!("mesh_{i}.ply");
                 write_ply(&mesh.transformed(object_to_world), &out.join(&file))?;
-                json!({"type": "ply", "filename": file})
+                // Without vertex normals caustic shades flat; Mitsuba would
+                // make smooth ones up unless told to use the faces'.
+                json!({"type": "ply", "filename": file, "face_normals": mesh.normals.is_none()})
             }
             Shape::Sphere {
                 object_to_world, ..
@@ -214,6 +216,14 @@ mod tests {
             "{kinds:?}"
         );
         assert!(dir.path().join("mesh_0.ply").exists());
+        // The box's cube has no vertex normals: Mitsuba must shade it flat.
+        assert!(
+            v["shapes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|s| s["face_normals"] == true)
+        );
         // The glTF BRDF box does not, and says which material.
         let gltf_box = scene("tests/data/scenes/cornell.glb");
         let err = format!(
