@@ -5,8 +5,9 @@
 # .whl/ (ignored through .git/info/exclude), the mitsuba wheel cut to its
 # cuda_ad_rgb variant so that it fits the tool's 64 MiB with the binary
 # (scripts/device/stage.sh). Then, on the device, with carry
-# [".whl/a"] for a first call (`true`), then [".gl", ".dev/device/caustic.gz",
-# ".whl/b"]: `bash scripts/device/run-mitsuba.sh`.
+# [".whl/a"] for a first call, `mkdir -p /tmp/wheelparts && cp
+# .whl/a/mitsuba.part.aa /tmp/wheelparts/`, then on the still-warm machine
+# [".gl", ".dev/device/caustic.gz", ".whl/b"]: `bash scripts/device/run-mitsuba.sh`.
 set -euo pipefail
 grep -qx '/.whl/' .git/info/exclude || echo /.whl/ >> .git/info/exclude
 rm -rf .whl && mkdir -p .whl
@@ -17,4 +18,9 @@ work=$(mktemp -d)
 (cd "$work" && unzip -q "$OLDPWD/$wheel" && find mitsuba -maxdepth 1 -name '*_ad_*.so' ! -name 'cuda_ad_rgb.*' -delete \
     && find mitsuba -maxdepth 1 -name 'scalar_*.so' -delete && rm "$OLDPWD/$wheel" && zip -q -r -9 "$OLDPWD/$wheel" .)
 rm -rf "$work"
-du -sh .whl .dev/device/caustic.gz
+# Two parts: each device call's tree (about 25 MiB) leaves room for one.
+mkdir -p .whl/a .whl/b
+split -b 31M "$wheel" .whl/mitsuba.part.
+mv .whl/mitsuba.part.aa .whl/a/ && mv .whl/mitsuba.part.ab .whl/b/ && mv .whl/drjit-*.whl .whl/b/
+rm "$wheel"
+du -sh .whl/a .whl/b .dev/device/caustic.gz
