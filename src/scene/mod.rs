@@ -120,6 +120,30 @@ pub struct GltfPbr {
     pub clearcoat: Option<Clearcoat>,
 }
 
+impl GltfPbr {
+    /// The BRDF of these factors, untextured: an opaque dielectric layer of
+    /// weight 1 and white colour, no transmission, no coat.
+    pub fn untextured(base_color: Vec3, metallic: f32, roughness: f32, ior: f32) -> Self {
+        GltfPbr {
+            base_color,
+            metallic,
+            roughness,
+            ior,
+            specular: 1.0,
+            specular_color: Vec3::ONE,
+            transmission: 0.0,
+            transmission_texture: None,
+            volume: None,
+            base_color_texture: None,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+            specular_texture: None,
+            specular_color_texture: None,
+            clearcoat: None,
+        }
+    }
+}
+
 /// A clear coat (KHR_materials_clearcoat): a GGX dielectric layer of index
 /// 1.5 over the material, weighted by `factor` times the coat's Fresnel at
 /// the view, with its own roughness and normal.

@@ -670,21 +670,10 @@ fn material(name: &str, def: &MaterialDef) -> Result<Material> {
             emission,
         } => (
             Bsdf::GltfPbr(super::GltfPbr {
-                base_color: v(*base_color),
-                metallic: *metallic,
-                roughness: *roughness,
-                ior: *ior,
                 specular: *specular,
-                specular_color: Vec3::ONE,
                 transmission: *transmission,
-                transmission_texture: None,
                 volume: volume.as_ref().map(AttenuationDef::attenuation),
-                base_color_texture: None,
-                metallic_roughness_texture: None,
-                normal_texture: None,
-                specular_texture: None,
-                specular_color_texture: None,
-                clearcoat: None,
+                ..super::GltfPbr::untextured(v(*base_color), *metallic, *roughness, *ior)
             }),
             v(*emission),
         ),

@@ -441,21 +441,8 @@ fn gltf_material(
 ) -> caustic::layout::GpuMaterial {
     gpu_material(
         &Bsdf::GltfPbr(caustic::scene::GltfPbr {
-            base_color,
-            metallic,
-            roughness,
-            ior: 1.5,
-            specular: 1.0,
-            specular_color: Vec3::ONE,
             transmission,
-            transmission_texture: None,
-            volume: None,
-            base_color_texture: None,
-            metallic_roughness_texture: None,
-            normal_texture: None,
-            specular_texture: None,
-            specular_color_texture: None,
-            clearcoat: None,
+            ..caustic::scene::GltfPbr::untextured(base_color, metallic, roughness, 1.5)
         }),
         Vec3::ZERO,
     )

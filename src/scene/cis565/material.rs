@@ -113,20 +113,7 @@ fn pbr(base: Vec3, metallic: f32, roughness: f32, ior: f32, specular_color: Vec3
 
 fn gltf_pbr(base: Vec3, metallic: f32, roughness: f32, ior: f32, specular_color: Vec3) -> GltfPbr {
     GltfPbr {
-        base_color: base.clamp(Vec3::ZERO, Vec3::ONE),
-        metallic,
-        roughness,
-        ior,
-        specular: 1.0,
         specular_color: specular_color.max(Vec3::ZERO),
-        transmission: 0.0,
-        transmission_texture: None,
-        volume: None,
-        base_color_texture: None,
-        metallic_roughness_texture: None,
-        normal_texture: None,
-        specular_texture: None,
-        specular_color_texture: None,
-        clearcoat: None,
+        ..GltfPbr::untextured(base.clamp(Vec3::ZERO, Vec3::ONE), metallic, roughness, ior)
     }
 }
