@@ -11,6 +11,8 @@ ldconfig -p 2>/dev/null | grep -q libvulkan.so.1 || need_apt+=(libvulkan1)
 # The browser test drives headless Chromium.
 command -v chromium >/dev/null || need_apt+=(chromium)
 command -v curl >/dev/null || need_apt+=(curl)
+# The meshopt crate compiles meshoptimizer's C++.
+command -v c++ >/dev/null || need_apt+=(g++)
 # The cluster tests (tests/cluster) start a nats-server of their own per
 # test (JetStream, a temporary store, a free loopback port); they fail
 # without one.
