@@ -5,6 +5,7 @@
 //! aspect. A flat model is never seen edge-on this way, whichever axis it
 //! faces.
 
+use super::shapes::box_corners;
 use super::{Camera, Scene, Shape};
 use glam::DVec3;
 
@@ -14,10 +15,10 @@ const FILL: f64 = 0.9;
 /// Elevation of the view above the horizontal.
 const ELEVATION_DEGREES: f64 = 30.0;
 
-/// The three-quarter camera for `scene` rendered at `aspect` (width / height).
-pub fn frame(scene: &Scene, aspect: f64) -> Camera {
+/// The three-quarter camera for `scene` rendered at `aspect` (width / height),
+/// looking from `toward_camera` (`best_side`'s choice).
+pub fn frame(scene: &Scene, toward_camera: DVec3, aspect: f64) -> Camera {
     let (lo, hi) = scene.bounds().unwrap_or((-DVec3::ONE, DVec3::ONE));
-    let toward_camera = best_side(scene);
     fit(lo, hi, toward_camera, aspect)
 }
 
@@ -44,8 +45,10 @@ fn candidates() -> [DVec3; 8] {
     out
 }
 
-/// The candidate direction that sees the most visible projected area.
-fn best_side(scene: &Scene) -> DVec3 {
+/// The candidate direction (from the bounds' centre toward the camera) that
+/// sees the most visible projected area: a walk over every triangle, done
+/// once per scene.
+pub fn best_side(scene: &Scene) -> DVec3 {
     let directions = candidates();
     let mut seen = [0.0f64; 8];
     for shape in &scene.shapes {
@@ -102,12 +105,8 @@ fn fit(lo: DVec3, hi: DVec3, toward_camera: DVec3, aspect: f64) -> Camera {
     let tan_h = tan_v * aspect;
     let size = (hi - lo).length().max(1e-6);
     let mut distance: f64 = 0.0;
-    for k in 0..8 {
-        let corner = DVec3::new(
-            if k & 1 == 0 { lo.x } else { hi.x },
-            if k & 2 == 0 { lo.y } else { hi.y },
-            if k & 4 == 0 { lo.z } else { hi.z },
-        ) - center;
+    for corner in box_corners(lo, hi) {
+        let corner = corner - center;
         // The camera at centre + toward_camera * D sees the corner at depth
         // D - (corner . toward_camera).
         let along = corner.dot(toward_camera);
@@ -160,7 +159,7 @@ mod tests {
             textures: Vec::new(),
             warnings: Vec::new(),
             cameras: Vec::new(),
-            auto_camera: true,
+            auto_camera: None,
         }
     }
 
@@ -171,13 +170,10 @@ mod tests {
         let right = f.cross(c.up).normalize();
         let up = right.cross(f);
         let tan_v = (c.vfov_degrees.to_radians() * 0.5).tan();
-        (0..8)
-            .map(|k| {
-                let p = DVec3::new(
-                    if k & 1 == 0 { lo.x } else { hi.x },
-                    if k & 2 == 0 { lo.y } else { hi.y },
-                    if k & 4 == 0 { lo.z } else { hi.z },
-                ) - c.position;
+        box_corners(lo, hi)
+            .iter()
+            .map(|corner| {
+                let p = *corner - c.position;
                 let z = p.dot(f);
                 (
                     p.dot(right) / (z * tan_v * aspect),
@@ -208,6 +204,7 @@ mod tests {
             for aspect in [0.4, 1.0, 2.5] {
                 for double_sided in [false, true] {
                     let mut scene = scene_of(placement, double_sided);
+                    scene.auto_camera = Some(best_side(&scene));
                     scene.frame_for_aspect(aspect);
                     let c = &scene.camera;
                     let (lo, hi) = scene.bounds().unwrap();

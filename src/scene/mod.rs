@@ -438,9 +438,10 @@ pub struct Scene {
     /// Every camera the file defines, in its order (glTF: scene traversal
     /// order); `camera` is the first, or a framing of the bounds without one.
     pub cameras: Vec<NamedCamera>,
-    /// The file has no camera: `camera` frames the bounds, and
-    /// `frame_for_aspect` frames them again for the image's aspect.
-    pub auto_camera: bool,
+    /// The file has no camera: `camera` frames the bounds from this side
+    /// (toward the camera, src/scene/framing.rs), and `frame_for_aspect`
+    /// frames them again for the image's aspect.
+    pub auto_camera: Option<DVec3>,
 }
 
 /// A camera's note as the warning it becomes once the camera is chosen.
@@ -466,7 +467,7 @@ impl Scene {
         match found {
             Some(c) => {
                 self.camera = c.camera.clone();
-                self.auto_camera = false;
+                self.auto_camera = None;
                 let notes: Vec<String> =
                     self.cameras.iter().filter_map(|c| c.note.clone()).collect();
                 self.warnings.retain(|w| !notes.contains(&w.message));
@@ -494,8 +495,8 @@ impl Scene {
     /// Frames the bounds for an image of `aspect` (width / height) when the
     /// file has no camera of its own (src/scene/framing.rs).
     pub fn frame_for_aspect(&mut self, aspect: f64) {
-        if self.auto_camera {
-            self.camera = framing::frame(self, aspect);
+        if let Some(side) = self.auto_camera {
+            self.camera = framing::frame(self, side, aspect);
         }
     }
 

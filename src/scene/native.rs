@@ -293,7 +293,7 @@ pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> 
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
-        auto_camera: false,
+        auto_camera: None,
     };
     for (i, def) in file.shapes.iter().enumerate() {
         let at = format!("shapes[{i}]");

@@ -35,6 +35,17 @@ pub fn unit_cube() -> Mesh {
     }
 }
 
+/// The eight corners of the axis-aligned box from `lo` to `hi`.
+pub fn box_corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {
+    std::array::from_fn(|k| {
+        DVec3::new(
+            if k & 1 == 0 { lo.x } else { hi.x },
+            if k & 2 == 0 { lo.y } else { hi.y },
+            if k & 4 == 0 { lo.z } else { hi.z },
+        )
+    })
+}
+
 /// A parallelogram `corner + s*edge_u + t*edge_v`, s,t in [0,1]; its front side
 /// faces `edge_u x edge_v`.
 pub fn quad(corner: DVec3, edge_u: DVec3, edge_v: DVec3) -> Mesh {

@@ -305,14 +305,9 @@ fn box_in_view(c: &Camera, aspect: f64, lo: DVec3, hi: DVec3) -> bool {
     let slack = c.aperture_radius;
     planes.iter().all(|n| {
         let n = n.normalize();
-        (0..8).any(|k| {
-            let corner = DVec3::new(
-                if k & 1 == 0 { lo.x } else { hi.x },
-                if k & 2 == 0 { lo.y } else { hi.y },
-                if k & 4 == 0 { lo.z } else { hi.z },
-            );
-            (corner - c.position).dot(n) >= -slack
-        })
+        super::shapes::box_corners(lo, hi)
+            .iter()
+            .any(|corner| (*corner - c.position).dot(n) >= -slack)
     })
 }
 

@@ -49,7 +49,7 @@ fn light_scene() -> Scene {
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
-        auto_camera: false,
+        auto_camera: None,
         lights: Vec::new(),
     }
 }

@@ -79,7 +79,7 @@ fn triangle_soup() -> Scene {
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
-        auto_camera: false,
+        auto_camera: None,
         lights: Vec::new(),
     }
 }

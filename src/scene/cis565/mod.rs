@@ -44,7 +44,7 @@ pub fn parse(root: &Value, assets: &dyn Assets, budget: &Budget) -> Result<Scene
         textures: Vec::new(),
         warnings: Vec::new(),
         cameras: Vec::new(),
-        auto_camera: false,
+        auto_camera: None,
     };
     objects(&mut root, &names, assets, budget, &mut scene, &mut warnings)?;
     root.finish(&mut warnings);

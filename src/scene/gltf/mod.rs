@@ -188,7 +188,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         textures,
         warnings,
         cameras,
-        auto_camera: false,
+        auto_camera: None,
     };
     out.camera = match out.cameras.first() {
         Some(c) => {
@@ -198,7 +198,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         None => {
             out.warnings
                 .push(Warning::new(WarningKind::DefaultCamera, NO_CAMERA_WARNING));
-            out.auto_camera = true;
+            out.auto_camera = Some(super::framing::best_side(&out));
             // Square until the image's aspect is known.
             out.frame_for_aspect(1.0);
             out.camera.clone()
