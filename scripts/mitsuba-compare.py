@@ -68,23 +68,19 @@ def mitsuba_scene(mi, desc, folder, spp):
     scene = {"type": "scene",
              "integrator": {"type": "path", "max_depth": desc["max_depth"]},
              "sensor": sensor}
+    def emitter(e):
+        # Colours as Mitsuba's rgb spectra.
+        return {k: {"type": "rgb", "value": v} if k in ("radiance", "intensity") else v for k, v in e.items()}
+
     for i, shape in enumerate(desc["shapes"]):
         entry = dict(shape)
         if entry["type"] == "ply":
             entry["filename"] = os.path.join(folder, entry["filename"])
-        if entry["type"] == "sphere":
-            entry["center"] = list(entry["center"])
+        if "emitter" in entry:
+            entry["emitter"] = emitter(entry["emitter"])
         scene[f"shape_{i}"] = entry
-    for i, emitter in enumerate(desc["emitters"]):
-        e = dict(emitter)
-        for key in ("radiance", "intensity"):
-            if key in e:
-                e[key] = {"type": "rgb", "value": e[key]}
-        scene[f"emitter_{i}"] = e
-    # Area emitters' radiance as Mitsuba's rgb spectra.
-    for key, value in list(scene.items()):
-        if isinstance(value, dict) and "emitter" in value:
-            value["emitter"] = {"type": "area", "radiance": {"type": "rgb", "value": value["emitter"]["radiance"]}}
+    for i, e in enumerate(desc["emitters"]):
+        scene[f"emitter_{i}"] = emitter(e)
     return scene
 
 

@@ -52,28 +52,29 @@ pub(super) fn gpu_instances(
         .get("attributes")
         .and_then(|a| a.as_object())
         .with_context(|| format!("{at}: no attributes"))?;
-    let accessor = |name: &str| -> Result<Option<gltf::Accessor>> {
+    fn attribute<R: Row>(
+        attributes: &serde_json::Map<String, serde_json::Value>,
+        name: &str,
+        at: &str,
+        document: &gltf::Document,
+        buffers: &[Vec<u8>],
+    ) -> Result<Option<Vec<R>>> {
         let Some(index) = attributes.get(name) else {
             return Ok(None);
         };
-        index
+        let accessor = index
             .as_u64()
             .and_then(|i| document.accessors().nth(i as usize))
-            .with_context(|| format!("{at}.{name}: no such accessor {index}"))
+            .with_context(|| format!("{at}.{name}: no such accessor {index}"))?;
+        read_rows(&accessor, buffers)
+            .with_context(|| format!("{at}.{name}"))
             .map(Some)
-    };
-    let translations: Option<Vec<[f64; 3]>> = match accessor("TRANSLATION")? {
-        Some(a) => Some(read_rows(&a, buffers).with_context(|| format!("{at}.TRANSLATION"))?),
-        None => None,
-    };
-    let rotations: Option<Vec<[f64; 4]>> = match accessor("ROTATION")? {
-        Some(a) => Some(read_rows(&a, buffers).with_context(|| format!("{at}.ROTATION"))?),
-        None => None,
-    };
-    let scales: Option<Vec<[f64; 3]>> = match accessor("SCALE")? {
-        Some(a) => Some(read_rows(&a, buffers).with_context(|| format!("{at}.SCALE"))?),
-        None => None,
-    };
+    }
+    let translations: Option<Vec<[f64; 3]>> =
+        attribute(attributes, "TRANSLATION", &at, document, buffers)?;
+    let rotations: Option<Vec<[f64; 4]>> =
+        attribute(attributes, "ROTATION", &at, document, buffers)?;
+    let scales: Option<Vec<[f64; 3]>> = attribute(attributes, "SCALE", &at, document, buffers)?;
     let counts: Vec<usize> = [
         translations.as_ref().map(Vec::len),
         rotations.as_ref().map(Vec::len),
