@@ -54,6 +54,15 @@ pub fn settings(width: u32, height: u32, spp: u32) -> RenderSettings {
     }
 }
 
+/// `bytes` as a base64 `data:` URI (glTF buffers and images built in tests).
+pub fn data_uri(bytes: &[u8]) -> String {
+    use base64::Engine;
+    format!(
+        "data:application/octet-stream;base64,{}",
+        base64::engine::general_purpose::STANDARD.encode(bytes)
+    )
+}
+
 /// Renders and checks that no sample was NaN or infinite.
 pub fn render_checked(scene: &Scene, settings: RenderSettings) -> (FilmSnapshot, RenderStats) {
     let ctx = gpu();

@@ -4,7 +4,6 @@
 //! incidence, so textures that scale it show up as exact values.
 
 use crate::common::{render_checked, settings};
-use base64::Engine;
 use serde_json::{Value, json};
 
 /// A 4 x 1 PNG: `left` in its left half, `right` in its right half, so
@@ -28,12 +27,7 @@ fn png(left: [u8; 4], right: [u8; 4]) -> Vec<u8> {
 /// images as textures 0.., no lights (so the white environment lights it),
 /// rendered at 64 x 32; returns the mean radiance at u = 0.25 and u = 0.75.
 fn render_quad(material: Value, images: &[Vec<u8>], extensions: &[&str]) -> [[f64; 3]; 2] {
-    let b64 = |bytes: &[u8]| {
-        format!(
-            "data:application/octet-stream;base64,{}",
-            base64::engine::general_purpose::STANDARD.encode(bytes)
-        )
-    };
+    let b64 = crate::common::data_uri;
     let mut bin: Vec<u8> = Vec::new();
     for p in [
         [-1.0f32, -0.5, 0.0],

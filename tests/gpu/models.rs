@@ -89,13 +89,7 @@ fn texture_coordinates_follow_the_gltf_convention() {
 /// COLOR_0: the wall's vertex colours halve its red).
 #[test]
 fn alpha_modes_culling_and_unlit_show_what_the_specification_says() {
-    use base64::Engine;
-    let b64 = |bytes: &[u8]| {
-        format!(
-            "data:application/octet-stream;base64,{}",
-            base64::engine::general_purpose::STANDARD.encode(bytes)
-        )
-    };
+    let b64 = crate::common::data_uri;
     // A unit quad facing +Z: positions, UVs, indices.
     let mut bin: Vec<u8> = Vec::new();
     for p in [
