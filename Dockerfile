@@ -8,7 +8,7 @@ RUN cargo build --release --locked && strip target/release/caustic
 
 FROM debian:bookworm-slim
 # lavapipe from Mesa 25 (bookworm-backports): with its shaders compiled it
-# renders 2.5-4.9x faster than bookworm's Mesa 22 (docs/benchmarks.md, "Mesa
+# renders 2.4-4.9x faster than bookworm's Mesa 22 (docs/benchmarks.md, "Mesa
 # versions of lavapipe"); it compiles them at their first dispatch, so its
 # shader cache lives on the data volume and is warmed below.
 RUN echo "deb http://deb.debian.org/debian bookworm-backports main" > /etc/apt/sources.list.d/backports.list \
