@@ -1,6 +1,6 @@
 #define_import_path caustic::scene
 
-#import caustic::material::Material
+#import caustic::material::{MaterialRecord, MaterialLayers}
 #import caustic::geometry::affine::Affine
 
 // Scene buffers laid out by src/layout/. Primitives are stored in BVH leaf
@@ -83,7 +83,7 @@ struct PunctualLight {
 @group(0) @binding(1) var<storage, read> prim_geometry: array<vec4f>;
 @group(0) @binding(2) var<storage, read> prim_info: array<PrimInfo>;
 @group(0) @binding(3) var<storage, read> vertex_attributes: array<vec4f>;
-@group(0) @binding(4) var<storage, read> materials: array<Material>;
+@group(0) @binding(4) var<storage, read> materials: array<MaterialRecord>;
 @group(0) @binding(5) var<storage, read> lights: array<LightEntry>;
 // The environment map's texels (rgb) and sampling CDFs (see environment.wgsl).
 @group(0) @binding(6) var<storage, read> env_texels: array<vec4f>;
@@ -92,6 +92,7 @@ struct PunctualLight {
 @group(0) @binding(8) var<storage, read> texels: array<u32>;
 @group(0) @binding(9) var<storage, read> texture_slots: array<TextureSlot>;
 @group(0) @binding(10) var<storage, read> punctual_lights: array<PunctualLight>;
+@group(0) @binding(11) var<storage, read> material_layers: array<MaterialLayers>;
 
 // One material slot's texture (GpuTextureSlot in src/layout/textures.rs).
 struct TextureSlot {

@@ -3,66 +3,75 @@
 #import caustic::material::{Material, NO_TEXTURE, MAT_GLTF_PBR, MATERIAL_EMISSION_VERTEX_COLORED}
 #import caustic::surface::SurfaceHit
 #import caustic::texture::sample_texture
-#import caustic::scene::texture_slots
+#import caustic::scene::{materials, material_layers, texture_slots}
 
-// A material's parameters at a surface point: its factors times its textures
-// and the vertex colour (glTF's rules), and the normal-mapped shading normal.
-fn material_at(m_in: Material, s: ptr<function, SurfaceHit>) -> Material {
-    var m = m_in;
-    if (m.textures.w != NO_TEXTURE) {
-        m.emission *= sample_texture(m.textures.w, (*s).uv_main, (*s).uv_second).rgb;
+// Material `index`'s parameters at a surface point: its factors times its
+// textures and the vertex colour (glTF's rules), and the normal-mapped
+// shading normal.
+fn material_at(index: u32, s: ptr<function, SurfaceHit>) -> Material {
+    let r = materials[index];
+    var m = Material(r.base, r.kind, r.emission, r.ior, r.specular_color, r.specular, r.metallic,
+        r.alpha, r.transmission, 0.0, r.absorption, r.volume, vec3f(0.0), 0.0);
+    if (r.textures.w != NO_TEXTURE) {
+        m.emission *= sample_texture(r.textures.w, (*s).uv_main, (*s).uv_second).rgb;
     }
-    if ((m.flags & MATERIAL_EMISSION_VERTEX_COLORED) != 0u) {
+    if ((r.flags & MATERIAL_EMISSION_VERTEX_COLORED) != 0u) {
         m.emission *= (*s).color.rgb;
     }
     if (m.kind != MAT_GLTF_PBR) {
         return m;
     }
     m.base *= (*s).color.rgb;
-    if (m.textures.x != NO_TEXTURE) {
-        m.base *= sample_texture(m.textures.x, (*s).uv_main, (*s).uv_second).rgb;
+    if (r.textures.x != NO_TEXTURE) {
+        m.base *= sample_texture(r.textures.x, (*s).uv_main, (*s).uv_second).rgb;
     }
-    if (m.textures.y != NO_TEXTURE) {
-        let mr = sample_texture(m.textures.y, (*s).uv_main, (*s).uv_second);
+    if (r.textures.y != NO_TEXTURE) {
+        let mr = sample_texture(r.textures.y, (*s).uv_main, (*s).uv_second);
         m.metallic *= mr.b;
         let roughness = sqrt(m.alpha) * mr.g;
         m.alpha = roughness * roughness;
     }
 #ifdef TRANSMISSION
-    if (m.transmission_texture != NO_TEXTURE) {
-        m.transmission *= sample_texture(m.transmission_texture, (*s).uv_main, (*s).uv_second).r;
+    if (r.transmission_texture != NO_TEXTURE) {
+        m.transmission *= sample_texture(r.transmission_texture, (*s).uv_main, (*s).uv_second).r;
     }
 #else
     // No surface of the scene transmits: the lobe folds away at compile time.
     m.transmission = 0.0;
 #endif
-    if (m.specular_texture != NO_TEXTURE) {
-        m.specular *= sample_texture(m.specular_texture, (*s).uv_main, (*s).uv_second).a;
+    // Compiled in only where some material has them (as TRANSMISSION and
+    // CLEARCOAT): the megakernel carries every branch's code.
+#ifdef SPECULAR_TEXTURES
+    let layers = material_layers[index];
+    if (layers.specular_texture != NO_TEXTURE) {
+        m.specular *= sample_texture(layers.specular_texture, (*s).uv_main, (*s).uv_second).a;
     }
-    if (m.specular_color_texture != NO_TEXTURE) {
-        m.specular_color *= sample_texture(m.specular_color_texture, (*s).uv_main, (*s).uv_second).rgb;
+    if (layers.specular_color_texture != NO_TEXTURE) {
+        m.specular_color *= sample_texture(layers.specular_color_texture, (*s).uv_main, (*s).uv_second).rgb;
     }
+#endif
 #ifdef CLEARCOAT
+    let coat = material_layers[index];
+    m.clearcoat = coat.clearcoat;
+    m.clearcoat_alpha = coat.clearcoat_alpha;
     if (m.clearcoat > 0.0) {
-        if (m.clearcoat_texture != NO_TEXTURE) {
-            m.clearcoat *= sample_texture(m.clearcoat_texture, (*s).uv_main, (*s).uv_second).r;
+        if (coat.clearcoat_texture != NO_TEXTURE) {
+            m.clearcoat *= sample_texture(coat.clearcoat_texture, (*s).uv_main, (*s).uv_second).r;
         }
-        if (m.clearcoat_roughness_texture != NO_TEXTURE) {
-            let roughness = sqrt(m.clearcoat_alpha) * sample_texture(m.clearcoat_roughness_texture, (*s).uv_main, (*s).uv_second).g;
+        if (coat.clearcoat_roughness_texture != NO_TEXTURE) {
+            let roughness = sqrt(m.clearcoat_alpha) * sample_texture(coat.clearcoat_roughness_texture, (*s).uv_main, (*s).uv_second).g;
             m.clearcoat_alpha = roughness * roughness;
         }
         // The coat's normal comes from the geometry (or its own map), not
         // from the base's normal map below.
         m.coat_normal = (*s).ns;
-        if (m.clearcoat_normal_texture != NO_TEXTURE) {
-            m.coat_normal = normal_mapped(m.clearcoat_normal_texture, s);
+        if (coat.clearcoat_normal_texture != NO_TEXTURE) {
+            m.coat_normal = normal_mapped(coat.clearcoat_normal_texture, s);
         }
     }
-#else
-    m.clearcoat = 0.0;
 #endif
-    if (m.textures.z != NO_TEXTURE) {
-        (*s).ns = normal_mapped(m.textures.z, s);
+    if (r.textures.z != NO_TEXTURE) {
+        (*s).ns = normal_mapped(r.textures.z, s);
     }
     return m;
 }

@@ -1,26 +1,26 @@
 #!/bin/bash
-# Runs on the device machine: the quick suite's samples/s with two builds in
-# one call, on one card: the session's staged binary (.dev/device/caustic.gz,
-# scripts/device/stage.sh) against the earlier one in .dev/cluster
-# (stage-cluster.sh), and, where staged, a third in .dev/mid/caustic.gz
-# (strip and gzip any commit's release build there). Carry [".gl",
-# ".dev/device/caustic.gz", ".dev/cluster/caustic.gz", ".dev/mid"].
-# What it checks: the glTF material's larger GPU struct and its specular
-# texture reads (issue 20) cost the integrators nothing measurable.
+# Runs on the device machine: the quick suite's samples/s with several
+# builds in one call, on one card, alternating, AB_ROUNDS rounds (default 2).
+# The builds are the stripped, gzipped release binaries in .dev/ab/*.gz,
+# named for what they are (e.g. 1-c81a408.gz, 2-HEAD.gz; made with
+# `strip -o .dev/ab/NAME target/release/caustic && gzip .dev/ab/NAME`).
+# Carry [".gl", ".dev/ab"].
 set -u
 for f in .gl/*.deb; do dpkg -x "$f" /; done
 ldconfig
 export XDG_RUNTIME_DIR=/tmp
-gunzip -c .dev/device/caustic.gz > /tmp/new; gunzip -c .dev/cluster/caustic.gz > /tmp/old
-builds="old new"
-if [ -e .dev/mid/caustic.gz ]; then gunzip -c .dev/mid/caustic.gz > /tmp/mid; builds="old mid new"; fi
-chmod +x /tmp/new /tmp/old /tmp/mid 2>/dev/null
+builds=""
+for z in .dev/ab/*.gz; do
+    b=$(basename "$z" .gz)
+    gunzip -c "$z" > "/tmp/$b" && chmod +x "/tmp/$b" && builds="$builds $b"
+done
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-for round in 1 2; do
+for round in $(seq 1 "${AB_ROUNDS:-2}"); do
     for b in $builds; do
-        timeout 120 /tmp/$b --adapter gpu bench --assets tests/data --suite quick --size 512 \
-            --max-spp 256 --no-ablations -o /tmp/ab-$b-$round > /tmp/ab-$b-$round.log 2>&1
-        echo "== $b round $round (rc $?)"
-        grep -E "^\| (cornell|materials|showcase)" /tmp/ab-$b-$round/summary.md | head -10 | cut -d'|' -f2,6,8
+        start=$(date +%s)
+        timeout 120 "/tmp/$b" --adapter gpu bench --assets tests/data --suite quick --size 512 \
+            --max-spp 256 --no-ablations -o "/tmp/ab-$b-$round" > "/tmp/ab-$b-$round.log" 2>&1
+        echo "== $b round $round (rc $?, $(( $(date +%s) - start )) s)"
+        grep -E "^\| (cornell|materials|showcase)" "/tmp/ab-$b-$round/summary.md" | head -10 | cut -d'|' -f2,6,8
     done
 done

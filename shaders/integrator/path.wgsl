@@ -11,7 +11,6 @@
 #import caustic::environment::{environment_radiance, sample_environment, environment_pdf}
 #import caustic::material::{Material, MAT_DIFFUSE, MAT_GLTF_PBR}
 #import caustic::bvh::{Hit, trace_closest, trace_occluded, NO_HIT}
-#import caustic::scene::materials
 #import caustic::surface::{SurfaceHit, surface_at}
 #import caustic::shading::material_at
 #import caustic::bsdf::{bsdf_eval, bsdf_sample, bsdf_is_delta}
@@ -282,7 +281,7 @@ fn path_trace(p: ptr<function, PathState>, rng: ptr<function, Rng>) -> vec2u {
             break;
         }
         var s = surface_at(hit, (*p).o, (*p).d);
-        let m = material_at(materials[s.material], &s);
+        let m = material_at(s.material, &s);
         let shadow = path_hit(p, rng, hit, s, m);
         if (shadow.traced) {
             rays.y += 1u;

@@ -386,7 +386,7 @@ fn shade(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_ind
         let h = state[slot(F_HIT, i)];
         let hit = Hit(h.x, bitcast<u32>(h.y), h.zw, bitcast<u32>(state[slot(F_HIT_INSTANCE, i)].x));
         var s = surface_at(hit, p.o, p.d);
-        let m = specialised(material_at(materials[s.material], &s));
+        let m = specialised(material_at(s.material, &s));
         let shadow = path_hit(&p, &rng, hit, s, m);
         if (shadow.traced) {
             state[slot(F_SHADOW_ORIGIN, i)] = vec4f(shadow.o, shadow.t_max);

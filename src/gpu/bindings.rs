@@ -3,8 +3,11 @@
 //! (shaders/film/accumulate.wgsl), group 2 the per-pass uniform and the
 //! active-pixel list of adaptive sampling.
 
-pub const SCENE_BINDINGS: u32 = 11;
+pub const SCENE_BINDINGS: u32 = 12;
 pub const FILM_BINDINGS: u32 = 4;
+/// Storage buffers of every kernel's pipeline layout: the scene's, the
+/// film's and the frame group's active-pixel list.
+pub const SHARED_STORAGE_BUFFERS: u32 = SCENE_BINDINGS + FILM_BINDINGS + 1;
 
 #[derive(Clone)]
 pub struct BindGroupLayouts {

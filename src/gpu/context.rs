@@ -11,8 +11,9 @@ use std::fmt;
 use std::str::FromStr;
 use std::sync::Arc;
 
-/// Storage buffers one kernel binds at most (scene 11, film 4).
-pub const REQUIRED_STORAGE_BUFFERS: u32 = 15;
+/// Storage buffers one kernel binds at most (the megakernel's; the
+/// wavefront's extra four it checks itself).
+pub const REQUIRED_STORAGE_BUFFERS: u32 = crate::gpu::bindings::SHARED_STORAGE_BUFFERS;
 /// Below this a scene of any interest does not fit one binding.
 pub const REQUIRED_STORAGE_BINDING_SIZE: u64 = 16 << 20;
 

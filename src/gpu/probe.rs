@@ -7,7 +7,7 @@ use crate::gpu::readback::read_buffers;
 use crate::gpu::scene::GpuScene;
 use crate::gpu::shaders::{SAMPLING_PROBE, compute_pipeline};
 use crate::layout::GpuEnvironment;
-use crate::layout::GpuMaterial;
+use crate::layout::GpuShadedMaterial;
 use crate::scene::EnvironmentMap;
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
@@ -18,7 +18,7 @@ use wgpu::util::DeviceExt;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 struct ProbeParams {
-    material: GpuMaterial,
+    material: GpuShadedMaterial,
     wo: [f32; 3],
     count: u32,
     ng: [f32; 3],
@@ -31,7 +31,7 @@ struct ProbeParams {
 /// Where a BSDF is sampled: outgoing direction, geometric and shading normals.
 #[derive(Clone, Copy, Debug)]
 pub struct BsdfQuery {
-    pub material: GpuMaterial,
+    pub material: GpuShadedMaterial,
     pub wo: Vec3,
     pub ng: Vec3,
     pub ns: Vec3,
@@ -41,7 +41,7 @@ impl ProbeParams {
     /// `count` items with RNG `seed`; no BSDF query, no environment map.
     fn new(scene: &GpuScene, count: u32, seed: u32) -> Self {
         ProbeParams {
-            material: GpuMaterial::zeroed(),
+            material: GpuShadedMaterial::zeroed(),
             wo: [0.0; 3],
             count,
             ng: [0.0; 3],

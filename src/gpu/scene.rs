@@ -17,7 +17,7 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, layout: &SceneLayout) -> Result<Self> {
-        let parts: [(&str, &[u8]); 11] = [
+        let parts: [(&str, &[u8]); 12] = [
             ("BVH nodes", layout.nodes.bytes()),
             ("primitive geometry", bytemuck::cast_slice(&layout.geometry)),
             ("primitive info", bytemuck::cast_slice(&layout.info)),
@@ -37,6 +37,10 @@ impl GpuScene {
             (
                 "punctual lights",
                 bytemuck::cast_slice(&layout.punctual_lights),
+            ),
+            (
+                "material layers",
+                bytemuck::cast_slice(&layout.material_layers),
             ),
         ];
         let max = ctx.limits.max_storage_buffer_binding_size;

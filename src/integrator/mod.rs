@@ -11,7 +11,7 @@ use crate::gpu::GpuContext;
 use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
 use crate::gpu::shaders::ShaderDef;
-use crate::layout::{MAT_GLTF_PBR, SceneLayout};
+use crate::layout::{MAT_GLTF_PBR, NO_TEXTURE, SceneLayout};
 use anyhow::Result;
 
 pub use megakernel::Megakernel;
@@ -60,6 +60,8 @@ pub struct KernelVariant {
     pub transmission: bool,
     /// Some glTF BRDF surface has a clear coat (KHR_materials_clearcoat).
     pub clearcoat: bool,
+    /// Some glTF BRDF surface has KHR_materials_specular textures.
+    pub specular_textures: bool,
     /// Passes render the active-pixel list of adaptive sampling.
     pub adaptive: bool,
 }
@@ -98,10 +100,10 @@ impl KernelVariant {
                 .materials
                 .iter()
                 .any(|m| m.kind == MAT_GLTF_PBR && m.transmission > 0.0),
-            clearcoat: layout
-                .materials
-                .iter()
-                .any(|m| m.kind == MAT_GLTF_PBR && m.clearcoat > 0.0),
+            clearcoat: layout.material_layers.iter().any(|l| l.clearcoat > 0.0),
+            specular_textures: layout.material_layers.iter().any(|l| {
+                l.specular_texture != NO_TEXTURE || l.specular_color_texture != NO_TEXTURE
+            }),
             adaptive: false,
         }
     }
@@ -117,6 +119,7 @@ impl KernelVariant {
             (self.wide_bvh, "WIDE_BVH"),
             (self.transmission, "TRANSMISSION"),
             (self.clearcoat, "CLEARCOAT"),
+            (self.specular_textures, "SPECULAR_TEXTURES"),
             (self.adaptive, "ADAPTIVE"),
         ];
         flags

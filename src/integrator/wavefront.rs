@@ -6,9 +6,7 @@
 
 use super::{Integrator, IntegratorSetup, Pass, PassResources};
 use crate::gpu::GpuContext;
-use crate::gpu::bindings::{
-    FILM_BINDINGS, SCENE_BINDINGS, bind_buffers, storage_entry, uniform_entry,
-};
+use crate::gpu::bindings::{SHARED_STORAGE_BUFFERS, bind_buffers, storage_entry, uniform_entry};
 use crate::gpu::readback::read_buffers;
 use crate::gpu::shaders::{PipelineKey, ShaderDef, WAVEFRONT, pipeline_from_module, shader_module};
 use crate::layout::{MAT_DIFFUSE, MAT_GLTF_PBR, SceneLayout};
@@ -69,8 +67,9 @@ const LIVE_PER_BOUNCE: u64 = 16;
 const LIVE_BOUNCES: usize = 64;
 const CONTROL_WORDS: u64 = LIVE_PER_BOUNCE + LIVE_BOUNCES as u64;
 
-/// Storage buffers a wavefront kernel binds at most: the scene's, the film's, its own four.
-pub const STORAGE_BUFFERS: u32 = SCENE_BINDINGS + FILM_BINDINGS + 4;
+/// Storage buffers a wavefront kernel binds at most: those every kernel
+/// binds and its own four.
+pub const STORAGE_BUFFERS: u32 = SHARED_STORAGE_BUFFERS + 4;
 
 /// `WaveParams` in the shader.
 #[repr(C)]

@@ -30,8 +30,9 @@ pub use lights::{
     GpuLight, GpuPunctualLight, PUNCTUAL_DIRECTIONAL, PUNCTUAL_LIGHT, PUNCTUAL_POINT, PUNCTUAL_SPOT,
 };
 pub use materials::{
-    GpuMaterial, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_GLTF_PBR, MAT_MIRROR, MAT_MIRROR_SCHLICK,
-    MATERIAL_EMISSION_VERTEX_COLORED, gpu_material,
+    GpuMaterial, GpuMaterialLayers, GpuShadedMaterial, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_GLTF_PBR,
+    MAT_MIRROR, MAT_MIRROR_SCHLICK, MATERIAL_EMISSION_VERTEX_COLORED, gpu_material,
+    material_layers, shaded_material,
 };
 pub use textures::{GpuTextureSlot, NO_TEXTURE};
 pub use tree::BvhNodes;
@@ -49,6 +50,8 @@ pub struct SceneLayout {
     pub info: Vec<GpuPrimInfo>,
     pub attributes: Vec<[f32; 4]>,
     pub materials: Vec<GpuMaterial>,
+    /// The glTF BRDF's rarer layers, one per material.
+    pub material_layers: Vec<GpuMaterialLayers>,
     /// Area and punctual lights, picked by power.
     pub lights: Vec<GpuLight>,
     pub punctual_lights: Vec<GpuPunctualLight>,
@@ -99,6 +102,7 @@ impl SceneLayout {
             + size(&self.info)
             + size(&self.attributes)
             + size(&self.materials)
+            + size(&self.material_layers)
             + size(&self.lights)
             + size(&self.punctual_lights)
             + size(&self.env_texels)
@@ -172,6 +176,7 @@ pub fn build_with(scene: &Scene, options: &LayoutOptions) -> Result<SceneLayout>
         info: leaves.info,
         attributes: leaves.attributes,
         materials: materials.materials,
+        material_layers: materials.layers,
         lights,
         punctual_lights,
         origin,

@@ -4,7 +4,7 @@
 use crate::common::{chi_square, chi_square_p_value, gpu};
 use caustic::gpu::probe::{BsdfQuery, Probe};
 use caustic::gpu::scene::GpuScene;
-use caustic::layout::{self, gpu_material};
+use caustic::layout::{self, shaded_material};
 use caustic::scene::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
 use glam::{DMat4, DVec3, Vec3};
 use std::f64::consts::PI;
@@ -149,7 +149,7 @@ fn lambertian_sampling_is_cosine_distributed_with_a_matching_pdf() {
     let n = Vec3::new(0.3, -0.5, 0.8).normalize();
     let wo = (n + Vec3::new(0.4, 0.1, 0.0)).normalize();
     let albedo = Vec3::new(0.9, 0.5, 0.2);
-    let material = gpu_material(&Bsdf::Diffuse { albedo }, Vec3::ZERO);
+    let material = shaded_material(&Bsdf::Diffuse { albedo }, Vec3::ZERO);
     let count = 256_000;
     let samples = probe
         .sample_bsdf(
@@ -205,7 +205,7 @@ fn dielectric_reflects_with_the_fresnel_probability_and_refracts_by_snell() {
     let scene = GpuScene::upload(&ctx, &layout::build(&light_scene()).unwrap()).unwrap();
     let probe = Probe::new(&ctx).unwrap();
     let ior = 1.5f64;
-    let material = gpu_material(
+    let material = shaded_material(
         &Bsdf::Dielectric {
             ior: ior as f32,
             tint: Vec3::ONE,
@@ -438,8 +438,8 @@ fn gltf_material(
     metallic: f32,
     roughness: f32,
     transmission: f32,
-) -> caustic::layout::GpuMaterial {
-    gpu_material(
+) -> caustic::layout::GpuShadedMaterial {
+    shaded_material(
         &Bsdf::GltfPbr(caustic::scene::GltfPbr {
             transmission,
             ..caustic::scene::GltfPbr::untextured(base_color, metallic, roughness, 1.5)
@@ -475,7 +475,7 @@ fn pool_small_bins(observed: &[f64], expected: &[f64]) -> (Vec<f64>, Vec<f64>) {
 /// over a (cos theta, phi) grid of the upper hemisphere, and the same sum of
 /// `formula` (f * cos at wi, evaluated here in f64).
 fn hemisphere_albedo(
-    material: caustic::layout::GpuMaterial,
+    material: caustic::layout::GpuShadedMaterial,
     cos_o: f64,
     formula: impl Fn(DVec3, DVec3) -> f64,
 ) -> (f64, f64) {
@@ -577,7 +577,7 @@ fn gltf_lobes_integrate_to_the_albedo_the_specification_gives() {
 
 /// A clear-coated glTF BRDF: `factor` and the coat's perceptual roughness
 /// over a dielectric base of colour `base` without its own specular layer.
-fn coated(base: f32, factor: f32, coat_roughness: f32) -> caustic::layout::GpuMaterial {
+fn coated(base: f32, factor: f32, coat_roughness: f32) -> caustic::layout::GpuShadedMaterial {
     let mut m = gltf_material(Vec3::splat(base), 0.0, 0.5, 0.0);
     m.specular = 0.0;
     m.clearcoat = factor;
