@@ -26,6 +26,16 @@ pub enum Tonemap {
     Aces,
 }
 
+impl Tonemap {
+    /// The display value in [0, 1] of a non-negative exposed radiance.
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            Tonemap::Clamp => x.min(1.0),
+            Tonemap::Aces => aces(x),
+        }
+    }
+}
+
 impl Image {
     pub fn new(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Self {
         assert_eq!(pixels.len(), width as usize * height as usize);
@@ -70,11 +80,7 @@ impl Image {
         let mut out = image::RgbImage::new(self.width, self.height);
         for (dst, src) in out.pixels_mut().zip(&self.pixels) {
             *dst = image::Rgb(src.map(|v| {
-                let x = (v * scale).max(0.0);
-                let mapped = match tonemap {
-                    Tonemap::Clamp => x.min(1.0),
-                    Tonemap::Aces => aces(x),
-                };
+                let mapped = tonemap.apply((v * scale).max(0.0));
                 (linear_to_srgb(mapped) * 255.0 + 0.5) as u8
             }));
         }

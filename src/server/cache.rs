@@ -13,7 +13,7 @@ pub struct ResultCache {
 }
 
 fn frame_bytes(f: &Frame) -> usize {
-    f.image.pixels.len() * std::mem::size_of::<[f32; 3]>()
+    f.bytes()
 }
 
 impl ResultCache {

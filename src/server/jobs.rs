@@ -1,15 +1,18 @@
 //! Jobs as the API sees them: settings, state, progress, and the registry the
 //! HTTP handlers and the render worker share.
 
-use crate::output::Image;
 use crate::render::IntegratorKind;
 use crate::render::adaptive::ActiveTiles;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::SystemTime;
+use std::time::{Duration, Instant};
 use tokio::sync::watch;
+
+pub use super::frame::{Frame, encode_png_fast};
 
 pub type JobId = String;
 
@@ -125,74 +128,6 @@ pub struct JobInfo {
     pub settings: JobSettings,
 }
 
-/// The accumulated image as last published, with which tiles changed when.
-#[derive(Debug)]
-pub struct Frame {
-    pub image: Image,
-    pub spp: u32,
-    pub tile_size: u32,
-    /// Per tile (row-major), the publication number of the frame that last changed it.
-    pub tile_versions: Vec<u64>,
-    /// PNG of each tile, encoded once on first request and shared by viewers.
-    encoded: Vec<OnceLock<Vec<u8>>>,
-}
-
-impl Frame {
-    /// `tile_versions` holds, per tile, the publication number that last changed it.
-    pub fn new(image: Image, spp: u32, tile_size: u32, tile_versions: Vec<u64>) -> Self {
-        let encoded = (0..tile_versions.len()).map(|_| OnceLock::new()).collect();
-        Frame {
-            image,
-            spp,
-            tile_size,
-            tile_versions,
-            encoded,
-        }
-    }
-
-    /// A frame loaded from disk, whose tiles count as newer than any a
-    /// viewer has: one watching as it was evicted from memory gets them all.
-    pub fn whole(image: Image, spp: u32, tile_size: u32) -> Self {
-        let tiles = (image.width.div_ceil(tile_size) * image.height.div_ceil(tile_size)) as usize;
-        Frame::new(image, spp, tile_size, vec![u64::MAX; tiles])
-    }
-
-    pub fn tile_count(&self) -> usize {
-        self.tile_versions.len()
-    }
-
-    /// The tonemapped sRGB PNG of tile `index`, with fast compression.
-    pub fn tile_png(&self, index: usize) -> &[u8] {
-        self.encoded[index].get_or_init(|| {
-            let (x, y, w, h) = self.tile_rect(index);
-            let mut pixels = Vec::with_capacity((w * h) as usize);
-            for row in y..y + h {
-                let start = (row * self.image.width + x) as usize;
-                pixels.extend_from_slice(&self.image.pixels[start..start + w as usize]);
-            }
-            let rgb = Image::new(w, h, pixels).to_srgb8(0.0, crate::output::Tonemap::Aces);
-            encode_png_fast(&rgb)
-        })
-    }
-
-    pub fn tiles_x(&self) -> u32 {
-        self.image.width.div_ceil(self.tile_size)
-    }
-
-    /// (x, y, w, h) of tile `index`.
-    pub fn tile_rect(&self, index: usize) -> (u32, u32, u32, u32) {
-        let tx = index as u32 % self.tiles_x();
-        let ty = index as u32 / self.tiles_x();
-        let (x, y) = (tx * self.tile_size, ty * self.tile_size);
-        (
-            x,
-            y,
-            self.tile_size.min(self.image.width - x),
-            self.tile_size.min(self.image.height - y),
-        )
-    }
-}
-
 /// What WebSocket viewers watch: state and progress with the newest frame.
 #[derive(Clone, Debug)]
 pub struct JobView {
@@ -213,6 +148,25 @@ pub struct Job {
     pub dir: Option<PathBuf>,
     /// Where the finished job's files are, once written.
     pub result_dir: Mutex<Option<PathBuf>>,
+    /// Viewers whose look reads the film's planes beyond the estimate.
+    plane_viewers: Arc<AtomicUsize>,
+    /// When the pixel endpoint last asked for the planes.
+    planes_asked: Mutex<Option<Instant>>,
+}
+
+/// How long one pixel read keeps the planes published: an inspector reads
+/// pixels as the pointer moves.
+const PLANES_ASKED_FOR: Duration = Duration::from_secs(30);
+
+/// A viewer's interest in the film's planes, for as long as it is held.
+pub struct PlaneInterest(Option<Arc<AtomicUsize>>);
+
+impl Drop for PlaneInterest {
+    fn drop(&mut self) {
+        if let Some(count) = &self.0 {
+            count.fetch_sub(1, Ordering::Relaxed);
+        }
+    }
 }
 
 impl Job {
@@ -239,7 +193,34 @@ impl Job {
             view,
             dir,
             result_dir: Mutex::new(None),
+            plane_viewers: Arc::default(),
+            planes_asked: Mutex::new(None),
         })
+    }
+
+    /// Counts a viewer whose look needs the planes (when `wanted`) until
+    /// the returned interest is dropped.
+    pub fn plane_interest(&self, wanted: bool) -> PlaneInterest {
+        PlaneInterest(wanted.then(|| {
+            self.plane_viewers.fetch_add(1, Ordering::Relaxed);
+            self.plane_viewers.clone()
+        }))
+    }
+
+    /// A pixel read: the planes are published for a while.
+    pub fn ask_for_planes(&self) {
+        *self.planes_asked.lock().unwrap() = Some(Instant::now());
+    }
+
+    /// Whether the worker should read the film's planes back with the
+    /// estimate when it publishes.
+    pub fn wants_planes(&self) -> bool {
+        self.plane_viewers.load(Ordering::Relaxed) > 0
+            || self
+                .planes_asked
+                .lock()
+                .unwrap()
+                .is_some_and(|t| t.elapsed() < PLANES_ASKED_FOR)
     }
 
     /// Marks the job done with its files in `dir`, and drops its images from
@@ -517,22 +498,6 @@ pub fn encode_png(rgb: &image::RgbImage) -> anyhow::Result<Vec<u8>> {
     let mut out = std::io::Cursor::new(Vec::new());
     rgb.write_to(&mut out, image::ImageFormat::Png)?;
     Ok(out.into_inner())
-}
-
-/// PNG with the fastest compression: for streaming, where latency matters more than bytes.
-pub fn encode_png_fast(rgb: &image::RgbImage) -> Vec<u8> {
-    use image::ImageEncoder;
-    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-    let mut out = Vec::new();
-    PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
-        .write_image(
-            rgb.as_raw(),
-            rgb.width(),
-            rgb.height(),
-            image::ExtendedColorType::Rgb8,
-        )
-        .expect("encoding PNG into memory");
-    out
 }
 
 #[cfg(test)]

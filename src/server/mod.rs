@@ -7,12 +7,15 @@ mod api;
 mod cache;
 mod connections;
 mod error;
+mod frame;
+mod inspect;
 mod jobs;
 mod persist;
 mod remote;
 mod restore;
 mod source;
 mod stream;
+mod view;
 mod web;
 mod worker;
 
@@ -164,9 +167,17 @@ impl App {
         api::cancel_job,
         api::image_png,
         api::image_exr,
+        inspect::pixel,
         stream_job
     ),
-    components(schemas(JobInfo, JobSettings, JobState, error::ErrorBody, error::ErrorDetail))
+    components(schemas(
+        JobInfo,
+        JobSettings,
+        JobState,
+        inspect::PixelValue,
+        error::ErrorBody,
+        error::ErrorDetail
+    ))
 )]
 struct ApiDoc;
 
@@ -370,6 +381,7 @@ fn router(app: Arc<App>) -> Router {
         .route("/jobs/{id}/image.png", get(api::image_png))
         .route("/jobs/{id}/image.exr", get(api::image_exr))
         .route("/jobs/{id}/stream", get(stream_job))
+        .route("/jobs/{id}/pixel", get(inspect::pixel))
         .route("/openapi.json", get(openapi))
         .fallback(|| async { ApiError::not_found("no such API route") })
         .method_not_allowed_fallback(|request: Request| async move {
@@ -416,16 +428,8 @@ async fn stream_job(
         .registry
         .get(&id)
         .ok_or_else(|| ApiError::not_found(format!("no job `{id}`")))?;
-    let view = match query.get("view").map(String::as_str) {
-        None | Some("raw") => stream::View::Raw,
-        Some("denoised") => stream::View::Denoised,
-        Some(other) => {
-            return Err(
-                ApiError::invalid(format!("view must be raw or denoised, not `{other}`"))
-                    .with_field("view"),
-            );
-        }
-    };
+    let view = view::ViewChoice::from_query(&query)
+        .map_err(|(field, message)| ApiError::invalid(message).with_field(field))?;
     let ws = ws.map_err(|e| {
         ApiError::bad_request(format!(
             "a WebSocket upgrade is required: {}",

@@ -73,6 +73,14 @@ impl Source {
         }
     }
 
+    /// The whole accumulation: sums, squares and AOVs.
+    pub fn snapshot(&self, ctx: &GpuContext) -> Result<crate::film::FilmSnapshot> {
+        match self {
+            Source::Local(r) => r.snapshot(ctx),
+            Source::Cluster(c) => Ok(c.resume_state().film),
+        }
+    }
+
     pub fn resume_state(&self, ctx: &GpuContext) -> Result<Resume> {
         match self {
             Source::Local(r) => r.resume_state(ctx),

@@ -1,40 +1,42 @@
 //! `GET /api/v1/jobs/{id}/stream`: the WebSocket of a job's progressive image.
 //!
-//! Text messages are JSON events (`progress`, `state`, `error`); binary ones
-//! are tiles: a u32 little-endian length N, N bytes of JSON header
-//! `{"job","x","y","w","h","spp","seq","denoised"}`, then the tile's PNG. A
-//! viewer gets every tile on connecting, then only tiles that changed since
-//! its last copy. It always reads the newest frame (a `watch` channel), so a
-//! slow viewer skips stale versions and never holds up the renderer.
+//! Text messages are JSON events (`progress`, `state`, `checkpoint`,
+//! `error`); binary ones are tiles: a u32 little-endian length N, N bytes of
+//! JSON header `{"job","x","y","w","h","spp","seq","denoised","view"}`, then
+//! the tile's PNG. A viewer gets every tile on connecting, then only tiles
+//! that changed since its last copy. It always reads the newest frame (a
+//! `watch` channel), so a slow viewer skips stale versions and never holds
+//! up the renderer. A viewer may send `{"type":"view", "exposure",
+//! "tonemap", "channel", "denoised"}` (view.rs): every tile is then sent
+//! again in that look, with `view` in the header counting the view
+//! messages accepted so far (tiles of an older view can be told apart).
+//! The same choice can be made in the URL (`?view=raw|denoised&exposure=
+//! &tonemap=&channel=`): the socket of a finished job closes once its
+//! tiles are sent, so a viewer of one reconnects to change its view.
 
 use super::App;
 use super::jobs::{Frame, Job, JobView};
 use super::persist;
+use super::view::ViewChoice;
 use axum::extract::ws::{Message, WebSocket};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
-/// Which image a viewer asked for (`?view=raw|denoised`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum View {
-    Raw,
-    /// The newest denoised checkpoint; raw tiles until the first one.
-    Denoised,
-}
-
-pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, wanted: View) {
+pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: ViewChoice) {
     app.viewers.fetch_add(1, Ordering::Relaxed);
     let mut rx = job.subscribe();
     let mut sent = Sent::default();
+    let mut choice = first;
+    let mut planes = job.plane_interest(choice.look.needs_planes());
     // A finished job keeps its image in the result cache or on disk.
     let mut stored = None;
     loop {
         let view: Arc<JobView> = rx.borrow_and_update().clone();
         if view.frame.is_none() && stored.is_none() {
-            stored = stored_frame(&app, &job, wanted == View::Denoised).await;
+            stored = stored_frame(&app, &job, choice.denoised).await;
         }
         let stored_view = stored.as_ref().map(|(f, d)| (f, *d));
-        if send_view(&mut socket, &app, &view, stored_view, wanted, &mut sent)
+        if send_view(&mut socket, &app, &view, stored_view, &choice, &mut sent)
             .await
             .is_err()
         {
@@ -52,10 +54,27 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, wanted:
             changed = rx.changed() => if changed.is_err() { break },
             incoming = socket.recv() => match incoming {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(Message::Text(text))) => match ViewChoice::parse(&text) {
+                    Ok(next) => {
+                        if next.denoised != choice.denoised {
+                            stored = None;
+                        }
+                        choice = next;
+                        planes = job.plane_interest(choice.look.needs_planes());
+                        sent.new_view();
+                    }
+                    Err(message) => {
+                        let event = serde_json::json!({ "type": "error", "job": job.id(), "message": message });
+                        if send_text(&mut socket, &app, event.to_string()).await.is_err() {
+                            break;
+                        }
+                    }
+                },
                 Some(Ok(_)) => {}
             },
         }
     }
+    drop(planes);
     app.viewers.fetch_sub(1, Ordering::Relaxed);
 }
 
@@ -98,6 +117,19 @@ struct Sent {
     denoised: Vec<u64>,
     state: Option<super::jobs::JobState>,
     checkpoint_spp: Option<u32>,
+    /// View messages accepted so far.
+    views: u64,
+    /// The viewer was told its look needs planes this frame lacks.
+    told_no_planes: bool,
+}
+
+impl Sent {
+    fn new_view(&mut self) {
+        self.raw.clear();
+        self.denoised.clear();
+        self.views += 1;
+        self.told_no_planes = false;
+    }
 }
 
 async fn send_view(
@@ -105,7 +137,7 @@ async fn send_view(
     app: &App,
     view: &JobView,
     stored: Option<(&Arc<Frame>, bool)>,
-    wanted: View,
+    choice: &ViewChoice,
     sent: &mut Sent,
 ) -> Result<(), axum::Error> {
     let info = &view.info;
@@ -117,6 +149,8 @@ async fn send_view(
         "spp_target": info.spp_target,
         "elapsed_ms": info.elapsed_ms,
         "samples_per_second": info.samples_per_second,
+        "integrator": info.integrator,
+        "denoiser": info.denoiser,
         "adaptive": info.adaptive,
         "active_tiles": view.active_tiles.as_ref().map(|t| serde_json::json!({
             "tile": t.tile, "tiles_x": t.tiles_x, "tiles_y": t.tiles_y, "bits": t.hex(),
@@ -132,37 +166,22 @@ async fn send_view(
     }
     let (chosen, denoised) = match (&view.frame, stored) {
         (None, Some((frame, denoised))) => (Some(frame), denoised),
-        _ if wanted == View::Denoised && view.denoised.is_some() => (view.denoised.as_ref(), true),
+        _ if choice.denoised && view.denoised.is_some() => (view.denoised.as_ref(), true),
         _ => (view.frame.as_ref(), false),
     };
     if let Some(frame) = chosen {
-        let sent_versions = if denoised {
-            &mut sent.denoised
+        let look = choice.look;
+        if look.needs_planes() && frame.planes.is_none() {
+            // A running job publishes them at its next frame; a finished
+            // one read back from disk has only its estimate.
+            if view.frame.is_none() && !sent.told_no_planes {
+                let event = serde_json::json!({ "type": "error", "job": info.id,
+                    "message": "this finished job's image was read back from disk, which keeps only the estimate: its other channels and its error view are gone" });
+                send_text(socket, app, event.to_string()).await?;
+                sent.told_no_planes = true;
+            }
         } else {
-            &mut sent.raw
-        };
-        if sent_versions.len() != frame.tile_count() {
-            *sent_versions = vec![0; frame.tile_count()];
-        }
-        let stale: Vec<usize> = (0..frame.tile_count())
-            .filter(|&t| frame.tile_versions[t] > sent_versions[t])
-            .collect();
-        let frame_for_encoding = frame.clone();
-        let job_id = info.id.clone();
-        // PNG encoding happens here, on the blocking pool: never on the render thread.
-        let messages = tokio::task::spawn_blocking(move || {
-            stale
-                .iter()
-                .map(|&t| (t, tile_message(&job_id, &frame_for_encoding, t, denoised)))
-                .collect::<Vec<_>>()
-        })
-        .await
-        .map_err(axum::Error::new)?;
-        for (t, bytes) in messages {
-            app.bytes_streamed
-                .fetch_add(bytes.len() as u64, Ordering::Relaxed);
-            send(socket, app, Message::Binary(bytes.into())).await?;
-            sent_versions[t] = frame.tile_versions[t];
+            send_tiles(socket, app, &info.id, frame, denoised, choice, sent).await?;
         }
     }
     if sent.state != Some(info.state) {
@@ -180,6 +199,55 @@ async fn send_view(
             .await?;
         }
         sent.state = Some(info.state);
+    }
+    Ok(())
+}
+
+/// The tiles of `frame` newer than the viewer's copies, in its look.
+async fn send_tiles(
+    socket: &mut WebSocket,
+    app: &App,
+    job: &str,
+    frame: &Arc<Frame>,
+    denoised: bool,
+    choice: &ViewChoice,
+    sent: &mut Sent,
+) -> Result<(), axum::Error> {
+    let views = sent.views;
+    let sent_versions = if denoised {
+        &mut sent.denoised
+    } else {
+        &mut sent.raw
+    };
+    if sent_versions.len() != frame.tile_count() {
+        *sent_versions = vec![0; frame.tile_count()];
+    }
+    let stale: Vec<usize> = (0..frame.tile_count())
+        .filter(|&t| frame.tile_versions[t] > sent_versions[t])
+        .collect();
+    let frame_for_encoding = frame.clone();
+    let job_id = job.to_string();
+    let look = choice.look;
+    // PNG encoding happens here, on the blocking pool: never on the render thread.
+    let messages = tokio::task::spawn_blocking(move || {
+        stale
+            .iter()
+            .filter_map(|&t| {
+                let png = frame_for_encoding.tile_png_in(t, &look)?;
+                Some((
+                    t,
+                    tile_message(&job_id, &frame_for_encoding, t, denoised, views, &png),
+                ))
+            })
+            .collect::<Vec<_>>()
+    })
+    .await
+    .map_err(axum::Error::new)?;
+    for (t, bytes) in messages {
+        app.bytes_streamed
+            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        send(socket, app, Message::Binary(bytes.into())).await?;
+        sent_versions[t] = frame.tile_versions[t];
     }
     Ok(())
 }
@@ -206,14 +274,20 @@ async fn send(socket: &mut WebSocket, app: &App, message: Message) -> Result<(),
 }
 
 /// A binary tile message: length-prefixed JSON header, then the PNG.
-pub fn tile_message(job: &str, frame: &Frame, tile: usize, denoised: bool) -> Vec<u8> {
+pub fn tile_message(
+    job: &str,
+    frame: &Frame,
+    tile: usize,
+    denoised: bool,
+    view: u64,
+    png: &[u8],
+) -> Vec<u8> {
     let (x, y, w, h) = frame.tile_rect(tile);
     let header = serde_json::json!({
         "job": job, "x": x, "y": y, "w": w, "h": h,
-        "spp": frame.spp, "seq": frame.tile_versions[tile], "denoised": denoised,
+        "spp": frame.spp, "seq": frame.tile_versions[tile], "denoised": denoised, "view": view,
     })
     .to_string();
-    let png = frame.tile_png(tile);
     let mut out = Vec::with_capacity(4 + header.len() + png.len());
     out.extend_from_slice(&(header.len() as u32).to_le_bytes());
     out.extend_from_slice(header.as_bytes());

@@ -4,6 +4,7 @@
 
 mod bounds;
 mod durability;
+mod look;
 mod soak;
 mod strict_input;
 mod support;

@@ -3,7 +3,7 @@
 
 use super::Active;
 use crate::render::GpuContext;
-use crate::server::jobs::Frame;
+use crate::server::frame::{Frame, FramePlanes};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -43,7 +43,15 @@ fn set_progress(
 
 /// Reads the image back, marks the tiles that changed, and publishes it.
 pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
-    let image = active.render.mean(ctx)?;
+    // The planes beside the estimate cost three more buffers' readback:
+    // read when a viewer or the pixel endpoint wants them, and at the end
+    // (the finished frame stays in the result cache with them).
+    let (image, planes) = if active.job.wants_planes() || active.render.finished() {
+        let snapshot = active.render.snapshot(ctx)?;
+        (snapshot.mean(), Some(FramePlanes::of(&snapshot)))
+    } else {
+        (active.render.mean(ctx)?, None)
+    };
     if let Some(i) = image
         .pixels
         .iter()
@@ -78,7 +86,11 @@ pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<(
         });
     }
     let progress = active.render.progress();
-    let frame = Arc::new(Frame::new(image, progress.spp_done, tile, versions));
+    let mut frame = Frame::new(image, progress.spp_done, tile, versions);
+    if let Some(planes) = planes {
+        frame = frame.with_planes(planes);
+    }
+    let frame = Arc::new(frame);
     active.last_image = Some(frame.clone());
     active.last_publish = Some(Instant::now());
     let (w, h) = (

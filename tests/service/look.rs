@@ -1,0 +1,269 @@
+//! What a viewer chooses to see (issue 24): looks of the streamed tiles
+//! (exposure, tonemap, channel) chosen in the URL or by a `view` message,
+//! and the pixel endpoint, checked against the job's EXR.
+
+use crate::support::{Client, SERIAL, config, expect_error, small_scene, start};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use std::time::Duration;
+use tokio_tungstenite::tungstenite::Message;
+
+const SIZE: u32 = 32;
+
+fn srgb_byte(linear: f32) -> u8 {
+    let x = linear.clamp(0.0, 1.0);
+    let s = if x <= 0.0031308 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5) as u8
+}
+
+/// Tiles of one stream pasted together, and its events.
+#[derive(Default)]
+struct Stream {
+    canvas: Option<image::RgbImage>,
+    tiles_by_view: std::collections::BTreeMap<u64, usize>,
+    errors: Vec<String>,
+}
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Reads until the socket closes, or until `until` holds.
+async fn read(ws: &mut Socket, seen: &mut Stream, until: impl Fn(&Stream) -> bool) {
+    seen.canvas
+        .get_or_insert_with(|| image::RgbImage::new(SIZE, SIZE));
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(120);
+    while !until(seen) {
+        let Ok(Some(msg)) = tokio::time::timeout_at(deadline, ws.next()).await else {
+            return;
+        };
+        match msg.expect("a WebSocket message") {
+            Message::Binary(bytes) => {
+                let n = u32::from_le_bytes(bytes[..4].try_into().unwrap()) as usize;
+                let header: Value = serde_json::from_slice(&bytes[4..4 + n]).unwrap();
+                let tile = image::load_from_memory(&bytes[4 + n..]).unwrap().to_rgb8();
+                let (x, y) = (header["x"].as_i64().unwrap(), header["y"].as_i64().unwrap());
+                image::imageops::replace(seen.canvas.as_mut().unwrap(), &tile, x, y);
+                *seen
+                    .tiles_by_view
+                    .entry(header["view"].as_u64().unwrap())
+                    .or_default() += 1;
+            }
+            Message::Text(text) => {
+                let event: Value = serde_json::from_str(&text).unwrap();
+                if event["type"] == "error" {
+                    seen.errors
+                        .push(event["message"].as_str().unwrap().to_owned());
+                }
+            }
+            Message::Close(_) => return,
+            _ => {}
+        }
+    }
+}
+
+async fn connect(client: &Client, id: &str, query: &str) -> Socket {
+    let url = client
+        .url(&format!("/api/v1/jobs/{id}/stream?{query}"))
+        .replacen("http", "ws", 1);
+    tokio_tungstenite::connect_async(url)
+        .await
+        .expect("WebSocket connects")
+        .0
+}
+
+async fn pixel(client: &Client, id: &str, query: &str) -> reqwest::Response {
+    client
+        .http
+        .get(client.url(&format!("/api/v1/jobs/{id}/pixel?{query}")))
+        .send()
+        .await
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn looks_and_pixels_read_the_film_as_the_exr_has_it() {
+    let _serial = SERIAL.lock().await;
+    let data = tempfile::tempdir().unwrap();
+    let server = start(config(data.path())).await;
+    let client = Client::new(server.addr);
+    let id = client
+        .submit(
+            small_scene(),
+            json!({"width": SIZE, "height": SIZE, "spp": 16, "tile_size": 16}),
+        )
+        .await;
+    client.wait_for(&id, "done").await;
+    let exr = client.exr(&id).await;
+
+    // Exposure +1 and the clamp tonemap, chosen in the URL: every byte is
+    // the sRGB of twice the EXR's value, clipped.
+    let mut ws = connect(&client, &id, "exposure=1&tonemap=clamp").await;
+    let mut seen = Stream::default();
+    read(&mut ws, &mut seen, |_| false).await;
+    assert_eq!(seen.tiles_by_view.get(&0), Some(&4), "every tile once");
+    let canvas = seen.canvas.take().unwrap();
+    for (i, p) in canvas.pixels().enumerate() {
+        let expected = exr[i].map(|v| srgb_byte(2.0 * v));
+        for c in 0..3 {
+            assert!(
+                (p.0[c] as i32 - expected[c] as i32).abs() <= 1,
+                "pixel {i}: {:?} against {expected:?}",
+                p.0
+            );
+        }
+    }
+
+    // The pixel endpoint: the EXR's value, its standard error and samples.
+    let (x, y) = (11u32, 20u32);
+    let r = pixel(&client, &id, &format!("x={x}&y={y}")).await;
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    let rgb: Vec<f32> = serde_json::from_value(v["rgb"].clone()).unwrap();
+    assert_eq!(rgb, exr[(y * SIZE + x) as usize].to_vec(), "{v}");
+    assert_eq!(v["spp"], 16);
+    let se: Vec<f32> = serde_json::from_value(v["standard_error"].clone()).unwrap();
+    assert!(se.iter().all(|s| s.is_finite() && *s >= 0.0), "{v}");
+    assert!(
+        se.iter().any(|s| *s > 0.0),
+        "16 samples of a lit wall vary: {v}"
+    );
+    let albedo: Vec<f32> = serde_json::from_value(v["albedo"].clone()).unwrap();
+
+    // The albedo channel's tile at that pixel is the endpoint's albedo.
+    let mut ws = connect(&client, &id, "channel=albedo&tonemap=clamp").await;
+    let mut seen = Stream::default();
+    read(&mut ws, &mut seen, |_| false).await;
+    assert!(seen.errors.is_empty(), "{:?}", seen.errors);
+    let shown = seen.canvas.unwrap().get_pixel(x, y).0;
+    for c in 0..3 {
+        assert!((shown[c] as i32 - srgb_byte(albedo[c]) as i32).abs() <= 1);
+    }
+
+    // Bad requests name their parameter.
+    for (query, field) in [
+        ("x=32&y=0", "x"),
+        ("x=0&y=-1", "y"),
+        ("x=a&y=0", "x"),
+        ("x=0", "y"),
+        ("x=0&y=0&denoised=maybe", "denoised"),
+    ] {
+        let body = expect_error(pixel(&client, &id, query).await, 422, "").await;
+        assert_eq!(body["error"]["field"], field, "{query}: {body}");
+    }
+    for (query, field) in [
+        ("tonemap=reinhard", "tonemap"),
+        ("channel=alpha", "channel"),
+        ("exposure=bright", "exposure"),
+        ("exposure=99", "exposure"),
+    ] {
+        let r = client
+            .http
+            .get(client.url(&format!("/api/v1/jobs/{id}/stream?{query}")))
+            .send()
+            .await
+            .unwrap();
+        let body = expect_error(r, 422, "").await;
+        assert_eq!(body["error"]["field"], field, "{query}: {body}");
+    }
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_view_message_resends_every_tile_in_the_new_look() {
+    let _serial = SERIAL.lock().await;
+    let data = tempfile::tempdir().unwrap();
+    let server = start(config(data.path())).await;
+    let client = Client::new(server.addr);
+    let id = client
+        .submit(
+            small_scene(),
+            json!({"width": SIZE, "height": SIZE, "spp": 100000, "tile_size": 16, "stream_interval_ms": 20}),
+        )
+        .await;
+    let mut ws = connect(&client, &id, "").await;
+    let mut seen = Stream::default();
+    read(&mut ws, &mut seen, |s| s.tiles_by_view.get(&0) >= Some(&4)).await;
+
+    // A malformed message is answered with an error; the stream goes on.
+    ws.send(Message::Text(r#"{"type":"view","gamma":2}"#.into()))
+        .await
+        .unwrap();
+    read(&mut ws, &mut seen, |s| !s.errors.is_empty()).await;
+    assert!(seen.errors[0].contains("gamma"), "{:?}", seen.errors);
+
+    // The normal channel needs the film's planes: the worker publishes
+    // them from its next frame, and all four tiles come in view 1.
+    ws.send(Message::Text(
+        r#"{"type":"view","channel":"normal"}"#.into(),
+    ))
+    .await
+    .unwrap();
+    read(&mut ws, &mut seen, |s| s.tiles_by_view.get(&1) >= Some(&4)).await;
+    assert!(
+        seen.tiles_by_view.get(&1) >= Some(&4),
+        "{:?}",
+        seen.tiles_by_view
+    );
+    // The back wall faces the camera (+z in the Cornell box's frame is
+    // toward the viewer): its normal's blue is high, (n + 1) / 2.
+    let centre = seen
+        .canvas
+        .as_ref()
+        .unwrap()
+        .get_pixel(SIZE / 2, SIZE / 2)
+        .0;
+    assert!(centre[2] > 200, "{centre:?}");
+    let r = client
+        .http
+        .delete(client.url(&format!("/api/v1/jobs/{id}")))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.status().is_success());
+    server.stop().await.unwrap();
+}
+
+/// A finished job read back from disk has only its estimate: the pixel has
+/// no standard error, and a channel view says why it shows nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_result_read_back_from_disk_says_what_it_no_longer_has() {
+    let _serial = SERIAL.lock().await;
+    let data = tempfile::tempdir().unwrap();
+    let server = start(caustic::server::ServeConfig {
+        result_cache_bytes: 0,
+        ..config(data.path())
+    })
+    .await;
+    let client = Client::new(server.addr);
+    let id = client
+        .submit(
+            small_scene(),
+            json!({"width": SIZE, "height": SIZE, "spp": 4, "tile_size": 16}),
+        )
+        .await;
+    client.wait_for(&id, "done").await;
+    let exr = client.exr(&id).await;
+    let v: Value = pixel(&client, &id, "x=3&y=4").await.json().await.unwrap();
+    let rgb: Vec<f32> = serde_json::from_value(v["rgb"].clone()).unwrap();
+    assert_eq!(rgb, exr[(4 * SIZE + 3) as usize].to_vec(), "{v}");
+    assert!(
+        v["standard_error"].is_null() && v["albedo"].is_null(),
+        "{v}"
+    );
+    let mut ws = connect(&client, &id, "channel=depth").await;
+    let mut seen = Stream::default();
+    read(&mut ws, &mut seen, |_| false).await;
+    assert!(seen.tiles_by_view.is_empty());
+    assert!(
+        seen.errors
+            .iter()
+            .any(|e| e.contains("read back from disk")),
+        "{:?}",
+        seen.errors
+    );
+    server.stop().await.unwrap();
+}
