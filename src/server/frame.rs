@@ -2,7 +2,7 @@
 //! film's other planes when a viewer asked for them, and each tile's PNG
 //! encoded once per look (view.rs) and shared by the viewers that have it.
 
-use super::view::Look;
+use super::view::{Look, relative_error};
 use crate::film::FilmSnapshot;
 use crate::output::Image;
 use std::collections::HashMap;
@@ -25,18 +25,31 @@ pub struct FramePlanes {
     pub samples: Vec<u32>,
     /// Largest finite depth: the depth channel's white.
     pub max_depth: f32,
+    /// The image's relMSE estimated from each pixel's variance of the mean
+    /// (view::relative_error, averaged over the pixels).
+    pub estimated_rel_mse: f64,
 }
 
 impl FramePlanes {
-    pub fn of(snapshot: &FilmSnapshot) -> Self {
+    /// The planes of `snapshot`, whose estimate is `mean`.
+    pub fn of(snapshot: &FilmSnapshot, mean: &Image) -> Self {
         let depth: Vec<f32> = snapshot.depth().pixels.iter().map(|p| p[0]).collect();
         let max_depth = depth
             .iter()
             .copied()
             .filter(|d| d.is_finite())
             .fold(0.0, f32::max);
+        let variance = snapshot.variance_of_mean().pixels;
+        let estimated_rel_mse = mean
+            .pixels
+            .iter()
+            .zip(&variance)
+            .map(|(m, v)| relative_error(*m, *v) as f64)
+            .sum::<f64>()
+            / mean.pixels.len().max(1) as f64;
         FramePlanes {
-            variance: snapshot.variance_of_mean().pixels,
+            variance,
+            estimated_rel_mse,
             albedo: snapshot.albedo().pixels,
             normal: snapshot.normal().pixels,
             depth,

@@ -1,13 +1,14 @@
 //! `GET /api/v1/jobs/{id}/stream`: the WebSocket of a job's progressive image.
 //!
 //! Text messages are JSON events (`progress`, `state`, `checkpoint`,
-//! `error`); binary ones are tiles: a u32 little-endian length N, N bytes of
+//! `error`; `progress` carries the image's estimated relMSE while the
+//! frame has the film's planes); binary ones are tiles: a u32 little-endian length N, N bytes of
 //! JSON header `{"job","x","y","w","h","spp","seq","denoised","view"}`, then
 //! the tile's PNG. A viewer gets every tile on connecting, then only tiles
 //! that changed since its last copy. It always reads the newest frame (a
 //! `watch` channel), so a slow viewer skips stale versions and never holds
 //! up the renderer. A viewer may send `{"type":"view", "exposure",
-//! "tonemap", "channel", "denoised"}` (view.rs): every tile is then sent
+//! "tonemap", "channel", "denoised", "statistics"}` (view.rs): every tile is then sent
 //! again in that look, with `view` in the header counting the view
 //! messages accepted so far (tiles of an older view can be told apart).
 //! The same choice can be made in the URL (`?view=raw|denoised&exposure=
@@ -27,7 +28,7 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
     let mut rx = job.subscribe();
     let mut sent = Sent::default();
     let mut choice = first;
-    let mut planes = job.plane_interest(choice.look.needs_planes());
+    let mut planes = job.plane_interest(choice.needs_planes());
     // A finished job keeps its image in the result cache or on disk.
     let mut stored = None;
     loop {
@@ -60,7 +61,7 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
                             stored = None;
                         }
                         choice = next;
-                        planes = job.plane_interest(choice.look.needs_planes());
+                        planes = job.plane_interest(choice.needs_planes());
                         sent.new_view();
                     }
                     Err(message) => {
@@ -152,6 +153,7 @@ async fn send_view(
         "integrator": info.integrator,
         "denoiser": info.denoiser,
         "adaptive": info.adaptive,
+        "estimated_rel_mse": view.frame.as_ref().and_then(|f| f.planes.as_ref()).map(|p| p.estimated_rel_mse),
         "active_tiles": view.active_tiles.as_ref().map(|t| serde_json::json!({
             "tile": t.tile, "tiles_x": t.tiles_x, "tiles_y": t.tiles_y, "bits": t.hex(),
         })),

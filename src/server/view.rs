@@ -53,6 +53,9 @@ pub const MAX_EXPOSURE: f32 = 20.0;
 pub struct ViewChoice {
     pub look: Look,
     pub denoised: bool,
+    /// Keep the film's planes published whatever the look, for the
+    /// progress events' error estimate (a viewer's convergence chart).
+    pub statistics: bool,
 }
 
 #[derive(Deserialize)]
@@ -68,6 +71,8 @@ struct ViewMessage {
     channel: Channel,
     #[serde(default)]
     denoised: bool,
+    #[serde(default)]
+    statistics: bool,
 }
 
 impl ViewChoice {
@@ -96,13 +101,19 @@ impl ViewChoice {
         Ok(ViewChoice {
             look: Look::new(m.exposure, m.tonemap, m.channel),
             denoised: m.denoised,
+            statistics: m.statistics,
         })
+    }
+
+    /// Whether this viewer wants the worker to publish the film's planes.
+    pub fn needs_planes(&self) -> bool {
+        self.statistics || self.look.needs_planes()
     }
 }
 
 impl ViewChoice {
     /// The choice of a stream's URL: `view` (raw or denoised), `exposure`,
-    /// `tonemap`, `channel`; the error names the parameter.
+    /// `tonemap`, `channel`, `statistics`; the error names the parameter.
     pub fn from_query(
         query: &std::collections::HashMap<String, String>,
     ) -> Result<ViewChoice, (&'static str, String)> {
@@ -239,6 +250,7 @@ mod tests {
             depth: vec![1.0, 2.0],
             samples: vec![4; 2],
             max_depth: 2.0,
+            estimated_rel_mse: 0.0,
         })
     }
 
@@ -246,7 +258,9 @@ mod tests {
     fn view_messages_are_checked_key_by_key() {
         let v = ViewChoice::parse(r#"{"type":"view","exposure":1.5,"tonemap":"clamp","channel":"albedo","denoised":true}"#).unwrap();
         assert_eq!(v.look, Look::new(1.5, ViewTonemap::Clamp, Channel::Albedo));
-        assert!(v.denoised);
+        assert!(v.denoised && !v.statistics && v.needs_planes());
+        let v = ViewChoice::parse(r#"{"type":"view","statistics":true}"#).unwrap();
+        assert!(v.needs_planes() && !v.look.needs_planes());
         assert_eq!(
             ViewChoice::parse(r#"{"type":"view"}"#).unwrap(),
             ViewChoice::default()

@@ -48,7 +48,9 @@ pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<(
     // (the finished frame stays in the result cache with them).
     let (image, planes) = if active.job.wants_planes() || active.render.finished() {
         let snapshot = active.render.snapshot(ctx)?;
-        (snapshot.mean(), Some(FramePlanes::of(&snapshot)))
+        let mean = snapshot.mean();
+        let planes = FramePlanes::of(&snapshot, &mean);
+        (mean, Some(planes))
     } else {
         (active.render.mean(ctx)?, None)
     };
