@@ -619,10 +619,85 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     assert!(error.as_str().unwrap().contains("width"), "{error}");
     screenshot(&mut browser, "4-field-error").await;
 
+    // Camera mode: a drag orbits the job's camera by the computed angle,
+    // and the canvas shows tiles of the new view.
+    let long: Value = http
+        .post(format!("http://{}/api/v1/jobs", server.addr))
+        .json(&json!({ "scene": scene, "settings": { "width": 48, "height": 32, "spp": 1000000, "tile_size": 16, "stream_interval_ms": 20 } }))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let long_id = long["id"].as_str().unwrap().to_owned();
+    until(
+        &mut browser,
+        &format!("(() => {{ const b = Array.from(document.querySelectorAll('#jobs li .open')).find(b => b.textContent.includes('{}')); if (b) b.click(); return !!b; }})()", &long_id[long_id.len() - 6..]),
+    )
+    .await;
+    until(&mut browser, "Number(document.getElementById('canvas').dataset.tiles) >= 6 && document.getElementById('progress-text').textContent.startsWith('running')").await;
+    let start: Value = http
+        .get(format!("http://{}/api/v1/jobs/{long_id}", server.addr))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    browser
+        .eval("document.getElementById('fit').click(); document.getElementById('camera-mode').click(); true")
+        .await;
+    let (cx, cy) = ((vx + 300.0).round(), (vy + 250.0).round());
+    mouse(&mut browser, "mousePressed", cx, cy, json!({})).await;
+    mouse(&mut browser, "mouseMoved", cx + 60.0, cy, json!({})).await;
+    mouse(&mut browser, "mouseReleased", cx + 60.0, cy, json!({})).await;
+    until(
+        &mut browser,
+        "Number(document.getElementById('canvas').dataset.camera) >= 1",
+    )
+    .await;
+    let moved: Value = http
+        .get(format!("http://{}/api/v1/jobs/{long_id}", server.addr))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let v = |j: &Value, k: &str| -> [f64; 3] {
+        serde_json::from_value(j["camera"][k].clone()).unwrap()
+    };
+    let (p0, t) = (v(&start, "position"), v(&start, "look_at"));
+    let off = [p0[0] - t[0], p0[1] - t[1], p0[2] - t[2]];
+    let r = (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]).sqrt();
+    let (yaw, pitch) = (off[0].atan2(off[2]) - 0.6, (off[1] / r).asin());
+    let expected = [
+        t[0] + r * pitch.cos() * yaw.sin(),
+        t[1] + r * pitch.sin(),
+        t[2] + r * pitch.cos() * yaw.cos(),
+    ];
+    let got = v(&moved, "position");
+    for c in 0..3 {
+        assert!(
+            (got[c] - expected[c]).abs() < 1e-9,
+            "{got:?} against {expected:?}"
+        );
+    }
+    assert!(moved["camera_moves"].as_u64() >= Some(1), "{moved}");
+    screenshot(&mut browser, "5-camera-moved").await;
+    browser
+        .eval("document.getElementById('camera-mode').click(); true")
+        .await;
+    http.delete(format!("http://{}/api/v1/jobs/{long_id}", server.addr))
+        .send()
+        .await
+        .unwrap();
+
     // A restart: the page says it lost the server, then lists the restored job.
     server.stop().await.unwrap();
     until(&mut browser, "document.getElementById('connection').textContent.includes('unreachable') || document.getElementById('connection').textContent.includes('lost')").await;
-    screenshot(&mut browser, "5-server-gone").await;
+    screenshot(&mut browser, "6-server-gone").await;
     server = start_server(dir, port).await;
     until(
         &mut browser,
@@ -630,7 +705,7 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     )
     .await;
     until(&mut browser, &format!("Array.from(document.querySelectorAll('#jobs li')).some(li => li.textContent.includes('{}') && li.textContent.includes('done'))", &id[id.len() - 6..])).await;
-    screenshot(&mut browser, "6-reconnected").await;
+    screenshot(&mut browser, "7-reconnected").await;
     drop(browser);
     server.stop().await.unwrap();
 }

@@ -96,6 +96,7 @@ function toImage(clientX, clientY) {
 
 viewport.addEventListener("wheel", (e) => {
   e.preventDefault();
+  if (cameraMode()) return void moveCamera((c) => dolly(c, e.deltaY));
   const r = viewport.getBoundingClientRect();
   zoomAt(e.clientX - r.left, e.clientY - r.top, Math.exp(-e.deltaY * 0.0015));
 }, { passive: false });
@@ -108,10 +109,15 @@ viewport.addEventListener("pointerdown", (e) => {
 });
 viewport.addEventListener("pointermove", (e) => {
   if (drag) {
-    camera2d.tx += e.clientX - drag.x;
-    camera2d.ty += e.clientY - drag.y;
+    const [dx, dy] = [e.clientX - drag.x, e.clientY - drag.y];
     drag = { x: e.clientX, y: e.clientY };
-    applyTransform();
+    if (cameraMode()) {
+      moveCamera((c) => (e.shiftKey ? pan(c, dx, dy) : orbit(c, dx, dy)));
+    } else {
+      camera2d.tx += dx;
+      camera2d.ty += dy;
+      applyTransform();
+    }
   }
   inspectAt(toImage(e.clientX, e.clientY));
 });
@@ -132,6 +138,86 @@ viewport.addEventListener("keydown", (e) => {
 $("fit").onclick = fit;
 $("one-to-one").onclick = oneToOne;
 window.addEventListener("resize", () => { if (selected) fit(); });
+
+
+// ---- The job's camera: orbit, pan and dolly about its look_at ----
+
+const v3 = {
+  add: (a, b) => a.map((x, i) => x + b[i]),
+  sub: (a, b) => a.map((x, i) => x - b[i]),
+  scale: (a, s) => a.map((x) => x * s),
+  len: (a) => Math.hypot(...a),
+  cross: (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]],
+  norm: (a) => v3.scale(a, 1 / v3.len(a)),
+};
+let camera = null;         // the watched job's camera as last sent or reported
+// Once the viewer moved the camera its own copy leads (reports lag the
+// worker); a reset follows the reports again.
+let cameraTouched = false;
+let cameraSending = null, cameraWanted;
+
+function cameraMode() {
+  const state = (lastProgress || selected || {}).state;
+  return $("camera-mode").checked && selected && camera && !["done", "failed", "cancelled"].includes(state);
+}
+
+// Turns about the target around world +y (yaw) and the camera's right (pitch).
+function orbit(c, dx, dy) {
+  const off = v3.sub(c.position, c.look_at);
+  const r = v3.len(off);
+  const yaw = Math.atan2(off[0], off[2]) - dx * 0.01;
+  const pitch = Math.min(1.5, Math.max(-1.5, Math.asin(off[1] / r) + dy * 0.01));
+  const moved = [r * Math.cos(pitch) * Math.sin(yaw), r * Math.sin(pitch), r * Math.cos(pitch) * Math.cos(yaw)];
+  return { ...c, position: v3.add(c.look_at, moved), up: [0, 1, 0], focus_distance: r };
+}
+
+// Moves camera and target together, by the drag's length on the image plane
+// at the target's distance.
+function pan(c, dx, dy) {
+  const forward = v3.norm(v3.sub(c.look_at, c.position));
+  const right = v3.norm(v3.cross(forward, c.up));
+  const up = v3.cross(right, forward);
+  const r = v3.len(v3.sub(c.look_at, c.position));
+  const perPixel = (2 * r * Math.tan((c.vfov * Math.PI) / 360)) / (canvas.height * camera2d.scale);
+  const shift = v3.add(v3.scale(right, -dx * perPixel), v3.scale(up, dy * perPixel));
+  return { ...c, position: v3.add(c.position, shift), look_at: v3.add(c.look_at, shift) };
+}
+
+function dolly(c, deltaY) {
+  const off = v3.sub(c.position, c.look_at);
+  const k = Math.exp(deltaY * 0.001);
+  return { ...c, position: v3.add(c.look_at, v3.scale(off, k)), focus_distance: v3.len(off) * k };
+}
+
+// Applies `change` to the camera and sends it: one request in flight, the
+// newest change sent next (a drag coalesces).
+function moveCamera(change) {
+  cameraTouched = true;
+  camera = change(camera);
+  sendCamera(camera);
+}
+
+function sendCamera(c) {
+  cameraWanted = c;
+  if (cameraSending) return;
+  cameraSending = (async () => {
+    while (cameraWanted !== undefined) {
+      const body = JSON.stringify({ camera: cameraWanted });
+      cameraWanted = undefined;
+      const r = await fetch(`${api}/jobs/${selected.id}`, {
+        method: "PATCH", body, headers: { "Content-Type": "application/json", ...authHeaders() },
+      });
+      if (!r.ok) $("error").textContent = (await apiError(r)).message;
+    }
+    cameraSending = null;
+  })();
+}
+
+$("camera-reset").onclick = () => {
+  if (!selected) return;
+  cameraTouched = false;
+  sendCamera(null);
+};
 
 // ---- Split view: raw left of the divider, denoised right ----
 
@@ -220,12 +306,16 @@ class TileStream {
     const n = view.getUint32(0, true);
     const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, n)));
     if (header.job !== this.job.id || header.view !== this.views) return;
+    // Tiles of a view from before a camera change that arrive late.
+    if (header.camera < (this.camera || 0)) return;
+    this.camera = header.camera;
     const png = new Blob([new Uint8Array(buffer, 4 + n)], { type: "image/png" });
     const bitmap = await createImageBitmap(png);
     this.target.getContext("2d").drawImage(bitmap, header.x, header.y);
     bitmap.close();
     this.target.dataset.tiles = String(Number(this.target.dataset.tiles || 0) + 1);
     this.target.dataset.view = String(header.view);
+    this.target.dataset.camera = String(header.camera);
   }
 
   // The look changed: told over the open socket, or in a new one's URL (a
@@ -255,6 +345,7 @@ function connection(text) {
 function onEvent(event, stream) {
   if (event.type === "progress") {
     lastProgress = event;
+    if (event.camera && !cameraTouched) camera = event.camera;
     showProgress(event);
     if (event.estimated_rel_mse > 0 && event.elapsed_ms > 0) {
       const t = event.elapsed_ms / 1000;
@@ -285,6 +376,8 @@ function watch(job) {
   $("error").textContent = "";
   if (!same) {
     curve = [];
+    camera = job.camera || null;
+    cameraTouched = false;
     for (const c of [canvas, denoisedCanvas]) {
       c.width = job.width;
       c.height = job.height;

@@ -17,7 +17,9 @@ use std::path::{Path, PathBuf};
 pub struct RenderArgs {
     /// Scene file; the embedded Cornell box when omitted.
     pub scene: Option<PathBuf>,
-    /// One of the file's cameras (glTF), by index or name [the first].
+    /// One of the file's cameras (glTF), by index or name [the first]; or a
+    /// camera as JSON, `{"position", "look_at", "up", "vfov", ...}` (a
+    /// server job's `camera`).
     #[arg(long)]
     pub camera: Option<String>,
     /// Samples per pixel [scene file, else 64].

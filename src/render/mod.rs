@@ -10,7 +10,7 @@ use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
 use crate::integrator::{self, IntegratorSetup, KernelVariant, PassResources};
 use crate::layout::{self, GpuCamera, GpuEnvironment, GpuFrameParams};
-use crate::scene::{Environment, Scene};
+use crate::scene::{Camera, Environment, Scene};
 use anyhow::Result;
 use glam::Vec3;
 use std::time::{Duration, Instant};
@@ -212,6 +212,8 @@ pub struct RenderJob {
     passes: u32,
     bvh_build_time: Duration,
     pipeline_time: Duration,
+    /// Where the layout put the world's origin (cameras are rebased to it).
+    origin: glam::DVec3,
 }
 
 impl RenderJob {
@@ -388,7 +390,32 @@ impl RenderJob {
             passes: 0,
             bvh_build_time: layout.bvh_build_time,
             pipeline_time,
+            origin: layout.origin,
         })
+    }
+
+    /// Renders from `camera` from now on: the accumulation starts again
+    /// (film cleared, no samples), the scene, pipelines and integrator stay,
+    /// and the first pass covers the image at one sample where the speed
+    /// measured so far allows (a viewer moving the camera sees it at once).
+    pub fn restart_with_camera(&mut self, ctx: &GpuContext, camera: &Camera) -> Result<()> {
+        anyhow::ensure!(
+            self.adaptive.is_none(),
+            "adaptive sampling's tile estimates cannot follow a camera change"
+        );
+        let aspect = self.settings.width as f64 / self.settings.height as f64;
+        self.params.camera = GpuCamera::new(camera, self.origin, aspect);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.film.clear(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        let work = self.schedule.work;
+        self.schedule = Schedule::new(self.settings.width, self.settings.height, self.settings.spp);
+        self.schedule.work = work
+            .min(self.settings.height as f64)
+            .max(self.schedule.work);
+        self.elapsed = Duration::ZERO;
+        self.started = None;
+        Ok(())
     }
 
     pub fn finished(&self) -> bool {

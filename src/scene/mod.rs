@@ -4,7 +4,9 @@
 
 pub mod assets;
 pub mod budget;
+mod camera_spec;
 pub(crate) mod cis565;
+pub use camera_spec::CameraSpec;
 mod environment;
 mod framing;
 pub use environment::EnvironmentMap;
@@ -458,8 +460,15 @@ pub struct NamedCamera {
 }
 
 impl Scene {
-    /// Renders through the file's camera `which`: its index or its name.
+    /// Renders through the file's camera `which`: its index or its name, or
+    /// a camera written out as JSON (CameraSpec).
     pub fn select_camera(&mut self, which: &str) -> anyhow::Result<()> {
+        if which.trim_start().starts_with('{') {
+            // A camera written out (a job record's `camera`).
+            self.camera = CameraSpec::parse(which)?.to_camera()?;
+            self.auto_camera = None;
+            return Ok(());
+        }
         let found = match which.parse::<usize>() {
             Ok(i) => self.cameras.get(i),
             Err(_) => self.cameras.iter().find(|c| c.name == which),

@@ -17,7 +17,7 @@ use std::path::Path;
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
-    camera: CameraDef,
+    camera: super::CameraSpec,
     #[serde(default)]
     render: RenderDef,
     #[serde(default)]
@@ -55,25 +55,6 @@ enum LightDef {
         direction: [f64; 3],
         irradiance: [f32; 3],
     },
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct CameraDef {
-    position: [f64; 3],
-    look_at: [f64; 3],
-    #[serde(default = "default_up")]
-    up: [f64; 3],
-    /// Full vertical field of view in degrees.
-    vfov: f64,
-    #[serde(default)]
-    aperture_radius: f64,
-    /// Defaults to the distance to `look_at`.
-    focus_distance: Option<f64>,
-}
-
-fn default_up() -> [f64; 3] {
-    [0.0, 1.0, 0.0]
 }
 
 #[derive(Deserialize, Default)]
@@ -381,21 +362,7 @@ pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> 
         }
     }
 
-    let c = &file.camera;
-    if !(c.vfov > 0.0 && c.vfov < 180.0) {
-        bail!("camera.vfov must be in (0, 180) degrees, got {}", c.vfov);
-    }
-    let mut camera = Camera::look_at(c.position.into(), c.look_at.into(), c.up.into(), c.vfov);
-    if !camera.forward.is_finite() {
-        bail!("camera.look_at must differ from camera.position");
-    }
-    camera.aperture_radius = c.aperture_radius;
-    if let Some(f) = c.focus_distance {
-        if !(f > 0.0) {
-            bail!("camera.focus_distance must be positive, got {f}");
-        }
-        camera.focus_distance = f;
-    }
+    let camera = file.camera.to_camera()?;
     let environment = match file.environment {
         None | Some(EnvironmentDef::None) => Environment::None,
         Some(EnvironmentDef::Constant { color }) => {

@@ -68,7 +68,7 @@ fn reflectance(c: Vec3, what: &str) -> Result<()> {
     Ok(())
 }
 
-fn check_camera(c: &Camera, at: &str) -> Result<()> {
+pub(super) fn check_camera(c: &Camera, at: &str) -> Result<()> {
     coordinate(c.position, &format!("{at}: position"))?;
     if !(c.forward.is_finite() && c.forward.length() > 0.0) {
         bail!("{at}: the view direction is not defined (look_at equals position?)");

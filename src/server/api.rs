@@ -144,6 +144,8 @@ pub async fn create_job(
         denoised_spp: None,
         adaptive: None,
         integrator: None,
+        camera: Some(crate::scene::CameraSpec::of(&prepared.scene.camera)),
+        camera_moves: 0,
         created: unix_seconds(SystemTime::now()),
         settings: job_settings.clone(),
     };

@@ -74,6 +74,8 @@ pub struct Frame {
     /// Per tile (row-major), the publication number of the frame that last changed it.
     pub tile_versions: Vec<u64>,
     pub planes: Option<FramePlanes>,
+    /// The job's camera changes before this frame's accumulation began.
+    pub camera_moves: u32,
     /// Per look, the PNG of each tile, encoded on first request.
     encoded: Mutex<HashMap<Look, EncodedTiles>>,
 }
@@ -87,7 +89,15 @@ impl Frame {
             tile_size,
             tile_versions,
             planes: None,
+            camera_moves: 0,
             encoded: Mutex::new(HashMap::new()),
+        }
+    }
+
+    pub fn of_camera(self, camera_moves: u32) -> Self {
+        Frame {
+            camera_moves,
+            ..self
         }
     }
 

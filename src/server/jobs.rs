@@ -37,7 +37,8 @@ pub struct JobSettings {
     pub integrator: Option<IntegratorKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u32>,
-    /// One of the scene's cameras (glTF), by index or name; default: the first.
+    /// One of the scene's cameras (glTF), by index or name, or a camera as
+    /// JSON text (a job record's `camera`); default: the first.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera: Option<String>,
     /// Sample counts at which the image is denoised besides the end
@@ -123,6 +124,16 @@ pub struct JobInfo {
     #[schema(value_type = Option<Object>)]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive: Option<crate::render::AdaptiveStats>,
+    /// The camera the image renders from: the scene's (as settings.camera
+    /// chose it, or the automatic framing), or where `PATCH` moved it. The
+    /// CLI renders the same image with `--camera` and this as JSON.
+    #[schema(value_type = Option<Object>)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<crate::scene::CameraSpec>,
+    /// Camera changes applied so far: tiles and frames say which view
+    /// they show by this count.
+    #[serde(default)]
+    pub camera_moves: u32,
     /// Seconds since the Unix epoch.
     pub created: f64,
     pub settings: JobSettings,
@@ -152,6 +163,10 @@ pub struct Job {
     plane_viewers: Arc<AtomicUsize>,
     /// When the pixel endpoint last asked for the planes.
     planes_asked: Mutex<Option<Instant>>,
+    /// A camera change the worker has yet to apply (the latest wins).
+    pending_camera: Mutex<Option<crate::scene::Camera>>,
+    /// The scene's own camera, which a reset returns to.
+    scene_camera: Mutex<Option<crate::scene::Camera>>,
 }
 
 /// How long one pixel read keeps the planes published: an inspector reads
@@ -195,7 +210,37 @@ impl Job {
             result_dir: Mutex::new(None),
             plane_viewers: Arc::default(),
             planes_asked: Mutex::new(None),
+            pending_camera: Mutex::new(None),
+            scene_camera: Mutex::new(None),
         })
+    }
+
+    /// Asks the worker to render from `camera` from its next pass on.
+    pub fn move_camera(&self, camera: crate::scene::Camera) {
+        *self.pending_camera.lock().unwrap() = Some(camera);
+    }
+
+    pub fn take_pending_camera(&self) -> Option<crate::scene::Camera> {
+        self.pending_camera.lock().unwrap().take()
+    }
+
+    pub fn set_scene_camera(&self, camera: crate::scene::Camera) {
+        *self.scene_camera.lock().unwrap() = Some(camera);
+    }
+
+    pub fn scene_camera(&self) -> Option<crate::scene::Camera> {
+        self.scene_camera.lock().unwrap().clone()
+    }
+
+    /// A camera change restarted the accumulation: the denoised image and
+    /// adaptive tiles of the old view go.
+    pub fn restart_view(&self) {
+        self.view.send_modify(|v| {
+            let mut next = JobView::clone(v);
+            next.denoised = None;
+            next.active_tiles = None;
+            *v = Arc::new(next);
+        });
     }
 
     /// Counts a viewer whose look needs the planes (when `wanted`) until
@@ -289,6 +334,10 @@ impl Job {
     }
 
     pub fn publish_denoised(&self, frame: Arc<Frame>) {
+        // A denoiser still busy with the view before a camera change.
+        if frame.camera_moves < self.info().camera_moves {
+            return;
+        }
         let spp = frame.spp;
         self.update(|i| i.denoised_spp = Some(spp), None);
         self.view.send_modify(|v| {
@@ -523,6 +572,8 @@ pub(crate) mod tests {
             integrator: None,
             denoised_spp: None,
             adaptive: None,
+            camera: None,
+            camera_moves: 0,
             created: 0.0,
             settings: JobSettings::default(),
         })

@@ -5,6 +5,7 @@
 
 mod api;
 mod cache;
+mod camera;
 mod connections;
 mod error;
 mod frame;
@@ -165,6 +166,7 @@ impl App {
         api::list_jobs,
         api::get_job,
         api::cancel_job,
+        camera::patch_job,
         api::image_png,
         api::image_exr,
         inspect::pixel,
@@ -377,7 +379,12 @@ pub(crate) async fn shutdown_signal() {
 fn router(app: Arc<App>) -> Router {
     let api = Router::new()
         .route("/jobs", get(api::list_jobs).post(api::create_job))
-        .route("/jobs/{id}", get(api::get_job).delete(api::cancel_job))
+        .route(
+            "/jobs/{id}",
+            get(api::get_job)
+                .delete(api::cancel_job)
+                .patch(camera::patch_job),
+        )
         .route("/jobs/{id}/image.png", get(api::image_png))
         .route("/jobs/{id}/image.exr", get(api::image_exr))
         .route("/jobs/{id}/stream", get(stream_job))

@@ -206,6 +206,15 @@ pub fn folder_bytes(dir: &Path) -> u64 {
 }
 
 /// Saves a running job's accumulation and its place in the schedule.
+/// The job's accumulation was thrown away (a camera change): a restart
+/// must not resume from the old one.
+pub fn forget_checkpoint(dir: &Path) -> Result<()> {
+    match std::fs::remove_file(dir.join(CHECKPOINT)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e.into()),
+        _ => Ok(()),
+    }
+}
+
 pub fn write_checkpoint(dir: &Path, resume: &Resume) -> Result<()> {
     let s = &resume.film;
     let mut out = Vec::with_capacity(48 + (s.sum.len() * 2 + s.aov.len()) * 16);

@@ -73,6 +73,20 @@ impl Source {
         }
     }
 
+    /// Starts the accumulation again from `camera` (jobs rendered here).
+    pub fn restart_with_camera(
+        &mut self,
+        ctx: &GpuContext,
+        camera: &crate::scene::Camera,
+    ) -> Result<()> {
+        match self {
+            Source::Local(r) => r.restart_with_camera(ctx, camera),
+            Source::Cluster(_) => {
+                anyhow::bail!("the cluster's workers render this job: its camera cannot move")
+            }
+        }
+    }
+
     /// The whole accumulation: sums, squares and AOVs.
     pub fn snapshot(&self, ctx: &GpuContext) -> Result<crate::film::FilmSnapshot> {
         match self {

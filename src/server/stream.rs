@@ -3,7 +3,8 @@
 //! Text messages are JSON events (`progress`, `state`, `checkpoint`,
 //! `error`; `progress` carries the image's estimated relMSE while the
 //! frame has the film's planes); binary ones are tiles: a u32 little-endian length N, N bytes of
-//! JSON header `{"job","x","y","w","h","spp","seq","denoised","view"}`, then
+//! JSON header `{"job","x","y","w","h","spp","seq","denoised","view",
+//! "camera"}` (`camera`: the camera changes before the tile's image), then
 //! the tile's PNG. A viewer gets every tile on connecting, then only tiles
 //! that changed since its last copy. It always reads the newest frame (a
 //! `watch` channel), so a slow viewer skips stale versions and never holds
@@ -148,6 +149,8 @@ async fn send_view(
         "state": info.state,
         "spp_done": info.spp_done,
         "spp_target": info.spp_target,
+        "camera": info.camera,
+        "camera_moves": info.camera_moves,
         "elapsed_ms": info.elapsed_ms,
         "samples_per_second": info.samples_per_second,
         "integrator": info.integrator,
@@ -288,6 +291,7 @@ pub fn tile_message(
     let header = serde_json::json!({
         "job": job, "x": x, "y": y, "w": w, "h": h,
         "spp": frame.spp, "seq": frame.tile_versions[tile], "denoised": denoised, "view": view,
+        "camera": frame.camera_moves,
     })
     .to_string();
     let mut out = Vec::with_capacity(4 + header.len() + png.len());

@@ -3,6 +3,7 @@
 //! crashes. Renders on lavapipe in CI.
 
 mod bounds;
+mod camera;
 mod durability;
 mod look;
 mod soak;

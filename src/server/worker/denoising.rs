@@ -59,6 +59,8 @@ pub(super) struct DenoiseRequest {
     spp: u32,
     tile_size: u32,
     version: u64,
+    /// The job's camera changes before the snapshot was taken.
+    camera_moves: u32,
     reply: Option<std::sync::mpsc::Sender<Arc<Frame>>>,
 }
 
@@ -75,12 +77,10 @@ pub(super) fn spawn_oidn_thread(
                         let tiles = (image.width.div_ceil(r.tile_size)
                             * image.height.div_ceil(r.tile_size))
                             as usize;
-                        let frame = Arc::new(Frame::new(
-                            image,
-                            r.spp,
-                            r.tile_size,
-                            vec![r.version; tiles],
-                        ));
+                        let frame = Arc::new(
+                            Frame::new(image, r.spp, r.tile_size, vec![r.version; tiles])
+                                .of_camera(r.camera_moves),
+                        );
                         r.job.publish_denoised(frame.clone());
                         if let Some(reply) = r.reply {
                             let _ = reply.send(frame);
@@ -94,16 +94,20 @@ pub(super) fn spawn_oidn_thread(
     tx
 }
 
+/// A checkpoint to write: the job, its folder, the accumulation, and the
+/// job's camera changes before it was taken.
+pub(super) type CheckpointWrite = (Arc<Job>, PathBuf, Arc<Resume>, u32);
+
 /// Writes checkpoints in the order they were taken, skipping jobs that
-/// ended meanwhile (their result supersedes the checkpoint).
-pub(super) fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Arc<Resume>)>
-{
-    let (tx, rx) = std::sync::mpsc::channel::<(Arc<Job>, PathBuf, Arc<Resume>)>();
+/// ended meanwhile (their result supersedes the checkpoint) and those
+/// whose camera moved since (their accumulation restarted).
+pub(super) fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<CheckpointWrite> {
+    let (tx, rx) = std::sync::mpsc::channel::<CheckpointWrite>();
     std::thread::Builder::new()
         .name("caustic-checkpoints".into())
         .spawn(move || {
-            for (job, dir, resume) in rx {
-                if job.state().is_terminal() {
+            for (job, dir, resume, camera_moves) in rx {
+                if job.state().is_terminal() || job.info().camera_moves != camera_moves {
                     continue;
                 }
                 if let Err(e) = persist::write_checkpoint(&dir, &resume) {
@@ -128,9 +132,13 @@ impl Worker {
         let snapshot = Arc::new(active.render.resume_state(&self.ctx)?);
         if !finished && let Some(dir) = &active.job.dir {
             // Written off the render thread, in order (persist.rs).
-            let _ =
-                self.checkpoint_writer
-                    .send((active.job.clone(), dir.clone(), snapshot.clone()));
+            let moves = active.job.info().camera_moves;
+            let _ = self.checkpoint_writer.send((
+                active.job.clone(),
+                dir.clone(),
+                snapshot.clone(),
+                moves,
+            ));
         }
         active.seq += 1;
         if let Some(oidn) = &self.oidn {
@@ -145,6 +153,7 @@ impl Worker {
                 spp,
                 tile_size: active.tile_size,
                 version: active.seq,
+                camera_moves: active.job.info().camera_moves,
                 reply,
             };
             // A busy denoiser skips intermediate checkpoints; the final one waits.
@@ -159,12 +168,10 @@ impl Worker {
         let image = atrous.run(&self.ctx, &snapshot.film, &AtrousSettings::default())?;
         let tiles = (image.width.div_ceil(active.tile_size)
             * image.height.div_ceil(active.tile_size)) as usize;
-        let frame = Arc::new(Frame::new(
-            image,
-            spp,
-            active.tile_size,
-            vec![active.seq; tiles],
-        ));
+        let frame = Arc::new(
+            Frame::new(image, spp, active.tile_size, vec![active.seq; tiles])
+                .of_camera(active.job.info().camera_moves),
+        );
         active.denoised = Some(frame.clone());
         active.job.publish_denoised(frame);
         Ok(())

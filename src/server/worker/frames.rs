@@ -88,7 +88,8 @@ pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<(
         });
     }
     let progress = active.render.progress();
-    let mut frame = Frame::new(image, progress.spp_done, tile, versions);
+    let camera_moves = active.job.info().camera_moves;
+    let mut frame = Frame::new(image, progress.spp_done, tile, versions).of_camera(camera_moves);
     if let Some(planes) = planes {
         frame = frame.with_planes(planes);
     }

@@ -12,6 +12,7 @@ use crate::cluster::unit::RecordState;
 use crate::denoise::Atrous;
 use crate::render::{AdapterChoice, GpuContext, SceneLayout};
 use crate::render::{RenderJob, RenderSettings, Resume};
+use crate::scene::CameraSpec;
 use crate::scene::Scene;
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -50,6 +51,17 @@ impl Submission {
         settings: &JobSettings,
         resume: Option<Resume>,
     ) -> Self {
+        let mut prepared = prepared;
+        // A restored job renders from the camera its record has (where a
+        // camera change moved it); a reset goes back to the scene's.
+        job.set_scene_camera(prepared.scene.camera.clone());
+        let recorded = job.info().camera;
+        if recorded.is_some()
+            && recorded != Some(CameraSpec::of(&prepared.scene.camera))
+            && let Some(camera) = recorded.and_then(|c| c.to_camera().ok())
+        {
+            prepared.scene.camera = camera;
+        }
         let mut checkpoints = Checkpoints::new(settings.checkpoints.as_deref());
         if let Some(r) = &resume {
             checkpoints.reached(r.spp_done);
@@ -217,7 +229,7 @@ struct Worker {
     status: Arc<SessionStatus>,
     pending: VecDeque<Box<Submission>>,
     running: VecDeque<Active>,
-    checkpoint_writer: std::sync::mpsc::Sender<(Arc<Job>, PathBuf, Arc<Resume>)>,
+    checkpoint_writer: std::sync::mpsc::Sender<denoising::CheckpointWrite>,
     /// Results being written (the drain waits for them).
     saving: Arc<std::sync::atomic::AtomicUsize>,
 }
@@ -395,6 +407,9 @@ impl Worker {
     /// Renders one pass of `active`, publishes and denoises where due.
     /// Returns whether the job is finished.
     fn advance(&self, active: &mut Active) -> anyhow::Result<bool> {
+        if let Some(camera) = active.job.take_pending_camera() {
+            self.move_camera(active, &camera)?;
+        }
         let before = active.render.progress();
         let progress = active.render.step(&self.ctx)?;
         let pixels = active.render.settings().width as u64 * active.render.settings().height as u64;
@@ -426,6 +441,39 @@ impl Worker {
             update_progress(active);
         }
         Ok(finished)
+    }
+
+    /// Restarts `active`'s accumulation from `camera`: what was published
+    /// and denoised of the old view goes, the next pass is published at
+    /// once, and the record says the new camera (its checkpoint, of the
+    /// old view, is deleted).
+    fn move_camera(
+        &self,
+        active: &mut Active,
+        camera: &crate::scene::Camera,
+    ) -> anyhow::Result<()> {
+        active.render.restart_with_camera(&self.ctx, camera)?;
+        let settings = active.job.info().settings;
+        active.checkpoints = Checkpoints::new(settings.checkpoints.as_deref());
+        active.denoised = None;
+        active.final_denoised = None;
+        active.last_image = None;
+        active.last_publish = None;
+        active.job.restart_view();
+        active.job.update(
+            |i| {
+                i.camera = Some(CameraSpec::of(camera));
+                i.camera_moves += 1;
+                i.denoised_spp = None;
+            },
+            None,
+        );
+        if let Some(dir) = &active.job.dir {
+            persist::forget_checkpoint(dir)?;
+            persist::write_info(dir, &active.job.info())?;
+        }
+        tracing::info!(job = %active.job.id(), "camera moved: accumulation restarted");
+        Ok(())
     }
 
     fn finish(&self, active: Active) {
