@@ -68,9 +68,21 @@ impl CameraSpec {
         }
     }
 
-    /// A camera given as JSON text (`--camera '{...}'`).
+    /// A camera given as JSON text (`--camera '{...}'`); the error names
+    /// the key.
     pub fn parse(json: &str) -> Result<Self> {
-        serde_json::from_str(json).map_err(|e| anyhow::anyhow!("the camera as JSON: {e}"))
+        Self::from_value(
+            serde_json::from_str(json)
+                .map_err(|e| anyhow::anyhow!("the camera is not JSON: {e}"))?,
+        )
+    }
+
+    /// A camera given as a JSON value (a camera change's body).
+    pub fn from_value(value: serde_json::Value) -> Result<Self> {
+        serde_path_to_error::deserialize(value).map_err(|e| match e.path().to_string().as_str() {
+            "." => anyhow::anyhow!("camera: {}", e.inner()),
+            path => anyhow::anyhow!("camera.{path}: {}", e.inner()),
+        })
     }
 }
 

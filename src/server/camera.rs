@@ -67,10 +67,9 @@ pub async fn patch_job(
         serde_json::Value::Null => job
             .scene_camera()
             .ok_or_else(|| ApiError::conflict(format!("job `{id}` has not been prepared yet")))?,
-        spec => serde_json::from_value::<CameraSpec>(spec.clone())
-            .map_err(anyhow::Error::from)
+        spec => CameraSpec::from_value(spec.clone())
             .and_then(|s| s.to_camera())
-            .map_err(|e| ApiError::invalid(format!("camera: {e:#}")).with_field("camera"))?,
+            .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("camera"))?,
     };
     job.move_camera(camera.clone());
     // The answer shows the camera asked for; the worker records it once
