@@ -1,0 +1,29 @@
+#!/bin/bash
+# Runs on the device machine: issue 24's camera figures. A `caustic serve`
+# on the GPU, then scripts/camera-latency.py at 512x512 and 1920x1080 on
+# the Cornell box: a camera change (PATCH) to the first tile of the new
+# view over the WebSocket, and new views per second while dragging (a move
+# every 16 ms). Stage the binary with scripts/device/stage.sh (or `strip -o
+# .dev/device/caustic target/release/caustic && gzip -f .dev/device/caustic`);
+# carry [".gl", ".dev/device/caustic.gz"].
+set -u
+for f in .gl/*.deb; do dpkg -x "$f" /; done
+ldconfig
+export XDG_RUNTIME_DIR=/tmp
+gunzip -c .dev/device/caustic.gz > /tmp/caustic; chmod +x /tmp/caustic
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
+/tmp/caustic --adapter gpu serve --addr 127.0.0.1:8089 --no-default-scene --no-oidn \
+    --data-dir /tmp/camera-data > /tmp/serve.log 2>&1 &
+python3 - <<'PY'
+import time, urllib.request
+for _ in range(150):
+    try:
+        urllib.request.urlopen("http://127.0.0.1:8089/readyz", timeout=2)
+        break
+    except Exception:
+        time.sleep(0.2)
+PY
+for size in "512 512" "1920 1080"; do
+    timeout 60 python3 scripts/camera-latency.py http://127.0.0.1:8089 scenes/cornell_box.json $size
+done
+kill %1
