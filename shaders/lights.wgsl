@@ -92,6 +92,7 @@ fn sample_area_light(prim: u32, u: vec2f) -> LightSample {
         let bary = uniform_triangle(u);
         let p = triangle_point(p0, p1, p2, bary);
         var emitted = radiance;
+#ifdef VARYING_EMISSION
         let material = materials[info.material];
         if (material.textures.w != NO_TEXTURE || (material.flags & MATERIAL_EMISSION_VERTEX_COLORED) != 0u) {
             let v = vertex_data(prim, bary);
@@ -102,6 +103,7 @@ fn sample_area_light(prim: u32, u: vec2f) -> LightSample {
                 emitted *= v.color.rgb;
             }
         }
+#endif
         return LightSample(p, na / area2, info.light_pmf * 2.0 / area2, emitted);
     }
     let m = prim_affine(prim);

@@ -12,16 +12,22 @@ fn material_at(index: u32, s: ptr<function, SurfaceHit>) -> Material {
     let r = materials[index];
     var m = Material(r.base, r.kind, r.emission, r.ior, r.specular_color, r.specular, r.metallic,
         r.alpha, r.transmission, 0.0, r.absorption, r.volume, vec3f(0.0), 0.0);
+    // Each texture read is compiled in only where some material has that
+    // texture (src/integrator/mod.rs's KernelVariant): the megakernel
+    // carries every branch's code and registers.
+#ifdef VARYING_EMISSION
     if (r.textures.w != NO_TEXTURE) {
         m.emission *= sample_texture(r.textures.w, (*s).uv_main, (*s).uv_second).rgb;
     }
     if ((r.flags & MATERIAL_EMISSION_VERTEX_COLORED) != 0u) {
         m.emission *= (*s).color.rgb;
     }
+#endif
     if (m.kind != MAT_GLTF_PBR) {
         return m;
     }
     m.base *= (*s).color.rgb;
+#ifdef BASE_TEXTURES
     if (r.textures.x != NO_TEXTURE) {
         m.base *= sample_texture(r.textures.x, (*s).uv_main, (*s).uv_second).rgb;
     }
@@ -31,6 +37,7 @@ fn material_at(index: u32, s: ptr<function, SurfaceHit>) -> Material {
         let roughness = sqrt(m.alpha) * mr.g;
         m.alpha = roughness * roughness;
     }
+#endif
 #ifdef TRANSMISSION
     if (r.transmission_texture != NO_TEXTURE) {
         m.transmission *= sample_texture(r.transmission_texture, (*s).uv_main, (*s).uv_second).r;
@@ -39,8 +46,6 @@ fn material_at(index: u32, s: ptr<function, SurfaceHit>) -> Material {
     // No surface of the scene transmits: the lobe folds away at compile time.
     m.transmission = 0.0;
 #endif
-    // Compiled in only where some material has them (as TRANSMISSION and
-    // CLEARCOAT): the megakernel carries every branch's code.
 #ifdef SPECULAR_TEXTURES
     let layers = material_layers[index];
     if (layers.specular_texture != NO_TEXTURE) {
@@ -70,9 +75,11 @@ fn material_at(index: u32, s: ptr<function, SurfaceHit>) -> Material {
         }
     }
 #endif
+#ifdef NORMAL_MAPS
     if (r.textures.z != NO_TEXTURE) {
         (*s).ns = normal_mapped(r.textures.z, s);
     }
+#endif
     return m;
 }
 

@@ -116,10 +116,11 @@ impl Probe {
             "probe_bsdf_eval",
             &pipeline_layout,
         )?;
+        // Light samples with the emission textures and vertex colours read.
         let lights = compute_pipeline(
             &ctx.device,
             &SAMPLING_PROBE,
-            &[],
+            &[crate::gpu::shaders::ShaderDef::Flag("VARYING_EMISSION")],
             "probe_lights",
             &pipeline_layout,
         )?;

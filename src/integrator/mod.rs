@@ -11,7 +11,7 @@ use crate::gpu::GpuContext;
 use crate::gpu::profiler::KernelProfiler;
 use crate::gpu::scene::GpuScene;
 use crate::gpu::shaders::ShaderDef;
-use crate::layout::{MAT_GLTF_PBR, NO_TEXTURE, SceneLayout};
+use crate::layout::{MAT_GLTF_PBR, MATERIAL_EMISSION_VERTEX_COLORED, NO_TEXTURE, SceneLayout};
 use anyhow::Result;
 
 pub use megakernel::Megakernel;
@@ -62,6 +62,13 @@ pub struct KernelVariant {
     pub clearcoat: bool,
     /// Some glTF BRDF surface has KHR_materials_specular textures.
     pub specular_textures: bool,
+    /// Some glTF BRDF surface has a base colour or metallic-roughness
+    /// texture.
+    pub base_textures: bool,
+    /// Some glTF BRDF surface has a normal map.
+    pub normal_maps: bool,
+    /// Some surface's emission varies over it (a texture, vertex colours).
+    pub varying_emission: bool,
     /// Passes render the active-pixel list of adaptive sampling.
     pub adaptive: bool,
 }
@@ -104,6 +111,17 @@ impl KernelVariant {
             specular_textures: layout.material_layers.iter().any(|l| {
                 l.specular_texture != NO_TEXTURE || l.specular_color_texture != NO_TEXTURE
             }),
+            base_textures: layout.materials.iter().any(|m| {
+                m.kind == MAT_GLTF_PBR
+                    && (m.textures[0] != NO_TEXTURE || m.textures[1] != NO_TEXTURE)
+            }),
+            normal_maps: layout
+                .materials
+                .iter()
+                .any(|m| m.kind == MAT_GLTF_PBR && m.textures[2] != NO_TEXTURE),
+            varying_emission: layout.materials.iter().any(|m| {
+                m.textures[3] != NO_TEXTURE || m.flags & MATERIAL_EMISSION_VERTEX_COLORED != 0
+            }),
             adaptive: false,
         }
     }
@@ -120,6 +138,9 @@ impl KernelVariant {
             (self.transmission, "TRANSMISSION"),
             (self.clearcoat, "CLEARCOAT"),
             (self.specular_textures, "SPECULAR_TEXTURES"),
+            (self.base_textures, "BASE_TEXTURES"),
+            (self.normal_maps, "NORMAL_MAPS"),
+            (self.varying_emission, "VARYING_EMISSION"),
             (self.adaptive, "ADAPTIVE"),
         ];
         flags
