@@ -111,7 +111,7 @@ def main():
     base, scene_path, width, height = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     scene = json.load(open(scene_path))
     job = request(base, "POST", "/api/v1/jobs", {"scene": scene, "settings": {
-        "width": width, "height": height, "spp": 1 << 30, "stream_interval_ms": 16}})
+        "width": width, "height": height, "spp": 1 << 20, "stream_interval_ms": 16}})
     jid = job["id"]
     while request(base, "GET", f"/api/v1/jobs/{jid}")["spp_done"] < 4:
         time.sleep(0.05)
