@@ -38,7 +38,14 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
             stored = stored_frame(&app, &job, choice.denoised).await;
         }
         let stored_view = stored.as_ref().map(|(f, d)| (f, *d));
-        if send_view(&mut socket, &app, &view, stored_view, &choice, &mut sent)
+        // A frame of a newer camera than the one being sent makes the rest
+        // of the older view's tiles worthless.
+        let newer_view = || {
+            let latest = rx.borrow().frame.as_ref().map(|f| f.camera_moves);
+            let sending = view.frame.as_ref().map(|f| f.camera_moves);
+            latest > sending
+        };
+        if send_view(&mut socket, &app, &view, stored_view, &choice, &mut sent, &newer_view)
             .await
             .is_err()
         {
@@ -141,6 +148,7 @@ async fn send_view(
     stored: Option<(&Arc<Frame>, bool)>,
     choice: &ViewChoice,
     sent: &mut Sent,
+    newer_view: &(dyn Fn() -> bool + Sync),
 ) -> Result<(), axum::Error> {
     let info = &view.info;
     let progress = serde_json::json!({
@@ -186,7 +194,13 @@ async fn send_view(
                 sent.told_no_planes = true;
             }
         } else {
-            send_tiles(socket, app, &info.id, frame, denoised, choice, sent).await?;
+            let tiles = Tiles {
+                job: &info.id,
+                frame,
+                denoised,
+                choice,
+            };
+            send_tiles(socket, app, tiles, sent, newer_view).await?;
         }
     }
     if sent.state != Some(info.state) {
@@ -208,16 +222,31 @@ async fn send_view(
     Ok(())
 }
 
-/// The tiles of `frame` newer than the viewer's copies, in its look.
+/// What `send_tiles` sends from.
+struct Tiles<'a> {
+    job: &'a str,
+    frame: &'a Arc<Frame>,
+    denoised: bool,
+    choice: &'a ViewChoice,
+}
+
+/// The tiles of `frame` newer than the viewer's copies, in its look:
+/// encoded one by one on the blocking pool and sent as each is ready (the
+/// first tile of a new view goes out without waiting for the rest), until
+/// `newer_view` says a newer camera's frame is waiting.
 async fn send_tiles(
     socket: &mut WebSocket,
     app: &App,
-    job: &str,
-    frame: &Arc<Frame>,
-    denoised: bool,
-    choice: &ViewChoice,
+    tiles: Tiles<'_>,
     sent: &mut Sent,
+    newer_view: &(dyn Fn() -> bool + Sync),
 ) -> Result<(), axum::Error> {
+    let Tiles {
+        job,
+        frame,
+        denoised,
+        choice,
+    } = tiles;
     let views = sent.views;
     let sent_versions = if denoised {
         &mut sent.denoised
@@ -230,29 +259,34 @@ async fn send_tiles(
     let stale: Vec<usize> = (0..frame.tile_count())
         .filter(|&t| frame.tile_versions[t] > sent_versions[t])
         .collect();
+    if stale.is_empty() {
+        return Ok(());
+    }
+    let (tx, mut encoded) = tokio::sync::mpsc::channel::<(usize, Vec<u8>)>(4);
     let frame_for_encoding = frame.clone();
     let job_id = job.to_string();
     let look = choice.look;
-    // PNG encoding happens here, on the blocking pool: never on the render thread.
-    let messages = tokio::task::spawn_blocking(move || {
-        stale
-            .iter()
-            .filter_map(|&t| {
-                let png = frame_for_encoding.tile_png_in(t, &look)?;
-                Some((
-                    t,
-                    tile_message(&job_id, &frame_for_encoding, t, denoised, views, &png),
-                ))
-            })
-            .collect::<Vec<_>>()
-    })
-    .await
-    .map_err(axum::Error::new)?;
-    for (t, bytes) in messages {
+    // PNG encoding happens there, never on the render thread; it stops at
+    // its next tile once this side stops listening.
+    tokio::task::spawn_blocking(move || {
+        for t in stale {
+            let Some(png) = frame_for_encoding.tile_png_in(t, &look) else {
+                continue;
+            };
+            let message = tile_message(&job_id, &frame_for_encoding, t, denoised, views, &png);
+            if tx.blocking_send((t, message)).is_err() {
+                return;
+            }
+        }
+    });
+    while let Some((t, bytes)) = encoded.recv().await {
         app.bytes_streamed
             .fetch_add(bytes.len() as u64, Ordering::Relaxed);
         send(socket, app, Message::Binary(bytes.into())).await?;
         sent_versions[t] = frame.tile_versions[t];
+        if newer_view() {
+            break;
+        }
     }
     Ok(())
 }
