@@ -45,9 +45,17 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
             let sending = view.frame.as_ref().map(|f| f.camera_moves);
             latest > sending
         };
-        if send_view(&mut socket, &app, &view, stored_view, &choice, &mut sent, &newer_view)
-            .await
-            .is_err()
+        if send_view(
+            &mut socket,
+            &app,
+            &view,
+            stored_view,
+            &choice,
+            &mut sent,
+            &newer_view,
+        )
+        .await
+        .is_err()
         {
             break;
         }

@@ -94,9 +94,16 @@ pub(super) fn spawn_oidn_thread(
     tx
 }
 
-/// A checkpoint to write: the job, its folder, the accumulation, and the
-/// job's camera changes before it was taken.
-pub(super) type CheckpointWrite = (Arc<Job>, PathBuf, Arc<Resume>, u32);
+/// What the checkpoint writer does, in the order sent.
+pub(super) enum CheckpointWrite {
+    /// The job, its folder, the accumulation, and the job's camera changes
+    /// before it was taken.
+    Save(Arc<Job>, PathBuf, Arc<Resume>, u32),
+    /// The job's camera moved and came to rest: its checkpoint (of an
+    /// older view, written before this) goes, then the record gets the
+    /// camera, so that a restart never resumes one view under another.
+    NewCamera(Arc<Job>, PathBuf),
+}
 
 /// Writes checkpoints in the order they were taken, skipping jobs that
 /// ended meanwhile (their result supersedes the checkpoint) and those
@@ -106,11 +113,22 @@ pub(super) fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<CheckpointWri
     std::thread::Builder::new()
         .name("caustic-checkpoints".into())
         .spawn(move || {
-            for (job, dir, resume, camera_moves) in rx {
-                if job.state().is_terminal() || job.info().camera_moves != camera_moves {
-                    continue;
-                }
-                if let Err(e) = persist::write_checkpoint(&dir, &resume) {
+            for write in rx {
+                let (job, written) = match write {
+                    CheckpointWrite::Save(job, dir, resume, camera_moves) => {
+                        if job.state().is_terminal() || job.info().camera_moves != camera_moves {
+                            continue;
+                        }
+                        let written = persist::write_checkpoint(&dir, &resume);
+                        (job, written)
+                    }
+                    CheckpointWrite::NewCamera(job, dir) => {
+                        let written = persist::forget_checkpoint(&dir)
+                            .and_then(|()| persist::write_info(&dir, &job.info()));
+                        (job, written)
+                    }
+                };
+                if let Err(e) = written {
                     tracing::error!(job = %job.id(), "checkpoint failed: {e:#}");
                 }
             }
@@ -133,7 +151,7 @@ impl Worker {
         if !finished && let Some(dir) = &active.job.dir {
             // Written off the render thread, in order (persist.rs).
             let moves = active.job.info().camera_moves;
-            let _ = self.checkpoint_writer.send((
+            let _ = self.checkpoint_writer.send(CheckpointWrite::Save(
                 active.job.clone(),
                 dir.clone(),
                 snapshot.clone(),

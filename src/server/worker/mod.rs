@@ -122,7 +122,16 @@ struct Active {
     checkpoints: Checkpoints,
     denoised: Option<Arc<Frame>>,
     final_denoised: Option<Receiver<Arc<Frame>>>,
+    /// When a viewer last moved the camera: checkpoints and the record
+    /// wait until it rests (a drag moves it every frame).
+    camera_moved: Option<Instant>,
+    /// The record does not have the camera yet.
+    camera_unrecorded: bool,
 }
+
+/// How long the camera must stay put before a moved job denoises,
+/// checkpoints and records its camera again.
+const CAMERA_REST: Duration = Duration::from_millis(300);
 
 pub struct WorkerConfig {
     pub adapter: AdapterChoice,
@@ -387,6 +396,8 @@ impl Worker {
                 checkpoints: s.checkpoints.clone(),
                 denoised: None,
                 final_denoised: None,
+                camera_moved: None,
+                camera_unrecorded: false,
             });
         }
     }
@@ -434,8 +445,24 @@ impl Worker {
             .is_none_or(|t| t.elapsed() >= active.stream_interval);
         if due || finished {
             publish(&self.ctx, active)?;
-            if let Err(e) = self.checkpoint(active, finished) {
-                tracing::warn!(job = %active.job.id(), "denoising failed: {e:#}");
+            let resting = active
+                .camera_moved
+                .is_none_or(|t| t.elapsed() >= CAMERA_REST);
+            if resting || finished {
+                if active.camera_unrecorded
+                    && let Some(dir) = &active.job.dir
+                {
+                    let _ = self
+                        .checkpoint_writer
+                        .send(denoising::CheckpointWrite::NewCamera(
+                            active.job.clone(),
+                            dir.clone(),
+                        ));
+                }
+                active.camera_unrecorded = false;
+                if let Err(e) = self.checkpoint(active, finished) {
+                    tracing::warn!(job = %active.job.id(), "denoising failed: {e:#}");
+                }
             }
         } else {
             update_progress(active);
@@ -444,9 +471,8 @@ impl Worker {
     }
 
     /// Restarts `active`'s accumulation from `camera`: what was published
-    /// and denoised of the old view goes, the next pass is published at
-    /// once, and the record says the new camera (its checkpoint, of the
-    /// old view, is deleted).
+    /// and denoised of the old view goes, and the next pass is published at
+    /// once.
     fn move_camera(
         &self,
         active: &mut Active,
@@ -468,10 +494,10 @@ impl Worker {
             },
             None,
         );
-        if let Some(dir) = &active.job.dir {
-            persist::forget_checkpoint(dir)?;
-            persist::write_info(dir, &active.job.info())?;
-        }
+        // The record and the checkpoint keep the old view until the camera
+        // rests (CheckpointWrite::NewCamera).
+        active.camera_moved = Some(Instant::now());
+        active.camera_unrecorded = true;
         tracing::info!(job = %active.job.id(), "camera moved: accumulation restarted");
         Ok(())
     }
