@@ -5,8 +5,8 @@ dragging (issue 24), measured against a running `caustic serve`.
     scripts/camera-latency.py http://127.0.0.1:8080 scenes/cornell_box.json 1920 1080
 
 Submits the scene at the size given, waits until it renders, then moves
-the camera (PATCH /api/v1/jobs/{id}) ten times, timing each move to the
-first tile whose header counts it; then "drags" for three seconds, a
+the camera (PATCH /api/v1/jobs/{id}) ten times, a second apart, timing
+each move to the first tile whose header counts it; then "drags" for three seconds, a
 move every 16 ms, and counts the distinct new views whose tiles arrive.
 Standard library only (a minimal WebSocket client): it runs on the
 device machine as it is.
@@ -125,7 +125,9 @@ def main():
         while ws.tile_header()["camera"] < moves:
             pass
         latencies.append((time.perf_counter() - t0) * 1e3)
-        time.sleep(0.3)
+        # Past the server's rest time (its deferred checkpoint done): each
+        # move is timed alone.
+        time.sleep(1.0)
     latencies.sort()
     print(f"{width}x{height}: camera change to first tile of the new view: "
           f"median {latencies[5]:.1f} ms, min {latencies[0]:.1f}, max {latencies[-1]:.1f} (10 moves)")
