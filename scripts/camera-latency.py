@@ -8,8 +8,10 @@ Submits the scene at the size given, waits until it renders, then moves
 the camera (PATCH /api/v1/jobs/{id}) ten times, a second apart, timing
 each move to the first tile whose header counts it; then "drags" for three seconds, a
 move every 16 ms, and counts the distinct new views whose tiles arrive.
-Standard library only (a minimal WebSocket client): it runs on the
-device machine as it is.
+The client asks for flow control (CAMERA_WINDOW bytes unacknowledged,
+default 256 KiB; 0 turns it off) and acknowledges every tile. Standard
+library only (a minimal WebSocket client): it runs on the device machine
+as it is.
 """
 
 import base64
@@ -48,11 +50,20 @@ class WebSocket:
              f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
              "Sec-WebSocket-Version: 13\r\n\r\n").encode())
         self.buf = b""
+        self.received = 0
         while b"\r\n\r\n" not in self.buf:
             self.buf += self.sock.recv(65536)
         head, self.buf = self.buf.split(b"\r\n\r\n", 1)
         if b" 101 " not in head.split(b"\r\n")[0]:
             raise SystemExit(f"no WebSocket: {head[:200]!r}")
+
+    def send_text(self, text):
+        """One masked text frame (clients mask what they send)."""
+        payload = text.encode()
+        mask = os.urandom(4)
+        n = len(payload)
+        head = bytes([0x81]) + (bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + struct.pack(">H", n))
+        self.sock.sendall(head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload)))
 
     def _frame(self):
         """(opcode, payload) of a whole frame at the buffer's head, or None."""
@@ -92,6 +103,9 @@ class WebSocket:
             if op == 8:
                 raise EOFError
             if op == 2:
+                # Flow control: acknowledge every tile's bytes.
+                self.received += len(payload)
+                self.send_text(json.dumps({"type": "ack", "bytes": self.received}))
                 n = struct.unpack("<I", payload[:4])[0]
                 return json.loads(payload[4:4 + n])
 
@@ -116,7 +130,8 @@ def main():
     while request(base, "GET", f"/api/v1/jobs/{jid}")["spp_done"] < 4:
         time.sleep(0.05)
     camera = request(base, "GET", f"/api/v1/jobs/{jid}")["camera"]
-    ws = WebSocket(base, f"/api/v1/jobs/{jid}/stream")
+    window = os.environ.get("CAMERA_WINDOW", "262144")
+    ws = WebSocket(base, f"/api/v1/jobs/{jid}/stream?window={window}")
     moves, latencies = 0, []
     for i in range(10):
         t0 = time.perf_counter()

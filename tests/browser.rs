@@ -164,16 +164,7 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
     }
     assert_eq!(browser.eval("document.title").await, "caustic");
 
-    let document = browser.call("DOM.getDocument", json!({})).await;
-    let input = browser
-        .call(
-            "DOM.querySelector",
-            json!({ "nodeId": document["root"]["nodeId"], "selector": "#file" }),
-        )
-        .await;
-    browser
-        .call("DOM.setFileInputFiles", json!({ "nodeId": input["nodeId"], "files": [glb.canonicalize().unwrap().to_str().unwrap()] }))
-        .await;
+    choose_file(&mut browser, &glb).await;
     browser
         .eval(
             "document.querySelector('[name=width]').value = 48; document.querySelector('[name=height]').value = 32;
@@ -249,6 +240,24 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
     assert!(adaptive["active"].is_string(), "{adaptive}");
     drop(browser);
     server.stop().await.unwrap();
+}
+
+/// Puts `path` into the page's file input, as a user choosing it would.
+async fn choose_file(browser: &mut Browser, path: &Path) {
+    let document = browser.call("DOM.getDocument", json!({})).await;
+    let input = browser
+        .call(
+            "DOM.querySelector",
+            json!({ "nodeId": document["root"]["nodeId"], "selector": "#file" }),
+        )
+        .await;
+    let file = path.canonicalize().unwrap();
+    browser
+        .call(
+            "DOM.setFileInputFiles",
+            json!({ "nodeId": input["nodeId"], "files": [file.to_str().unwrap()] }),
+        )
+        .await;
 }
 
 /// Saves a screenshot of the page into the test's output folder and
@@ -598,16 +607,7 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     // An invalid setting's error appears next to its field.
     let glb =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/gltf/BoxTextured/BoxTextured.glb");
-    let document = browser.call("DOM.getDocument", json!({})).await;
-    let input = browser
-        .call(
-            "DOM.querySelector",
-            json!({ "nodeId": document["root"]["nodeId"], "selector": "#file" }),
-        )
-        .await;
-    browser
-        .call("DOM.setFileInputFiles", json!({ "nodeId": input["nodeId"], "files": [glb.canonicalize().unwrap().to_str().unwrap()] }))
-        .await;
+    choose_file(&mut browser, &glb).await;
     browser
         .eval("document.querySelector('[name=width]').value = 0; document.querySelector('#submit button').click(); true")
         .await;

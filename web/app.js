@@ -274,12 +274,16 @@ class TileStream {
     p.set("tonemap", look.tonemap);
     p.set("channel", look.channel);
     if (this.statistics) p.set("statistics", "true");
+    // Flow control: at most 1 MiB of tiles unacknowledged, so that a new
+    // view's tiles never wait behind a socket's worth of old ones.
+    p.set("window", String(1 << 20));
     const scheme = location.protocol === "https:" ? "wss" : "ws";
     return `${scheme}://${location.host}${withToken(`${api}/jobs/${this.job.id}/stream`, p)}`;
   }
 
   connect() {
     this.views = 0;
+    this.received = 0;
     this.socket = new WebSocket(this.url());
     this.socket.binaryType = "arraybuffer";
     this.socket.onopen = () => { this.backoff = 500; connection(""); };
@@ -293,7 +297,11 @@ class TileStream {
   }
 
   receive(m) {
-    if (typeof m.data !== "string") return void this.drawTile(m.data);
+    if (typeof m.data !== "string") {
+      this.received += m.data.byteLength;
+      this.socket.send(JSON.stringify({ type: "ack", bytes: this.received }));
+      return void this.drawTile(m.data);
+    }
     const event = JSON.parse(m.data);
     if (event.job !== this.job.id) return;
     if (event.type === "state" && ["done", "failed", "cancelled"].includes(event.state)) this.ended = true;
@@ -323,7 +331,9 @@ class TileStream {
   relook() {
     if (this.socket.readyState === WebSocket.OPEN) {
       this.views += 1;
-      this.socket.send(JSON.stringify({ type: "view", ...look, denoised: this.denoised, statistics: this.statistics }));
+      this.socket.send(JSON.stringify({
+        type: "view", ...look, denoised: this.denoised, statistics: this.statistics, window: 1 << 20,
+      }));
     } else {
       this.ended = false;
       this.socket.onclose = null;

@@ -3,9 +3,9 @@
 # on the GPU, then scripts/camera-latency.py at 512x512 and 1920x1080 on
 # the Cornell box: a camera change (PATCH) to the first tile of the new
 # view over the WebSocket, and new views per second while dragging (a move
-# every 16 ms). Stage the binary with scripts/device/stage.sh (or `strip -o
-# .dev/device/caustic target/release/caustic && gzip -f .dev/device/caustic`);
-# carry [".gl", ".dev/device/caustic.gz"].
+# every 16 ms), with the stream's flow control and without. Stage the
+# binary with `strip -o .dev/device/caustic target/release/caustic && gzip
+# -f .dev/device/caustic`; carry [".gl", ".dev/device/caustic.gz"].
 set -u
 for f in .gl/*.deb; do dpkg -x "$f" /; done
 ldconfig
@@ -23,7 +23,11 @@ for _ in range(150):
     except Exception:
         time.sleep(0.2)
 PY
-for size in "512 512" "1920 1080"; do
-    timeout 60 python3 scripts/camera-latency.py http://127.0.0.1:8089 scenes/cornell_box.json $size
+for window in 262144 0; do
+    echo "flow-control window $window bytes (0: off)"
+    for size in "512 512" "1920 1080"; do
+        CAMERA_WINDOW=$window timeout 60 python3 scripts/camera-latency.py \
+            http://127.0.0.1:8089 scenes/cornell_box.json $size
+    done
 done
 kill %1

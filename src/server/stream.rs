@@ -12,6 +12,10 @@
 //! "tonemap", "channel", "denoised", "statistics"}` (view.rs): every tile is then sent
 //! again in that look, with `view` in the header counting the view
 //! messages accepted so far (tiles of an older view can be told apart).
+//! With `window` (bytes) a viewer asks for flow control: it acknowledges
+//! the tile bytes it received (`{"type":"ack","bytes"}`) and the server
+//! keeps at most `window` unacknowledged, so that a new view's tiles never
+//! queue behind a socket's worth of old ones.
 //! The same choice can be made in the URL (`?view=raw|denoised&exposure=
 //! &tonemap=&channel=`): the socket of a finished job closes once its
 //! tiles are sent, so a viewer of one reconnects to change its view.
@@ -19,7 +23,7 @@
 use super::App;
 use super::jobs::{Frame, Job, JobView};
 use super::persist;
-use super::view::ViewChoice;
+use super::view::{ViewChoice, ViewerMessage};
 use axum::extract::ws::{Message, WebSocket};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -33,6 +37,14 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
     // A finished job keeps its image in the result cache or on disk.
     let mut stored = None;
     loop {
+        if let Some(next) = sent.pending_view.take() {
+            if next.denoised != choice.denoised {
+                stored = None;
+            }
+            choice = next;
+            planes = job.plane_interest(choice.needs_planes());
+            sent.new_view();
+        }
         let view: Arc<JobView> = rx.borrow_and_update().clone();
         if view.frame.is_none() && stored.is_none() {
             stored = stored_frame(&app, &job, choice.denoised).await;
@@ -59,6 +71,10 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
         {
             break;
         }
+        // A view message came (while tiles waited for acks, or below).
+        if sent.pending_view.is_some() {
+            continue;
+        }
         if view.info.state.is_terminal() {
             let _ = tokio::time::timeout(
                 app.config.viewer_send_timeout,
@@ -71,15 +87,9 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
             changed = rx.changed() => if changed.is_err() { break },
             incoming = socket.recv() => match incoming {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
-                Some(Ok(Message::Text(text))) => match ViewChoice::parse(&text) {
-                    Ok(next) => {
-                        if next.denoised != choice.denoised {
-                            stored = None;
-                        }
-                        choice = next;
-                        planes = job.plane_interest(choice.needs_planes());
-                        sent.new_view();
-                    }
+                Some(Ok(Message::Text(text))) => match ViewerMessage::parse(&text) {
+                    Ok(ViewerMessage::View(next)) => sent.pending_view = Some(next),
+                    Ok(ViewerMessage::Ack(bytes)) => sent.acknowledge(bytes),
                     Err(message) => {
                         let event = serde_json::json!({ "type": "error", "job": job.id(), "message": message });
                         if send_text(&mut socket, &app, event.to_string()).await.is_err() {
@@ -138,9 +148,26 @@ struct Sent {
     views: u64,
     /// The viewer was told its look needs planes this frame lacks.
     told_no_planes: bool,
+    /// Tile bytes sent, and those the viewer acknowledged (flow control).
+    tile_bytes: u64,
+    acked_bytes: u64,
+    /// A view message read while waiting for acks, for the main loop.
+    pending_view: Option<ViewChoice>,
 }
 
 impl Sent {
+    fn acknowledge(&mut self, bytes: u64) {
+        self.acked_bytes = self.acked_bytes.max(bytes.min(self.tile_bytes));
+    }
+
+    fn versions(&mut self, denoised: bool) -> &mut Vec<u64> {
+        if denoised {
+            &mut self.denoised
+        } else {
+            &mut self.raw
+        }
+    }
+
     fn new_view(&mut self) {
         self.raw.clear();
         self.denoised.clear();
@@ -256,11 +283,7 @@ async fn send_tiles(
         choice,
     } = tiles;
     let views = sent.views;
-    let sent_versions = if denoised {
-        &mut sent.denoised
-    } else {
-        &mut sent.raw
-    };
+    let sent_versions = sent.versions(denoised);
     if sent_versions.len() != frame.tile_count() {
         *sent_versions = vec![0; frame.tile_count()];
     }
@@ -288,15 +311,66 @@ async fn send_tiles(
         }
     });
     while let Some((t, bytes)) = encoded.recv().await {
+        if !within_window(socket, app, job, choice.window, sent).await? {
+            break;
+        }
         app.bytes_streamed
             .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        sent.tile_bytes += bytes.len() as u64;
         send(socket, app, Message::Binary(bytes.into())).await?;
-        sent_versions[t] = frame.tile_versions[t];
+        sent.versions(denoised)[t] = frame.tile_versions[t];
         if newer_view() {
             break;
         }
     }
     Ok(())
+}
+
+/// Under flow control, waits until the viewer's acks leave room for
+/// another tile (the socket's buffers then never hold more than `window`
+/// of stale tiles ahead of a new view's). False when a view message came
+/// meanwhile: the current tiles are of the old view.
+async fn within_window(
+    socket: &mut WebSocket,
+    app: &App,
+    job: &str,
+    window: u64,
+    sent: &mut Sent,
+) -> Result<bool, axum::Error> {
+    while window > 0 && sent.tile_bytes - sent.acked_bytes > window {
+        let incoming = tokio::time::timeout(app.config.viewer_send_timeout, socket.recv())
+            .await
+            .map_err(|_| {
+                tracing::info!("a viewer stopped acknowledging tiles: dropped");
+                axum::Error::new(std::io::Error::new(
+                    std::io::ErrorKind::TimedOut,
+                    "the viewer stopped acknowledging tiles",
+                ))
+            })?;
+        match incoming {
+            None | Some(Ok(Message::Close(_))) => {
+                return Err(axum::Error::new(std::io::Error::new(
+                    std::io::ErrorKind::ConnectionAborted,
+                    "the viewer left",
+                )));
+            }
+            Some(Err(e)) => return Err(e),
+            Some(Ok(Message::Text(text))) => match ViewerMessage::parse(&text) {
+                Ok(ViewerMessage::Ack(bytes)) => sent.acknowledge(bytes),
+                Ok(ViewerMessage::View(next)) => {
+                    sent.pending_view = Some(next);
+                    return Ok(false);
+                }
+                Err(message) => {
+                    let event =
+                        serde_json::json!({ "type": "error", "job": job, "message": message });
+                    send_text(socket, app, event.to_string()).await?;
+                }
+            },
+            Some(Ok(_)) => {}
+        }
+    }
+    Ok(true)
 }
 
 async fn send_text(socket: &mut WebSocket, app: &App, text: String) -> Result<(), axum::Error> {

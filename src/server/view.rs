@@ -56,6 +56,41 @@ pub struct ViewChoice {
     /// Keep the film's planes published whatever the look, for the
     /// progress events' error estimate (a viewer's convergence chart).
     pub statistics: bool,
+    /// Flow control: at most this many tile bytes sent and not yet
+    /// acknowledged (`{"type":"ack","bytes"}`, the tile bytes received);
+    /// 0 sends as fast as the connection takes them.
+    pub window: u64,
+}
+
+/// The flow-control window's bounds (`window`), in bytes.
+pub const WINDOW_BYTES: std::ops::RangeInclusive<u64> = (64 << 10)..=(64 << 20);
+
+/// What a viewer sends.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ViewerMessage {
+    View(ViewChoice),
+    /// Tile bytes (binary payloads) received so far.
+    Ack(u64),
+}
+
+impl ViewerMessage {
+    pub fn parse(text: &str) -> Result<ViewerMessage, String> {
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| format!("not JSON: {e}"))?;
+        if value.get("type").and_then(|t| t.as_str()) == Some("ack") {
+            #[derive(Deserialize)]
+            #[serde(deny_unknown_fields)]
+            struct Ack {
+                #[serde(rename = "type")]
+                _type: String,
+                bytes: u64,
+            }
+            let ack: Ack =
+                serde_json::from_value(value).map_err(|e| format!("ack message: {e}"))?;
+            return Ok(ViewerMessage::Ack(ack.bytes));
+        }
+        ViewChoice::parse(text).map(ViewerMessage::View)
+    }
 }
 
 #[derive(Deserialize)]
@@ -73,6 +108,8 @@ struct ViewMessage {
     denoised: bool,
     #[serde(default)]
     statistics: bool,
+    #[serde(default)]
+    window: u64,
 }
 
 impl ViewChoice {
@@ -85,7 +122,7 @@ impl ViewChoice {
             Some("view") => {}
             Some(other) => {
                 return Err(format!(
-                    "unknown message type {other:?} (viewers send only \"view\")"
+                    "unknown message type {other:?} (viewers send \"view\" and \"ack\")"
                 ));
             }
             None => return Err("a message needs \"type\": \"view\"".into()),
@@ -98,10 +135,19 @@ impl ViewChoice {
                 m.exposure
             ));
         }
+        if m.window != 0 && !WINDOW_BYTES.contains(&m.window) {
+            return Err(format!(
+                "view message: window {} is outside {}..={} bytes (0: no flow control)",
+                m.window,
+                WINDOW_BYTES.start(),
+                WINDOW_BYTES.end()
+            ));
+        }
         Ok(ViewChoice {
             look: Look::new(m.exposure, m.tonemap, m.channel),
             denoised: m.denoised,
             statistics: m.statistics,
+            window: m.window,
         })
     }
 
@@ -113,7 +159,8 @@ impl ViewChoice {
 
 impl ViewChoice {
     /// The choice of a stream's URL: `view` (raw or denoised), `exposure`,
-    /// `tonemap`, `channel`, `statistics`; the error names the parameter.
+    /// `tonemap`, `channel`, `statistics`, `window`; the error names the
+    /// parameter.
     pub fn from_query(
         query: &std::collections::HashMap<String, String>,
     ) -> Result<ViewChoice, (&'static str, String)> {
@@ -128,17 +175,18 @@ impl ViewChoice {
                 ));
             }
         }
-        for key in ["exposure", "tonemap", "channel"] {
+        for key in ["exposure", "tonemap", "channel", "statistics", "window"] {
             let Some(v) = query.get(key) else { continue };
+            let bad = |what: &str| (key, format!("{key} must be {what}, not `{v}`"));
             message[key] = match key {
                 "exposure" => v
                     .parse::<f32>()
-                    .map_err(|_| {
-                        (
-                            key,
-                            format!("exposure must be a number of stops, not `{v}`"),
-                        )
-                    })?
+                    .map_err(|_| bad("a number of stops"))?
+                    .into(),
+                "statistics" => v.parse::<bool>().map_err(|_| bad("true or false"))?.into(),
+                "window" => v
+                    .parse::<u64>()
+                    .map_err(|_| bad("a number of bytes"))?
                     .into(),
                 _ => v.as_str().into(),
             };
@@ -271,12 +319,44 @@ mod tests {
             (r#"{"type":"view","channel":"alpha"}"#, "alpha"),
             (r#"{"type":"view","exposure":40}"#, "outside"),
             (r#"{"type":"zoom"}"#, "unknown message type"),
+            (r#"{"type":"view","window":10}"#, "window"),
             (r#"{"exposure":1}"#, "\"type\""),
             ("view", "not JSON"),
         ] {
             let e = ViewChoice::parse(bad).unwrap_err();
             assert!(e.contains(says), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn the_url_and_acks_parse_like_messages() {
+        let q = |pairs: &[(&str, &str)]| {
+            pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect::<std::collections::HashMap<_, _>>()
+        };
+        let v = ViewChoice::from_query(&q(&[
+            ("statistics", "true"),
+            ("window", "262144"),
+            ("exposure", "-1"),
+            ("token", "ignored"),
+        ]))
+        .unwrap();
+        assert!(v.statistics && v.window == 262144 && v.look.exposure() == -1.0);
+        for (key, value) in [("statistics", "yes"), ("window", "12"), ("window", "-1")] {
+            let (field, e) = ViewChoice::from_query(&q(&[(key, value)])).unwrap_err();
+            assert_eq!(field, key, "{e}");
+        }
+        assert_eq!(
+            ViewerMessage::parse(r#"{"type":"ack","bytes":12345}"#),
+            Ok(ViewerMessage::Ack(12345))
+        );
+        assert!(
+            ViewerMessage::parse(r#"{"type":"ack"}"#)
+                .unwrap_err()
+                .contains("bytes")
+        );
     }
 
     #[test]

@@ -267,3 +267,63 @@ async fn a_result_read_back_from_disk_says_what_it_no_longer_has() {
     );
     server.stop().await.unwrap();
 }
+
+/// Flow control: without acks the server stops at the window; each ack
+/// lets more through, and acking everything delivers the whole image.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_with_a_window_gets_no_more_than_it_acknowledged() {
+    let _serial = SERIAL.lock().await;
+    let data = tempfile::tempdir().unwrap();
+    let server = start(config(data.path())).await;
+    let client = Client::new(server.addr);
+    let id = client
+        .submit(
+            small_scene(),
+            json!({"width": 256, "height": 256, "spp": 2, "tile_size": 16}),
+        )
+        .await;
+    client.wait_for(&id, "done").await;
+    let window = 65536u64;
+    let mut ws = connect(&client, &id, &format!("window={window}")).await;
+    let (mut bytes, mut tiles) = (0u64, 0usize);
+    // Without acks: tiles until the window is full, then nothing.
+    loop {
+        match tokio::time::timeout(Duration::from_millis(1500), ws.next()).await {
+            Err(_) => break,
+            Ok(Some(Ok(Message::Binary(b)))) => {
+                bytes += b.len() as u64;
+                tiles += 1;
+            }
+            Ok(Some(Ok(Message::Close(_)))) | Ok(None) => panic!("closed before acks"),
+            Ok(_) => {}
+        }
+    }
+    assert!(
+        tiles > 0 && tiles < 256,
+        "{tiles} of 256 tiles without an ack"
+    );
+    assert!(bytes <= window + 4096, "{bytes} bytes unacknowledged");
+    // Acking every tile as it comes: the rest of the 256 tiles, then close.
+    let ack = |n: u64| Message::Text(json!({"type": "ack", "bytes": n}).to_string().into());
+    ws.send(ack(bytes)).await.unwrap();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        match tokio::time::timeout_at(deadline, ws.next())
+            .await
+            .expect("tiles flow")
+        {
+            Some(Ok(Message::Binary(b))) => {
+                bytes += b.len() as u64;
+                tiles += 1;
+                // The server closes after the last tile: a late ack may
+                // find the socket gone.
+                let _ = ws.send(ack(bytes)).await;
+            }
+            Some(Ok(Message::Close(_))) | None => break,
+            Some(Ok(_)) => {}
+            Some(Err(e)) => panic!("{e}"),
+        }
+    }
+    assert_eq!(tiles, 256, "every tile once");
+    server.stop().await.unwrap();
+}
