@@ -34,12 +34,30 @@ impl FramePlanes {
     /// The planes of `snapshot`, whose estimate is `mean`.
     pub fn of(snapshot: &FilmSnapshot, mean: &Image) -> Self {
         let depth: Vec<f32> = snapshot.depth().pixels.iter().map(|p| p[0]).collect();
+        let samples = snapshot.sum.iter().map(|s| s[3] as u32).collect();
+        FramePlanes::new(
+            snapshot.variance_of_mean().pixels,
+            snapshot.albedo().pixels,
+            snapshot.normal().pixels,
+            depth,
+            samples,
+            mean,
+        )
+    }
+
+    fn new(
+        variance: Vec<[f32; 3]>,
+        albedo: Vec<[f32; 3]>,
+        normal: Vec<[f32; 3]>,
+        depth: Vec<f32>,
+        samples: Vec<u32>,
+        mean: &Image,
+    ) -> Self {
         let max_depth = depth
             .iter()
             .copied()
             .filter(|d| d.is_finite())
             .fold(0.0, f32::max);
-        let variance = snapshot.variance_of_mean().pixels;
         let estimated_rel_mse = mean
             .pixels
             .iter()
@@ -49,13 +67,99 @@ impl FramePlanes {
             / mean.pixels.len().max(1) as f64;
         FramePlanes {
             variance,
-            estimated_rel_mse,
-            albedo: snapshot.albedo().pixels,
-            normal: snapshot.normal().pixels,
+            albedo,
+            normal,
             depth,
-            samples: snapshot.sum.iter().map(|s| s[3] as u32).collect(),
+            samples,
             max_depth,
+            estimated_rel_mse,
         }
+    }
+
+    /// The planes as one OpenEXR file of `width` x `height`: channels
+    /// `variance.R/G/B`, `albedo.R/G/B`, `normal.X/Y/Z`, `depth.Z` and
+    /// `samples.N` (a finished job keeps them beside its image).
+    pub fn encode_exr(&self, width: u32, height: u32) -> anyhow::Result<Vec<u8>> {
+        use exr::prelude::{
+            AnyChannel, AnyChannels, Encoding, FlatSamples, Layer, LayerAttributes, SmallVec,
+            WritableImage,
+        };
+        let mut list = Vec::new();
+        for (name, plane) in [
+            ("variance", &self.variance),
+            ("albedo", &self.albedo),
+            ("normal", &self.normal),
+        ] {
+            let axes = if name == "normal" {
+                ["X", "Y", "Z"]
+            } else {
+                ["R", "G", "B"]
+            };
+            for (c, axis) in axes.iter().enumerate() {
+                let data = plane.iter().map(|p| p[c]).collect();
+                list.push(AnyChannel::new(
+                    format!("{name}.{axis}").as_str(),
+                    FlatSamples::F32(data),
+                ));
+            }
+        }
+        list.push(AnyChannel::new(
+            "depth.Z",
+            FlatSamples::F32(self.depth.clone()),
+        ));
+        let samples = self.samples.iter().map(|&n| n as f32).collect();
+        list.push(AnyChannel::new("samples.N", FlatSamples::F32(samples)));
+        let layer = Layer::new(
+            (width as usize, height as usize),
+            LayerAttributes::default(),
+            Encoding::FAST_LOSSLESS,
+            AnyChannels::sort(SmallVec::from_vec(list)),
+        );
+        let mut out = std::io::Cursor::new(Vec::new());
+        exr::prelude::Image::from_layer(layer)
+            .write()
+            .to_buffered(&mut out)
+            .map_err(|e| anyhow::anyhow!("encoding the planes: {e}"))?;
+        Ok(out.into_inner())
+    }
+
+    /// The planes `encode_exr` wrote, for the image `mean`.
+    pub fn read_exr(path: &std::path::Path, mean: &Image) -> anyhow::Result<Self> {
+        let image = exr::prelude::read_first_flat_layer_from_file(path)
+            .map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+        let layer = &image.layer_data;
+        let size = (mean.width as usize, mean.height as usize);
+        anyhow::ensure!(
+            layer.size.width() == size.0 && layer.size.height() == size.1,
+            "{}: {}x{} planes for a {}x{} image",
+            path.display(),
+            layer.size.width(),
+            layer.size.height(),
+            size.0,
+            size.1
+        );
+        let channel = |name: &str| -> anyhow::Result<Vec<f32>> {
+            layer
+                .channel_data
+                .list
+                .iter()
+                .find(|c| c.name.to_string() == name)
+                .map(|c| c.sample_data.values_as_f32().collect())
+                .ok_or_else(|| anyhow::anyhow!("{}: no channel {name}", path.display()))
+        };
+        let rgb = |name: &str, axes: [&str; 3]| -> anyhow::Result<Vec<[f32; 3]>> {
+            let [a, b, c] = axes.map(|x| channel(&format!("{name}.{x}")));
+            let (a, b, c) = (a?, b?, c?);
+            Ok((0..a.len()).map(|i| [a[i], b[i], c[i]]).collect())
+        };
+        Ok(FramePlanes::new(
+            rgb("variance", ["R", "G", "B"])?,
+            rgb("albedo", ["R", "G", "B"])?,
+            rgb("normal", ["X", "Y", "Z"])?,
+            channel("depth.Z")?,
+            channel("samples.N")?.iter().map(|&n| n as u32).collect(),
+            mean,
+        ))
     }
 
     fn bytes(&self) -> usize {
@@ -184,4 +288,38 @@ pub fn encode_png_fast(rgb: &image::RgbImage) -> Vec<u8> {
         )
         .expect("encoding PNG into memory");
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planes_read_back_as_they_were_written() {
+        let (w, h) = (3u32, 2u32);
+        let n = (w * h) as usize;
+        let f = |i: usize, k: f32| [i as f32 * k, 0.5 + k, -(i as f32) - k];
+        let mean = Image::new(w, h, (0..n).map(|i| f(i, 0.1)).collect());
+        let planes = FramePlanes::new(
+            (0..n).map(|i| f(i, 0.01).map(f32::abs)).collect(),
+            (0..n).map(|i| f(i, 0.2)).collect(),
+            (0..n).map(|i| f(i, 0.3)).collect(),
+            (0..n).map(|i| 1.5 * i as f32).collect(),
+            (0..n).map(|i| 4 + i as u32).collect(),
+            &mean,
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("planes.exr");
+        std::fs::write(&path, planes.encode_exr(w, h).unwrap()).unwrap();
+        let again = FramePlanes::read_exr(&path, &mean).unwrap();
+        assert_eq!(again.variance, planes.variance);
+        assert_eq!(again.albedo, planes.albedo);
+        assert_eq!(again.normal, planes.normal);
+        assert_eq!(again.depth, planes.depth);
+        assert_eq!(again.samples, planes.samples);
+        assert_eq!(again.max_depth, 7.5);
+        assert_eq!(again.estimated_rel_mse, planes.estimated_rel_mse);
+        let other = Image::new(2, 3, vec![[0.0; 3]; 6]);
+        assert!(FramePlanes::read_exr(&path, &other).is_err());
+    }
 }

@@ -28,6 +28,9 @@ pub const PNG: &str = "image.png";
 pub const EXR: &str = "image.exr";
 pub const DENOISED_PNG: &str = "image.denoised.png";
 pub const DENOISED_EXR: &str = "image.denoised.exr";
+/// The film's planes beside the image (variance, AOVs, samples): a
+/// finished job's viewers and inspector read them (frame::FramePlanes).
+pub const PLANES_EXR: &str = "planes.exr";
 const INFO: &str = "job.json";
 const SCENE: &str = "scene";
 const ASSETS: &str = "assets";
@@ -142,6 +145,10 @@ pub fn save_images(dir: &Path, frame: &Frame, denoised: Option<&Frame>) -> Resul
         |image: &crate::output::Image| super::jobs::encode_png(&image.to_srgb8(0.0, Tonemap::Aces));
     write_atomic(&dir.join(PNG), &encode_png(&frame.image)?)?;
     write_atomic(&dir.join(EXR), &frame.image.encode_exr()?)?;
+    if let Some(planes) = &frame.planes {
+        let bytes = planes.encode_exr(frame.image.width, frame.image.height)?;
+        write_atomic(&dir.join(PLANES_EXR), &bytes)?;
+    }
     if let Some(d) = denoised {
         write_atomic(&dir.join(DENOISED_PNG), &encode_png(&d.image)?)?;
         write_atomic(&dir.join(DENOISED_EXR), &d.image.encode_exr()?)?;

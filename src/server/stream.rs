@@ -21,6 +21,7 @@
 //! tiles are sent, so a viewer of one reconnects to change its view.
 
 use super::App;
+use super::frame::FramePlanes;
 use super::jobs::{Frame, Job, JobView};
 use super::persist;
 use super::view::{ViewChoice, ViewerMessage};
@@ -127,7 +128,15 @@ pub async fn stored_frame(app: &Arc<App>, job: &Job, denoised: bool) -> Option<(
         app.results
             .get_or_load(&info.id, denoised, || {
                 let image = crate::output::Image::read_exr(&dir.join(file)).ok()?;
-                Some(Arc::new(Frame::whole(image, spp, tile)))
+                let mut frame = Frame::whole(image, spp, tile);
+                let planes = dir.join(persist::PLANES_EXR);
+                if !denoised && planes.exists() {
+                    match FramePlanes::read_exr(&planes, &frame.image) {
+                        Ok(p) => frame = frame.with_planes(p),
+                        Err(e) => tracing::warn!("the job's planes are unusable: {e:#}"),
+                    }
+                }
+                Some(Arc::new(frame))
             })
             .map(|frame| (frame, denoised))
     })
@@ -224,7 +233,7 @@ async fn send_view(
             // one read back from disk has only its estimate.
             if view.frame.is_none() && !sent.told_no_planes {
                 let event = serde_json::json!({ "type": "error", "job": info.id,
-                    "message": "this finished job's image was read back from disk, which keeps only the estimate: its other channels and its error view are gone" });
+                    "message": "this finished job's image was read back from disk without its planes (it was cancelled, or finished before planes were kept): its other channels and its error view are gone" });
                 send_text(socket, app, event.to_string()).await?;
                 sent.told_no_planes = true;
             }

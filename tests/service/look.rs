@@ -227,12 +227,14 @@ async fn a_view_message_resends_every_tile_in_the_new_look() {
     server.stop().await.unwrap();
 }
 
-/// A finished job read back from disk has only its estimate: the pixel has
-/// no standard error, and a channel view says why it shows nothing.
+/// A finished job read back from disk keeps its planes (planes.exr): the
+/// inspector's standard error and the other channels; without the file,
+/// the pixel has no standard error and a channel view says why.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_result_read_back_from_disk_says_what_it_no_longer_has() {
+async fn a_result_read_back_from_disk_keeps_its_planes() {
     let _serial = SERIAL.lock().await;
     let data = tempfile::tempdir().unwrap();
+    // No result cache: every read goes to the files.
     let server = start(caustic::server::ServeConfig {
         result_cache_bytes: 0,
         ..config(data.path())
@@ -251,6 +253,18 @@ async fn a_result_read_back_from_disk_says_what_it_no_longer_has() {
     let rgb: Vec<f32> = serde_json::from_value(v["rgb"].clone()).unwrap();
     assert_eq!(rgb, exr[(4 * SIZE + 3) as usize].to_vec(), "{v}");
     assert!(
+        v["standard_error"].is_array() && v["albedo"].is_array(),
+        "{v}"
+    );
+    assert_eq!(v["spp"], 4, "{v}");
+    let mut ws = connect(&client, &id, "channel=depth").await;
+    let mut seen = Stream::default();
+    read(&mut ws, &mut seen, |_| false).await;
+    assert_eq!(seen.tiles_by_view.get(&0), Some(&4), "{:?}", seen.errors);
+
+    std::fs::remove_file(data.path().join("jobs").join(&id).join("planes.exr")).unwrap();
+    let v: Value = pixel(&client, &id, "x=3&y=4").await.json().await.unwrap();
+    assert!(
         v["standard_error"].is_null() && v["albedo"].is_null(),
         "{v}"
     );
@@ -259,9 +273,7 @@ async fn a_result_read_back_from_disk_says_what_it_no_longer_has() {
     read(&mut ws, &mut seen, |_| false).await;
     assert!(seen.tiles_by_view.is_empty());
     assert!(
-        seen.errors
-            .iter()
-            .any(|e| e.contains("read back from disk")),
+        seen.errors.iter().any(|e| e.contains("without its planes")),
         "{:?}",
         seen.errors
     );
