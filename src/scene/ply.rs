@@ -11,11 +11,37 @@ use ply_rs_bw::ply::{DefaultElement, Property};
 
 /// The mesh of the PLY file `name` with contents `bytes`.
 pub fn load(bytes: &[u8], name: &str) -> Result<Mesh> {
+    check_counts(bytes).with_context(|| format!("{name}: invalid PLY"))?;
     let mut reader = std::io::Cursor::new(bytes);
     let ply = Parser::<DefaultElement>::new()
         .read_ply(&mut reader)
         .with_context(|| format!("{name}: invalid PLY"))?;
     parse(&ply.payload).with_context(|| name.to_owned())
+}
+
+/// The header's element counts against the file's size before the parser
+/// allocates for them: every entry of an element with properties takes at
+/// least a byte, and an element without properties would be a loop of
+/// empty entries (a header claiming a billion of them ran out of memory).
+fn check_counts(bytes: &[u8]) -> Result<()> {
+    let header =
+        Parser::<DefaultElement>::new().read_ply_header(&mut std::io::Cursor::new(bytes))?;
+    for (element, def) in &header.elements {
+        if def.count > 0 && def.properties.is_empty() {
+            bail!(
+                "element `{element}` has {} entries but no properties",
+                def.count
+            );
+        }
+        if def.count > bytes.len() {
+            bail!(
+                "element `{element}` claims {} entries, more than the file's {} bytes can hold",
+                def.count,
+                bytes.len()
+            );
+        }
+    }
+    Ok(())
 }
 
 fn scalar(e: &DefaultElement, key: &str) -> Option<f64> {
@@ -92,4 +118,31 @@ fn parse(payload: &ply_rs_bw::ply::Payload<DefaultElement>) -> Result<Mesh> {
         triangles,
         ..Default::default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error(bytes: &[u8]) -> String {
+        format!("{:#}", load(bytes, "mesh.ply").unwrap_err())
+    }
+
+    #[test]
+    fn counts_the_file_cannot_hold_are_refused_before_parsing() {
+        // The fuzzer's case: a billion entries of an element without
+        // properties ran the parser out of memory.
+        let empty =
+            b"ply\nformat binary_little_endian 1.0\nelement vtrxee 822222222\nend_header\n\x04\x00";
+        assert!(error(empty).contains("`vtrxee` has 822222222 entries but no properties"));
+        let many =
+            b"ply\nformat ascii 1.0\nelement vertex 5000000\nproperty float x\nend_header\n0\n";
+        assert!(
+            error(many).contains("more than the file's"),
+            "{}",
+            error(many)
+        );
+        let fine = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        assert!(load(fine, "mesh.ply").is_ok());
+    }
 }
