@@ -242,6 +242,21 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
     server.stop().await.unwrap();
 }
 
+/// Sets the look control `id` to `value` and waits until the image's six
+/// tiles have been drawn again in the new look.
+async fn relook(browser: &mut Browser, id: &str, value: &str) {
+    let tiles = "Number(document.getElementById('canvas').dataset.tiles)";
+    let before = browser
+        .eval(&format!(
+            "(() => {{ const e = document.getElementById('{id}'); e.value = '{value}'; e.dispatchEvent(new Event('input')); return {tiles}; }})()"
+        ))
+        .await
+        .as_u64()
+        .unwrap();
+    until(browser, &format!("{tiles} >= {}", before + 6)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+}
+
 /// Puts `path` into the page's file input, as a user choosing it would.
 async fn choose_file(browser: &mut Browser, path: &Path) {
     let document = browser.call("DOM.getDocument", json!({})).await;
@@ -542,27 +557,9 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     let displayed = format!(
         "Array.from(document.getElementById('canvas').getContext('2d').getImageData({tx}, {ty}, 1, 1).data.slice(0, 3))"
     );
-    let tiles = "Number(document.getElementById('canvas').dataset.tiles)";
-    let relook = |id: &str, value: &str| {
-        format!(
-            "(() => {{ const e = document.getElementById('{id}'); e.value = '{value}'; e.dispatchEvent(new Event('input')); return {tiles}; }})()"
-        )
-    };
-    let t0 = browser
-        .eval(&relook("tonemap", "clamp"))
-        .await
-        .as_u64()
-        .unwrap();
-    until(&mut browser, &format!("{tiles} >= {}", t0 + 6)).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    relook(&mut browser, "tonemap", "clamp").await;
     let at_zero: Vec<u8> = serde_json::from_value(browser.eval(&displayed).await).unwrap();
-    let t1 = browser
-        .eval(&relook("exposure", "1"))
-        .await
-        .as_u64()
-        .unwrap();
-    until(&mut browser, &format!("{tiles} >= {}", t1 + 6)).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    relook(&mut browser, "exposure", "1").await;
     let at_one: Vec<u8> = serde_json::from_value(browser.eval(&displayed).await).unwrap();
     for c in 0..3 {
         let (a, b) = (srgb_to_linear(at_zero[c]), srgb_to_linear(at_one[c]));
@@ -571,8 +568,8 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
             "channel {c}: {a} -> {b} ({at_zero:?} -> {at_one:?})"
         );
     }
-    browser.eval(&relook("exposure", "0")).await;
-    browser.eval(&relook("tonemap", "aces")).await;
+    relook(&mut browser, "exposure", "0").await;
+    relook(&mut browser, "tonemap", "aces").await;
 
     // The split view: the denoised image right of the divider.
     browser.eval("document.getElementById('fit').click(); document.getElementById('split').click(); true").await;
