@@ -122,11 +122,10 @@ struct Active {
     checkpoints: Checkpoints,
     denoised: Option<Arc<Frame>>,
     final_denoised: Option<Receiver<Arc<Frame>>>,
-    /// When a viewer last moved the camera: checkpoints and the record
-    /// wait until it rests (a drag moves it every frame).
+    /// When a viewer last moved the camera, until the record has the
+    /// camera: checkpoints and the record wait until it rests (a drag
+    /// moves it every frame).
     camera_moved: Option<Instant>,
-    /// The record does not have the camera yet.
-    camera_unrecorded: bool,
 }
 
 /// How long the camera must stay put before a moved job denoises,
@@ -397,7 +396,6 @@ impl Worker {
                 denoised: None,
                 final_denoised: None,
                 camera_moved: None,
-                camera_unrecorded: false,
             });
         }
     }
@@ -449,7 +447,8 @@ impl Worker {
                 .camera_moved
                 .is_none_or(|t| t.elapsed() >= CAMERA_REST);
             if resting || finished {
-                if active.camera_unrecorded
+                // A moved camera has come to rest: recorded now.
+                if active.camera_moved.take().is_some()
                     && let Some(dir) = &active.job.dir
                 {
                     let _ = self
@@ -459,7 +458,6 @@ impl Worker {
                             dir.clone(),
                         ));
                 }
-                active.camera_unrecorded = false;
                 if let Err(e) = self.checkpoint(active, finished) {
                     tracing::warn!(job = %active.job.id(), "denoising failed: {e:#}");
                 }
@@ -497,7 +495,6 @@ impl Worker {
         // The record and the checkpoint keep the old view until the camera
         // rests (CheckpointWrite::NewCamera).
         active.camera_moved = Some(Instant::now());
-        active.camera_unrecorded = true;
         tracing::info!(job = %active.job.id(), "camera moved: accumulation restarted");
         Ok(())
     }
