@@ -4,7 +4,7 @@
 
 use crate::gpu::GpuContext;
 use crate::gpu::bindings::bind_buffers;
-use crate::gpu::readback::{map_read, read_buffers};
+use crate::gpu::readback::{PendingRead, begin_read, map_read, read_buffers};
 use crate::output::Image;
 use anyhow::Result;
 use bytemuck::pod_collect_to_vec;
@@ -244,15 +244,38 @@ impl Film {
     }
 
     pub fn snapshot(&self, ctx: &GpuContext) -> Result<FilmSnapshot> {
+        self.begin_snapshot(ctx).wait(ctx)
+    }
+
+    /// Submits the copy of `snapshot`; the accumulation as the passes
+    /// submitted so far leave it arrives with `PendingSnapshot::wait`.
+    pub fn begin_snapshot(&self, ctx: &GpuContext) -> PendingSnapshot {
         let bytes = self.pixel_count() * 16;
-        let data = read_buffers(
-            ctx,
-            &[
-                (&self.sum, bytes),
-                (&self.sum_sq, bytes),
-                (&self.aov, 2 * bytes),
-            ],
-        )?;
+        PendingSnapshot {
+            width: self.width,
+            height: self.height,
+            read: begin_read(
+                ctx,
+                &[
+                    (&self.sum, bytes),
+                    (&self.sum_sq, bytes),
+                    (&self.aov, 2 * bytes),
+                ],
+            ),
+        }
+    }
+}
+
+/// A film snapshot on its way back from the GPU (another thread may wait).
+pub struct PendingSnapshot {
+    width: u32,
+    height: u32,
+    read: PendingRead,
+}
+
+impl PendingSnapshot {
+    pub fn wait(self, ctx: &GpuContext) -> Result<FilmSnapshot> {
+        let data = self.read.wait(ctx)?;
         Ok(FilmSnapshot {
             width: self.width,
             height: self.height,

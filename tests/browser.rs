@@ -399,7 +399,6 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
         .await
         .unwrap();
     let exr = image::load_from_memory(&exr_bytes).unwrap().to_rgb32f();
-    eprintln!("DEBUG {}", browser.eval("(() => { const c = document.getElementById('canvas'); const d = c.getContext('2d').getImageData(0,0,c.width,c.height).data; let s=0; for (const v of d) s+=v; return [document.getElementById('stack').style.transform, s, c.width, c.height, getComputedStyle(c).display, c.getBoundingClientRect().width]; })()").await);
     let fitted = screenshot(&mut browser, "1-fitted").await;
     let box_of = |b: &Value| {
         (
@@ -703,6 +702,27 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     .await;
     until(&mut browser, &format!("Array.from(document.querySelectorAll('#jobs li')).some(li => li.textContent.includes('{}') && li.textContent.includes('done'))", &id[id.len() - 6..])).await;
     screenshot(&mut browser, "7-reconnected").await;
+    // Opening the finished job draws its whole convergence curve from the
+    // record (a finished job's stream adds no points).
+    let record: Value = http
+        .get(format!("http://{}/api/v1/jobs/{id}", server.addr))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let points = record["convergence"].as_array().unwrap().len();
+    assert!(points >= 2, "{record}");
+    browser
+        .eval(&format!("Array.from(document.querySelectorAll('#jobs li .open')).find(b => b.textContent.includes('{}')).click(); true", &id[id.len() - 6..]))
+        .await;
+    until(
+        &mut browser,
+        &format!("Number(document.getElementById('chart').dataset.points) === {points}"),
+    )
+    .await;
+    screenshot(&mut browser, "8-finished-job-chart").await;
     drop(browser);
     server.stop().await.unwrap();
 }

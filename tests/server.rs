@@ -460,6 +460,18 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     expect(422, &r, "a camera the scene does not have");
     let error = error_of(r.json().await.unwrap());
     assert_eq!(error["field"], "settings.camera", "{error}");
+    // A camera object is read as the native camera, and its errors named.
+    for (camera, says) in [
+        (json!(2), "expected a camera object"),
+        (json!({"position": [0, 1, 3], "look_at": [0, 1, 0], "fov": 40}), "fov"),
+    ] {
+        let body = json!({ "scene": small_scene(), "settings": { "camera": camera } });
+        let r = client.http.post(&url).json(&body).send().await.unwrap();
+        expect(422, &r, says);
+        let error = error_of(r.json().await.unwrap());
+        assert_eq!(error["field"], "settings.camera", "{error}");
+        assert!(error["message"].as_str().unwrap().contains(says), "{error}");
+    }
 
     let glb = std::fs::read(test_data("scenes/cornell_lambert.glb")).unwrap();
     let truncated = reqwest::multipart::Form::new().part(

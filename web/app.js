@@ -20,6 +20,7 @@ let streams = [];          // TileStreams of the watched job
 let lastJobs = [];
 let lastProgress = null;
 let curve = [];            // [seconds, estimated relMSE] of the watched job
+let curveView = 0;         // the camera moves `curve` is of
 let chosenFiles = [];
 
 function authHeaders() {
@@ -357,6 +358,11 @@ function onEvent(event, stream) {
     lastProgress = event;
     if (event.camera && !cameraTouched) camera = event.camera;
     showProgress(event);
+    // A moved camera starts the view's curve again.
+    if (event.camera_moves !== curveView) {
+      curveView = event.camera_moves;
+      curve = [];
+    }
     if (event.estimated_rel_mse > 0 && event.elapsed_ms > 0) {
       const t = event.elapsed_ms / 1000;
       if (!curve.length || curve[curve.length - 1][0] < t) curve.push([t, event.estimated_rel_mse]);
@@ -385,7 +391,14 @@ function watch(job) {
   $("mask").hidden = true;
   $("error").textContent = "";
   if (!same) {
-    curve = [];
+    // The record's history (checkpoints and frames read with their
+    // planes), so a job finished or started before the page opened has
+    // its whole curve; progress events extend it.
+    curve = (job.convergence || [])
+      .filter((p) => p.elapsed_ms > 0 && p.estimated_rel_mse > 0)
+      .map((p) => [p.elapsed_ms / 1000, p.estimated_rel_mse]);
+    curveView = job.camera_moves || 0;
+    $("inspector").textContent = ""; // it read the previous job's film
     camera = job.camera || null;
     cameraTouched = false;
     for (const c of [canvas, denoisedCanvas]) {

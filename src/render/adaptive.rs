@@ -219,26 +219,36 @@ impl AdaptiveSampler {
             next_check: settings.min_spp,
             last_errors: Vec::new(),
             threshold_in_use: -1.0,
-            stats: AdaptiveStats {
-                tiles: tiles as u32,
-                ..Default::default()
-            },
+            stats: AdaptiveStats::default(),
         };
-        // Every pixel, tile by tile, until the first check.
-        sampler.list(ctx, -1.0, true)?;
-        sampler.stats.checks = 0;
+        sampler.restart(ctx)?;
         Ok(sampler)
     }
 
-    /// The state a checkpoint keeps (reads the tile estimates back).
-    pub fn resume_state(&self, ctx: &GpuContext) -> Result<AdaptiveResume> {
-        let tiles = (self.tiles_x * self.tiles_y) as u64;
-        let data = read_buffers(ctx, &[(&self.tile_error, tiles * 4)])?;
-        Ok(AdaptiveResume {
-            tile_errors: bytemuck::pod_collect_to_vec(&data[0]),
+    /// Forgets every estimate (the film was cleared: a camera change):
+    /// every pixel is sampled again, tile by tile, until the first check at
+    /// `min_spp`. Returns how many pixels that lists.
+    pub fn restart(&mut self, ctx: &GpuContext) -> Result<u32> {
+        self.next_check = self.settings.min_spp;
+        self.last_errors.clear();
+        self.threshold_in_use = -1.0;
+        self.stats = AdaptiveStats {
+            tiles: self.tiles_x * self.tiles_y,
+            ..Default::default()
+        };
+        let pixels = self.list(ctx, -1.0, true)?;
+        self.stats.checks = 0;
+        Ok(pixels)
+    }
+
+    /// The state a checkpoint keeps: the tile estimates of the last check
+    /// (the GPU's `tile_error` holds the same; every check reads it back).
+    pub fn resume_state(&self) -> AdaptiveResume {
+        AdaptiveResume {
+            tile_errors: self.last_errors.clone(),
             next_check: self.next_check,
             stats: self.stats,
-        })
+        }
     }
 
     /// Lists the pixels the saved estimates chose, as the last check before

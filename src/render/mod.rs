@@ -186,6 +186,47 @@ pub struct Resume {
     pub adaptive: Option<adaptive::AdaptiveResume>,
 }
 
+/// A `Resume` whose film may still be on its way back from the GPU.
+pub struct PendingResume {
+    film: FilmReadback,
+    spp_done: u32,
+    rows_done: u32,
+    elapsed: Duration,
+    adaptive: Option<adaptive::AdaptiveResume>,
+}
+
+enum FilmReadback {
+    Gpu(crate::film::PendingSnapshot),
+    Ready(FilmSnapshot),
+}
+
+impl PendingResume {
+    /// A state already on the CPU (a cluster job's merged film).
+    pub fn ready(resume: Resume) -> Self {
+        PendingResume {
+            film: FilmReadback::Ready(resume.film),
+            spp_done: resume.spp_done,
+            rows_done: resume.rows_done,
+            elapsed: resume.elapsed,
+            adaptive: resume.adaptive,
+        }
+    }
+
+    pub fn wait(self, ctx: &GpuContext) -> Result<Resume> {
+        let film = match self.film {
+            FilmReadback::Gpu(pending) => pending.wait(ctx)?,
+            FilmReadback::Ready(film) => film,
+        };
+        Ok(Resume {
+            film,
+            spp_done: self.spp_done,
+            rows_done: self.rows_done,
+            elapsed: self.elapsed,
+            adaptive: self.adaptive,
+        })
+    }
+}
+
 pub struct RenderJob {
     pub settings: RenderSettings,
     scene: GpuScene,
@@ -399,10 +440,6 @@ impl RenderJob {
     /// and the first pass covers the image at one sample where the speed
     /// measured so far allows (a viewer moving the camera sees it at once).
     pub fn restart_with_camera(&mut self, ctx: &GpuContext, camera: &Camera) -> Result<()> {
-        anyhow::ensure!(
-            self.adaptive.is_none(),
-            "adaptive sampling's tile estimates cannot follow a camera change"
-        );
         let aspect = self.settings.width as f64 / self.settings.height as f64;
         self.params.camera = GpuCamera::new(camera, self.origin, aspect);
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
@@ -415,6 +452,11 @@ impl RenderJob {
             .max(self.schedule.work);
         self.elapsed = Duration::ZERO;
         self.started = None;
+        // Adaptive sampling's estimates were of the old view.
+        if let Some(adaptive) = &mut self.adaptive {
+            let pixels = adaptive.restart(ctx)?;
+            self.cover_pixels(pixels);
+        }
         Ok(())
     }
 
@@ -571,16 +613,19 @@ impl RenderJob {
 
     /// The job's state for `resume` (reads the film back).
     pub fn resume_state(&self, ctx: &GpuContext) -> Result<Resume> {
-        Ok(Resume {
-            film: self.film.snapshot(ctx)?,
+        self.begin_resume_state(ctx).wait(ctx)
+    }
+
+    /// `resume_state` as the passes submitted so far leave it, without
+    /// waiting for the film's readback (another thread may wait).
+    pub fn begin_resume_state(&self, ctx: &GpuContext) -> PendingResume {
+        PendingResume {
+            film: FilmReadback::Gpu(self.film.begin_snapshot(ctx)),
             spp_done: self.schedule.spp_done,
             rows_done: self.schedule.rows_done,
             elapsed: self.elapsed,
-            adaptive: match &self.adaptive {
-                Some(a) => Some(a.resume_state(ctx)?),
-                None => None,
-            },
-        })
+            adaptive: self.adaptive.as_ref().map(AdaptiveSampler::resume_state),
+        }
     }
 
     /// Goes on from a saved state of the same scene and settings.

@@ -146,6 +146,7 @@ pub async fn create_job(
         integrator: None,
         camera: Some(crate::scene::CameraSpec::of(&prepared.scene.camera)),
         camera_moves: 0,
+        convergence: Vec::new(),
         created: unix_seconds(SystemTime::now()),
         settings: job_settings.clone(),
     };

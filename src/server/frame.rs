@@ -2,7 +2,7 @@
 //! film's other planes when a viewer asked for them, and each tile's PNG
 //! encoded once per look (view.rs) and shared by the viewers that have it.
 
-use super::view::{Look, relative_error};
+use super::view::{Look, image_relative_error};
 use crate::film::FilmSnapshot;
 use crate::output::Image;
 use std::collections::HashMap;
@@ -58,13 +58,7 @@ impl FramePlanes {
             .copied()
             .filter(|d| d.is_finite())
             .fold(0.0, f32::max);
-        let estimated_rel_mse = mean
-            .pixels
-            .iter()
-            .zip(&variance)
-            .map(|(m, v)| relative_error(*m, *v) as f64)
-            .sum::<f64>()
-            / mean.pixels.len().max(1) as f64;
+        let estimated_rel_mse = image_relative_error(&mean.pixels, &variance);
         FramePlanes {
             variance,
             albedo,

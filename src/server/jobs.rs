@@ -37,9 +37,15 @@ pub struct JobSettings {
     pub integrator: Option<IntegratorKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u32>,
-    /// One of the scene's cameras (glTF), by index or name, or a camera as
-    /// JSON text (a job record's `camera`); default: the first.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// One of the scene's cameras (glTF), by index or name, or a camera
+    /// (a job record's `camera`) as an object or as JSON text; default:
+    /// the first. Kept as text.
+    #[schema(value_type = Option<Object>)]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "camera_text"
+    )]
     pub camera: Option<String>,
     /// Sample counts at which the image is denoised besides the end
     /// (default 1, 4, 16, 64, ...; `[]`: only at the end).
@@ -90,6 +96,19 @@ impl JobState {
     }
 }
 
+/// `settings.camera` as text: a string as it is, a camera object as JSON.
+fn camera_text<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<String>, D::Error> {
+    use serde::de::Error;
+    match Option::<serde_json::Value>::deserialize(d)? {
+        None | Some(serde_json::Value::Null) => Ok(None),
+        Some(serde_json::Value::String(text)) => Ok(Some(text)),
+        Some(camera @ serde_json::Value::Object(_)) => Ok(Some(camera.to_string())),
+        Some(other) => Err(D::Error::custom(format!(
+            "expected a camera object, or a string naming one of the scene's cameras, found {other}"
+        ))),
+    }
+}
+
 /// The job JSON of the API.
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct JobInfo {
@@ -134,6 +153,10 @@ pub struct JobInfo {
     /// they show by this count.
     #[serde(default)]
     pub camera_moves: u32,
+    /// The estimated relMSE against time of the current view, at the
+    /// checkpoints and the frames read with their planes (convergence.rs).
+    #[serde(default)]
+    pub convergence: Vec<super::convergence::ConvergencePoint>,
     /// Seconds since the Unix epoch.
     pub created: f64,
     pub settings: JobSettings,
@@ -241,6 +264,20 @@ impl Job {
             next.active_tiles = None;
             *v = Arc::new(next);
         });
+    }
+
+    /// Adds a point to the convergence history of view `camera_moves`
+    /// (a point of an older view is dropped).
+    pub fn note_convergence(
+        &self,
+        camera_moves: u32,
+        point: super::convergence::ConvergencePoint,
+        last: bool,
+    ) {
+        let mut info = self.info.lock().unwrap();
+        if info.camera_moves == camera_moves {
+            super::convergence::admit(&mut info.convergence, point, last);
+        }
     }
 
     /// Counts a viewer whose look needs the planes (when `wanted`) until
@@ -574,6 +611,7 @@ pub(crate) mod tests {
             adaptive: None,
             camera: None,
             camera_moves: 0,
+            convergence: Vec::new(),
             created: 0.0,
             settings: JobSettings::default(),
         })

@@ -7,6 +7,7 @@ mod api;
 mod cache;
 mod camera;
 mod connections;
+mod convergence;
 mod error;
 mod frame;
 mod inspect;

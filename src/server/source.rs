@@ -5,7 +5,7 @@ use super::remote::ClusterRender;
 use crate::cluster::unit::RecordState;
 use crate::output::Image;
 use crate::render::GpuContext;
-use crate::render::{Progress, RenderJob, RenderSettings, Resume};
+use crate::render::{PendingResume, Progress, RenderJob, RenderSettings, Resume};
 use anyhow::Result;
 
 pub enum Source {
@@ -96,9 +96,14 @@ impl Source {
     }
 
     pub fn resume_state(&self, ctx: &GpuContext) -> Result<Resume> {
+        self.begin_resume_state(ctx).wait(ctx)
+    }
+
+    /// `resume_state` without waiting for a GPU readback.
+    pub fn begin_resume_state(&self, ctx: &GpuContext) -> PendingResume {
         match self {
-            Source::Local(r) => r.resume_state(ctx),
-            Source::Cluster(c) => Ok(c.resume_state()),
+            Source::Local(r) => r.begin_resume_state(ctx),
+            Source::Cluster(c) => PendingResume::ready(c.resume_state()),
         }
     }
 

@@ -269,6 +269,15 @@ pub fn relative_error(mean: [f32; 3], variance_of_mean: [f32; 3]) -> f32 {
         / 3.0
 }
 
+/// The image's estimated relMSE: `relative_error` averaged over the pixels.
+pub fn image_relative_error(mean: &[[f32; 3]], variance_of_mean: &[[f32; 3]]) -> f64 {
+    mean.iter()
+        .zip(variance_of_mean)
+        .map(|(m, v)| relative_error(*m, *v) as f64)
+        .sum::<f64>()
+        / mean.len().max(1) as f64
+}
+
 /// log10(error) over [-5, 0] along a dark-blue to yellow ramp.
 fn false_colour(error: f32) -> [u8; 3] {
     const RAMP: [[f32; 3]; 5] = [

@@ -38,8 +38,12 @@ async fn a_moved_camera_restarts_the_job_and_its_viewers_get_the_new_view() {
             json!({"width": SIZE, "height": SIZE, "spp": 100000, "tile_size": 16, "stream_interval_ms": 20}),
         )
         .await;
+    // (Its checkpoint at 4 spp has given the curve a point by then.)
     let before = client
-        .wait_until(&id, |j| j["spp_done"].as_u64() > Some(8))
+        .wait_until(&id, |j| {
+            j["spp_done"].as_u64() > Some(8)
+                && j["convergence"].as_array().is_some_and(|c| !c.is_empty())
+        })
         .await;
     assert_eq!(before["camera_moves"], 0);
     let url = client
@@ -101,6 +105,12 @@ async fn a_moved_camera_restarts_the_job_and_its_viewers_get_the_new_view() {
     let job = client.job(&id).await;
     assert_eq!(job["camera_moves"], 1, "{job}");
     assert_eq!(job["camera"]["position"], json!([0.6, 1.3, 3.0]), "{job}");
+    // The convergence curve is of the new view only.
+    let old_points = before["convergence"].as_array().unwrap();
+    assert!(!old_points.is_empty(), "{before}");
+    for point in job["convergence"].as_array().unwrap() {
+        assert!(!old_points.contains(point), "{job}");
+    }
 
     // Back to the scene's camera.
     let r = patch(&client, &id, r#"{"camera": null}"#).await;
@@ -121,24 +131,57 @@ async fn a_moved_camera_restarts_the_job_and_its_viewers_get_the_new_view() {
     )
     .await;
     assert!(e["error"]["message"].is_string());
-    // Adaptive jobs refuse a move (their tile estimates are of one view).
-    let adaptive = client
-        .submit(
-            small_scene(),
-            json!({"width": SIZE, "height": SIZE, "spp": 100000, "noise_threshold": 1e-6}),
-        )
+    server.stop().await.unwrap();
+}
+
+/// An adaptive job moved after its checks stopped tiles samples the new
+/// view from scratch (every tile again, the checks from `min_spp`): it
+/// ends as a job submitted with the new camera does.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_moved_adaptive_job_renders_as_one_submitted_with_its_camera() {
+    let _serial = SERIAL.lock().await;
+    let data = tempfile::tempdir().unwrap();
+    let server = start(config(data.path())).await;
+    let client = Client::new(server.addr);
+    let settings = json!({"width": SIZE, "height": SIZE, "spp": 4096, "noise_threshold": 0.005,
+        "min_spp": 16, "integrator": "megakernel", "seed": 3});
+    let id = client.submit(small_scene(), settings.clone()).await;
+    let checked = client
+        .wait_until(&id, |j| j["adaptive"]["checks"].as_u64() >= Some(2))
         .await;
-    expect_error(
-        patch(
-            &client,
-            &adaptive,
-            &json!({ "camera": moved() }).to_string(),
-        )
-        .await,
-        409,
-        "adaptive",
-    )
-    .await;
+    assert_eq!(checked["state"], "running", "{checked}");
+    let r = patch(&client, &id, &json!({ "camera": moved() }).to_string()).await;
+    assert_eq!(r.status(), 200);
+    let moved_done = client.wait_for(&id, "done").await;
+    assert_eq!(moved_done["camera_moves"], 1, "{moved_done}");
+    let mut fresh_settings = settings.clone();
+    fresh_settings["camera"] = moved_done["camera"].clone();
+    let fresh = client.submit(small_scene(), fresh_settings).await;
+    let fresh_done = client.wait_for(&fresh, "done").await;
+    let (a, b) = (&moved_done["adaptive"], &fresh_done["adaptive"]);
+    let spent = |s: &Value| s["samples_spent"].as_f64().unwrap();
+    // The same samples up to the rebasing's f32 rounding, which may flip
+    // one check's decision for a tile at the threshold.
+    assert!(
+        (spent(a) / spent(b) - 1.0).abs() < 0.1,
+        "moved {a}, fresh {b}"
+    );
+    assert!(
+        a["checks"]
+            .as_i64()
+            .unwrap()
+            .abs_diff(b["checks"].as_i64().unwrap())
+            <= 1,
+        "moved {a}, fresh {b}"
+    );
+    let (moved_image, fresh_image) = (client.exr(&id).await, client.exr(&fresh).await);
+    let sum = |img: &[[f32; 3]]| img.iter().map(|p| (p[0] + p[1] + p[2]) as f64).sum::<f64>();
+    let ratio = sum(&moved_image) / sum(&fresh_image);
+    assert!((ratio - 1.0).abs() < 0.02, "mean ratio {ratio}");
+    // Every pixel was sampled in the new view (a tile stopped in the old
+    // one would stay black).
+    let dark = |img: &[[f32; 3]]| img.iter().filter(|p| p.iter().all(|&c| c == 0.0)).count();
+    assert_eq!(dark(&moved_image), dark(&fresh_image));
     server.stop().await.unwrap();
 }
 

@@ -280,6 +280,79 @@ async fn a_result_read_back_from_disk_keeps_its_planes() {
     server.stop().await.unwrap();
 }
 
+/// A finished job's record keeps its convergence curve (the checkpoints'
+/// and the last frame's estimated relMSE, no viewer needed), across a
+/// restart; a cancelled job keeps the planes of its image so far.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn records_keep_the_convergence_curve_and_a_cancelled_image_its_planes() {
+    let _serial = SERIAL.lock().await;
+    let data = tempfile::tempdir().unwrap();
+    let server = start(config(data.path())).await;
+    let client = Client::new(server.addr);
+    // Enough samples for passes of fewer than the checkpoints' 4x steps.
+    let finished = client
+        .submit(
+            small_scene(),
+            json!({"width": SIZE, "height": SIZE, "spp": 512}),
+        )
+        .await;
+    let done = client.wait_for(&finished, "done").await;
+    let curve = done["convergence"].as_array().unwrap().clone();
+    let spp: Vec<u64> = curve.iter().map(|p| p["spp"].as_u64().unwrap()).collect();
+    let error: Vec<f64> = curve
+        .iter()
+        .map(|p| p["estimated_rel_mse"].as_f64().unwrap())
+        .collect();
+    assert!(curve.len() >= 2, "{done}");
+    assert!(spp.windows(2).all(|w| w[0] < w[1]), "{spp:?}");
+    assert_eq!(*spp.last().unwrap(), 512, "{done}");
+    // The estimate falls with the samples (slower than 1/spp here: with
+    // few samples the glass's rare caustic paths are missing from the
+    // variance too).
+    assert!(error.windows(2).all(|w| w[1] < w[0]), "{spp:?} {error:?}");
+    assert!(spp[0] * 8 <= 512 && error[error.len() - 1] < error[0] / 2.0, "{spp:?} {error:?}");
+
+    let cancelled = client
+        .submit(
+            small_scene(),
+            json!({"width": SIZE, "height": SIZE, "spp": 1000000}),
+        )
+        .await;
+    let running = client
+        .wait_until(&cancelled, |j| j["spp_done"].as_u64() >= Some(4))
+        .await;
+    let r = client
+        .http
+        .delete(client.url(&format!("/api/v1/jobs/{cancelled}")))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.status().is_success());
+    let planes = data.path().join("jobs").join(&cancelled).join("planes.exr");
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while !planes.exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no planes.exr for the cancelled job"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    server.stop().await.unwrap();
+
+    let server = start(config(data.path())).await;
+    let client = Client::new(server.addr);
+    let restored = client.job(&finished).await;
+    assert_eq!(restored["convergence"], done["convergence"], "{restored}");
+    let v: Value = pixel(&client, &cancelled, "x=3&y=4")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(v["standard_error"].is_array(), "{v}");
+    assert!(v["spp"].as_u64() >= running["spp_done"].as_u64(), "{v}");
+    server.stop().await.unwrap();
+}
+
 /// Flow control: without acks the server stops at the window; each ack
 /// lets more through, and acking everything delivers the whole image.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,15 +1,23 @@
-//! Denoising at checkpoints: when (`Checkpoints`), on which denoiser (Intel
-//! OIDN on a thread of its own, so the CPU filter never stalls the passes,
-//! else the a-trous filter on the GPU), and the checkpoint writer that
-//! saves the film beside it for a restart.
+//! Checkpoints: when (`Checkpoints`), and what runs off the render thread
+//! so that a checkpoint never delays the next pass (a viewer moving the
+//! camera waits for that pass): the render thread only submits the film's
+//! copy; the checkpoint thread waits for it, saves it for a restart, adds
+//! the job's convergence point and hands it to the denoiser thread (Intel
+//! OIDN, else the a-trous filter on the GPU).
 
 use super::{Active, Worker};
-use crate::denoise::AtrousSettings;
-use crate::render::Resume;
+use crate::denoise::{Atrous, AtrousSettings};
+use crate::render::{GpuContext, PendingResume, Resume};
+use crate::server::convergence::ConvergencePoint;
 use crate::server::jobs::{Frame, Job};
 use crate::server::persist;
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::mpsc::{Receiver, Sender, SyncSender, TrySendError};
+
+/// Checkpoints waiting for the checkpoint thread; an intermediate one
+/// past these is skipped (each holds a copy of the film: bounded memory).
+const CHECKPOINTS_IN_FLIGHT: usize = 2;
 
 /// When a running job's image is denoised (besides at its end): at the
 /// given sample counts, or at 1, 4, 16, 64, ... spp by default.
@@ -51,147 +59,234 @@ impl Checkpoints {
     }
 }
 
-/// A checkpoint for the OIDN thread; `reply` gets the final one.
-pub(super) struct DenoiseRequest {
-    job: Arc<Job>,
-    /// The checkpoint, shared with the checkpoint writer.
-    snapshot: Arc<Resume>,
-    spp: u32,
-    tile_size: u32,
-    version: u64,
-    /// The job's camera changes before the snapshot was taken.
-    camera_moves: u32,
-    reply: Option<std::sync::mpsc::Sender<Arc<Frame>>>,
-}
-
-pub(super) fn spawn_oidn_thread(
-    mut oidn: crate::denoise::oidn::Oidn,
-) -> std::sync::mpsc::SyncSender<DenoiseRequest> {
-    let (tx, rx) = std::sync::mpsc::sync_channel::<DenoiseRequest>(2);
-    std::thread::Builder::new()
-        .name("caustic-oidn".into())
-        .spawn(move || {
-            for r in rx {
-                match oidn.denoise(&r.snapshot.film, crate::denoise::oidn::Quality::Balanced) {
-                    Ok(image) => {
-                        let tiles = (image.width.div_ceil(r.tile_size)
-                            * image.height.div_ceil(r.tile_size))
-                            as usize;
-                        let frame = Arc::new(
-                            Frame::new(image, r.spp, r.tile_size, vec![r.version; tiles])
-                                .of_camera(r.camera_moves),
-                        );
-                        r.job.publish_denoised(frame.clone());
-                        if let Some(reply) = r.reply {
-                            let _ = reply.send(frame);
-                        }
-                    }
-                    Err(e) => tracing::warn!(job = %r.job.id(), "OIDN failed: {e:#}"),
-                }
-            }
-        })
-        .expect("spawning the OIDN thread");
-    tx
-}
-
-/// What the checkpoint writer does, in the order sent.
-pub(super) enum CheckpointWrite {
-    /// The job, its folder, the accumulation, and the job's camera changes
-    /// before it was taken.
-    Save(Arc<Job>, PathBuf, Arc<Resume>, u32),
+/// What the checkpoint thread does, in the order sent.
+pub(super) enum CheckpointWork {
+    Take(Box<Checkpoint>),
     /// The job's camera moved and came to rest: its checkpoint (of an
     /// older view, written before this) goes, then the record gets the
     /// camera, so that a restart never resumes one view under another.
     NewCamera(Arc<Job>, PathBuf),
 }
 
-/// Writes checkpoints in the order they were taken, skipping jobs that
-/// ended meanwhile (their result supersedes the checkpoint) and those
-/// whose camera moved since (their accumulation restarted).
-pub(super) fn spawn_checkpoint_writer() -> std::sync::mpsc::Sender<CheckpointWrite> {
-    let (tx, rx) = std::sync::mpsc::channel::<CheckpointWrite>();
+/// A job's accumulation at a checkpoint, on its way back from the GPU.
+pub(super) struct Checkpoint {
+    job: Arc<Job>,
+    state: PendingResume,
+    /// Where to save it for a restart (not at the job's end: its result
+    /// supersedes a checkpoint).
+    save_to: Option<PathBuf>,
+    /// The job's camera changes before it was taken.
+    camera_moves: u32,
+    /// The frame version of its denoised image.
+    version: u64,
+    tile_size: u32,
+    /// The job's end: the result waits for this answer (the denoised
+    /// image, or none), so its record has every convergence point.
+    reply: Option<Sender<Option<Arc<Frame>>>>,
+}
+
+/// A checkpoint for the denoiser thread.
+struct DenoiseRequest {
+    job: Arc<Job>,
+    state: Arc<Resume>,
+    version: u64,
+    tile_size: u32,
+    camera_moves: u32,
+    reply: Option<Sender<Option<Arc<Frame>>>>,
+}
+
+/// The checkpoints' denoiser: Intel OIDN (a CPU filter) or the a-trous
+/// filter on the render worker's GPU.
+pub(super) enum Denoiser {
+    Oidn(Box<crate::denoise::oidn::Oidn>),
+    Atrous(Arc<GpuContext>, Atrous),
+}
+
+impl Denoiser {
+    pub(super) fn name(&self) -> &'static str {
+        match self {
+            Denoiser::Oidn(_) => "oidn",
+            Denoiser::Atrous(..) => "atrous",
+        }
+    }
+
+    fn denoise(
+        &mut self,
+        film: &crate::film::FilmSnapshot,
+    ) -> anyhow::Result<crate::output::Image> {
+        match self {
+            Denoiser::Oidn(oidn) => oidn.denoise(film, crate::denoise::oidn::Quality::Balanced),
+            Denoiser::Atrous(ctx, atrous) => atrous.run(ctx, film, &AtrousSettings::default()),
+        }
+    }
+}
+
+/// Runs `denoiser` on a thread of its own; a busy denoiser skips
+/// intermediate checkpoints, the final one waits.
+fn spawn_denoiser(mut denoiser: Denoiser) -> SyncSender<DenoiseRequest> {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<DenoiseRequest>(1);
     std::thread::Builder::new()
-        .name("caustic-checkpoints".into())
+        .name("caustic-denoise".into())
         .spawn(move || {
-            for write in rx {
-                let (job, written) = match write {
-                    CheckpointWrite::Save(job, dir, resume, camera_moves) => {
-                        if job.state().is_terminal() || job.info().camera_moves != camera_moves {
-                            continue;
+            for r in rx {
+                let image = match denoiser.denoise(&r.state.film) {
+                    Ok(image) => image,
+                    Err(e) => {
+                        tracing::warn!(job = %r.job.id(), "denoising failed: {e:#}");
+                        if let Some(reply) = r.reply {
+                            let _ = reply.send(None);
                         }
-                        let written = persist::write_checkpoint(&dir, &resume);
-                        (job, written)
-                    }
-                    CheckpointWrite::NewCamera(job, dir) => {
-                        let written = persist::forget_checkpoint(&dir)
-                            .and_then(|()| persist::write_info(&dir, &job.info()));
-                        (job, written)
+                        continue;
                     }
                 };
-                if let Err(e) = written {
-                    tracing::error!(job = %job.id(), "checkpoint failed: {e:#}");
+                let tiles = (image.width.div_ceil(r.tile_size) * image.height.div_ceil(r.tile_size))
+                    as usize;
+                let frame = Arc::new(
+                    Frame::new(image, r.state.spp_done, r.tile_size, vec![r.version; tiles])
+                        .of_camera(r.camera_moves),
+                );
+                r.job.publish_denoised(frame.clone());
+                if let Some(reply) = r.reply {
+                    let _ = reply.send(Some(frame));
                 }
             }
         })
-        .expect("spawning the checkpoint writer");
+        .expect("spawning the denoiser thread");
     tx
 }
 
-impl Worker {
-    /// Denoises at the job's checkpoints and at the end.
-    pub(super) fn checkpoint(&self, active: &mut Active, finished: bool) -> anyhow::Result<()> {
-        if self.oidn.is_none() && self.atrous.is_none() {
-            return Ok(());
+/// The checkpoint thread's end of the render thread.
+pub(super) struct CheckpointThread {
+    work: SyncSender<CheckpointWork>,
+}
+
+impl CheckpointThread {
+    /// Starts the checkpoint thread (and the denoiser's, when there is one).
+    pub(super) fn spawn(ctx: Arc<GpuContext>, denoiser: Option<Denoiser>) -> Self {
+        let denoiser = denoiser.map(spawn_denoiser);
+        let (tx, rx) = std::sync::mpsc::sync_channel(CHECKPOINTS_IN_FLIGHT);
+        std::thread::Builder::new()
+            .name("caustic-checkpoints".into())
+            .spawn(move || run_checkpoints(&ctx, rx, denoiser))
+            .expect("spawning the checkpoint thread");
+        CheckpointThread { work: tx }
+    }
+
+    /// Sends a job's end or camera record (waiting for room), or an
+    /// intermediate checkpoint where there is room (else it is skipped).
+    fn send(&self, work: CheckpointWork, must: bool) {
+        if must {
+            let _ = self.work.send(work);
+            return;
         }
+        if let Err(TrySendError::Full(CheckpointWork::Take(c))) = self.work.try_send(work) {
+            tracing::debug!(job = %c.job.id(), "checkpoint skipped: the last ones are still being saved");
+        }
+    }
+
+    pub(super) fn new_camera(&self, job: Arc<Job>, dir: PathBuf) {
+        self.send(CheckpointWork::NewCamera(job, dir), true);
+    }
+}
+
+/// Takes checkpoints in the order they were sent, skipping jobs that
+/// ended meanwhile (their result supersedes the checkpoint) and those
+/// whose camera moved since (their accumulation restarted).
+fn run_checkpoints(
+    ctx: &GpuContext,
+    work: Receiver<CheckpointWork>,
+    denoiser: Option<SyncSender<DenoiseRequest>>,
+) {
+    for item in work {
+        let c = match item {
+            CheckpointWork::Take(c) => c,
+            CheckpointWork::NewCamera(job, dir) => {
+                let written = persist::forget_checkpoint(&dir)
+                    .and_then(|()| persist::write_info(&dir, &job.info()));
+                if let Err(e) = written {
+                    tracing::error!(job = %job.id(), "recording the camera failed: {e:#}");
+                }
+                continue;
+            }
+        };
+        let state = match c.state.wait(ctx) {
+            Ok(state) => Arc::new(state),
+            Err(e) => {
+                tracing::error!(job = %c.job.id(), "reading the checkpoint back failed: {e:#}");
+                continue;
+            }
+        };
+        if c.job.info().camera_moves != c.camera_moves {
+            continue;
+        }
+        let mean = state.film.mean();
+        let variance = state.film.variance_of_mean();
+        let point = ConvergencePoint {
+            elapsed_ms: state.elapsed.as_millis() as u64,
+            spp: state.spp_done,
+            estimated_rel_mse: crate::server::view::image_relative_error(
+                &mean.pixels,
+                &variance.pixels,
+            ),
+        };
+        c.job
+            .note_convergence(c.camera_moves, point, c.reply.is_some());
+        if let Some(dir) = &c.save_to
+            && !c.job.state().is_terminal()
+            && let Err(e) = persist::write_checkpoint(dir, &state)
+        {
+            tracing::error!(job = %c.job.id(), "checkpoint failed: {e:#}");
+        }
+        let Some(denoiser) = &denoiser else {
+            if let Some(reply) = c.reply {
+                let _ = reply.send(None);
+            }
+            continue;
+        };
+        let request = DenoiseRequest {
+            job: c.job,
+            state,
+            version: c.version,
+            tile_size: c.tile_size,
+            camera_moves: c.camera_moves,
+            reply: c.reply,
+        };
+        if request.reply.is_some() {
+            let _ = denoiser.send(request);
+        } else {
+            let _ = denoiser.try_send(request);
+        }
+    }
+}
+
+impl Worker {
+    /// At the job's checkpoints and its end: submits the film's copy and
+    /// leaves the rest to the checkpoint thread.
+    pub(super) fn checkpoint(&self, active: &mut Active, finished: bool) {
         let spp = active.render.progress().spp_done;
         if spp == 0 || (!active.checkpoints.reached(spp) && !finished) {
-            return Ok(());
-        }
-        let snapshot = Arc::new(active.render.resume_state(&self.ctx)?);
-        if !finished && let Some(dir) = &active.job.dir {
-            // Written off the render thread, in order (persist.rs).
-            let moves = active.job.info().camera_moves;
-            let _ = self.checkpoint_writer.send(CheckpointWrite::Save(
-                active.job.clone(),
-                dir.clone(),
-                snapshot.clone(),
-                moves,
-            ));
+            return;
         }
         active.seq += 1;
-        if let Some(oidn) = &self.oidn {
-            let reply = finished.then(|| {
-                let (tx, rx) = std::sync::mpsc::channel();
-                active.final_denoised = Some(rx);
-                tx
-            });
-            let request = DenoiseRequest {
-                job: active.job.clone(),
-                snapshot,
-                spp,
-                tile_size: active.tile_size,
-                version: active.seq,
-                camera_moves: active.job.info().camera_moves,
-                reply,
-            };
-            // A busy denoiser skips intermediate checkpoints; the final one waits.
-            if finished {
-                let _ = oidn.send(request);
+        let reply = finished.then(|| {
+            let (tx, rx) = std::sync::mpsc::channel();
+            active.final_denoised = Some(rx);
+            tx
+        });
+        let checkpoint = Checkpoint {
+            job: active.job.clone(),
+            state: active.render.begin_resume_state(&self.ctx),
+            save_to: if finished {
+                None
             } else {
-                let _ = oidn.try_send(request);
-            }
-            return Ok(());
-        }
-        let atrous = self.atrous.as_ref().expect("checked above");
-        let image = atrous.run(&self.ctx, &snapshot.film, &AtrousSettings::default())?;
-        let tiles = (image.width.div_ceil(active.tile_size)
-            * image.height.div_ceil(active.tile_size)) as usize;
-        let frame = Arc::new(
-            Frame::new(image, spp, active.tile_size, vec![active.seq; tiles])
-                .of_camera(active.job.info().camera_moves),
-        );
-        active.denoised = Some(frame.clone());
-        active.job.publish_denoised(frame);
-        Ok(())
+                active.job.dir.clone()
+            },
+            camera_moves: active.job.info().camera_moves,
+            version: active.seq,
+            tile_size: active.tile_size,
+            reply,
+        };
+        self.checkpoints
+            .send(CheckpointWork::Take(Box::new(checkpoint)), finished);
     }
 }

@@ -3,6 +3,7 @@
 
 use super::Active;
 use crate::render::GpuContext;
+use crate::server::convergence::ConvergencePoint;
 use crate::server::frame::{Frame, FramePlanes};
 use std::sync::Arc;
 use std::time::Instant;
@@ -45,8 +46,9 @@ fn set_progress(
 pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<()> {
     // The planes beside the estimate cost three more buffers' readback:
     // read when a viewer or the pixel endpoint wants them, and at the end
-    // (the finished frame stays in the result cache with them).
-    let (image, planes) = if active.job.wants_planes() || active.render.finished() {
+    // (the finished or cancelled frame is kept with them).
+    let last = active.render.finished() || active.job.state().is_terminal();
+    let (image, planes) = if active.job.wants_planes() || last {
         let snapshot = active.render.snapshot(ctx)?;
         let mean = snapshot.mean();
         let planes = FramePlanes::of(&snapshot, &mean);
@@ -91,6 +93,12 @@ pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<(
     let camera_moves = active.job.info().camera_moves;
     let mut frame = Frame::new(image, progress.spp_done, tile, versions).of_camera(camera_moves);
     if let Some(planes) = planes {
+        let point = ConvergencePoint {
+            elapsed_ms: progress.elapsed.as_millis() as u64,
+            spp: progress.spp_done,
+            estimated_rel_mse: planes.estimated_rel_mse,
+        };
+        active.job.note_convergence(camera_moves, point, last);
         frame = frame.with_planes(planes);
     }
     let frame = Arc::new(frame);

@@ -25,7 +25,7 @@ mod denoising;
 mod frames;
 
 pub use denoising::Checkpoints;
-use denoising::{DenoiseRequest, spawn_checkpoint_writer, spawn_oidn_thread};
+use denoising::{CheckpointThread, Denoiser};
 use frames::{publish, update_progress};
 
 /// A job ready to render: its scene is parsed and its BVH built.
@@ -117,11 +117,10 @@ struct Active {
     last_publish: Option<Instant>,
     last_image: Option<Arc<Frame>>,
     seq: u64,
-    /// When to denoise next, and the last result (from the a-trous filter)
-    /// or where the final one will arrive (OIDN).
+    /// When to checkpoint next, and where the final denoised image will
+    /// arrive.
     checkpoints: Checkpoints,
-    denoised: Option<Arc<Frame>>,
-    final_denoised: Option<Receiver<Arc<Frame>>>,
+    final_denoised: Option<Receiver<Option<Arc<Frame>>>>,
     /// When a viewer last moved the camera, until the record has the
     /// camera: checkpoints and the record wait until it rests (a drag
     /// moves it every frame).
@@ -165,53 +164,52 @@ pub fn spawn(
             };
             tracing::info!(adapter = %ctx.adapter_name(), "render worker ready");
             *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
-            // OIDN where its library loads (on its own thread, so the CPU
-            // filter never stalls rendering), else the a-trous filter on the GPU.
-            let loaded = if config.oidn {
-                crate::denoise::oidn::Oidn::load()
-            } else {
-                Err(anyhow::anyhow!("disabled by --no-oidn"))
-            };
-            let oidn = match loaded {
-                Ok(o) => {
-                    *status.oidn.lock().unwrap() = Some(Ok(o.path().display().to_string()));
-                    Some(spawn_oidn_thread(o))
-                }
-                Err(e) => {
-                    tracing::info!("Intel OIDN unavailable, using the a-trous filter: {e:#}");
-                    *status.oidn.lock().unwrap() = Some(Err(format!("{e:#}")));
-                    None
-                }
-            };
-            let atrous = match Atrous::new(&ctx) {
-                Ok(a) => Some(a),
-                Err(e) => {
-                    tracing::warn!("no a-trous denoiser: {e:#}");
-                    None
-                }
-            };
-            let denoiser = match (&oidn, &atrous) {
-                (Some(_), _) => Some("oidn"),
-                (None, Some(_)) => Some("atrous"),
-                (None, None) => None,
-            };
-            *status.denoiser.lock().unwrap() = denoiser.map(str::to_owned);
+            let ctx = Arc::new(ctx);
+            let denoiser = choose_denoiser(&ctx, config.oidn, &status);
+            let denoiser_name = denoiser.as_ref().map(Denoiser::name);
+            *status.denoiser.lock().unwrap() = denoiser_name.map(str::to_owned);
             status.ready.store(true, Ordering::SeqCst);
             Worker {
+                checkpoints: CheckpointThread::spawn(ctx.clone(), denoiser),
                 ctx,
-                atrous,
-                oidn,
+                denoiser: denoiser_name,
                 config,
                 registry,
                 status,
                 pending: VecDeque::new(),
                 running: VecDeque::new(),
-                checkpoint_writer: spawn_checkpoint_writer(),
                 saving,
             }
             .run(commands);
         })
         .expect("spawning the render thread")
+}
+
+/// Intel OIDN where its library loads (a CPU filter, on the denoiser's
+/// thread), else the a-trous filter on the GPU.
+fn choose_denoiser(ctx: &Arc<GpuContext>, oidn: bool, status: &SessionStatus) -> Option<Denoiser> {
+    let loaded = if oidn {
+        crate::denoise::oidn::Oidn::load()
+    } else {
+        Err(anyhow::anyhow!("disabled by --no-oidn"))
+    };
+    match loaded {
+        Ok(o) => {
+            *status.oidn.lock().unwrap() = Some(Ok(o.path().display().to_string()));
+            return Some(Denoiser::Oidn(Box::new(o)));
+        }
+        Err(e) => {
+            tracing::info!("Intel OIDN unavailable, using the a-trous filter: {e:#}");
+            *status.oidn.lock().unwrap() = Some(Err(format!("{e:#}")));
+        }
+    }
+    match Atrous::new(ctx) {
+        Ok(a) => Some(Denoiser::Atrous(ctx.clone(), a)),
+        Err(e) => {
+            tracing::warn!("no a-trous denoiser: {e:#}");
+            None
+        }
+    }
 }
 
 /// Without a GPU every job fails at once, with the reason.
@@ -229,15 +227,15 @@ fn fail_all(commands: Receiver<Command>, registry: &Registry, why: &str) {
 }
 
 struct Worker {
-    ctx: GpuContext,
-    atrous: Option<Atrous>,
-    oidn: Option<std::sync::mpsc::SyncSender<DenoiseRequest>>,
+    ctx: Arc<GpuContext>,
+    /// The checkpoints' denoiser, by name.
+    denoiser: Option<&'static str>,
+    checkpoints: CheckpointThread,
     config: WorkerConfig,
     registry: Arc<Registry>,
     status: Arc<SessionStatus>,
     pending: VecDeque<Box<Submission>>,
     running: VecDeque<Active>,
-    checkpoint_writer: std::sync::mpsc::Sender<denoising::CheckpointWrite>,
     /// Results being written (the drain waits for them).
     saving: Arc<std::sync::atomic::AtomicUsize>,
 }
@@ -297,6 +295,11 @@ impl Worker {
         self.pending.retain(|s| s.job.id() != id);
         if let Some(i) = self.running.iter().position(|a| a.job.id() == id) {
             let mut active = self.running.remove(i).expect("found");
+            // The image so far, with its planes (publish reads them for an
+            // ended job), is what the cancelled job keeps.
+            if let Err(e) = publish(&self.ctx, &mut active) {
+                tracing::warn!(job = id, "reading the cancelled job's image: {e:#}");
+            }
             active.render.abandon(RecordState::Cancelled);
             self.save_cancelled(active);
         }
@@ -311,7 +314,8 @@ impl Worker {
         let (Some(frame), Some(dir)) = (active.last_image, active.job.dir.clone()) else {
             return;
         };
-        let (job, denoised, results) = (active.job, active.denoised, self.config.results.clone());
+        let denoised = active.job.denoised();
+        let (job, results) = (active.job, self.config.results.clone());
         self.save_in_background(move || {
             match persist::save_images(&dir, &frame, denoised.as_deref()) {
                 Ok(()) => {
@@ -369,11 +373,7 @@ impl Worker {
             let Some(render) = started else {
                 continue;
             };
-            let denoiser = if self.oidn.is_some() {
-                Some("oidn".to_string())
-            } else {
-                self.atrous.as_ref().map(|_| "atrous".to_string())
-            };
+            let denoiser = self.denoiser.map(str::to_owned);
             let integrator = render.progress().integrator;
             s.job.update(
                 |i| {
@@ -393,7 +393,6 @@ impl Worker {
                 last_image: None,
                 seq: 0,
                 checkpoints: s.checkpoints.clone(),
-                denoised: None,
                 final_denoised: None,
                 camera_moved: None,
             });
@@ -451,16 +450,9 @@ impl Worker {
                 if active.camera_moved.take().is_some()
                     && let Some(dir) = &active.job.dir
                 {
-                    let _ = self
-                        .checkpoint_writer
-                        .send(denoising::CheckpointWrite::NewCamera(
-                            active.job.clone(),
-                            dir.clone(),
-                        ));
+                    self.checkpoints.new_camera(active.job.clone(), dir.clone());
                 }
-                if let Err(e) = self.checkpoint(active, finished) {
-                    tracing::warn!(job = %active.job.id(), "denoising failed: {e:#}");
-                }
+                self.checkpoint(active, finished);
             }
         } else {
             update_progress(active);
@@ -479,7 +471,6 @@ impl Worker {
         active.render.restart_with_camera(&self.ctx, camera)?;
         let settings = active.job.info().settings;
         active.checkpoints = Checkpoints::new(settings.checkpoints.as_deref());
-        active.denoised = None;
         active.final_denoised = None;
         active.last_image = None;
         active.last_publish = None;
@@ -489,6 +480,7 @@ impl Worker {
                 i.camera = Some(CameraSpec::of(camera));
                 i.camera_moves += 1;
                 i.denoised_spp = None;
+                i.convergence.clear();
             },
             None,
         );
@@ -503,7 +495,6 @@ impl Worker {
         let leftovers = active.render.cluster_leftovers();
         let job = active.job;
         let frame = active.last_image.expect("published before finishing");
-        let denoised = active.denoised;
         let pending = active.final_denoised;
         let dir = job
             .dir
@@ -513,8 +504,9 @@ impl Worker {
         // Encoding and writing run off the render thread; the job is `done`
         // once its files exist, so a restart can always serve it.
         self.save_in_background(move || {
-            let denoised = denoised
-                .or_else(|| pending.and_then(|rx| rx.recv_timeout(Duration::from_secs(120)).ok()));
+            let denoised = pending
+                .and_then(|rx| rx.recv_timeout(Duration::from_secs(120)).ok())
+                .flatten();
             match persist::save_result(&dir, &job, &frame, denoised.as_deref()) {
                 Ok(()) => {
                     // Viewers watching now get the same tiles from the cache.
