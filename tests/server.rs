@@ -463,7 +463,10 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     // A camera object is read as the native camera, and its errors named.
     for (camera, says) in [
         (json!(2), "expected a camera object"),
-        (json!({"position": [0, 1, 3], "look_at": [0, 1, 0], "fov": 40}), "fov"),
+        (
+            json!({"position": [0, 1, 3], "look_at": [0, 1, 0], "fov": 40}),
+            "fov",
+        ),
     ] {
         let body = json!({ "scene": small_scene(), "settings": { "camera": camera } });
         let r = client.http.post(&url).json(&body).send().await.unwrap();

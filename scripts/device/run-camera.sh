@@ -12,7 +12,7 @@ ldconfig
 export XDG_RUNTIME_DIR=/tmp
 gunzip -c .dev/device/caustic.gz > /tmp/caustic; chmod +x /tmp/caustic
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-/tmp/caustic --adapter gpu serve --addr 127.0.0.1:8089 --no-default-scene --no-oidn \
+RUST_LOG=info,caustic::server::worker=debug /tmp/caustic --adapter gpu serve --addr 127.0.0.1:8089 --no-default-scene --no-oidn \
     --data-dir /tmp/camera-data > /tmp/serve.log 2>&1 &
 python3 - <<'PY'
 import time, urllib.request
@@ -31,3 +31,15 @@ for window in 262144 0; do
     done
 done
 kill %1
+# The server's side of each move, per job (one job per size and window):
+# the wait for the pass in flight, and the move to the published frame.
+python3 - <<'PY'
+import re, statistics
+jobs = {}
+for line in open("/tmp/serve.log"):
+    m = re.search(r"job=(\S+) (waited_ms|since_asked_ms)=([0-9.]+)", line)
+    if m:
+        jobs.setdefault(m[1], {}).setdefault(m[2], []).append(float(m[3]))
+for job, figures in jobs.items():
+    print(job, " ".join(f"{k} median {statistics.median(v):.1f} max {max(v):.1f} (n={len(v)})" for k, v in figures.items()))
+PY

@@ -187,7 +187,7 @@ pub struct Job {
     /// When the pixel endpoint last asked for the planes.
     planes_asked: Mutex<Option<Instant>>,
     /// A camera change the worker has yet to apply (the latest wins).
-    pending_camera: Mutex<Option<crate::scene::Camera>>,
+    pending_camera: Mutex<Option<(crate::scene::Camera, Instant)>>,
     /// The scene's own camera, which a reset returns to.
     scene_camera: Mutex<Option<crate::scene::Camera>>,
 }
@@ -240,10 +240,11 @@ impl Job {
 
     /// Asks the worker to render from `camera` from its next pass on.
     pub fn move_camera(&self, camera: crate::scene::Camera) {
-        *self.pending_camera.lock().unwrap() = Some(camera);
+        *self.pending_camera.lock().unwrap() = Some((camera, Instant::now()));
     }
 
-    pub fn take_pending_camera(&self) -> Option<crate::scene::Camera> {
+    /// The camera change to apply, with when it was asked for.
+    pub fn take_pending_camera(&self) -> Option<(crate::scene::Camera, Instant)> {
         self.pending_camera.lock().unwrap().take()
     }
 

@@ -310,7 +310,10 @@ async fn records_keep_the_convergence_curve_and_a_cancelled_image_its_planes() {
     // few samples the glass's rare caustic paths are missing from the
     // variance too).
     assert!(error.windows(2).all(|w| w[1] < w[0]), "{spp:?} {error:?}");
-    assert!(spp[0] * 8 <= 512 && error[error.len() - 1] < error[0] / 2.0, "{spp:?} {error:?}");
+    assert!(
+        spp[0] * 8 <= 512 && error[error.len() - 1] < error[0] / 2.0,
+        "{spp:?} {error:?}"
+    );
 
     let cancelled = client
         .submit(

@@ -125,6 +125,9 @@ struct Active {
     /// camera: checkpoints and the record wait until it rests (a drag
     /// moves it every frame).
     camera_moved: Option<Instant>,
+    /// When the camera change whose first frame is not yet published was
+    /// asked for (the latency a viewer sees, logged at debug level).
+    first_view_frame: Option<Instant>,
 }
 
 /// How long the camera must stay put before a moved job denoises,
@@ -395,6 +398,7 @@ impl Worker {
                 checkpoints: s.checkpoints.clone(),
                 final_denoised: None,
                 camera_moved: None,
+                first_view_frame: None,
             });
         }
     }
@@ -415,8 +419,11 @@ impl Worker {
     /// Renders one pass of `active`, publishes and denoises where due.
     /// Returns whether the job is finished.
     fn advance(&self, active: &mut Active) -> anyhow::Result<bool> {
-        if let Some(camera) = active.job.take_pending_camera() {
+        if let Some((camera, asked)) = active.job.take_pending_camera() {
+            let waited_ms = asked.elapsed().as_secs_f64() * 1e3;
             self.move_camera(active, &camera)?;
+            tracing::debug!(job = %active.job.id(), waited_ms, "camera moved: accumulation restarted");
+            active.first_view_frame = Some(asked);
         }
         let before = active.render.progress();
         let progress = active.render.step(&self.ctx)?;
@@ -442,6 +449,9 @@ impl Worker {
             .is_none_or(|t| t.elapsed() >= active.stream_interval);
         if due || finished {
             publish(&self.ctx, active)?;
+            if let Some(asked) = active.first_view_frame.take() {
+                tracing::debug!(job = %active.job.id(), since_asked_ms = asked.elapsed().as_secs_f64() * 1e3, "the new view's first frame is published");
+            }
             let resting = active
                 .camera_moved
                 .is_none_or(|t| t.elapsed() >= CAMERA_REST);
@@ -487,7 +497,6 @@ impl Worker {
         // The record and the checkpoint keep the old view until the camera
         // rests (CheckpointWrite::NewCamera).
         active.camera_moved = Some(Instant::now());
-        tracing::info!(job = %active.job.id(), "camera moved: accumulation restarted");
         Ok(())
     }
 
