@@ -181,6 +181,11 @@ struct ServeArgs {
     /// enabled): `nats://HOST:PORT`. Without it jobs render here.
     #[arg(long, env = "CAUSTIC_CLUSTER")]
     cluster: Option<String>,
+    /// Render on several adapters of this host, one device each, the jobs'
+    /// samples spread over them: `all` (every GPU) or a list such as
+    /// `0,2` (GPU indices) or `gpu:0,cpu`; one adapter is `--adapter`'s path.
+    #[arg(long, env = "CAUSTIC_ADAPTERS")]
+    adapters: Option<String>,
     /// Seconds a cluster unit or report may go unacknowledged before it is
     /// delivered again.
     #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = 30)]
@@ -286,11 +291,23 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
     let addr = args
         .addr
         .unwrap_or_else(|| "127.0.0.1:8080".parse().expect("valid address"));
+    let adapters = match &args.adapters {
+        Some(list) => caustic::gpu::context::parse_adapter_list(list)?,
+        None => Vec::new(),
+    };
+    if args.cluster.is_some() && adapters.len() > 1 {
+        bail!("--adapters renders here, --cluster on the cluster's workers: choose one");
+    }
+    let adapter = match adapters.as_slice() {
+        [one] => one.clone(),
+        _ => adapter.clone(),
+    };
     let config = caustic::server::ServeConfig {
+        adapters,
         data_dir: args.data_dir.unwrap_or_else(default_data_dir),
         max_upload_bytes: args.max_upload_mb << 20,
         token: args.token.filter(|t| !t.is_empty()),
-        adapter: adapter.clone(),
+        adapter,
         limits: caustic::server::Limits {
             max_width: args.max_resolution,
             max_height: args.max_resolution,

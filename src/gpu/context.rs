@@ -134,6 +134,44 @@ fn unusable(adapter: &wgpu::Adapter) -> Option<String> {
     None
 }
 
+/// `--adapters`: `all` (every usable GPU), or a comma-separated list of
+/// adapter choices where a bare number N means `gpu:N`. The same adapter
+/// may be named twice (two devices on one adapter).
+pub fn parse_adapter_list(list: &str) -> Result<Vec<AdapterChoice>> {
+    if list.trim().eq_ignore_ascii_case("all") {
+        let gpus = pollster::block_on(usable_gpus());
+        if gpus == 0 {
+            bail!("--adapters all: no usable GPU (Vulkan, not a CPU adapter) is present");
+        }
+        return Ok((0..gpus).map(AdapterChoice::GpuIndex).collect());
+    }
+    list.split(',')
+        .map(|item| {
+            let item = item.trim();
+            if item.is_empty() {
+                bail!("--adapters `{list}` has an empty entry");
+            }
+            Ok(match item.parse::<usize>() {
+                Ok(i) => AdapterChoice::GpuIndex(i),
+                Err(_) => item.parse().expect("infallible"),
+            })
+        })
+        .collect()
+}
+
+/// Vulkan GPUs (not CPU adapters) that can run caustic: `gpu:0` .. `gpu:N-1`.
+async fn usable_gpus() -> usize {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = wgpu::Backends::VULKAN;
+    let instance = wgpu::Instance::new(desc);
+    instance
+        .enumerate_adapters(wgpu::Backends::VULKAN)
+        .await
+        .iter()
+        .filter(|a| matches(&AdapterChoice::Gpu, &a.get_info()) && unusable(a).is_none())
+        .count()
+}
+
 impl GpuContext {
     pub fn new(choice: &AdapterChoice) -> Result<Self> {
         pollster::block_on(Self::new_async(choice))
@@ -249,6 +287,23 @@ impl GpuContext {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn adapter_lists_name_indices_kinds_and_repeats() {
+        let list = parse_adapter_list("0, 2,gpu:1,cpu,cpu").unwrap();
+        assert_eq!(
+            list,
+            vec![
+                AdapterChoice::GpuIndex(0),
+                AdapterChoice::GpuIndex(2),
+                AdapterChoice::GpuIndex(1),
+                AdapterChoice::Cpu,
+                AdapterChoice::Cpu
+            ]
+        );
+        let e = parse_adapter_list("0,,1").unwrap_err().to_string();
+        assert!(e.contains("empty entry"), "{e}");
+    }
 
     #[test]
     fn adapters_are_named_by_kind_index_or_name() {

@@ -8,6 +8,7 @@ mod cache;
 mod camera;
 mod connections;
 mod convergence;
+mod devices;
 mod error;
 mod frame;
 mod inspect;
@@ -48,6 +49,9 @@ pub struct ServeConfig {
     pub max_upload_bytes: usize,
     pub token: Option<String>,
     pub adapter: AdapterChoice,
+    /// Every GPU of the host: a device pool of these adapters (two or
+    /// more; `adapter` is then unused).
+    pub adapters: Vec<AdapterChoice>,
     pub limits: Limits,
     /// Jobs rendering at once, sharing the GPU pass by pass.
     pub max_running: usize,
@@ -111,6 +115,7 @@ impl Default for ServeConfig {
             max_upload_bytes: 512 << 20,
             token: None,
             adapter: AdapterChoice::Auto,
+            adapters: Vec::new(),
             limits: Limits::default(),
             max_running: 4,
             max_queue: 64,
@@ -226,6 +231,7 @@ impl Server {
         let worker = worker::spawn(
             worker::WorkerConfig {
                 adapter: config.adapter.clone(),
+                adapters: config.adapters.clone(),
                 max_running: config.max_running,
                 data_dir: config.data_dir.clone(),
                 oidn: config.oidn,
@@ -471,13 +477,78 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
         |r| serde_json::json!({ "url": r.cluster.config.url, "connected": r.cluster.connected() }),
     );
     let ready = ready && app.remote.as_ref().is_none_or(|r| r.cluster.connected());
-    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "denoiser": denoiser, "oidn": oidn, "cluster": cluster, "error": failure });
+    let devices: Vec<serde_json::Value> = app
+        .status
+        .devices
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|d| {
+            serde_json::json!({
+                "adapter": d.name,
+                "lost": d.lost.load(Ordering::SeqCst),
+                "units": d.units.load(Ordering::Relaxed),
+                "samples": d.samples.load(Ordering::Relaxed),
+                "samples_per_second": d.samples_per_second(),
+            })
+        })
+        .collect();
+    // A pool with every device lost renders nothing.
+    let ready = ready && (devices.is_empty() || devices.iter().any(|d| d["lost"] == false));
+    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "adapters": devices, "denoiser": denoiser, "oidn": oidn, "cluster": cluster, "error": failure });
     let status = if ready {
         StatusCode::OK
     } else {
         StatusCode::SERVICE_UNAVAILABLE
     };
     (status, Json(body)).into_response()
+}
+
+/// The device pool's adapters, by index (`--adapters`).
+fn write_device_metrics(status: &SessionStatus, out: &mut String) {
+    use std::fmt::Write;
+    let devices = status.devices.lock().unwrap();
+    if devices.is_empty() {
+        return;
+    }
+    type Figure = fn(&devices::DeviceStatus) -> f64;
+    let figures: [(&str, &str, &str, Figure); 4] = [
+        (
+            "caustic_adapter_samples_total",
+            "counter",
+            "Pixel samples an adapter of the device pool rendered.",
+            |d| d.samples.load(Ordering::Relaxed) as f64,
+        ),
+        (
+            "caustic_adapter_units_total",
+            "counter",
+            "Work units an adapter of the device pool rendered.",
+            |d| d.units.load(Ordering::Relaxed) as f64,
+        ),
+        (
+            "caustic_adapter_samples_per_second",
+            "gauge",
+            "Pixel samples per second of an adapter's time rendering units.",
+            |d| d.samples_per_second(),
+        ),
+        (
+            "caustic_adapter_lost",
+            "gauge",
+            "1 once an adapter's device is lost (its units go to the others).",
+            |d| u8::from(d.lost.load(Ordering::SeqCst)) as f64,
+        ),
+    ];
+    for (name, kind, help, figure) in figures {
+        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
+        for (i, d) in devices.iter().enumerate() {
+            let adapter = d.name.replace('"', "'");
+            let _ = writeln!(
+                out,
+                "{name}{{index=\"{i}\",adapter=\"{adapter}\"}} {}",
+                figure(d)
+            );
+        }
+    }
 }
 
 async fn metrics(State(app): State<Arc<App>>) -> Response {
@@ -546,6 +617,7 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
         "# HELP caustic_gpu_info The GPU adapter of the render session.\n# TYPE caustic_gpu_info gauge\ncaustic_gpu_info{{adapter=\"{adapter}\"}} {}",
         u8::from(app.status.ready.load(Ordering::SeqCst))
     );
+    write_device_metrics(&app.status, &mut out);
     if let Some(remote) = &app.remote {
         remote.write_metrics(&mut out);
     }

@@ -1,6 +1,8 @@
-//! What renders a job: this process's GPU, or the cluster's workers. The
-//! render thread treats both alike (passes, frames, denoising, saving).
+//! What renders a job: this process's GPU, its device pool (every GPU of
+//! the host), or the cluster's workers. The render thread treats them alike
+//! (passes, frames, denoising, saving).
 
+use super::devices::SpreadRender;
 use super::remote::ClusterRender;
 use crate::cluster::unit::RecordState;
 use crate::output::Image;
@@ -11,6 +13,8 @@ use anyhow::Result;
 pub enum Source {
     Local(Box<RenderJob>),
     Cluster(Box<ClusterRender>),
+    /// Units over this host's devices (`--adapters`).
+    Spread(Box<SpreadRender>),
 }
 
 impl Source {
@@ -18,6 +22,7 @@ impl Source {
         match self {
             Source::Local(r) => &r.settings,
             Source::Cluster(c) => &c.settings,
+            Source::Spread(s) => &s.settings,
         }
     }
 
@@ -26,6 +31,7 @@ impl Source {
         match self {
             Source::Local(r) => r.step(ctx),
             Source::Cluster(c) => c.step(),
+            Source::Spread(s) => s.step(),
         }
     }
 
@@ -33,6 +39,7 @@ impl Source {
         match self {
             Source::Local(r) => r.progress(),
             Source::Cluster(c) => c.progress(),
+            Source::Spread(s) => s.progress(),
         }
     }
 
@@ -40,6 +47,7 @@ impl Source {
         match self {
             Source::Local(r) => r.finished(),
             Source::Cluster(c) => c.finished(),
+            Source::Spread(s) => s.finished(),
         }
     }
 
@@ -47,14 +55,16 @@ impl Source {
         match self {
             Source::Local(r) => r.stop_early(),
             Source::Cluster(c) => c.stop_early(),
+            Source::Spread(s) => s.stop_early(),
         }
     }
 
-    /// Samples dropped as NaN or infinite (a worker fails its units instead).
+    /// Samples dropped as NaN or infinite (a worker or device fails its
+    /// units instead).
     pub fn non_finite_samples(&self) -> u64 {
         match self {
             Source::Local(r) => r.non_finite_samples(),
-            Source::Cluster(_) => 0,
+            Source::Cluster(_) | Source::Spread(_) => 0,
         }
     }
 
@@ -62,7 +72,7 @@ impl Source {
     pub fn active_tiles(&self) -> Option<crate::render::adaptive::ActiveTiles> {
         match self {
             Source::Local(r) => r.active_tiles(),
-            Source::Cluster(_) => None,
+            Source::Cluster(_) | Source::Spread(_) => None,
         }
     }
 
@@ -70,6 +80,7 @@ impl Source {
         match self {
             Source::Local(r) => r.mean(ctx),
             Source::Cluster(c) => Ok(c.mean()),
+            Source::Spread(s) => Ok(s.mean()),
         }
     }
 
@@ -84,6 +95,11 @@ impl Source {
             Source::Cluster(_) => {
                 anyhow::bail!("the cluster's workers render this job: its camera cannot move")
             }
+            Source::Spread(_) => {
+                anyhow::bail!(
+                    "this job's units are spread over several devices: its camera cannot move"
+                )
+            }
         }
     }
 
@@ -92,6 +108,7 @@ impl Source {
         match self {
             Source::Local(r) => r.snapshot(ctx),
             Source::Cluster(c) => Ok(c.resume_state().film),
+            Source::Spread(s) => Ok(s.resume_state().film),
         }
     }
 
@@ -104,6 +121,7 @@ impl Source {
         match self {
             Source::Local(r) => r.begin_resume_state(ctx),
             Source::Cluster(c) => PendingResume::ready(c.resume_state()),
+            Source::Spread(s) => PendingResume::ready(s.resume_state()),
         }
     }
 
@@ -119,7 +137,7 @@ impl Source {
     /// result is on disk.
     pub fn cluster_leftovers(&self) -> Option<super::remote::Leftovers> {
         match self {
-            Source::Local(_) => None,
+            Source::Local(_) | Source::Spread(_) => None,
             Source::Cluster(c) => Some(c.leftovers()),
         }
     }

@@ -4,6 +4,7 @@
 
 mod bounds;
 mod camera;
+mod devices;
 mod durability;
 mod look;
 mod soak;

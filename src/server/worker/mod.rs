@@ -4,6 +4,7 @@
 //! robin); the rest wait in a bounded queue.
 
 use super::api::Prepared;
+use super::devices::{DevicePool, DeviceStatus, SpreadRender, SpreadScene};
 use super::jobs::{Frame, Job, JobSettings, JobState, Registry};
 use super::persist;
 use super::remote::{ClusterRender, Remote};
@@ -106,6 +107,15 @@ pub struct SessionStatus {
     pub failure: Mutex<Option<String>>,
     /// Pixel-samples completed by all jobs.
     pub samples_total: AtomicU64,
+    /// The device pool's adapters (`--adapters`), empty with one device.
+    pub devices: Mutex<Vec<Arc<DeviceStatus>>>,
+}
+
+impl SessionStatus {
+    /// Whether jobs are spread over a device pool (which fixes their view).
+    pub fn spreads_jobs(&self) -> bool {
+        !self.devices.lock().unwrap().is_empty()
+    }
 }
 
 struct Active {
@@ -136,6 +146,8 @@ const CAMERA_REST: Duration = Duration::from_millis(300);
 
 pub struct WorkerConfig {
     pub adapter: AdapterChoice,
+    /// Adapters of a device pool (two or more), instead of `adapter`.
+    pub adapters: Vec<AdapterChoice>,
     pub max_running: usize,
     pub data_dir: PathBuf,
     /// Try to load Intel OIDN for the checkpoints (ServeConfig::oidn).
@@ -156,8 +168,13 @@ pub fn spawn(
     std::thread::Builder::new()
         .name("caustic-render".into())
         .spawn(move || {
-            let ctx = match GpuContext::new(&config.adapter) {
-                Ok(ctx) => ctx,
+            let opened = if config.adapters.len() >= 2 {
+                DevicePool::start(&config.adapters).map(|(pool, ctx)| (ctx, Some(pool)))
+            } else {
+                GpuContext::new(&config.adapter).map(|ctx| (ctx, None))
+            };
+            let (ctx, pool) = match opened {
+                Ok(opened) => opened,
                 Err(e) => {
                     tracing::error!("GPU session failed: {e:#}");
                     *status.failure.lock().unwrap() = Some(format!("{e:#}"));
@@ -165,6 +182,9 @@ pub fn spawn(
                     return;
                 }
             };
+            if let Some(pool) = &pool {
+                *status.devices.lock().unwrap() = pool.devices.clone();
+            }
             tracing::info!(adapter = %ctx.adapter_name(), "render worker ready");
             *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
             let ctx = Arc::new(ctx);
@@ -175,6 +195,7 @@ pub fn spawn(
             Worker {
                 checkpoints: CheckpointThread::spawn(ctx.clone(), denoiser),
                 ctx,
+                pool,
                 denoiser: denoiser_name,
                 config,
                 registry,
@@ -231,6 +252,8 @@ fn fail_all(commands: Receiver<Command>, registry: &Registry, why: &str) {
 
 struct Worker {
     ctx: Arc<GpuContext>,
+    /// Every GPU of the host (`--adapters`); `ctx` is its first device's.
+    pool: Option<Arc<DevicePool>>,
     /// The checkpoints' denoiser, by name.
     denoiser: Option<&'static str>,
     checkpoints: CheckpointThread,
@@ -265,6 +288,9 @@ impl Worker {
                 Some(Command::Shutdown) => {
                     tracing::info!(running = self.running.len(), "render worker stopping");
                     self.checkpoint_all();
+                    if let Some(pool) = &self.pool {
+                        pool.shut_down();
+                    }
                     return;
                 }
                 None => {}
@@ -350,57 +376,95 @@ impl Worker {
                 continue;
             }
             self.registry.dequeue(&s.job.id());
-            let started = guarded(&s.job, "starting", || {
-                if let Some(digest) = &s.cluster {
-                    let remote = self.config.remote.as_ref().ok_or_else(|| {
-                        anyhow::anyhow!("a cluster job on a server without --cluster")
-                    })?;
-                    let settings = s.job.info().settings;
-                    let render = ClusterRender::start(
-                        remote,
-                        &s.job.id(),
-                        digest,
-                        s.settings.clone(),
-                        &settings,
-                    )?;
-                    return Ok(Source::Cluster(Box::new(render)));
-                }
-                let mut render =
-                    RenderJob::from_layout(&self.ctx, &s.scene, &s.layout, s.settings.clone())?;
-                if let Some(resume) = &s.resume {
-                    render.resume(&self.ctx, resume)?;
-                    tracing::info!(job = %s.job.id(), spp = resume.spp_done, rows = resume.rows_done, "resumed from its checkpoint");
-                }
-                Ok(Source::Local(Box::new(render)))
+            let Submission {
+                job,
+                scene,
+                layout,
+                settings,
+                time_limit,
+                tile_size,
+                stream_interval,
+                checkpoints,
+                resume,
+                cluster,
+            } = *s;
+            let started = guarded(&job, "starting", || {
+                self.open_source(&job, scene, layout, settings, resume.as_ref(), cluster)
             });
             let Some(render) = started else {
                 continue;
             };
             let denoiser = self.denoiser.map(str::to_owned);
             let integrator = render.progress().integrator;
-            s.job.update(
+            job.update(
                 |i| {
                     i.denoiser = denoiser;
                     i.integrator = Some(integrator);
                 },
                 None,
             );
-            s.job.set_state(JobState::Running, None);
+            job.set_state(JobState::Running, None);
             self.running.push_back(Active {
-                job: s.job.clone(),
+                job: job.clone(),
                 render,
-                time_limit: s.time_limit,
-                tile_size: s.tile_size,
-                stream_interval: s.stream_interval,
+                time_limit,
+                tile_size,
+                stream_interval,
                 last_publish: None,
                 last_image: None,
                 seq: 0,
-                checkpoints: s.checkpoints.clone(),
+                checkpoints,
                 final_denoised: None,
                 camera_moved: None,
                 first_view_frame: None,
             });
         }
+    }
+
+    /// What renders a job: the cluster, the device pool, or this device.
+    fn open_source(
+        &self,
+        job: &Job,
+        scene: Scene,
+        layout: SceneLayout,
+        settings: RenderSettings,
+        resume: Option<&Resume>,
+        cluster: Option<String>,
+    ) -> anyhow::Result<Source> {
+        if let Some(digest) = &cluster {
+            let remote =
+                self.config.remote.as_ref().ok_or_else(|| {
+                    anyhow::anyhow!("a cluster job on a server without --cluster")
+                })?;
+            let render =
+                ClusterRender::start(remote, &job.id(), digest, settings, &job.info().settings)?;
+            return Ok(Source::Cluster(Box::new(render)));
+        }
+        // Adaptive sampling's checks read the whole film of one device, and
+        // a checkpoint within a sample round resumes where it was taken.
+        let spreads = settings.adaptive.is_none()
+            && resume.is_none_or(|r| r.rows_done == 0 && r.adaptive.is_none());
+        if let Some(pool) = &self.pool
+            && spreads
+        {
+            let scene = SpreadScene {
+                job: job.id().to_string(),
+                scene,
+                layout,
+                settings,
+            };
+            let render = SpreadRender::start(pool.clone(), scene, resume)?;
+            if let Some(resume) = resume {
+                tracing::info!(job = %job.id(), spp = resume.spp_done, "resumed from its checkpoint over the device pool");
+            }
+            return Ok(Source::Spread(Box::new(render)));
+        }
+        let mut render = RenderJob::from_layout(&self.ctx, &scene, &layout, settings)?;
+        if let Some(resume) = resume {
+            render.resume(&self.ctx, resume)?;
+            tracing::info!(job = %job.id(), spp = resume.spp_done, rows = resume.rows_done, "resumed from its checkpoint");
+        }
+        Ok(Source::Local(Box::new(render)))
     }
 
     fn render_one_pass(&mut self) {
