@@ -17,7 +17,7 @@ use std::sync::Arc;
     request_body(content = Object, description = "`{\"camera\": {position, look_at, up, vfov, aperture_radius, focus_distance}}` (the native scene format's camera), or `{\"camera\": null}` for the scene's own"),
     responses((status = 200, description = "The camera change is accepted; the job's `camera` says it", body = JobInfo),
               (status = 404, body = super::error::ErrorBody),
-              (status = 409, description = "The job has ended, or renders on the cluster or over several devices", body = super::error::ErrorBody),
+              (status = 409, description = "The job has ended or renders on the cluster", body = super::error::ErrorBody),
               (status = 422, description = "A malformed camera, naming its key", body = super::error::ErrorBody)))]
 pub async fn patch_job(
     State(app): State<Arc<App>>,
@@ -52,11 +52,6 @@ pub async fn patch_job(
             "job `{id}` is {}: its camera can no longer move",
             info.state.as_str()
         )));
-    }
-    if app.status.spreads_jobs() && info.settings.noise_threshold.is_none() {
-        return Err(ApiError::conflict(
-            "this server spreads each job's samples over its devices (--adapters), in units of one view: cameras move only on jobs rendered on one device (adaptive ones)",
-        ));
     }
     if app.remote.is_some() {
         return Err(ApiError::conflict(

@@ -104,7 +104,8 @@ async fn two_devices_render_the_image_one_device_does() {
         assert!(diff < 1e-4, "job {id} differs by {diff}");
     }
 
-    // The view of a spread job is fixed: a camera change is refused.
+    // A camera change moves a spread job to the first device, where its
+    // new view renders.
     let long = client
         .submit(
             small_scene(),
@@ -119,7 +120,13 @@ async fn two_devices_render_the_image_one_device_does() {
         .send()
         .await
         .unwrap();
-    assert_eq!(r.status(), 409);
+    assert_eq!(r.status(), 200);
+    let moved = client
+        .wait_until(&long, |j| {
+            j["camera_moves"] == 1 && j["spp_done"].as_u64() > Some(0)
+        })
+        .await;
+    assert_eq!(moved["state"], "running", "{moved}");
     server.kill();
 }
 

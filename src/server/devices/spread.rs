@@ -212,6 +212,17 @@ impl SpreadRender {
         }
     }
 
+    /// The job on one device from now on, for a camera change (its
+    /// accumulation restarts; one device's passes answer a viewer sooner
+    /// than the pool's units).
+    pub fn to_one_device(
+        &self,
+        ctx: &crate::render::GpuContext,
+    ) -> Result<crate::render::RenderJob> {
+        let s = &self.scene;
+        crate::render::RenderJob::from_layout(ctx, &s.scene, &s.layout, self.settings.clone())
+    }
+
     pub fn mean(&self) -> crate::output::Image {
         self.film.mean()
     }

@@ -111,13 +111,6 @@ pub struct SessionStatus {
     pub devices: Mutex<Vec<Arc<DeviceStatus>>>,
 }
 
-impl SessionStatus {
-    /// Whether jobs are spread over a device pool (which fixes their view).
-    pub fn spreads_jobs(&self) -> bool {
-        !self.devices.lock().unwrap().is_empty()
-    }
-}
-
 struct Active {
     job: Arc<Job>,
     render: Source,
@@ -542,6 +535,10 @@ impl Worker {
         active: &mut Active,
         camera: &crate::scene::Camera,
     ) -> anyhow::Result<()> {
+        if let Source::Spread(spread) = &active.render {
+            active.render = Source::Local(Box::new(spread.to_one_device(&self.ctx)?));
+            tracing::info!(job = %active.job.id(), "the camera moved: the job renders on the first device from now on");
+        }
         active.render.restart_with_camera(&self.ctx, camera)?;
         let settings = active.job.info().settings;
         active.checkpoints = Checkpoints::new(settings.checkpoints.as_deref());
