@@ -313,6 +313,17 @@ async fn mouse(browser: &mut Browser, kind: &str, x: f64, y: f64, extra: Value) 
     browser.call("Input.dispatchMouseEvent", params).await;
 }
 
+/// GET /api/v1/jobs/{id}.
+async fn job_record(http: &reqwest::Client, addr: std::net::SocketAddr, id: &str) -> Value {
+    http.get(format!("http://{addr}/api/v1/jobs/{id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
 fn srgb_to_linear(byte: u8) -> f64 {
     let s = byte as f64 / 255.0;
     if s <= 0.04045 {
@@ -357,7 +368,7 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     .unwrap();
     let job: Value = http
         .post(format!("http://{}/api/v1/jobs", server.addr))
-        .json(&json!({ "scene": scene, "settings": { "width": 48, "height": 32, "spp": 16, "tile_size": 16 } }))
+        .json(&json!({ "scene": scene, "settings": { "width": 48, "height": 32, "spp": 256, "tile_size": 16 } }))
         .send()
         .await
         .unwrap()
@@ -633,14 +644,7 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     )
     .await;
     until(&mut browser, "Number(document.getElementById('canvas').dataset.tiles) >= 6 && document.getElementById('progress-text').textContent.startsWith('running')").await;
-    let start: Value = http
-        .get(format!("http://{}/api/v1/jobs/{long_id}", server.addr))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let start: Value = job_record(&http, server.addr, &long_id).await;
     browser
         .eval("document.getElementById('fit').click(); document.getElementById('camera-mode').click(); true")
         .await;
@@ -653,14 +657,7 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
         "Number(document.getElementById('canvas').dataset.camera) >= 1",
     )
     .await;
-    let moved: Value = http
-        .get(format!("http://{}/api/v1/jobs/{long_id}", server.addr))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let moved: Value = job_record(&http, server.addr, &long_id).await;
     let v = |j: &Value, k: &str| -> [f64; 3] {
         serde_json::from_value(j["camera"][k].clone()).unwrap()
     };
@@ -704,14 +701,7 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     screenshot(&mut browser, "7-reconnected").await;
     // Opening the finished job draws its whole convergence curve from the
     // record (a finished job's stream adds no points).
-    let record: Value = http
-        .get(format!("http://{}/api/v1/jobs/{id}", server.addr))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let record: Value = job_record(&http, server.addr, &id).await;
     let points = record["convergence"].as_array().unwrap().len();
     assert!(points >= 2, "{record}");
     browser

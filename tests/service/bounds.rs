@@ -217,12 +217,7 @@ async fn over_budget_textures_full_queues_and_old_results_are_refused_or_removed
     assert!(queued <= 2, "{queued} queued");
     assert!(accepted.len() <= 3, "{} accepted", accepted.len());
     for id in &accepted {
-        client
-            .http
-            .delete(client.url(&format!("/api/v1/jobs/{id}")))
-            .send()
-            .await
-            .unwrap();
+        client.cancel(id).await;
     }
 
     // Deleting a finished job removes it and its files.
@@ -232,12 +227,7 @@ async fn over_budget_textures_full_queues_and_old_results_are_refused_or_removed
     client.wait_for(&id, "done").await;
     let folder = data.path().join("jobs").join(&id);
     assert!(folder.join("image.exr").exists());
-    let r = client
-        .http
-        .delete(client.url(&format!("/api/v1/jobs/{id}")))
-        .send()
-        .await
-        .unwrap();
+    let r = client.cancel(&id).await;
     assert_eq!(r.status(), 204);
     assert_eq!(
         client

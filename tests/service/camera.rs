@@ -118,12 +118,7 @@ async fn a_moved_camera_restarts_the_job_and_its_viewers_get_the_new_view() {
     let back = client.wait_until(&id, |j| j["camera_moves"] == 2).await;
     assert_eq!(back["camera"], before["camera"], "{back}");
 
-    client
-        .http
-        .delete(client.url(&format!("/api/v1/jobs/{id}")))
-        .send()
-        .await
-        .unwrap();
+    client.cancel(&id).await;
     let e = expect_error(
         patch(&client, &id, &json!({ "camera": moved() }).to_string()).await,
         409,
@@ -213,12 +208,7 @@ async fn the_recorded_camera_survives_a_restart_and_renders_as_the_cli_does() {
     assert_eq!(r.status(), 200);
     // The move applies at the job's first pass: cancel the blockers.
     for b in &blockers {
-        client
-            .http
-            .delete(client.url(&format!("/api/v1/jobs/{b}")))
-            .send()
-            .await
-            .unwrap();
+        client.cancel(b).await;
     }
     let done = client.wait_for(&id, "done").await;
     assert_eq!(done["camera_moves"], 1, "{done}");

@@ -31,12 +31,7 @@ async fn kill_9_loses_no_job_and_a_resumed_job_matches_an_uninterrupted_one() {
     let client = server.client();
     let running = client.submit(small_scene(), long_settings(7)).await;
     let cancelled = client.submit(small_scene(), long_settings(8)).await;
-    let r = client
-        .http
-        .delete(client.url(&format!("/api/v1/jobs/{cancelled}")))
-        .send()
-        .await
-        .unwrap();
+    let r = client.cancel(&cancelled).await;
     assert_eq!(r.status(), 200);
     let queued = client
         .submit(small_scene(), json!({"width": 16, "height": 16, "spp": 4}))

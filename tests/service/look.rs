@@ -217,12 +217,7 @@ async fn a_view_message_resends_every_tile_in_the_new_look() {
         .get_pixel(SIZE / 2, SIZE / 2)
         .0;
     assert!(centre[2] > 200, "{centre:?}");
-    let r = client
-        .http
-        .delete(client.url(&format!("/api/v1/jobs/{id}")))
-        .send()
-        .await
-        .unwrap();
+    let r = client.cancel(&id).await;
     assert!(r.status().is_success());
     server.stop().await.unwrap();
 }
@@ -324,12 +319,7 @@ async fn records_keep_the_convergence_curve_and_a_cancelled_image_its_planes() {
     let running = client
         .wait_until(&cancelled, |j| j["spp_done"].as_u64() >= Some(4))
         .await;
-    let r = client
-        .http
-        .delete(client.url(&format!("/api/v1/jobs/{cancelled}")))
-        .send()
-        .await
-        .unwrap();
+    let r = client.cancel(&cancelled).await;
     assert!(r.status().is_success());
     let planes = data.path().join("jobs").join(&cancelled).join("planes.exr");
     let deadline = std::time::Instant::now() + Duration::from_secs(60);

@@ -84,6 +84,15 @@ impl Client {
             .unwrap()
     }
 
+    /// DELETE /api/v1/jobs/{id}: cancels a queued or running job.
+    pub async fn cancel(&self, id: &str) -> reqwest::Response {
+        self.http
+            .delete(self.url(&format!("/api/v1/jobs/{id}")))
+            .send()
+            .await
+            .unwrap()
+    }
+
     /// Submits and expects a 201; returns the job's id.
     pub async fn submit(&self, scene: Value, settings: Value) -> String {
         let r = self
