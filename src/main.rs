@@ -117,6 +117,9 @@ struct BenchArgs {
     /// uniform sampling.
     #[arg(long)]
     adaptive: bool,
+    /// The adaptive renders' goal: `tiles` or `image` (render --adaptive-goal).
+    #[arg(long, requires = "adaptive", default_value = "tiles")]
+    adaptive_goal: caustic::render::adaptive::AdaptiveGoal,
 }
 
 fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
@@ -132,6 +135,7 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
         rays: args.rays,
         auto: args.auto,
         adaptive: args.adaptive,
+        adaptive_goal: args.adaptive_goal,
         only: args.only,
     };
     caustic::bench::validate_assets(&options)?;

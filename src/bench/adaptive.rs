@@ -71,6 +71,7 @@ pub struct AdaptiveAttempt {
 #[derive(Clone, Debug, Serialize)]
 pub struct AdaptiveResult {
     pub scene: String,
+    pub goal: crate::render::adaptive::AdaptiveGoal,
     pub integrator: crate::render::IntegratorKind,
     /// The uniform render's relMSE against the reference.
     pub target_rel_mse: f64,
@@ -138,6 +139,7 @@ pub(super) fn adaptive_study(
             adaptive: Some(AdaptiveSettings {
                 noise_threshold: threshold,
                 min_spp,
+                goal: options.adaptive_goal,
             }),
             ..settings(options, integrator, 1, 5)
         };
@@ -171,6 +173,7 @@ pub(super) fn adaptive_study(
         .fold(f64::NAN, f64::min);
     Ok(AdaptiveResult {
         scene: measured.name.clone(),
+        goal: options.adaptive_goal,
         integrator,
         target_rel_mse: target,
         uniform_seconds,

@@ -60,6 +60,8 @@ pub struct BenchOptions {
     pub auto: bool,
     /// Time adaptive sampling to each scene's relMSE target against uniform.
     pub adaptive: bool,
+    /// What the adaptive renders' threshold bounds.
+    pub adaptive_goal: crate::render::adaptive::AdaptiveGoal,
     /// Only the scenes whose names contain one of these (all when empty).
     pub only: Vec<String>,
 }

@@ -27,10 +27,36 @@ pub const DEFAULT_MIN_SPP: u32 = 16;
 /// The noise threshold and when it starts to apply.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdaptiveSettings {
-    /// A tile stops once its estimated relMSE is at most this.
+    /// What reaches it: every tile, or the image (`goal`).
     pub noise_threshold: f32,
     /// Samples every pixel takes first.
     pub min_spp: u32,
+    pub goal: AdaptiveGoal,
+}
+
+/// What the noise threshold bounds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AdaptiveGoal {
+    /// Every tile's estimated relMSE (Cycles' meaning: even noise). On the
+    /// image's mean relMSE this spends what uniform sampling does
+    /// (docs/benchmarks.md, "Adaptive sampling").
+    #[default]
+    Tiles,
+    /// The image's estimated relMSE, reached with the fewest samples: each
+    /// tile's share proportional to the square root of its variance.
+    Image,
+}
+
+impl std::str::FromStr for AdaptiveGoal {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "tiles" => Ok(AdaptiveGoal::Tiles),
+            "image" => Ok(AdaptiveGoal::Image),
+            other => Err(format!("expected `tiles` or `image`, got `{other}`")),
+        }
+    }
 }
 
 impl AdaptiveSettings {
@@ -130,6 +156,11 @@ pub struct AdaptiveSampler {
     /// The tiles' estimates at the last check, and the threshold it used.
     last_errors: Vec<f32>,
     threshold_in_use: f32,
+    /// Samples each tile's pixels have, as of the last check.
+    tile_samples: Vec<u32>,
+    last_check_spp: u32,
+    /// Pixels of each tile (the image's edge tiles have fewer).
+    tile_pixels: Vec<u32>,
     pub stats: AdaptiveStats,
 }
 
@@ -219,6 +250,15 @@ impl AdaptiveSampler {
             next_check: settings.min_spp,
             last_errors: Vec::new(),
             threshold_in_use: -1.0,
+            tile_samples: Vec::new(),
+            last_check_spp: 0,
+            tile_pixels: (0..tiles as u32)
+                .map(|t| {
+                    let w = ADAPTIVE_TILE.min(width - (t % tiles_x) * ADAPTIVE_TILE);
+                    let h = ADAPTIVE_TILE.min(height - (t / tiles_x) * ADAPTIVE_TILE);
+                    w * h
+                })
+                .collect(),
             stats: AdaptiveStats::default(),
         };
         sampler.restart(ctx)?;
@@ -232,6 +272,8 @@ impl AdaptiveSampler {
         self.next_check = self.settings.min_spp;
         self.last_errors.clear();
         self.threshold_in_use = -1.0;
+        self.tile_samples = vec![0; self.tile_pixels.len()];
+        self.last_check_spp = 0;
         self.stats = AdaptiveStats {
             tiles: self.tiles_x * self.tiles_y,
             ..Default::default()
@@ -252,8 +294,14 @@ impl AdaptiveSampler {
     }
 
     /// Lists the pixels the saved estimates chose, as the last check before
-    /// the checkpoint did; returns how many.
-    pub fn resume(&mut self, ctx: &GpuContext, saved: &AdaptiveResume) -> Result<u32> {
+    /// the checkpoint did; returns how many. `film` is the restored
+    /// accumulation (its per-pixel counts give each tile's samples).
+    pub fn resume(
+        &mut self,
+        ctx: &GpuContext,
+        saved: &AdaptiveResume,
+        film: &crate::film::FilmSnapshot,
+    ) -> Result<u32> {
         anyhow::ensure!(
             saved.tile_errors.len() == (self.tiles_x * self.tiles_y) as usize,
             "the saved adaptive state has {} tiles, the film {}",
@@ -266,7 +314,25 @@ impl AdaptiveSampler {
             bytemuck::cast_slice(&saved.tile_errors),
         );
         let checks = saved.stats.checks;
-        let pixels = self.list(ctx, self.settings.noise_threshold, false)?;
+        // A tile's whole sample rounds: its pixels' fewest samples.
+        self.tile_samples = vec![u32::MAX; self.tile_pixels.len()];
+        for (i, s) in film.sum.iter().enumerate() {
+            let (x, y) = (i as u32 % self.width, i as u32 / self.width);
+            let tile = ((y / ADAPTIVE_TILE) * self.tiles_x + x / ADAPTIVE_TILE) as usize;
+            self.tile_samples[tile] = self.tile_samples[tile].min(s[3] as u32);
+        }
+        self.last_check_spp = self.tile_samples.iter().copied().max().unwrap_or(0);
+        let threshold = match self.settings.goal {
+            AdaptiveGoal::Tiles => self.settings.noise_threshold,
+            AdaptiveGoal::Image => image_goal_threshold(
+                &saved.tile_errors,
+                &self.tile_samples,
+                &self.tile_pixels,
+                self.last_check_spp,
+                self.settings.noise_threshold,
+            ),
+        };
+        let pixels = self.list(ctx, threshold, false)?;
         self.next_check = saved.next_check;
         self.stats = AdaptiveStats {
             active_pixels: pixels,
@@ -307,17 +373,55 @@ impl AdaptiveSampler {
     /// a fifth more samples.
     pub fn check(&mut self, ctx: &GpuContext, spp: u32) -> Result<u32> {
         self.next_check = (spp + spp.div_ceil(5)).max(spp + 1);
-        self.list(ctx, self.settings.noise_threshold, true)
+        // The samples since the last check went to the tiles it listed.
+        let added = spp.saturating_sub(self.last_check_spp);
+        for (tile, n) in self.tile_samples.iter_mut().enumerate() {
+            if self
+                .last_errors
+                .get(tile)
+                .is_none_or(|&e| e > self.threshold_in_use)
+            {
+                *n += added;
+            }
+        }
+        self.last_check_spp = spp;
+        match self.settings.goal {
+            AdaptiveGoal::Tiles => self.list(ctx, self.settings.noise_threshold, true),
+            AdaptiveGoal::Image => {
+                self.estimate(ctx)?;
+                let tiles = (self.tiles_x * self.tiles_y) as u64;
+                let data = read_buffers(ctx, &[(&self.tile_error, tiles * 4)])?;
+                let errors: Vec<f32> = bytemuck::pod_collect_to_vec(&data[0]);
+                let threshold = image_goal_threshold(
+                    &errors,
+                    &self.tile_samples,
+                    &self.tile_pixels,
+                    spp,
+                    self.settings.noise_threshold,
+                );
+                self.list(ctx, threshold, false)
+            }
+        }
     }
 
-    /// Adds a pass's pixel-samples to the count spent.
-    pub fn record(&mut self, pixel_samples: u64) {
-        self.stats.samples_spent += pixel_samples;
+    /// Estimates every tile's error into `tile_error`.
+    fn estimate(&self, ctx: &GpuContext) -> Result<()> {
+        self.write_params(ctx, -1.0);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("adaptive estimate"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.group, &[]);
+            pass.set_pipeline(&self.tile_errors);
+            pass.dispatch_workgroups(self.tiles_x, self.tiles_y, 1);
+        }
+        ctx.queue.submit([encoder.finish()]);
+        Ok(())
     }
 
-    /// Lists the pixels of the tiles above `threshold`, estimating the
-    /// tiles' errors first (`estimate`) or taking those in the buffer.
-    fn list(&mut self, ctx: &GpuContext, threshold: f32, estimate: bool) -> Result<u32> {
+    fn write_params(&self, ctx: &GpuContext, threshold: f32) {
         let params = GpuTileParams {
             width: self.width,
             height: self.height,
@@ -328,6 +432,17 @@ impl AdaptiveSampler {
         };
         ctx.queue
             .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+    }
+
+    /// Adds a pass's pixel-samples to the count spent.
+    pub fn record(&mut self, pixel_samples: u64) {
+        self.stats.samples_spent += pixel_samples;
+    }
+
+    /// Lists the pixels of the tiles above `threshold`, estimating the
+    /// tiles' errors first (`estimate`) or taking those in the buffer.
+    fn list(&mut self, ctx: &GpuContext, threshold: f32, estimate: bool) -> Result<u32> {
+        self.write_params(ctx, threshold);
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -360,15 +475,47 @@ impl AdaptiveSampler {
 
     /// The tiles' estimates weighted by their pixels (edge tiles are smaller).
     fn weighted_error(&self, errors: &[f32]) -> f64 {
-        let mut sum = 0.0;
-        for (tile, &e) in errors.iter().enumerate() {
-            let tile = tile as u32;
-            let w = ADAPTIVE_TILE.min(self.width - (tile % self.tiles_x) * ADAPTIVE_TILE);
-            let h = ADAPTIVE_TILE.min(self.height - (tile / self.tiles_x) * ADAPTIVE_TILE);
-            sum += e as f64 * (w * h) as f64;
-        }
+        let sum: f64 = errors
+            .iter()
+            .zip(&self.tile_pixels)
+            .map(|(&e, &w)| e as f64 * w as f64)
+            .sum();
         sum / (self.width as f64 * self.height as f64)
     }
+}
+
+/// The tile threshold of a check under AdaptiveGoal::Image: tile j of
+/// `pixels[j]` pixels has per-sample variance v_j = errors[j] * samples[j];
+/// the mean error sum_j w_j v_j / n_j over the pixels reaches `target` with
+/// the fewest samples at n_j = c sqrt(v_j), c = sum_j w_j sqrt(v_j) /
+/// (W target). The tiles still sampled (at `spp`) go on while spp < c
+/// sqrt(v_j), that is while errors[j] > spp / c^2: the threshold returned.
+/// Once the image's estimate is at the target nothing goes on (infinity).
+pub fn image_goal_threshold(
+    errors: &[f32],
+    samples: &[u32],
+    pixels: &[u32],
+    spp: u32,
+    target: f32,
+) -> f32 {
+    let total: f64 = pixels.iter().map(|&w| w as f64).sum();
+    let mean_error: f64 = errors
+        .iter()
+        .zip(pixels)
+        .map(|(&e, &w)| e as f64 * w as f64)
+        .sum::<f64>()
+        / total;
+    let spread: f64 = errors
+        .iter()
+        .zip(samples)
+        .zip(pixels)
+        .map(|((&e, &n), &w)| w as f64 * (e.max(0.0) as f64 * n as f64).sqrt())
+        .sum();
+    if mean_error <= target as f64 || spread <= 0.0 {
+        return f32::INFINITY;
+    }
+    let c = spread / (total * target as f64);
+    (spp as f64 / (c * c)) as f32
 }
 
 #[cfg(test)]
@@ -392,10 +539,64 @@ mod tests {
     }
 
     #[test]
+    fn the_image_goal_shares_samples_by_the_square_root_of_the_variance() {
+        // Two tiles, the second 100x noisier per sample, both at 16 spp.
+        let (pixels, samples) = ([256, 256], [16, 16]);
+        let errors = [1.0 / 16.0, 100.0 / 16.0];
+        let target = 0.5;
+        let threshold = image_goal_threshold(&errors, &samples, &pixels, 16, target);
+        // n_j = c sqrt(v_j): c = (1 + 10) / (2 * 0.5) = 11, so tile 0 wants
+        // 11 samples (it stops) and tile 1 110 (it goes on).
+        let c: f32 = 11.0;
+        assert!((threshold - 16.0 / (c * c)).abs() < 1e-6, "{threshold}");
+        assert!(errors[0] <= threshold && errors[1] > threshold);
+        // At its share the noisy tile stops too, and the image is at the
+        // target: (1/11 + 100/110) / 2 = 0.5.
+        let at_share = [1.0 / 11.0, 100.0 / 110.0];
+        let t = image_goal_threshold(
+            &[at_share[0], 0.999 * at_share[1]],
+            &[11, 110],
+            &pixels,
+            110,
+            target,
+        );
+        assert_eq!(t, f32::INFINITY);
+        let t = image_goal_threshold(
+            &at_share.map(|e| 1.01 * e),
+            &[11, 110],
+            &pixels,
+            110,
+            target,
+        );
+        assert!(
+            at_share[1] * 1.01 > t,
+            "just over the target the noisy tile goes on: {t}"
+        );
+        // No variance anywhere: nothing to sample.
+        assert_eq!(
+            image_goal_threshold(&[0.0, 0.0], &samples, &pixels, 16, 1e-9),
+            f32::INFINITY
+        );
+    }
+
+    #[test]
+    fn goals_parse_by_name() {
+        assert_eq!("image".parse::<AdaptiveGoal>(), Ok(AdaptiveGoal::Image));
+        assert_eq!("tiles".parse::<AdaptiveGoal>(), Ok(AdaptiveGoal::Tiles));
+        assert!(
+            "pixels"
+                .parse::<AdaptiveGoal>()
+                .unwrap_err()
+                .contains("`pixels`")
+        );
+    }
+
+    #[test]
     fn settings_are_checked() {
         let ok = AdaptiveSettings {
             noise_threshold: 1e-3,
             min_spp: 16,
+            goal: AdaptiveGoal::Tiles,
         };
         assert!(ok.validate().is_ok());
         for bad in [

@@ -67,6 +67,10 @@ pub struct RenderArgs {
     /// Samples every pixel takes before adaptive sampling may stop its tile.
     #[arg(long, requires = "noise_threshold", default_value_t = super::adaptive::DEFAULT_MIN_SPP)]
     pub min_spp: u32,
+    /// What the noise threshold bounds: `tiles` (every tile's estimate) or
+    /// `image` (the image's, with the fewest samples).
+    #[arg(long, requires = "noise_threshold", default_value = "tiles")]
+    pub adaptive_goal: super::adaptive::AdaptiveGoal,
     /// Sample BSDFs only: no next-event estimation (a reference for MIS).
     #[arg(long)]
     pub no_nee: bool,
@@ -170,6 +174,7 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
             let adaptive = super::AdaptiveSettings {
                 noise_threshold,
                 min_spp: args.min_spp,
+                goal: args.adaptive_goal,
             };
             adaptive
                 .validate()

@@ -643,7 +643,7 @@ impl RenderJob {
         self.elapsed = state.elapsed;
         match (&mut self.adaptive, &state.adaptive) {
             (Some(adaptive), Some(saved)) => {
-                let pixels = adaptive.resume(ctx, saved)?;
+                let pixels = adaptive.resume(ctx, saved, &state.film)?;
                 self.cover_pixels(pixels);
             }
             (None, None) => {}

@@ -383,6 +383,12 @@ fn check_limits(s: &JobSettings) -> Result<(), ApiError> {
             format!("must be 10..=60000, got {ms}"),
         );
     }
+    if s.noise_threshold.is_none() && s.adaptive_goal.is_some() {
+        return bad(
+            "adaptive_goal",
+            "applies to adaptive sampling only: set noise_threshold too".into(),
+        );
+    }
     match (s.noise_threshold, s.min_spp) {
         (None, Some(_)) => {
             return bad(
@@ -410,6 +416,7 @@ fn adaptive_settings(s: &JobSettings) -> Option<AdaptiveSettings> {
     s.noise_threshold.map(|noise_threshold| AdaptiveSettings {
         noise_threshold,
         min_spp: s.min_spp.unwrap_or(DEFAULT_MIN_SPP),
+        goal: s.adaptive_goal.unwrap_or_default(),
     })
 }
 

@@ -65,6 +65,12 @@ pub struct JobSettings {
     /// only with `noise_threshold`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub min_spp: Option<u32>,
+    /// What `noise_threshold` bounds: `tiles` (default: every tile's
+    /// estimate, even noise) or `image` (the image's estimated relMSE,
+    /// reached with the fewest samples).
+    #[schema(value_type = Option<String>, example = "image")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_goal: Option<crate::render::adaptive::AdaptiveGoal>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]

@@ -5,6 +5,7 @@
 use crate::common::{gpu, grand_mean, load, native, repo};
 use caustic::film::FilmSnapshot;
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
+use caustic::render::adaptive::AdaptiveGoal;
 use caustic::render::{AdaptiveSettings, AdaptiveStats, IntegratorKind, RenderSettings, render};
 use caustic::scene::Scene;
 
@@ -12,6 +13,7 @@ fn adaptive(noise_threshold: f32, min_spp: u32) -> Option<AdaptiveSettings> {
     Some(AdaptiveSettings {
         noise_threshold,
         min_spp,
+        goal: AdaptiveGoal::Tiles,
     })
 }
 
@@ -163,6 +165,60 @@ fn the_threshold_holds_and_the_mean_stays_unbiased() {
     );
     let (m, se) = grand_mean(&film);
     let (r, se_r) = grand_mean(&reference);
+    let z = (m - r) / (se * se + se_r * se_r).sqrt();
+    assert!(z.abs() < 4.0, "mean {m} against {r}: z = {z}");
+}
+
+/// With the image as the goal the threshold is the image's estimated
+/// relMSE, reached with fewer samples than the tiles' goal spends at the
+/// same threshold (which leaves every tile, and so the image, well under
+/// it), and the mean stays unbiased.
+#[test]
+fn the_image_goal_reaches_its_threshold_with_fewer_samples() {
+    let scene = load(&repo("scenes/cornell_lambert.json"));
+    let base = RenderSettings {
+        width: 48,
+        height: 48,
+        spp: 1024,
+        integrator: IntegratorKind::Wavefront,
+        seed: 5,
+        ..RenderSettings::default()
+    };
+    let threshold = 0.004;
+    let with_goal = |goal| RenderSettings {
+        adaptive: Some(AdaptiveSettings {
+            noise_threshold: threshold,
+            min_spp: 16,
+            goal,
+        }),
+        ..base.clone()
+    };
+    let (tiles_film, tiles) = render_with(&scene, with_goal(AdaptiveGoal::Tiles));
+    let (image_film, image) = render_with(&scene, with_goal(AdaptiveGoal::Image));
+    let (tiles, image) = (tiles.unwrap(), image.unwrap());
+    // The job ends once the image's estimate is at the threshold, not
+    // before it and not far under it.
+    let estimate = estimated_rel_mse(&image_film);
+    eprintln!(
+        "image goal: {estimate:.2e} with {} samples; tiles goal: {:.2e} with {}",
+        image.samples_spent,
+        estimated_rel_mse(&tiles_film),
+        tiles.samples_spent
+    );
+    assert!(
+        (0.8 * threshold as f64..=1.05 * threshold as f64).contains(&estimate),
+        "image goal: estimated relMSE {estimate}, threshold {threshold}: {image:?}"
+    );
+    assert!(
+        estimated_rel_mse(&tiles_film) < estimate,
+        "the tiles' goal over-converges the image: {tiles:?}"
+    );
+    assert!(
+        image.samples_spent < tiles.samples_spent,
+        "image goal {image:?} against tiles {tiles:?}"
+    );
+    let (m, se) = grand_mean(&image_film);
+    let (r, se_r) = grand_mean(&tiles_film);
     let z = (m - r) / (se * se + se_r * se_r).sqrt();
     assert!(z.abs() < 4.0, "mean {m} against {r}: z = {z}");
 }

@@ -179,7 +179,14 @@ pub fn spawn(
                 *status.devices.lock().unwrap() = pool.devices.clone();
             }
             tracing::info!(adapter = %ctx.adapter_name(), "render worker ready");
-            *status.adapter.lock().unwrap() = Some(ctx.adapter_name());
+            let adapter = match &pool {
+                Some(pool) => {
+                    let names: Vec<&str> = pool.devices.iter().map(|d| d.name.as_str()).collect();
+                    format!("{} devices: {}", names.len(), names.join("; "))
+                }
+                None => ctx.adapter_name(),
+            };
+            *status.adapter.lock().unwrap() = Some(adapter);
             let ctx = Arc::new(ctx);
             let denoiser = choose_denoiser(&ctx, config.oidn, &status);
             let denoiser_name = denoiser.as_ref().map(Denoiser::name);
