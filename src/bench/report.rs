@@ -205,11 +205,16 @@ pub(super) fn summary(report: &BenchReport) -> String {
         denoiser_tables(report, &mut md);
     }
     if !report.adaptive.is_empty() {
-        md.push_str(
-            "\nAdaptive sampling to the relMSE of a uniform render of max spp (the \
-             faster of two uniform runs interleaved with the adaptive ones; seconds of \
-             the fastest threshold that reached it):\n\n",
-        );
+        let goal = match report.adaptive[0].goal {
+            crate::render::adaptive::AdaptiveGoal::Tiles => "every tile's",
+            crate::render::adaptive::AdaptiveGoal::Image => "the image's",
+        };
+        md.push_str(&format!(
+            "\nAdaptive sampling (the threshold bounds {goal} estimated relMSE) to the \
+             relMSE of a uniform render of max spp (the faster of two uniform runs \
+             interleaved with the adaptive ones; seconds of the fastest threshold that \
+             reached it):\n\n",
+        ));
         adaptive_table(report).write(&mut md);
     }
     if !report.rays.is_empty() {
