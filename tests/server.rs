@@ -687,6 +687,34 @@ async fn twenty_viewers_and_four_jobs_all_complete() {
         openapi["paths"]["/api/v1/jobs/{id}/stream"].is_object(),
         "OpenAPI lists the stream"
     );
+    // Every schema the document refers to is in it.
+    fn refs(v: &Value, out: &mut Vec<String>) {
+        match v {
+            Value::Object(map) => {
+                for (k, v) in map {
+                    match (k.as_str(), v) {
+                        ("$ref", Value::String(r)) => out.push(r.clone()),
+                        _ => refs(v, out),
+                    }
+                }
+            }
+            Value::Array(items) => items.iter().for_each(|v| refs(v, out)),
+            _ => {}
+        }
+    }
+    let mut found = Vec::new();
+    refs(&openapi, &mut found);
+    assert!(
+        found.iter().any(|r| r.ends_with("/ConvergencePoint")),
+        "{found:?}"
+    );
+    for r in found {
+        let name = r.strip_prefix("#/components/schemas/").unwrap_or(&r);
+        assert!(
+            openapi["components"]["schemas"][name].is_object(),
+            "the OpenAPI document refers to {r}, which it lacks"
+        );
+    }
     server.stop().await.unwrap();
 }
 
@@ -797,6 +825,11 @@ async fn adaptive_jobs_report_their_tiles_and_bad_thresholds_are_refused() {
         (
             json!({"noise_threshold": 0.01, "min_spp": 1}),
             "settings.min_spp",
+        ),
+        (json!({"adaptive_goal": "image"}), "settings.adaptive_goal"),
+        (
+            json!({"noise_threshold": 0.01, "adaptive_goal": "pixels"}),
+            "settings.adaptive_goal",
         ),
     ] {
         let r = client

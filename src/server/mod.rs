@@ -182,6 +182,7 @@ impl App {
         JobInfo,
         JobSettings,
         JobState,
+        convergence::ConvergencePoint,
         inspect::PixelValue,
         error::ErrorBody,
         error::ErrorDetail
