@@ -296,7 +296,7 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
         .addr
         .unwrap_or_else(|| "127.0.0.1:8080".parse().expect("valid address"));
     let adapters = match &args.adapters {
-        Some(list) => caustic::gpu::context::parse_adapter_list(list)?,
+        Some(list) => caustic::render::parse_adapter_list(list)?,
         None => Vec::new(),
     };
     if args.cluster.is_some() && adapters.len() > 1 {

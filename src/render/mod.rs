@@ -22,6 +22,7 @@ pub mod rays;
 mod schedule;
 
 // What the layers above (CLI, server, cluster, bench) render with.
+pub use crate::gpu::context::parse_adapter_list;
 pub use crate::gpu::profiler::KernelTime;
 pub use crate::gpu::{AdapterChoice, GpuContext};
 pub use crate::integrator::{IntegratorKind, KernelTuning, WavefrontOptions};

@@ -9,7 +9,7 @@ mod spread;
 
 pub use spread::SpreadRender;
 
-use crate::layout::SceneLayout;
+use crate::render::SceneLayout;
 use crate::render::{AdapterChoice, GpuContext, RenderJob, RenderSettings};
 use crate::scene::Scene;
 use std::collections::VecDeque;
