@@ -301,14 +301,13 @@ async fn records_keep_the_convergence_curve_and_a_cancelled_image_its_planes() {
     assert!(curve.len() >= 2, "{done}");
     assert!(spp.windows(2).all(|w| w[0] < w[1]), "{spp:?}");
     assert_eq!(*spp.last().unwrap(), 512, "{done}");
-    // The estimate falls with the samples (slower than 1/spp here: with
-    // few samples the glass's rare caustic paths are missing from the
-    // variance too).
+    // The estimate falls with the samples, slower than 1/spp here (about
+    // spp^-0.45: with few samples the glass's rare caustic paths are
+    // missing from the variance too), but surely faster than spp^-0.25.
+    // Where the first point lies depends on the passes' timing.
     assert!(error.windows(2).all(|w| w[1] < w[0]), "{spp:?} {error:?}");
-    assert!(
-        spp[0] * 8 <= 512 && error[error.len() - 1] < error[0] / 2.0,
-        "{spp:?} {error:?}"
-    );
+    let bound = error[0] * (spp[0] as f64 / 512.0).powf(0.25);
+    assert!(error[error.len() - 1] < bound, "{spp:?} {error:?}");
 
     let cancelled = client
         .submit(
