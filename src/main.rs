@@ -304,7 +304,13 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
     }
     let adapter = match adapters.as_slice() {
         [one] => one.clone(),
-        _ => adapter.clone(),
+        [] => adapter.clone(),
+        _ => {
+            if *adapter != AdapterChoice::Auto {
+                tracing::warn!(%adapter, "--adapter is unused: --adapters names the devices");
+            }
+            adapter.clone()
+        }
     };
     let config = caustic::server::ServeConfig {
         adapters,

@@ -445,20 +445,14 @@ fn render_on_gpu(
         }
     };
     let job = &mut cache[index].1;
-    let (first, end) = request.samples;
-    let worker_error = |e: anyhow::Error| RenderError::Worker(format!("{e:#}"));
-    let non_finite_before = job.non_finite_samples();
-    job.begin_samples(ctx, first, end).map_err(worker_error)?;
-    while !job.finished() {
-        job.step(ctx).map_err(worker_error)?;
-    }
-    let non_finite = job.non_finite_samples() - non_finite_before;
+    let (film, non_finite) = job
+        .render_range(ctx, request.samples)
+        .map_err(|e| RenderError::Worker(format!("{e:#}")))?;
     if non_finite > 0 {
-        return Err(RenderError::Job(format!(
-            "the render produced {non_finite} non-finite samples (a numerical fault: the scene's values overflow, or a bug)"
+        return Err(RenderError::Job(crate::render::non_finite_error(
+            non_finite,
         )));
     }
-    let film = job.snapshot(ctx).map_err(worker_error)?;
     Ok(Accumulation {
         samples: request.samples,
         film,

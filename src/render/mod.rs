@@ -187,6 +187,14 @@ pub struct Resume {
     pub adaptive: Option<adaptive::AdaptiveResume>,
 }
 
+/// Why a render with `count` non-finite samples fails (they are dropped
+/// from the film, so the image would be biased without saying so).
+pub fn non_finite_error(count: u64) -> String {
+    format!(
+        "the render produced {count} non-finite samples (a numerical fault: the scene's values overflow, or a bug)"
+    )
+}
+
 /// A `Resume` whose film may still be on its way back from the GPU.
 pub struct PendingResume {
     film: FilmReadback,
@@ -667,6 +675,23 @@ impl RenderJob {
         self.schedule.rows_done = 0;
         self.schedule.spp_target = end;
         Ok(())
+    }
+
+    /// Renders samples [first, end) of every pixel on a cleared film (a
+    /// work unit of the cluster or of the device pool) and returns the
+    /// film with the non-finite samples the range dropped.
+    pub fn render_range(
+        &mut self,
+        ctx: &GpuContext,
+        (first, end): (u32, u32),
+    ) -> Result<(FilmSnapshot, u64)> {
+        let non_finite_before = self.non_finite_samples();
+        self.begin_samples(ctx, first, end)?;
+        while !self.finished() {
+            self.step(ctx)?;
+        }
+        let non_finite = self.non_finite_samples() - non_finite_before;
+        Ok((self.snapshot(ctx)?, non_finite))
     }
 
     /// The current mean image.

@@ -16,7 +16,7 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::Sender;
 use std::sync::{Arc, Condvar, Mutex, Weak};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// A job as the device threads share it: each uploads the scene once.
 pub struct SpreadScene {
@@ -82,8 +82,19 @@ pub struct DevicePool {
 /// device's does (the fault-injection hook of the multi-GPU tests).
 fn injected_loss(index: usize) -> Option<u64> {
     let spec = std::env::var("CAUSTIC_FAIL_DEVICE").ok()?;
-    let (device, units) = spec.split_once(':')?;
-    (device.trim().parse::<usize>().ok()? == index).then_some(units.trim().parse().ok()?)
+    let parsed = spec.split_once(':').and_then(|(device, units)| {
+        Some((
+            device.trim().parse::<usize>().ok()?,
+            units.trim().parse::<u64>().ok()?,
+        ))
+    });
+    match parsed {
+        Some((device, units)) => (device == index).then_some(units),
+        None => {
+            tracing::warn!(value = %spec, "CAUSTIC_FAIL_DEVICE is not INDEX:UNITS: ignored");
+            None
+        }
+    }
 }
 
 impl DevicePool {
@@ -265,19 +276,7 @@ fn render_unit(
         }
     };
     let job = &mut jobs[index].1;
-    let (first, end) = unit.samples;
-    let non_finite_before = job.non_finite_samples();
-    job.begin_samples(ctx, first, end)?;
-    while !job.finished() {
-        job.step(ctx)?;
-    }
-    let non_finite = job.non_finite_samples() - non_finite_before;
-    anyhow::ensure!(
-        non_finite == 0,
-        "the render produced {non_finite} non-finite samples (a numerical fault: the scene's values overflow, or a bug)"
-    );
-    Ok((job.snapshot(ctx)?, job.progress().integrator))
+    let (film, non_finite) = job.render_range(ctx, unit.samples)?;
+    anyhow::ensure!(non_finite == 0, crate::render::non_finite_error(non_finite));
+    Ok((film, job.progress().integrator))
 }
-
-/// How long the render thread waits for a unit's answer in one step.
-const STEP_WAIT: Duration = Duration::from_millis(20);

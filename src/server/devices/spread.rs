@@ -4,7 +4,7 @@
 //! the image does not depend on which device rendered what, and a
 //! checkpoint holds exactly samples [0, spp_done)).
 
-use super::{DevicePool, STEP_WAIT, SpreadScene, UnitOutcome, UnitRequest};
+use super::{DevicePool, SpreadScene, UnitOutcome, UnitRequest};
 use crate::cluster::merge::MergedFilm;
 use crate::film::FilmSnapshot;
 use crate::render::{IntegratorKind, Progress, RenderSettings, Resume};
@@ -17,6 +17,9 @@ use std::time::{Duration, Instant};
 /// Device time a unit aims at once the devices' speed is known: long
 /// against a unit's readback and merge, short against a job.
 const UNIT_SECONDS: f64 = 0.5;
+
+/// How long the render thread waits for a unit's answer in one step.
+const STEP_WAIT: Duration = Duration::from_millis(20);
 
 /// Units a job keeps in flight per live device (one rendering, one
 /// waiting, so a device never idles between units).

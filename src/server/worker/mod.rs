@@ -503,9 +503,7 @@ impl Worker {
         }
         let non_finite = active.render.non_finite_samples();
         if non_finite > 0 {
-            anyhow::bail!(
-                "the render produced {non_finite} non-finite samples (a numerical fault: the scene's values overflow, or a bug)"
-            );
+            anyhow::bail!(crate::render::non_finite_error(non_finite));
         }
         let finished = active.render.finished();
         let due = active
