@@ -199,8 +199,9 @@ fn the_image_goal_reaches_its_threshold_with_fewer_samples() {
     // The job ends once the image's estimate is at the threshold, not
     // before it and not far under it: checks come each time the samples
     // grew a fifth, so the last check lands between T / 1.2 and T (0.8 T
-    // leaves room for the estimate's own noise; 1.05 T for the image's
-    // estimate here being per channel where the check's is per tile).
+    // leaves room for the estimate's own noise; 1.05 T for this test's
+    // estimate dividing by each pixel's own mean where the check's takes
+    // the smaller of it and its neighbours').
     let estimate = estimated_rel_mse(&image_film);
     eprintln!(
         "image goal: {estimate:.2e} with {} samples; tiles goal: {:.2e} with {}",
