@@ -13,6 +13,7 @@ mod error;
 mod frame;
 mod inspect;
 mod jobs;
+mod limits;
 mod persist;
 mod remote;
 mod restore;
@@ -22,11 +23,11 @@ mod view;
 mod web;
 mod worker;
 
-pub use api::Limits;
 pub(crate) use api::{prepare, read_multipart};
 pub use connections::connection_limit;
 pub use error::ApiError;
 pub use jobs::{JobInfo, JobSettings, JobState};
+pub use limits::Limits;
 
 use crate::render::AdapterChoice;
 use axum::extract::{Path, Query, Request, State, WebSocketUpgrade};

@@ -3,9 +3,9 @@
 //! camera waits for that pass): the render thread only submits the film's
 //! copy; the checkpoint thread waits for it, saves it for a restart, adds
 //! the job's convergence point and hands it to the denoiser thread (Intel
-//! OIDN, else the a-trous filter on the GPU).
+//! OIDN, else the a-trous filter on the GPU: `choose_denoiser`).
 
-use super::{Active, Worker};
+use super::{Active, SessionStatus, Worker};
 use crate::denoise::{Atrous, AtrousSettings};
 use crate::render::{GpuContext, PendingResume, Resume};
 use crate::server::convergence::ConvergencePoint;
@@ -288,5 +288,36 @@ impl Worker {
         };
         self.checkpoints
             .send(CheckpointWork::Take(Box::new(checkpoint)), finished);
+    }
+}
+
+/// Intel OIDN where its library loads (a CPU filter, on the denoiser's
+/// thread), else the a-trous filter on the GPU.
+pub(super) fn choose_denoiser(
+    ctx: &Arc<GpuContext>,
+    oidn: bool,
+    status: &SessionStatus,
+) -> Option<Denoiser> {
+    let loaded = if oidn {
+        crate::denoise::oidn::Oidn::load()
+    } else {
+        Err(anyhow::anyhow!("disabled by --no-oidn"))
+    };
+    match loaded {
+        Ok(o) => {
+            *status.oidn.lock().unwrap() = Some(Ok(o.path().display().to_string()));
+            return Some(Denoiser::Oidn(Box::new(o)));
+        }
+        Err(e) => {
+            tracing::info!("Intel OIDN unavailable, using the a-trous filter: {e:#}");
+            *status.oidn.lock().unwrap() = Some(Err(format!("{e:#}")));
+        }
+    }
+    match Atrous::new(ctx) {
+        Ok(a) => Some(Denoiser::Atrous(ctx.clone(), a)),
+        Err(e) => {
+            tracing::warn!("no a-trous denoiser: {e:#}");
+            None
+        }
     }
 }

@@ -4,15 +4,14 @@
 //! robin); the rest wait in a bounded queue.
 
 use super::api::Prepared;
-use super::devices::{DevicePool, DeviceStatus, SpreadRender, SpreadScene};
+use super::devices::{DevicePool, DeviceStatus};
 use super::jobs::{Frame, Job, JobSettings, JobState, Registry};
 use super::persist;
-use super::remote::{ClusterRender, Remote};
+use super::remote::Remote;
 use super::source::Source;
 use crate::cluster::unit::RecordState;
-use crate::denoise::Atrous;
 use crate::render::{AdapterChoice, GpuContext, SceneLayout};
-use crate::render::{RenderJob, RenderSettings, Resume};
+use crate::render::{RenderSettings, Resume};
 use crate::scene::CameraSpec;
 use crate::scene::Scene;
 use std::collections::VecDeque;
@@ -24,9 +23,10 @@ use std::time::{Duration, Instant};
 
 mod denoising;
 mod frames;
+mod start;
 
 pub use denoising::Checkpoints;
-use denoising::{CheckpointThread, Denoiser};
+use denoising::{CheckpointThread, Denoiser, choose_denoiser};
 use frames::{publish, update_progress};
 
 /// A job ready to render: its scene is parsed and its BVH built.
@@ -209,33 +209,6 @@ pub fn spawn(
         .expect("spawning the render thread")
 }
 
-/// Intel OIDN where its library loads (a CPU filter, on the denoiser's
-/// thread), else the a-trous filter on the GPU.
-fn choose_denoiser(ctx: &Arc<GpuContext>, oidn: bool, status: &SessionStatus) -> Option<Denoiser> {
-    let loaded = if oidn {
-        crate::denoise::oidn::Oidn::load()
-    } else {
-        Err(anyhow::anyhow!("disabled by --no-oidn"))
-    };
-    match loaded {
-        Ok(o) => {
-            *status.oidn.lock().unwrap() = Some(Ok(o.path().display().to_string()));
-            return Some(Denoiser::Oidn(Box::new(o)));
-        }
-        Err(e) => {
-            tracing::info!("Intel OIDN unavailable, using the a-trous filter: {e:#}");
-            *status.oidn.lock().unwrap() = Some(Err(format!("{e:#}")));
-        }
-    }
-    match Atrous::new(ctx) {
-        Ok(a) => Some(Denoiser::Atrous(ctx.clone(), a)),
-        Err(e) => {
-            tracing::warn!("no a-trous denoiser: {e:#}");
-            None
-        }
-    }
-}
-
 /// Without a GPU every job fails at once, with the reason.
 fn fail_all(commands: Receiver<Command>, registry: &Registry, why: &str) {
     for command in commands {
@@ -365,106 +338,6 @@ impl Worker {
             save();
             saving.fetch_sub(1, Ordering::SeqCst);
         });
-    }
-
-    fn start_pending(&mut self) {
-        while self.running.len() < self.config.max_running {
-            let Some(s) = self.pending.pop_front() else {
-                return;
-            };
-            if s.job.state() == JobState::Cancelled {
-                continue;
-            }
-            self.registry.dequeue(&s.job.id());
-            let Submission {
-                job,
-                scene,
-                layout,
-                settings,
-                time_limit,
-                tile_size,
-                stream_interval,
-                checkpoints,
-                resume,
-                cluster,
-            } = *s;
-            let started = guarded(&job, "starting", || {
-                self.open_source(&job, scene, layout, settings, resume.as_ref(), cluster)
-            });
-            let Some(render) = started else {
-                continue;
-            };
-            let denoiser = self.denoiser.map(str::to_owned);
-            let integrator = render.progress().integrator;
-            job.update(
-                |i| {
-                    i.denoiser = denoiser;
-                    i.integrator = Some(integrator);
-                },
-                None,
-            );
-            job.set_state(JobState::Running, None);
-            self.running.push_back(Active {
-                job: job.clone(),
-                render,
-                time_limit,
-                tile_size,
-                stream_interval,
-                last_publish: None,
-                last_image: None,
-                seq: 0,
-                checkpoints,
-                final_denoised: None,
-                camera_moved: None,
-                first_view_frame: None,
-            });
-        }
-    }
-
-    /// What renders a job: the cluster, the device pool, or this device.
-    fn open_source(
-        &self,
-        job: &Job,
-        scene: Scene,
-        layout: SceneLayout,
-        settings: RenderSettings,
-        resume: Option<&Resume>,
-        cluster: Option<String>,
-    ) -> anyhow::Result<Source> {
-        if let Some(digest) = &cluster {
-            let remote =
-                self.config.remote.as_ref().ok_or_else(|| {
-                    anyhow::anyhow!("a cluster job on a server without --cluster")
-                })?;
-            let render =
-                ClusterRender::start(remote, &job.id(), digest, settings, &job.info().settings)?;
-            return Ok(Source::Cluster(Box::new(render)));
-        }
-        // Adaptive sampling's checks read the whole film of one device, and
-        // a checkpoint within a sample round resumes where it was taken.
-        let spreads = settings.adaptive.is_none()
-            && resume.is_none_or(|r| r.rows_done == 0 && r.adaptive.is_none());
-        if let Some(pool) = &self.pool
-            && spreads
-        {
-            let scene = SpreadScene {
-                job: job.id().to_string(),
-                scene,
-                layout,
-                settings,
-            };
-            let render = SpreadRender::start(pool.clone(), scene, resume)?;
-            if let Some(resume) = resume {
-                tracing::info!(job = %job.id(), spp = resume.spp_done, "resumed from its checkpoint over the device pool");
-            }
-            return Ok(Source::Spread(Box::new(render)));
-        }
-        let mut render = RenderJob::from_layout(&self.ctx, &scene, &layout, settings)?;
-        if let Some(resume) = resume {
-            render.resume(&self.ctx, resume)?;
-            tracing::info!(job = %job.id(), spp = resume.spp_done, rows = resume.rows_done, "resumed from its checkpoint");
-        }
-        Ok(Source::Local(Box::new(render)))
     }
 
     fn render_one_pass(&mut self) {
