@@ -7,7 +7,8 @@
 # (scripts/device/stage.sh). Then, on the device, with carry
 # [".whl/a"] for a first call, `mkdir -p /tmp/wheelparts && cp
 # .whl/a/mitsuba.part.aa /tmp/wheelparts/`, then on the still-warm machine
-# [".gl", ".dev/device/caustic.gz", ".whl/b"]: `bash scripts/device/run-mitsuba.sh`.
+# [".gl", ".dev/device/caustic.gz", ".dev/device/assets/meshes", ".whl/b"]:
+# `bash scripts/device/run-mitsuba.sh`.
 set -euo pipefail
 grep -qx '/.whl/' .git/info/exclude || echo /.whl/ >> .git/info/exclude
 rm -rf .whl && mkdir -p .whl
