@@ -120,9 +120,6 @@ struct BenchArgs {
     /// The adaptive renders' goal: `tiles` or `image` (render --adaptive-goal).
     #[arg(long, requires = "adaptive", default_value = "tiles")]
     adaptive_goal: caustic::render::adaptive::AdaptiveGoal,
-    /// The adaptive renders' error estimate: `variance` or `halves` (render --adaptive-estimate).
-    #[arg(long, requires = "adaptive", default_value = "variance")]
-    adaptive_estimate: caustic::render::adaptive::ErrorEstimate,
 }
 
 fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
@@ -139,7 +136,6 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
         auto: args.auto,
         adaptive: args.adaptive,
         adaptive_goal: args.adaptive_goal,
-        adaptive_estimate: args.adaptive_estimate,
         only: args.only,
     };
     caustic::bench::validate_assets(&options)?;

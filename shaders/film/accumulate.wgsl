@@ -3,9 +3,7 @@
 #import caustic::math::any_non_finite
 
 // Progressive accumulation, read back by src/film.rs: per pixel the running sum
-// of radiance (w = number of samples) and of its square (for variance; w =
-// the sum of the channel mean over the pixel's odd-numbered samples, the
-// second half that adaptive sampling's split-half estimate compares).
+// of radiance (w = number of samples) and of its square (for variance).
 const STAT_NON_FINITE: u32 = 0u;
 const STAT_RAYS: u32 = 1u;
 // The part of STAT_RAYS that were next-event estimation shadow rays.
@@ -30,8 +28,6 @@ struct Aov {
 struct PixelAccumulator {
     sum: vec3f,
     sum_sq: vec3f,
-    // The channel mean summed over the even- and odd-numbered samples added.
-    halves: vec2f,
     count: u32,
     non_finite: u32,
     albedo_depth: vec4f,
@@ -39,7 +35,7 @@ struct PixelAccumulator {
 }
 
 fn accumulator_new() -> PixelAccumulator {
-    return PixelAccumulator(vec3f(0.0), vec3f(0.0), vec2f(0.0), 0u, 0u, vec4f(0.0), vec3f(0.0));
+    return PixelAccumulator(vec3f(0.0), vec3f(0.0), 0u, 0u, vec4f(0.0), vec3f(0.0));
 }
 
 // A NaN or Inf sample is dropped and counted: one is a bug, and the tests fail on it.
@@ -50,8 +46,6 @@ fn accumulator_add(acc: ptr<function, PixelAccumulator>, radiance: vec3f, aov: A
     }
     (*acc).sum += radiance;
     (*acc).sum_sq += radiance * radiance;
-    let channel_mean = (radiance.x + radiance.y + radiance.z) / 3.0;
-    (*acc).halves += select(vec2f(channel_mean, 0.0), vec2f(0.0, channel_mean), ((*acc).count & 1u) == 1u);
     (*acc).count += 1u;
     (*acc).albedo_depth += vec4f(aov.albedo, aov.depth);
     (*acc).normal += aov.normal;
@@ -59,12 +53,8 @@ fn accumulator_add(acc: ptr<function, PixelAccumulator>, radiance: vec3f, aov: A
 
 // Adds a pixel's samples; `rays` and `shadow_rays` are counted once per invocation.
 fn film_commit(pixel: u32, acc: PixelAccumulator, rays: u32, shadow_rays: u32) {
-    let before = film_sum[pixel];
-    film_sum[pixel] = before + vec4f(acc.sum, f32(acc.count));
-    // The pixel's odd-numbered samples: the accumulator's odd ones after an
-    // even count, its even ones after an odd count.
-    let odd = select(acc.halves.y, acc.halves.x, (u32(before.w) & 1u) == 1u);
-    film_sum_sq[pixel] += vec4f(acc.sum_sq, odd);
+    film_sum[pixel] += vec4f(acc.sum, f32(acc.count));
+    film_sum_sq[pixel] += vec4f(acc.sum_sq, 0.0);
     film_aov[2u * pixel] += acc.albedo_depth;
     film_aov[2u * pixel + 1u] += vec4f(acc.normal, 0.0);
     if (acc.non_finite > 0u) {

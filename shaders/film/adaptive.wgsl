@@ -1,9 +1,7 @@
 // Adaptive sampling's check (src/render/adaptive.rs): each tile's estimated
 // relMSE from the film's per-pixel sums and sums of squares, then the list
 // of pixels of the tiles still above the noise threshold, tile by tile, for
-// the integrators' next passes (frame.wgsl's pass_pixel). Shader def
-// SPLIT_HALF estimates the error from the difference of the pixel's two
-// halves of samples instead of its sample variance.
+// the integrators' next passes (frame.wgsl's pass_pixel).
 
 // Tile side in pixels: ADAPTIVE_TILE in src/render/adaptive.rs.
 const TILE: u32 = 16u;
@@ -68,23 +66,10 @@ fn pixel_error(x: u32, y: u32) -> f32 {
         return 3.4e38;
     }
     let mean = s.xyz / n;
-    let value = min(mean, neighbour_mean(x, y));
-#ifdef SPLIT_HALF
-    // The odd-numbered samples (film_sum_sq.w, a channel mean's sum: the
-    // film's b = floor(n / 2) of them) against the even ones (a = n - b):
-    // E[(mean_a - mean_b)^2] = var (1/a + 1/b), so var / n is that square
-    // times a b / n^2. One degree of freedom per pixel; a tile averages 256.
-    let b = floor(n / 2.0);
-    let a = n - b;
-    let odd_sum = film_sum_sq[p].w;
-    let difference = ((s.x + s.y + s.z) / 3.0 - odd_sum) / a - odd_sum / b;
-    let channel_value = (value.x + value.y + value.z) / 3.0;
-    return difference * difference * a * b / (n * n) / (channel_value * channel_value + REL_MSE_EPSILON);
-#else
     let variance = max((film_sum_sq[p].xyz - n * mean * mean) / (n - 1.0), vec3f(0.0));
+    let value = min(mean, neighbour_mean(x, y));
     let e = variance / n / (value * value + vec3f(REL_MSE_EPSILON));
     return (e.x + e.y + e.z) / 3.0;
-#endif
 }
 
 fn tile_extent(tile: u32) -> vec4u {

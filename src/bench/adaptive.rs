@@ -72,7 +72,6 @@ pub struct AdaptiveAttempt {
 pub struct AdaptiveResult {
     pub scene: String,
     pub goal: crate::render::adaptive::AdaptiveGoal,
-    pub estimate: crate::render::adaptive::ErrorEstimate,
     pub integrator: crate::render::IntegratorKind,
     /// The uniform render's relMSE against the reference.
     pub target_rel_mse: f64,
@@ -141,7 +140,6 @@ pub(super) fn adaptive_study(
                 noise_threshold: threshold,
                 min_spp,
                 goal: options.adaptive_goal,
-                estimate: options.adaptive_estimate,
             }),
             ..settings(options, integrator, 1, 5)
         };
@@ -176,7 +174,6 @@ pub(super) fn adaptive_study(
     Ok(AdaptiveResult {
         scene: measured.name.clone(),
         goal: options.adaptive_goal,
-        estimate: options.adaptive_estimate,
         integrator,
         target_rel_mse: target,
         uniform_seconds,

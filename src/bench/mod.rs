@@ -62,8 +62,6 @@ pub struct BenchOptions {
     pub adaptive: bool,
     /// What the adaptive renders' threshold bounds.
     pub adaptive_goal: crate::render::adaptive::AdaptiveGoal,
-    /// How the adaptive renders estimate a pixel's error.
-    pub adaptive_estimate: crate::render::adaptive::ErrorEstimate,
     /// Only the scenes whose names contain one of these (all when empty).
     pub only: Vec<String>,
 }

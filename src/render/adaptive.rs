@@ -15,7 +15,7 @@ use super::GpuContext;
 use crate::film::Film;
 use crate::gpu::bindings::{bind_buffers, storage_entry, uniform_entry};
 use crate::gpu::readback::read_buffers;
-use crate::gpu::shaders::{ADAPTIVE_TILES, ShaderDef, compute_pipeline};
+use crate::gpu::shaders::{ADAPTIVE_TILES, compute_pipeline};
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
 
@@ -32,7 +32,6 @@ pub struct AdaptiveSettings {
     /// Samples every pixel takes first.
     pub min_spp: u32,
     pub goal: AdaptiveGoal,
-    pub estimate: ErrorEstimate,
 }
 
 /// What the noise threshold bounds.
@@ -56,29 +55,6 @@ impl std::str::FromStr for AdaptiveGoal {
             "tiles" => Ok(AdaptiveGoal::Tiles),
             "image" => Ok(AdaptiveGoal::Image),
             other => Err(format!("expected `tiles` or `image`, got `{other}`")),
-        }
-    }
-}
-
-/// How a pixel's error is estimated from its samples.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ErrorEstimate {
-    /// From the sample variance of each channel.
-    #[default]
-    Variance,
-    /// From the difference of the means of the pixel's two halves of
-    /// samples (odd- and even-numbered), as Cycles estimates it.
-    Halves,
-}
-
-impl std::str::FromStr for ErrorEstimate {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "variance" => Ok(ErrorEstimate::Variance),
-            "halves" => Ok(ErrorEstimate::Halves),
-            other => Err(format!("expected `variance` or `halves`, got `{other}`")),
         }
     }
 }
@@ -254,12 +230,8 @@ impl AdaptiveSampler {
                 bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
-        let defs: &[ShaderDef] = match settings.estimate {
-            ErrorEstimate::Variance => &[],
-            ErrorEstimate::Halves => &[ShaderDef::Flag("SPLIT_HALF")],
-        };
         let pipeline = |entry: &str| {
-            compute_pipeline(&ctx.device, &ADAPTIVE_TILES, defs, entry, &pipeline_layout)
+            compute_pipeline(&ctx.device, &ADAPTIVE_TILES, &[], entry, &pipeline_layout)
         };
         let mut sampler = AdaptiveSampler {
             settings,
@@ -608,21 +580,6 @@ mod tests {
     }
 
     #[test]
-    fn estimates_parse_by_name() {
-        assert_eq!("halves".parse::<ErrorEstimate>(), Ok(ErrorEstimate::Halves));
-        assert_eq!(
-            "variance".parse::<ErrorEstimate>(),
-            Ok(ErrorEstimate::Variance)
-        );
-        assert!(
-            "mad"
-                .parse::<ErrorEstimate>()
-                .unwrap_err()
-                .contains("`mad`")
-        );
-    }
-
-    #[test]
     fn goals_parse_by_name() {
         assert_eq!("image".parse::<AdaptiveGoal>(), Ok(AdaptiveGoal::Image));
         assert_eq!("tiles".parse::<AdaptiveGoal>(), Ok(AdaptiveGoal::Tiles));
@@ -640,7 +597,6 @@ mod tests {
             noise_threshold: 1e-3,
             min_spp: 16,
             goal: AdaptiveGoal::Tiles,
-            estimate: ErrorEstimate::Variance,
         };
         assert!(ok.validate().is_ok());
         for bad in [

@@ -74,10 +74,6 @@ pub struct RenderArgs {
     /// `image` (the image's, with the fewest samples).
     #[arg(long, requires = "noise_threshold", default_value = "tiles")]
     pub adaptive_goal: super::adaptive::AdaptiveGoal,
-    /// How adaptive sampling estimates a pixel's error: `variance` (its
-    /// sample variance) or `halves` (the difference of its two halves of samples).
-    #[arg(long, requires = "noise_threshold", default_value = "variance")]
-    pub adaptive_estimate: super::adaptive::ErrorEstimate,
     /// Sample BSDFs only: no next-event estimation (a reference for MIS).
     #[arg(long)]
     pub no_nee: bool,
@@ -183,7 +179,6 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
                 noise_threshold,
                 min_spp: args.min_spp,
                 goal: args.adaptive_goal,
-                estimate: args.adaptive_estimate,
             };
             adaptive
                 .validate()

@@ -116,7 +116,6 @@ fn adaptive_settings(s: &JobSettings) -> Option<AdaptiveSettings> {
         noise_threshold,
         min_spp: s.min_spp.unwrap_or(DEFAULT_MIN_SPP),
         goal: s.adaptive_goal.unwrap_or_default(),
-        estimate: Default::default(),
     })
 }
 

@@ -5,7 +5,7 @@
 use crate::common::{gpu, grand_mean, load, native, repo};
 use caustic::film::FilmSnapshot;
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
-use caustic::render::adaptive::{AdaptiveGoal, ErrorEstimate};
+use caustic::render::adaptive::AdaptiveGoal;
 use caustic::render::{AdaptiveSettings, AdaptiveStats, IntegratorKind, RenderSettings, render};
 use caustic::scene::Scene;
 
@@ -14,7 +14,6 @@ fn adaptive(noise_threshold: f32, min_spp: u32) -> Option<AdaptiveSettings> {
         noise_threshold,
         min_spp,
         goal: AdaptiveGoal::Tiles,
-        estimate: ErrorEstimate::Variance,
     })
 }
 
@@ -191,7 +190,6 @@ fn the_image_goal_reaches_its_threshold_with_fewer_samples() {
             noise_threshold: threshold,
             min_spp: 16,
             goal,
-            estimate: ErrorEstimate::Variance,
         }),
         ..base.clone()
     };
@@ -240,87 +238,4 @@ fn estimated_rel_mse(film: &FilmSnapshot) -> f64 {
         }
     }
     sum / (3.0 * mean.pixels.len() as f64)
-}
-
-/// The film's sum of squares keeps in w the channel mean summed over each
-/// pixel's odd-numbered samples (the split-half estimate's second half):
-/// renders of 1..=5 spp of one seed share their first samples, so sample k
-/// is the difference of the k+1 and k spp films. Passes of several samples
-/// put a pass's first sample at an odd position too.
-#[test]
-fn the_film_sums_each_pixels_odd_numbered_samples() {
-    let scene = load(&repo("scenes/cornell_box.json"));
-    for integrator in [IntegratorKind::Megakernel, IntegratorKind::Wavefront] {
-        let film = |spp| {
-            let ctx = gpu();
-            let settings = RenderSettings {
-                width: 16,
-                height: 16,
-                spp,
-                integrator,
-                seed: 3,
-                ..RenderSettings::default()
-            };
-            render(&ctx, &scene, settings).unwrap_or_else(|e| panic!("{e:#}"))
-        };
-        let films: Vec<FilmSnapshot> = (0..=5)
-            .map(|spp| match spp {
-                0 => FilmSnapshot {
-                    sum: vec![[0.0; 4]; 256],
-                    ..film(1).0
-                },
-                _ => film(spp).0,
-            })
-            .collect();
-        let (last, stats) = film(5);
-        assert!(stats.passes > 1, "{integrator:?}: one pass of 5 samples");
-        let channel_mean =
-            |f: &FilmSnapshot, p: usize| (f.sum[p][0] + f.sum[p][1] + f.sum[p][2]) / 3.0;
-        for p in 0..256 {
-            let odd: f32 = [1, 3]
-                .iter()
-                .map(|&k| channel_mean(&films[k + 1], p) - channel_mean(&films[k], p))
-                .sum();
-            let kept = last.sum_sq[p][3];
-            assert!(
-                (kept - odd).abs() <= 1e-4 * (1.0 + odd.abs()),
-                "{integrator:?} pixel {p}: {kept} kept, {odd} from the films"
-            );
-        }
-    }
-}
-
-/// Both error estimates measure the same thing on a grey scene (the halves
-/// compare the channel mean, the variance each channel): with a threshold
-/// no tile reaches, the image's estimated relMSE at the last check agrees
-/// between the sample variance and the two halves, whose one degree of
-/// freedom per pixel, averaged over the 1024 noisy pixels, leaves about 5%
-/// noise.
-#[test]
-fn the_split_half_estimate_agrees_with_the_variance() {
-    let scene = half_constant_half_noisy();
-    let estimate_with = |estimate| {
-        let settings = RenderSettings {
-            width: 64,
-            height: 32,
-            spp: 64,
-            integrator: IntegratorKind::Wavefront,
-            seed: 9,
-            adaptive: Some(AdaptiveSettings {
-                noise_threshold: 1e-12,
-                min_spp: 16,
-                goal: AdaptiveGoal::Tiles,
-                estimate,
-            }),
-            ..RenderSettings::default()
-        };
-        render_with(&scene, settings).1.unwrap().estimated_rel_mse
-    };
-    let variance = estimate_with(ErrorEstimate::Variance);
-    let halves = estimate_with(ErrorEstimate::Halves);
-    assert!(variance > 0.0, "the noisy half has an estimate");
-    assert!(
-        (halves / variance - 1.0).abs() < 0.2,
-        "halves {halves:.3e} against variance {variance:.3e}"
-    );
 }
