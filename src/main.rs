@@ -120,6 +120,9 @@ struct BenchArgs {
     /// The adaptive renders' goal: `tiles` or `image` (render --adaptive-goal).
     #[arg(long, requires = "adaptive", default_value = "tiles")]
     adaptive_goal: caustic::render::adaptive::AdaptiveGoal,
+    /// The adaptive renders' tile side: 16 or 8 (render --adaptive-tile).
+    #[arg(long, requires = "adaptive", default_value_t = caustic::render::adaptive::DEFAULT_TILE)]
+    adaptive_tile: u32,
 }
 
 fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
@@ -136,6 +139,7 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
         auto: args.auto,
         adaptive: args.adaptive,
         adaptive_goal: args.adaptive_goal,
+        adaptive_tile: args.adaptive_tile,
         only: args.only,
     };
     caustic::bench::validate_assets(&options)?;

@@ -831,6 +831,15 @@ async fn adaptive_jobs_report_their_tiles_and_bad_thresholds_are_refused() {
             json!({"noise_threshold": 0.01, "adaptive_goal": "pixels"}),
             "settings.adaptive_goal",
         ),
+        (json!({"adaptive_tile": 8}), "settings.adaptive_tile"),
+        (
+            json!({"noise_threshold": 0.01, "adaptive_tile": 12}),
+            "settings.adaptive_tile",
+        ),
+        (
+            json!({"noise_threshold": 0.01, "adaptive_tile": -8}),
+            "settings.adaptive_tile",
+        ),
     ] {
         let r = client
             .post_json(json!({"scene": small_scene(), "settings": settings}))

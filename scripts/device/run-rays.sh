@@ -55,7 +55,7 @@ for k, v in r.items():
     print(*k, " / ".join(v))
 PY
 left=$((560 - SECONDS))
-[ $left -gt 30 ] && timeout $left $B --adapter gpu bench --assets $D/assets --suite full --size 1024 \
+[ $left -gt 30 ] && timeout $left $B --adapter gpu bench --assets $D/assets --suite full --size 512 \
     --max-spp 64 --reference-spp 256 --only metal_rough_spheres,bunny,showcase -o /tmp/ab > $OUT/ablations.log 2>&1
 echo "ablations rc $? at $SECONDS"
 cp /tmp/ab/summary.md $OUT/ablations-summary.md 2> /dev/null && grep -i "wavefront" /tmp/ab/summary.md | head -40

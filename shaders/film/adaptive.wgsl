@@ -3,8 +3,9 @@
 // of pixels of the tiles still above the noise threshold, tile by tile, for
 // the integrators' next passes (frame.wgsl's pass_pixel).
 
-// Tile side in pixels: ADAPTIVE_TILE in src/render/adaptive.rs.
-const TILE: u32 = 16u;
+// Tile side in pixels: shader def ADAPTIVE_TILE (AdaptiveSettings::tile).
+const TILE: u32 = #{ADAPTIVE_TILE}u;
+const TILE_PIXELS: u32 = TILE * TILE;
 // The relMSE's epsilon (REL_MSE_EPSILON in src/metrics.rs): dark pixels
 // count their absolute error, as the bench's relMSE does.
 const REL_MSE_EPSILON: f32 = 1e-2;
@@ -33,7 +34,7 @@ struct TileParams {
 @group(0) @binding(5) var<storage, read_write> listed: array<u32, 2>;
 @group(0) @binding(6) var<storage, read_write> active_pixels: array<u32>;
 
-var<workgroup> partial: array<f32, 256>;
+var<workgroup> partial: array<f32, TILE_PIXELS>;
 
 fn pixel_mean(p: u32) -> vec3f {
     let s = film_sum[p];
@@ -79,7 +80,7 @@ fn tile_extent(tile: u32) -> vec4u {
 }
 
 // One workgroup per tile: the mean of its pixels' estimates.
-@compute @workgroup_size(16, 16, 1)
+@compute @workgroup_size(TILE, TILE, 1)
 fn tile_errors(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_index) lid: u32, @builtin(local_invocation_id) local: vec3u) {
     let tile = group.y * params.tiles_x + group.x;
     let t = tile_extent(tile);
@@ -89,7 +90,7 @@ fn tile_errors(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_in
     }
     partial[lid] = e;
     workgroupBarrier();
-    for (var stride = 128u; stride > 0u; stride /= 2u) {
+    for (var stride = TILE_PIXELS / 2u; stride > 0u; stride /= 2u) {
         if (lid < stride) {
             partial[lid] += partial[lid + stride];
         }
@@ -100,29 +101,61 @@ fn tile_errors(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_in
     }
 }
 
-// One thread: the tiles above the threshold in order, and where each one's
-// pixels start in the list.
-@compute @workgroup_size(1, 1, 1)
-fn list_tiles() {
+// One workgroup: the tiles above the threshold in order, and where each
+// one's pixels start in the list. Each thread takes a run of consecutive
+// tiles; a prefix sum of the runs' pixels places them.
+const LIST_THREADS: u32 = 256u;
+var<workgroup> run_pixels: array<u32, LIST_THREADS>;
+var<workgroup> run_tiles: array<u32, LIST_THREADS>;
+
+@compute @workgroup_size(LIST_THREADS, 1, 1)
+fn list_tiles(@builtin(local_invocation_index) lid: u32) {
+    let tiles = params.tiles_x * params.tiles_y;
+    let per_thread = (tiles + LIST_THREADS - 1u) / LIST_THREADS;
+    let first = min(lid * per_thread, tiles);
+    let end = min(first + per_thread, tiles);
     var pixels = 0u;
-    var tiles = 0u;
-    for (var tile = 0u; tile < params.tiles_x * params.tiles_y; tile++) {
+    var count = 0u;
+    for (var tile = first; tile < end; tile++) {
         if (tile_error[tile] > params.threshold) {
             let t = tile_extent(tile);
-            tile_base[tile] = pixels;
             pixels += t.z * t.w;
-            tiles += 1u;
+            count += 1u;
+        }
+    }
+    run_pixels[lid] = pixels;
+    run_tiles[lid] = count;
+    workgroupBarrier();
+    // Hillis and Steele's inclusive scan of the runs' pixels and tiles.
+    for (var step = 1u; step < LIST_THREADS; step <<= 1u) {
+        var earlier = vec2u(0u);
+        if (lid >= step) {
+            earlier = vec2u(run_pixels[lid - step], run_tiles[lid - step]);
+        }
+        workgroupBarrier();
+        run_pixels[lid] += earlier.x;
+        run_tiles[lid] += earlier.y;
+        workgroupBarrier();
+    }
+    var base = run_pixels[lid] - pixels;
+    for (var tile = first; tile < end; tile++) {
+        if (tile_error[tile] > params.threshold) {
+            let t = tile_extent(tile);
+            tile_base[tile] = base;
+            base += t.z * t.w;
         } else {
             tile_base[tile] = NOT_LISTED;
         }
     }
-    listed[0] = pixels;
-    listed[1] = tiles;
+    if (lid == LIST_THREADS - 1u) {
+        listed[0] = run_pixels[lid];
+        listed[1] = run_tiles[lid];
+    }
 }
 
-// One thread per pixel of the image (16x16 workgroups, one per tile): a
+// One thread per pixel of the image (a workgroup per tile): a
 // listed tile's pixels, row by row within it.
-@compute @workgroup_size(16, 16, 1)
+@compute @workgroup_size(TILE, TILE, 1)
 fn list_pixels(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_id) local: vec3u) {
     let tile = group.y * params.tiles_x + group.x;
     let base = tile_base[tile];

@@ -72,6 +72,7 @@ pub struct AdaptiveAttempt {
 pub struct AdaptiveResult {
     pub scene: String,
     pub goal: crate::render::adaptive::AdaptiveGoal,
+    pub tile: u32,
     pub integrator: crate::render::IntegratorKind,
     /// The uniform render's relMSE against the reference.
     pub target_rel_mse: f64,
@@ -140,6 +141,7 @@ pub(super) fn adaptive_study(
                 noise_threshold: threshold,
                 min_spp,
                 goal: options.adaptive_goal,
+                tile: options.adaptive_tile,
             }),
             ..settings(options, integrator, 1, 5)
         };
@@ -174,6 +176,7 @@ pub(super) fn adaptive_study(
     Ok(AdaptiveResult {
         scene: measured.name.clone(),
         goal: options.adaptive_goal,
+        tile: options.adaptive_tile,
         integrator,
         target_rel_mse: target,
         uniform_seconds,

@@ -62,6 +62,8 @@ pub struct BenchOptions {
     pub adaptive: bool,
     /// What the adaptive renders' threshold bounds.
     pub adaptive_goal: crate::render::adaptive::AdaptiveGoal,
+    /// The adaptive renders' tile side.
+    pub adaptive_tile: u32,
     /// Only the scenes whose names contain one of these (all when empty).
     pub only: Vec<String>,
 }

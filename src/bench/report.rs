@@ -209,8 +209,10 @@ pub(super) fn summary(report: &BenchReport) -> String {
             crate::render::adaptive::AdaptiveGoal::Tiles => "every tile's",
             crate::render::adaptive::AdaptiveGoal::Image => "the image's",
         };
+        let tile = report.adaptive[0].tile;
         md.push_str(&format!(
-            "\nAdaptive sampling (the threshold bounds {goal} estimated relMSE) to the \
+            "\nAdaptive sampling (tiles of {tile}x{tile} pixels; the threshold bounds {goal} \
+             estimated relMSE) to the \
              relMSE of a uniform render of max spp (the faster of two uniform runs \
              interleaved with the adaptive ones; seconds of the fastest threshold that \
              reached it):\n\n",

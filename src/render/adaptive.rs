@@ -1,4 +1,4 @@
-//! Adaptive sampling: after `min_spp`, tiles of ADAPTIVE_TILE² pixels whose
+//! Adaptive sampling: after `min_spp`, tiles of `tile`² pixels whose
 //! estimated relMSE is at or below the noise threshold stop taking samples.
 //! A check (shaders/film/adaptive.wgsl) estimates every tile's error from
 //! the film's per-pixel sums and sums of squares and lists the pixels of the
@@ -15,14 +15,22 @@ use super::GpuContext;
 use crate::film::Film;
 use crate::gpu::bindings::{bind_buffers, storage_entry, uniform_entry};
 use crate::gpu::readback::read_buffers;
-use crate::gpu::shaders::{ADAPTIVE_TILES, compute_pipeline};
+use crate::gpu::shaders::{ADAPTIVE_TILES, ShaderDef, compute_pipeline};
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
 
-/// Tile side in pixels (`TILE` in the shader).
-pub const ADAPTIVE_TILE: u32 = 16;
+/// Tile side in pixels (`TILE` in the shader), unless set; 8 is the other
+/// side offered (docs/benchmarks.md, "Adaptive sampling": smaller tiles
+/// save more samples and stop more lucky ones early).
+pub const DEFAULT_TILE: u32 = 16;
+/// The tile sides offered: a check's workgroup is one tile.
+pub const TILE_SIDES: [u32; 2] = [8, 16];
 /// Samples every pixel takes before its tile may stop, unless set.
 pub const DEFAULT_MIN_SPP: u32 = 16;
+
+fn tile_defs(side: u32) -> [ShaderDef; 1] {
+    [ShaderDef::UInt("ADAPTIVE_TILE", side)]
+}
 
 /// The noise threshold and when it starts to apply.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,6 +40,8 @@ pub struct AdaptiveSettings {
     /// Samples every pixel takes first.
     pub min_spp: u32,
     pub goal: AdaptiveGoal,
+    /// Tile side in pixels (TILE_SIDES).
+    pub tile: u32,
 }
 
 /// What the noise threshold bounds.
@@ -71,6 +81,12 @@ impl AdaptiveSettings {
             return Err(format!(
                 "min_spp must be at least 2 (a variance needs two samples), got {}",
                 self.min_spp
+            ));
+        }
+        if !TILE_SIDES.contains(&self.tile) {
+            return Err(format!(
+                "adaptive_tile must be one of {TILE_SIDES:?} pixels, got {}",
+                self.tile
             ));
         }
         Ok(())
@@ -168,8 +184,8 @@ impl AdaptiveSampler {
     pub fn new(ctx: &GpuContext, film: &Film, settings: AdaptiveSettings) -> Result<Self> {
         let (width, height) = (film.width, film.height);
         let (tiles_x, tiles_y) = (
-            width.div_ceil(ADAPTIVE_TILE),
-            height.div_ceil(ADAPTIVE_TILE),
+            width.div_ceil(settings.tile),
+            height.div_ceil(settings.tile),
         );
         let tiles = (tiles_x * tiles_y) as u64;
         let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
@@ -230,8 +246,9 @@ impl AdaptiveSampler {
                 bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
+        let defs = tile_defs(settings.tile);
         let pipeline = |entry: &str| {
-            compute_pipeline(&ctx.device, &ADAPTIVE_TILES, &[], entry, &pipeline_layout)
+            compute_pipeline(&ctx.device, &ADAPTIVE_TILES, &defs, entry, &pipeline_layout)
         };
         let mut sampler = AdaptiveSampler {
             settings,
@@ -254,8 +271,9 @@ impl AdaptiveSampler {
             last_check_spp: 0,
             tile_pixels: (0..tiles as u32)
                 .map(|t| {
-                    let w = ADAPTIVE_TILE.min(width - (t % tiles_x) * ADAPTIVE_TILE);
-                    let h = ADAPTIVE_TILE.min(height - (t / tiles_x) * ADAPTIVE_TILE);
+                    let side = settings.tile;
+                    let w = side.min(width - (t % tiles_x) * side);
+                    let h = side.min(height - (t / tiles_x) * side);
                     w * h
                 })
                 .collect(),
@@ -318,7 +336,8 @@ impl AdaptiveSampler {
         self.tile_samples = vec![u32::MAX; self.tile_pixels.len()];
         for (i, s) in film.sum.iter().enumerate() {
             let (x, y) = (i as u32 % self.width, i as u32 / self.width);
-            let tile = ((y / ADAPTIVE_TILE) * self.tiles_x + x / ADAPTIVE_TILE) as usize;
+            let side = self.settings.tile;
+            let tile = ((y / side) * self.tiles_x + x / side) as usize;
             self.tile_samples[tile] = self.tile_samples[tile].min(s[3] as u32);
         }
         self.last_check_spp = self.tile_samples.iter().copied().max().unwrap_or(0);
@@ -351,7 +370,7 @@ impl AdaptiveSampler {
             }
         }
         ActiveTiles {
-            tile: ADAPTIVE_TILE,
+            tile: self.settings.tile,
             tiles_x: self.tiles_x,
             tiles_y: self.tiles_y,
             bits,
@@ -524,7 +543,7 @@ mod tests {
 
     #[test]
     fn params_and_constants_match_the_shader() {
-        let wgsl = crate::gpu::reflect::Reflected::compose(&ADAPTIVE_TILES, &[]);
+        let wgsl = crate::gpu::reflect::Reflected::compose(&ADAPTIVE_TILES, &tile_defs(8));
         assert_eq!(
             wgsl.struct_layout(None, "TileParams"),
             crate::rust_layout!(GpuTileParams {
@@ -535,7 +554,7 @@ mod tests {
                 threshold,
             })
         );
-        wgsl.assert_constants(None, &[("TILE", ADAPTIVE_TILE as u64)]);
+        wgsl.assert_constants(None, &[("TILE", 8)]);
     }
 
     #[test]
@@ -597,8 +616,10 @@ mod tests {
             noise_threshold: 1e-3,
             min_spp: 16,
             goal: AdaptiveGoal::Tiles,
+            tile: DEFAULT_TILE,
         };
         assert!(ok.validate().is_ok());
+        assert!(AdaptiveSettings { tile: 8, ..ok }.validate().is_ok());
         for bad in [
             AdaptiveSettings {
                 noise_threshold: 0.0,
@@ -609,6 +630,8 @@ mod tests {
                 ..ok
             },
             AdaptiveSettings { min_spp: 1, ..ok },
+            AdaptiveSettings { tile: 12, ..ok },
+            AdaptiveSettings { tile: 32, ..ok },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }

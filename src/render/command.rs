@@ -74,6 +74,9 @@ pub struct RenderArgs {
     /// `image` (the image's, with the fewest samples).
     #[arg(long, requires = "noise_threshold", default_value = "tiles")]
     pub adaptive_goal: super::adaptive::AdaptiveGoal,
+    /// Adaptive sampling's tile side in pixels: 16 or 8 (more samples saved, more lucky tiles stopped early).
+    #[arg(long, requires = "noise_threshold", default_value_t = super::adaptive::DEFAULT_TILE)]
+    pub adaptive_tile: u32,
     /// Sample BSDFs only: no next-event estimation (a reference for MIS).
     #[arg(long)]
     pub no_nee: bool,
@@ -179,10 +182,11 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
                 noise_threshold,
                 min_spp: args.min_spp,
                 goal: args.adaptive_goal,
+                tile: args.adaptive_tile,
             };
-            adaptive
-                .validate()
-                .map_err(|e| anyhow::anyhow!("--noise-threshold / --min-spp: {e}"))?;
+            adaptive.validate().map_err(|e| {
+                anyhow::anyhow!("--noise-threshold / --min-spp / --adaptive-tile: {e}")
+            })?;
             Some(adaptive)
         }
         None => None,

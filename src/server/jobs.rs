@@ -71,6 +71,12 @@ pub struct JobSettings {
     #[schema(value_type = Option<String>, example = "image")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive_goal: Option<crate::render::adaptive::AdaptiveGoal>,
+    /// Tile side of adaptive sampling in pixels: 16 (default) or 8 (saves
+    /// more samples, and stops more tiles early on lucky samples: a slight
+    /// dark bias in heavy-tailed scenes; docs/benchmarks.md).
+    #[schema(example = 16)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_tile: Option<u32>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]

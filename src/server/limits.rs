@@ -4,7 +4,7 @@
 
 use super::error::ApiError;
 use super::jobs::JobSettings;
-use crate::render::adaptive::DEFAULT_MIN_SPP;
+use crate::render::adaptive::{DEFAULT_MIN_SPP, DEFAULT_TILE};
 use crate::render::{AdaptiveSettings, RenderSettings};
 
 /// The longest `time_limit_s` accepted: 30 days.
@@ -82,11 +82,17 @@ pub(super) fn check_settings(s: &JobSettings) -> Result<(), ApiError> {
             format!("must be 10..=60000, got {ms}"),
         );
     }
-    if s.noise_threshold.is_none() && s.adaptive_goal.is_some() {
-        return bad(
-            "adaptive_goal",
-            "applies to adaptive sampling only: set noise_threshold too".into(),
-        );
+    if s.noise_threshold.is_none() {
+        let adaptive_only = [
+            ("adaptive_goal", s.adaptive_goal.is_some()),
+            ("adaptive_tile", s.adaptive_tile.is_some()),
+        ];
+        if let Some((field, _)) = adaptive_only.into_iter().find(|(_, set)| *set) {
+            return bad(
+                field,
+                "applies to adaptive sampling only: set noise_threshold too".into(),
+            );
+        }
     }
     match (s.noise_threshold, s.min_spp) {
         (None, Some(_)) => {
@@ -97,11 +103,10 @@ pub(super) fn check_settings(s: &JobSettings) -> Result<(), ApiError> {
         }
         (Some(_), _) => {
             if let Err(e) = adaptive_settings(s).expect("set").validate() {
-                let field = if e.starts_with("min_spp") {
-                    "min_spp"
-                } else {
-                    "noise_threshold"
-                };
+                let field = ["min_spp", "adaptive_tile"]
+                    .into_iter()
+                    .find(|f| e.starts_with(f))
+                    .unwrap_or("noise_threshold");
                 return bad(field, e);
             }
         }
@@ -116,6 +121,7 @@ fn adaptive_settings(s: &JobSettings) -> Option<AdaptiveSettings> {
         noise_threshold,
         min_spp: s.min_spp.unwrap_or(DEFAULT_MIN_SPP),
         goal: s.adaptive_goal.unwrap_or_default(),
+        tile: s.adaptive_tile.unwrap_or(DEFAULT_TILE),
     })
 }
 

@@ -5,7 +5,7 @@
 use crate::common::{gpu, grand_mean, load, native, repo};
 use caustic::film::FilmSnapshot;
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
-use caustic::render::adaptive::AdaptiveGoal;
+use caustic::render::adaptive::{AdaptiveGoal, DEFAULT_TILE};
 use caustic::render::{AdaptiveSettings, AdaptiveStats, IntegratorKind, RenderSettings, render};
 use caustic::scene::Scene;
 
@@ -14,6 +14,7 @@ fn adaptive(noise_threshold: f32, min_spp: u32) -> Option<AdaptiveSettings> {
         noise_threshold,
         min_spp,
         goal: AdaptiveGoal::Tiles,
+        tile: DEFAULT_TILE,
     })
 }
 
@@ -52,13 +53,21 @@ fn half_constant_half_noisy() -> Scene {
 #[test]
 fn converged_tiles_stop_at_min_spp_and_noisy_ones_go_on() {
     let scene = half_constant_half_noisy();
-    for integrator in [IntegratorKind::Megakernel, IntegratorKind::Wavefront] {
+    let cases = [
+        (IntegratorKind::Megakernel, DEFAULT_TILE),
+        (IntegratorKind::Wavefront, DEFAULT_TILE),
+        (IntegratorKind::Wavefront, 8),
+    ];
+    for (integrator, tile) in cases {
         let settings = RenderSettings {
             width: 64,
             height: 32,
             spp: 64,
             integrator,
-            adaptive: adaptive(1e-9, 8),
+            adaptive: Some(AdaptiveSettings {
+                tile,
+                ..adaptive(1e-9, 8).unwrap()
+            }),
             ..RenderSettings::default()
         };
         let (film, stats) = render_with(&scene, settings);
@@ -82,11 +91,12 @@ fn converged_tiles_stop_at_min_spp_and_noisy_ones_go_on() {
         // The constant half is what it emits, sample for sample.
         let mean = film.mean();
         assert!((mean.pixels[5 * 64 + 3][1] - 1.0).abs() < 1e-6);
-        assert_eq!(stats.tiles, 8);
-        // The two left columns of tiles stopped, at least the right two did not.
+        let tiles = (64 / tile) * (32 / tile);
+        assert_eq!(stats.tiles, tiles, "{tile}x{tile} tiles");
+        // The left half's tiles stopped, at least the right quarter's did not.
         assert!(
-            stats.active_tiles <= 4 && stats.active_tiles >= 2,
-            "{stats:?}"
+            stats.active_tiles <= tiles / 2 && stats.active_tiles >= tiles / 4,
+            "{integrator:?}, {tile}x{tile}: {stats:?}"
         );
         let uniform = 64 * 32 * 64;
         assert!(stats.samples_spent < uniform, "{stats:?}");
@@ -190,6 +200,7 @@ fn the_image_goal_reaches_its_threshold_with_fewer_samples() {
             noise_threshold: threshold,
             min_spp: 16,
             goal,
+            tile: DEFAULT_TILE,
         }),
         ..base.clone()
     };
