@@ -53,13 +53,6 @@ fn ray_box(o: vec3f, inv_d: vec3f, bmin: vec3f, bmax: vec3f, t_max: f32) -> f32 
     return select(F32_MAX, t_enter, t_enter <= t_exit);
 }
 
-// The tracing thread's local invocation index (WORKGROUP_STACK's slot).
-var<private> traversal_lane: u32;
-
-fn set_traversal_lane(lane: u32) {
-    traversal_lane = lane;
-}
-
 // Whether the ray being traced is a camera ray, which alone misses
 // single-sided surfaces from behind (trace_closest sets it).
 var<private> tracing_camera_ray: bool;
@@ -314,36 +307,6 @@ fn four_children(ray: GridRay, meta4: u32, lo: vec3u, hi: vec3u) -> u32 {
     return bits.x | bits.y | bits.z | bits.w;
 }
 
-// Shader def WORKGROUP_STACK (KernelTuning::workgroup_stack) keeps the
-// first SHARED_STACK entries of each thread's wide-traversal stack in
-// workgroup memory, interleaved by thread (STACK_THREADS per workgroup),
-// and the deeper ones in the thread's own array. Every entry point that
-// traces calls `set_traversal_lane` with its local invocation index first.
-#ifdef WORKGROUP_STACK
-const STACK_THREADS: u32 = #{STACK_THREADS}u;
-const SHARED_STACK: u32 = 8u;
-var<workgroup> shared_stack: array<vec2u, STACK_THREADS * SHARED_STACK>;
-#endif
-
-fn stack_put(stack: ptr<function, array<vec2u, WIDE_STACK_SIZE>>, i: u32, entry: vec2u) {
-#ifdef WORKGROUP_STACK
-    if (i < SHARED_STACK) {
-        shared_stack[i * STACK_THREADS + traversal_lane] = entry;
-        return;
-    }
-#endif
-    (*stack)[i] = entry;
-}
-
-fn stack_get(stack: ptr<function, array<vec2u, WIDE_STACK_SIZE>>, i: u32) -> vec2u {
-#ifdef WORKGROUP_STACK
-    if (i < SHARED_STACK) {
-        return shared_stack[i * STACK_THREADS + traversal_lane];
-    }
-#endif
-    return (*stack)[i];
-}
-
 fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
     var hit = Hit(t_max, NO_HIT, vec2f(0.0), NO_INSTANCE);
     // The ray in the frame of the tree being walked (as in `traverse`).
@@ -369,14 +332,14 @@ fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> H
                 // of the node group wait on the stack below the way back.
                 if (sp + 3u <= WIDE_STACK_SIZE) {
                     if ((nodes.y & 0xff000000u) != 0u) {
-                        stack_put(&stack, sp, nodes);
+                        stack[sp] = nodes;
                         sp++;
                     }
                     if (prims.y != 0u) {
-                        stack_put(&stack, sp, prims);
+                        stack[sp] = prims;
                         sp++;
                     }
-                    stack_put(&stack, sp, vec2u(BACK_TO_TOP_LEVEL, 0u));
+                    stack[sp] = vec2u(BACK_TO_TOP_LEVEL, 0u);
                     sp++;
                     let m = prim_affine(prim);
                     o = affine_point(m, o_world);
@@ -400,7 +363,7 @@ fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> H
             let group = nodes;
             nodes.y &= ~(1u << bit);
             if ((nodes.y & 0xff000000u) != 0u && sp < WIDE_STACK_SIZE) {
-                stack_put(&stack, sp, nodes);
+                stack[sp] = nodes;
                 sp++;
             }
             // Children are stored in slot order: count the internal ones before it.
@@ -416,7 +379,7 @@ fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> H
                 break;
             }
             sp--;
-            let group = stack_get(&stack, sp);
+            let group = stack[sp];
 #ifdef INSTANCES
             if (group.x == BACK_TO_TOP_LEVEL) {
                 o = o_world;

@@ -9,14 +9,12 @@
 #import caustic::film::{accumulator_new, accumulator_add, film_commit}
 #import caustic::frame::{frame, pass_pixel, NO_PIXEL}
 #import caustic::path::{path_start, path_trace}
-#import caustic::bvh::set_traversal_lane
 
 var<private> rays_traced: u32;
 var<private> shadow_rays_traced: u32;
 
 @compute @workgroup_size(#{TILE_WIDTH}, #{TILE_HEIGHT}, 1)
-fn render(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
-    set_traversal_lane(lid);
+fn render(@builtin(global_invocation_id) id: vec3u) {
 #ifdef ADAPTIVE
     if (id.x >= frame.width || id.y >= frame.band_rows) {
         return;

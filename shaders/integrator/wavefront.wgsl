@@ -24,7 +24,7 @@
 #import caustic::rng::{Rng, rng_init, next_2d}
 #import caustic::scene::{materials, prim_info}
 #import caustic::material::{Material, MAT_DIFFUSE, MAT_GLTF_PBR}
-#import caustic::bvh::{Hit, trace_closest, trace_occluded, scene_box, set_traversal_lane, NO_HIT}
+#import caustic::bvh::{Hit, trace_closest, trace_occluded, scene_box, NO_HIT}
 #import caustic::geometry::ray_key::{ray_key, RAY_KEY_BINS}
 #import caustic::surface::{hit_material, surface_at}
 #import caustic::shading::material_at
@@ -333,7 +333,6 @@ fn extend_path(i: u32) -> u32 {
 // Closest hits of the queued rays; hits go to their material's shade queue.
 @compute @workgroup_size(GROUP, 1, 1)
 fn extend(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
-    set_traversal_lane(lid);
     extend_queue(ray_queue(ctrl(CTRL_PARITY)), id.x, lid);
 }
 
@@ -341,7 +340,6 @@ fn extend(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_in
 // (free until shade fills it with the next bounce's rays).
 @compute @workgroup_size(GROUP, 1, 1)
 fn extend_reordered(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
-    set_traversal_lane(lid);
     extend_queue(ray_queue(1u - ctrl(CTRL_PARITY)), id.x, lid);
 }
 
@@ -545,7 +543,6 @@ fn finish_path(i: u32) {
 
 @compute @workgroup_size(GROUP, 1, 1)
 fn finish(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
-    set_traversal_lane(lid);
     let k = id.x;
 #ifdef NO_COMPACTION
     if (k < ctrl(CTRL_WAVE_PATHS) && (bitcast<u32>(state[slot(F_RADIANCE, k)].w) & FLAG_ALIVE) != 0u) {
@@ -564,8 +561,7 @@ fn finish(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_in
 
 // Shadow rays: an unblocked one adds its contribution.
 @compute @workgroup_size(GROUP, 1, 1)
-fn connect(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
-    set_traversal_lane(lid);
+fn connect(@builtin(global_invocation_id) id: vec3u) {
     let k = id.x;
     if (k >= ctrl(CTRL_SHADOW)) {
         return;

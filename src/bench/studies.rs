@@ -257,21 +257,6 @@ pub(super) fn tuning_sweep(
         })
         .collect();
     all.extend(ablate(ctx, name, scene, reference, spp, variants)?);
-    let stack = KernelTuning {
-        workgroup_stack: true,
-        ..d
-    };
-    let variants = vec![
-        (
-            "megakernel, workgroup stack".to_string(),
-            tuned(IntegratorKind::Megakernel, stack),
-        ),
-        (
-            "wavefront, workgroup stack".to_string(),
-            tuned(IntegratorKind::Wavefront, stack),
-        ),
-    ];
-    all.extend(ablate(ctx, name, scene, reference, spp, variants)?);
     Ok(all)
 }
 

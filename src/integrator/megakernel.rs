@@ -29,7 +29,6 @@ impl Megakernel {
             ShaderDef::UInt("TILE_WIDTH", tile[0]),
             ShaderDef::UInt("TILE_HEIGHT", tile[1]),
         ]);
-        defs.extend(setup.tuning.stack_defs(ctx, tile[0] * tile[1])?);
         let key = PipelineKey::new(&MEGAKERNEL, &defs, "render", "megakernel");
         let pipeline = ctx.pipelines.get_or_create(key, || {
             let layout = ctx.layouts.pipeline_layout(&ctx.device, "megakernel", &[]);

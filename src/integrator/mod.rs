@@ -73,37 +73,13 @@ pub struct KernelVariant {
     pub adaptive: bool,
 }
 
-/// Workgroup sizes and where the traversal stack lives (the benchmark's
-/// tuning sweeps them).
+/// Workgroup sizes (the benchmark's tuning sweeps them).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct KernelTuning {
     /// Pixels per megakernel workgroup (width, height).
     pub megakernel_tile: [u32; 2],
     /// Paths per workgroup of the wavefront's per-path kernels.
     pub wavefront_group: u32,
-    /// The top of the wide traversal's stack in workgroup memory (shader
-    /// def WORKGROUP_STACK, shaders/bvh.wgsl) instead of each thread's own.
-    pub workgroup_stack: bool,
-}
-
-impl KernelTuning {
-    /// The traversal stack's defs for kernels of `threads` per workgroup.
-    pub fn stack_defs(&self, ctx: &GpuContext, threads: u32) -> Result<Vec<ShaderDef>> {
-        if !self.workgroup_stack {
-            return Ok(Vec::new());
-        }
-        // SHARED_STACK entries of a vec2u per thread (shaders/bvh.wgsl).
-        let bytes = threads * 8 * 8;
-        let offered = ctx.limits.max_compute_workgroup_storage_size;
-        anyhow::ensure!(
-            bytes + 2048 <= offered,
-            "a workgroup stack for {threads} threads takes {bytes} bytes of the adapter's {offered} of workgroup memory"
-        );
-        Ok(vec![
-            ShaderDef::Flag("WORKGROUP_STACK"),
-            ShaderDef::UInt("STACK_THREADS", threads),
-        ])
-    }
 }
 
 impl Default for KernelTuning {
@@ -111,7 +87,6 @@ impl Default for KernelTuning {
         KernelTuning {
             megakernel_tile: [8, 8],
             wavefront_group: 64,
-            workgroup_stack: false,
         }
     }
 }

@@ -248,7 +248,6 @@ impl Wavefront {
                 .pipeline_layout(device, "wavefront prepare", &[&prepare_layout]);
         let mut defs = setup.variant.shader_defs();
         defs.push(ShaderDef::UInt("WAVEFRONT_GROUP", group));
-        defs.extend(setup.tuning.stack_defs(ctx, group)?);
         if options.material_sorting {
             defs.push(ShaderDef::Flag("SORT_MATERIALS"));
         }

@@ -3,8 +3,8 @@
 
 use crate::common::{gpu, render_checked, settings};
 use caustic::layout::{BvhWidth, Instancing, LayoutOptions};
+use caustic::render::RenderSettings;
 use caustic::render::rays;
-use caustic::render::{IntegratorKind, KernelTuning, RenderSettings};
 use caustic::scene::{Bsdf, Camera, Environment, Material, Mesh, Scene, SceneSettings, Shape};
 use glam::{DMat4, DVec3, Vec3};
 
@@ -118,33 +118,6 @@ fn wide_and_binary_bvhs_render_the_same_image() {
         "{differing} of {} pixels differ",
         binary.pixels.len()
     );
-}
-
-/// The wide traversal's stack in workgroup memory (KernelTuning::
-/// workgroup_stack) walks the same nodes in the same order as the thread's
-/// own array: both integrators make the same image of the soup, whose
-/// overlapping boxes push stacks past the 8 entries kept in workgroup memory.
-#[test]
-fn the_workgroup_stack_traces_the_same_paths() {
-    let scene = triangle_soup();
-    for integrator in [IntegratorKind::Megakernel, IntegratorKind::Wavefront] {
-        let render = |workgroup_stack| {
-            let (film, _) = render_checked(
-                &scene,
-                RenderSettings {
-                    integrator,
-                    tuning: KernelTuning {
-                        workgroup_stack,
-                        ..KernelTuning::default()
-                    },
-                    ..settings(48, 48, 4)
-                },
-            );
-            film.mean()
-        };
-        let (own, shared) = (render(false), render(true));
-        assert_eq!(own.pixels, shared.pixels, "{integrator:?}");
-    }
 }
 
 /// Both layouts (and the two-level one) see the same primary hits, and
