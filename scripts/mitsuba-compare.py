@@ -103,6 +103,9 @@ def main():
     for pair in a.pairs:
         scene_path, _, reference = pair.partition("=")
         name = os.path.splitext(os.path.basename(scene_path))[0]
+        if name == "scene":
+            # The bench's generated scenes are DIR/NAME/scene.json.
+            name = os.path.basename(os.path.dirname(os.path.abspath(scene_path)))
         folder = os.path.join(a.output, name)
         size = ["--width", str(a.size), "--height", str(a.size)]
         run([a.caustic, "export-mitsuba", scene_path, *size, "--max-depth", str(a.max_depth), "-o", folder])
