@@ -4,8 +4,9 @@
 # materials, the Cornell box and MetalRoughSpheresNoTextures (1.04M
 # triangles): the wavefront with and without --ray-reordering, and each
 # integrator on the wide and the binary BVH (the tree per integrator); then
-# the bench's ablations of the wavefront (bounce Mrays/s with and without
-# reordering). Staged by scripts/device/stage.sh; carry [".gl", ".dev/device"].
+# the bench's scheduling ablations, which it runs on materials (the
+# wavefront with and without reordering: seconds, bounce Mrays/s, kernel
+# times). Staged by scripts/device/stage.sh; carry [".gl", ".dev/device"].
 # RAYS_SPP (256) sets the renders' samples. $OUT gets renders.txt and the
 # bench's summary.
 set -u
@@ -56,6 +57,6 @@ for k, v in r.items():
 PY
 left=$((560 - SECONDS))
 [ $left -gt 30 ] && timeout $left $B --adapter gpu bench --assets $D/assets --suite full --size 512 \
-    --max-spp 64 --reference-spp 256 --only metal_rough_spheres,bunny,showcase -o /tmp/ab > $OUT/ablations.log 2>&1
+    --max-spp 64 --reference-spp 256 --only materials -o /tmp/ab > $OUT/ablations.log 2>&1
 echo "ablations rc $? at $SECONDS"
 cp /tmp/ab/summary.md $OUT/ablations-summary.md 2> /dev/null && grep -i "wavefront" /tmp/ab/summary.md | head -40
