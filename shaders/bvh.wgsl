@@ -263,17 +263,12 @@ fn intersect_wide_node(node: u32, o: vec3f, inv_d: vec3f, t_max: f32, oct_inv4: 
     let planes_x = bvh_nodes[base + 2u];
     let planes_y = bvh_nodes[base + 3u];
     let planes_z = bvh_nodes[base + 4u];
-    // The ray is moved into the node's quantisation grid.
-    let scale = grid_scale(head);
+    // Child plane q lies at p + q 2^(e - 127): the ray is moved into that grid.
+    let scale = bitcast<vec3f>(vec3u(extractBits(head.w, 0u, 8u), extractBits(head.w, 8u, 8u), extractBits(head.w, 16u, 8u)) << vec3u(23u));
     let ray = GridRay(scale * inv_d, (bitcast<vec3f>(head.xyz) - o) * inv_d, inv_d < vec3f(0.0), t_max, oct_inv4);
     let low = four_children(ray, links.z, vec3u(planes_x.x, planes_y.x, planes_z.x), vec3u(planes_x.z, planes_y.z, planes_z.z));
     let high = four_children(ray, links.w, vec3u(planes_x.y, planes_y.y, planes_z.y), vec3u(planes_x.w, planes_y.w, planes_z.w));
     return low | high;
-}
-
-// Child plane q of a node lies at p + q 2^(e - 127) per axis: the 2^(e - 127).
-fn grid_scale(head: vec4u) -> vec3f {
-    return bitcast<vec3f>(vec3u(extractBits(head.w, 0u, 8u), extractBits(head.w, 8u, 8u), extractBits(head.w, 16u, 8u)) << vec3u(23u));
 }
 
 // The ray in a node's quantisation grid: t = q inv_d + o per axis.
@@ -411,23 +406,4 @@ fn trace_closest(o: vec3f, d: vec3f, t_max: f32, from_camera: bool) -> Hit {
 fn trace_occluded(o: vec3f, d: vec3f, t_max: f32) -> bool {
     tracing_camera_ray = false;
     return traverse(o, d, t_max, true).prim != NO_HIT;
-}
-
-// The top-level tree's box, which holds every primitive (the root's
-// quantisation grid in a wide tree).
-struct SceneBox {
-    lo: vec3f,
-    hi: vec3f,
-}
-
-fn scene_box() -> SceneBox {
-#ifdef WIDE_BVH
-    let head = bvh_nodes[0];
-    let scale = grid_scale(head);
-    let lo = bitcast<vec3f>(head.xyz);
-    return SceneBox(lo, lo + 255.0 * scale);
-#else
-    let root = bvh_nodes[0];
-    return SceneBox(root.bmin, root.bmax);
-#endif
 }

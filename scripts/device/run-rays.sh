@@ -1,12 +1,10 @@
 #!/bin/bash
-# Runs on the device machine: issue 23's incoherent rays and trees. Whole
-# 1920x1080 renders, two rounds interleaved, of the bench's generated scenes,
-# materials, the Cornell box and MetalRoughSpheresNoTextures (1.04M
-# triangles): the wavefront with and without --ray-reordering, and each
-# integrator on the wide and the binary BVH (the tree per integrator); then
-# the bench's scheduling ablations, which it runs on materials (the
-# wavefront with and without reordering: seconds, bounce Mrays/s, kernel
-# times). Staged by scripts/device/stage.sh; carry [".gl", ".dev/device"].
+# Runs on the device machine: issue 23's trees. Whole 1920x1080 renders, two
+# rounds interleaved, of the bench's generated scenes, materials, the Cornell
+# box and MetalRoughSpheresNoTextures (1.04M triangles): each integrator on
+# the wide and the binary BVH (the tree per integrator); then the bench's
+# scheduling ablations, which it runs on materials. (Ray reordering, which
+# this script also measured, was reverted after it: docs/benchmarks.md.) Staged by scripts/device/stage.sh; carry [".gl", ".dev/device"].
 # RAYS_SPP (256) sets the renders' samples. $OUT gets renders.txt and the
 # bench's summary.
 set -u
@@ -30,28 +28,27 @@ $B --adapter gpu render ${scene[showcase]} --width 1920 --height 1080 --spp $SPP
 : > $OUT/renders.txt
 for round in 1 2; do
     for s in showcase metal_rough_spheres bunny materials hdri_spheres cornell_box; do
-        for config in "wavefront wide" "wavefront wide --ray-reordering" "megakernel wide" \
-            "megakernel binary" "wavefront binary" "wavefront binary --ray-reordering"; do
+        for config in "wavefront wide" "megakernel wide" "megakernel binary" "wavefront binary"; do
             [ $SECONDS -lt 420 ] || break 3
             set -- $config
             t=$($B --adapter gpu render ${scene[$s]} --width 1920 --height 1080 --spp $SPP \
-                --integrator $1 --bvh $2 ${3:-} -o /tmp/x.png 2> /dev/null | tr -d '\n')
-            echo "$round $s $1 $2 ${3:-plain} $t" >> $OUT/renders.txt
+                --integrator $1 --bvh $2 -o /tmp/x.png 2> /dev/null | tr -d '\n')
+            echo "$round $s $1 $2 $t" >> $OUT/renders.txt
         done
     done
 done
 echo "renders end $SECONDS"
-# scene, integrator, BVH, reordering: seconds and Mrays/s of each run.
+# scene, integrator, BVH: seconds and Mrays/s of each run.
 python3 - $OUT/renders.txt <<'PY'
 import json, sys, collections
 r = collections.defaultdict(list)
 for line in open(sys.argv[1]):
-    _, s, i, b, o, j = line.split(" ", 5)
+    _, s, i, b, j = line.split(" ", 4)
     try:
         d = json.loads(j)
     except ValueError:
         continue
-    r[(s, i, b, o)].append(f"{d['seconds']:.3f} s {d['mrays_per_second']:.0f} Mrays/s")
+    r[(s, i, b)].append(f"{d['seconds']:.3f} s {d['mrays_per_second']:.0f} Mrays/s")
 for k, v in r.items():
     print(*k, " / ".join(v))
 PY

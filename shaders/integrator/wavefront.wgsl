@@ -8,8 +8,6 @@
 //
 //   begin_wave, generate,
 //   (extend, prepare_shade, shade per class, prepare_next, connect) per bounce,
-//   the extend after the first bounce preceded, with ray reordering, by
-//   (count_ray_keys, offset_ray_keys, scatter_ray_keys) and reading their queue,
 //   finish (the few paths left after `tail_bounce` bounces), accumulate
 //
 // The per-vertex work is integrator/path.wgsl's, shared with the megakernel,
@@ -24,8 +22,7 @@
 #import caustic::rng::{Rng, rng_init, next_2d}
 #import caustic::scene::{materials, prim_info}
 #import caustic::material::{Material, MAT_DIFFUSE, MAT_GLTF_PBR}
-#import caustic::bvh::{Hit, trace_closest, trace_occluded, scene_box, NO_HIT}
-#import caustic::geometry::ray_key::{ray_key, RAY_KEY_BINS}
+#import caustic::bvh::{Hit, trace_closest, trace_occluded, NO_HIT}
 #import caustic::surface::{hit_material, surface_at}
 #import caustic::shading::material_at
 #import caustic::film::{Aov, accumulator_new, accumulator_add, film_commit, film_count_rays}
@@ -81,11 +78,10 @@ const FLAG_ALIVE: u32 = 0x10000u;
 const FLAG_AOV_OPEN: u32 = 0x20000u;
 
 // Queues: rays to extend (two, swapped every bounce), one per material class,
-// shadow rays, the ray keys of ray reordering.
+// shadow rays.
 const Q_RAYS: u32 = 0u;
 const Q_SHADE: u32 = 2u;
 const Q_SHADOW: u32 = 5u;
-const Q_RAY_KEYS: u32 = 6u;
 const CLASS_DIFFUSE: u32 = 0u;
 const CLASS_SPECULAR: u32 = 1u;
 const CLASS_PBR: u32 = 2u;
@@ -112,10 +108,6 @@ const CTRL_BOUNCE: u32 = 13u;
 // Paths extended at bounce b, summed over waves: LIVE_PER_BOUNCE + b.
 const CTRL_LIVE_PER_BOUNCE: u32 = 16u;
 const LIVE_BOUNCES: u32 = 64u;
-// Ray reordering's RAY_KEY_BINS counts (zero between sorts), then as many
-// next positions.
-const CTRL_KEY_COUNTS: u32 = 80u;
-const CTRL_KEY_NEXT: u32 = CTRL_KEY_COUNTS + RAY_KEY_BINS;
 
 fn slot(field: u32, path: u32) -> u32 {
     return field * wave.pool + path;
@@ -333,17 +325,7 @@ fn extend_path(i: u32) -> u32 {
 // Closest hits of the queued rays; hits go to their material's shade queue.
 @compute @workgroup_size(GROUP, 1, 1)
 fn extend(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
-    extend_queue(ray_queue(ctrl(CTRL_PARITY)), id.x, lid);
-}
-
-// The same for the rays scatter_ray_keys sorted into the other ray queue
-// (free until shade fills it with the next bounce's rays).
-@compute @workgroup_size(GROUP, 1, 1)
-fn extend_reordered(@builtin(global_invocation_id) id: vec3u, @builtin(local_invocation_index) lid: u32) {
-    extend_queue(ray_queue(1u - ctrl(CTRL_PARITY)), id.x, lid);
-}
-
-fn extend_queue(rays: u32, k: u32, lid: u32) {
+    let k = id.x;
     var list = NO_LIST;
     var i = 0u;
 #ifdef NO_COMPACTION
@@ -353,7 +335,7 @@ fn extend_queue(rays: u32, k: u32, lid: u32) {
     }
 #else
     if (k < ctrl(CTRL_RAYS_IN)) {
-        i = queues[rays + k];
+        i = queues[ray_queue(ctrl(CTRL_PARITY)) + k];
         list = extend_path(i);
     }
 #endif
@@ -369,68 +351,6 @@ fn extend_queue(rays: u32, k: u32, lid: u32) {
     if (list != NO_LIST) {
         queues[(Q_SHADE + list) * wave.pool + local_bases[list] + local] = i;
     }
-}
-
-// Ray reordering: a counting sort of the queued rays by ray_key, in three
-// dispatches. Each ray's key, and a count per key.
-@compute @workgroup_size(GROUP, 1, 1)
-fn count_ray_keys(@builtin(global_invocation_id) id: vec3u) {
-    let k = id.x;
-    if (k >= ctrl(CTRL_RAYS_IN)) {
-        return;
-    }
-    let i = queues[ray_queue(ctrl(CTRL_PARITY)) + k];
-    let box = scene_box();
-    let key = ray_key(state[slot(F_ORIGIN, i)].xyz, state[slot(F_DIRECTION, i)].xyz, box.lo, box.hi);
-    queues[Q_RAY_KEYS * wave.pool + k] = key;
-    atomicAdd(&control[CTRL_KEY_COUNTS + key], 1u);
-}
-
-// One workgroup: each key's first position (the exclusive prefix sum of the
-// counts), leaving the counts zero for the next sort.
-const SCAN_THREADS: u32 = 256u;
-const BINS_PER_THREAD: u32 = RAY_KEY_BINS / SCAN_THREADS;
-var<workgroup> scan_sums: array<u32, SCAN_THREADS>;
-
-@compute @workgroup_size(SCAN_THREADS, 1, 1)
-fn offset_ray_keys(@builtin(local_invocation_index) lid: u32) {
-    let first = lid * BINS_PER_THREAD;
-    var sum = 0u;
-    for (var b = 0u; b < BINS_PER_THREAD; b++) {
-        sum += ctrl(CTRL_KEY_COUNTS + first + b);
-    }
-    scan_sums[lid] = sum;
-    workgroupBarrier();
-    // Hillis and Steele's inclusive scan of the threads' sums.
-    for (var step = 1u; step < SCAN_THREADS; step <<= 1u) {
-        var earlier = 0u;
-        if (lid >= step) {
-            earlier = scan_sums[lid - step];
-        }
-        workgroupBarrier();
-        scan_sums[lid] += earlier;
-        workgroupBarrier();
-    }
-    var next = scan_sums[lid] - sum;
-    for (var b = 0u; b < BINS_PER_THREAD; b++) {
-        let bin = first + b;
-        let count = ctrl(CTRL_KEY_COUNTS + bin);
-        atomicStore(&control[CTRL_KEY_NEXT + bin], next);
-        atomicStore(&control[CTRL_KEY_COUNTS + bin], 0u);
-        next += count;
-    }
-}
-
-// Each ray to its key's next position in the other ray queue.
-@compute @workgroup_size(GROUP, 1, 1)
-fn scatter_ray_keys(@builtin(global_invocation_id) id: vec3u) {
-    let k = id.x;
-    if (k >= ctrl(CTRL_RAYS_IN)) {
-        return;
-    }
-    let key = queues[Q_RAY_KEYS * wave.pool + k];
-    let at = atomicAdd(&control[CTRL_KEY_NEXT + key], 1u);
-    queues[ray_queue(1u - ctrl(CTRL_PARITY)) + at] = queues[ray_queue(ctrl(CTRL_PARITY)) + k];
 }
 
 // One thread: dispatch sizes of the shade kernels; counts the extension rays.

@@ -183,13 +183,6 @@ pub(super) fn scheduling_ablations(
                 }),
             ),
             (
-                "wavefront, ray reordering",
-                options_with(WavefrontOptions {
-                    ray_reordering: true,
-                    ..d
-                }),
-            ),
-            (
                 "wavefront, no megakernel tail",
                 options_with(WavefrontOptions {
                     tail_bounce: None,

@@ -29,7 +29,6 @@ const MODULES: &[(&str, &str)] = &[
     shader!("geometry/affine.wgsl"),
     shader!("geometry/sphere.wgsl"),
     shader!("geometry/offset.wgsl"),
-    shader!("geometry/ray_key.wgsl"),
     shader!("material.wgsl"),
     shader!("scene.wgsl"),
     shader!("camera.wgsl"),

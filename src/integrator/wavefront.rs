@@ -28,10 +28,6 @@ pub struct WavefrontOptions {
     /// Caps the path pool (else sized to the film and the adapter): for
     /// memory-constrained devices, and for tests of passes split into waves.
     pub max_pool_paths: Option<u32>,
-    /// Sort each bounce's extension rays by a key of origin and direction
-    /// (shaders/geometry/ray_key.wgsl) before extending them; needs compaction.
-    #[serde(default)]
-    pub ray_reordering: bool,
 }
 
 impl Default for WavefrontOptions {
@@ -41,7 +37,6 @@ impl Default for WavefrontOptions {
             material_sorting: true,
             tail_bounce: Some(DEFAULT_TAIL_BOUNCE),
             max_pool_paths: None,
-            ray_reordering: false,
         }
     }
 }
@@ -53,9 +48,8 @@ pub const DEFAULT_TAIL_BOUNCE: u32 = 8;
 
 /// vec4 fields of path state (F_* in the shader).
 const STATE_FIELDS: u64 = 13;
-/// Queues of `pool` entries: two of rays, three of material classes,
-/// shadows, ray keys.
-const QUEUES: u64 = 7;
+/// Queues of `pool` entries: two of rays, three of material classes, shadows.
+const QUEUES: u64 = 6;
 /// Largest pool: enough paths to fill an H100 at 1080p (docs/benchmarks.md).
 const MAX_POOL: u64 = 1 << 21;
 
@@ -67,15 +61,11 @@ const ARGS_CONNECT: u64 = 15;
 const ARGS_ACCUMULATE: u64 = 18;
 const ARGS_WORDS: u64 = 21;
 // Control words (CTRL_* in the shader): those reset at the start of every
-// pass (the wave counter is among them), the live-path statistics, then ray
-// reordering's key counts and next positions.
+// pass (the wave counter is among them), then the live-path statistics.
 const PASS_WORDS: u64 = 16;
 const LIVE_PER_BOUNCE: u64 = 16;
 const LIVE_BOUNCES: usize = 64;
-const KEY_COUNTS: u64 = LIVE_PER_BOUNCE + LIVE_BOUNCES as u64;
-/// RAY_KEY_BINS in shaders/geometry/ray_key.wgsl.
-const RAY_KEY_BINS: u64 = 32768;
-const CONTROL_WORDS: u64 = KEY_COUNTS + 2 * RAY_KEY_BINS;
+const CONTROL_WORDS: u64 = LIVE_PER_BOUNCE + LIVE_BOUNCES as u64;
 
 /// Storage buffers a wavefront kernel binds at most: those every kernel
 /// binds and its own four.
@@ -139,8 +129,6 @@ pub struct Wavefront {
     max_depth: u32,
     tail_bounce: Option<u32>,
     sorted: bool,
-    /// With ray reordering, its kernels.
-    reorder: Option<Reorder>,
     begin_wave: wgpu::ComputePipeline,
     generate: wgpu::ComputePipeline,
     extend: wgpu::ComputePipeline,
@@ -159,15 +147,6 @@ pub struct Wavefront {
     paths_group: wgpu::BindGroup,
     /// Group 3 of the one-thread kernels: also the dispatch arguments.
     prepare_group: wgpu::BindGroup,
-}
-
-/// Ray reordering's sort (count, offsets, scatter) and the extend kernel
-/// that reads the sorted queue.
-struct Reorder {
-    count: wgpu::ComputePipeline,
-    offsets: wgpu::ComputePipeline,
-    scatter: wgpu::ComputePipeline,
-    extend: wgpu::ComputePipeline,
 }
 
 /// Paths the pool holds for a `width` x `height` film: eight samples of every
@@ -220,10 +199,6 @@ impl Wavefront {
             "the wavefront integrator tracks depths below 65536, got a max depth of {}",
             setup.max_depth
         );
-        ensure!(
-            options.compaction || !options.ray_reordering,
-            "ray reordering sorts the compacted ray queue: it needs compaction"
-        );
         let pool = pool_paths(&ctx.limits, setup);
         let mut entries = vec![
             uniform_entry(0),
@@ -271,12 +246,7 @@ impl Wavefront {
             ("connect", paths),
             ("finish", paths),
             ("accumulate", paths),
-            ("count_ray_keys", paths),
-            ("offset_ray_keys", prepare),
-            ("scatter_ray_keys", paths),
-            ("extend_reordered", paths),
         ];
-        let kernels = &kernels[..if options.ray_reordering { 12 } else { 8 }];
         // Classes no primitive uses get no kernel and no dispatches.
         let shade_classes: Vec<(usize, Option<ShaderDef>)> = if options.material_sorting {
             ["SHADE_DIFFUSE", "SHADE_SPECULAR", "SHADE_PBR"]
@@ -316,8 +286,8 @@ impl Wavefront {
                 .map(|&(class, def)| (class, scope.spawn(move || shade_kernel(def))))
                 .collect();
             let built: Vec<_> = kernels
-                .iter()
-                .map(|&(entry, layout)| scope.spawn(move || kernel(entry, layout)))
+                .map(|(entry, layout)| scope.spawn(move || kernel(entry, layout)))
+                .into_iter()
                 .collect();
             let join = |h: std::thread::ScopedJoinHandle<'_, Result<wgpu::ComputePipeline>>| {
                 h.join()
@@ -330,17 +300,7 @@ impl Wavefront {
             let built = built.into_iter().map(join).collect::<Result<Vec<_>>>();
             (shade, built)
         });
-        let (shade, mut built) = (shade?, built?);
-        let reorder = options.ray_reordering.then(|| {
-            let [count, offsets, scatter, extend] = <[_; 4]>::try_from(built.split_off(8))
-                .unwrap_or_else(|_| unreachable!("four reordering kernels"));
-            Reorder {
-                count,
-                offsets,
-                scatter,
-                extend,
-            }
-        });
+        let (shade, built) = (shade?, built?);
         let [
             begin_wave,
             generate,
@@ -386,7 +346,6 @@ impl Wavefront {
             max_depth: setup.max_depth,
             tail_bounce: options.tail_bounce,
             sorted: options.material_sorting,
-            reorder,
             begin_wave,
             generate,
             extend,
@@ -457,16 +416,7 @@ impl Wavefront {
                     steps.push(indirect("finish", &self.finish, ARGS_EXTEND));
                     break;
                 }
-                match &self.reorder {
-                    // The camera rays are coherent already.
-                    Some(r) if bounce > 0 => {
-                        steps.push(indirect("count_ray_keys", &r.count, ARGS_EXTEND));
-                        steps.push(single("offset_ray_keys", &r.offsets));
-                        steps.push(indirect("scatter_ray_keys", &r.scatter, ARGS_EXTEND));
-                        steps.push(indirect("extend", &r.extend, ARGS_EXTEND));
-                    }
-                    _ => steps.push(indirect("extend", &self.extend, ARGS_EXTEND)),
-                }
+                steps.push(indirect("extend", &self.extend, ARGS_EXTEND));
                 steps.push(single("prepare_shade", &self.prepare_shade));
                 for (class, shade) in &self.shade {
                     let kernel = if self.sorted {
@@ -533,7 +483,7 @@ impl Integrator for Wavefront {
     }
 
     fn live_paths_per_bounce(&self, ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
-        let words = read_buffers(ctx, &[(&self.control, KEY_COUNTS * 4)])?;
+        let words = read_buffers(ctx, &[(&self.control, CONTROL_WORDS * 4)])?;
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(&words[0]);
         Ok(Some(
             words[LIVE_PER_BOUNCE as usize..]
@@ -578,18 +528,13 @@ mod tests {
         assert_eq!(ARGS_WORDS, ARGS_ACCUMULATE + 3);
         assert_eq!(ARGS_CONNECT, ARGS_SHADE + 3 * 3);
         assert_eq!(STATE_FIELDS, wgsl.constant(None, "F_MEDIUM") + 1);
-        assert_eq!(QUEUES, wgsl.constant(None, "Q_RAY_KEYS") + 1);
+        assert_eq!(QUEUES, wgsl.constant(None, "Q_SHADOW") + 1);
         wgsl.assert_constants(
             None,
             &[
                 ("CTRL_LIVE_PER_BOUNCE", LIVE_PER_BOUNCE),
                 ("LIVE_BOUNCES", LIVE_BOUNCES as u64),
-                ("CTRL_KEY_COUNTS", KEY_COUNTS),
             ],
-        );
-        assert_eq!(
-            RAY_KEY_BINS,
-            wgsl.constant(Some("caustic::geometry::ray_key"), "RAY_KEY_BINS")
         );
         // The words reset per pass hold every per-pass control word.
         assert!(wgsl.constant(None, "CTRL_BOUNCE") < PASS_WORDS);

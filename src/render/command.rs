@@ -58,9 +58,6 @@ pub struct RenderArgs {
     /// BVH layout: wide (8-wide compressed) or binary.
     #[arg(long, value_enum, default_value_t = BvhWidth::Wide)]
     pub bvh: BvhWidth,
-    /// The wavefront sorts each bounce's extension rays by origin and direction before tracing them.
-    #[arg(long)]
-    pub ray_reordering: bool,
     /// Scattering events before Russian roulette may end a path; at least max-depth disables it.
     #[arg(long, default_value_t = crate::render::DEFAULT_RR_START)]
     pub rr_start: u32,
@@ -172,7 +169,6 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     settings.integrator = args.integrator;
     settings.instancing = args.instancing;
     settings.bvh = args.bvh;
-    settings.wavefront.ray_reordering = args.ray_reordering;
     settings.next_event_estimation = !args.no_nee;
     settings.rr_start = args.rr_start;
     settings.environment = args.env_color;
@@ -219,11 +215,6 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     ));
     for w in &warnings {
         eprintln!("warning: {}", w.message);
-    }
-    if args.ray_reordering && args.integrator == IntegratorKind::Megakernel {
-        eprintln!(
-            "warning: --ray-reordering is unused: only the wavefront integrator reorders rays"
-        );
     }
 
     let ctx = GpuContext::new(adapter)?;

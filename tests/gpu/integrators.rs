@@ -45,16 +45,6 @@ fn wavefront_and_megakernel_trace_the_same_paths_for_a_seed() {
             material_sorting: false,
             ..defaults
         },
-        WavefrontOptions {
-            ray_reordering: true,
-            ..defaults
-        },
-        // Reordering the rays of waves that split rows.
-        WavefrontOptions {
-            ray_reordering: true,
-            max_pool_paths: Some(100),
-            ..defaults
-        },
         // Every bounce a wavefront bounce, and the tail from the first.
         WavefrontOptions {
             tail_bounce: None,
