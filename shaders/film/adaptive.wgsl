@@ -105,8 +105,8 @@ fn tile_errors(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_in
 // one's pixels start in the list. Each thread takes a run of consecutive
 // tiles; a prefix sum of the runs' pixels places them.
 const LIST_THREADS: u32 = 256u;
-var<workgroup> run_pixels: array<u32, LIST_THREADS>;
-var<workgroup> run_tiles: array<u32, LIST_THREADS>;
+// Per run: (pixels, tiles) listed, then their inclusive prefix sums.
+var<workgroup> runs: array<vec2u, LIST_THREADS>;
 
 @compute @workgroup_size(LIST_THREADS, 1, 1)
 fn list_tiles(@builtin(local_invocation_index) lid: u32) {
@@ -123,21 +123,19 @@ fn list_tiles(@builtin(local_invocation_index) lid: u32) {
             count += 1u;
         }
     }
-    run_pixels[lid] = pixels;
-    run_tiles[lid] = count;
+    runs[lid] = vec2u(pixels, count);
     workgroupBarrier();
-    // Hillis and Steele's inclusive scan of the runs' pixels and tiles.
+    // Hillis and Steele's inclusive scan.
     for (var step = 1u; step < LIST_THREADS; step <<= 1u) {
         var earlier = vec2u(0u);
         if (lid >= step) {
-            earlier = vec2u(run_pixels[lid - step], run_tiles[lid - step]);
+            earlier = runs[lid - step];
         }
         workgroupBarrier();
-        run_pixels[lid] += earlier.x;
-        run_tiles[lid] += earlier.y;
+        runs[lid] += earlier;
         workgroupBarrier();
     }
-    var base = run_pixels[lid] - pixels;
+    var base = runs[lid].x - pixels;
     for (var tile = first; tile < end; tile++) {
         if (tile_error[tile] > params.threshold) {
             let t = tile_extent(tile);
@@ -148,8 +146,8 @@ fn list_tiles(@builtin(local_invocation_index) lid: u32) {
         }
     }
     if (lid == LIST_THREADS - 1u) {
-        listed[0] = run_pixels[lid];
-        listed[1] = run_tiles[lid];
+        listed[0] = runs[lid].x;
+        listed[1] = runs[lid].y;
     }
 }
 

@@ -108,28 +108,35 @@ fn converged_tiles_stop_at_min_spp_and_noisy_ones_go_on() {
 #[test]
 fn an_unreachable_threshold_renders_the_uniform_image() {
     let scene = load(&repo("scenes/cornell_box.json"));
-    let base = RenderSettings {
-        width: 32,
-        height: 32,
-        spp: 32,
-        integrator: IntegratorKind::Wavefront,
-        ..RenderSettings::default()
-    };
-    let (uniform, _) = render_with(&scene, base.clone());
-    let (listed, stats) = render_with(
-        &scene,
-        RenderSettings {
-            adaptive: adaptive(1e-12, 4),
-            ..base
-        },
-    );
-    assert_eq!(listed.min_samples(), 32);
-    assert_eq!(stats.unwrap().samples_spent, 32 * 32 * 32);
-    let (a, b) = (uniform.mean(), listed.mean());
-    for (p, q) in a.pixels.iter().zip(&b.pixels) {
-        for c in 0..3 {
-            let tolerance = 1e-5 * p[c].abs().max(1e-3);
-            assert!((p[c] - q[c]).abs() <= tolerance, "{p:?} vs {q:?}");
+    // 17x17 tiles of 8x8 (edge tiles cut short) are more than the tile
+    // list's 256 threads: each thread lists a run of two.
+    for (side, spp, tile) in [(32, 32, DEFAULT_TILE), (136, 8, 8)] {
+        let base = RenderSettings {
+            width: side,
+            height: side,
+            spp,
+            integrator: IntegratorKind::Wavefront,
+            ..RenderSettings::default()
+        };
+        let (uniform, _) = render_with(&scene, base.clone());
+        let (listed, stats) = render_with(
+            &scene,
+            RenderSettings {
+                adaptive: Some(AdaptiveSettings {
+                    tile,
+                    ..adaptive(1e-12, 4).unwrap()
+                }),
+                ..base
+            },
+        );
+        assert_eq!(listed.min_samples(), spp, "{side}x{side}, tiles of {tile}");
+        assert_eq!(stats.unwrap().samples_spent, (side * side * spp) as u64);
+        let (a, b) = (uniform.mean(), listed.mean());
+        for (p, q) in a.pixels.iter().zip(&b.pixels) {
+            for c in 0..3 {
+                let tolerance = 1e-5 * p[c].abs().max(1e-3);
+                assert!((p[c] - q[c]).abs() <= tolerance, "{p:?} vs {q:?}");
+            }
         }
     }
 }
