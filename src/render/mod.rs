@@ -556,7 +556,14 @@ impl RenderJob {
         if let Some(adaptive) = &mut self.adaptive {
             adaptive.record(pass.pixels as u64 * pass.samples as u64);
             if self.schedule.rows_done == 0 && adaptive.due(self.schedule.spp_done) {
+                let checked = Instant::now();
                 let pixels = adaptive.check(ctx, self.schedule.spp_done)?;
+                tracing::debug!(
+                    spp = self.schedule.spp_done,
+                    pixels,
+                    ms = checked.elapsed().as_secs_f64() * 1e3,
+                    "adaptive check"
+                );
                 self.cover_pixels(pixels);
             }
         }
