@@ -16,11 +16,15 @@ struct TileParams {
     height: u32,
     tiles_x: u32,
     tiles_y: u32,
-    // Tiles at or below it stop; negative lists every tile.
+    // Tiles at or below it stop; negative lists every tile. Under the image
+    // goal it is the image's target, from which the check derives the tiles'.
     threshold: f32,
-    _pad_a: u32,
-    _pad_b: u32,
-    _pad_c: u32,
+    // 1: the image goal (AdaptiveGoal::Image in src/render/adaptive.rs).
+    image_goal: u32,
+    // Samples per pixel of the tiles still sampled, and how many of them
+    // came since the last check.
+    spp: u32,
+    added: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: TileParams;
@@ -30,9 +34,11 @@ struct TileParams {
 @group(0) @binding(3) var<storage, read_write> tile_error: array<f32>;
 // Where each listed tile's pixels start in active_pixels (NOT_LISTED: stopped).
 @group(0) @binding(4) var<storage, read_write> tile_base: array<u32>;
-// [0]: pixels listed, [1]: tiles listed.
-@group(0) @binding(5) var<storage, read_write> listed: array<u32, 2>;
+// [0]: pixels listed, [1]: tiles listed, [2]: the tiles' threshold (f32 bits).
+@group(0) @binding(5) var<storage, read_write> listed: array<u32, 4>;
 @group(0) @binding(6) var<storage, read_write> active_pixels: array<u32>;
+// Samples each tile's pixels have.
+@group(0) @binding(7) var<storage, read_write> tile_samples: array<u32>;
 
 var<workgroup> partial: array<f32, TILE_PIXELS>;
 
@@ -107,6 +113,32 @@ fn tile_errors(@builtin(workgroup_id) group: vec3u, @builtin(local_invocation_in
 const LIST_THREADS: u32 = 256u;
 // Per run: (pixels, tiles) listed, then their inclusive prefix sums.
 var<workgroup> runs: array<vec2u, LIST_THREADS>;
+// Per run: the sums of the image goal (tile_threshold), then their total in [0].
+var<workgroup> goal_sums: array<vec2f, LIST_THREADS>;
+
+fn tile_pixels(tile: u32) -> u32 {
+    let t = tile_extent(tile);
+    return t.z * t.w;
+}
+
+// Under the image goal, tile j of w_j pixels and n_j samples has per-sample
+// variance v_j = e_j n_j; the image's mean error sum_j w_j v_j / n_j reaches
+// the target T with the fewest samples at n_j = c sqrt(v_j), c = sum_j w_j
+// sqrt(v_j) / (W T). The tiles still sampled (at spp) go on while spp <
+// c sqrt(v_j), that is while e_j > spp / c^2, the threshold returned; once
+// the image's estimate is at T nothing goes on. `sums` holds sum_j w_j
+// sqrt(v_j) and sum_j w_j e_j.
+fn tile_threshold(sums: vec2f) -> f32 {
+    if (params.image_goal == 0u) {
+        return params.threshold;
+    }
+    let image_pixels = f32(params.width * params.height);
+    if (sums.y <= params.threshold * image_pixels || sums.x <= 0.0) {
+        return 3.4e38;
+    }
+    let c = sums.x / (image_pixels * params.threshold);
+    return f32(params.spp) / (c * c);
+}
 
 @compute @workgroup_size(LIST_THREADS, 1, 1)
 fn list_tiles(@builtin(local_invocation_index) lid: u32) {
@@ -114,12 +146,30 @@ fn list_tiles(@builtin(local_invocation_index) lid: u32) {
     let per_thread = (tiles + LIST_THREADS - 1u) / LIST_THREADS;
     let first = min(lid * per_thread, tiles);
     let end = min(first + per_thread, tiles);
+    // The samples since the last check went to the tiles it listed.
+    var sums = vec2f(0.0);
+    for (var tile = first; tile < end; tile++) {
+        if (tile_base[tile] != NOT_LISTED) {
+            tile_samples[tile] += params.added;
+        }
+        let w = f32(tile_pixels(tile));
+        let e = tile_error[tile];
+        sums += w * vec2f(sqrt(max(e, 0.0) * f32(tile_samples[tile])), e);
+    }
+    goal_sums[lid] = sums;
+    workgroupBarrier();
+    for (var stride = LIST_THREADS / 2u; stride > 0u; stride /= 2u) {
+        if (lid < stride) {
+            goal_sums[lid] += goal_sums[lid + stride];
+        }
+        workgroupBarrier();
+    }
+    let threshold = tile_threshold(goal_sums[0]);
     var pixels = 0u;
     var count = 0u;
     for (var tile = first; tile < end; tile++) {
-        if (tile_error[tile] > params.threshold) {
-            let t = tile_extent(tile);
-            pixels += t.z * t.w;
+        if (tile_error[tile] > threshold) {
+            pixels += tile_pixels(tile);
             count += 1u;
         }
     }
@@ -137,10 +187,9 @@ fn list_tiles(@builtin(local_invocation_index) lid: u32) {
     }
     var base = runs[lid].x - pixels;
     for (var tile = first; tile < end; tile++) {
-        if (tile_error[tile] > params.threshold) {
-            let t = tile_extent(tile);
+        if (tile_error[tile] > threshold) {
             tile_base[tile] = base;
-            base += t.z * t.w;
+            base += tile_pixels(tile);
         } else {
             tile_base[tile] = NOT_LISTED;
         }
@@ -148,6 +197,7 @@ fn list_tiles(@builtin(local_invocation_index) lid: u32) {
     if (lid == LIST_THREADS - 1u) {
         listed[0] = runs[lid].x;
         listed[1] = runs[lid].y;
+        listed[2] = bitcast<u32>(threshold);
     }
 }
 

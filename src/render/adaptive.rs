@@ -14,7 +14,7 @@
 use super::GpuContext;
 use crate::film::Film;
 use crate::gpu::bindings::{bind_buffers, storage_entry, uniform_entry};
-use crate::gpu::readback::read_buffers;
+use crate::gpu::readback::map_read;
 use crate::gpu::shaders::{ADAPTIVE_TILES, ShaderDef, compute_pipeline};
 use anyhow::Result;
 use bytemuck::{Pod, Zeroable};
@@ -25,6 +25,8 @@ use bytemuck::{Pod, Zeroable};
 pub const DEFAULT_TILE: u32 = 16;
 /// The tile sides offered: a check's workgroup is one tile.
 pub const TILE_SIDES: [u32; 2] = [8, 16];
+/// `listed` in the shader: pixels and tiles listed, the threshold, a pad.
+const LISTED_BYTES: u64 = 16;
 /// Samples every pixel takes before its tile may stop, unless set.
 pub const DEFAULT_MIN_SPP: u32 = 16;
 
@@ -148,7 +150,9 @@ struct GpuTileParams {
     tiles_x: u32,
     tiles_y: u32,
     threshold: f32,
-    _pad: [u32; 3],
+    image_goal: u32,
+    spp: u32,
+    added: u32,
 }
 
 /// The GPU side of adaptive sampling for one film.
@@ -161,6 +165,9 @@ pub struct AdaptiveSampler {
     params: wgpu::Buffer,
     tile_error: wgpu::Buffer,
     listed: wgpu::Buffer,
+    tile_samples: wgpu::Buffer,
+    /// `listed` and `tile_error` as a check left them, for the CPU.
+    check_readback: wgpu::Buffer,
     /// The pixels still sampled, tile by tile (group 2, binding 1 of the passes).
     pub active_pixel_list: wgpu::Buffer,
     group: wgpu::BindGroup,
@@ -172,8 +179,6 @@ pub struct AdaptiveSampler {
     /// The tiles' estimates at the last check, and the threshold it used.
     last_errors: Vec<f32>,
     threshold_in_use: f32,
-    /// Samples each tile's pixels have, as of the last check.
-    tile_samples: Vec<u32>,
     last_check_spp: u32,
     /// Pixels of each tile (the image's edge tiles have fewer).
     tile_pixels: Vec<u32>,
@@ -208,7 +213,17 @@ impl AdaptiveSampler {
             storage | wgpu::BufferUsages::COPY_DST,
         );
         let tile_base = buffer("tile bases", tiles * 4, storage);
-        let listed = buffer("listed", 8, storage);
+        let listed = buffer("listed", LISTED_BYTES, storage);
+        let tile_samples = buffer(
+            "tile samples",
+            tiles * 4,
+            storage | wgpu::BufferUsages::COPY_DST,
+        );
+        let check_readback = buffer(
+            "adaptive check readback",
+            LISTED_BYTES + tiles * 4,
+            wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+        );
         let active_pixel_list = buffer("active pixels", width as u64 * height as u64 * 4, storage);
         let layout = ctx
             .device
@@ -222,6 +237,7 @@ impl AdaptiveSampler {
                     storage_entry(4, false),
                     storage_entry(5, false),
                     storage_entry(6, false),
+                    storage_entry(7, false),
                 ],
             });
         let (sum, sum_sq) = film.sums();
@@ -237,6 +253,7 @@ impl AdaptiveSampler {
                 &tile_base,
                 &listed,
                 &active_pixel_list,
+                &tile_samples,
             ],
         );
         let pipeline_layout = ctx
@@ -259,6 +276,8 @@ impl AdaptiveSampler {
             params,
             tile_error,
             listed,
+            tile_samples,
+            check_readback,
             active_pixel_list,
             group,
             tile_errors: pipeline("tile_errors")?,
@@ -267,7 +286,6 @@ impl AdaptiveSampler {
             next_check: settings.min_spp,
             last_errors: Vec::new(),
             threshold_in_use: -1.0,
-            tile_samples: Vec::new(),
             last_check_spp: 0,
             tile_pixels: (0..tiles as u32)
                 .map(|t| {
@@ -290,13 +308,16 @@ impl AdaptiveSampler {
         self.next_check = self.settings.min_spp;
         self.last_errors.clear();
         self.threshold_in_use = -1.0;
-        self.tile_samples = vec![0; self.tile_pixels.len()];
         self.last_check_spp = 0;
         self.stats = AdaptiveStats {
             tiles: self.tiles_x * self.tiles_y,
             ..Default::default()
         };
-        let pixels = self.list(ctx, -1.0, true)?;
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        encoder.clear_buffer(&self.tile_samples, 0, None);
+        self.encode_list(ctx, &mut encoder, self.list_params(-1.0, false, 0), true);
+        ctx.queue.submit([encoder.finish()]);
+        let pixels = self.read_list(ctx)?;
         self.stats.checks = 0;
         Ok(pixels)
     }
@@ -333,25 +354,25 @@ impl AdaptiveSampler {
         );
         let checks = saved.stats.checks;
         // A tile's whole sample rounds: its pixels' fewest samples.
-        self.tile_samples = vec![u32::MAX; self.tile_pixels.len()];
+        let mut tile_samples = vec![u32::MAX; self.tile_pixels.len()];
         for (i, s) in film.sum.iter().enumerate() {
             let (x, y) = (i as u32 % self.width, i as u32 / self.width);
             let side = self.settings.tile;
             let tile = ((y / side) * self.tiles_x + x / side) as usize;
-            self.tile_samples[tile] = self.tile_samples[tile].min(s[3] as u32);
+            tile_samples[tile] = tile_samples[tile].min(s[3] as u32);
         }
-        self.last_check_spp = self.tile_samples.iter().copied().max().unwrap_or(0);
-        let threshold = match self.settings.goal {
-            AdaptiveGoal::Tiles => self.settings.noise_threshold,
-            AdaptiveGoal::Image => image_goal_threshold(
-                &saved.tile_errors,
-                &self.tile_samples,
-                &self.tile_pixels,
-                self.last_check_spp,
-                self.settings.noise_threshold,
-            ),
-        };
-        let pixels = self.list(ctx, threshold, false)?;
+        ctx.queue
+            .write_buffer(&self.tile_samples, 0, bytemuck::cast_slice(&tile_samples));
+        self.last_check_spp = tile_samples.iter().copied().max().unwrap_or(0);
+        let params = self.list_params(
+            self.settings.noise_threshold,
+            self.settings.goal == AdaptiveGoal::Image,
+            0,
+        );
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.encode_list(ctx, &mut encoder, params, false);
+        ctx.queue.submit([encoder.finish()]);
+        let pixels = self.read_list(ctx)?;
         self.next_check = saved.next_check;
         self.stats = AdaptiveStats {
             active_pixels: pixels,
@@ -387,70 +408,40 @@ impl AdaptiveSampler {
         spp >= self.next_check && self.stats.active_pixels > 0
     }
 
-    /// Estimates every tile's error, lists the pixels of the tiles above the
-    /// threshold and returns how many there are; the next check comes after
-    /// a fifth more samples.
-    pub fn check(&mut self, ctx: &GpuContext, spp: u32) -> Result<u32> {
+    /// Encodes the check due at `spp` (`due`) after the passes in `encoder`,
+    /// so it runs in their submission and costs no wait of its own: it
+    /// estimates every tile's error and lists the pixels of the tiles above
+    /// the threshold. `finish_check` reads the result once submitted. The
+    /// next check comes after a fifth more samples.
+    pub fn encode_check(&mut self, ctx: &GpuContext, encoder: &mut wgpu::CommandEncoder, spp: u32) {
         self.next_check = (spp + spp.div_ceil(5)).max(spp + 1);
-        // The samples since the last check went to the tiles it listed.
         let added = spp.saturating_sub(self.last_check_spp);
-        for (tile, n) in self.tile_samples.iter_mut().enumerate() {
-            if self
-                .last_errors
-                .get(tile)
-                .is_none_or(|&e| e > self.threshold_in_use)
-            {
-                *n += added;
-            }
-        }
         self.last_check_spp = spp;
-        match self.settings.goal {
-            AdaptiveGoal::Tiles => self.list(ctx, self.settings.noise_threshold, true),
-            AdaptiveGoal::Image => {
-                self.estimate(ctx)?;
-                let tiles = (self.tiles_x * self.tiles_y) as u64;
-                let data = read_buffers(ctx, &[(&self.tile_error, tiles * 4)])?;
-                let errors: Vec<f32> = bytemuck::pod_collect_to_vec(&data[0]);
-                let threshold = image_goal_threshold(
-                    &errors,
-                    &self.tile_samples,
-                    &self.tile_pixels,
-                    spp,
-                    self.settings.noise_threshold,
-                );
-                self.list(ctx, threshold, false)
-            }
-        }
+        let params = self.list_params(
+            self.settings.noise_threshold,
+            self.settings.goal == AdaptiveGoal::Image,
+            added,
+        );
+        self.encode_list(ctx, encoder, params, true);
     }
 
-    /// Estimates every tile's error into `tile_error`.
-    fn estimate(&self, ctx: &GpuContext) -> Result<()> {
-        self.write_params(ctx, -1.0);
-        let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("adaptive estimate"),
-                timestamp_writes: None,
-            });
-            pass.set_bind_group(0, &self.group, &[]);
-            pass.set_pipeline(&self.tile_errors);
-            pass.dispatch_workgroups(self.tiles_x, self.tiles_y, 1);
-        }
-        ctx.queue.submit([encoder.finish()]);
-        Ok(())
+    /// What the check `encode_check` submitted listed: returns the pixels
+    /// later passes cover.
+    pub fn finish_check(&mut self, ctx: &GpuContext) -> Result<u32> {
+        self.read_list(ctx)
     }
 
-    fn write_params(&self, ctx: &GpuContext, threshold: f32) {
-        let params = GpuTileParams {
+    fn list_params(&self, threshold: f32, image_goal: bool, added: u32) -> GpuTileParams {
+        GpuTileParams {
             width: self.width,
             height: self.height,
             tiles_x: self.tiles_x,
             tiles_y: self.tiles_y,
             threshold,
-            _pad: [0; 3],
-        };
-        ctx.queue
-            .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+            image_goal: image_goal as u32,
+            spp: self.last_check_spp,
+            added,
+        }
     }
 
     /// Adds a pass's pixel-samples to the count spent.
@@ -458,11 +449,18 @@ impl AdaptiveSampler {
         self.stats.samples_spent += pixel_samples;
     }
 
-    /// Lists the pixels of the tiles above `threshold`, estimating the
-    /// tiles' errors first (`estimate`) or taking those in the buffer.
-    fn list(&mut self, ctx: &GpuContext, threshold: f32, estimate: bool) -> Result<u32> {
-        self.write_params(ctx, threshold);
-        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    /// Encodes the listing of the pixels of the tiles above the threshold
+    /// `params` gives, estimating the tiles' errors first (`estimate`) or
+    /// taking those in the buffer, and the copy of the result for `read_list`.
+    fn encode_list(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        params: GpuTileParams,
+        estimate: bool,
+    ) {
+        ctx.queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("adaptive check"),
@@ -478,17 +476,30 @@ impl AdaptiveSampler {
             pass.set_pipeline(&self.list_pixels);
             pass.dispatch_workgroups(self.tiles_x, self.tiles_y, 1);
         }
-        ctx.queue.submit([encoder.finish()]);
         let tiles = (self.tiles_x * self.tiles_y) as u64;
-        let data = read_buffers(ctx, &[(&self.listed, 8), (&self.tile_error, tiles * 4)])?;
-        let listed: Vec<u32> = bytemuck::pod_collect_to_vec(&data[0]);
-        let errors: Vec<f32> = bytemuck::pod_collect_to_vec(&data[1]);
+        encoder.copy_buffer_to_buffer(&self.listed, 0, &self.check_readback, 0, LISTED_BYTES);
+        encoder.copy_buffer_to_buffer(
+            &self.tile_error,
+            0,
+            &self.check_readback,
+            LISTED_BYTES,
+            tiles * 4,
+        );
+    }
+
+    /// Reads what the submitted `encode_list` left: the pixels and tiles
+    /// listed, the threshold that chose them and every tile's estimate.
+    fn read_list(&mut self, ctx: &GpuContext) -> Result<u32> {
+        let data = map_read(ctx, &self.check_readback)?;
+        let (listed, errors) = data.split_at(LISTED_BYTES as usize);
+        let listed: Vec<u32> = bytemuck::pod_collect_to_vec(listed);
+        let errors: Vec<f32> = bytemuck::pod_collect_to_vec(errors);
         self.stats.active_pixels = listed[0];
         self.stats.active_tiles = listed[1];
         self.stats.estimated_rel_mse = self.weighted_error(&errors);
         self.stats.checks += 1;
         self.last_errors = errors;
-        self.threshold_in_use = threshold;
+        self.threshold_in_use = f32::from_bits(listed[2]);
         Ok(listed[0])
     }
 
@@ -501,40 +512,6 @@ impl AdaptiveSampler {
             .sum();
         sum / (self.width as f64 * self.height as f64)
     }
-}
-
-/// The tile threshold of a check under AdaptiveGoal::Image: tile j of
-/// `pixels[j]` pixels has per-sample variance v_j = errors[j] * samples[j];
-/// the mean error sum_j w_j v_j / n_j over the pixels reaches `target` with
-/// the fewest samples at n_j = c sqrt(v_j), c = sum_j w_j sqrt(v_j) /
-/// (W target). The tiles still sampled (at `spp`) go on while spp < c
-/// sqrt(v_j), that is while errors[j] > spp / c^2: the threshold returned.
-/// Once the image's estimate is at the target nothing goes on (infinity).
-pub fn image_goal_threshold(
-    errors: &[f32],
-    samples: &[u32],
-    pixels: &[u32],
-    spp: u32,
-    target: f32,
-) -> f32 {
-    let total: f64 = pixels.iter().map(|&w| w as f64).sum();
-    let mean_error: f64 = errors
-        .iter()
-        .zip(pixels)
-        .map(|(&e, &w)| e as f64 * w as f64)
-        .sum::<f64>()
-        / total;
-    let spread: f64 = errors
-        .iter()
-        .zip(samples)
-        .zip(pixels)
-        .map(|((&e, &n), &w)| w as f64 * (e.max(0.0) as f64 * n as f64).sqrt())
-        .sum();
-    if mean_error <= target as f64 || spread <= 0.0 {
-        return f32::INFINITY;
-    }
-    let c = spread / (total * target as f64);
-    (spp as f64 / (c * c)) as f32
 }
 
 #[cfg(test)]
@@ -552,50 +529,12 @@ mod tests {
                 tiles_x,
                 tiles_y,
                 threshold,
+                image_goal,
+                spp,
+                added,
             })
         );
         wgsl.assert_constants(None, &[("TILE", 8)]);
-    }
-
-    #[test]
-    fn the_image_goal_shares_samples_by_the_square_root_of_the_variance() {
-        // Two tiles, the second 100x noisier per sample, both at 16 spp.
-        let (pixels, samples) = ([256, 256], [16, 16]);
-        let errors = [1.0 / 16.0, 100.0 / 16.0];
-        let target = 0.5;
-        let threshold = image_goal_threshold(&errors, &samples, &pixels, 16, target);
-        // n_j = c sqrt(v_j): c = (1 + 10) / (2 * 0.5) = 11, so tile 0 wants
-        // 11 samples (it stops) and tile 1 110 (it goes on).
-        let c: f32 = 11.0;
-        assert!((threshold - 16.0 / (c * c)).abs() < 1e-6, "{threshold}");
-        assert!(errors[0] <= threshold && errors[1] > threshold);
-        // At its share the noisy tile stops too, and the image is at the
-        // target: (1/11 + 100/110) / 2 = 0.5.
-        let at_share = [1.0 / 11.0, 100.0 / 110.0];
-        let t = image_goal_threshold(
-            &[at_share[0], 0.999 * at_share[1]],
-            &[11, 110],
-            &pixels,
-            110,
-            target,
-        );
-        assert_eq!(t, f32::INFINITY);
-        let t = image_goal_threshold(
-            &at_share.map(|e| 1.01 * e),
-            &[11, 110],
-            &pixels,
-            110,
-            target,
-        );
-        assert!(
-            at_share[1] * 1.01 > t,
-            "just over the target the noisy tile goes on: {t}"
-        );
-        // No variance anywhere: nothing to sample.
-        assert_eq!(
-            image_goal_threshold(&[0.0, 0.0], &samples, &pixels, 16, 1e-9),
-            f32::INFINITY
-        );
     }
 
     #[test]

@@ -524,6 +524,16 @@ impl RenderJob {
             .integrator
             .encode_pass(&mut encoder, &resources, &pass);
         self.film.encode_take_stats(&mut encoder);
+        // A check due once this pass ends its sample round rides in its
+        // submission: the GPU goes from the pass to the check unwaited.
+        let check_at = self.schedule.round_end(&pass).filter(|&spp| {
+            self.adaptive
+                .as_ref()
+                .is_some_and(|adaptive| adaptive.due(spp))
+        });
+        if let (Some(spp), Some(adaptive)) = (check_at, &mut self.adaptive) {
+            adaptive.encode_check(ctx, &mut encoder, spp);
+        }
         if let Some(profiler) = &self.profiler {
             profiler.encode_resolve(&mut encoder);
         }
@@ -555,15 +565,9 @@ impl RenderJob {
             .record(&pass, took, self.settings.pass_target, adapt);
         if let Some(adaptive) = &mut self.adaptive {
             adaptive.record(pass.pixels as u64 * pass.samples as u64);
-            if self.schedule.rows_done == 0 && adaptive.due(self.schedule.spp_done) {
-                let checked = Instant::now();
-                let pixels = adaptive.check(ctx, self.schedule.spp_done)?;
-                tracing::debug!(
-                    spp = self.schedule.spp_done,
-                    pixels,
-                    ms = checked.elapsed().as_secs_f64() * 1e3,
-                    "adaptive check"
-                );
+            if let Some(spp) = check_at {
+                let pixels = adaptive.finish_check(ctx)?;
+                tracing::debug!(spp, pixels, "adaptive check");
                 self.cover_pixels(pixels);
             }
         }

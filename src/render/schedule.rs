@@ -104,12 +104,19 @@ impl Schedule {
         }
     }
 
+    /// The samples every pixel has once `pass` is done, if it ends a round.
+    pub fn round_end(&self, pass: &Pass) -> Option<u32> {
+        (self.rows_done + pass.band_rows >= self.rows).then_some(self.spp_done + pass.samples)
+    }
+
     /// Counts `pass` as done; with `adapt`, resizes the next passes to its speed.
     pub fn record(&mut self, pass: &Pass, elapsed: Duration, target: Duration, adapt: bool) {
-        self.rows_done += pass.band_rows;
-        if self.rows_done >= self.rows {
-            self.rows_done = 0;
-            self.spp_done += pass.samples;
+        match self.round_end(pass) {
+            Some(spp) => {
+                self.rows_done = 0;
+                self.spp_done = spp;
+            }
+            None => self.rows_done += pass.band_rows,
         }
         if !adapt {
             return;

@@ -3,9 +3,9 @@
 //! image stays unbiased.
 
 use crate::common::{gpu, grand_mean, load, native, repo};
-use caustic::film::FilmSnapshot;
+use caustic::film::{Film, FilmSnapshot};
 use caustic::metrics::{REL_MSE_EPSILON, rel_mse};
-use caustic::render::adaptive::{AdaptiveGoal, DEFAULT_TILE};
+use caustic::render::adaptive::{AdaptiveGoal, AdaptiveResume, AdaptiveSampler, DEFAULT_TILE};
 use caustic::render::{AdaptiveSettings, AdaptiveStats, IntegratorKind, RenderSettings, render};
 use caustic::scene::Scene;
 
@@ -243,6 +243,82 @@ fn the_image_goal_reaches_its_threshold_with_fewer_samples() {
     let (r, se_r) = grand_mean(&tiles_film);
     let z = (m - r) / (se * se + se_r * se_r).sqrt();
     assert!(z.abs() < 4.0, "mean {m} against {r}: z = {z}");
+}
+
+/// The check's image goal on the GPU (list_tiles in shaders/film/adaptive.wgsl),
+/// given tile estimates and samples through `resume`: two 16x16 tiles, the
+/// second's per-sample variance 100x the first's.
+#[test]
+fn the_image_goal_shares_samples_by_the_square_root_of_the_variance() {
+    let ctx = gpu();
+    let film = Film::new(&ctx, 32, 16).unwrap();
+    let settings = AdaptiveSettings {
+        noise_threshold: 0.5,
+        min_spp: 2,
+        goal: AdaptiveGoal::Image,
+        tile: 16,
+    };
+    // Lists the tiles that go on with `errors` at `samples` per tile.
+    let listed = |errors: [f32; 2], samples: [u32; 2], target: f32| {
+        let mut sampler = AdaptiveSampler::new(
+            &ctx,
+            &film,
+            AdaptiveSettings {
+                noise_threshold: target,
+                ..settings
+            },
+        )
+        .unwrap();
+        let counts = FilmSnapshot {
+            width: 32,
+            height: 16,
+            sum: (0..32 * 16)
+                .map(|i| [0.0, 0.0, 0.0, samples[(i % 32 / 16) as usize] as f32])
+                .collect(),
+            sum_sq: Vec::new(),
+            aov: Vec::new(),
+        };
+        let saved = AdaptiveResume {
+            tile_errors: errors.to_vec(),
+            next_check: 200,
+            stats: AdaptiveStats::default(),
+        };
+        let pixels = sampler.resume(&ctx, &saved, &counts).unwrap();
+        let tiles = sampler.active_tiles();
+        let active = [tiles.is_active(0), tiles.is_active(1)];
+        assert_eq!(pixels, 256 * active.iter().filter(|&&a| a).count() as u32);
+        active
+    };
+    // Both at 16 spp: n_j = c sqrt(v_j) with c = (1 + 10) / (2 * 0.5) = 11,
+    // so tile 0 wants 11 samples (it stops) and tile 1 110 (it goes on).
+    assert_eq!(
+        listed([1.0 / 16.0, 100.0 / 16.0], [16, 16], 0.5),
+        [false, true]
+    );
+    // With tile 0 a bit noisier it still has enough; at 12x the variance
+    // (c = sqrt 12 + 10 ~ 13.5, n_0 = c sqrt 12 ~ 47) it wants more than its 16.
+    assert_eq!(
+        listed([1.2 / 16.0, 100.0 / 16.0], [16, 16], 0.5),
+        [false, true]
+    );
+    assert_eq!(
+        listed([12.0 / 16.0, 100.0 / 16.0], [16, 16], 0.5),
+        [true, true]
+    );
+    // At their shares (11 and 110 samples) the image is at the target,
+    // (1/11 + 100/110) / 2 = 0.5: nothing goes on just under it, the
+    // noisy tile goes on just over it.
+    let at_share = [1.0 / 11.0, 100.0 / 110.0];
+    assert_eq!(
+        listed([at_share[0], 0.999 * at_share[1]], [11, 110], 0.5),
+        [false, false]
+    );
+    assert_eq!(
+        listed(at_share.map(|e| 1.01 * e), [11, 110], 0.5),
+        [false, true]
+    );
+    // No variance anywhere: nothing to sample.
+    assert_eq!(listed([0.0, 0.0], [16, 16], 1e-9), [false, false]);
 }
 
 /// The relMSE a film's own variance predicts for its mean image.
