@@ -86,6 +86,62 @@ pub struct AdaptiveResult {
     pub speedup: f64,
     /// The same checks of the uniform render, for comparison.
     pub uniform_bias: BiasCheck,
+    /// The share of the uniform render's samples that the best allocation
+    /// over these tiles spends for its expected error (`best_tile_share`).
+    pub best_share: f64,
+}
+
+/// The samples share that reaches the uniform render's expected relMSE
+/// with the fewest samples over tiles of `tile`² pixels, knowing each
+/// tile's per-sample variance (the uniform film's, relative to the
+/// reference as the relMSE counts it), every tile taking `min_spp` to `cap`
+/// samples: n_j = clamp(c sqrt(v_j), min_spp, cap), c by bisection. At
+/// equal cost per sample, 1 / share bounds the speed-up in expectation (one
+/// render's relMSE can beat it: a tile stopped before its rare bright paths
+/// showed up measures lower than it would on average).
+pub fn best_tile_share(
+    uniform: &FilmSnapshot,
+    reference: &Image,
+    tile: u32,
+    min_spp: u32,
+    cap: u32,
+) -> f64 {
+    let (width, height) = (uniform.width, uniform.height);
+    let (tiles_x, tiles_y) = (width.div_ceil(tile), height.div_ceil(tile));
+    let variance = uniform.variance_of_mean();
+    // Per tile: pixels, summed per-sample relative variance.
+    let mut tiles = vec![(0.0f64, 0.0f64); (tiles_x * tiles_y) as usize];
+    for (i, (var, r)) in variance.pixels.iter().zip(&reference.pixels).enumerate() {
+        let (x, y) = (i as u32 % width, i as u32 / width);
+        let n = uniform.sum[i][3] as f64;
+        let relative: f64 = (0..3)
+            .map(|c| var[c] as f64 * n / ((r[c] * r[c]) as f64 + REL_MSE_EPSILON))
+            .sum::<f64>()
+            / 3.0;
+        let t = &mut tiles[((y / tile) * tiles_x + x / tile) as usize];
+        t.0 += 1.0;
+        t.1 += relative;
+    }
+    let spp = uniform.sum.iter().map(|s| s[3] as f64).sum::<f64>() / uniform.sum.len() as f64;
+    // Tile j's error is w_j v_j / n_j with v_j its pixels' mean variance.
+    let error_at = |c: f64| -> (f64, f64) {
+        tiles.iter().fold((0.0, 0.0), |(error, samples), &(w, v)| {
+            let v = v / w;
+            let n = (c * v.sqrt()).clamp(min_spp as f64, cap as f64);
+            (error + w * v / n, samples + w * n)
+        })
+    };
+    let target: f64 = tiles.iter().map(|&(_, v)| v / spp).sum();
+    let (mut low, mut high) = (1e-9f64, 1e12f64);
+    for _ in 0..200 {
+        let c = (low * high).sqrt();
+        if error_at(c).0 > target {
+            low = c;
+        } else {
+            high = c;
+        }
+    }
+    error_at(high).1 / (spp * (width * height) as f64)
 }
 
 /// One render as the bench times them: an untimed warm-up sample, then the
@@ -185,5 +241,54 @@ pub(super) fn adaptive_study(
         adaptive_seconds,
         speedup: uniform_seconds / adaptive_seconds,
         uniform_bias: BiasCheck::of(&uniform, reference),
+        best_share: best_tile_share(&uniform, reference, options.adaptive_tile, min_spp, cap),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A film of `width` x 8 pixels at `spp` samples of mean 1 whose left
+    /// half has per-sample variance `left` and right half `right`.
+    fn two_halves(width: u32, spp: u32, left: f32, right: f32) -> FilmSnapshot {
+        let n = spp as f32;
+        let pixel = |variance: f32| {
+            let q = variance * (n - 1.0) + n;
+            ([n, n, n, n], [q, q, q, 0.0])
+        };
+        let (sum, sum_sq) = (0..width * 8)
+            .map(|i| pixel(if i % width < width / 2 { left } else { right }))
+            .unzip();
+        FilmSnapshot {
+            width,
+            height: 8,
+            sum,
+            sum_sq,
+            aov: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_best_share_follows_the_square_root_of_the_variance() {
+        // Two 8x8 tiles, one 100x noisier: the shares sqrt(v) / mean sqrt(v)
+        // spend (1 + 10)^2 / (2 (1 + 100)) of the uniform samples.
+        // ref^2 + eps = 1: the relative variance is the variance.
+        let r = (1.0 - REL_MSE_EPSILON).sqrt() as f32;
+        let reference = Image::new(16, 8, vec![[r; 3]; 128]);
+        let film = two_halves(16, 256, 1.0, 100.0);
+        let share = best_tile_share(&film, &reference, 8, 1, 1 << 20);
+        assert!((share - 121.0 / 202.0).abs() < 1e-3, "{share}");
+        // Even noise saves nothing; a floor at the uniform count neither.
+        let even = two_halves(16, 256, 5.0, 5.0);
+        assert!((best_tile_share(&even, &reference, 8, 1, 1 << 20) - 1.0).abs() < 1e-3);
+        assert!((best_tile_share(&film, &reference, 8, 256, 1 << 20) - 1.0).abs() < 1e-3);
+        // One tile covering both halves sees even noise.
+        assert!((best_tile_share(&film, &reference, 16, 1, 1 << 20) - 1.0).abs() < 1e-3);
+        // The cap binds: the noisy tile wants 279 samples and may take 260;
+        // the other makes up for it with 1 / (101/256 - 100/260) samples.
+        let capped = best_tile_share(&film, &reference, 8, 1, 260);
+        let quiet = 1.0 / (101.0 / 256.0 - 100.0 / 260.0);
+        assert!((capped - (quiet + 260.0) / 512.0).abs() < 1e-3, "{capped}");
+    }
 }

@@ -215,7 +215,10 @@ pub(super) fn summary(report: &BenchReport) -> String {
              estimated relMSE) to the \
              relMSE of a uniform render of max spp (the faster of two uniform runs \
              interleaved with the adaptive ones; seconds of the fastest threshold that \
-             reached it):\n\n",
+             reached it). The best share is what an allocation over these tiles that knew \
+             each tile's variance (the uniform render's) would spend for the uniform \
+             render's expected relMSE, from min spp to 4x max spp a tile (one render's \
+             measured relMSE can beat it where rare paths are missed):\n\n",
         ));
         adaptive_table(report).write(&mut md);
     }
@@ -403,6 +406,7 @@ fn adaptive_table(report: &BenchReport) -> Table {
         "uniform s",
         "adaptive s",
         "speed-up",
+        "best share (its speed-up)",
         "thresholds tried: relMSE (estimate), samples share, mean ratio G, block max z",
         "uniform: mean ratio G, block max z (limit)",
     ]);
@@ -430,6 +434,7 @@ fn adaptive_table(report: &BenchReport) -> Table {
             format!("{:.3}", a.uniform_seconds),
             format!("{:.3}", a.adaptive_seconds),
             format!("{:.2}x", a.speedup),
+            format!("{:.2} ({:.2}x)", a.best_share, 1.0 / a.best_share),
             tried.join("; "),
             format!(
                 "{:.4}, {:.1} ({:.1})",
