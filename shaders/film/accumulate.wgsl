@@ -51,6 +51,18 @@ fn accumulator_add(acc: ptr<function, PixelAccumulator>, radiance: vec3f, aov: A
     (*acc).normal += aov.normal;
 }
 
+// The accumulator of both sets of samples.
+fn accumulator_merge(a: PixelAccumulator, b: PixelAccumulator) -> PixelAccumulator {
+    return PixelAccumulator(
+        a.sum + b.sum,
+        a.sum_sq + b.sum_sq,
+        a.count + b.count,
+        a.non_finite + b.non_finite,
+        a.albedo_depth + b.albedo_depth,
+        a.normal + b.normal,
+    );
+}
+
 // Adds a pixel's samples; `rays` and `shadow_rays` are counted once per invocation.
 fn film_commit(pixel: u32, acc: PixelAccumulator, rays: u32, shadow_rays: u32) {
     film_sum[pixel] += vec4f(acc.sum, f32(acc.count));

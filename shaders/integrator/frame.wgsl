@@ -26,8 +26,8 @@ struct FrameParams {
     // active_pixel_list[band_start * width ..] of the `active_pixels` still
     // sampled, instead of image rows.
     active_pixels: u32,
-    // Tiles whose estimated relMSE is at most this stop (negative: none).
-    noise_threshold: f32,
+    // Under ADAPTIVE, the megakernel's invocations per pixel (megakernel.wgsl).
+    sample_lanes: u32,
 }
 
 @group(2) @binding(0) var<uniform> frame: FrameParams;

@@ -1,15 +1,27 @@
 //! The megakernel (shaders/integrator/megakernel.wgsl): one invocation per
 //! pixel traces whole paths, all samples of the pass, in one dispatch.
+//! Under adaptive sampling, where a pass may list few pixels, several
+//! invocations share a pixel's samples (`sample_lanes`).
 
 use super::{Integrator, IntegratorSetup, Pass, PassResources};
 use crate::gpu::GpuContext;
 use crate::gpu::shaders::{MEGAKERNEL, PipelineKey, ShaderDef, compute_pipeline};
 use anyhow::Result;
 
+/// Invocations a pass should have: a 512x512 image's, where the H100's
+/// time per sample stops falling (docs/benchmarks.md, "Adaptive sampling").
+const PASS_INVOCATIONS: u32 = 1 << 18;
+/// The most invocations sharing one pixel's samples.
+const MAX_SAMPLE_LANES: u32 = 16;
+/// Bytes of `lane_sums` per invocation (a PixelAccumulator).
+const LANE_SUM_BYTES: u32 = 80;
+
 pub struct Megakernel {
     pipeline: wgpu::ComputePipeline,
     /// Pixels per workgroup (width, height).
     tile: [u32; 2],
+    /// Passes cover the active-pixel list (ADAPTIVE): samples may be shared.
+    adaptive: bool,
 }
 
 impl Megakernel {
@@ -24,6 +36,17 @@ impl Megakernel {
             tile[1],
             ctx.limits.max_compute_invocations_per_workgroup
         );
+        let adaptive = setup.variant.adaptive;
+        anyhow::ensure!(
+            !adaptive
+                || tile[0] * tile[1] * LANE_SUM_BYTES
+                    <= ctx.limits.max_compute_workgroup_storage_size,
+            "under adaptive sampling the megakernel tile {}x{} needs {} bytes of workgroup memory, more than the adapter's {}",
+            tile[0],
+            tile[1],
+            tile[0] * tile[1] * LANE_SUM_BYTES,
+            ctx.limits.max_compute_workgroup_storage_size
+        );
         let mut defs = setup.variant.shader_defs();
         defs.extend([
             ShaderDef::UInt("TILE_WIDTH", tile[0]),
@@ -34,7 +57,11 @@ impl Megakernel {
             let layout = ctx.layouts.pipeline_layout(&ctx.device, "megakernel", &[]);
             compute_pipeline(&ctx.device, &MEGAKERNEL, &defs, "render", &layout)
         })?;
-        Ok(Megakernel { pipeline, tile })
+        Ok(Megakernel {
+            pipeline,
+            tile,
+            adaptive,
+        })
     }
 }
 
@@ -48,9 +75,27 @@ impl Integrator for Megakernel {
         let mut cpass = resources.begin(encoder, "megakernel");
         cpass.set_pipeline(&self.pipeline);
         cpass.dispatch_workgroups(
-            resources.film.width.div_ceil(self.tile[0]),
+            resources.film.width.div_ceil(self.tile[0]) * self.sample_lanes(pass),
             pass.band_rows.div_ceil(self.tile[1]),
             1,
         );
+    }
+
+    /// Under adaptive sampling, enough lanes per pixel that the pass has
+    /// about PASS_INVOCATIONS: a power of two, at most the pass's samples
+    /// and MAX_SAMPLE_LANES, dividing the workgroup.
+    fn sample_lanes(&self, pass: &Pass) -> u32 {
+        if !self.adaptive {
+            return 1;
+        }
+        let wanted = (PASS_INVOCATIONS / pass.pixels.max(1))
+            .min(pass.samples)
+            .min(MAX_SAMPLE_LANES);
+        let group = self.tile[0] * self.tile[1];
+        let mut lanes = 1;
+        while lanes * 2 <= wanted && group % (lanes * 2) == 0 {
+            lanes *= 2;
+        }
+        lanes
     }
 }

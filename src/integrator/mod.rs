@@ -204,6 +204,12 @@ pub trait Integrator {
         pass: &Pass,
     );
 
+    /// Invocations that share each pixel's samples in `pass` (the frame's
+    /// `sample_lanes`); one unless the integrator spreads them.
+    fn sample_lanes(&self, _pass: &Pass) -> u32 {
+        1
+    }
+
     /// Paths extended at each bounce so far, where the integrator counts them.
     fn live_paths_per_bounce(&self, _ctx: &GpuContext) -> Result<Option<Vec<u64>>> {
         Ok(None)

@@ -25,6 +25,7 @@ pub struct GpuFrameParams {
     /// `active_pixels[band_start * width ..]` of the active-pixel list
     /// (group 2, binding 1), this many in all.
     pub active_pixels: u32,
-    /// Tiles whose estimated relMSE is at most this stop (negative: none).
-    pub noise_threshold: f32,
+    /// Under adaptive sampling, the megakernel's invocations per pixel
+    /// (`Integrator::sample_lanes`).
+    pub sample_lanes: u32,
 }

@@ -157,7 +157,7 @@ fn structs_match_their_wgsl_twins() {
                 light_count,
                 rr_start,
                 active_pixels,
-                noise_threshold,
+                sample_lanes,
             }),
         ),
     ];

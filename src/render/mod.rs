@@ -370,7 +370,7 @@ impl RenderJob {
             light_count: gpu_scene.light_count,
             rr_start: settings.rr_start,
             active_pixels: settings.width * settings.height,
-            noise_threshold: settings.adaptive.map_or(-1.0, |a| a.noise_threshold),
+            sample_lanes: 1,
         };
         let frame_buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame params"),
@@ -510,6 +510,7 @@ impl RenderJob {
         self.params.band_rows = pass.band_rows;
         self.params.sample_offset = pass.sample_offset;
         self.params.samples_per_pass = pass.samples;
+        self.params.sample_lanes = self.active.integrator.sample_lanes(&pass);
         ctx.queue
             .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&self.params));
         let mut encoder = ctx.device.create_command_encoder(&Default::default());

@@ -104,18 +104,23 @@ fn converged_tiles_stop_at_min_spp_and_noisy_ones_go_on() {
 }
 
 /// A threshold no tile meets: every pixel gets every sample, and the image
-/// is the uniform render's (up to the order passes summed the samples in).
+/// is the uniform render's (up to the order passes summed the samples in;
+/// the megakernel's lanes share a pixel's samples at 32x32).
 #[test]
 fn an_unreachable_threshold_renders_the_uniform_image() {
     let scene = load(&repo("scenes/cornell_box.json"));
     // 17x17 tiles of 8x8 (edge tiles cut short) are more than the tile
     // list's 256 threads: each thread lists a run of two.
-    for (side, spp, tile) in [(32, 32, DEFAULT_TILE), (136, 8, 8)] {
+    for (side, spp, tile, integrator) in [
+        (32, 32, DEFAULT_TILE, IntegratorKind::Wavefront),
+        (32, 32, DEFAULT_TILE, IntegratorKind::Megakernel),
+        (136, 8, 8, IntegratorKind::Wavefront),
+    ] {
         let base = RenderSettings {
             width: side,
             height: side,
             spp,
-            integrator: IntegratorKind::Wavefront,
+            integrator,
             ..RenderSettings::default()
         };
         let (uniform, _) = render_with(&scene, base.clone());
