@@ -93,7 +93,7 @@ impl Integrator for Megakernel {
             .min(MAX_SAMPLE_LANES);
         let group = self.tile[0] * self.tile[1];
         let mut lanes = 1;
-        while lanes * 2 <= wanted && group % (lanes * 2) == 0 {
+        while lanes * 2 <= wanted && group.is_multiple_of(lanes * 2) {
             lanes *= 2;
         }
         lanes
