@@ -16,8 +16,13 @@ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 # ADAPTIVE_GOAL what the threshold bounds (tiles, the default, or image).
 # ADAPTIVE_TILE the tile side (16 or 8), ADAPTIVE_TAG the output files' suffix,
 # ADAPTIVE_ONLY a comma-separated list of scenes; RUST_LOG=caustic::render=debug
-# logs every pass and check (the log is in $OUT).
-timeout ${ADAPTIVE_SECONDS:-240} $B --adapter gpu bench --assets tests/data --suite quick --size ${ADAPTIVE_SIZE:-512} \
+# logs every pass and check (the log is in $OUT). ADAPTIVE_SUITE=full takes
+# the full suite's scenes from the staged assets; ADAPTIVE_BIN another binary.
+B=${ADAPTIVE_BIN:-$B}
+suite=${ADAPTIVE_SUITE:-quick}
+assets=tests/data
+[ "$suite" = quick ] || assets=$D/assets
+timeout ${ADAPTIVE_SECONDS:-240} $B --adapter gpu bench --assets $assets --suite $suite --size ${ADAPTIVE_SIZE:-512} \
     --max-spp ${ADAPTIVE_SPP:-256} --no-ablations --adaptive --adaptive-goal ${ADAPTIVE_GOAL:-tiles} \
     --adaptive-tile ${ADAPTIVE_TILE:-16} ${ADAPTIVE_ONLY:+--only $ADAPTIVE_ONLY} \
     -o /tmp/adaptive > $OUT/adaptive${ADAPTIVE_TAG:-}.log 2>&1
