@@ -3,7 +3,10 @@
 // leave the camera through each pixel's centre; diffuse rays leave the
 // primary hits in cosine-distributed directions (closest hit); occlusion
 // rays are the same kind of directions as any-hit queries without a range
-// (shadow rays towards a distant light, or ambient occlusion).
+// (shadow rays towards a distant light, or ambient occlusion). Secondary
+// rays come per pixel (one from each hit, in the image's workgroups) or as
+// a full batch (`batched`: the hits listed, several rays from each, so that
+// a scene that covers little of the image still fills the GPU).
 
 #import caustic::math::F32_MAX
 #import caustic::rng::{rng_init, next_2d}
@@ -19,7 +22,12 @@ struct RayParams {
     width: u32,
     height: u32,
     seed: u32,
-    _pad: u32,
+    // The full batch: the hits listed in hit_pixels, and its rays.
+    hits: u32,
+    rays: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(1) @binding(0) var<uniform> params: RayParams;
@@ -28,6 +36,10 @@ struct RayParams {
 @group(1) @binding(1) var<storage, read_write> surfaces: array<vec4f>;
 // Per pixel, each kernel's result, so that no traversal is optimised away.
 @group(1) @binding(2) var<storage, read_write> results: array<f32>;
+// The pixels whose primary ray hit, in the order of the image's workgroups.
+@group(1) @binding(3) var<storage, read> hit_pixels: array<u32>;
+// Per ray of the full batch, its result.
+@group(1) @binding(4) var<storage, read_write> batch_results: array<f32>;
 
 fn pixel(id: vec3u) -> u32 {
     return id.y * params.width + id.x;
@@ -64,11 +76,27 @@ fn secondary(@builtin(global_invocation_id) id: vec3u) {
     if (surfaces[2u * i].w == 0.0) {
         return;
     }
-    var rng = rng_init(i, 0u, params.seed);
+    results[i] = trace_secondary(i, 0u);
+}
+
+// Ray r of the full batch leaves hit r % hits with the direction of stream
+// r / hits, so stream 0 is the per-pixel kernel's ray. The dispatch is two
+// dimensional where one row of workgroups cannot hold the batch.
+@compute @workgroup_size(64, 1, 1)
+fn batched(@builtin(global_invocation_id) id: vec3u, @builtin(num_workgroups) groups: vec3u) {
+    let r = id.y * groups.x * 64u + id.x;
+    if (r >= params.rays) {
+        return;
+    }
+    batch_results[r] = trace_secondary(hit_pixels[r % params.hits], r / params.hits);
+}
+
+fn trace_secondary(i: u32, stream: u32) -> f32 {
+    var rng = rng_init(i, stream, params.seed);
     let d = frame_to_world(frame_from_normal(surfaces[2u * i + 1u].xyz), cosine_hemisphere(next_2d(&rng)));
 #ifdef OCCLUSION
-    results[i] = select(0.0, 1.0, trace_occluded(surfaces[2u * i].xyz, d, F32_MAX));
+    return select(0.0, 1.0, trace_occluded(surfaces[2u * i].xyz, d, F32_MAX));
 #else
-    results[i] = trace_closest(surfaces[2u * i].xyz, d, F32_MAX, false).t;
+    return trace_closest(surfaces[2u * i].xyz, d, F32_MAX, false).t;
 #endif
 }

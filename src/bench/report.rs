@@ -457,6 +457,9 @@ fn ray_table(report: &BenchReport) -> Table {
         "primary",
         "diffuse",
         "occlusion",
+        "full batch",
+        "diffuse, full batch",
+        "occlusion, full batch",
     ]);
     for r in &report.rays {
         table.row(vec![
@@ -468,6 +471,9 @@ fn ray_table(report: &BenchReport) -> Table {
             format!("{:.1}", r.primary_grays_per_second * 1e3),
             format!("{:.1}", r.diffuse_grays_per_second * 1e3),
             format!("{:.1}", r.occlusion_grays_per_second * 1e3),
+            r.batch_rays.to_string(),
+            format!("{:.1}", r.diffuse_batch_grays_per_second * 1e3),
+            format!("{:.1}", r.occlusion_batch_grays_per_second * 1e3),
         ]);
     }
     table

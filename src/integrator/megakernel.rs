@@ -88,14 +88,41 @@ impl Integrator for Megakernel {
         if !self.adaptive {
             return 1;
         }
-        let wanted = (PASS_INVOCATIONS / pass.pixels.max(1))
-            .min(pass.samples)
-            .min(MAX_SAMPLE_LANES);
-        let group = self.tile[0] * self.tile[1];
-        let mut lanes = 1;
-        while lanes * 2 <= wanted && group.is_multiple_of(lanes * 2) {
-            lanes *= 2;
-        }
-        lanes
+        lanes_for(pass.pixels, pass.samples, self.tile[0] * self.tile[1])
+    }
+}
+
+/// The lanes per pixel for a pass of `pixels` and `samples` in workgroups
+/// of `group` invocations.
+fn lanes_for(pixels: u32, samples: u32, group: u32) -> u32 {
+    let wanted = (PASS_INVOCATIONS / pixels.max(1))
+        .min(samples)
+        .min(MAX_SAMPLE_LANES);
+    let mut lanes = 1;
+    while lanes * 2 <= wanted && group.is_multiple_of(lanes * 2) {
+        lanes *= 2;
+    }
+    lanes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lanes_fill_the_pass_within_the_samples_and_the_workgroup() {
+        // A whole 512x512 image needs no help; a few stopped tiles neither.
+        assert_eq!(lanes_for(512 * 512, 64, 64), 1);
+        assert_eq!(lanes_for(200_000, 64, 64), 1);
+        // Half the pixels listed: two lanes each; a sixteenth: sixteen.
+        assert_eq!(lanes_for(1 << 17, 64, 64), 2);
+        assert_eq!(lanes_for(1 << 14, 64, 64), 16);
+        // Never more than MAX_SAMPLE_LANES, the pass's samples (a power
+        // of two at most), or a divisor of the workgroup.
+        assert_eq!(lanes_for(16, 64, 64), MAX_SAMPLE_LANES);
+        assert_eq!(lanes_for(16, 3, 64), 2);
+        assert_eq!(lanes_for(16, 1, 64), 1);
+        assert_eq!(lanes_for(16, 64, 24), 8);
+        assert_eq!(lanes_for(0, 64, 64), MAX_SAMPLE_LANES);
     }
 }

@@ -149,9 +149,15 @@ fn the_ray_study_traces_every_kind_under_each_layout() {
             r.primary_grays_per_second,
             r.diffuse_grays_per_second,
             r.occlusion_grays_per_second,
+            r.diffuse_batch_grays_per_second,
+            r.occlusion_batch_grays_per_second,
         ] {
             assert!(g > 0.0 && g.is_finite(), "{r:?}");
         }
+        assert!(
+            r.batch_rays >= 64 * 48 && r.batch_rays % r.primary_hits == 0,
+            "a whole number of rays from each hit, one per pixel at least: {r:?}"
+        );
         hits.push(r.primary_hits);
     }
     assert!(hits[0] > 64 * 48 / 4 && hits[0] < 64 * 48, "{hits:?}");
