@@ -79,16 +79,20 @@ fn secondary(@builtin(global_invocation_id) id: vec3u) {
     results[i] = trace_secondary(i, 0u);
 }
 
-// Ray r of the full batch leaves hit r % hits with the direction of stream
-// r / hits, so stream 0 is the per-pixel kernel's ray. The dispatch is two
-// dimensional where one row of workgroups cannot hold the batch.
+// The full batch has rays_per_hit = rays / hits rays from each hit, side by
+// side: ray r leaves hit r / rays_per_hit with the direction of stream
+// r % rays_per_hit, so stream 0 is the per-pixel kernel's ray (neighbouring
+// invocations sharing an origin measured faster than neighbouring hits with
+// one stream each). The dispatch is two dimensional where one row of
+// workgroups cannot hold the batch.
 @compute @workgroup_size(64, 1, 1)
 fn batched(@builtin(global_invocation_id) id: vec3u, @builtin(num_workgroups) groups: vec3u) {
     let r = id.y * groups.x * 64u + id.x;
     if (r >= params.rays) {
         return;
     }
-    batch_results[r] = trace_secondary(hit_pixels[r % params.hits], r / params.hits);
+    let rays_per_hit = params.rays / params.hits;
+    batch_results[r] = trace_secondary(hit_pixels[r / rays_per_hit], r % rays_per_hit);
 }
 
 fn trace_secondary(i: u32, stream: u32) -> f32 {

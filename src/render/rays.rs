@@ -214,10 +214,10 @@ pub fn measure(
         let per_pixel_grays = grays(per_pixel, image_groups, primary_hits)?;
         let by_pixel = read_f32(&results, pixels)?;
         let batch_grays = grays(batched, batch_groups, batch_rays)?;
-        let batch = read_f32(&batch_results, primary_hits)?;
+        let batch = read_f32(&batch_results, batch_rays)?;
         let differing = hits
             .iter()
-            .zip(&batch)
+            .zip(batch.iter().step_by(rays_per_hit as usize))
             .filter(|&(&pixel, &b)| !same_result(by_pixel[pixel as usize], b))
             .count();
         anyhow::ensure!(
