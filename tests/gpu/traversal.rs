@@ -155,7 +155,7 @@ fn the_ray_study_traces_every_kind_under_each_layout() {
             assert!(g > 0.0 && g.is_finite(), "{r:?}");
         }
         assert!(
-            r.batch_rays >= 64 * 48 && r.batch_rays % r.primary_hits == 0,
+            r.batch_rays >= 64 * 48 && r.batch_rays.is_multiple_of(r.primary_hits),
             "a whole number of rays from each hit, one per pixel at least: {r:?}"
         );
         hits.push(r.primary_hits);
