@@ -9,7 +9,7 @@ use crate::gpu::shaders::PipelineCache;
 use anyhow::{Context, Result, bail};
 use std::fmt;
 use std::str::FromStr;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// Storage buffers one kernel binds at most (the megakernel's; the
 /// wavefront's extra four it checks itself).
@@ -159,12 +159,26 @@ pub fn parse_adapter_list(list: &str) -> Result<Vec<AdapterChoice>> {
         .collect()
 }
 
+/// The process's one instance of `backends` (Vulkan or GL), never
+/// destroyed. Destroying an instance can unload the driver, and Mesa's
+/// lavapipe (22.3.6) leaves an exit handler behind that then points into
+/// unmapped memory: a process that had made and dropped GPU contexts (a
+/// server that was restarted in-process, the test binaries) crashed with
+/// SIGSEGV as it exited. Kept alive, the driver stays loaded to the end.
+fn instance(backends: wgpu::Backends) -> &'static wgpu::Instance {
+    static INSTANCES: [OnceLock<wgpu::Instance>; 2] = [OnceLock::new(), OnceLock::new()];
+    debug_assert!(backends == wgpu::Backends::VULKAN || backends == wgpu::Backends::GL);
+    let slot = usize::from(backends == wgpu::Backends::GL);
+    INSTANCES[slot].get_or_init(|| {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = backends;
+        wgpu::Instance::new(desc)
+    })
+}
+
 /// Vulkan GPUs (not CPU adapters) that can run caustic: `gpu:0` .. `gpu:N-1`.
 async fn usable_gpus() -> usize {
-    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = wgpu::Backends::VULKAN;
-    let instance = wgpu::Instance::new(desc);
-    instance
+    instance(wgpu::Backends::VULKAN)
         .enumerate_adapters(wgpu::Backends::VULKAN)
         .await
         .iter()
@@ -186,11 +200,8 @@ impl GpuContext {
             if *choice == AdapterChoice::Gl && backends != wgpu::Backends::GL {
                 continue;
             }
-            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-            desc.backends = backends;
-            let instance = wgpu::Instance::new(desc);
             let mut candidates: Vec<(u32, wgpu::Adapter)> = Vec::new();
-            for adapter in instance.enumerate_adapters(backends).await {
+            for adapter in instance(backends).enumerate_adapters(backends).await {
                 let info = adapter.get_info();
                 if !matches(choice, &info) {
                     continue;
