@@ -57,6 +57,19 @@ fn ray_box(o: vec3f, inv_d: vec3f, bmin: vec3f, bmax: vec3f, t_max: f32) -> f32 
 // single-sided surfaces from behind (trace_closest sets it).
 var<private> tracing_camera_ray: bool;
 
+// A primitive's PrimInfo.kind for the walk. Where every primitive is a
+// plain triangle (TRIANGLES_ONLY: no spheres, instances or alpha tests),
+// only a camera ray needs it (single-sided culling): other rays skip a load
+// per primitive tested.
+fn prim_flags(prim: u32) -> u32 {
+#ifdef TRIANGLES_ONLY
+    if (!tracing_camera_ray) {
+        return PRIM_TRIANGLE;
+    }
+#endif
+    return prim_info[prim].kind;
+}
+
 // (t, b1, b2) of the nearest hit in (0, t_max) of a triangle or sphere
 // (`flags`: PrimInfo.kind), t < 0 for a miss. A single-sided triangle is
 // missed from behind by camera rays: glTF's back-face culling, and in an
@@ -66,11 +79,15 @@ fn intersect_prim(prim: u32, flags: u32, o: vec3f, d: vec3f, t_max: f32) -> vec3
     let g0 = prim_geometry[3u * prim];
     let g1 = prim_geometry[3u * prim + 1u];
     let g2 = prim_geometry[3u * prim + 2u];
+    let cull_back = tracing_camera_ray && (flags & SURFACE_SINGLE_SIDED) != 0u;
+#ifdef TRIANGLES_ONLY
+    return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max, cull_back);
+#else
     if ((flags & PRIM_KIND_MASK) == PRIM_TRIANGLE) {
-        let cull_back = tracing_camera_ray && (flags & SURFACE_SINGLE_SIDED) != 0u;
         return intersect_triangle(o, d, g0.xyz, g1.xyz, g2.xyz, t_max, cull_back);
     }
     return vec3f(intersect_sphere(o, d, Affine(g0, g1, g2), t_max), 0.0, 0.0);
+#endif
 }
 
 // Whether a hit on `prim` counts: an alpha-tested surface may be absent
@@ -101,7 +118,7 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
     var hit = Hit(t_max, NO_HIT, vec2f(0.0), NO_INSTANCE);
 #ifdef BRUTE_FORCE_TRAVERSAL
     for (var prim = 0u; prim < arrayLength(&prim_info); prim++) {
-        let flags = prim_info[prim].kind;
+        let flags = prim_flags(prim);
         let r = intersect_prim(prim, flags, o_world, d_world, hit.t);
         if (r.x > 0.0 && hit_counts(prim, flags, NO_INSTANCE, r.yz, o_world, d_world)) {
             hit = Hit(r.x, prim, r.yz, NO_INSTANCE);
@@ -162,7 +179,7 @@ fn traverse(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> Hit {
         if (reached_leaf) {
             for (var i = 0u; i < n.prim_count; i++) {
                 let prim = n.first + i;
-                let flags = prim_info[prim].kind;
+                let flags = prim_flags(prim);
                 let kind = flags & PRIM_KIND_MASK;
 #ifdef INSTANCES
                 if (kind == PRIM_INSTANCE) {
@@ -254,9 +271,16 @@ fn octant_inv4(d: vec3f) -> u32 {
     return select(0x04040404u, 0u, d.x < 0.0) | select(0x02020202u, 0u, d.y < 0.0) | select(0x01010101u, 0u, d.z < 0.0);
 }
 
-// Which children of the node the ray enters before t_max: internal children
-// set bit 24 + their visiting slot, leaves their primitives' bits (0-23).
-fn intersect_wide_node(node: u32, o: vec3f, inv_d: vec3f, t_max: f32, oct_inv4: u32) -> u32 {
+// The children of a node the ray enters before t_max, as the walk's two
+// groups: internal children (first child node; bits 24 + their visiting
+// slot, and the node's imask below) and leaves' primitives (first
+// primitive; bits 0-23).
+struct WideNodeHits {
+    nodes: vec2u,
+    prims: vec2u,
+}
+
+fn intersect_wide_node(node: u32, o: vec3f, inv_d: vec3f, t_max: f32, oct_inv4: u32) -> WideNodeHits {
     let base = node * WIDE_NODE_VEC4S;
     let head = bvh_nodes[base];
     let links = bvh_nodes[base + 1u];
@@ -268,7 +292,11 @@ fn intersect_wide_node(node: u32, o: vec3f, inv_d: vec3f, t_max: f32, oct_inv4: 
     let ray = GridRay(scale * inv_d, (bitcast<vec3f>(head.xyz) - o) * inv_d, inv_d < vec3f(0.0), t_max, oct_inv4);
     let low = four_children(ray, links.z, vec3u(planes_x.x, planes_y.x, planes_z.x), vec3u(planes_x.z, planes_y.z, planes_z.z));
     let high = four_children(ray, links.w, vec3u(planes_x.y, planes_y.y, planes_z.y), vec3u(planes_x.w, planes_y.w, planes_z.w));
-    return low | high;
+    let hits = low | high;
+    return WideNodeHits(
+        vec2u(links.x, (hits & 0xff000000u) | extractBits(head.w, 24u, 8u)),
+        vec2u(links.y, hits & 0x00ffffffu),
+    );
 }
 
 // The ray in a node's quantisation grid: t = q inv_d + o per axis.
@@ -320,7 +348,7 @@ fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> H
             let local = firstLeadingBit(prims.y);
             prims.y &= ~(1u << local);
             let prim = prims.x + local;
-            let flags = prim_info[prim].kind;
+            let flags = prim_flags(prim);
 #ifdef INSTANCES
             if ((flags & PRIM_KIND_MASK) == PRIM_INSTANCE) {
                 // Enter the instance's tree now; the rest of this leaf and
@@ -364,10 +392,9 @@ fn traverse_wide(o_world: vec3f, d_world: vec3f, t_max: f32, any_hit: bool) -> H
             // Children are stored in slot order: count the internal ones before it.
             let slot = (bit - 24u) ^ (oct_inv4 & 0xffu);
             let child = group.x + countOneBits(group.y & ~(0xffffffffu << slot));
-            let hits = intersect_wide_node(child, o, inv_d, hit.t, oct_inv4);
-            let links = bvh_nodes[child * WIDE_NODE_VEC4S + 1u];
-            nodes = vec2u(links.x, (hits & 0xff000000u) | extractBits(bvh_nodes[child * WIDE_NODE_VEC4S].w, 24u, 8u));
-            prims = vec2u(links.y, hits & 0x00ffffffu);
+            let entered = intersect_wide_node(child, o, inv_d, hit.t, oct_inv4);
+            nodes = entered.nodes;
+            prims = entered.prims;
         }
         if (prims.y == 0u && (nodes.y & 0xff000000u) == 0u) {
             if (sp == 0u) {

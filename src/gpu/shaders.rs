@@ -348,7 +348,11 @@ mod tests {
         ];
         let scenes: [&[ShaderDef]; 4] = [
             &[],
-            &[Flag("WIDE_BVH"), Flag("NEXT_EVENT_ESTIMATION")],
+            &[
+                Flag("WIDE_BVH"),
+                Flag("NEXT_EVENT_ESTIMATION"),
+                Flag("TRIANGLES_ONLY"),
+            ],
             &[
                 Flag("INSTANCES"),
                 Flag("ALPHA_TESTS"),

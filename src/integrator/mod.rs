@@ -50,6 +50,9 @@ pub struct KernelVariant {
     pub instances: bool,
     /// Some surfaces are alpha-tested: hits evaluate their coverage.
     pub alpha_tests: bool,
+    /// Every primitive is a triangle (no spheres, instances or alpha
+    /// tests): only camera rays read a primitive's flags in the walk.
+    pub triangles_only: bool,
     /// The scene has punctual lights (next-event estimation picks them).
     pub punctual_lights: bool,
     /// Some solid absorbs: paths carry the medium they travel through.
@@ -100,6 +103,9 @@ impl KernelVariant {
             brute_force_traversal: false,
             instances: layout.instance_count > 0,
             alpha_tests: layout.alpha_tests,
+            triangles_only: layout.sphere_count == 0
+                && layout.instance_count == 0
+                && !layout.alpha_tests,
             punctual_lights: false,
             absorbing_media: layout.materials.iter().any(|m| m.absorption != [0.0; 3]),
             wide_bvh: layout.nodes.is_wide(),
@@ -132,6 +138,7 @@ impl KernelVariant {
             (self.brute_force_traversal, "BRUTE_FORCE_TRAVERSAL"),
             (self.instances, "INSTANCES"),
             (self.alpha_tests, "ALPHA_TESTS"),
+            (self.triangles_only, "TRIANGLES_ONLY"),
             (self.punctual_lights, "PUNCTUAL_LIGHTS"),
             (self.absorbing_media, "ABSORBING_MEDIA"),
             (self.wide_bvh, "WIDE_BVH"),
