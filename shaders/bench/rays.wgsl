@@ -85,9 +85,11 @@ fn secondary(@builtin(global_invocation_id) id: vec3u) {
 // invocations sharing an origin measured faster than neighbouring hits with
 // one stream each). The dispatch is two dimensional where one row of
 // workgroups cannot hold the batch.
-@compute @workgroup_size(64, 1, 1)
+const BATCH_GROUP: u32 = 64u;
+
+@compute @workgroup_size(BATCH_GROUP, 1, 1)
 fn batched(@builtin(global_invocation_id) id: vec3u, @builtin(num_workgroups) groups: vec3u) {
-    let r = id.y * groups.x * 64u + id.x;
+    let r = id.y * groups.x * BATCH_GROUP + id.x;
     if (r >= params.rays) {
         return;
     }

@@ -8,8 +8,10 @@ use crate::gpu::GpuContext;
 use crate::gpu::shaders::{MEGAKERNEL, PipelineKey, ShaderDef, compute_pipeline};
 use anyhow::Result;
 
-/// Invocations a pass should have: a 512x512 image's, where the H100's
-/// time per sample stops falling (docs/benchmarks.md, "Adaptive sampling").
+/// Invocations a pass should have, about a 512x512 image's: passes over a
+/// few tens of thousands of pixels ran the H100's megakernel markedly
+/// slower per sample (docs/benchmarks.md, "On the GPU: checks in the
+/// pass's submission, and the best share").
 const PASS_INVOCATIONS: u32 = 1 << 18;
 /// The most invocations sharing one pixel's samples.
 const MAX_SAMPLE_LANES: u32 = 16;
@@ -108,6 +110,15 @@ fn lanes_for(pixels: u32, samples: u32, group: u32) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lane_sums_hold_the_shaders_accumulator() {
+        let wgsl = crate::gpu::reflect::Reflected::module("film/accumulate.wgsl", &[]);
+        assert_eq!(
+            wgsl.struct_layout(None, "PixelAccumulator").size,
+            LANE_SUM_BYTES as usize
+        );
+    }
 
     #[test]
     fn lanes_fill_the_pass_within_the_samples_and_the_workgroup() {

@@ -55,10 +55,8 @@ pub struct RayThroughput {
     pub occlusion_batch_grays_per_second: f64,
 }
 
-/// Workgroups of a one-dimensional dispatch's row (WebGPU's limit per axis).
-const MAX_ROW_GROUPS: u64 = 65535;
 /// The width of `batched` in shaders/bench/rays.wgsl.
-const BATCH_GROUP: u64 = 64;
+const BATCH_GROUP: u32 = 64;
 
 /// Each kind is repeated until its batches take at least this long.
 const MIN_TIMED: Duration = Duration::from_millis(250);
@@ -201,8 +199,8 @@ pub fn measure(
             ..params
         }),
     );
-    let batch_groups = batch_rays.div_ceil(BATCH_GROUP);
-    let row = batch_groups.clamp(1, MAX_ROW_GROUPS);
+    let batch_groups = batch_rays.div_ceil(BATCH_GROUP as u64);
+    let row = batch_groups.clamp(1, ctx.limits.max_compute_workgroups_per_dimension as u64);
     let batch_groups = (row as u32, batch_groups.div_ceil(row) as u32);
     // Each kind per pixel, then as the full batch, whose first ray from
     // each hit must be the per-pixel kernel's: a batch that traced other
@@ -315,5 +313,6 @@ mod tests {
                 rays,
             })
         );
+        wgsl.assert_constants(None, &crate::rust_constants![BATCH_GROUP]);
     }
 }
