@@ -41,6 +41,8 @@ pub struct RayThroughput {
     /// The BVH traced: "wide" or "binary", with ", instanced" for two levels.
     pub bvh: String,
     pub triangles: usize,
+    /// The BVH builds' time on this machine's CPU.
+    pub bvh_build_ms: f64,
     pub width: u32,
     pub height: u32,
     /// Pixels whose primary ray hit: the per-pixel secondary batch's size.
@@ -243,6 +245,7 @@ pub fn measure(
             }
         ),
         triangles: scene.triangle_count(),
+        bvh_build_ms: layout.bvh_build_time.as_secs_f64() * 1e3,
         width,
         height,
         primary_hits,
