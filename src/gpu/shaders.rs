@@ -215,6 +215,16 @@ pub fn compute_pipeline(
     pipeline_from_module(device, &module, entry_point, layout)
 }
 
+/// What wgpu adds to every shader: bounds checks where the driver does not
+/// make out-of-range accesses safe itself, but no loop bounding (a counter
+/// in every loop, so that the driver's compiler may never assume a loop
+/// ends), which slowed the BVH walks (docs/benchmarks.md,
+/// "Loop bounding").
+const RUNTIME_CHECKS: wgpu::ShaderRuntimeChecks = wgpu::ShaderRuntimeChecks {
+    force_loop_bounding: false,
+    ..wgpu::ShaderRuntimeChecks::checked()
+};
+
 /// `kernel` composed with `defs` and validated, for several entry points.
 pub fn shader_module(
     device: &wgpu::Device,
@@ -223,10 +233,21 @@ pub fn shader_module(
 ) -> Result<wgpu::ShaderModule> {
     let module = compose(kernel, defs)?;
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(kernel.path),
-        source: wgpu::ShaderSource::Naga(Cow::Owned(module)),
-    });
+    // SAFETY: create_shader_module_trusted asks that no shader loop runs
+    // forever when loop bounding is off. Every loop in shaders/ ends by
+    // construction: the BVH walks pop a finite stack or clear a finite set
+    // of bits per iteration, the binary searches shrink their range, a path
+    // ends at max_depth, and the counted loops step by at least one (the
+    // megakernel's lanes: `lanes_for`). Bounds checks stay on.
+    let shader = unsafe {
+        device.create_shader_module_trusted(
+            wgpu::ShaderModuleDescriptor {
+                label: Some(kernel.path),
+                source: wgpu::ShaderSource::Naga(Cow::Owned(module)),
+            },
+            RUNTIME_CHECKS,
+        )
+    };
     if let Some(err) = pollster::block_on(scope.pop()) {
         return Err(anyhow!("compiling {} (defs {defs:?}): {err}", kernel.path));
     }
