@@ -51,8 +51,12 @@ const TRIAL_SHARE: f64 = 4.0;
 const TRIAL_LATEST_PASS: u32 = 12;
 
 /// The wavefront of an `auto` job, built on a thread of its own: it
-/// compiles while the megakernel renders.
-pub(super) struct WavefrontBuild(JoinHandle<Result<Box<dyn Integrator + Send>>>);
+/// compiles while the megakernel renders. Dropped unfinished (a job that
+/// ended before its trial), it waits for the build: a detached build
+/// would outlive its job, and a process that exited while the driver
+/// compiled on that thread crashed in the driver (NVIDIA, after `caustic
+/// bench --auto` had written its results).
+pub(super) struct WavefrontBuild(Option<JoinHandle<Result<Box<dyn Integrator + Send>>>>);
 
 impl WavefrontBuild {
     pub fn spawn(ctx: &GpuContext, setup: &IntegratorSetup) -> Self {
@@ -61,18 +65,30 @@ impl WavefrontBuild {
             kind: IntegratorKind::Wavefront,
             ..*setup
         };
-        WavefrontBuild(std::thread::spawn(move || integrator::create(&ctx, &setup)))
+        WavefrontBuild(Some(std::thread::spawn(move || {
+            integrator::create(&ctx, &setup)
+        })))
     }
 
     pub fn is_finished(&self) -> bool {
-        self.0.is_finished()
+        self.0.as_ref().is_none_or(JoinHandle::is_finished)
     }
 
     /// Waits for the build.
-    pub fn finish(self) -> Result<Box<dyn Integrator + Send>> {
-        self.0
+    pub fn finish(mut self) -> Result<Box<dyn Integrator + Send>> {
+        let handle = self.0.take().expect("only finish and drop take the build");
+        handle
             .join()
             .unwrap_or_else(|_| Err(anyhow!("building the wavefront integrator panicked")))
+    }
+}
+
+impl Drop for WavefrontBuild {
+    fn drop(&mut self) {
+        if let Some(handle) = self.0.take() {
+            // Its result (or panic) belongs to a job that no longer wants it.
+            let _ = handle.join();
+        }
     }
 }
 
