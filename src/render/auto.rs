@@ -752,4 +752,25 @@ mod tests {
         let outcome = simulate((128, 128, 64), one_round, 128 * 128);
         assert_eq!(outcome.last, IntegratorKind::Megakernel);
     }
+
+    /// A build its job drops unfinished has ended when the drop returns:
+    /// its kernels are then in the device's pipeline cache, where a
+    /// detached build, seconds from done on lavapipe, has put none yet.
+    #[test]
+    fn a_dropped_build_has_ended() {
+        let ctx = GpuContext::new(&crate::gpu::AdapterChoice::Cpu).expect("lavapipe");
+        let setup = IntegratorSetup {
+            kind: IntegratorKind::Megakernel,
+            variant: Default::default(),
+            wavefront: Default::default(),
+            width: 16,
+            height: 16,
+            max_depth: 4,
+            material_classes: [true, false, false],
+            tuning: Default::default(),
+        };
+        assert!(ctx.pipelines.is_empty());
+        drop(WavefrontBuild::spawn(&ctx, &setup));
+        assert!(!ctx.pipelines.is_empty());
+    }
 }
