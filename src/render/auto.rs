@@ -2,10 +2,11 @@
 //! itself (the measurements behind each rule are in docs/benchmarks.md,
 //! "The `auto` policy").
 //!
-//! - On a GPU the wavefront builds on a thread of its own once the
-//!   megakernel's pipeline is made (`WavefrontBuild`), while the megakernel
-//!   renders; the trial never waits for it, it starts at the first pass
-//!   after the build is done. (A CPU adapter renders on the cores the build
+//! - On a GPU the wavefront builds on a thread of its own after the job's
+//!   first two passes (`WavefrontBuild`), while the megakernel renders, if
+//!   the rest of the job is long enough for a trial (`worth_building`);
+//!   a shorter job stays on the megakernel. The trial never waits for the
+//!   build, it starts at the first pass after the build is done. (A CPU adapter renders on the cores the build
 //!   would take: it builds the wavefront when the trial starts.)
 //! - After at least two megakernel passes the wavefront renders one warm-up
 //!   pass (untimed: some drivers compile a pipeline at its first dispatch)
@@ -41,7 +42,20 @@ use std::time::Duration;
 
 /// Passes before the trial: the first ones are short and carry one-time
 /// costs (lazy buffer initialisation, a cold GPU clock).
-const TRIAL_AFTER_PASSES: u32 = 2;
+pub(super) const TRIAL_AFTER_PASSES: u32 = 2;
+/// On a GPU a job builds the wavefront for its trial only when the rest of
+/// it, at the megakernel's speed, takes at least this many times the
+/// megakernel's pipeline creation: the wavefront's build takes about twice
+/// that, and a job that ends before its trial pays for a compilation beside
+/// its passes and gains nothing (docs/benchmarks.md, "The rerun,
+/// 2026-12-22").
+const TRIAL_JOB_PIPELINES: f64 = 4.0;
+
+/// Whether a GPU job with `remaining` render time left is long enough to
+/// build the wavefront for a trial.
+pub(super) fn worth_building(remaining: Duration, megakernel_pipeline: Duration) -> bool {
+    remaining.as_secs_f64() >= TRIAL_JOB_PIPELINES * megakernel_pipeline.as_secs_f64()
+}
 /// A pool-filling trial pass may take up to this many pass targets.
 const TRIAL_STRETCH: f64 = 4.0;
 /// The trial waits for a job with this many pool-filling passes left; on
@@ -200,6 +214,11 @@ pub(super) struct AutoTrial {
 }
 
 impl AutoTrial {
+    /// What the wavefront is built with.
+    pub fn setup(&self) -> &IntegratorSetup {
+        &self.setup
+    }
+
     /// The trial for a job whose wavefront would hold `pool_paths` paths;
     /// the megakernel renders first. It measures `rounds` passes of each
     /// integrator and keeps each one's fastest: more than one where pass

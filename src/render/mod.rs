@@ -247,6 +247,8 @@ pub struct RenderJob {
     trial: Option<AutoTrial>,
     /// The wavefront `trial` will switch to, while it builds.
     wavefront_build: Option<WavefrontBuild>,
+    /// A GPU's build that waits for the first passes' speed (`auto::worth_building`).
+    build_deferred: bool,
     trial_times: Option<TrialTimes>,
     profiler: Option<KernelProfiler>,
     frame_buffer: wgpu::Buffer,
@@ -348,13 +350,14 @@ impl RenderJob {
         let t = Instant::now();
         let integrator = integrator::create(ctx, &setup)?;
         let pipeline_time = t.elapsed();
-        // Started after the megakernel: built beside the wavefront, the
-        // megakernel's pipeline took longer on the H100, delaying the first
-        // pixels (docs/benchmarks.md). On a CPU adapter the build
-        // would take the cores the render runs on: there the wavefront is
-        // built when the trial starts.
-        let wavefront_build =
-            (trial.is_some() && !cpu_adapter).then(|| WavefrontBuild::spawn(ctx, &setup));
+        // On a GPU the wavefront builds beside the passes, started after
+        // the first ones: built beside the wavefront, the megakernel's
+        // pipeline took longer on the H100, delaying the first pixels, and
+        // those passes tell whether the job is long enough for a trial
+        // (docs/benchmarks.md). On a CPU adapter the build would take the
+        // cores the render runs on: there the wavefront is built when the
+        // trial starts.
+        let build_deferred = trial.is_some() && !cpu_adapter;
         let aspect = settings.width as f64 / settings.height as f64;
         let params = GpuFrameParams {
             camera: GpuCamera::new(&scene.camera, layout.origin, aspect),
@@ -425,7 +428,8 @@ impl RenderJob {
             },
             latest_pass_integrator: setup.kind,
             trial,
-            wavefront_build,
+            wavefront_build: None,
+            build_deferred,
             trial_times: None,
             profiler,
             frame_buffer,
@@ -482,8 +486,9 @@ impl RenderJob {
             Some(trial) => {
                 let pipeline_time = &mut self.pipeline_time;
                 let build = &mut self.wavefront_build;
+                let build_deferred = self.build_deferred;
                 trial.before_pass(self.passes, &mut self.active, &mut self.schedule, |setup| {
-                    if build.as_ref().is_some_and(|b| !b.is_finished()) {
+                    if build_deferred || build.as_ref().is_some_and(|b| !b.is_finished()) {
                         return None;
                     }
                     let t = Instant::now();
@@ -579,7 +584,32 @@ impl RenderJob {
                 self.trial = None;
             }
         }
+        if self.build_deferred && self.passes >= auto::TRIAL_AFTER_PASSES {
+            self.build_deferred = false;
+            self.start_wavefront_build(ctx, took, units(&pass));
+        }
         Ok(self.progress())
+    }
+
+    /// Builds the wavefront for the trial on a thread of its own, or, on a
+    /// job too short for a trial to pay, renders it all on the megakernel.
+    /// `last_pass` took `last_units` row-samples: its speed times the rest.
+    fn start_wavefront_build(&mut self, ctx: &GpuContext, last_pass: Duration, last_units: f64) {
+        let Some(trial) = &self.trial else {
+            return;
+        };
+        let rate = last_pass.as_secs_f64() / last_units.max(1.0);
+        let remaining = Duration::try_from_secs_f64(rate * self.schedule.remaining_units())
+            .unwrap_or(Duration::MAX);
+        if auto::worth_building(remaining, self.pipeline_time) {
+            self.wavefront_build = Some(WavefrontBuild::spawn(ctx, trial.setup()));
+        } else {
+            tracing::debug!(
+                ?remaining,
+                "auto: a job too short for a trial, on the megakernel"
+            );
+            self.trial = None;
+        }
     }
 
     /// Later passes cover `pixels` of the active-pixel list, until the
