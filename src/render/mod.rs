@@ -388,9 +388,10 @@ impl RenderJob {
             Some(trial) => {
                 let pipeline_time = &mut self.pipeline_time;
                 let build = &mut self.wavefront_build;
-                let build_deferred = self.build_deferred;
+                // The trial asks for the wavefront only from TRIAL_AFTER_PASSES
+                // on, when the deferred build has been decided.
                 trial.before_pass(self.passes, &mut self.active, &mut self.schedule, |setup| {
-                    if build_deferred || build.as_ref().is_some_and(|b| !b.is_finished()) {
+                    if build.as_ref().is_some_and(|b| !b.is_finished()) {
                         return None;
                     }
                     let t = Instant::now();
