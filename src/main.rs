@@ -209,9 +209,15 @@ struct ServeArgs {
     /// Memory the waiting jobs' prepared scenes may hold, in MiB.
     #[arg(long, env = "CAUSTIC_MAX_QUEUED_MB", default_value_t = 4096)]
     max_queued_mb: u64,
-    /// Uploads read and parsed at once.
+    /// Uploads parsed at once (their bodies are read first, within
+    /// max-parsing uploads' worth of memory).
     #[arg(long, env = "CAUSTIC_MAX_PARSING", default_value_t = 2)]
     max_parsing: usize,
+    /// Memory the scenes being parsed may take together, in MiB (estimated
+    /// from their bytes: JSON text costs more than binary buffers); a scene
+    /// that alone needs more is refused with 413.
+    #[arg(long, env = "CAUSTIC_MAX_PARSE_MB", default_value_t = 4096)]
+    max_parse_mb: u64,
     /// Open HTTP connections (capped below the process's descriptor limit).
     #[arg(long, env = "CAUSTIC_MAX_CONNECTIONS", default_value_t = 1024)]
     max_connections: usize,
@@ -333,6 +339,7 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
         initial_scene: (!args.no_default_scene).then(|| DEFAULT_SCENE.to_string()),
         oidn: !args.no_oidn,
         max_parsing: args.max_parsing.max(1),
+        max_parse_bytes: args.max_parse_mb.max(1) << 20,
         max_queued_bytes: args.max_queued_mb << 20,
         max_connections: caustic::server::connection_limit(args.max_connections),
         max_viewers: args.max_viewers,

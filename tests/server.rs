@@ -582,16 +582,50 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
 async fn a_token_guards_the_api_but_not_health_or_the_viewer() {
     let data = tempfile::tempdir().unwrap();
     let _serial = SERIAL.lock().await;
+    // A token with characters a browser percent-encodes in `?token=`.
+    let token = "s3cret+/=";
     let server = start(ServeConfig {
-        token: Some("s3cret".into()),
+        token: Some(token.into()),
         ..config(&data)
     })
     .await;
     let mut client = Client::new(&server);
-    let r = client.get("/api/v1/jobs").send().await.unwrap();
-    assert_eq!(r.status(), 401);
-    let body: Value = r.json().await.unwrap();
-    assert_eq!(body["error"]["code"], "unauthorized");
+    // Unknown API paths are authorised before they are routed: without the
+    // token a client learns nothing of which routes exist.
+    for path in ["/api/v1/jobs", "/api/v1/no-such-route", "/api/v2/x"] {
+        let r = client.get(path).send().await.unwrap();
+        assert_eq!(r.status(), 401, "{path}");
+        let challenge = r
+            .headers()
+            .get("www-authenticate")
+            .map(|v| v.to_str().unwrap().to_owned());
+        assert!(
+            challenge
+                .as_deref()
+                .is_some_and(|c| c.starts_with("Bearer")),
+            "{path}: {challenge:?}"
+        );
+        let body: Value = r.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "unauthorized");
+    }
+    let encoded = client
+        .get("/api/v1/jobs?token=s3cret%2B%2F%3D")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(encoded.status(), 200, "a percent-encoded token");
+    let unknown = client
+        .get("/api/v2/x?token=s3cret%2B%2F%3D")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(unknown.status(), 404, "an unknown path, with the token");
+    let raw = client
+        .get("/api/v1/jobs?token=s3cret+/=")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(raw.status(), 401, "`+` in a query is a space");
     for open in ["/healthz", "/metrics", "/", "/app.js"] {
         assert_eq!(
             client.get(open).send().await.unwrap().status(),
@@ -616,12 +650,12 @@ async fn a_token_guards_the_api_but_not_health_or_the_viewer() {
     let ws = tokio_tungstenite::connect_async(format!("ws://{}/api/v1/jobs/x/stream", server.addr))
         .await;
     assert!(ws.is_err(), "a WebSocket without the token is refused");
-    client.token = Some("s3cret".into());
+    client.token = Some(token.into());
     let job = client
         .submit(small_scene(), json!({"width": 16, "height": 16, "spp": 2}))
         .await;
     let id = job["id"].as_str().unwrap();
-    let watched = watch(&server, id, 16, 16, Some("s3cret")).await;
+    let watched = watch(&server, id, 16, 16, Some("s3cret%2B%2F%3D")).await;
     assert_eq!(watched.states.last().map(String::as_str), Some("done"));
     server.stop().await.unwrap();
 }

@@ -47,6 +47,25 @@ impl Uploads {
         Uploads(files, Default::default())
     }
 
+    /// Two names that cannot both be files: one is a folder of the other
+    /// (`a` and `a/b`).
+    pub fn folder_clash(&self) -> Option<(&str, &str)> {
+        let mut names: Vec<&str> = self.0.keys().map(String::as_str).collect();
+        names.sort_unstable();
+        // Sorted, a name's descendants follow it (`a`, `a/b`, `a0`): check
+        // each name against every later one that shares its prefix.
+        for (i, file) in names.iter().enumerate() {
+            let inside = names[i + 1..]
+                .iter()
+                .take_while(|n| n.starts_with(file))
+                .find(|n| n.as_bytes().get(file.len()) == Some(&b'/'));
+            if let Some(inside) = inside {
+                return Some((file, inside));
+            }
+        }
+        None
+    }
+
     /// The uploaded files nothing has read, sorted.
     pub fn unread(&self) -> Vec<String> {
         let read = self.1.lock().unwrap();
@@ -94,6 +113,10 @@ pub fn confined_path(name: &str) -> Result<String> {
                     bail!("`{name}` points outside the scene's folder");
                 }
             }
+            p if p.len() > MAX_NAME_BYTES => {
+                bail!("`{name}`: a path component is over {MAX_NAME_BYTES} bytes")
+            }
+            p if p.contains('\0') => bail!("`{name}`: a file name cannot hold NUL"),
             p => parts.push(p),
         }
     }
@@ -102,6 +125,9 @@ pub fn confined_path(name: &str) -> Result<String> {
     }
     Ok(parts.join("/"))
 }
+
+/// The longest file name common file systems store (ext4, XFS, NTFS).
+const MAX_NAME_BYTES: usize = 255;
 
 fn percent_decode(s: &str) -> Result<String> {
     let bytes = s.as_bytes();
@@ -143,9 +169,28 @@ mod tests {
             "%2e%2e/x",
             "",
             "a/..",
+            &format!("a/{}.bin", "x".repeat(252)),
+            "a%00b",
         ] {
             assert!(confined_path(bad).is_err(), "{bad:?} accepted");
         }
+        assert!(confined_path(&format!("a/{}.b", "x".repeat(251))).is_ok());
+    }
+
+    #[test]
+    fn a_name_that_is_also_a_folder_clashes() {
+        let named = |names: &[&str]| {
+            Uploads::new(names.iter().map(|n| (n.to_string(), Vec::new())).collect())
+        };
+        assert_eq!(
+            named(&["a", "a-b", "a/b"]).folder_clash(),
+            Some(("a", "a/b"))
+        );
+        assert_eq!(
+            named(&["x/a", "x/a/b/c"]).folder_clash(),
+            Some(("x/a", "x/a/b/c"))
+        );
+        assert_eq!(named(&["a", "ab", "a.bin", "b/a"]).folder_clash(), None);
     }
 
     #[test]

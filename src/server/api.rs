@@ -4,14 +4,13 @@ use super::error::{ApiError, ErrorBody};
 use super::jobs::{Job, JobInfo, JobSettings, JobState, QueueFull, new_job_id, unix_seconds};
 use super::limits::{Limits, apply_settings, check_render, check_settings};
 use super::worker::{Command, Submission};
-use super::{App, persist};
+use super::{App, body, persist};
 use crate::output::Tonemap;
 use crate::render::{DEFAULT_BINDING_BYTES, LayoutOptions, RenderSettings, SceneLayout};
 use crate::scene::assets::{Uploads, confined_path};
 use crate::scene::budget::Budget;
 use crate::scene::{SceneFormat, load_scene_within, validate};
 use axum::Json;
-use axum::body::{Body, Bytes};
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
@@ -19,6 +18,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
+use tokio::sync::SemaphorePermit;
 
 /// The parts of a submission before validation.
 pub(crate) struct Upload {
@@ -27,12 +27,45 @@ pub(crate) struct Upload {
     files: Uploads,
 }
 
+/// Memory a parse and layout take per byte of JSON text (a scene's numbers
+/// become typed values, meshes, the BVH; measured in docs/benchmarks.md,
+/// "Parse memory").
+pub(super) const JSON_PARSE_FACTOR: u64 = 20;
+/// The same per byte of binary data (GLB and .bin buffers, images, whose
+/// decoded texels the texture budget bounds besides).
+pub(super) const BINARY_PARSE_FACTOR: u64 = 12;
+
+impl Upload {
+    /// Bytes uploaded.
+    fn bytes(&self) -> u64 {
+        self.scene.len() as u64 + self.files.0.values().map(|f| f.len() as u64).sum::<u64>()
+    }
+
+    /// The memory parsing and laying out this upload may take, from its
+    /// bytes: JSON text costs more per byte than binary buffers.
+    fn parse_cost(&self) -> u64 {
+        let cost = |bytes: &[u8]| {
+            let text = bytes
+                .first()
+                .is_some_and(|&b| b == b'{' || b.is_ascii_whitespace());
+            let factor = if text {
+                JSON_PARSE_FACTOR
+            } else {
+                BINARY_PARSE_FACTOR
+            };
+            bytes.len() as u64 * factor
+        };
+        cost(&self.scene) + self.files.0.values().map(|f| cost(f)).sum::<u64>()
+    }
+}
+
 #[utoipa::path(post, path = "/api/v1/jobs", tag = "jobs",
     request_body(description = "application/json `{\"scene\": {...}, \"settings\": {...}}`, or multipart/form-data with a `scene` file part (.json, .gltf, .glb), optional `settings` JSON part and a .gltf's external files as parts named by their relative URI"),
     responses(
         (status = 201, description = "Job created (Location header)", body = JobInfo),
         (status = 400, description = "Malformed JSON, multipart or GLB", body = ErrorBody),
-        (status = 413, description = "Upload over --max-upload-mb", body = ErrorBody),
+        (status = 408, description = "The body did not arrive within --body-timeout-s", body = ErrorBody),
+        (status = 413, description = "Upload over --max-upload-mb, or its parse over --max-parse-mb", body = ErrorBody),
         (status = 415, description = "Neither JSON nor multipart", body = ErrorBody),
         (status = 422, description = "Invalid scene or settings; `field` names the culprit", body = ErrorBody),
         (status = 503, description = "Queue full or no GPU session", body = ErrorBody)))]
@@ -51,19 +84,9 @@ pub async fn create_job(
     if app.registry.queue_len() >= app.config.max_queue {
         return Err(queue_full(&app));
     }
-    // Bounds the memory of uploads being read and parsed at once.
-    let _parsing = tokio::time::timeout(PARSE_WAIT, app.parsing.acquire())
-        .await
-        .map_err(|_| {
-            ApiError::busy(
-                format!(
-                    "{} uploads are being parsed; try again shortly",
-                    app.config.max_parsing
-                ),
-                5,
-            )
-        })?
-        .expect("the semaphore is never closed");
+    // The body is read before any parse permit is taken (a client that
+    // trickles it holds only its bytes, charged to the body budget).
+    let (request, _body_charge) = body::metered(&app, request);
     let content_type = request
         .headers()
         .get(header::CONTENT_TYPE)
@@ -81,14 +104,8 @@ pub async fn create_job(
             )))
         }
     };
-    let upload = tokio::time::timeout(app.config.body_timeout, reading)
-        .await
-        .map_err(|_| {
-            ApiError::timeout(format!(
-                "the request body did not arrive within {} s",
-                app.config.body_timeout.as_secs()
-            ))
-        })??;
+    let upload = body::within_timeout(&app, reading).await?;
+    let _parsing = parse_permit(&app, &upload).await?;
     let job_settings: JobSettings = match upload.settings {
         None => JobSettings::default(),
         Some(v) => serde_path_to_error::deserialize(v).map_err(|e| {
@@ -161,7 +178,14 @@ pub async fn create_job(
     .await
     .map_err(|e| ApiError::internal(e.to_string()))?
     // Not the client's fault, and maybe passing (a full disk): retry later.
-    .map_err(|e| ApiError::busy(format!("the job could not be recorded: {e:#}"), 60))?;
+    // The server's paths stay in its log.
+    .map_err(|e| {
+        tracing::error!(job = %id, "recording the job: {e:#}");
+        ApiError::busy(
+            format!("the job could not be recorded: {}", persist::fault(&e)),
+            60,
+        )
+    })?;
     let job = Job::durable(info, dir.clone());
     let bytes = prepared.memory_bytes();
     let queued = app.registry.try_enqueue(
@@ -200,6 +224,51 @@ pub async fn create_job(
 
 /// How long a submission waits for a free parser before a 503.
 const PARSE_WAIT: Duration = Duration::from_secs(10);
+
+/// The permits to parse `upload`: one of `max_parsing`, and its estimated
+/// parse memory from `max_parse_bytes` (413 when it alone is more).
+async fn parse_permit<'a>(
+    app: &'a App,
+    upload: &Upload,
+) -> Result<(SemaphorePermit<'a>, SemaphorePermit<'a>), ApiError> {
+    let cost = upload.parse_cost();
+    let budget = app.config.max_parse_bytes;
+    if cost > budget {
+        return Err(ApiError::too_large(format!(
+            "parsing this upload of {} MiB takes about {} MiB; the server parses at most {} MiB at once (--max-parse-mb)",
+            upload.bytes() >> 20,
+            cost >> 20,
+            budget >> 20
+        ))
+        .with_field("scene"));
+    }
+    let busy = || {
+        ApiError::busy(
+            format!(
+                "{} uploads are being parsed; try again shortly",
+                app.config.max_parsing
+            ),
+            5,
+        )
+    };
+    let count = tokio::time::timeout(PARSE_WAIT, app.parsing.acquire())
+        .await
+        .map_err(|_| busy())?
+        .expect("the semaphore is never closed");
+    let memory = tokio::time::timeout(
+        PARSE_WAIT,
+        app.parse_memory.acquire_many(parse_memory_units(cost)),
+    )
+    .await
+    .map_err(|_| busy())?
+    .expect("the semaphore is never closed");
+    Ok((count, memory))
+}
+
+/// The parse-memory semaphore counts KiB (its permits are u32 per acquire).
+pub(super) fn parse_memory_units(bytes: u64) -> u32 {
+    bytes.div_ceil(1024).min(u32::MAX as u64) as u32
+}
 
 fn queue_full(app: &App) -> ApiError {
     ApiError::busy(
@@ -310,7 +379,7 @@ fn scene_error(e: anyhow::Error) -> ApiError {
 }
 
 async fn json_upload(app: &App, request: Request) -> Result<Upload, ApiError> {
-    let bytes = read_body(app, request.into_body()).await?;
+    let bytes = body::read_all(request.into_body(), app.config.max_upload_bytes).await?;
     // The scene stays text (a borrowed raw value): the loader parses it once,
     // typed, instead of a JSON tree of the whole body being built first.
     #[derive(Deserialize)]
@@ -341,30 +410,6 @@ async fn json_upload(app: &App, request: Request) -> Result<Upload, ApiError> {
         settings: body.settings,
         files: Uploads::default(),
     })
-}
-
-async fn read_body(app: &App, body: Body) -> Result<Bytes, ApiError> {
-    axum::body::to_bytes(body, app.config.max_upload_bytes)
-        .await
-        .map_err(|e| too_large_or_bad(app, &e.to_string(), e.into_inner()))
-}
-
-fn too_large_or_bad(
-    app: &App,
-    message: &str,
-    source: Box<dyn std::error::Error + Send + Sync>,
-) -> ApiError {
-    let mut e: Option<&(dyn std::error::Error + 'static)> = Some(source.as_ref());
-    while let Some(err) = e {
-        if err.to_string().contains("length limit exceeded") {
-            return ApiError::too_large(format!(
-                "the upload exceeds {} MiB",
-                app.config.max_upload_bytes >> 20
-            ));
-        }
-        e = err.source();
-    }
-    ApiError::bad_request(format!("reading the request body: {message}"))
 }
 
 /// The parts of a multipart submission: one `scene`, at most one
@@ -416,6 +461,12 @@ pub(crate) async fn read_multipart(
             }
         }
     }
+    if let Some((file, inside)) = files.folder_clash() {
+        return Err(ApiError::invalid(format!(
+            "parts `{file}` and `{inside}`: `{file}` cannot be a file and a folder"
+        ))
+        .with_field(inside.to_owned()));
+    }
     let scene = scene.ok_or_else(|| {
         ApiError::invalid("the multipart body has no `scene` part").with_field("scene")
     })?;
@@ -431,7 +482,7 @@ fn multipart_error(
     e: axum::extract::multipart::MultipartError,
 ) -> ApiError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::too_large(format!("the upload exceeds {} MiB", max_upload_bytes >> 20))
+        body::too_large(max_upload_bytes)
     } else {
         ApiError::bad_request(format!("malformed multipart: {}", e.body_text()))
     }
@@ -606,9 +657,9 @@ pub fn authorized(expected: &str, headers: &HeaderMap, query: Option<&str>) -> b
         .and_then(|v| v.split_once(' '))
         .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
         .is_some_and(|(_, t)| constant_time_eq(t.trim_start().as_bytes(), expected.as_bytes()));
+    // The query is percent-decoded: a browser encodes a token's `+`, `/` or `=`.
     let query_ok = query.is_some_and(|q| {
-        q.split('&')
-            .filter_map(|kv| kv.split_once('='))
+        form_urlencoded::parse(q.as_bytes())
             .any(|(k, v)| k == "token" && constant_time_eq(v.as_bytes(), expected.as_bytes()))
     });
     header_ok || query_ok

@@ -9,21 +9,26 @@ use super::error::ApiError;
 use super::jobs::JobInfo;
 use crate::scene::CameraSpec;
 use axum::Json;
-use axum::body::Bytes;
-use axum::extract::{Path, State};
+use axum::extract::{Path, Request, State};
 use std::sync::Arc;
 
 #[utoipa::path(patch, path = "/api/v1/jobs/{id}", tag = "jobs",
     request_body(content = Object, description = "`{\"camera\": {position, look_at, up, vfov, aperture_radius, focus_distance}}` (the native scene format's camera), or `{\"camera\": null}` for the scene's own"),
     responses((status = 200, description = "The camera change is accepted; the job's `camera` says it", body = JobInfo),
+              (status = 400, description = "The body is not JSON", body = super::error::ErrorBody),
               (status = 404, body = super::error::ErrorBody),
+              (status = 408, description = "The body did not arrive within --body-timeout-s", body = super::error::ErrorBody),
+              (status = 413, description = "A body over 64 KiB", body = super::error::ErrorBody),
               (status = 409, description = "The job has ended or renders on the cluster", body = super::error::ErrorBody),
               (status = 422, description = "A malformed camera, naming its key", body = super::error::ErrorBody)))]
 pub async fn patch_job(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
-    body: Bytes,
+    request: Request,
 ) -> Result<Json<JobInfo>, ApiError> {
+    // Within the body timeout and at most a small body's bytes, before
+    // anything else: an unknown job's PATCH costs no more than a known one's.
+    let (body, _charge) = super::body::read_small(&app, request).await?;
     let job = app
         .registry
         .get(&id)

@@ -4,6 +4,7 @@
 //! (persist.rs) and the embedded web viewer (web.rs).
 
 mod api;
+mod body;
 mod cache;
 mod camera;
 mod connections;
@@ -14,6 +15,7 @@ mod frame;
 mod inspect;
 mod jobs;
 mod limits;
+mod memory;
 mod persist;
 mod remote;
 mod restore;
@@ -68,6 +70,10 @@ pub struct ServeConfig {
     pub oidn: bool,
     /// Uploads read and parsed at once (each holds its body and scene).
     pub max_parsing: usize,
+    /// Memory the scenes being parsed may take together, estimated from
+    /// their bytes (api::Upload::parse_cost); an upload that alone needs
+    /// more is refused with 413.
+    pub max_parse_bytes: u64,
     /// Open HTTP connections; more are closed on arrival.
     pub max_connections: usize,
     /// Open WebSocket viewers; more are refused with 503.
@@ -124,6 +130,7 @@ impl Default for ServeConfig {
             initial_scene: None,
             oidn: true,
             max_parsing: 2,
+            max_parse_bytes: 4 << 30,
             max_connections: 1024,
             max_viewers: 256,
             header_timeout: std::time::Duration::from_secs(15),
@@ -136,6 +143,16 @@ impl Default for ServeConfig {
     }
 }
 
+impl ServeConfig {
+    /// Memory for request bodies being read at once: `max_parsing` uploads
+    /// of the largest size.
+    pub fn upload_memory_bytes(&self) -> usize {
+        self.max_parsing
+            .max(1)
+            .saturating_mul(self.max_upload_bytes)
+    }
+}
+
 /// State shared by every handler.
 pub struct App {
     config: ServeConfig,
@@ -144,8 +161,12 @@ pub struct App {
     commands: Mutex<std::sync::mpsc::Sender<Command>>,
     viewers: AtomicUsize,
     bytes_streamed: AtomicU64,
-    /// Permits to read and parse an upload (ServeConfig::max_parsing).
+    /// Permits to parse an upload (ServeConfig::max_parsing).
     parsing: tokio::sync::Semaphore,
+    /// Parse memory in KiB (ServeConfig::max_parse_bytes).
+    parse_memory: tokio::sync::Semaphore,
+    /// Memory of request bodies being read.
+    bodies: body::BodyBudget,
     /// Set on SIGTERM: new jobs are refused while running ones checkpoint.
     draining: AtomicBool,
     /// Finished images decoded from disk, shared by viewers.
@@ -202,6 +223,8 @@ pub struct Server {
     app: Arc<App>,
     /// Routes the cluster's reports to the jobs (with `--cluster`).
     router: Option<tokio::task::JoinHandle<()>>,
+    /// Held until the server has stopped.
+    _data_dir_lock: persist::DataDirLock,
 }
 
 impl Server {
@@ -218,7 +241,8 @@ impl Server {
                 config.data_dir.display()
             )
         })?;
-        check_memory_plan(&config);
+        let data_dir_lock = persist::lock_data_dir(&config.data_dir)?;
+        memory::check_memory_plan(&config);
         let registry = Arc::new(Registry::default());
         let status = Arc::new(SessionStatus::default());
         let saving = Arc::new(AtomicUsize::new(0));
@@ -247,6 +271,10 @@ impl Server {
         );
         let app = Arc::new(App {
             parsing: tokio::sync::Semaphore::new(config.max_parsing.max(1)),
+            parse_memory: tokio::sync::Semaphore::new(api::parse_memory_units(
+                config.max_parse_bytes,
+            ) as usize),
+            bodies: body::BodyBudget::new(config.upload_memory_bytes()),
             results,
             config,
             registry,
@@ -295,6 +323,7 @@ impl Server {
             saving,
             app,
             router: report_router,
+            _data_dir_lock: data_dir_lock,
         })
     }
 
@@ -327,36 +356,6 @@ impl Server {
     }
 }
 
-/// Logs what the memory bounds add up to in the worst case, and warns when
-/// that exceeds three quarters of the machine's memory.
-fn check_memory_plan(config: &ServeConfig) {
-    let uploads = config.max_parsing.max(1) as u64
-        * (config.max_upload_bytes as u64 + 2 * config.limits.max_texture_bytes);
-    let worst = uploads + config.max_queued_bytes + config.result_cache_bytes as u64;
-    let total = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
-        m.lines()
-            .find_map(|l| l.strip_prefix("MemTotal:"))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-            .map(|kib| kib << 10)
-    });
-    tracing::info!(
-        uploads_mib = uploads >> 20,
-        queued_mib = config.max_queued_bytes >> 20,
-        result_cache_mib = config.result_cache_bytes >> 20,
-        machine_mib = total.map(|t| t >> 20),
-        "memory bounds (running jobs come on top, bounded by the texel and triangle limits)"
-    );
-    if let Some(total) = total
-        && worst > total / 4 * 3
-    {
-        tracing::warn!(
-            worst_mib = worst >> 20,
-            machine_mib = total >> 20,
-            "the memory bounds add up to more than 3/4 of this machine's memory: lower --max-parsing, --max-upload-mb, --max-texture-mb or --max-queued-mb"
-        );
-    }
-}
-
 /// Serves until SIGINT or SIGTERM, then drains (Server::stop).
 pub async fn serve(config: ServeConfig, addr: SocketAddr) -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(addr)
@@ -386,35 +385,44 @@ pub(crate) async fn shutdown_signal() {
 }
 
 fn router(app: Arc<App>) -> Router {
+    let api =
+        Router::new()
+            .route(
+                "/jobs",
+                get(api::list_jobs).post(api::create_job).layer(
+                    axum::extract::DefaultBodyLimit::max(app.config.max_upload_bytes),
+                ),
+            )
+            .route(
+                "/jobs/{id}",
+                get(api::get_job)
+                    .delete(api::cancel_job)
+                    .patch(camera::patch_job),
+            )
+            .route("/jobs/{id}/image.png", get(api::image_png))
+            .route("/jobs/{id}/image.exr", get(api::image_exr))
+            .route("/jobs/{id}/stream", get(stream_job))
+            .route("/jobs/{id}/pixel", get(inspect::pixel))
+            .route("/openapi.json", get(openapi))
+            .fallback(|| async { ApiError::not_found("no such API route") })
+            .method_not_allowed_fallback(|request: Request| async move {
+                ApiError::method_not_allowed(format!(
+                    "{} is not allowed on {}",
+                    request.method(),
+                    request.uri().path()
+                ))
+            })
+            // Every route reads its body within its own limit (body.rs); this is
+            // the limit of axum's extractors elsewhere.
+            .layer(axum::extract::DefaultBodyLimit::max(body::SMALL_BODY_BYTES));
+    // Every path under /api, routed or not, is authorised first: a 404
+    // tells nothing to a client without the token.
     let api = Router::new()
-        .route("/jobs", get(api::list_jobs).post(api::create_job))
-        .route(
-            "/jobs/{id}",
-            get(api::get_job)
-                .delete(api::cancel_job)
-                .patch(camera::patch_job),
-        )
-        .route("/jobs/{id}/image.png", get(api::image_png))
-        .route("/jobs/{id}/image.exr", get(api::image_exr))
-        .route("/jobs/{id}/stream", get(stream_job))
-        .route("/jobs/{id}/pixel", get(inspect::pixel))
-        .route("/openapi.json", get(openapi))
+        .nest("/v1", api)
         .fallback(|| async { ApiError::not_found("no such API route") })
-        .method_not_allowed_fallback(|request: Request| async move {
-            ApiError::method_not_allowed(format!(
-                "{} is not allowed on {}",
-                request.method(),
-                request.uri().path()
-            ))
-        })
-        .route_layer(middleware::from_fn_with_state(app.clone(), require_token))
-        // Limits are enforced while reading (413 with a JSON body); this only
-        // lifts axum's 2 MB default.
-        .layer(axum::extract::DefaultBodyLimit::max(
-            app.config.max_upload_bytes,
-        ));
+        .layer(middleware::from_fn_with_state(app.clone(), require_token));
     Router::new()
-        .nest("/api/v1", api)
+        .nest("/api", api)
         .route("/healthz", get(|| async { "ok" }))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
@@ -427,7 +435,13 @@ async fn require_token(State(app): State<Arc<App>>, request: Request, next: Next
     if let Some(token) = &app.config.token
         && !api::authorized(token, request.headers(), request.uri().query())
     {
-        return ApiError::unauthorized().into_response();
+        let mut response = ApiError::unauthorized().into_response();
+        // RFC 6750: a 401 names the scheme it wants.
+        response.headers_mut().insert(
+            header::WWW_AUTHENTICATE,
+            header::HeaderValue::from_static("Bearer realm=\"caustic\""),
+        );
+        return response;
     }
     next.run(request).await
 }
@@ -458,6 +472,12 @@ async fn stream_job(
             10,
         ));
     }
+    // Viewers send a few hundred bytes at most: a larger or unfinished
+    // message cannot park memory (server::memory counts what is allowed).
+    let ws = ws
+        .max_message_size(stream::VIEWER_MESSAGE_BYTES)
+        .max_frame_size(stream::VIEWER_MESSAGE_BYTES)
+        .read_buffer_size(stream::VIEWER_READ_BUFFER_BYTES);
     Ok(ws.on_upgrade(move |socket| stream::viewer(socket, job, app, view)))
 }
 
@@ -585,6 +605,16 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
         out,
         "# HELP caustic_stream_bytes_total Bytes sent to WebSocket viewers.\n# TYPE caustic_stream_bytes_total counter\ncaustic_stream_bytes_total {}",
         app.bytes_streamed.load(Ordering::Relaxed)
+    );
+    let _ = writeln!(
+        out,
+        "# HELP caustic_memory_bound_bytes What the server's memory bounds add up to (server::memory).\n# TYPE caustic_memory_bound_bytes gauge\ncaustic_memory_bound_bytes {}",
+        memory::MemoryPlan::of(&app.config).total()
+    );
+    let _ = writeln!(
+        out,
+        "# HELP caustic_request_body_bytes Bytes of request bodies held now (read or being read).\n# TYPE caustic_request_body_bytes gauge\ncaustic_request_body_bytes {}",
+        app.bodies.in_use()
     );
     let _ = writeln!(
         out,

@@ -59,9 +59,16 @@ pub fn crash_point(name: &str) {
 /// Writes `bytes` to `path` so that a crash leaves either the old file or
 /// the new one, never a torn one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_via(path, bytes, path.parent().context("a parent folder")?)
+}
+
+/// `write_atomic` with the temporary file in `scratch` (on the same file
+/// system): uploads are written through the job's folder, where no upload
+/// lives, so no uploaded name can be taken for a temporary file.
+fn write_atomic_via(path: &Path, bytes: &[u8], scratch: &Path) -> Result<()> {
     use std::io::Write;
     let name = path.file_name().context("a file name")?.to_string_lossy();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let tmp = scratch.join(format!(".{name}.tmp"));
     let mut file =
         std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     file.write_all(bytes)
@@ -70,7 +77,58 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     drop(file);
     crash_point(&format!("before-rename:{name}"));
     std::fs::rename(&tmp, path).with_context(|| format!("renaming onto {}", path.display()))?;
-    sync_dir(path.parent().context("a parent folder")?)
+    let folder = path.parent().context("a parent folder")?;
+    if folder != scratch {
+        sync_dir(scratch)?;
+    }
+    sync_dir(folder)
+}
+
+/// The data directory's lock, held while a server uses it: a second
+/// server on the same directory would render and rewrite the same jobs.
+pub struct DataDirLock {
+    _held: std::fs::File,
+}
+
+/// Takes the data directory's lock (`DATA_DIR/lock`, an advisory `flock`
+/// that the kernel releases when the process ends, `kill -9` included).
+pub fn lock_data_dir(data_dir: &Path) -> Result<DataDirLock> {
+    use std::io::{Read, Seek, Write};
+    use std::os::fd::AsRawFd;
+    let path = data_dir.join("lock");
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    // SAFETY: flock on a descriptor this function owns.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let mut holder = String::new();
+        let _ = file.read_to_string(&mut holder);
+        bail!(
+            "another caustic server (process {}) uses the data dir {}: give each server its own --data-dir",
+            holder.trim(),
+            data_dir.display()
+        );
+    }
+    file.set_len(0)?;
+    file.rewind()?;
+    write!(file, "{}", std::process::id())?;
+    Ok(DataDirLock { _held: file })
+}
+
+/// What went wrong with the disk, in words a client may read (no paths).
+pub fn fault(e: &anyhow::Error) -> &'static str {
+    use std::io::ErrorKind;
+    let io = e.chain().find_map(|c| c.downcast_ref::<std::io::Error>());
+    match io.map(std::io::Error::kind) {
+        Some(ErrorKind::StorageFull | ErrorKind::QuotaExceeded) => "the server's disk is full",
+        Some(ErrorKind::ReadOnlyFilesystem) => "the server's disk is read-only",
+        Some(ErrorKind::PermissionDenied) => "the server may not write its data directory",
+        _ => "the server's disk failed",
+    }
 }
 
 fn sync_dir(dir: &Path) -> Result<()> {
@@ -82,15 +140,20 @@ fn sync_dir(dir: &Path) -> Result<()> {
 /// Records an accepted job: its submission first, its record last, so a
 /// folder with a `job.json` always has the scene it names.
 pub fn record_new(dir: &Path, info: &JobInfo, scene: &[u8], files: &Uploads) -> Result<()> {
+    write_submission(dir, scene, files)?;
+    write_info(dir, info)
+}
+
+fn write_submission(dir: &Path, scene: &[u8], files: &Uploads) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_atomic(&dir.join(SCENE), scene)?;
     for (name, bytes) in &files.0 {
         // Names passed confined_path: relative, without `..`.
         let path = dir.join(ASSETS).join(name);
         std::fs::create_dir_all(path.parent().expect("under assets/"))?;
-        write_atomic(&path, bytes)?;
+        write_atomic_via(&path, bytes, dir)?;
     }
-    write_info(dir, info)
+    Ok(())
 }
 
 pub fn write_info(dir: &Path, info: &JobInfo) -> Result<()> {
@@ -110,10 +173,11 @@ pub fn read_submission(dir: &Path) -> Result<(Vec<u8>, Uploads)> {
         };
         for entry in entries.flatten() {
             let path = entry.path();
-            let name = entry.file_name().to_string_lossy().into_owned();
             if path.is_dir() {
                 stack.push(path);
-            } else if !name.starts_with('.') {
+            } else {
+                // Every file here is an upload (temporary files live in
+                // the job's folder), `.hidden.bin` included.
                 let key = path
                     .strip_prefix(&root)
                     .expect("under assets/")
@@ -424,13 +488,10 @@ mod tests {
         let mut files = Uploads::default();
         files.0.insert("textures/a.png".into(), vec![1, 2, 3]);
         files.0.insert("model.bin".into(), vec![4]);
-        std::fs::create_dir_all(dir.path().join(ASSETS)).unwrap();
-        write_atomic(&dir.path().join(SCENE), b"{}").unwrap();
-        for (name, bytes) in &files.0 {
-            let path = dir.path().join(ASSETS).join(name);
-            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-            write_atomic(&path, bytes).unwrap();
-        }
+        // Names a temporary file once had: uploads like any other.
+        files.0.insert(".model.bin.tmp".into(), vec![5]);
+        files.0.insert(".hidden/.a.bin".into(), vec![6]);
+        write_submission(dir.path(), b"{}", &files).unwrap();
         let (scene, back) = read_submission(dir.path()).unwrap();
         assert_eq!(scene, b"{}");
         assert_eq!(back.0, files.0);

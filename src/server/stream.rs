@@ -29,6 +29,12 @@ use axum::extract::ws::{Message, WebSocket};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
+/// The largest message a viewer may send (its `view` and `ack` messages are
+/// under 200 bytes).
+pub const VIEWER_MESSAGE_BYTES: usize = 4 << 10;
+/// The socket's read buffer per viewer.
+pub const VIEWER_READ_BUFFER_BYTES: usize = 4 << 10;
+
 pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: ViewChoice) {
     app.viewers.fetch_add(1, Ordering::Relaxed);
     let mut rx = job.subscribe();

@@ -76,6 +76,30 @@ async fn idle_and_slow_clients_are_cut_off_and_a_flood_leaves_healthz_answering(
     assert!(reply.starts_with("HTTP/1.1 408"), "{reply}");
     assert!(reply.contains("\"code\":\"timeout\""), "{reply}");
 
+    // So does a PATCH body, even for a job that does not exist.
+    let mut slow = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    slow.write_all(
+        b"PATCH /api/v1/jobs/nope HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: 100\r\n\r\n{",
+    )
+    .await
+    .unwrap();
+    let mut reply = Vec::new();
+    let _ = tokio::time::timeout(Duration::from_secs(10), slow.read_to_end(&mut reply)).await;
+    let reply = String::from_utf8_lossy(&reply);
+    assert!(reply.starts_with("HTTP/1.1 408"), "{reply}");
+
+    // A PATCH body is a camera: 64 KiB at most.
+    let big = format!("{{\"camera\": \"{}\"}}", "x".repeat(100 << 10));
+    let r = client
+        .http
+        .patch(client.url("/api/v1/jobs/nope"))
+        .header("content-type", "application/json")
+        .body(big)
+        .send()
+        .await
+        .unwrap();
+    expect_error(r, 413, "64 KiB").await;
+
     // Forty idle connections against a limit of eight: the newest evict
     // the oldest, and /healthz keeps answering.
     let mut flood = Vec::new();
@@ -255,5 +279,83 @@ async fn over_budget_textures_full_queues_and_old_results_are_refused_or_removed
     let listed: Vec<&str> = jobs.iter().map(|j| j["id"].as_str().unwrap()).collect();
     assert_eq!(listed, &[ids[2].as_str(), ids[3].as_str()], "{jobs:?}");
     assert!(!data.path().join("jobs").join(&ids[0]).exists());
+    server.stop().await.unwrap();
+}
+
+/// Opens a connection and sends `head` and the first bytes of a body that
+/// then stops arriving.
+async fn trickle(addr: std::net::SocketAddr, head: &str) -> tokio::net::TcpStream {
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    stream.write_all(head.as_bytes()).await.unwrap();
+    stream
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn trickled_bodies_hold_no_parse_permit_and_crawling_connections_make_room() {
+    let data = tempfile::tempdir().unwrap();
+    let _serial = SERIAL.lock().await;
+    let server = start(ServeConfig {
+        max_connections: 16,
+        max_parsing: 2,
+        body_timeout: Duration::from_secs(60),
+        ..config(data.path())
+    })
+    .await;
+    let client = Client::new(server.addr);
+    // Two uploads trickled (as many as there are parse permits), then
+    // PATCH bodies for a job that does not exist, beyond the connection
+    // limit: each holds its connection with a request in progress.
+    let mut held = Vec::new();
+    for _ in 0..2 {
+        held.push(
+            trickle(
+                server.addr,
+                "POST /api/v1/jobs HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: 100000\r\n\r\n{\"scene\": {",
+            )
+            .await,
+        );
+    }
+    for _ in 0..20 {
+        held.push(
+            trickle(
+                server.addr,
+                "PATCH /api/v1/jobs/nope HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: 1000\r\n\r\n{",
+            )
+            .await,
+        );
+    }
+    // Past the grace, the slowest bodies (the PATCHes: one byte each) crawl.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    for _ in 0..5 {
+        let r = client
+            .http
+            .get(client.url("/healthz"))
+            .send()
+            .await
+            .expect("/healthz answers while every connection trickles a body");
+        assert_eq!(r.status(), 200);
+    }
+    // The trickled uploads hold no parse permit: a submission is parsed at
+    // once (it waited 10 s and got 503 when they did).
+    let started = Instant::now();
+    let r = client
+        .post(json!({"scene": small_scene(), "settings": {"width": 8, "height": 8, "spp": 1}}))
+        .await;
+    assert_eq!(r.status(), 201, "{:?}", r.text().await);
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        started.elapsed()
+    );
+    // The uploads were not the ones evicted: they still send.
+    for upload in &mut held[..2] {
+        upload
+            .write_all(b" ")
+            .await
+            .expect("the upload is still open");
+    }
+    let open = metric(&client, "caustic_connections").await;
+    assert!(open <= 16.0, "{open} connections open");
+    drop(held);
     server.stop().await.unwrap();
 }

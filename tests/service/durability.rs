@@ -145,3 +145,24 @@ async fn a_crash_in_the_middle_of_a_save_leaves_the_previous_state_readable() {
     // The images written, the record not yet `done`.
     crash_then_finish("result-before-record").await;
 }
+
+/// Two servers on one data directory would render and rewrite the same
+/// jobs: the second is refused until the first has stopped (or died).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_server_on_the_same_data_dir_is_refused() {
+    let data = tempfile::tempdir().unwrap();
+    let _serial = SERIAL.lock().await;
+    let first = Process::start(data.path(), &[]);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let second = caustic::server::Server::start(config(data.path()), listener).await;
+    let refusal = format!("{:#}", second.err().expect("the second server is refused"));
+    assert!(refusal.contains("another caustic server"), "{refusal}");
+    assert!(
+        refusal.contains(&first.child.id().to_string()),
+        "names the holder: {refusal}"
+    );
+    // kill -9 releases the lock with the process.
+    first.kill();
+    let again = start(config(data.path())).await;
+    again.stop().await.unwrap();
+}

@@ -7,6 +7,7 @@ mod camera;
 mod devices;
 mod durability;
 mod look;
+mod memory;
 mod soak;
 mod strict_input;
 mod support;

@@ -12,7 +12,8 @@ async fn refused(client: &Client, body: Value, status: u16, says: &str) -> Value
 }
 
 fn multipart(parts: Vec<(&str, Vec<u8>)>) -> reqwest::multipart::Form {
-    let mut form = reqwest::multipart::Form::new();
+    // Names as browsers send them (reqwest would write `a/b` as `name*=`).
+    let mut form = reqwest::multipart::Form::new().percent_encode_noop();
     for (name, bytes) in parts {
         form = form.part(
             name.to_owned(),
@@ -208,6 +209,24 @@ async fn ambiguous_or_malformed_requests_get_json_errors() {
             body["error"]["message"].as_str().unwrap().contains("two"),
             "{body}"
         );
+    }
+
+    // Parts whose names no disk can hold side by side, or at all: a 422
+    // naming the part, and none of the server's paths in the message.
+    let long = format!("textures/{}.png", "x".repeat(300));
+    for (names, field) in [
+        (vec!["a", "a/b.bin"], "a/b.bin"),
+        (vec![long.as_str()], long.as_str()),
+    ] {
+        let mut parts = vec![("scene", scene.clone())];
+        parts.extend(names.iter().map(|n| (*n, vec![1u8])));
+        let r = post(multipart(parts)).await.unwrap();
+        let status = r.status();
+        let body: Value = r.json().await.unwrap();
+        assert_eq!(status, 422, "{names:?}: {body}");
+        assert_eq!(body["error"]["field"], field, "{body}");
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(!message.contains(&*data.path().to_string_lossy()), "{body}");
     }
 
     // A GLB whose header says it is shorter than it is.
