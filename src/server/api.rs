@@ -162,6 +162,7 @@ pub async fn create_job(
         camera: Some(crate::scene::CameraSpec::of(&prepared.scene.camera)),
         camera_moves: 0,
         convergence: Vec::new(),
+        unwritten: None,
         created: unix_seconds(SystemTime::now()),
         settings: job_settings.clone(),
     };
@@ -512,7 +513,8 @@ pub async fn get_job(
 #[utoipa::path(delete, path = "/api/v1/jobs/{id}", tag = "jobs",
     responses((status = 200, description = "A queued or running job: cancelled (it stays listed, with its image so far)", body = JobInfo),
               (status = 204, description = "A finished, failed or cancelled job: removed with its files"),
-              (status = 404, body = ErrorBody)))]
+              (status = 404, body = ErrorBody),
+              (status = 503, description = "The cancel could not be recorded (the server's disk); the job goes on", body = ErrorBody)))]
 pub async fn cancel_job(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
@@ -526,9 +528,20 @@ pub async fn cancel_job(
         return Ok(StatusCode::NO_CONTENT.into_response());
     }
     let cancel = job.clone();
-    let moved = tokio::task::spawn_blocking(move || cancel.set_state(JobState::Cancelled, None))
+    let moved = tokio::task::spawn_blocking(move || cancel.cancel_recorded())
         .await
-        .map_err(|e| ApiError::internal(e.to_string()))?;
+        .map_err(|e| ApiError::internal(e.to_string()))?
+        // Reported only once recorded: a restart must not undo it.
+        .map_err(|e| {
+            tracing::error!(job = %id, "recording the cancel: {e:#}");
+            ApiError::busy(
+                format!(
+                    "the cancel could not be recorded ({}); the job goes on",
+                    persist::fault(&e)
+                ),
+                30,
+            )
+        })?;
     if moved {
         app.registry.dequeue(&id);
         app.send(Command::Cancel(id))?;

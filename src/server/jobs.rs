@@ -170,6 +170,11 @@ pub struct JobInfo {
     #[serde(default)]
     pub convergence: Vec<super::convergence::ConvergencePoint>,
     /// Seconds since the Unix epoch.
+    /// A finished render whose image waits in memory until the server's
+    /// disk takes it: why it cannot be written yet (the state stays
+    /// `running` until the files exist).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unwritten: Option<String>,
     pub created: f64,
     pub settings: JobSettings,
 }
@@ -202,6 +207,9 @@ pub struct Job {
     pending_camera: Mutex<Option<(crate::scene::Camera, Instant)>>,
     /// The scene's own camera, which a reset returns to.
     scene_camera: Mutex<Option<crate::scene::Camera>>,
+    /// Whether the job's folder was removed; held by every write into the
+    /// folder and by its removal, so a DELETE racing a save wins.
+    folder_removed: Mutex<bool>,
 }
 
 /// How long one pixel read keeps the planes published: an inspector reads
@@ -247,6 +255,7 @@ impl Job {
             planes_asked: Mutex::new(None),
             pending_camera: Mutex::new(None),
             scene_camera: Mutex::new(None),
+            folder_removed: Mutex::new(false),
         })
     }
 
@@ -397,6 +406,45 @@ impl Job {
         });
     }
 
+    /// Runs `write` (a write into the job's folder) unless the folder was
+    /// removed: None then.
+    pub fn write_folder<T>(
+        &self,
+        write: impl FnOnce() -> anyhow::Result<T>,
+    ) -> Option<anyhow::Result<T>> {
+        let removed = self.folder_removed.lock().unwrap();
+        (!*removed).then(write)
+    }
+
+    /// Removes the job's folder `dir` for good: no write begins after it,
+    /// and none is under way while it runs.
+    pub fn remove_folder(&self, dir: &std::path::Path) -> std::io::Result<()> {
+        let mut removed = self.folder_removed.lock().unwrap();
+        *removed = true;
+        match std::fs::remove_dir_all(dir) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+            _ => Ok(()),
+        }
+    }
+
+    /// Cancels the job once its record says so: an error (and no change)
+    /// when the record cannot be written, so the API never reports a
+    /// cancel that a restart would undo. Returns whether it moved.
+    pub fn cancel_recorded(&self) -> anyhow::Result<bool> {
+        let mut next = self.info();
+        if next.state.is_terminal() {
+            return Ok(false);
+        }
+        next.state = JobState::Cancelled;
+        next.error = None;
+        if let Some(dir) = &self.dir
+            && let Some(written) = self.write_folder(|| super::persist::write_info(dir, &next))
+        {
+            written?;
+        }
+        Ok(self.set_state(JobState::Cancelled, None))
+    }
+
     /// Moves the job to `state` unless it has already ended (a cancelled job
     /// stays cancelled even if its last pass completes). Returns whether it moved.
     pub fn set_state(&self, state: JobState, error: Option<String>) -> bool {
@@ -415,7 +463,8 @@ impl Job {
         if moved
             && state != JobState::Done
             && let Some(dir) = &self.dir
-            && let Err(e) = super::persist::write_info(dir, &self.info())
+            && let Some(Err(e)) =
+                self.write_folder(|| super::persist::write_info(dir, &self.info()))
         {
             tracing::error!(job = %self.id(), "recording the job's state: {e:#}");
         }
@@ -625,6 +674,7 @@ pub(crate) mod tests {
             camera: None,
             camera_moves: 0,
             convergence: Vec::new(),
+            unwritten: None,
             created: 0.0,
             settings: JobSettings::default(),
         })

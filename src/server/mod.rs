@@ -218,6 +218,7 @@ pub struct Server {
     shutdown: tokio::sync::watch::Sender<bool>,
     task: tokio::task::JoinHandle<()>,
     housekeeping: tokio::task::JoinHandle<()>,
+    disk_watch: tokio::task::JoinHandle<()>,
     worker: Option<std::thread::JoinHandle<()>>,
     saving: Arc<AtomicUsize>,
     app: Arc<App>,
@@ -312,13 +313,15 @@ impl Server {
             app.clone(),
             on_shutdown.clone(),
         ));
-        let housekeeping = tokio::spawn(restore::housekeeping(app.clone(), on_shutdown));
+        let housekeeping = tokio::spawn(restore::housekeeping(app.clone(), on_shutdown.clone()));
+        let disk_watch = tokio::spawn(restore::watch_disk(app.clone(), on_shutdown));
         tracing::info!("serving on http://{addr}");
         Ok(Server {
             addr,
             shutdown,
             task,
             housekeeping,
+            disk_watch,
             worker: Some(worker),
             saving,
             app,
@@ -332,6 +335,7 @@ impl Server {
     /// Queued and running jobs stay recorded and resume on the next start.
     pub async fn stop(mut self) -> anyhow::Result<()> {
         self.app.draining.store(true, Ordering::SeqCst);
+        self.app.status.stopping.store(true, Ordering::SeqCst);
         let _ = self.shutdown.send(true);
         let _ = self.app.send(Command::Shutdown);
         if let Some(worker) = self.worker.take() {
@@ -347,6 +351,7 @@ impl Server {
             tokio::time::sleep(std::time::Duration::from_millis(50)).await;
         }
         self.housekeeping.abort();
+        self.disk_watch.abort();
         if let Some(router) = &self.router {
             router.abort();
         }
@@ -517,7 +522,10 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
         .collect();
     // A pool with every device lost renders nothing.
     let ready = ready && (devices.is_empty() || devices.iter().any(|d| d["lost"] == false));
-    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "adapters": devices, "denoiser": denoiser, "oidn": oidn, "cluster": cluster, "error": failure });
+    // Nothing accepted now could be recorded.
+    let disk = app.status.disk_fault.lock().unwrap().clone();
+    let ready = ready && disk.is_none();
+    let body = serde_json::json!({ "ready": ready, "adapter": adapter, "adapters": devices, "denoiser": denoiser, "oidn": oidn, "cluster": cluster, "disk": disk, "error": failure });
     let status = if ready {
         StatusCode::OK
     } else {
@@ -605,6 +613,16 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
         out,
         "# HELP caustic_stream_bytes_total Bytes sent to WebSocket viewers.\n# TYPE caustic_stream_bytes_total counter\ncaustic_stream_bytes_total {}",
         app.bytes_streamed.load(Ordering::Relaxed)
+    );
+    let _ = writeln!(
+        out,
+        "# HELP caustic_results_unwritten Finished images waiting in memory for the disk.\n# TYPE caustic_results_unwritten gauge\ncaustic_results_unwritten {}",
+        app.status.unwritten_results.load(Ordering::Relaxed)
+    );
+    let _ = writeln!(
+        out,
+        "# HELP caustic_disk_writable Whether the data directory can be written (its probe).\n# TYPE caustic_disk_writable gauge\ncaustic_disk_writable {}",
+        u8::from(app.status.disk_fault.lock().unwrap().is_none())
     );
     let _ = writeln!(
         out,

@@ -56,6 +56,21 @@ pub fn crash_point(name: &str) {
     }
 }
 
+/// The fault-injection hook of the disk tests: while the file that
+/// `CAUSTIC_DISK_FULL_WHILE` names exists, every write fails as it does on
+/// a full disk. Unset, it costs one cached lookup.
+fn injected_disk_fault() -> std::io::Result<()> {
+    static WHILE: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
+    let flag = WHILE.get_or_init(|| std::env::var_os("CAUSTIC_DISK_FULL_WHILE").map(PathBuf::from));
+    match flag {
+        Some(flag) if flag.exists() => Err(std::io::Error::new(
+            std::io::ErrorKind::StorageFull,
+            "no space left on device (CAUSTIC_DISK_FULL_WHILE)",
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// Writes `bytes` to `path` so that a crash leaves either the old file or
 /// the new one, never a torn one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -67,6 +82,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// lives, so no uploaded name can be taken for a temporary file.
 fn write_atomic_via(path: &Path, bytes: &[u8], scratch: &Path) -> Result<()> {
     use std::io::Write;
+    injected_disk_fault()?;
     let name = path.file_name().context("a file name")?.to_string_lossy();
     let tmp = scratch.join(format!(".{name}.tmp"));
     let mut file =
@@ -238,7 +254,19 @@ pub fn load_all(data_dir: &Path) -> Vec<Stored> {
         if !dir.is_dir() || dir.extension().is_some() {
             continue; // a save of an older version interrupted
         }
-        let read = std::fs::read(dir.join(INFO))
+        let bytes = match std::fs::read(dir.join(INFO)) {
+            // Never accepted (a crash before its record) or half removed:
+            // no client was told of it.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                match std::fs::remove_dir_all(&dir) {
+                    Ok(()) => tracing::info!("{}: no job.json, removed", dir.display()),
+                    Err(e) => tracing::warn!("{}: no job.json, not removed: {e}", dir.display()),
+                }
+                continue;
+            }
+            other => other,
+        };
+        let read = bytes
             .map_err(anyhow::Error::from)
             .and_then(|b| Ok(serde_json::from_slice::<JobInfo>(&b)?));
         match read {

@@ -118,6 +118,38 @@ pub async fn housekeeping(app: Arc<App>, mut stop: tokio::sync::watch::Receiver<
     }
 }
 
+/// How often the data directory's probe is written.
+const DISK_PROBE_EVERY: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Writes a probe file into the data directory every `DISK_PROBE_EVERY`:
+/// while it fails (a full or read-only disk) readiness is 503, and the
+/// first write that succeeds again clears it.
+pub async fn watch_disk(app: Arc<App>, mut stop: tokio::sync::watch::Receiver<bool>) {
+    loop {
+        let probe = app.config.data_dir.join("probe");
+        let written =
+            tokio::task::spawn_blocking(move || persist::write_atomic(&probe, b"caustic\n")).await;
+        let fault = match written {
+            Ok(Ok(())) => None,
+            Ok(Err(e)) => {
+                tracing::debug!("the data directory's probe: {e:#}");
+                Some(persist::fault(&e).to_owned())
+            }
+            Err(e) => Some(format!("the disk probe panicked: {e}")),
+        };
+        let was = std::mem::replace(&mut *app.status.disk_fault.lock().unwrap(), fault.clone());
+        match (was.is_some(), &fault) {
+            (false, Some(why)) => tracing::error!("the data directory cannot be written: {why}"),
+            (true, None) => tracing::info!("the data directory can be written again"),
+            _ => {}
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(DISK_PROBE_EVERY) => {}
+            _ = stop.changed() => return,
+        }
+    }
+}
+
 /// Deletes the oldest finished jobs beyond the count and byte limits, and
 /// those older than the age limit. Returns the ids removed.
 pub fn apply_retention(app: &App) -> Vec<String> {
@@ -157,8 +189,7 @@ pub fn remove_job(app: &App, id: &str) {
     if let Some(job) = app.registry.remove(id) {
         app.results.forget(id);
         if let Some(dir) = &job.dir
-            && let Err(e) = std::fs::remove_dir_all(dir)
-            && e.kind() != std::io::ErrorKind::NotFound
+            && let Err(e) = job.remove_folder(dir)
         {
             tracing::error!(job = id, "deleting {}: {e}", dir.display());
         }

@@ -174,16 +174,26 @@ async fn a_cancel_reaches_the_workers() {
     assert!(rendered < 2000, "rendered {rendered} of 2000 samples");
 }
 
-/// A report for the job's samples `samples` pointing at `bytes`.
+/// A report for the job's samples `samples` pointing at `bytes`, stored
+/// under the range's own name as a worker would.
 async fn inject_report(nats: &Nats, job: &str, samples: (u32, u32), bytes: Option<Vec<u8>>) {
+    let object = format!("acc/{job}/{}-{}", samples.0, samples.1);
+    inject_report_naming(nats, job, samples, &object, bytes).await;
+}
+
+/// A report for the job's samples `samples` naming `object` (holding
+/// `bytes` when given).
+async fn inject_report_naming(
+    nats: &Nats,
+    job: &str,
+    samples: (u32, u32),
+    object: &str,
+    bytes: Option<Vec<u8>>,
+) {
     let js = nats.jetstream().await;
-    let object = format!("acc/{job}/forged-{}", samples.0);
     if let Some(bytes) = bytes {
         let store = js.get_object_store("caustic_objects").await.unwrap();
-        store
-            .put(object.as_str(), &mut bytes.as_slice())
-            .await
-            .unwrap();
+        store.put(object, &mut bytes.as_slice()).await.unwrap();
     }
     let report = json!({"job": job, "worker": "forger", "samples": samples, "object": object,
         "error": null, "seconds": 0.1, "samples_per_second": 1.0, "redelivered": 0});
@@ -249,6 +259,15 @@ async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
     inject_report(&nats, &id, (2, 4), Some(good[..good.len() / 2].to_vec())).await;
     inject_report(&nats, &id, (4, 6), Some(film(32, 64, (4, 6)).encode())).await;
     inject_report(&nats, &id, (6, 8), None).await;
+    // Reports naming objects that are not their range's accumulation: the
+    // job's scene bundle, another range's name. Dropped untouched.
+    let digest = record(&nats, &id).await.unwrap()["digest"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let scene = format!("scene/{digest}");
+    inject_report_naming(&nats, &id, (10, 12), &scene, None).await;
+    inject_report_naming(&nats, &id, (12, 14), &format!("acc/{id}/0-96"), None).await;
     // A duplicate unit: rendered, and merged once.
     let unit = json!({"job": id, "digest": record(&nats, &id).await.unwrap()["digest"],
         "settings": job_settings, "samples": [8, 10]});
@@ -263,6 +282,15 @@ async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
     let job = client.wait_for(&id, "done").await;
     assert_eq!(job["spp_done"], 96, "{job}");
     assert!(metric(&client, "caustic_cluster_refused_total").await >= 4.0);
+    assert_eq!(
+        metric(&client, "caustic_cluster_mismatched_total").await,
+        2.0
+    );
+    let store = js.get_object_store("caustic_objects").await.unwrap();
+    assert!(
+        store.info(scene.as_str()).await.is_ok(),
+        "the scene bundle a forged report named is still stored"
+    );
     let image = client.exr(&id).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert!(

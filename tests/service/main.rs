@@ -5,6 +5,7 @@
 mod bounds;
 mod camera;
 mod devices;
+mod disk;
 mod durability;
 mod look;
 mod memory;

@@ -10,7 +10,7 @@
 use super::jobs::Registry;
 use crate::cluster::accumulation::Accumulation;
 use crate::cluster::unit::Report;
-use crate::cluster::{Cluster, scene_object};
+use crate::cluster::{Cluster, accumulation_object, scene_object};
 use crate::scene::assets::Uploads;
 use anyhow::Result;
 use async_nats::jetstream::{AckKind, Message};
@@ -62,6 +62,9 @@ pub struct ClusterMetrics {
     pub merges: AtomicU64,
     pub merge_nanos: AtomicU64,
     pub refused: AtomicU64,
+    /// Reports dropped for naming an object that is not their own range's
+    /// accumulation (a peer's forgery or a bug): never read nor deleted.
+    pub mismatched: AtomicU64,
     /// Late units published a second time at a job's end.
     pub reissued: AtomicU64,
     /// Compressed bytes of the accumulations read from the store.
@@ -150,6 +153,17 @@ impl Remote {
                 return;
             }
         };
+        // The front end touches only the object of the job and range the
+        // report is for: a report naming any other (a scene bundle, another
+        // job's film) is dropped before anything reads or deletes it.
+        if let Some(object) = &report.object
+            && *object != accumulation_object(&report.job, report.samples)
+        {
+            self.metrics.mismatched.fetch_add(1, Ordering::Relaxed);
+            tracing::error!(job = %report.job, worker = %report.worker, %object, "dropping a report whose object is not its range's accumulation");
+            let _ = message.ack_with(AckKind::Term).await;
+            return;
+        }
         self.metrics
             .workers
             .lock()
@@ -315,6 +329,12 @@ impl Remote {
                 "counter",
                 "Accumulations refused (corrupted, truncated, the wrong size).",
                 m.refused.load(Ordering::Relaxed) as f64,
+            ),
+            (
+                "mismatched_total",
+                "counter",
+                "Reports dropped for naming an object other than their range's accumulation.",
+                m.mismatched.load(Ordering::Relaxed) as f64,
             ),
             (
                 "accumulation_bytes_total",

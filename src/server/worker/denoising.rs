@@ -201,9 +201,11 @@ fn run_checkpoints(
         let c = match item {
             CheckpointWork::Take(c) => c,
             CheckpointWork::NewCamera(job, dir) => {
-                let written = persist::forget_checkpoint(&dir)
-                    .and_then(|()| persist::write_info(&dir, &job.info()));
-                if let Err(e) = written {
+                let written = job.write_folder(|| {
+                    persist::forget_checkpoint(&dir)?;
+                    persist::write_info(&dir, &job.info())
+                });
+                if let Some(Err(e)) = written {
                     tracing::error!(job = %job.id(), "recording the camera failed: {e:#}");
                 }
                 continue;
@@ -233,7 +235,9 @@ fn run_checkpoints(
             .note_convergence(c.camera_moves, point, c.reply.is_some());
         if let Some(dir) = &c.save_to
             && !c.job.state().is_terminal()
-            && let Err(e) = persist::write_checkpoint(dir, &state)
+            && let Some(Err(e)) = c
+                .job
+                .write_folder(|| persist::write_checkpoint(dir, &state))
         {
             tracing::error!(job = %c.job.id(), "checkpoint failed: {e:#}");
         }

@@ -16,7 +16,7 @@ use crate::scene::CameraSpec;
 use crate::scene::Scene;
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -109,7 +109,21 @@ pub struct SessionStatus {
     pub samples_total: AtomicU64,
     /// The device pool's adapters (`--adapters`), empty with one device.
     pub devices: Mutex<Vec<Arc<DeviceStatus>>>,
+    /// Why the data directory cannot be written now (a failed save or
+    /// probe, restore::watch_disk); readiness is 503 while it is set.
+    pub disk_fault: Mutex<Option<String>>,
+    /// Finished images held in memory until their files can be written.
+    pub unwritten_results: AtomicUsize,
+    /// Set when the server stops: saves waiting for the disk give up (the
+    /// job's record still says `running`, so a restart renders it again).
+    pub stopping: AtomicBool,
 }
+
+/// Finished images that may wait in memory for the disk at once; a job
+/// finishing beyond them fails as it did before the disk could wait.
+pub const MAX_UNWRITTEN_RESULTS: usize = 8;
+/// The longest wait between two tries of an unwritten result.
+const UNWRITTEN_RETRY_MAX: Duration = Duration::from_secs(10);
 
 struct Active {
     job: Arc<Job>,
@@ -281,11 +295,11 @@ impl Worker {
             let Some(dir) = &active.job.dir else {
                 continue;
             };
-            let saved = active
-                .render
-                .resume_state(&self.ctx)
-                .and_then(|state| persist::write_checkpoint(dir, &state));
-            match saved {
+            let saved = active.job.write_folder(|| {
+                let state = active.render.resume_state(&self.ctx)?;
+                persist::write_checkpoint(dir, &state)
+            });
+            match saved.unwrap_or(Ok(())) {
                 Ok(()) => tracing::info!(job = %active.job.id(), "checkpointed for the restart"),
                 Err(e) => tracing::error!(job = %active.job.id(), "checkpoint failed: {e:#}"),
             }
@@ -319,12 +333,15 @@ impl Worker {
         let denoised = active.job.denoised();
         let (job, results) = (active.job, self.config.results.clone());
         self.save_in_background(move || {
-            match persist::save_images(&dir, &frame, denoised.as_deref()) {
-                Ok(()) => {
+            match job.write_folder(|| persist::save_images(&dir, &frame, denoised.as_deref())) {
+                Some(Ok(())) => {
                     results.insert(&job.id(), false, frame);
                     job.images_saved(dir);
                 }
-                Err(e) => tracing::error!(job = %job.id(), "saving the cancelled image: {e:#}"),
+                Some(Err(e)) => {
+                    tracing::error!(job = %job.id(), "saving the cancelled image: {e:#}")
+                }
+                None => tracing::debug!(job = %job.id(), "removed before its image was saved"),
             }
         });
     }
@@ -449,26 +466,60 @@ impl Worker {
             .clone()
             .unwrap_or_else(|| persist::job_dir(&self.config.data_dir, &job.id()));
         let results = self.config.results.clone();
+        let status = self.status.clone();
         // Encoding and writing run off the render thread; the job is `done`
-        // once its files exist, so a restart can always serve it.
+        // once its files exist, so a restart can always serve it. While the
+        // disk refuses them the image waits in memory and is tried again.
         self.save_in_background(move || {
             let denoised = pending
                 .and_then(|rx| rx.recv_timeout(Duration::from_secs(120)).ok())
                 .flatten();
-            match persist::save_result(&dir, &job, &frame, denoised.as_deref()) {
-                Ok(()) => {
-                    // Viewers watching now get the same tiles from the cache.
-                    results.insert(&job.id(), false, frame);
-                    if let Some(d) = denoised {
-                        results.insert(&job.id(), true, d);
+            let mut held = false;
+            let mut wait = Duration::from_millis(500);
+            loop {
+                let saved =
+                    job.write_folder(|| persist::save_result(&dir, &job, &frame, denoised.as_deref()));
+                match saved {
+                    None => break,
+                    Some(Ok(())) => {
+                        // Viewers watching now get the same tiles from the cache.
+                        results.insert(&job.id(), false, frame);
+                        if let Some(d) = denoised {
+                            results.insert(&job.id(), true, d);
+                        }
+                        job.update(|i| i.unwritten = None, None);
+                        job.finish_with_result(dir);
+                        // The result is on disk: the cluster's copy can go.
+                        if let Some(leftovers) = leftovers {
+                            leftovers.delete();
+                        }
+                        break;
                     }
-                    job.finish_with_result(dir);
-                    // The result is on disk: the cluster's copy can go.
-                    if let Some(leftovers) = leftovers {
-                        leftovers.delete();
+                    Some(Err(e)) => {
+                        let fault = persist::fault(&e);
+                        *status.disk_fault.lock().unwrap() = Some(fault.to_owned());
+                        if !held {
+                            let waiting = status.unwritten_results.fetch_add(1, Ordering::SeqCst);
+                            if waiting >= MAX_UNWRITTEN_RESULTS {
+                                status.unwritten_results.fetch_sub(1, Ordering::SeqCst);
+                                fail(&job, &format!("saving the result: {e:#}"));
+                                break;
+                            }
+                            held = true;
+                            tracing::error!(job = %job.id(), "the result waits in memory: {e:#}");
+                            job.update(|i| i.unwritten = Some(fault.to_owned()), None);
+                        }
+                        if status.stopping.load(Ordering::SeqCst) {
+                            tracing::warn!(job = %job.id(), "stopping with the result unwritten: the restart renders it again");
+                            break;
+                        }
+                        std::thread::sleep(wait);
+                        wait = (wait * 2).min(UNWRITTEN_RETRY_MAX);
                     }
                 }
-                Err(e) => fail(&job, &format!("saving the result: {e:#}")),
+            }
+            if held {
+                status.unwritten_results.fetch_sub(1, Ordering::SeqCst);
             }
         });
     }
