@@ -66,6 +66,7 @@ pub async fn run(options: WorkerOptions) -> Result<()> {
         unit_seconds: options.unit_seconds,
         speed: None,
         uploads: Arc::new(tokio::sync::Semaphore::new(UPLOADS)),
+        mismatched: 0,
     };
     // SIGTERM ends the worker between runs: the run in hand (about
     // `unit_seconds` of work) is finished and reported, nothing is dropped.
@@ -153,6 +154,8 @@ struct Worker {
     speed: Option<(f64, f64)>,
     /// Permits for accumulations being encoded and uploaded.
     uploads: Arc<tokio::sync::Semaphore>,
+    /// Units dropped for disagreeing with their job's record.
+    mismatched: u64,
 }
 
 impl Worker {
@@ -166,7 +169,7 @@ impl Worker {
         }
     }
 
-    async fn render_job(&mut self, job: &str, mut units: Vec<(Unit, Message)>) {
+    async fn render_job(&mut self, job: &str, units: Vec<(Unit, Message)>) {
         let record = match self.cluster.record(job).await {
             Ok(r) => r,
             Err(e) => {
@@ -185,6 +188,26 @@ impl Worker {
             }
             return;
         }
+        // A unit renders the record's scene with the record's settings: one
+        // that names others (a peer's forgery, or a stale message) is
+        // dropped, so it can neither fail nor change the job.
+        let mut agreeing = Vec::with_capacity(units.len());
+        for (unit, message) in units {
+            if unit.digest == record.digest && unit.settings == record.settings {
+                agreeing.push((unit, message));
+            } else {
+                self.mismatched += 1;
+                tracing::error!(
+                    job,
+                    s0 = unit.samples.0,
+                    s1 = unit.samples.1,
+                    dropped = self.mismatched,
+                    "a unit whose scene or settings are not its job's record: dropped"
+                );
+                let _ = message.ack_with(AckKind::Term).await;
+            }
+        }
+        let mut units = agreeing;
         units.sort_by_key(|(u, _)| u.samples.0);
         // Runs of contiguous units with the same scene render as one range.
         let mut runs: Vec<Vec<(Unit, Message)>> = Vec::new();

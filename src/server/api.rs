@@ -17,6 +17,7 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, SystemTime};
 use tokio::sync::SemaphorePermit;
 
@@ -76,7 +77,7 @@ pub async fn create_job(
     if let Some(why) = app.status.failure.lock().unwrap().clone() {
         return Err(ApiError::unavailable(format!("no GPU session: {why}")));
     }
-    if app.draining.load(std::sync::atomic::Ordering::SeqCst) {
+    if app.draining.load(Ordering::SeqCst) {
         return Err(ApiError::busy("the server is shutting down", 10));
     }
     // An early refusal that saves reading the body; the binding check is
@@ -84,9 +85,50 @@ pub async fn create_job(
     if app.registry.queue_len() >= app.config.max_queue {
         return Err(queue_full(&app));
     }
+    let _in_flight = InFlight::count(&app);
+    // A drain answers a submission still being read or parsed at once
+    // instead of leaving it to the exit; one being recorded is not cut.
+    let ready = tokio::select! {
+        ready = read_and_prepare(&app, request) => ready?,
+        _ = app.drained() => return Err(ApiError::busy("the server is shutting down", 10)),
+    };
+    if app.draining.load(Ordering::SeqCst) {
+        return Err(ApiError::busy("the server is shutting down", 10));
+    }
+    accept(&app, ready).await
+}
+
+/// A submission parsed, prepared and (on the cluster) stored: what is left
+/// is to record and queue it.
+struct Ready {
+    prepared: Prepared,
+    job_settings: JobSettings,
+    scene_bytes: Arc<Vec<u8>>,
+    files: Arc<Uploads>,
+    digest: Option<String>,
+}
+
+/// A submission between its first byte and its answer (Server::stop waits
+/// for none to be left).
+struct InFlight<'a>(&'a App);
+
+impl<'a> InFlight<'a> {
+    fn count(app: &'a App) -> Self {
+        app.submissions.fetch_add(1, Ordering::SeqCst);
+        InFlight(app)
+    }
+}
+
+impl Drop for InFlight<'_> {
+    fn drop(&mut self) {
+        self.0.submissions.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+async fn read_and_prepare(app: &Arc<App>, request: Request) -> Result<Ready, ApiError> {
     // The body is read before any parse permit is taken (a client that
     // trickles it holds only its bytes, charged to the body budget).
-    let (request, _body_charge) = body::metered(&app, request);
+    let (request, _body_charge) = body::metered(app, request);
     let content_type = request
         .headers()
         .get(header::CONTENT_TYPE)
@@ -95,7 +137,7 @@ pub async fn create_job(
         .to_ascii_lowercase();
     let reading = async {
         if content_type.starts_with("application/json") {
-            json_upload(&app, request).await
+            json_upload(app, request).await
         } else if content_type.starts_with("multipart/form-data") {
             read_multipart(request, app.config.max_upload_bytes).await
         } else {
@@ -104,8 +146,8 @@ pub async fn create_job(
             )))
         }
     };
-    let upload = body::within_timeout(&app, reading).await?;
-    let _parsing = parse_permit(&app, &upload).await?;
+    let upload = body::within_timeout(app, reading).await?;
+    let _parsing = parse_permit(app, &upload).await?;
     let job_settings: JobSettings = match upload.settings {
         None => JobSettings::default(),
         Some(v) => serde_path_to_error::deserialize(v).map_err(|e| {
@@ -141,6 +183,24 @@ pub async fn create_job(
         ),
         None => None,
     };
+    Ok(Ready {
+        prepared,
+        job_settings,
+        scene_bytes,
+        files,
+        digest,
+    })
+}
+
+/// Records `ready` durably, queues it and answers 201.
+async fn accept(app: &Arc<App>, ready: Ready) -> Result<Response, ApiError> {
+    let Ready {
+        prepared,
+        job_settings,
+        scene_bytes,
+        files,
+        digest,
+    } = ready;
     let id = new_job_id();
     let info = JobInfo {
         id: id.clone(),
@@ -198,7 +258,7 @@ pub async fn create_job(
     if let Err(full) = queued {
         let _ = tokio::fs::remove_dir_all(&dir).await;
         return Err(match full {
-            QueueFull::Jobs => queue_full(&app),
+            QueueFull::Jobs => queue_full(app),
             QueueFull::Bytes(queued) => ApiError::busy(
                 format!(
                     "the queued scenes hold {} MiB; this one needs {} MiB more than the {} MiB the queue may hold",

@@ -169,6 +169,10 @@ pub struct App {
     bodies: body::BodyBudget,
     /// Set on SIGTERM: new jobs are refused while running ones checkpoint.
     draining: AtomicBool,
+    /// Wakes submissions in flight when the drain begins.
+    drain: tokio::sync::Notify,
+    /// Submissions between their first byte and their answer.
+    submissions: AtomicUsize,
     /// Finished images decoded from disk, shared by viewers.
     results: Arc<cache::ResultCache>,
     connections: AtomicUsize,
@@ -177,6 +181,16 @@ pub struct App {
 }
 
 impl App {
+    /// Returns once the server drains (at once if it already does).
+    async fn drained(&self) {
+        let notified = self.drain.notified();
+        tokio::pin!(notified);
+        notified.as_mut().enable();
+        if !self.draining.load(Ordering::SeqCst) {
+            notified.await;
+        }
+    }
+
     fn send(&self, command: Command) -> Result<(), ApiError> {
         self.commands
             .lock()
@@ -284,6 +298,8 @@ impl Server {
             viewers: AtomicUsize::new(0),
             bytes_streamed: AtomicU64::new(0),
             draining: AtomicBool::new(false),
+            drain: tokio::sync::Notify::new(),
+            submissions: AtomicUsize::new(0),
             connections: AtomicUsize::new(0),
             remote: remote.clone(),
         });
@@ -336,6 +352,15 @@ impl Server {
     pub async fn stop(mut self) -> anyhow::Result<()> {
         self.app.draining.store(true, Ordering::SeqCst);
         self.app.status.stopping.store(true, Ordering::SeqCst);
+        // Submissions in flight answer first (503, or 201 once recorded):
+        // a job recorded after this would reach no worker.
+        self.app.drain.notify_waiters();
+        for _ in 0..200 {
+            if self.app.submissions.load(Ordering::SeqCst) == 0 {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
         let _ = self.shutdown.send(true);
         let _ = self.app.send(Command::Shutdown);
         if let Some(worker) = self.worker.take() {

@@ -304,25 +304,31 @@ async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
     );
     assert_eq!(units_waiting(&nats).await, 0, "every bad unit was dropped");
 
-    // A unit naming a scene the cluster does not hold fails its job, with the reason.
+    // Units naming another scene or other settings than the job's record
+    // (a peer on the account): dropped by the worker; the job renders on.
     let long = client.submit(small_scene(), settings(64, 64, 4000)).await;
     client.wait_for(&long, "running").await;
-    let rogue = json!({"job": long, "digest": "0".repeat(64), "settings": {}, "samples": [0, 1]});
-    js.publish(
-        format!("caustic.units.{long}"),
-        serde_json::to_vec(&rogue).unwrap().into(),
-    )
-    .await
-    .unwrap()
-    .await
-    .unwrap();
-    let failed = client.wait_until(&long, |j| j["state"] == "failed").await;
+    let digest = record(&nats, &long).await.unwrap()["digest"].clone();
+    for rogue in [
+        json!({"job": long, "digest": "0".repeat(64), "settings": {}, "samples": [0, 1]}),
+        json!({"job": long, "digest": digest, "settings": settings(8, 8, 1), "samples": [1, 2]}),
+    ] {
+        js.publish(
+            format!("caustic.units.{long}"),
+            serde_json::to_vec(&rogue).unwrap().into(),
+        )
+        .await
+        .unwrap()
+        .await
+        .unwrap();
+    }
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let going = client.job(&long).await;
+    assert_eq!(going["state"], "running", "{going}");
+    let log = std::fs::read_to_string(&worker.log).unwrap();
     assert!(
-        failed["error"]
-            .as_str()
-            .unwrap()
-            .contains("no scene with digest"),
-        "{failed}"
+        log.contains("not its job's record: dropped") && log.contains("dropped=2"),
+        "the worker dropped both rogue units"
     );
     drop((front, worker));
     assert_same_image(&image, &reference(&job_settings).await, 1e-5);

@@ -166,3 +166,34 @@ async fn a_second_server_on_the_same_data_dir_is_refused() {
     let again = start(config(data.path())).await;
     again.stop().await.unwrap();
 }
+
+/// SIGTERM while an upload is still arriving: the client gets its answer
+/// (503, nothing recorded) before the process exits, and no job appears
+/// after the restart.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_answers_an_upload_in_flight_before_the_exit() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let data = tempfile::tempdir().unwrap();
+    let _serial = SERIAL.lock().await;
+    let server = Process::start(data.path(), &[]);
+    let mut upload = tokio::net::TcpStream::connect(&server.addr).await.unwrap();
+    upload
+        .write_all(b"POST /api/v1/jobs HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: 5000\r\n\r\n{\"scene\": {")
+        .await
+        .unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let exit = tokio::task::spawn_blocking(move || server.terminate());
+    let mut reply = Vec::new();
+    let _ = tokio::time::timeout(
+        std::time::Duration::from_secs(30),
+        upload.read_to_end(&mut reply),
+    )
+    .await;
+    let reply = String::from_utf8_lossy(&reply);
+    assert!(reply.starts_with("HTTP/1.1 503"), "{reply}");
+    assert!(reply.contains("shutting down"), "{reply}");
+    assert!(exit.await.unwrap().success());
+    let again = Process::start(data.path(), &[]);
+    assert!(again.client().list().await.is_empty());
+    again.kill();
+}
