@@ -74,6 +74,45 @@ struct WorkerArgs {
     /// (must match the front end's).
     #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = 30)]
     ack_wait_s: u64,
+    #[command(flatten)]
+    nats: NatsAuthArgs,
+}
+
+/// How the front end and the workers authenticate to NATS
+/// (docs/cluster.md, "Credentials and least privilege").
+#[derive(Args)]
+struct NatsAuthArgs {
+    /// NATS user (with --cluster-password).
+    #[arg(long, env = "CAUSTIC_CLUSTER_USER", requires = "cluster_password")]
+    cluster_user: Option<String>,
+    /// NATS password (prefer the environment variable to the flag).
+    #[arg(long, env = "CAUSTIC_CLUSTER_PASSWORD", hide_env_values = true, requires_all = ["cluster_user", "cluster"])]
+    cluster_password: Option<String>,
+    /// NATS token, instead of a user and password.
+    #[arg(
+        long,
+        env = "CAUSTIC_CLUSTER_TOKEN",
+        hide_env_values = true,
+        conflicts_with = "cluster_user",
+        requires = "cluster"
+    )]
+    cluster_token: Option<String>,
+    /// PEM file of the CA that signed the NATS server's TLS certificate
+    /// (TLS follows the URL: `tls://HOST:PORT`).
+    #[arg(long, env = "CAUSTIC_CLUSTER_CA", requires = "cluster")]
+    cluster_ca: Option<PathBuf>,
+}
+
+impl NatsAuthArgs {
+    fn apply(self, config: &mut caustic::cluster::ClusterConfig) {
+        use caustic::cluster::Credentials;
+        config.credentials = match (self.cluster_user, self.cluster_password, self.cluster_token) {
+            (Some(user), Some(password), _) => Credentials::UserPassword { user, password },
+            (_, _, Some(token)) => Credentials::Token(token),
+            _ => Credentials::None,
+        };
+        config.ca_file = self.cluster_ca;
+    }
 }
 
 #[derive(Args)]
@@ -240,6 +279,8 @@ struct ServeArgs {
     /// Days a finished job is kept [forever].
     #[arg(long, env = "CAUSTIC_KEEP_DAYS")]
     keep_days: Option<f64>,
+    #[command(flatten)]
+    nats: NatsAuthArgs,
 }
 
 fn compare(image: &Path, reference: &Path) -> Result<()> {
@@ -359,6 +400,7 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
             let mut c = caustic::cluster::ClusterConfig::new(&url);
             c.ack_wait = Duration::from_secs(args.ack_wait_s.max(1));
             c.unit_spp = args.unit_spp.filter(|&n| n > 0);
+            args.nats.apply(&mut c);
             c
         }),
         ..Default::default()
@@ -381,6 +423,7 @@ fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
     };
     let mut cluster = caustic::cluster::ClusterConfig::new(&args.cluster);
     cluster.ack_wait = Duration::from_secs(args.ack_wait_s.max(1));
+    args.nats.apply(&mut cluster);
     let options = caustic::cluster::worker::WorkerOptions {
         cluster,
         adapter: adapter.clone(),

@@ -20,6 +20,9 @@ spec:
           args: ["serve", "--cluster", "nats://nats:4222"]
           env:
             - {name: CAUSTIC_ADDR, value: "0.0.0.0:8080"}
+            - {name: CAUSTIC_CLUSTER_USER, value: "front-end"}
+            - name: CAUSTIC_CLUSTER_PASSWORD
+              valueFrom: {secretKeyRef: {name: caustic-nats, key: front-end-password}}
           ports:
             - {containerPort: 8080, name: http}
           readinessProbe:

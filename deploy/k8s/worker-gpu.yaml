@@ -21,6 +21,9 @@ spec:
             - {name: NVIDIA_DRIVER_CAPABILITIES, value: "compute,graphics,utility"}
             - name: CAUSTIC_WORKER_NAME
               valueFrom: {fieldRef: {fieldPath: metadata.name}}
+            - {name: CAUSTIC_CLUSTER_USER, value: "worker"}
+            - name: CAUSTIC_CLUSTER_PASSWORD
+              valueFrom: {secretKeyRef: {name: caustic-nats, key: worker-password}}
           resources:
             limits:
               nvidia.com/gpu: 1

@@ -20,5 +20,8 @@ spec:
           env:
             - name: CAUSTIC_WORKER_NAME
               valueFrom: {fieldRef: {fieldPath: metadata.name}}
+            - {name: CAUSTIC_CLUSTER_USER, value: "worker"}
+            - name: CAUSTIC_CLUSTER_PASSWORD
+              valueFrom: {secretKeyRef: {name: caustic-nats, key: worker-password}}
           resources:
             requests: {cpu: "4", memory: 4Gi}

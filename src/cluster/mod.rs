@@ -22,7 +22,11 @@ use unit::{JobRecord, Report, Unit};
 const UNITS_STREAM: &str = "CAUSTIC_UNITS";
 const REPORTS_STREAM: &str = "CAUSTIC_REPORTS";
 const JOBS_BUCKET: &str = "caustic_jobs";
+/// Scene bundles and the front end's checkpoints.
 const OBJECTS_BUCKET: &str = "caustic_objects";
+/// Workers' accumulations: the only objects a worker may write
+/// (deploy/nats/caustic-permissions.conf).
+const ACCUMULATIONS_BUCKET: &str = "caustic_accumulations";
 const WORKERS_CONSUMER: &str = "workers";
 const FRONT_END_CONSUMER: &str = "front_end";
 
@@ -39,6 +43,34 @@ pub struct ClusterConfig {
     /// Samples per unit; None sizes units by the job (at most 4096 units,
     /// each at least 64k pixel-samples).
     pub unit_spp: Option<u32>,
+    /// How this process proves who it is to NATS.
+    pub credentials: Credentials,
+    /// A PEM file of the CA that signed the server's TLS certificate (TLS
+    /// itself follows the URL: `tls://`).
+    pub ca_file: Option<std::path::PathBuf>,
+}
+
+/// NATS authentication (the server's `authorization` block).
+#[derive(Clone, Default)]
+pub enum Credentials {
+    #[default]
+    None,
+    UserPassword {
+        user: String,
+        password: String,
+    },
+    Token(String),
+}
+
+impl std::fmt::Debug for Credentials {
+    // Secrets stay out of logs.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Credentials::None => write!(f, "none"),
+            Credentials::UserPassword { user, .. } => write!(f, "user {user}"),
+            Credentials::Token(_) => write!(f, "token"),
+        }
+    }
 }
 
 impl ClusterConfig {
@@ -48,7 +80,24 @@ impl ClusterConfig {
             ack_wait: Duration::from_secs(30),
             max_deliver: 10,
             unit_spp: None,
+            credentials: Credentials::None,
+            ca_file: None,
         }
+    }
+
+    fn connect_options(&self) -> async_nats::ConnectOptions {
+        let options = match &self.credentials {
+            Credentials::None => async_nats::ConnectOptions::new(),
+            Credentials::UserPassword { user, password } => {
+                async_nats::ConnectOptions::with_user_and_password(user.clone(), password.clone())
+            }
+            Credentials::Token(token) => async_nats::ConnectOptions::with_token(token.clone()),
+        };
+        let options = match &self.ca_file {
+            Some(ca) => options.add_root_certificates(ca.clone()),
+            None => options,
+        };
+        options.connection_timeout(Duration::from_secs(5))
     }
 }
 
@@ -61,6 +110,7 @@ pub struct Cluster {
     js: jetstream::Context,
     jobs: kv::Store,
     objects: object_store::ObjectStore,
+    accumulations: object_store::ObjectStore,
     units: stream::Stream,
     reports: stream::Stream,
     pub config: ClusterConfig,
@@ -76,11 +126,12 @@ pub fn valid_token(s: &str) -> bool {
 
 impl Cluster {
     pub async fn connect(config: ClusterConfig) -> Result<Cluster> {
-        let client = async_nats::ConnectOptions::new()
-            .connection_timeout(Duration::from_secs(5))
+        let client = config
+            .connect_options()
             .connect(config.url.as_str())
             .await
             .with_context(|| format!("connecting to NATS at {}", config.url))?;
+        tracing::info!(url = %config.url, credentials = ?config.credentials, "connected to NATS");
         let js = jetstream::new(client.clone());
         let work_queue = |name: &str, subjects: &str| stream::Config {
             name: name.to_owned(),
@@ -118,22 +169,14 @@ impl Cluster {
             .get_key_value(JOBS_BUCKET)
             .await
             .context("opening the job bucket")?;
-        let objects = match js.get_object_store(OBJECTS_BUCKET).await {
-            Ok(store) => store,
-            Err(_) => js
-                .create_object_store(object_store::Config {
-                    bucket: OBJECTS_BUCKET.to_owned(),
-                    storage: stream::StorageType::File,
-                    ..Default::default()
-                })
-                .await
-                .context("creating the object store")?,
-        };
+        let objects = object_store(&js, OBJECTS_BUCKET).await?;
+        let accumulations = object_store(&js, ACCUMULATIONS_BUCKET).await?;
         Ok(Cluster {
             client,
             js,
             jobs,
             objects,
+            accumulations,
             units,
             reports,
             config,
@@ -248,9 +291,18 @@ impl Cluster {
         Ok(())
     }
 
+    /// The bucket an object lives in: accumulations in their own.
+    fn store_of(&self, name: &str) -> &object_store::ObjectStore {
+        if name.starts_with(ACCUMULATION_PREFIX) {
+            &self.accumulations
+        } else {
+            &self.objects
+        }
+    }
+
     pub async fn put_object(&self, name: &str, bytes: &[u8]) -> Result<()> {
         let mut reader = bytes;
-        self.objects
+        self.store_of(name)
             .put(name, &mut reader)
             .await
             .with_context(|| format!("storing object {name}"))?;
@@ -259,7 +311,7 @@ impl Cluster {
 
     /// Stores `bytes` under `name` unless an object of that name exists.
     pub async fn put_object_once(&self, name: &str, bytes: &[u8]) -> Result<()> {
-        if self.objects.info(name).await.is_ok() {
+        if self.store_of(name).info(name).await.is_ok() {
             return Ok(());
         }
         self.put_object(name, bytes).await
@@ -267,7 +319,7 @@ impl Cluster {
 
     /// The object's bytes; None when there is no such object.
     pub async fn get_object(&self, name: &str) -> Result<Option<Vec<u8>>> {
-        let mut object = match self.objects.get(name).await {
+        let mut object = match self.store_of(name).get(name).await {
             Ok(o) => o,
             Err(e) if e.kind() == object_store::GetErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(e).with_context(|| format!("reading object {name}")),
@@ -281,7 +333,7 @@ impl Cluster {
     }
 
     pub async fn delete_object(&self, name: &str) {
-        if let Err(e) = self.objects.delete(name).await {
+        if let Err(e) = self.store_of(name).delete(name).await {
             tracing::debug!(object = name, "deleting: {e}");
         }
     }
@@ -291,8 +343,25 @@ pub fn scene_object(digest: &str) -> String {
     format!("scene/{digest}")
 }
 
+const ACCUMULATION_PREFIX: &str = "acc/";
+
 pub fn accumulation_object(job: &str, samples: (u32, u32)) -> String {
-    format!("acc/{job}/{}-{}", samples.0, samples.1)
+    format!("{ACCUMULATION_PREFIX}{job}/{}-{}", samples.0, samples.1)
+}
+
+/// The object store `bucket`, created (file storage) where missing.
+async fn object_store(js: &jetstream::Context, bucket: &str) -> Result<object_store::ObjectStore> {
+    match js.get_object_store(bucket).await {
+        Ok(store) => Ok(store),
+        Err(_) => js
+            .create_object_store(object_store::Config {
+                bucket: bucket.to_owned(),
+                storage: stream::StorageType::File,
+                ..Default::default()
+            })
+            .await
+            .with_context(|| format!("creating the object store {bucket}")),
+    }
 }
 
 /// A job's merged film at its `generation`-th commit: each commit writes a

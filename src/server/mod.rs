@@ -263,9 +263,13 @@ impl Server {
         let saving = Arc::new(AtomicUsize::new(0));
         let results = Arc::new(cache::ResultCache::new(config.result_cache_bytes));
         let remote = match &config.cluster {
-            Some(c) => Some(remote::Remote::new(
-                crate::cluster::Cluster::connect(c.clone()).await?,
-            )),
+            Some(c) => {
+                let cluster = crate::cluster::Cluster::connect(c.clone()).await?;
+                // The workers' consumer is made here, so that a worker needs
+                // no right to create one (deploy/nats/caustic-permissions.conf).
+                cluster.unit_consumer().await?;
+                Some(remote::Remote::new(cluster))
+            }
             None => None,
         };
         let (tx, rx) = std::sync::mpsc::channel();

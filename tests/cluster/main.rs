@@ -10,6 +10,7 @@ mod support;
 
 mod faults;
 mod nats;
+mod permissions;
 
 use futures_util::StreamExt;
 use nats::{Nats, Worker};
@@ -20,7 +21,7 @@ use support::{Client, Process, SERIAL, config, small_scene, start};
 use tokio_tungstenite::tungstenite::Message;
 
 /// Samples per unit in these tests: many units from small jobs.
-const UNIT_SPP: &str = "2";
+pub const UNIT_SPP: &str = "2";
 
 pub fn settings(width: u32, height: u32, spp: u32) -> Value {
     json!({"width": width, "height": height, "spp": spp, "seed": 11,

@@ -10,7 +10,13 @@ pub struct Nats {
     child: Option<Child>,
     pub port: u16,
     store: tempfile::TempDir,
+    /// A configuration file (users and permissions), when there is one.
+    config: Option<PathBuf>,
 }
+
+/// The users of `Nats::start_with_users`: (user, password).
+pub const FRONT_END_USER: (&str, &str) = ("front-end", "front-end-secret");
+pub const WORKER_USER: (&str, &str) = ("worker", "worker-secret");
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -40,15 +46,57 @@ impl Nats {
             child: None,
             port: free_port(),
             store: tempfile::tempdir().unwrap(),
+            config: None,
+        };
+        nats.launch();
+        nats
+    }
+
+    /// A server that admits only the two users above, each with its role's
+    /// permissions from deploy/nats/caustic-permissions.conf.
+    pub fn start_with_users() -> Nats {
+        let store = tempfile::tempdir().unwrap();
+        let port = free_port();
+        let permissions =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/nats/caustic-permissions.conf");
+        // nats-server resolves includes beside the including file.
+        std::fs::copy(&permissions, store.path().join("caustic-permissions.conf")).unwrap();
+        let config = store.path().join("nats.conf");
+        let text = format!(
+            "listen: 127.0.0.1:{port}\njetstream {{ store_dir: \"{}\" }}\ninclude ./caustic-permissions.conf\nauthorization {{ users: [\n  {{ user: \"{}\", password: \"{}\", permissions: $CAUSTIC_FRONT_END_PERMISSIONS }}\n  {{ user: \"{}\", password: \"{}\", permissions: $CAUSTIC_WORKER_PERMISSIONS }}\n] }}\n",
+            store.path().join("js").display(),
+            FRONT_END_USER.0,
+            FRONT_END_USER.1,
+            WORKER_USER.0,
+            WORKER_USER.1,
+        );
+        std::fs::write(&config, text).unwrap();
+        let mut nats = Nats {
+            child: None,
+            port,
+            store,
+            config: Some(config),
         };
         nats.launch();
         nats
     }
 
     fn launch(&mut self) {
-        let child = Command::new(binary())
-            .args(["-js", "-a", "127.0.0.1", "-p", &self.port.to_string(), "-sd"])
-            .arg(self.store.path())
+        let mut command = Command::new(binary());
+        match &self.config {
+            Some(config) => command.arg("-c").arg(config),
+            None => command
+                .args([
+                    "-js",
+                    "-a",
+                    "127.0.0.1",
+                    "-p",
+                    &self.port.to_string(),
+                    "-sd",
+                ])
+                .arg(self.store.path()),
+        };
+        let child = command
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -84,6 +132,16 @@ impl Nats {
         let client = async_nats::connect(self.url()).await.unwrap();
         async_nats::jetstream::new(client)
     }
+
+    /// A JetStream client of `user` (user, password).
+    pub async fn jetstream_as(&self, user: (&str, &str)) -> async_nats::jetstream::Context {
+        let client =
+            async_nats::ConnectOptions::with_user_and_password(user.0.into(), user.1.into())
+                .connect(self.url())
+                .await
+                .unwrap();
+        async_nats::jetstream::new(client)
+    }
 }
 
 impl Drop for Nats {
@@ -108,9 +166,30 @@ impl Worker {
 
     /// `start` with the consumers' ack wait in seconds.
     pub fn start_with(nats: &Nats, name: &str, logs: &Path, ack_wait_s: u32) -> Worker {
+        Self::launch(nats, name, logs, ack_wait_s, None)
+    }
+
+    /// `start` as `user` (user, password): the password from the environment.
+    pub fn start_as(nats: &Nats, name: &str, logs: &Path, user: (&str, &str)) -> Worker {
+        Self::launch(nats, name, logs, 3, Some(user))
+    }
+
+    fn launch(
+        nats: &Nats,
+        name: &str,
+        logs: &Path,
+        ack_wait_s: u32,
+        user: Option<(&str, &str)>,
+    ) -> Worker {
         let log = logs.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_caustic"))
+        let mut command = Command::new(env!("CARGO_BIN_EXE_caustic"));
+        if let Some((user, password)) = user {
+            command
+                .env("CAUSTIC_CLUSTER_USER", user)
+                .env("CAUSTIC_CLUSTER_PASSWORD", password);
+        }
+        let child = command
             .args(["--adapter", "cpu", "worker", "--cluster", &nats.url()])
             .args(["--name", name, "--ack-wait-s", &ack_wait_s.to_string()])
             .env("RUST_LOG", "caustic=info")
