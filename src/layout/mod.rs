@@ -79,6 +79,54 @@ pub struct SceneLayout {
 }
 
 impl SceneLayout {
+    /// The storage buffers of shaders/scene.wgsl, by name, as they are
+    /// uploaded (gpu::scene).
+    pub fn storage_buffers(&self) -> [(&'static str, &[u8]); 12] {
+        // The light table is padded to one entry when the scene has no
+        // lights (wgpu rejects empty bindings; `light_count` stays 0).
+        const NO_LIGHTS: [GpuLight; 1] = [GpuLight { cdf: 1.0, prim: 0 }];
+        let lights: &[u8] = if self.lights.is_empty() {
+            bytemuck::cast_slice(&NO_LIGHTS)
+        } else {
+            bytemuck::cast_slice(&self.lights)
+        };
+        [
+            ("BVH nodes", self.nodes.bytes()),
+            ("primitive geometry", bytemuck::cast_slice(&self.geometry)),
+            ("primitive info", bytemuck::cast_slice(&self.info)),
+            ("vertex attributes", bytemuck::cast_slice(&self.attributes)),
+            ("materials", bytemuck::cast_slice(&self.materials)),
+            ("lights", lights),
+            ("environment texels", bytemuck::cast_slice(&self.env_texels)),
+            ("environment CDFs", bytemuck::cast_slice(&self.env_cdf)),
+            ("texture texels", bytemuck::cast_slice(&self.texels)),
+            ("texture slots", bytemuck::cast_slice(&self.texture_slots)),
+            (
+                "punctual lights",
+                bytemuck::cast_slice(&self.punctual_lights),
+            ),
+            (
+                "material layers",
+                bytemuck::cast_slice(&self.material_layers),
+            ),
+        ]
+    }
+
+    /// An error naming the first storage buffer larger than one binding of
+    /// `max_binding` bytes (the device's limit, on `adapter`).
+    pub fn check_binding(&self, max_binding: u64, adapter: &str) -> anyhow::Result<()> {
+        for (name, bytes) in self.storage_buffers() {
+            if bytes.len() as u64 > max_binding {
+                anyhow::bail!(
+                    "the scene's {name} take {} MiB, more than the {} MiB one storage binding of {adapter} holds",
+                    bytes.len() >> 20,
+                    max_binding >> 20
+                );
+            }
+        }
+        Ok(())
+    }
+
     pub fn light_count(&self) -> u32 {
         self.lights.len() as u32
     }

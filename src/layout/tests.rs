@@ -240,3 +240,27 @@ fn a_reordered_struct_does_not_match() {
         swapped
     );
 }
+
+/// A buffer over the device's storage binding is named in the error the
+/// server answers at submission (422) and the upload would raise.
+#[test]
+fn a_buffer_over_the_storage_binding_is_named() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cornell_box.json");
+    let (scene, _) = crate::scene::load_scene(std::path::Path::new(path)).unwrap();
+    let layout = super::build(&scene).unwrap();
+    let largest = layout
+        .storage_buffers()
+        .iter()
+        .map(|(_, bytes)| bytes.len() as u64)
+        .max()
+        .unwrap();
+    assert!(layout.check_binding(largest, "a device").is_ok());
+    let refused = format!(
+        "{:#}",
+        layout.check_binding(largest - 1, "a device").unwrap_err()
+    );
+    assert!(
+        refused.contains("one storage binding of a device holds"),
+        "{refused}"
+    );
+}

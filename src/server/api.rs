@@ -170,6 +170,14 @@ async fn read_and_prepare(app: &Arc<App>, request: Request) -> Result<Ready, Api
         tokio::task::spawn_blocking(move || prepare(&limits, &bytes, &assets, &for_prepare))
             .await
             .map_err(|e| ApiError::internal(format!("scene preparation panicked: {e}")))??;
+    // A buffer over the device's binding would fail the job at its start.
+    let binding = app.status.device_binding.lock().unwrap().clone();
+    if let Some((max, adapter)) = binding {
+        prepared
+            .layout
+            .check_binding(max, &adapter)
+            .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("scene"))?;
+    }
 
     // A cluster job's scene goes to the object store before it is accepted.
     let digest = match &app.remote {

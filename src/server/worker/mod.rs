@@ -114,6 +114,11 @@ pub struct SessionStatus {
     pub disk_fault: Mutex<Option<String>>,
     /// Finished images held in memory until their files can be written.
     pub unwritten_results: AtomicUsize,
+    /// The largest storage binding of the device that renders this
+    /// server's jobs, and its name, once known (not for cluster jobs, whose
+    /// workers' devices the front end does not know): submissions over it
+    /// are refused at once.
+    pub device_binding: Mutex<Option<(u64, String)>>,
     /// Set when the server stops: saves waiting for the disk give up (the
     /// job's record still says `running`, so a restart renders it again).
     pub stopping: AtomicBool,
@@ -205,6 +210,12 @@ pub fn spawn(
             let denoiser = choose_denoiser(&ctx, config.oidn, &status);
             let denoiser_name = denoiser.as_ref().map(Denoiser::name);
             *status.denoiser.lock().unwrap() = denoiser_name.map(str::to_owned);
+            if config.remote.is_none() {
+                *status.device_binding.lock().unwrap() = Some((
+                    ctx.limits.max_storage_buffer_binding_size,
+                    ctx.adapter_name(),
+                ));
+            }
             status.ready.store(true, Ordering::SeqCst);
             Worker {
                 checkpoints: CheckpointThread::spawn(ctx.clone(), denoiser),
