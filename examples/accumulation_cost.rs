@@ -1,12 +1,13 @@
 //! The cluster's per-unit costs at a given size: one unit's accumulation
-//! rendered for real (the Cornell box), then its encoding (size, time), its
-//! decoding and checks and its merge into the front end's f64 film (time),
-//! and the front end's checkpoint of that film (size, time).
+//! rendered for real (the Cornell box), then its encoding (size, time) and
+//! its decoding and checks with each codec (the fastest of three runs), its
+//! merge into the front end's f64 film (time), and the front end's
+//! checkpoint of that film (size, time).
 //!
 //! cargo run --release --example accumulation_cost -- [WIDTH HEIGHT SPP]
 //! Prints one JSON object; docs/benchmarks.md ("The cluster") uses it.
 
-use caustic::cluster::accumulation::Accumulation;
+use caustic::cluster::accumulation::{Accumulation, CODEC, Codec};
 use caustic::cluster::merge::MergedFilm;
 use caustic::gpu::{AdapterChoice, GpuContext};
 use caustic::render::{RenderJob, RenderSettings};
@@ -48,12 +49,29 @@ fn main() -> anyhow::Result<()> {
         samples: (0, spp),
         film: job.snapshot(&ctx)?,
     };
-    let t = Instant::now();
-    let bytes = unit.encode();
-    let encode_s = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let decoded = Accumulation::decode(&bytes, width, height, (0, spp))?;
-    let decode_s = t.elapsed().as_secs_f64();
+    let fastest = |run: &mut dyn FnMut()| {
+        (0..3)
+            .map(|_| {
+                let t = Instant::now();
+                run();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut codecs = Vec::new();
+    for codec in [Codec::Deflate, Codec::Zstd(1), Codec::Zstd(3)] {
+        let bytes = unit.encode_with(codec);
+        let encode_s = fastest(&mut || drop(std::hint::black_box(unit.encode_with(codec))));
+        let decode_s = fastest(&mut || {
+            let decoded = Accumulation::decode(&bytes, width, height, (0, spp));
+            drop(std::hint::black_box(decoded.expect("decodes")));
+        });
+        codecs.push(serde_json::json!({
+            "codec": format!("{codec:?}"), "in_use": codec == CODEC, "bytes": bytes.len(),
+            "encode_s": encode_s, "decode_and_check_s": decode_s,
+        }));
+    }
+    let decoded = Accumulation::decode(&unit.encode(), width, height, (0, spp))?;
     let mut film = MergedFilm::new(width, height);
     // The first add also faults the new film's pages in; the second is the
     // steady cost of every later unit.
@@ -71,8 +89,8 @@ fn main() -> anyhow::Result<()> {
         "{}",
         serde_json::json!({
             "adapter": ctx.adapter_name(), "width": width, "height": height, "spp": spp,
-            "render_s": render_s, "raw_bytes": raw, "accumulation_bytes": bytes.len(),
-            "encode_s": encode_s, "decode_and_check_s": decode_s, "first_add_s": first_add_s, "add_s": add_s,
+            "render_s": render_s, "raw_bytes": raw, "codecs": codecs,
+            "first_add_s": first_add_s, "add_s": add_s,
             "checkpoint_bytes": checkpoint.len(), "checkpoint_encode_s": checkpoint_s,
         })
     );

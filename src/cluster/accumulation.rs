@@ -1,17 +1,52 @@
 //! A work unit's result on the wire: the film's radiance sums, sums of
 //! squares and AOV sums for a range of samples, compressed (each value's
-//! bytes split into planes, then deflate: float images compress several
-//! times better that way) and checked on arrival against what the unit
-//! asked for, so a corrupted, truncated or mismatched one is refused, never
-//! merged.
+//! bytes split into planes, then zstd: float images compress several times
+//! better that way) and checked on arrival against what the unit asked for,
+//! so a corrupted, truncated or mismatched one is refused, never merged.
+//! Version 1 (deflate) still decodes, so workers and front ends of both
+//! versions share a cluster during an upgrade.
 
 use crate::film::FilmSnapshot;
 use anyhow::{Context, Result, bail, ensure};
 use flate2::Compression;
 use std::io::{Read, Write};
 
-const MAGIC: &[u8; 8] = b"CAUSACC1";
-const HEADER: usize = 8 + 4 * 4 + 32;
+const MAGIC_DEFLATE: &[u8; 8] = b"CAUSACC1";
+const MAGIC_ZSTD: &[u8; 8] = b"CAUSACC2";
+const HEADER_V1: usize = 8 + 4 * 4 + 32;
+const HEADER_V2: usize = 8 + 4 * 4;
+
+/// How an accumulation's byte planes are compressed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Codec {
+    /// Version 1: deflate at its fastest level.
+    Deflate,
+    /// Version 2: zstd at this level.
+    Zstd(i32),
+}
+
+/// What accumulations are written with: docs/benchmarks.md, "The
+/// accumulation codec", measured it against deflate on real films.
+pub const CODEC: Codec = Codec::Zstd(1);
+
+impl Codec {
+    fn magic(self) -> &'static [u8; 8] {
+        match self {
+            Codec::Deflate => MAGIC_DEFLATE,
+            Codec::Zstd(_) => MAGIC_ZSTD,
+        }
+    }
+
+    fn of_magic(magic: &[u8]) -> Option<Codec> {
+        if magic == MAGIC_DEFLATE {
+            Some(Codec::Deflate)
+        } else if magic == MAGIC_ZSTD {
+            Some(Codec::Zstd(0))
+        } else {
+            None
+        }
+    }
+}
 
 /// The samples [first, end) of every pixel of a `width` x `height` image.
 #[derive(Clone, Debug, PartialEq)]
@@ -22,29 +57,43 @@ pub struct Accumulation {
 
 impl Accumulation {
     pub fn encode(&self) -> Vec<u8> {
+        self.encode_with(CODEC)
+    }
+
+    pub fn encode_with(&self, codec: Codec) -> Vec<u8> {
         let f = &self.film;
-        let mut raw = Vec::with_capacity(f.sum.len() * 64);
-        for plane in [&f.sum, &f.sum_sq, &f.aov] {
-            raw.extend_from_slice(bytemuck::cast_slice(plane));
-        }
-        let mut out = Vec::with_capacity(HEADER + raw.len() / 2);
-        out.extend_from_slice(MAGIC);
+        let parts: [&[u8]; 3] = [
+            bytemuck::cast_slice(&f.sum),
+            bytemuck::cast_slice(&f.sum_sq),
+            bytemuck::cast_slice(&f.aov),
+        ];
+        let raw_len: usize = parts.iter().map(|p| p.len()).sum();
+        let mut out = Vec::with_capacity(HEADER_V1 + raw_len / 3);
+        out.extend_from_slice(codec.magic());
         for v in [f.width, f.height, self.samples.0, self.samples.1] {
             out.extend_from_slice(&v.to_le_bytes());
         }
-        out.extend_from_slice(ring::digest::digest(&ring::digest::SHA256, &raw).as_ref());
-        out.extend_from_slice(&pack(&raw, 4));
+        // Version 1 carries a SHA-256 of the data; version 2 has zstd's own
+        // checksum of it (XXH64), far cheaper, in its frame.
+        if codec == Codec::Deflate {
+            let mut digest = ring::digest::Context::new(&ring::digest::SHA256);
+            for part in parts {
+                digest.update(part);
+            }
+            out.extend_from_slice(digest.finish().as_ref());
+        }
+        out.extend_from_slice(&pack_parts(&parts, 4, codec));
         out
     }
 
     /// Decodes `bytes`, which must hold `samples` of a `width` x `height`
     /// image: every pixel's sample count is checked, and every value is finite.
     pub fn decode(bytes: &[u8], width: u32, height: u32, samples: (u32, u32)) -> Result<Self> {
-        ensure!(
-            bytes.len() >= HEADER && &bytes[..8] == MAGIC,
-            "not an accumulation ({} bytes, no header)",
-            bytes.len()
-        );
+        let codec = bytes
+            .get(..8)
+            .and_then(Codec::of_magic)
+            .filter(|&c| bytes.len() >= header_len(c))
+            .with_context(|| format!("not an accumulation ({} bytes, no header)", bytes.len()))?;
         let word = |i: usize| u32::from_le_bytes(bytes[8 + 4 * i..12 + 4 * i].try_into().unwrap());
         let (w, h, s0, s1) = (word(0), word(1), word(2), word(3));
         ensure!(
@@ -58,15 +107,28 @@ impl Accumulation {
             samples.1
         );
         let pixels = width as usize * height as usize;
-        let raw = unpack(&bytes[HEADER..], 4, pixels * 64).context("the accumulation's data")?;
-        let digest = ring::digest::digest(&ring::digest::SHA256, &raw);
-        ensure!(
-            digest.as_ref() == &bytes[24..56],
-            "the accumulation's checksum does not match its data"
-        );
-        let values: &[[f32; 4]] = bytemuck::cast_slice(&raw);
-        let (sum, rest) = values.split_at(pixels);
-        let (sum_sq, aov) = rest.split_at(pixels);
+        let mut sum = vec![[0f32; 4]; pixels];
+        let mut sum_sq = vec![[0f32; 4]; pixels];
+        let mut aov = vec![[0f32; 4]; 2 * pixels];
+        {
+            let mut outs: [&mut [u8]; 3] = [
+                bytemuck::cast_slice_mut(&mut sum),
+                bytemuck::cast_slice_mut(&mut sum_sq),
+                bytemuck::cast_slice_mut(&mut aov),
+            ];
+            unpack_parts(&bytes[header_len(codec)..], 4, codec, &mut outs)
+                .context("the accumulation's data")?;
+            if codec == Codec::Deflate {
+                let mut digest = ring::digest::Context::new(&ring::digest::SHA256);
+                for part in &outs {
+                    digest.update(part);
+                }
+                ensure!(
+                    digest.finish().as_ref() == &bytes[24..56],
+                    "the accumulation's checksum does not match its data"
+                );
+            }
+        }
         let n = (s1 - s0) as f32;
         if let Some(i) = sum.iter().position(|s| s[3] != n) {
             bail!(
@@ -75,7 +137,8 @@ impl Accumulation {
                 s1 - s0
             );
         }
-        if values.iter().flatten().any(|v| !v.is_finite()) {
+        let finite = |values: &[[f32; 4]]| values.iter().flatten().all(|v| v.is_finite());
+        if !(finite(&sum) && finite(&sum_sq) && finite(&aov)) {
             bail!("the accumulation holds non-finite values");
         }
         Ok(Accumulation {
@@ -83,49 +146,105 @@ impl Accumulation {
             film: FilmSnapshot {
                 width,
                 height,
-                sum: sum.to_vec(),
-                sum_sq: sum_sq.to_vec(),
-                aov: aov.to_vec(),
+                sum,
+                sum_sq,
+                aov,
             },
         })
     }
 }
 
-/// Splits `raw` (values of `width` bytes) into byte planes and deflates them.
-pub fn pack(raw: &[u8], width: usize) -> Vec<u8> {
-    let count = raw.len() / width;
-    let mut planes = vec![0u8; raw.len()];
-    for (i, value) in raw.chunks_exact(width).enumerate() {
-        for (b, byte) in value.iter().enumerate() {
-            planes[b * count + i] = *byte;
-        }
+/// Bytes before the compressed data: magic, size, samples, and version 1's
+/// SHA-256.
+fn header_len(codec: Codec) -> usize {
+    match codec {
+        Codec::Deflate => HEADER_V1,
+        Codec::Zstd(_) => HEADER_V2,
     }
-    let mut encoder = flate2::write::DeflateEncoder::new(Vec::new(), Compression::fast());
-    encoder.write_all(&planes).expect("writing to a Vec");
-    encoder.finish().expect("writing to a Vec")
 }
 
-/// Inverts `pack`; the data must inflate to exactly `expected` bytes.
-pub fn unpack(packed: &[u8], width: usize, expected: usize) -> Result<Vec<u8>> {
+/// Splits `raw` (values of `width` bytes) into byte planes and compresses them.
+pub fn pack(raw: &[u8], width: usize, codec: Codec) -> Vec<u8> {
+    pack_parts(&[raw], width, codec)
+}
+
+/// `pack` of the concatenation of `parts`, without making it.
+fn pack_parts(parts: &[&[u8]], width: usize, codec: Codec) -> Vec<u8> {
+    let total: usize = parts.iter().map(|p| p.len()).sum();
+    let count = total / width;
+    let mut planes = vec![0u8; total];
+    let mut i = 0;
+    for part in parts {
+        for value in part.chunks_exact(width) {
+            for (b, byte) in value.iter().enumerate() {
+                planes[b * count + i] = *byte;
+            }
+            i += 1;
+        }
+    }
+    match codec {
+        Codec::Deflate => {
+            let mut encoder = flate2::write::DeflateEncoder::new(Vec::new(), Compression::fast());
+            encoder.write_all(&planes).expect("writing to a Vec");
+            encoder.finish().expect("writing to a Vec")
+        }
+        Codec::Zstd(level) => {
+            let mut compressor =
+                zstd::bulk::Compressor::new(level).expect("a zstd level from CODEC");
+            compressor
+                .set_parameter(zstd::zstd_safe::CParameter::ChecksumFlag(true))
+                .expect("zstd takes a checksum");
+            compressor
+                .compress(&planes)
+                .expect("compressing into a Vec")
+        }
+    }
+}
+
+/// Inverts `pack`; the data must decompress to exactly `expected` bytes.
+pub fn unpack(packed: &[u8], width: usize, expected: usize, codec: Codec) -> Result<Vec<u8>> {
+    let mut raw = vec![0u8; expected];
+    unpack_parts(packed, width, codec, &mut [&mut raw])?;
+    Ok(raw)
+}
+
+/// Inverts `pack_parts` into `outs`, whose lengths must add up to exactly
+/// what the data decompresses to.
+fn unpack_parts(packed: &[u8], width: usize, codec: Codec, outs: &mut [&mut [u8]]) -> Result<()> {
+    let expected: usize = outs.iter().map(|o| o.len()).sum();
     let mut planes = Vec::with_capacity(expected);
     // One byte past the expected size tells an overlong stream from a full one.
-    flate2::read::DeflateDecoder::new(packed)
-        .take(expected as u64 + 1)
-        .read_to_end(&mut planes)
-        .context("corrupted compressed data")?;
+    match codec {
+        Codec::Deflate => {
+            flate2::read::DeflateDecoder::new(packed)
+                .take(expected as u64 + 1)
+                .read_to_end(&mut planes)
+                .context("corrupted compressed data")?;
+        }
+        Codec::Zstd(_) => {
+            zstd::stream::read::Decoder::new(packed)
+                .context("corrupted compressed data")?
+                .take(expected as u64 + 1)
+                .read_to_end(&mut planes)
+                .context("corrupted compressed data")?;
+        }
+    }
     ensure!(
         planes.len() == expected,
-        "the data inflates to {} bytes, {expected} expected (truncated or the wrong size)",
+        "the data decompresses to {} bytes, {expected} expected (truncated or the wrong size)",
         planes.len()
     );
     let count = expected / width;
-    let mut raw = vec![0u8; expected];
-    for (i, value) in raw.chunks_exact_mut(width).enumerate() {
-        for (b, byte) in value.iter_mut().enumerate() {
-            *byte = planes[b * count + i];
+    let mut i = 0;
+    for out in outs.iter_mut() {
+        for value in out.chunks_exact_mut(width) {
+            for (b, byte) in value.iter_mut().enumerate() {
+                *byte = planes[b * count + i];
+            }
+            i += 1;
         }
     }
-    Ok(raw)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -148,16 +267,25 @@ mod tests {
         }
     }
 
+    /// Both versions round-trip exactly: a version 1 accumulation from an
+    /// older worker still merges.
     #[test]
     fn round_trips_exactly() {
         let a = sample(7, 5, (4, 9));
-        let bytes = a.encode();
-        assert!(
-            bytes.len() < 7 * 5 * 64,
-            "compressed: {} bytes",
-            bytes.len()
-        );
-        assert_eq!(Accumulation::decode(&bytes, 7, 5, (4, 9)).unwrap(), a);
+        for codec in [CODEC, Codec::Deflate, Codec::Zstd(3)] {
+            let bytes = a.encode_with(codec);
+            assert_eq!(&bytes[..8], codec.magic());
+            assert!(
+                bytes.len() < 7 * 5 * 64,
+                "{codec:?} compressed: {} bytes",
+                bytes.len()
+            );
+            assert_eq!(
+                Accumulation::decode(&bytes, 7, 5, (4, 9)).unwrap(),
+                a,
+                "{codec:?}"
+            );
+        }
     }
 
     /// Every way an accumulation can be wrong is refused with its reason.
@@ -171,9 +299,21 @@ mod tests {
         assert!(err(&bytes, 7, 5, (0, 9)).contains("samples [4, 9)"));
         assert!(err(&bytes[..bytes.len() - 9], 7, 5, (4, 9)).contains("the accumulation's data"));
         assert!(err(b"{\"job\": 1}", 7, 5, (4, 9)).contains("not an accumulation"));
-        let mut flipped = bytes.clone();
+        // A flipped bit anywhere in the data: version 1's SHA-256 and
+        // version 2's frame checksum both refuse it.
+        let v1 = a.encode_with(Codec::Deflate);
+        let mut flipped = v1.clone();
         flipped[30] ^= 0x40;
         assert!(err(&flipped, 7, 5, (4, 9)).contains("checksum"));
+        for at in [HEADER_V2 + 6, bytes.len() / 2, bytes.len() - 2] {
+            let mut flipped = bytes.clone();
+            flipped[at] ^= 0x10;
+            assert!(
+                Accumulation::decode(&flipped, 7, 5, (4, 9)).is_err(),
+                "a flipped bit at byte {at} of {} was taken",
+                bytes.len()
+            );
+        }
         let mut garbage = bytes.clone();
         let last = garbage.len() - 20;
         garbage[last..].fill(0xAB);

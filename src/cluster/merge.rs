@@ -3,12 +3,14 @@
 //! in f64 makes the merged image independent, to far below f32 resolution,
 //! of the order units arrive in and of how they were cut.
 
-use super::accumulation::{pack, unpack};
+use super::accumulation::{CODEC, Codec, pack, unpack};
 use crate::film::FilmSnapshot;
 use crate::output::Image;
 use anyhow::{Result, ensure};
 
-const MAGIC: &[u8; 8] = b"CAUSFLM1";
+/// Version 1 deflates, version 2 uses the accumulations' codec; both read.
+const MAGIC_DEFLATE: &[u8; 8] = b"CAUSFLM1";
+const MAGIC_ZSTD: &[u8; 8] = b"CAUSFLM2";
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct MergedFilm {
@@ -95,18 +97,22 @@ impl MergedFilm {
         for plane in [&self.sum, &self.sum_sq, &self.aov] {
             raw.extend_from_slice(bytemuck::cast_slice(plane));
         }
-        let mut out = MAGIC.to_vec();
+        let mut out = match CODEC {
+            Codec::Deflate => MAGIC_DEFLATE.to_vec(),
+            Codec::Zstd(_) => MAGIC_ZSTD.to_vec(),
+        };
         out.extend_from_slice(&self.width.to_le_bytes());
         out.extend_from_slice(&self.height.to_le_bytes());
-        out.extend_from_slice(&pack(&raw, 8));
+        out.extend_from_slice(&pack(&raw, 8, CODEC));
         out
     }
 
     pub fn decode(bytes: &[u8], width: u32, height: u32) -> Result<Self> {
-        ensure!(
-            bytes.len() >= 16 && &bytes[..8] == MAGIC,
-            "not a cluster checkpoint"
-        );
+        let codec = match bytes.get(..8) {
+            Some(m) if bytes.len() >= 16 && m == MAGIC_DEFLATE => Codec::Deflate,
+            Some(m) if bytes.len() >= 16 && m == MAGIC_ZSTD => Codec::Zstd(0),
+            _ => anyhow::bail!("not a cluster checkpoint"),
+        };
         let w = u32::from_le_bytes(bytes[8..12].try_into()?);
         let h = u32::from_le_bytes(bytes[12..16].try_into()?);
         ensure!(
@@ -114,7 +120,7 @@ impl MergedFilm {
             "the checkpoint is {w}x{h}, the job {width}x{height}"
         );
         let n = width as usize * height as usize;
-        let raw = unpack(&bytes[16..], 8, n * 128)?;
+        let raw = unpack(&bytes[16..], 8, n * 128, codec)?;
         let values: Vec<[f64; 4]> = bytemuck::pod_collect_to_vec(&raw);
         Ok(MergedFilm {
             width,
