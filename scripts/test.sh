@@ -35,6 +35,14 @@ if [ ! -e "$oidn_dir/pyoidn/oidn/lib/libOpenImageDenoise.so.2" ]; then
 fi
 export CAUSTIC_OIDN_LIB="$PWD/$oidn_dir/pyoidn/oidn/lib"
 
+# openapi-spec-validator for the API document's test (tests/server.rs), from
+# PyPI into target/.
+validator_dir=target/pyvalidator
+if [ ! -e "$validator_dir/openapi_spec_validator" ]; then
+    python3 -m pip install --quiet --target "$validator_dir" openapi-spec-validator==0.7.1
+fi
+export CAUSTIC_OPENAPI_VALIDATOR_PATH="$PWD/$validator_dir"
+
 cargo fmt --check
 cargo clippy --locked --all-targets -- -D warnings
 cargo test --locked "$@"

@@ -736,6 +736,50 @@ async fn twenty_viewers_and_four_jobs_all_complete() {
             _ => {}
         }
     }
+    // The document is valid OpenAPI (openapi-spec-validator, which
+    // scripts/test.sh installs into target/ and names here).
+    let validator = std::env::var("CAUSTIC_OPENAPI_VALIDATOR_PATH").expect(
+        "CAUSTIC_OPENAPI_VALIDATOR_PATH names openapi-spec-validator's folder (scripts/test.sh sets it)",
+    );
+    let document = data.path().join("openapi.json");
+    std::fs::write(&document, openapi.to_string()).unwrap();
+    let checked = std::process::Command::new("python3")
+        .args(["-m", "openapi_spec_validator"])
+        .arg(&document)
+        .env("PYTHONPATH", &validator)
+        .output()
+        .expect("running python3");
+    assert!(
+        checked.status.success(),
+        "the OpenAPI document is not valid: {}{}",
+        String::from_utf8_lossy(&checked.stdout),
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    // Every templated path declares its parameter, and the submission's
+    // example is itself a submission the server accepts.
+    for (path, item) in openapi["paths"].as_object().unwrap() {
+        for (method, operation) in item.as_object().unwrap() {
+            if path.contains("{id}") {
+                let declared = operation["parameters"]
+                    .as_array()
+                    .is_some_and(|ps| ps.iter().any(|p| p["name"] == "id" && p["in"] == "path"));
+                assert!(declared, "{method} {path} does not declare `id`");
+            }
+        }
+    }
+    let submission = &openapi["paths"]["/api/v1/jobs"]["post"]["requestBody"]["content"];
+    assert!(
+        submission["multipart/form-data"]["schema"].is_object(),
+        "{submission}"
+    );
+    let example = submission["application/json"]["example"].clone();
+    let r = client.post_json(example).await;
+    assert_eq!(
+        r.status(),
+        201,
+        "the document's example: {}",
+        r.text().await.unwrap()
+    );
     let mut found = Vec::new();
     refs(&openapi, &mut found);
     assert!(

@@ -3,16 +3,17 @@
 use super::error::{ApiError, ErrorBody};
 use super::jobs::{Job, JobInfo, JobSettings, JobState, QueueFull, new_job_id, unix_seconds};
 use super::limits::{Limits, apply_settings, check_render, check_settings};
+use super::upload::{self, Upload, json_upload, read_multipart};
 use super::worker::{Command, Submission};
 use super::{App, body, persist};
 use crate::output::Tonemap;
 use crate::render::{DEFAULT_BINDING_BYTES, LayoutOptions, RenderSettings, SceneLayout};
-use crate::scene::assets::{Uploads, confined_path};
+use crate::scene::assets::Uploads;
 use crate::scene::budget::Budget;
 use crate::scene::{SceneFormat, load_scene_within, validate};
 use axum::Json;
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
+use axum::extract::{Path, Query, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
@@ -21,47 +22,11 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, SystemTime};
 use tokio::sync::SemaphorePermit;
 
-/// The parts of a submission before validation.
-pub(crate) struct Upload {
-    scene: Vec<u8>,
-    settings: Option<serde_json::Value>,
-    files: Uploads,
-}
-
-/// Memory a parse and layout take per byte of JSON text (a scene's numbers
-/// become typed values, meshes, the BVH; measured in docs/benchmarks.md,
-/// "Parse memory").
-pub(super) const JSON_PARSE_FACTOR: u64 = 20;
-/// The same per byte of binary data (GLB and .bin buffers, images, whose
-/// decoded texels the texture budget bounds besides).
-pub(super) const BINARY_PARSE_FACTOR: u64 = 12;
-
-impl Upload {
-    /// Bytes uploaded.
-    fn bytes(&self) -> u64 {
-        self.scene.len() as u64 + self.files.0.values().map(|f| f.len() as u64).sum::<u64>()
-    }
-
-    /// The memory parsing and laying out this upload may take, from its
-    /// bytes: JSON text costs more per byte than binary buffers.
-    fn parse_cost(&self) -> u64 {
-        let cost = |bytes: &[u8]| {
-            let text = bytes
-                .first()
-                .is_some_and(|&b| b == b'{' || b.is_ascii_whitespace());
-            let factor = if text {
-                JSON_PARSE_FACTOR
-            } else {
-                BINARY_PARSE_FACTOR
-            };
-            bytes.len() as u64 * factor
-        };
-        cost(&self.scene) + self.files.0.values().map(|f| cost(f)).sum::<u64>()
-    }
-}
-
 #[utoipa::path(post, path = "/api/v1/jobs", tag = "jobs",
-    request_body(description = "application/json `{\"scene\": {...}, \"settings\": {...}}`, or multipart/form-data with a `scene` file part (.json, .gltf, .glb), optional `settings` JSON part and a .gltf's external files as parts named by their relative URI"),
+    request_body(content(
+            (upload::JsonSubmission = "application/json", example = json!({"scene": {"camera": {"position": [0, 1, 3.4], "look_at": [0, 1, 0], "vfov": 40}, "materials": {"white": {"type": "diffuse", "albedo": [0.7, 0.7, 0.7]}, "light": {"type": "emissive", "emission": [10, 10, 10]}}, "shapes": [{"type": "sphere", "center": [0, 1, 0], "radius": 0.5, "material": "white"}, {"type": "quad", "corner": [-0.5, 2, -0.5], "edge_u": [1, 0, 0], "edge_v": [0, 0, 1], "material": "light"}]}, "settings": {"width": 256, "height": 256, "spp": 64}})),
+            (upload::MultipartSubmission = "multipart/form-data")),
+        description = "A scene with its settings: JSON, or multipart with the scene as a file part (.json, .gltf, .glb), an optional `settings` JSON part and a .gltf's external files as parts named by their relative URI"),
     responses(
         (status = 201, description = "Job created (Location header)", body = JobInfo),
         (status = 400, description = "Malformed JSON, multipart or GLB", body = ErrorBody),
@@ -447,116 +412,6 @@ fn scene_error(e: anyhow::Error) -> ApiError {
     }
 }
 
-async fn json_upload(app: &App, request: Request) -> Result<Upload, ApiError> {
-    let bytes = body::read_all(request.into_body(), app.config.max_upload_bytes).await?;
-    // The scene stays text (a borrowed raw value): the loader parses it once,
-    // typed, instead of a JSON tree of the whole body being built first.
-    #[derive(Deserialize)]
-    #[serde(deny_unknown_fields)]
-    struct Body<'a> {
-        #[serde(borrow)]
-        scene: &'a serde_json::value::RawValue,
-        settings: Option<serde_json::Value>,
-    }
-    let de = &mut serde_json::Deserializer::from_slice(&bytes);
-    let body: Body = serde_path_to_error::deserialize(de).map_err(|e| {
-        let field = e.path().to_string();
-        let inner = e.into_inner();
-        if inner.is_syntax() || inner.is_eof() {
-            ApiError::bad_request(format!("malformed JSON: {inner}"))
-        } else {
-            ApiError::invalid(format!("request body: {inner}")).with_field(field)
-        }
-    })?;
-    if !body.scene.get().starts_with('{') {
-        return Err(
-            ApiError::invalid("`scene` must be a JSON object (native or CIS 565 scene)")
-                .with_field("scene"),
-        );
-    }
-    Ok(Upload {
-        scene: body.scene.get().as_bytes().to_vec(),
-        settings: body.settings,
-        files: Uploads::default(),
-    })
-}
-
-/// The parts of a multipart submission: one `scene`, at most one
-/// `settings`, and files named by their confined relative paths.
-pub(crate) async fn read_multipart(
-    request: Request,
-    max_upload_bytes: usize,
-) -> Result<Upload, ApiError> {
-    let mut multipart = Multipart::from_request(request, &())
-        .await
-        .map_err(|e| ApiError::bad_request(format!("malformed multipart: {e}")))?;
-    let mut scene = None;
-    let mut settings = None;
-    let mut files = Uploads::default();
-    loop {
-        let field = match multipart.next_field().await {
-            Ok(Some(f)) => f,
-            Ok(None) => break,
-            Err(e) => return Err(multipart_error(max_upload_bytes, e)),
-        };
-        let name = field.name().unwrap_or("").to_owned();
-        let bytes = field
-            .bytes()
-            .await
-            .map_err(|e| multipart_error(max_upload_bytes, e))?;
-        let duplicate = || {
-            ApiError::bad_request(format!("the multipart body has two `{name}` parts"))
-                .with_field(name.clone())
-        };
-        match name.as_str() {
-            "scene" if scene.is_some() => return Err(duplicate()),
-            "scene" => scene = Some(bytes.to_vec()),
-            "settings" if settings.is_some() => return Err(duplicate()),
-            "settings" => {
-                let v = serde_json::from_slice(&bytes).map_err(|e| {
-                    ApiError::bad_request(format!("the settings part is malformed JSON: {e}"))
-                        .with_field("settings")
-                })?;
-                settings = Some(v);
-            }
-            "" => return Err(ApiError::bad_request("a multipart part has no name")),
-            other => {
-                let key = confined_path(other).map_err(|e| {
-                    ApiError::invalid(format!("part `{other}`: {e:#}")).with_field(other.to_owned())
-                })?;
-                if files.0.insert(key, bytes.to_vec()).is_some() {
-                    return Err(duplicate());
-                }
-            }
-        }
-    }
-    if let Some((file, inside)) = files.folder_clash() {
-        return Err(ApiError::invalid(format!(
-            "parts `{file}` and `{inside}`: `{file}` cannot be a file and a folder"
-        ))
-        .with_field(inside.to_owned()));
-    }
-    let scene = scene.ok_or_else(|| {
-        ApiError::invalid("the multipart body has no `scene` part").with_field("scene")
-    })?;
-    Ok(Upload {
-        scene,
-        settings,
-        files,
-    })
-}
-
-fn multipart_error(
-    max_upload_bytes: usize,
-    e: axum::extract::multipart::MultipartError,
-) -> ApiError {
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        body::too_large(max_upload_bytes)
-    } else {
-        ApiError::bad_request(format!("malformed multipart: {}", e.body_text()))
-    }
-}
-
 fn job_or_404(app: &App, id: &str) -> Result<Arc<Job>, ApiError> {
     app.registry
         .get(id)
@@ -569,6 +424,7 @@ pub async fn list_jobs(State(app): State<Arc<App>>) -> Json<Vec<JobInfo>> {
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)")),
     responses((status = 200, body = JobInfo), (status = 404, body = ErrorBody)))]
 pub async fn get_job(
     State(app): State<Arc<App>>,
@@ -579,6 +435,7 @@ pub async fn get_job(
 }
 
 #[utoipa::path(delete, path = "/api/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)")),
     responses((status = 200, description = "A queued or running job: cancelled (it stays listed, with its image so far)", body = JobInfo),
               (status = 204, description = "A finished, failed or cancelled job: removed with its files"),
               (status = 404, body = ErrorBody),
@@ -701,6 +558,8 @@ fn encode(image: &crate::output::Image, kind: ImageKind) -> Result<Vec<u8>, ApiE
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/image.png", tag = "jobs",
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)"),
+           ("denoised" = Option<bool>, Query, description = "the newest denoised checkpoint instead")),
     responses((status = 200, description = "Current accumulation, tonemapped sRGB", content_type = "image/png"),
               (status = 404, body = ErrorBody), (status = 409, description = "Failed, or no image yet", body = ErrorBody)))]
 pub async fn image_png(
@@ -712,6 +571,8 @@ pub async fn image_png(
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/image.exr", tag = "jobs",
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)"),
+           ("denoised" = Option<bool>, Query, description = "the newest denoised checkpoint instead")),
     responses((status = 200, description = "Current accumulation, linear radiance", content_type = "image/x-exr"),
               (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
 pub async fn image_exr(

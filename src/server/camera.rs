@@ -13,6 +13,7 @@ use axum::extract::{Path, Request, State};
 use std::sync::Arc;
 
 #[utoipa::path(patch, path = "/api/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)")),
     request_body(content = Object, description = "`{\"camera\": {position, look_at, up, vfov, aperture_radius, focus_distance}}` (the native scene format's camera), or `{\"camera\": null}` for the scene's own"),
     responses((status = 200, description = "The camera change is accepted; the job's `camera` says it", body = JobInfo),
               (status = 400, description = "The body is not JSON", body = super::error::ErrorBody),

@@ -33,7 +33,8 @@ pub struct PixelValue {
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/pixel", tag = "jobs",
-    params(("x" = u32, Query, description = "column, from the left"), ("y" = u32, Query, description = "row, from the top"),
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)"),
+           ("x" = u32, Query, description = "column, from the left"), ("y" = u32, Query, description = "row, from the top"),
            ("denoised" = Option<bool>, Query, description = "the newest denoised checkpoint instead")),
     responses((status = 200, body = PixelValue), (status = 404, body = super::error::ErrorBody),
               (status = 409, description = "Failed, or no image yet", body = super::error::ErrorBody),

@@ -21,15 +21,17 @@ mod remote;
 mod restore;
 mod source;
 mod stream;
+mod upload;
 mod view;
 mod web;
 mod worker;
 
-pub(crate) use api::{prepare, read_multipart};
+pub(crate) use api::prepare;
 pub use connections::connection_limit;
 pub use error::ApiError;
 pub use jobs::{JobInfo, JobSettings, JobState};
 pub use limits::Limits;
+pub(crate) use upload::read_multipart;
 
 use crate::render::AdapterChoice;
 use axum::extract::{Path, Query, Request, State, WebSocketUpgrade};
@@ -221,7 +223,9 @@ impl App {
         convergence::ConvergencePoint,
         inspect::PixelValue,
         error::ErrorBody,
-        error::ErrorDetail
+        error::ErrorDetail,
+        upload::JsonSubmission,
+        upload::MultipartSubmission
     ))
 )]
 struct ApiDoc;
@@ -481,6 +485,7 @@ async fn require_token(State(app): State<Arc<App>>, request: Request, next: Next
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/stream", tag = "jobs",
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)")),
     responses((status = 101, description = "WebSocket: JSON events as text, tiles as binary messages"), (status = 404, body = error::ErrorBody)))]
 async fn stream_job(
     State(app): State<Arc<App>>,

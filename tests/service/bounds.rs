@@ -354,7 +354,16 @@ async fn trickled_bodies_hold_no_parse_permit_and_crawling_connections_make_room
             .await
             .expect("the upload is still open");
     }
-    let open = metric(&client, "caustic_connections").await;
+    // An evicted connection's task ends a moment after the connection that
+    // evicted it is counted.
+    let mut open = f64::INFINITY;
+    for _ in 0..40 {
+        open = metric(&client, "caustic_connections").await;
+        if open <= 16.0 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     assert!(open <= 16.0, "{open} connections open");
     drop(held);
     server.stop().await.unwrap();
