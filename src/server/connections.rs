@@ -35,6 +35,9 @@ use tower::ServiceExt;
 /// connection (a real upload over a slow link sends far more).
 const CRAWLING_BYTES_PER_S: f64 = 16.0 * 1024.0;
 const CRAWL_GRACE: Duration = Duration::from_secs(1);
+/// How long an evicted connection may finish a request it began after it
+/// was found idle.
+const EVICTED_GRACE: Duration = Duration::from_secs(1);
 
 /// The body of a connection's current request, while it is arriving.
 #[derive(Default)]
@@ -225,22 +228,27 @@ pub async fn serve(
                 .serve_connection(TokioIo::new(stream), service)
                 .with_upgrades();
             tokio::pin!(connection);
-            let asked_to_close = async {
-                tokio::select! {
-                    _ = stop.changed() => {}
-                    _ = evict.notified() => {
-                        tracing::debug!(%peer, "idle connection evicted for a new one");
-                    }
-                }
-            };
             let result = tokio::select! {
                 result = connection.as_mut() => result,
                 _ = kill.notified() => Ok(()),
-                _ = asked_to_close => {
+                _ = stop.changed() => {
                     connection.as_mut().graceful_shutdown();
                     tokio::select! {
                         result = connection.as_mut() => result,
                         _ = kill.notified() => Ok(()),
+                    }
+                }
+                _ = evict.notified() => {
+                    tracing::debug!(%peer, "idle connection evicted for a new one");
+                    connection.as_mut().graceful_shutdown();
+                    // A request that began after it was found idle (its
+                    // headers were still arriving) gets a moment, not the
+                    // body timeout: an evicted connection no longer counts
+                    // against the limit, so it must not stay open.
+                    tokio::select! {
+                        result = connection.as_mut() => result,
+                        _ = kill.notified() => Ok(()),
+                        _ = tokio::time::sleep(EVICTED_GRACE) => Ok(()),
                     }
                 }
             };
