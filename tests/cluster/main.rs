@@ -17,6 +17,7 @@ use nats::{Nats, Worker};
 use serde_json::{Value, json};
 use std::path::Path;
 use std::time::Duration;
+pub use support::metric;
 use support::{Client, Process, SERIAL, config, small_scene, start};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -84,21 +85,6 @@ pub fn coverage(ranges: &[(u32, u32)], spp: u32) -> Vec<u32> {
         }
     }
     count
-}
-
-pub async fn metric(client: &Client, name: &str) -> f64 {
-    let text = client
-        .http
-        .get(client.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    text.lines()
-        .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse().ok())
-        .unwrap_or_else(|| panic!("no metric {name} in:\n{text}"))
 }
 
 #[derive(Debug, Default)]

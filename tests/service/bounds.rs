@@ -8,23 +8,6 @@ use serde_json::{Value, json};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
-async fn metric(client: &Client, name: &str) -> f64 {
-    let text = client
-        .http
-        .get(client.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    text.lines()
-        .find_map(|l| l.strip_prefix(&format!("{name} ")))
-        .unwrap_or_else(|| panic!("no metric {name}"))
-        .parse()
-        .unwrap()
-}
-
 /// Reads from `stream` until it closes; returns how long that took.
 async fn time_until_closed(stream: &mut tokio::net::TcpStream, limit: Duration) -> Duration {
     let start = Instant::now();

@@ -13,23 +13,6 @@ async fn ready(client: &Client) -> (u16, Value) {
     (status, r.json().await.unwrap())
 }
 
-async fn metric(client: &Client, name: &str) -> f64 {
-    let text = client
-        .http
-        .get(client.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    text.lines()
-        .find_map(|l| l.strip_prefix(&format!("{name} ")))
-        .unwrap_or_else(|| panic!("no metric {name}"))
-        .parse()
-        .unwrap()
-}
-
 /// Polls `/readyz` until its status is `status` (at most 20 s).
 async fn wait_ready(client: &Client, status: u16) -> Value {
     for _ in 0..200 {

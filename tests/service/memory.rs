@@ -22,23 +22,6 @@ fn rss_bytes(pid: u32) -> u64 {
     kib << 10
 }
 
-async fn metric(client: &Client, name: &str) -> f64 {
-    let text = client
-        .http
-        .get(client.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    text.lines()
-        .find_map(|l| l.strip_prefix(&format!("{name} ")))
-        .unwrap_or_else(|| panic!("no metric {name}"))
-        .parse()
-        .unwrap()
-}
-
 /// A native scene of `quads` quads, as JSON text: about 120 bytes a quad.
 fn many_quads(quads: usize) -> String {
     let shapes: Vec<Value> = (0..quads)

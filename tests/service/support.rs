@@ -275,3 +275,19 @@ pub async fn expect_error(r: reqwest::Response, status: u16, says: &str) -> Valu
     assert!(message.contains(says), "expected `{says}` in {body}");
     body
 }
+
+/// The value of the Prometheus line `name` in `/metrics`.
+pub async fn metric(client: &Client, name: &str) -> f64 {
+    let text = client
+        .http
+        .get(client.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    text.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse().ok())
+        .unwrap_or_else(|| panic!("no metric {name} in:\n{text}"))
+}
