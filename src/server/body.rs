@@ -105,8 +105,9 @@ pub async fn within_timeout<T>(
         })?
 }
 
-/// The whole body of `request`, at most `limit` bytes (413 beyond), within
-/// the body timeout, charged to the budget while the returned charge lives.
+/// The whole body of `request`, at most `SMALL_BODY_BYTES` (413 beyond),
+/// within the body timeout, charged to the budget while the returned charge
+/// lives.
 pub async fn read_small(app: &App, request: Request) -> Result<(Bytes, Charge), ApiError> {
     let (request, charge) = metered(app, request);
     let bytes = within_timeout(app, read_all(request.into_body(), SMALL_BODY_BYTES)).await?;
