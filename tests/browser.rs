@@ -579,7 +579,7 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
         );
     }
     relook(&mut browser, "exposure", "0").await;
-    relook(&mut browser, "tonemap", "aces").await;
+    relook(&mut browser, "tonemap", "neutral").await;
 
     // The split view: the denoised image right of the divider.
     browser.eval("document.getElementById('fit').click(); document.getElementById('split').click(); true").await;

@@ -13,7 +13,7 @@ const stack = $("stack");
 
 // screen = image * scale + (tx, ty), in the viewport's CSS pixels.
 const camera2d = { scale: 1, tx: 0, ty: 0 };
-const look = { exposure: 0, tonemap: "aces", channel: "color" };
+const look = { exposure: 0, tonemap: "neutral", channel: "color" };
 let split = { on: false, at: 0.5 };
 let selected = null;       // the watched job's info
 let streams = [];          // TileStreams of the watched job

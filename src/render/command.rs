@@ -89,7 +89,8 @@ pub struct RenderArgs {
     /// Exposure in stops applied before tonemapping the PNG.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub exposure: f32,
-    #[arg(long, value_enum, default_value_t = Tonemap::Aces)]
+    /// The view transform of the PNG (docs: README, "View transforms").
+    #[arg(long, value_enum, default_value_t = Tonemap::default())]
     pub tonemap: Tonemap,
     /// Denoise the result: none, atrous, oidn or oidn:fast|balanced|high (the
     /// raw image goes beside it as NAME.raw.png / NAME.raw.exr).

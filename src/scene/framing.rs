@@ -1,97 +1,30 @@
-//! The camera of a scene whose file has none: a three-quarter view (from
-//! 30 degrees above, 45 degrees round) of its bounds, from the octant that
-//! sees the most of its surface (single-sided faces count only from their
-//! front), at the distance that fits the bounds' corners to the image's
-//! aspect. A flat model is never seen edge-on this way, whichever axis it
-//! faces.
+//! The camera of a glTF file that has none: glTF's front (+Z) seen from
+//! slightly above, as glTF viewers open a model (model-viewer's default orbit
+//! is 75 degrees from the zenith), at the distance that fits the bounds'
+//! corners to the image's aspect.
 
 use super::shapes::box_corners;
-use super::{Camera, Scene, Shape};
+use super::{Camera, Scene};
 use glam::DVec3;
 
 const VFOV_DEGREES: f64 = 40.0;
 /// The share of the image the bounds may fill along their larger extent.
 const FILL: f64 = 0.9;
 /// Elevation of the view above the horizontal.
-const ELEVATION_DEGREES: f64 = 30.0;
+const ELEVATION_DEGREES: f64 = 15.0;
 
-/// The three-quarter camera for `scene` rendered at `aspect` (width / height),
-/// looking from `toward_camera` (`best_side`'s choice).
+/// The camera for `scene` rendered at `aspect` (width / height), looking
+/// from `toward_camera` (`front`).
 pub fn frame(scene: &Scene, toward_camera: DVec3, aspect: f64) -> Camera {
     let (lo, hi) = scene.bounds().unwrap_or((-DVec3::ONE, DVec3::ONE));
     fit(lo, hi, toward_camera, aspect)
 }
 
-/// The eight three-quarter directions (from the centre toward the camera),
-/// the one glTF viewers show first (front right, above; +Z is glTF's front)
-/// first, so it wins ties.
-fn candidates() -> [DVec3; 8] {
+/// The direction from the model toward the camera: +Z, raised by the
+/// elevation.
+pub fn front() -> DVec3 {
     let (s, c) = ELEVATION_DEGREES.to_radians().sin_cos();
-    let h = c * std::f64::consts::FRAC_1_SQRT_2;
-    let mut out = [DVec3::ZERO; 8];
-    let signs = [
-        (1.0, 1.0, 1.0),
-        (-1.0, 1.0, 1.0),
-        (1.0, 1.0, -1.0),
-        (-1.0, 1.0, -1.0),
-        (1.0, -1.0, 1.0),
-        (-1.0, -1.0, 1.0),
-        (1.0, -1.0, -1.0),
-        (-1.0, -1.0, -1.0),
-    ];
-    for (o, (x, y, z)) in out.iter_mut().zip(signs) {
-        *o = DVec3::new(x * h, y * s, z * h);
-    }
-    out
-}
-
-/// The candidate direction (from the bounds' centre toward the camera) that
-/// sees the most visible projected area: a walk over every triangle, done
-/// once per scene.
-pub fn best_side(scene: &Scene) -> DVec3 {
-    let directions = candidates();
-    let mut seen = [0.0f64; 8];
-    for shape in &scene.shapes {
-        let Shape::Mesh {
-            mesh,
-            object_to_world,
-            material,
-        } = shape
-        else {
-            // A sphere looks the same from every side.
-            continue;
-        };
-        let double_sided = scene.materials[*material].double_sided;
-        let mirrored = object_to_world.determinant() < 0.0;
-        for t in &mesh.triangles {
-            let p = t.map(|i| object_to_world.transform_point3(mesh.positions[i as usize]));
-            // Twice the area along the front normal (counter-clockwise).
-            let mut n = (p[1] - p[0]).cross(p[2] - p[0]);
-            if mirrored {
-                n = -n;
-            }
-            for (s, d) in seen.iter_mut().zip(&directions) {
-                let facing = n.dot(*d);
-                *s += if double_sided {
-                    facing.abs()
-                } else {
-                    facing.max(0.0)
-                };
-            }
-        }
-    }
-    let best = seen
-        .iter()
-        .enumerate()
-        // Clearly more (not rounding) is needed to leave the preferred view.
-        .fold(0, |best, (i, &s)| {
-            if s > seen[best] * (1.0 + 1e-9) {
-                i
-            } else {
-                best
-            }
-        });
-    directions[best]
+    DVec3::new(0.0, s, c)
 }
 
 /// The camera looking along -`toward_camera` at the bounds' centre, as near
@@ -128,19 +61,15 @@ fn fit(lo: DVec3, hi: DVec3, toward_camera: DVec3, aspect: f64) -> Camera {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::{Bsdf, Environment, Material, Mesh, SceneSettings};
+    use crate::scene::{Bsdf, Environment, Material, Mesh, SceneSettings, Shape};
     use glam::{DMat4, Vec3};
 
-    /// A 2 x 1 quad facing +Z (counter-clockwise seen from +Z).
-    fn quad() -> Mesh {
+    /// Two triangles spanning the unit cube's corners (the bounds are
+    /// what framing reads).
+    fn unit_box() -> Mesh {
         Mesh {
-            positions: vec![
-                DVec3::new(-1.0, -0.5, 0.0),
-                DVec3::new(1.0, -0.5, 0.0),
-                DVec3::new(1.0, 0.5, 0.0),
-                DVec3::new(-1.0, 0.5, 0.0),
-            ],
-            triangles: vec![[0, 1, 2], [0, 2, 3]],
+            positions: box_corners(DVec3::splat(-0.5), DVec3::splat(0.5)).to_vec(),
+            triangles: vec![[0, 1, 2], [5, 6, 7]],
             ..Mesh::default()
         }
     }
@@ -153,7 +82,7 @@ mod tests {
                 double_sided,
                 ..Material::new("m", Bsdf::Diffuse { albedo: Vec3::ONE }, Vec3::ZERO)
             }],
-            shapes: vec![Shape::placed(quad(), placement, 0)],
+            shapes: vec![Shape::placed(unit_box(), placement, 0)],
             lights: Vec::new(),
             environment: Environment::None,
             textures: Vec::new(),
@@ -184,55 +113,52 @@ mod tests {
             .collect()
     }
 
-    /// A flat model facing each of the six axis directions, at three aspects:
-    /// its bounds lie inside the frame and fill most of it, and a
-    /// single-sided one is seen from its front.
+    /// A model anywhere, of any proportions, at three aspects: its bounds
+    /// lie inside the frame and fill most of it, seen from the front (+Z)
+    /// and slightly above, upright.
     #[test]
-    fn flat_models_are_framed_whole_from_their_front_for_any_orientation_and_aspect() {
-        let facing = [
-            DVec3::X,
-            DVec3::NEG_X,
-            DVec3::Y,
-            DVec3::NEG_Y,
-            DVec3::Z,
-            DVec3::NEG_Z,
+    fn models_are_framed_whole_from_the_front_and_above_at_any_aspect() {
+        let shapes = [
+            DVec3::new(2.0, 1.0, 0.01),
+            DVec3::new(1.0, 1.0, 1.0),
+            DVec3::new(0.01, 3.0, 1.0),
+            DVec3::new(5.0, 0.2, 5.0),
         ];
-        for normal in facing {
-            let rotation = glam::DQuat::from_rotation_arc(DVec3::Z, normal);
+        for size in shapes {
             let placement =
-                DMat4::from_translation(DVec3::new(3.0, -2.0, 7.0)) * DMat4::from_quat(rotation);
+                DMat4::from_translation(DVec3::new(3.0, -2.0, 7.0)) * DMat4::from_scale(size);
             for aspect in [0.4, 1.0, 2.5] {
-                for double_sided in [false, true] {
-                    let mut scene = scene_of(placement, double_sided);
-                    scene.auto_camera = Some(best_side(&scene));
-                    scene.frame_for_aspect(aspect);
-                    let c = &scene.camera;
-                    let (lo, hi) = scene.bounds().unwrap();
-                    let corners = project(c, aspect, lo, hi);
-                    let what = format!("facing {normal}, aspect {aspect}");
-                    assert!(
-                        corners.iter().all(|&(x, y, z)| z > 0.0
-                            && x.abs() <= 1.0 + 1e-9
-                            && y.abs() <= 1.0 + 1e-9),
-                        "{what}: {corners:?}"
-                    );
-                    let reach = corners
-                        .iter()
-                        .map(|&(x, y, _)| x.abs().max(y.abs()))
-                        .fold(0.0, f64::max);
-                    assert!(
-                        reach > 0.8,
-                        "{what}: the bounds fill only {reach} of the frame"
-                    );
-                    let toward_camera = (c.position - (lo + hi) * 0.5).normalize();
-                    let facing = toward_camera.dot(normal);
-                    // Either side of a double-sided quad is its front.
-                    let seen = if double_sided { facing.abs() } else { facing };
-                    assert!(
-                        seen > 0.3,
-                        "{what}, double-sided {double_sided}: seen from behind or edge-on ({facing})"
-                    );
-                }
+                let mut scene = scene_of(placement, true);
+                scene.auto_camera = Some(front());
+                scene.frame_for_aspect(aspect);
+                let c = &scene.camera;
+                let (lo, hi) = scene.bounds().unwrap();
+                let corners = project(c, aspect, lo, hi);
+                let what = format!("size {size}, aspect {aspect}");
+                assert!(
+                    corners.iter().all(|&(x, y, z)| z > 0.0
+                        && x.abs() <= 1.0 + 1e-9
+                        && y.abs() <= 1.0 + 1e-9),
+                    "{what}: {corners:?}"
+                );
+                let reach = corners
+                    .iter()
+                    .map(|&(x, y, _)| x.abs().max(y.abs()))
+                    .fold(0.0, f64::max);
+                assert!(
+                    reach > 0.8,
+                    "{what}: the bounds fill only {reach} of the frame"
+                );
+                let toward_camera = (c.position - (lo + hi) * 0.5).normalize();
+                assert!(
+                    toward_camera.z > 0.9,
+                    "{what}: not from the front: {toward_camera}"
+                );
+                assert!(
+                    toward_camera.y > 0.1 && toward_camera.y < 0.5,
+                    "{what}: not from slightly above: {toward_camera}"
+                );
+                assert!(c.up.y > 0.9, "{what}: not upright: {:?}", c.up);
             }
         }
     }

@@ -549,7 +549,7 @@ async fn image(app: &App, id: &str, kind: ImageKind, denoised: bool) -> Result<R
 fn encode(image: &crate::output::Image, kind: ImageKind) -> Result<Vec<u8>, ApiError> {
     match kind {
         ImageKind::Png => Ok(super::jobs::encode_png_fast(
-            &image.to_srgb8(0.0, Tonemap::Aces),
+            &image.to_srgb8(0.0, Tonemap::default()),
         )),
         ImageKind::Exr => image
             .encode_exr()

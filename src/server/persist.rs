@@ -221,8 +221,9 @@ pub fn save_result(dir: &Path, job: &Job, frame: &Frame, denoised: Option<&Frame
 /// Writes a job's images (a cancelled job's image so far, or the result).
 pub fn save_images(dir: &Path, frame: &Frame, denoised: Option<&Frame>) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let encode_png =
-        |image: &crate::output::Image| super::jobs::encode_png(&image.to_srgb8(0.0, Tonemap::Aces));
+    let encode_png = |image: &crate::output::Image| {
+        super::jobs::encode_png(&image.to_srgb8(0.0, Tonemap::default()))
+    };
     write_atomic(&dir.join(PNG), &encode_png(&frame.image)?)?;
     write_atomic(&dir.join(EXR), &frame.image.encode_exr()?)?;
     if let Some(planes) = &frame.planes {

@@ -27,8 +27,11 @@ pub enum Channel {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ViewTonemap {
+    /// The view transforms of `output::Tonemap` (PBR Neutral the default).
     #[default]
+    Neutral,
     Aces,
+    Agx,
     Clamp,
     /// False colour of each pixel's estimated relative error (variance of
     /// the mean over mean² + 0.01 per channel, the bench's relMSE measure),
@@ -249,9 +252,13 @@ impl Look {
         let scale = self.exposure().exp2();
         let curve = match self.tonemap {
             ViewTonemap::Clamp => Tonemap::Clamp,
-            _ => Tonemap::Aces,
+            ViewTonemap::Aces => Tonemap::Aces,
+            ViewTonemap::Agx => Tonemap::Agx,
+            ViewTonemap::Neutral | ViewTonemap::Error => Tonemap::Neutral,
         };
-        value.map(|v| unit_to_byte(linear_to_srgb(curve.apply((v * scale).max(0.0)))))
+        curve
+            .apply(value.map(|v| v * scale))
+            .map(|v| unit_to_byte(linear_to_srgb(v)))
     }
 }
 
@@ -416,12 +423,12 @@ mod tests {
     #[test]
     fn looks_needing_planes_are_not_encoded_without_them() {
         let frame = Frame::new(Image::new(1, 1, vec![[1.0; 3]]), 1, 64, vec![1]);
-        let albedo = Look::new(0.0, ViewTonemap::Aces, Channel::Albedo);
+        let albedo = Look::new(0.0, ViewTonemap::Neutral, Channel::Albedo);
         assert!(frame.tile_png_in(0, &albedo).is_none());
         assert!(frame.tile_png_in(0, &Look::default()).is_some());
         // Many looks: every one still encodes, past the cached ones too.
         for stops in 0..20 {
-            let look = Look::new(stops as f32 * 0.5, ViewTonemap::Aces, Channel::Color);
+            let look = Look::new(stops as f32 * 0.5, ViewTonemap::Neutral, Channel::Color);
             assert!(frame.tile_png_in(0, &look).is_some());
         }
     }

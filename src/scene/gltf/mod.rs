@@ -29,7 +29,8 @@ use std::sync::Arc;
 use extensions::{SUPPORTED_EXTENSIONS, accept_requirements};
 use mesh::GeometryKey;
 
-const NO_CAMERA_WARNING: &str = "the file has no camera: framing the scene's bounds";
+const NO_CAMERA_WARNING: &str =
+    "the file has no camera: framing the scene's bounds from the front (+Z), slightly above";
 const UNLIT_WARNING: &str =
     "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
 
@@ -198,7 +199,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         None => {
             out.warnings
                 .push(Warning::new(WarningKind::DefaultCamera, NO_CAMERA_WARNING));
-            out.auto_camera = Some(super::framing::best_side(&out));
+            out.auto_camera = Some(super::framing::front());
             // Square until the image's aspect is known.
             out.frame_for_aspect(1.0);
             out.camera.clone()

@@ -1,12 +1,9 @@
 //! Images leaving the renderer: linear HDR EXR, and PNG after exposure, a
 //! tonemapper and the sRGB transfer curve.
 //!
-//! Tonemappers, applied to `radiance * 2^exposure`:
-//! - `clamp`: each channel clipped to [0, 1] (exact for values that fit, the
-//!   choice for comparisons and furnace images);
-//! - `aces`: Narkowicz's 2015 fit of the ACES filmic curve,
-//!   `x (2.51 x + 0.03) / (x (2.43 x + 0.59) + 0.14)` per channel on `0.6 x`,
-//!   which rolls highlights off smoothly instead of clipping them.
+//! View transforms are in `tonemap`.
+
+mod tonemap;
 
 use anyhow::{Context, Result, bail};
 use std::path::Path;
@@ -19,22 +16,7 @@ pub struct Image {
     pub pixels: Vec<[f32; 3]>,
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
-pub enum Tonemap {
-    Clamp,
-    #[default]
-    Aces,
-}
-
-impl Tonemap {
-    /// The display value in [0, 1] of a non-negative exposed radiance.
-    pub fn apply(self, x: f32) -> f32 {
-        match self {
-            Tonemap::Clamp => x.min(1.0),
-            Tonemap::Aces => aces(x),
-        }
-    }
-}
+pub use tonemap::Tonemap;
 
 impl Image {
     pub fn new(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Self {
@@ -79,10 +61,8 @@ impl Image {
         let scale = exposure.exp2();
         let mut out = image::RgbImage::new(self.width, self.height);
         for (dst, src) in out.pixels_mut().zip(&self.pixels) {
-            *dst = image::Rgb(src.map(|v| {
-                let mapped = tonemap.apply((v * scale).max(0.0));
-                (linear_to_srgb(mapped) * 255.0 + 0.5) as u8
-            }));
+            let mapped = tonemap.apply(src.map(|v| v * scale));
+            *dst = image::Rgb(mapped.map(|v| (linear_to_srgb(v) * 255.0 + 0.5) as u8));
         }
         out
     }
@@ -167,11 +147,6 @@ impl Image {
     }
 }
 
-fn aces(x: f32) -> f32 {
-    let x = 0.6 * x;
-    (x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14)).clamp(0.0, 1.0)
-}
-
 pub fn linear_to_srgb(x: f32) -> f32 {
     if x <= 0.003_130_8 {
         12.92 * x
@@ -191,16 +166,6 @@ mod tests {
         let a = 12.92 * 0.003_130_8;
         let b = 1.055 * 0.003_130_8f32.powf(1.0 / 2.4) - 0.055;
         assert!((a - b).abs() < 1e-4);
-    }
-
-    #[test]
-    fn aces_is_monotone_and_bounded() {
-        let mut prev = 0.0;
-        for i in 1..1000 {
-            let y = aces(i as f32 * 0.05);
-            assert!(y >= prev && y <= 1.0);
-            prev = y;
-        }
     }
 
     #[test]
