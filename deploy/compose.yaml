@@ -24,7 +24,7 @@ services:
       CAUSTIC_CLUSTER_USER: front-end
       CAUSTIC_CLUSTER_PASSWORD: ${CAUSTIC_NATS_FRONT_END_PASSWORD:?}
     ports:
-      - "8080:8080"
+      - "${CAUSTIC_PORT:-8080}:8080"
     volumes:
       - caustic-data:/var/lib/caustic/data
     depends_on: [nats]

@@ -17,6 +17,11 @@ command -v c++ >/dev/null || need_apt+=(g++)
 # test (JetStream, a temporary store, a free loopback port); they fail
 # without one.
 command -v nats-server >/dev/null || need_apt+=(nats-server)
+# The container tests (tests/container) build the image on the machine's
+# Docker engine from base images made by debootstrap, and bring up
+# deploy/compose.yaml with Compose.
+command -v debootstrap >/dev/null || need_apt+=(debootstrap)
+command -v docker-compose >/dev/null || need_apt+=(docker-compose)
 if [ ${#need_apt[@]} -gt 0 ]; then
     if [ "$(id -u)" -ne 0 ]; then
         echo "scripts/test.sh: please install ${need_apt[*]} (needs root)" >&2
@@ -43,14 +48,22 @@ if [ ! -e "$validator_dir/openapi_spec_validator" ]; then
 fi
 export CAUSTIC_OPENAPI_VALIDATOR_PATH="$PWD/$validator_dir"
 
+# kubernetes-validate (the Kubernetes API's schemas, offline) for the
+# manifests' test (tests/container/k8s.rs), from PyPI into target/.
+kube_dir=target/pykv
+if [ ! -e "$kube_dir/kubernetes_validate" ]; then
+    python3 -m pip install --quiet --target "$kube_dir" kubernetes-validate==1.37.0
+fi
+export CAUSTIC_KUBE_VALIDATE_PATH="$PWD/$kube_dir"
+
+docker info >/dev/null 2>&1 || { echo "scripts/test.sh: the container tests need a running Docker engine" >&2; exit 1; }
+
 cargo fmt --check
 cargo clippy --locked --all-targets -- -D warnings
+# The image the container tests run: the Dockerfile as a user builds it.
+./scripts/docker/build.sh
 cargo test --locked "$@"
 
 # Every fuzz target for a few seconds from its seeds (stable Rust, no
 # sanitizer): the instrumented builds run, and no seed regressed.
 ./scripts/fuzz.sh 10 1 1
-
-# The container recipe, run natively (no Docker engine here): same build, same
-# start-up, health check and one render through the API.
-./scripts/container-smoke.sh
