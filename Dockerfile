@@ -1,6 +1,6 @@
 # caustic's render server. Runs on software Vulkan (Mesa lavapipe) anywhere;
 # with the NVIDIA container toolkit it uses the GPU's Vulkan driver.
-# scripts/container-smoke.sh mirrors these steps natively in CI: keep them in step.
+# CI builds it as it is (scripts/docker/build.sh) and runs it (tests/container).
 FROM rust:1-bookworm AS build
 WORKDIR /src
 COPY . .
@@ -26,10 +26,12 @@ ENV CAUSTIC_ADDR=0.0.0.0:8080 \
     NVIDIA_VISIBLE_DEVICES=all \
     NVIDIA_DRIVER_CAPABILITIES=compute,graphics,utility
 USER caustic
-# The default scene's kernels, compiled into the cache a new volume starts with.
+# The default scene's kernels and the denoiser its checkpoints run, compiled
+# into the cache a new volume starts with (tests/container checks that its
+# first job compiles nothing).
 RUN mkdir -p /var/lib/caustic/data \
     && for integrator in megakernel wavefront; do \
-        caustic --adapter cpu render --width 16 --height 16 --spp 1 --integrator $integrator -o /tmp/warm.png; \
+        caustic --adapter cpu render --width 16 --height 16 --spp 1 --integrator $integrator --denoise atrous -o /tmp/warm.png; \
     done \
     && rm /tmp/warm.png
 VOLUME /var/lib/caustic/data
