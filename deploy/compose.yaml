@@ -3,7 +3,8 @@
 # open http://localhost:8080. Workers find the GPU through the NVIDIA
 # container toolkit where it is installed, else render on lavapipe. NATS
 # admits one user per role (deploy/nats/): set CAUSTIC_NATS_FRONT_END_PASSWORD
-# and CAUSTIC_NATS_WORKER_PASSWORD in the environment or an .env file.
+# and CAUSTIC_NATS_WORKER_PASSWORD in the environment or an .env file;
+# CAUSTIC_IMAGE names another image (a registry's), CAUSTIC_PORT another port.
 services:
   nats:
     image: nats:2.10-alpine
@@ -17,7 +18,7 @@ services:
 
   front-end:
     build: ..
-    image: caustic
+    image: ${CAUSTIC_IMAGE:-caustic}
     command: ["serve", "--cluster", "nats://nats:4222"]
     environment:
       CAUSTIC_ADDR: 0.0.0.0:8080
@@ -31,7 +32,7 @@ services:
     restart: unless-stopped
 
   worker:
-    image: caustic
+    image: ${CAUSTIC_IMAGE:-caustic}
     command: ["worker", "--cluster", "nats://nats:4222"]
     environment:
       CAUSTIC_CLUSTER_USER: worker

@@ -101,6 +101,11 @@ struct NatsAuthArgs {
     /// (TLS follows the URL: `tls://HOST:PORT`).
     #[arg(long, env = "CAUSTIC_CLUSTER_CA", requires = "cluster")]
     cluster_ca: Option<PathBuf>,
+    /// Copies JetStream keeps of caustic's streams, buckets and object
+    /// stores, for a clustered NATS (1-5; applied where this process creates
+    /// them: docs/cluster.md, "Replication").
+    #[arg(long, env = "CAUSTIC_CLUSTER_REPLICAS", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=5), requires = "cluster")]
+    cluster_replicas: u8,
 }
 
 impl NatsAuthArgs {
@@ -112,6 +117,7 @@ impl NatsAuthArgs {
             _ => Credentials::None,
         };
         config.ca_file = self.cluster_ca;
+        config.replicas = usize::from(self.cluster_replicas);
     }
 }
 

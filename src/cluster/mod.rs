@@ -20,6 +20,8 @@ use tokio::io::AsyncReadExt;
 use unit::{JobRecord, Report, Unit};
 
 const UNITS_STREAM: &str = "CAUSTIC_UNITS";
+/// How often a client pings its NATS server (async-nats's default is 60 s).
+const PING_INTERVAL: Duration = Duration::from_secs(5);
 const REPORTS_STREAM: &str = "CAUSTIC_REPORTS";
 const JOBS_BUCKET: &str = "caustic_jobs";
 /// Scene bundles and the front end's checkpoints.
@@ -33,7 +35,7 @@ const FRONT_END_CONSUMER: &str = "front_end";
 /// How a process joins the cluster.
 #[derive(Clone, Debug)]
 pub struct ClusterConfig {
-    /// nats://HOST:PORT
+    /// nats://HOST:PORT, or several of one NATS cluster separated by commas
     pub url: String,
     /// How long a pulled message may go unacknowledged before JetStream
     /// delivers it again (workers extend it while they render).
@@ -48,6 +50,9 @@ pub struct ClusterConfig {
     /// A PEM file of the CA that signed the server's TLS certificate (TLS
     /// itself follows the URL: `tls://`).
     pub ca_file: Option<std::path::PathBuf>,
+    /// Copies JetStream keeps of each stream, bucket and object store that
+    /// this process creates (a NATS cluster of at least as many servers).
+    pub replicas: usize,
 }
 
 /// NATS authentication (the server's `authorization` block).
@@ -82,6 +87,7 @@ impl ClusterConfig {
             unit_spp: None,
             credentials: Credentials::None,
             ca_file: None,
+            replicas: 1,
         }
     }
 
@@ -97,7 +103,12 @@ impl ClusterConfig {
             Some(ca) => options.add_root_certificates(ca.clone()),
             None => options,
         };
-        options.connection_timeout(Duration::from_secs(5))
+        // A server cut off the network sends nothing, not even a reset: the
+        // client learns it is gone from unanswered pings (two), and moves to
+        // another server of the cluster.
+        options
+            .connection_timeout(Duration::from_secs(5))
+            .ping_interval(PING_INTERVAL)
     }
 }
 
@@ -126,26 +137,31 @@ pub fn valid_token(s: &str) -> bool {
 
 impl Cluster {
     pub async fn connect(config: ClusterConfig) -> Result<Cluster> {
+        // A comma-separated list names several servers of one NATS cluster
+        // (the client learns the others from any one of them too).
+        let servers: Vec<&str> = config.url.split(',').map(str::trim).collect();
         let client = config
             .connect_options()
-            .connect(config.url.as_str())
+            .connect(servers)
             .await
             .with_context(|| format!("connecting to NATS at {}", config.url))?;
         tracing::info!(url = %config.url, credentials = ?config.credentials, "connected to NATS");
         let js = jetstream::new(client.clone());
+        let replicas = config.replicas;
         let work_queue = |name: &str, subjects: &str| stream::Config {
             name: name.to_owned(),
             subjects: vec![subjects.to_owned()],
             retention: stream::RetentionPolicy::WorkQueue,
             storage: stream::StorageType::File,
             duplicate_window: Duration::from_secs(120),
+            num_replicas: replicas,
             ..Default::default()
         };
-        let units = js
+        let mut units = js
             .get_or_create_stream(work_queue(UNITS_STREAM, "caustic.units.*"))
             .await
             .context("creating the work-unit stream (is JetStream enabled on the server?)")?;
-        let reports = js
+        let mut reports = js
             .get_or_create_stream(work_queue(REPORTS_STREAM, "caustic.reports.*"))
             .await
             .context("creating the report stream")?;
@@ -161,6 +177,7 @@ impl Cluster {
             deny_delete: true,
             allow_direct: true,
             discard: stream::DiscardPolicy::New,
+            num_replicas: replicas,
             ..Default::default()
         })
         .await
@@ -169,8 +186,20 @@ impl Cluster {
             .get_key_value(JOBS_BUCKET)
             .await
             .context("opening the job bucket")?;
-        let objects = object_store(&js, OBJECTS_BUCKET).await?;
-        let accumulations = object_store(&js, ACCUMULATIONS_BUCKET).await?;
+        let objects = object_store(&js, OBJECTS_BUCKET, replicas).await?;
+        let accumulations = object_store(&js, ACCUMULATIONS_BUCKET, replicas).await?;
+        for stream in [&mut units, &mut reports] {
+            warn_on_replicas(stream, replicas).await;
+        }
+        for name in [
+            format!("KV_{JOBS_BUCKET}"),
+            format!("OBJ_{OBJECTS_BUCKET}"),
+            format!("OBJ_{ACCUMULATIONS_BUCKET}"),
+        ] {
+            if let Ok(mut stream) = js.get_stream(&name).await {
+                warn_on_replicas(&mut stream, replicas).await;
+            }
+        }
         Ok(Cluster {
             client,
             js,
@@ -319,17 +348,23 @@ impl Cluster {
 
     /// The object's bytes; None when there is no such object.
     pub async fn get_object(&self, name: &str) -> Result<Option<Vec<u8>>> {
-        let mut object = match self.store_of(name).get(name).await {
-            Ok(o) => o,
-            Err(e) if e.kind() == object_store::GetErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(e).with_context(|| format!("reading object {name}")),
-        };
-        let mut bytes = Vec::new();
-        object
-            .read_to_end(&mut bytes)
-            .await
-            .with_context(|| format!("reading object {name}"))?;
-        Ok(Some(bytes))
+        // async-nats's object reader unwraps the creation of its consumer,
+        // which fails while a clustered JetStream elects a stream's leader:
+        // the read runs as a task of its own, and its panic is the error it
+        // stands for (the callers retry).
+        let store = self.store_of(name).clone();
+        let owned = name.to_owned();
+        match tokio::spawn(async move { read_object(&store, &owned).await }).await {
+            Ok(read) => read,
+            Err(e) => anyhow::bail!(
+                "reading object {name}: the NATS client failed mid-read ({}); JetStream may be electing a leader",
+                if e.is_panic() {
+                    "it panicked"
+                } else {
+                    "cancelled"
+                }
+            ),
+        }
     }
 
     pub async fn delete_object(&self, name: &str) {
@@ -337,6 +372,20 @@ impl Cluster {
             tracing::debug!(object = name, "deleting: {e}");
         }
     }
+}
+
+async fn read_object(store: &object_store::ObjectStore, name: &str) -> Result<Option<Vec<u8>>> {
+    let mut object = match store.get(name).await {
+        Ok(o) => o,
+        Err(e) if e.kind() == object_store::GetErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading object {name}")),
+    };
+    let mut bytes = Vec::new();
+    object
+        .read_to_end(&mut bytes)
+        .await
+        .with_context(|| format!("reading object {name}"))?;
+    Ok(Some(bytes))
 }
 
 pub fn scene_object(digest: &str) -> String {
@@ -349,14 +398,35 @@ pub fn accumulation_object(job: &str, samples: (u32, u32)) -> String {
     format!("{ACCUMULATION_PREFIX}{job}/{}-{}", samples.0, samples.1)
 }
 
-/// The object store `bucket`, created (file storage) where missing.
-async fn object_store(js: &jetstream::Context, bucket: &str) -> Result<object_store::ObjectStore> {
+/// A stream made earlier with another replica count keeps it (JetStream
+/// changes it only by an explicit update): said, not ignored.
+async fn warn_on_replicas(stream: &mut stream::Stream, wanted: usize) {
+    if let Ok(info) = stream.info().await
+        && info.config.num_replicas != wanted
+    {
+        tracing::warn!(
+            stream = %info.config.name,
+            replicas = info.config.num_replicas,
+            wanted,
+            "the stream exists with another replica count and keeps it (nats stream edit changes it)"
+        );
+    }
+}
+
+/// The object store `bucket`, created (file storage, `replicas` copies)
+/// where missing.
+async fn object_store(
+    js: &jetstream::Context,
+    bucket: &str,
+    replicas: usize,
+) -> Result<object_store::ObjectStore> {
     match js.get_object_store(bucket).await {
         Ok(store) => Ok(store),
         Err(_) => js
             .create_object_store(object_store::Config {
                 bucket: bucket.to_owned(),
                 storage: stream::StorageType::File,
+                num_replicas: replicas,
                 ..Default::default()
             })
             .await

@@ -68,13 +68,12 @@ async fn job_through(
     id
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_compose_cluster_renders_exactly_through_worker_nats_and_network_faults() {
-    let _serial = SERIAL.lock().await;
+/// The single-container reference render, then the compose deployment with
+/// `overlays` up and ready, the default scene the front end submitted at
+/// start cancelled (minutes over two lavapipe workers), so that each job of
+/// a test is all the workers have to do.
+async fn deployment(overlays: &[&str]) -> (Vec<[f32; 3]>, Compose, Client) {
     crate::docker::require_image();
-
-    // The reference: the same job in one container without a cluster, on the
-    // same Mesa.
     let single = Container::run(&["-p", "127.0.0.1::8080"], &["serve", "--no-default-scene"]);
     let client = Client::new(single.wait_listening().await);
     let id = client.submit(small_scene(), job_settings()).await;
@@ -82,8 +81,8 @@ async fn the_compose_cluster_renders_exactly_through_worker_nats_and_network_fau
     let reference = client.exr(&id).await;
     drop(single);
 
-    let compose = Compose::up(2);
-    let front = Container::named(&format!("{}_front-end_1", compose.project));
+    let compose = Compose::up(overlays, 2);
+    let front = compose.container("front-end", 1);
     let client = Client::new(front.wait_listening().await);
     let ready: Value = client
         .http
@@ -95,13 +94,29 @@ async fn the_compose_cluster_renders_exactly_through_worker_nats_and_network_fau
         .await
         .unwrap();
     assert_eq!(ready["cluster"]["connected"], true, "{ready}");
-    // The front end submitted the default scene at start (minutes over two
-    // lavapipe workers): cancelled, its units purged, so each job below is
-    // all the workers have to do.
-    for job in client.list().await {
-        let r = client.cancel(job["id"].as_str().unwrap()).await;
-        assert_eq!(r.status(), 200, "{job}");
+    let mut listed = client.list().await;
+    for _ in 0..100 {
+        if !listed.is_empty() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        listed = client.list().await;
     }
+    assert_eq!(
+        listed.len(),
+        1,
+        "not the default scene's job alone: {listed:?}"
+    );
+    let id = listed[0]["id"].as_str().unwrap();
+    assert_eq!(client.cancel(id).await.status(), 200);
+    client.wait_for(id, "cancelled").await;
+    (reference, compose, client)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_compose_cluster_renders_exactly_through_worker_nats_and_network_faults() {
+    let _serial = SERIAL.lock().await;
+    let (reference, compose, client) = deployment(&[]).await;
 
     let id = job_through(&client, &reference, "two workers", || {}).await;
     let shares = [rendered_by(&compose, 1, &id), rendered_by(&compose, 2, &id)];
@@ -131,4 +146,121 @@ async fn the_compose_cluster_renders_exactly_through_worker_nats_and_network_fau
         docker(&["network", "connect", &network, &worker.name]);
     })
     .await;
+}
+
+/// The compose service of a NATS server of compose.nats-cluster.yaml.
+fn nats_service(server: &str) -> &str {
+    if server == "nats-1" { "nats" } else { server }
+}
+
+/// caustic's streams as a NATS server's monitoring sees them: name, the
+/// replica count configured, the server leading it, and how many of the
+/// other replicas are current.
+async fn streams(compose: &Compose, server: &str) -> Vec<(String, u64, String, usize)> {
+    let container = compose.container(nats_service(server), 1);
+    let ip = container.inspect("{{range .NetworkSettings.Networks}}{{.IPAddress}}{{end}}");
+    let url = format!("http://{ip}:8222/jsz?accounts=true&streams=true&config=true");
+    let jsz: Value = reqwest::get(&url).await.unwrap().json().await.unwrap();
+    let mut out = Vec::new();
+    for account in jsz["account_details"].as_array().into_iter().flatten() {
+        for stream in account["stream_detail"].as_array().into_iter().flatten() {
+            out.push((
+                stream["name"].as_str().unwrap().to_owned(),
+                stream["config"]["num_replicas"].as_u64().unwrap_or(1),
+                stream["cluster"]["leader"]
+                    .as_str()
+                    .unwrap_or("")
+                    .to_owned(),
+                stream["cluster"]["replicas"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter(|r| r["current"] == true)
+                    .count(),
+            ));
+        }
+    }
+    out
+}
+
+/// Waits (a minute at most) until every stream has a leader that sees both
+/// other replicas current (only a stream's leader knows its followers'
+/// state); the work-unit stream's leader.
+async fn caught_up(compose: &Compose) -> String {
+    let mut views = Vec::new();
+    for _ in 0..120 {
+        views.clear();
+        for server in ["nats-1", "nats-2", "nats-3"] {
+            views.push((server, streams(compose, server).await));
+        }
+        let led_and_current = |name: &str| {
+            views.iter().any(|(server, streams)| {
+                streams
+                    .iter()
+                    .any(|s| s.0 == name && s.2 == *server && s.3 == 2)
+            })
+        };
+        let names = [
+            "CAUSTIC_UNITS",
+            "CAUSTIC_REPORTS",
+            "KV_caustic_jobs",
+            "OBJ_caustic_objects",
+            "OBJ_caustic_accumulations",
+        ];
+        if names.iter().all(|n| led_and_current(n)) {
+            let (server, _) = views
+                .iter()
+                .find(|(server, streams)| {
+                    streams
+                        .iter()
+                        .any(|s| s.0 == "CAUSTIC_UNITS" && s.2 == *server)
+                })
+                .unwrap();
+            return server.to_string();
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    panic!("the NATS cluster did not catch up: {views:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_nats_servers_lose_nothing_when_one_stops_or_is_cut_off() {
+    let _serial = SERIAL.lock().await;
+    let (reference, compose, client) = deployment(&["compose.nats-cluster.yaml"]).await;
+    let streams = streams(&compose, "nats-1").await;
+    println!("caustic's streams (name, replicas, leader, current followers): {streams:?}");
+    assert_eq!(streams.len(), 5, "{streams:?}");
+    assert!(
+        streams.iter().all(|s| s.1 == 3),
+        "not every stream has three replicas: {streams:?}"
+    );
+
+    // The units stream's leader stopped mid-job, and not started again
+    // until the job is done.
+    let leader = caught_up(&compose).await;
+    let stopped = compose.container(nats_service(&leader), 1);
+    job_through(
+        &client,
+        &reference,
+        &format!("{leader}, the units' leader, stopped"),
+        || stopped.kill(),
+    )
+    .await;
+    stopped.start();
+
+    // Once it has caught up, the units' leader cut off mid-job until the
+    // job is done.
+    let leader = caught_up(&compose).await;
+    let network = compose.network();
+    let cut = compose.container(nats_service(&leader), 1);
+    job_through(
+        &client,
+        &reference,
+        &format!("{leader}, the units' leader, cut off"),
+        || {
+            docker(&["network", "disconnect", &network, &cut.name]);
+        },
+    )
+    .await;
+    docker(&["network", "connect", &network, &cut.name]);
 }

@@ -196,17 +196,23 @@ impl Drop for Container {
     }
 }
 
-/// deploy/compose.yaml brought up as a project of its own.
+/// deploy/compose.yaml (with `overlays`, files of deploy/ merged over it)
+/// brought up as a project of its own.
 pub struct Compose {
     pub project: String,
+    files: Vec<String>,
     env: Vec<(String, String)>,
 }
 
 impl Compose {
-    pub fn up(workers: usize) -> Compose {
+    pub fn up(overlays: &[&str], workers: usize) -> Compose {
         let port = free_port();
         let compose = Compose {
             project: unique("compose").replace('-', ""),
+            files: std::iter::once("compose.yaml")
+                .chain(overlays.iter().copied())
+                .map(|f| format!("{}/deploy/{f}", env!("CARGO_MANIFEST_DIR")))
+                .collect(),
             env: vec![
                 (
                     "CAUSTIC_NATS_FRONT_END_PASSWORD".into(),
@@ -214,6 +220,7 @@ impl Compose {
                 ),
                 ("CAUSTIC_NATS_WORKER_PASSWORD".into(), unique("worker")),
                 ("CAUSTIC_PORT".into(), port.to_string()),
+                ("CAUSTIC_IMAGE".into(), image()),
             ],
         };
         compose.run(&[
@@ -227,9 +234,12 @@ impl Compose {
     }
 
     pub fn run(&self, args: &[&str]) -> String {
-        let file = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/compose.yaml");
         let mut command = Command::new("docker-compose");
-        command.args(["-p", &self.project, "-f", file]).args(args);
+        command.args(["-p", &self.project]);
+        for file in &self.files {
+            command.args(["-f", file]);
+        }
+        command.args(args);
         for (k, v) in &self.env {
             command.env(k, v);
         }

@@ -411,9 +411,20 @@ impl ClusterRender {
         let cluster = self.remote.cluster.clone();
         // A fresh message id, so JetStream does not drop it as a duplicate.
         let attempt = (self.started.elapsed().as_millis() as u32).max(1);
+        // Until it is in: a unit lost here would hold the job open for
+        // ever. JetStream refuses publishes while a clustered stream elects
+        // its leader (seconds).
         self.remote.runtime.spawn(async move {
-            if let Err(e) = cluster.publish_unit(&unit, attempt).await {
-                tracing::error!(job = %unit.job, "publishing a unit again: {e:#}");
+            let mut wait = Duration::from_millis(250);
+            loop {
+                match cluster.publish_unit(&unit, attempt).await {
+                    Ok(()) => break,
+                    Err(e) => {
+                        tracing::warn!(job = %unit.job, "publishing a unit again: {e:#}; retrying in {wait:?}");
+                        tokio::time::sleep(wait).await;
+                        wait = (wait * 2).min(Duration::from_secs(5));
+                    }
+                }
             }
         });
     }
