@@ -374,16 +374,16 @@ fn the_default_lighting_warning_goes_when_an_environment_is_given() {
     };
     let unlit = caustic(&args);
     assert!(unlit.status.success(), "{}", stderr(&unlit));
-    assert!(stderr(&unlit).contains("uniform white environment"));
+    assert!(stderr(&unlit).contains("lit by the studio environment"));
     assert!(kinds(&unlit).contains(&"default_lighting".to_owned()));
     for extra in [
         ["--env-color", "0.5,0.5,0.5"],
-        ["--env-map", "tests/data/hdri/studio_small_03_1k.hdr"],
+        ["--env-map", "scenes/studio_small_03_1k.hdr"],
     ] {
         let lit = caustic(&[&args[..], &extra[..]].concat());
         assert!(lit.status.success(), "{}", stderr(&lit));
         assert!(
-            !stderr(&lit).contains("uniform white environment"),
+            !stderr(&lit).contains("lit by the studio environment"),
             "{extra:?}: {}",
             stderr(&lit)
         );

@@ -3,7 +3,7 @@
 //! them on the GPU is tests/gpu/models.rs.)
 
 use caustic::scene::assets::Directory;
-use caustic::scene::{load_scene, load_scene_from_bytes};
+use caustic::scene::{Lighting, load_scene, load_scene_from_bytes};
 use std::path::{Path, PathBuf};
 
 fn test_data(p: &str) -> PathBuf {
@@ -57,7 +57,8 @@ const MODELS: &[(&str, &[&str])] = &[
 
 const ROUTINE: &[&str] = &[
     "no camera",
-    "no emissive surfaces",
+    // Which lighting the loader chose, and why (every glTF file says).
+    "lit by",
     "occlusion texture is ignored",
 ];
 
@@ -79,6 +80,14 @@ fn every_shared_model_loads_with_the_expected_warnings() {
         let (scene, _) =
             load_scene(&model_path(model)).unwrap_or_else(|e| panic!("{model}: {e:#}"));
         assert!(scene.triangle_count() > 0, "{model} has triangles");
+        // The emissive cubes light themselves (16% of the studio's power),
+        // TransmissionTest's emissive labels do not (2%): src/scene/studio.rs.
+        let lighting = match *model {
+            "EmissiveStrengthTest" => Lighting::Scene,
+            "TransmissionTest" => Lighting::Both,
+            _ => Lighting::Studio,
+        };
+        assert_eq!(scene.lighting, lighting, "{model}: {:?}", scene.warnings);
         for phrase in *expected {
             assert!(
                 scene.warnings.iter().any(|w| w.message.contains(phrase)),

@@ -570,7 +570,7 @@ fn cis565_environment_maps_are_tinted_by_their_color() {
     use caustic::scene::Environment;
     let dir = tempfile::tempdir().unwrap();
     std::fs::copy(
-        repo("tests/data/hdri/studio_small_03_1k.hdr"),
+        repo("scenes/studio_small_03_1k.hdr"),
         dir.path().join("sky.hdr"),
     )
     .unwrap();

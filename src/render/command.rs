@@ -22,6 +22,12 @@ pub struct RenderArgs {
     /// server job's `camera`).
     #[arg(long)]
     pub camera: Option<String>,
+    /// What lights the scene: scene (the file's own light), studio (the
+    /// studio environment in place of the file's environment and lights) or
+    /// both [default: the file's; for glTF the loader's measured choice,
+    /// named in its warning].
+    #[arg(long, value_enum)]
+    pub lighting: Option<scene::Lighting>,
     /// Samples per pixel [scene file, else 64].
     #[arg(long)]
     pub spp: Option<u32>,
@@ -149,6 +155,9 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
     let load_ms = load_started.elapsed().as_secs_f64() * 1e3;
     if let Some(camera) = &args.camera {
         scene.select_camera(camera).context("--camera")?;
+    }
+    if let Some(lighting) = args.lighting {
+        scene.set_lighting(lighting);
     }
     if let Some(path) = &args.env_map {
         let bytes =

@@ -106,8 +106,8 @@ mod tests {
 
     #[test]
     fn the_shared_studio_hdr_decodes_despite_its_extra_header_lines() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/data/hdri/studio_small_03_1k.hdr");
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/studio_small_03_1k.hdr");
         let map =
             EnvironmentMap::decode(&std::fs::read(&path).expect("shared HDRI"), "studio").unwrap();
         assert_eq!((map.width, map.height), (1024, 512));

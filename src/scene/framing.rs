@@ -89,6 +89,7 @@ mod tests {
             warnings: Vec::new(),
             cameras: Vec::new(),
             auto_camera: None,
+            lighting: Default::default(),
         }
     }
 

@@ -17,6 +17,7 @@ pub(crate) mod obj;
 pub(crate) mod ply;
 mod shapes;
 pub use shapes::sphere_bounds;
+mod studio;
 mod tangents;
 pub mod validate;
 mod warning;
@@ -25,6 +26,8 @@ pub use warning::{Warning, WarningKind};
 pub use load::{
     SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str, load_scene_within,
 };
+
+pub use studio::{Lighting, studio_environment};
 
 /// The scene rendered when none is given (scenes/cornell_box.json).
 pub const DEFAULT_SCENE: &str = include_str!("../../scenes/cornell_box.json");
@@ -444,6 +447,9 @@ pub struct Scene {
     /// (toward the camera, src/scene/framing.rs), and `frame_for_aspect`
     /// frames them again for the image's aspect.
     pub auto_camera: Option<DVec3>,
+    /// What lights it (`studio` and `both`: the studio environment is
+    /// `environment`); glTF's loader chooses by measurement (src/scene/studio.rs).
+    pub lighting: Lighting,
 }
 
 /// A camera's note as the warning it becomes once the camera is chosen.

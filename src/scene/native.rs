@@ -275,6 +275,7 @@ pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> 
         warnings: Vec::new(),
         cameras: Vec::new(),
         auto_camera: None,
+        lighting: Default::default(),
     };
     for (i, def) in file.shapes.iter().enumerate() {
         let at = format!("shapes[{i}]");

@@ -26,7 +26,8 @@ pub enum WarningKind {
     Skipped,
     /// The file has no camera: one frames the scene's bounds.
     DefaultCamera,
-    /// The file has no light: a uniform white environment lights it.
+    /// Which lighting the scene got from the loader (glTF: its own or the
+    /// studio environment, by measurement), and why.
     DefaultLighting,
     /// What the camera sees would render black or empty.
     RendersEmpty,

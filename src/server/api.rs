@@ -346,6 +346,9 @@ pub fn prepare(
             .select_camera(camera)
             .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("settings.camera"))?;
     }
+    if let Some(lighting) = job_settings.lighting {
+        scene.set_lighting(lighting);
+    }
     let mut settings = RenderSettings::for_scene(&scene);
     apply_settings(&mut settings, job_settings);
     check_render(limits, &settings)?;

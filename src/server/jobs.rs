@@ -77,6 +77,13 @@ pub struct JobSettings {
     #[schema(example = 16)]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive_tile: Option<u32>,
+    /// What lights the scene: `scene` (the file's own light), `studio` (the
+    /// studio environment in place of the file's environment and lights)
+    /// or `both`; default: the file's, and for glTF the loader's measured
+    /// choice (its warning says which and why).
+    #[schema(value_type = Option<String>, example = "studio")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lighting: Option<crate::scene::Lighting>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]

@@ -2,7 +2,7 @@
 //! texels, and a sphere lit by the shared HDRI against a numerical integral.
 
 use crate::common::{
-    chi_square, chi_square_p_value, gpu, grand_mean, native, render_checked, settings, test_data,
+    chi_square, chi_square_p_value, gpu, grand_mean, native, render_checked, settings,
 };
 use caustic::gpu::probe::Probe;
 use caustic::gpu::scene::GpuScene;
@@ -13,8 +13,7 @@ use glam::Vec3;
 use std::f64::consts::PI;
 
 fn studio() -> EnvironmentMap {
-    let path = test_data("hdri/studio_small_03_1k.hdr");
-    let mut map = EnvironmentMap::decode(&std::fs::read(path).unwrap(), "studio").unwrap();
+    let mut map = caustic::scene::studio_environment();
     map.rotation_degrees = 40.0;
     map
 }

@@ -50,6 +50,7 @@ fn light_scene() -> Scene {
         warnings: Vec::new(),
         cameras: Vec::new(),
         auto_camera: None,
+        lighting: Default::default(),
         lights: Vec::new(),
     }
 }

@@ -80,6 +80,7 @@ fn triangle_soup() -> Scene {
         warnings: Vec::new(),
         cameras: Vec::new(),
         auto_camera: None,
+        lighting: Default::default(),
         lights: Vec::new(),
     }
 }

@@ -45,6 +45,7 @@ pub fn parse(root: &Value, assets: &dyn Assets, budget: &Budget) -> Result<Scene
         warnings: Vec::new(),
         cameras: Vec::new(),
         auto_camera: None,
+        lighting: Default::default(),
     };
     objects(&mut root, &names, assets, budget, &mut scene, &mut warnings)?;
     root.finish(&mut warnings);

@@ -31,8 +31,6 @@ use mesh::GeometryKey;
 
 const NO_CAMERA_WARNING: &str =
     "the file has no camera: framing the scene's bounds from the front (+Z), slightly above";
-const UNLIT_WARNING: &str =
-    "the file has no emissive surfaces: it is lit by a uniform white environment of radiance 1";
 
 /// Parses glTF JSON or GLB bytes; `assets` provides external buffers.
 pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene> {
@@ -170,27 +168,25 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         ));
     }
 
-    // glTF carries no environment; a file without any emitter would render
-    // black, so it gets the neutral lighting glTF viewers default to.
-    let emits = |s: &Shape| materials[s.material()].emission.max_element() > 0.0;
-    let environment = if shapes.iter().any(emits) || !lights.is_empty() {
-        Environment::None
-    } else {
-        warnings.push(Warning::new(WarningKind::DefaultLighting, UNLIT_WARNING));
-        Environment::Constant(Vec3::ONE)
-    };
     let mut out = Scene {
         camera: Camera::look_at(DVec3::Z, DVec3::ZERO, DVec3::Y, 40.0),
         settings: SceneSettings::default(),
         materials,
         shapes,
         lights,
-        environment,
+        environment: Environment::None,
         textures,
         warnings,
         cameras,
         auto_camera: None,
+        lighting: super::Lighting::Scene,
     };
+    // glTF carries no environment: the studio lights a model whose own
+    // light is too little for it (src/scene/studio.rs says how it is measured).
+    let (lighting, why) = super::studio::choose(&out);
+    out.set_lighting(lighting);
+    out.warnings
+        .push(Warning::new(WarningKind::DefaultLighting, why));
     out.camera = match out.cameras.first() {
         Some(c) => {
             out.warnings.extend(c.note.clone().map(camera_note));
