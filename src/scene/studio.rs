@@ -44,13 +44,41 @@ const SELF_LIT_SHARE: f64 = 0.05;
 
 const STUDIO_HDR: &[u8] = include_bytes!("../../scenes/studio_small_03_1k.hdr");
 
-/// The studio environment map, decoded once, scaled to `STUDIO_MEAN_RADIANCE`.
+/// The map turned about +y so that its key softbox (73% of its light, 11
+/// degrees off -x toward +z as shipped) lights a glTF model's front from
+/// its left and above, where a photographer puts it: the automatic camera
+/// looks along -z.
+const STUDIO_ROTATION_DEGREES: f32 = -34.0;
+
+/// The room around the softboxes, as a share of the map's mean: the walls
+/// (a dark photo studio as shipped, where metals would mirror black) and a
+/// brighter floor, so that a model stands out from the background and on
+/// a ground of another shade.
+const WALL_FILL: f32 = 0.5;
+const FLOOR_FILL: f32 = 0.8;
+
+/// The studio environment map, decoded once, the room's fill added, scaled
+/// to `STUDIO_MEAN_RADIANCE`.
 pub fn studio_environment() -> EnvironmentMap {
     static MAP: OnceLock<EnvironmentMap> = OnceLock::new();
     MAP.get_or_init(|| {
         let mut map = EnvironmentMap::decode(STUDIO_HDR, "the studio environment")
             .expect("the embedded studio HDRI decodes");
+        let mean = mean_luminance(&map) as f32;
+        let (width, height) = (map.width, map.height);
+        let texels: Vec<[f32; 3]> = map
+            .texels
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let below_horizon = (i as u32 / width) >= height / 2;
+                let fill = mean * if below_horizon { FLOOR_FILL } else { WALL_FILL };
+                t.map(|c| c + fill)
+            })
+            .collect();
+        map.texels = std::sync::Arc::new(texels);
         map.intensity = (STUDIO_MEAN_RADIANCE / mean_luminance(&map)) as f32;
+        map.rotation_degrees = STUDIO_ROTATION_DEGREES;
         map
     })
     .clone()
@@ -232,26 +260,42 @@ mod tests {
         let map = studio_environment();
         let mean = mean_luminance(&map) * map.intensity as f64;
         assert!((mean - STUDIO_MEAN_RADIANCE).abs() < 1e-4, "{mean}");
-        let rows = |range: std::ops::Range<u32>| -> f64 {
-            let texels: Vec<f64> = range
+        // The median over a band of rows: the room, not the softboxes.
+        let median = |range: std::ops::Range<u32>| -> f64 {
+            let mut texels: Vec<f64> = range
                 .flat_map(|y| (0..map.width).map(move |x| (y, x)))
                 .map(|(y, x)| luminance(map.texels[(y * map.width + x) as usize].map(f64::from)))
                 .collect();
-            texels.iter().sum::<f64>() / texels.len() as f64
+            texels.sort_by(f64::total_cmp);
+            texels[texels.len() / 2]
         };
-        let (sky, ground) = (rows(0..map.height / 2), rows(map.height / 2..map.height));
+        let h = map.height;
+        let (wall, floor) = (median(h * 3 / 8..h / 2), median(h / 2..h * 5 / 8));
+        assert!(wall > 0.2, "the walls are black: {wall}");
         assert!(
-            ground < 0.8 * sky,
-            "the ground is as bright as the sky: {ground} {sky}"
+            floor > 1.3 * wall,
+            "the floor is the background's shade: {floor} {wall}"
         );
-        let brightest = map
+        let sky = median(0..h / 2);
+        let (brightest, at) = map
             .texels
             .iter()
-            .map(|t| luminance(t.map(f64::from)))
-            .fold(0.0, f64::max);
+            .enumerate()
+            .map(|(i, t)| (luminance(t.map(f64::from)), i))
+            .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
         assert!(
             brightest > 20.0 * sky,
             "no key light: {brightest} against {sky}"
+        );
+        // Turned, the key light is in front of the model (+z), left and above.
+        let (x, y) = (at as u32 % map.width, at as u32 / map.width);
+        let key = map.uv_to_direction(
+            (x as f32 + 0.5) / map.width as f32,
+            (y as f32 + 0.5) / map.height as f32,
+        );
+        assert!(
+            key.z > 0.4 && key.x < -0.4 && key.y > 0.2,
+            "the key light is at {key}"
         );
     }
 
