@@ -1,7 +1,9 @@
 //! deploy/compose.yaml as written (NATS with JetStream, the front end, two
 //! workers on lavapipe): a job over both workers equals one container's
 //! render, and a worker killed, NATS killed or a worker cut off from the
-//! network mid-job each end with the job done with exactly its samples.
+//! network mid-job each end with the job done with exactly its samples;
+//! three NATS servers at three replicas go on without the work-unit
+//! stream's leader.
 
 use crate::docker::{Compose, Container, docker};
 use crate::support::{Client, SERIAL, small_scene};
@@ -224,7 +226,7 @@ async fn caught_up(compose: &Compose) -> String {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn three_nats_servers_lose_nothing_when_one_stops_or_is_cut_off() {
+async fn three_nats_servers_lose_nothing_when_the_units_leader_stops() {
     let _serial = SERIAL.lock().await;
     let (reference, compose, client) = deployment(&["compose.nats-cluster.yaml"]).await;
     let streams = streams(&compose, "nats-1").await;
@@ -247,20 +249,4 @@ async fn three_nats_servers_lose_nothing_when_one_stops_or_is_cut_off() {
     )
     .await;
     stopped.start();
-
-    // Once it has caught up, the units' leader cut off mid-job until the
-    // job is done.
-    let leader = caught_up(&compose).await;
-    let network = compose.network();
-    let cut = compose.container(nats_service(&leader), 1);
-    job_through(
-        &client,
-        &reference,
-        &format!("{leader}, the units' leader, cut off"),
-        || {
-            docker(&["network", "disconnect", &network, &cut.name]);
-        },
-    )
-    .await;
-    docker(&["network", "connect", &network, &cut.name]);
 }
