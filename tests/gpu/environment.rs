@@ -13,7 +13,9 @@ use glam::Vec3;
 use std::f64::consts::PI;
 
 fn studio() -> EnvironmentMap {
-    let mut map = caustic::scene::studio_environment();
+    // The HDRI as shipped (the product's studio adds a room's fill to it).
+    let path = crate::common::repo("scenes/studio_small_03_1k.hdr");
+    let mut map = EnvironmentMap::decode(&std::fs::read(path).unwrap(), "studio").unwrap();
     map.rotation_degrees = 40.0;
     map
 }

@@ -66,11 +66,13 @@ fn render_quad(material: Value, images: &[Vec<u8>], extensions: &[&str]) -> [[f6
             {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"}
         ]
     });
-    let (scene, _) = caustic::scene::load_scene_from_bytes(
+    let (mut scene, _) = caustic::scene::load_scene_from_bytes(
         &serde_json::to_vec(&doc).unwrap(),
         &caustic::scene::assets::Directory(std::path::PathBuf::from(".")),
     )
     .unwrap_or_else(|e| panic!("{e:#}"));
+    // A white furnace of radiance 1: a pixel reads the reflectance.
+    scene.environment = caustic::scene::Environment::Constant(glam::Vec3::ONE);
     let (width, height) = (64u32, 32u32);
     let (film, _) = render_checked(&scene, settings(width, height, 16));
     let image = film.mean();

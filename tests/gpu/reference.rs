@@ -27,8 +27,11 @@ pub fn reference_noise(name: &str) -> (f64, f64) {
 /// (cornell_lambert at 16 spp, seeds 0-2: 0.02792, 0.02787, 0.02797).
 /// The mean of each channel must match within 1%.
 fn matches_reference(scene_path: &std::path::Path, name: &str, spp: u32) -> Image {
-    let scene = load(scene_path);
-    let (film, _) = render_checked(&scene, settings(512, 512, spp));
+    matches_reference_of(&load(scene_path), name, spp)
+}
+
+fn matches_reference_of(scene: &caustic::scene::Scene, name: &str, spp: u32) -> Image {
+    let (film, _) = render_checked(scene, settings(512, 512, spp));
     let image = film.mean();
     let reference = Image::read_exr(&test_data(&format!("refs/{name}.exr"))).unwrap();
     let (ours, theirs) = (image.mean_rgb(), reference.mean_rgb());
@@ -94,7 +97,11 @@ fn cornell_with_the_gltf_brdf_matches_the_reference() {
 /// the answer varies with angle, about 0.780 at the centre and 0.790 at the rim.
 #[test]
 fn gltf_furnace_matches_the_reference() {
-    let image = matches_reference(&test_data("scenes/furnace_gltf.glb"), "furnace_gltf", 8);
+    // The reference's white furnace (a file without lights now gets the
+    // studio environment).
+    let mut scene = load(&test_data("scenes/furnace_gltf.glb"));
+    scene.environment = caustic::scene::Environment::Constant(glam::Vec3::ONE);
+    let image = matches_reference_of(&scene, "furnace_gltf", 8);
     // The centre of the sphere (a 32x32 block, 8k samples) against the
     // reference's same block: within 1%, and below the albedo of 0.8.
     let reference = Image::read_exr(&test_data("refs/furnace_gltf.exr")).unwrap();
