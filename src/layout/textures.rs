@@ -83,15 +83,6 @@ pub(super) struct PackedTextures {
     pub downscaled: Vec<String>,
 }
 
-fn srgb_to_linear(c: u8) -> f32 {
-    let x = c as f32 / 255.0;
-    if x <= 0.04045 {
-        x / 12.92
-    } else {
-        ((x + 0.055) / 1.055).powf(2.4)
-    }
-}
-
 /// All textures in one texel array (RGBA8 packed in u32, row-major), halving
 /// the largest until the total fits `max_bytes`.
 pub(super) fn pack(scene: &Scene, max_bytes: u64) -> PackedTextures {
@@ -122,16 +113,8 @@ pub(super) fn pack(scene: &Scene, max_bytes: u64) -> PackedTextures {
     let mut mean_srgb = Vec::new();
     for t in &images {
         placement.push((texels.len() as u32, t.width, t.height));
-        let mut sum = Vec3::ZERO;
-        for p in t.texels.iter() {
-            texels.push(u32::from_le_bytes(*p));
-            sum += Vec3::new(
-                srgb_to_linear(p[0]),
-                srgb_to_linear(p[1]),
-                srgb_to_linear(p[2]),
-            );
-        }
-        mean_srgb.push(sum / t.texels.len().max(1) as f32);
+        texels.extend(t.texels.iter().map(|p| u32::from_le_bytes(*p)));
+        mean_srgb.push(t.mean_linear());
     }
     if texels.is_empty() {
         texels.push(0);

@@ -218,6 +218,30 @@ pub struct TextureRef {
     pub wrap: [Wrap; 2],
 }
 
+impl Texture {
+    /// The mean of its texels as linear RGB (sRGB-decoded): what an emission
+    /// texture scales its light's power by.
+    pub fn mean_linear(&self) -> Vec3 {
+        let sum = self.texels.iter().fold(Vec3::ZERO, |sum, p| {
+            sum + Vec3::new(
+                srgb_to_linear(p[0]),
+                srgb_to_linear(p[1]),
+                srgb_to_linear(p[2]),
+            )
+        });
+        sum / self.texels.len().max(1) as f32
+    }
+}
+
+fn srgb_to_linear(c: u8) -> f32 {
+    let x = c as f32 / 255.0;
+    if x <= 0.04045 {
+        x / 12.92
+    } else {
+        ((x + 0.055) / 1.055).powf(2.4)
+    }
+}
+
 impl TextureRef {
     pub const IDENTITY: [f32; 6] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
 }

@@ -102,41 +102,30 @@ fn mean_luminance(map: &EnvironmentMap) -> f64 {
     sum / weight
 }
 
-fn srgb_to_linear(c: u8) -> f64 {
-    let c = c as f64 / 255.0;
-    if c <= 0.04045 {
-        c / 12.92
-    } else {
-        ((c + 0.055) / 1.055).powf(2.4)
-    }
-}
-
 /// The power the scene's emissive surfaces send out (luminance, emitting
 /// from their front side as Lambertian emitters: pi x radiance x area), an
 /// emission texture counted at its mean.
 pub fn emitted_power(scene: &Scene) -> f64 {
-    let texture_mean: Vec<f64> = scene
-        .textures
-        .iter()
-        .map(|t| {
-            let sum: f64 = t
-                .texels
-                .iter()
-                .map(|p| luminance([p[0], p[1], p[2]].map(srgb_to_linear)))
-                .sum();
-            sum / t.texels.len().max(1) as f64
-        })
-        .collect();
+    // Only the emission textures of emissive materials are read, once each.
+    let mut texture_mean: std::collections::HashMap<usize, f64> = Default::default();
     let mut power = 0.0;
     for shape in &scene.shapes {
         let m = &scene.materials[shape.material()];
-        let radiance = luminance(m.emission.to_array().map(f64::from))
-            * m.emission_texture
-                .as_ref()
-                .map_or(1.0, |t| texture_mean[t.texture]);
-        if radiance <= 0.0 {
+        let factor = luminance(m.emission.to_array().map(f64::from));
+        if factor <= 0.0 {
             continue;
         }
+        let radiance = factor
+            * m.emission_texture.as_ref().map_or(1.0, |t| {
+                *texture_mean.entry(t.texture).or_insert_with(|| {
+                    luminance(
+                        scene.textures[t.texture]
+                            .mean_linear()
+                            .to_array()
+                            .map(f64::from),
+                    )
+                })
+            });
         let area = match shape {
             Shape::Mesh {
                 mesh,
