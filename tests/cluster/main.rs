@@ -134,15 +134,7 @@ async fn one_job_over_three_workers_equals_the_single_process_render() {
         .map(|i| Worker::start(&nats, &format!("w{i}"), logs.path()))
         .collect();
     let client = front.client();
-    let ready: Value = client
-        .http
-        .get(client.url("/readyz"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, ready) = client.readyz().await;
     assert_eq!(ready["cluster"]["connected"], true, "{ready}");
     let job_settings = settings(48, 40, 24);
     let id = client.submit(small_scene(), job_settings.clone()).await;

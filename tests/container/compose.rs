@@ -86,15 +86,7 @@ async fn deployment(overlays: &[&str]) -> (Vec<[f32; 3]>, Compose, Client) {
     let compose = Compose::up(overlays, 2);
     let front = compose.container("front-end", 1);
     let client = Client::new(front.wait_listening().await);
-    let ready: Value = client
-        .http
-        .get(client.url("/readyz"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, ready) = client.readyz().await;
     assert_eq!(ready["cluster"]["connected"], true, "{ready}");
     let mut listed = client.list().await;
     for _ in 0..100 {

@@ -101,14 +101,14 @@ impl Container {
         }
     }
 
-    /// The host address its port 8080 is published on.
-    pub fn addr(&self) -> String {
-        let mapped = docker(&["port", &self.name, "8080/tcp"]);
-        mapped
-            .lines()
-            .next()
-            .unwrap()
-            .replace("0.0.0.0", "127.0.0.1")
+    /// The host address its port 8080 is published on, once docker has one.
+    pub fn addr(&self) -> Option<String> {
+        let out = output("docker", &["port", &self.name, "8080/tcp"]);
+        let mapped = String::from_utf8_lossy(&out.stdout);
+        let first = mapped.lines().next()?;
+        out.status
+            .success()
+            .then(|| first.replace("0.0.0.0", "127.0.0.1"))
     }
 
     pub fn inspect(&self, format: &str) -> String {
@@ -153,7 +153,7 @@ impl Container {
     pub async fn wait_listening(&self) -> String {
         let start = Instant::now();
         loop {
-            if let Ok(addr) = std::panic::catch_unwind(|| self.addr())
+            if let Some(addr) = self.addr()
                 && reqwest::get(format!("http://{addr}/healthz"))
                     .await
                     .is_ok_and(|r| r.status().is_success())

@@ -96,15 +96,7 @@ async fn the_image_serves_healthy_as_its_user_on_its_mesa_without_build_tools() 
         "the runtime image carries build tools: {tools}"
     );
 
-    let ready: Value = client
-        .http
-        .get(client.url("/readyz"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, ready) = client.readyz().await;
     assert!(
         ready["adapter"].as_str().unwrap().contains("llvmpipe"),
         "{ready}"

@@ -7,22 +7,19 @@ use crate::support::*;
 use serde_json::{Value, json};
 use std::time::Duration;
 
-async fn ready(client: &Client) -> (u16, Value) {
-    let r = client.http.get(client.url("/readyz")).send().await.unwrap();
-    let status = r.status().as_u16();
-    (status, r.json().await.unwrap())
-}
-
 /// Polls `/readyz` until its status is `status` (at most 20 s).
 async fn wait_ready(client: &Client, status: u16) -> Value {
     for _ in 0..200 {
-        let (now, body) = ready(client).await;
+        let (now, body) = client.readyz().await;
         if now == status {
             return body;
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    panic!("/readyz never answered {status}: {:?}", ready(client).await);
+    panic!(
+        "/readyz never answered {status}: {:?}",
+        client.readyz().await
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -103,6 +103,13 @@ impl Client {
         job["id"].as_str().unwrap().to_owned()
     }
 
+    /// GET /readyz: its status and body.
+    pub async fn readyz(&self) -> (u16, Value) {
+        let r = self.http.get(self.url("/readyz")).send().await.unwrap();
+        let status = r.status().as_u16();
+        (status, r.json().await.unwrap())
+    }
+
     pub async fn job(&self, id: &str) -> Value {
         let r = self
             .http
