@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod bvh;
+pub mod client;
 pub mod cluster;
 pub mod denoise;
 pub mod film;
@@ -19,6 +20,7 @@ pub mod output;
 pub mod render;
 pub mod scene;
 pub mod server;
+pub mod suggest;
 
 /// The message of a caught panic (`std::panic::catch_unwind`'s payload):
 /// the text of `panic!` with or without format arguments.

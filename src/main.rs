@@ -21,6 +21,10 @@ struct Cli {
     /// GPU adapter: auto, gpu, gpu:N (the N-th GPU), cpu (lavapipe), gl, or part of an adapter's name.
     #[arg(long, env = "CAUSTIC_ADAPTER", default_value = "auto", global = true)]
     adapter: AdapterChoice,
+    /// Check the command (its flags, the files it reads, a render's scene
+    /// and settings) and say what it would do, without doing it.
+    #[arg(long, global = true)]
+    dry_run: bool,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -54,6 +58,8 @@ enum Command {
     /// Benchmark run time against error for both integrators, with ablations:
     /// writes results.json, summary.md and SVG plots.
     Bench(BenchArgs),
+    /// A running server's jobs: list, submit, watch, get, cancel, delete.
+    Jobs(caustic::client::command::JobsArgs),
     /// Render work units of the cluster's jobs on one GPU (`--adapter gpu:N`
     /// names the N-th of a host's GPUs; run one worker per GPU).
     Worker(WorkerArgs),
@@ -126,8 +132,9 @@ struct BenchArgs {
     /// Output folder (references rendered here are cached in its refs/).
     #[arg(short, long, default_value = "bench-results")]
     out: PathBuf,
-    /// The shared test data folder (scenes/, refs/, gltf/, meshes/).
-    #[arg(long, default_value = "../shared")]
+    /// The test data folder (scenes/, refs/, gltf/; the full suite also
+    /// meshes/ of the shared assets).
+    #[arg(long, default_value = "tests/data")]
     assets: PathBuf,
     #[arg(long, value_enum, default_value_t = caustic::bench::Suite::Quick)]
     suite: caustic::bench::Suite,
@@ -349,6 +356,16 @@ fn default_data_dir() -> PathBuf {
 }
 
 fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
+    let (config, addr) = serve_config(adapter, args)?;
+    tracing::info!(data_dir = %config.data_dir.display(), "starting the server");
+    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    runtime.block_on(caustic::server::serve(config, addr))
+}
+
+fn serve_config(
+    adapter: &AdapterChoice,
+    args: ServeArgs,
+) -> Result<(caustic::server::ServeConfig, std::net::SocketAddr)> {
     let addr = args
         .addr
         .unwrap_or_else(|| "127.0.0.1:8080".parse().expect("valid address"));
@@ -411,9 +428,81 @@ fn serve(adapter: &AdapterChoice, args: ServeArgs) -> Result<()> {
         }),
         ..Default::default()
     };
-    tracing::info!(data_dir = %config.data_dir.display(), "starting the server");
-    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
-    runtime.block_on(caustic::server::serve(config, addr))
+    Ok((config, addr))
+}
+
+/// `--dry-run`: what the command would do, from its checked arguments,
+/// files and (for a render) its loaded scene; nothing is rendered, served
+/// or written.
+fn dry_run(adapter: &AdapterChoice, command: Command) -> Result<()> {
+    let readable = |path: &Path| {
+        std::fs::metadata(path)
+            .map(|_| ())
+            .with_context(|| format!("cannot read {}", path.display()))
+    };
+    match command {
+        Command::Serve(args) => {
+            let (config, addr) = serve_config(adapter, args)?;
+            println!(
+                "would serve on http://{addr} on the {adapter} adapter, keeping jobs in {}{}",
+                config.data_dir.display(),
+                match (&config.initial_scene, &config.cluster) {
+                    (_, Some(c)) => format!(", rendering on the cluster at {}", c.url),
+                    (Some(_), None) => ", with the default scene's job if that is empty".into(),
+                    (None, None) => String::new(),
+                }
+            );
+        }
+        Command::Render(args) => {
+            let plan = caustic::render::command::plan(&args)?;
+            for w in &plan.warnings {
+                eprintln!("warning: {}", w.message);
+            }
+            let s = &plan.settings;
+            println!(
+                "would render {} ({} triangles) at {}x{}, {} spp, max depth {}, to {}",
+                args.scene
+                    .as_deref()
+                    .map_or("the embedded default scene".into(), |p| p
+                        .display()
+                        .to_string()),
+                plan.scene.triangle_count(),
+                s.width,
+                s.height,
+                s.spp,
+                s.max_depth,
+                args.output.display()
+            );
+        }
+        Command::Jobs(_) => bail!("`jobs` asks a running server: it has no dry run"),
+        Command::Compare { image, reference } => {
+            readable(&image)?;
+            readable(&reference)?;
+            println!(
+                "would compare {} with {}",
+                image.display(),
+                reference.display()
+            );
+        }
+        Command::ExportMitsuba { scene, output, .. } => {
+            caustic::scene::load_scene(&scene)?;
+            println!("would export {} to {}", scene.display(), output.display());
+        }
+        Command::Bench(args) => {
+            if !args.assets.is_dir() {
+                bail!("--assets {}: no such folder", args.assets.display());
+            }
+            println!(
+                "would benchmark the {:?} suite from {} into {}",
+                args.suite,
+                args.assets.display(),
+                args.out.display()
+            );
+        }
+        Command::Healthcheck { addr } => println!("would ask http://{addr}/healthz"),
+        Command::Worker(args) => println!("would render units from {}", args.cluster),
+    }
+    Ok(())
 }
 
 fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
@@ -440,7 +529,32 @@ fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
     runtime.block_on(caustic::cluster::worker::run(options))
 }
 
+/// Mesa's Vulkan drivers probe Wayland, whose client library prints "error:
+/// XDG_RUNTIME_DIR is invalid or not set in the environment" where no login
+/// session set it (containers, ssh, CI): a line that reads as caustic's
+/// error and is not one. A private folder of our own gives it what it checks.
+fn give_wayland_a_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| Path::new(&d).is_absolute()) {
+        return;
+    }
+    // SAFETY: getuid cannot fail.
+    let uid = unsafe { libc::getuid() };
+    let dir = std::env::temp_dir().join(format!("caustic-runtime-{uid}"));
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    let made = std::fs::DirBuilder::new()
+        .mode(0o700)
+        .recursive(true)
+        .create(&dir);
+    let private = std::fs::metadata(&dir)
+        .is_ok_and(|m| m.is_dir() && m.uid() == uid && m.permissions().mode() & 0o077 == 0);
+    if made.is_ok() && private {
+        // SAFETY: called first in main, before any other thread exists.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    }
+}
+
 fn main() {
+    give_wayland_a_runtime_dir();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -451,6 +565,19 @@ fn main() {
         .with_ansi(std::io::stderr().is_terminal())
         .init();
     let cli = Cli::parse();
+    if cli.dry_run {
+        let command = cli.command.unwrap_or_else(|| {
+            let with_serve = std::env::args().chain(["serve".to_string()]);
+            Cli::parse_from(with_serve)
+                .command
+                .expect("`serve` was appended")
+        });
+        if let Err(e) = dry_run(&cli.adapter, command) {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+        return;
+    }
     let result = match cli.command {
         None => {
             // No subcommand means `serve` with its defaults (and any global flags).
@@ -462,6 +589,7 @@ fn main() {
         }
         Some(Command::Serve(args)) => serve(&cli.adapter, args),
         Some(Command::Render(args)) => render(&cli.adapter, args),
+        Some(Command::Jobs(args)) => caustic::client::command::run(args),
         Some(Command::Compare { image, reference }) => compare(&image, &reference),
         Some(Command::ExportMitsuba {
             scene,

@@ -682,10 +682,13 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     browser
         .eval("document.getElementById('camera-mode').click(); true")
         .await;
-    http.delete(format!("http://{}/api/v1/jobs/{long_id}", server.addr))
-        .send()
-        .await
-        .unwrap();
+    http.post(format!(
+        "http://{}/api/v1/jobs/{long_id}/cancel",
+        server.addr
+    ))
+    .send()
+    .await
+    .unwrap();
 
     // A restart: the page says it lost the server, then lists the restored job.
     server.stop().await.unwrap();
@@ -714,5 +717,67 @@ async fn the_viewer_zooms_inspects_relooks_and_reconnects() {
     .await;
     screenshot(&mut browser, "8-finished-job-chart").await;
     drop(browser);
+    server.stop().await.unwrap();
+}
+
+/// A server started with --token: the viewer asks for the token (not
+/// "unreachable"), and once it is entered lists and streams the jobs.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_viewer_asks_a_guarded_server_for_its_token() {
+    let temp = tempfile::tempdir().unwrap();
+    let dir = temp.path();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let server = Server::start(
+        ServeConfig {
+            data_dir: dir.join("data"),
+            oidn: false,
+            token: Some("s3cret".into()),
+            initial_scene: Some(caustic::scene::DEFAULT_SCENE.into()),
+            ..Default::default()
+        },
+        listener,
+    )
+    .await
+    .unwrap();
+    let mut browser = Browser::launch(&dir.join("profile")).await;
+    browser.call("Page.enable", json!({})).await;
+    browser
+        .call(
+            "Page.navigate",
+            json!({ "url": format!("http://{}/", server.addr) }),
+        )
+        .await;
+    until(
+        &mut browser,
+        "!document.getElementById('token-form').hidden",
+    )
+    .await;
+    let said = browser
+        .eval("document.getElementById('connection').textContent")
+        .await;
+    assert!(
+        said.as_str().unwrap().contains("token") && !said.as_str().unwrap().contains("unreachable"),
+        "{said}"
+    );
+    screenshot(&mut browser, "token-asked").await;
+    browser
+        .eval(
+            "document.getElementById('token-input').value = 's3cret';
+             document.querySelector('#token-form button').click(); true",
+        )
+        .await;
+    until(&mut browser, "document.getElementById('token-form').hidden").await;
+    // The default scene's job is listed and watched through the token.
+    until(
+        &mut browser,
+        "document.querySelectorAll('#jobs li').length === 1",
+    )
+    .await;
+    until(
+        &mut browser,
+        "document.getElementById('progress-text').textContent.includes('spp')",
+    )
+    .await;
+    screenshot(&mut browser, "token-accepted").await;
     server.stop().await.unwrap();
 }

@@ -1,7 +1,7 @@
 //! Scene loading without a GPU: every shipped scene, the CIS 565 format's
 //! semantics, and bad input that must fail with a message naming the field.
 
-use caustic::scene::{Bsdf, SceneFormat, Shape, load_scene, load_scene_from_str};
+use caustic::scene::{Bsdf, CameraChoice, SceneFormat, Shape, load_scene, load_scene_from_str};
 use std::path::Path;
 
 fn repo(p: &str) -> std::path::PathBuf {
@@ -345,19 +345,33 @@ fn a_gltf_camera_is_chosen_by_index_or_name() {
             .any(|w| w.message.contains("orthographic"))
     };
     assert!(!orthographic(&scene), "{:?}", scene.warnings);
-    scene.select_camera("1").unwrap();
+    scene
+        .select_camera(&CameraChoice::parse("1").unwrap())
+        .unwrap();
     assert_eq!(scene.camera.vfov_degrees, 40.0);
     assert!(
         orthographic(&scene),
         "the approximation is said once the camera is used"
     );
-    scene.select_camera("camera 0").unwrap();
+    scene
+        .select_camera(&CameraChoice::parse("camera 0").unwrap())
+        .unwrap();
     assert!(!orthographic(&scene), "{:?}", scene.warnings);
     assert!((scene.camera.vfov_degrees - perspective).abs() < 1e-5);
-    let err = format!("{:#}", scene.select_camera("7").unwrap_err());
+    let err = format!(
+        "{:#}",
+        scene
+            .select_camera(&CameraChoice::parse("7").unwrap())
+            .unwrap_err()
+    );
     assert!(err.contains("0: `camera 0`, 1: `camera 1`"), "{err}");
     let (mut native, _) = load_scene(&repo("scenes/cornell_box.json")).unwrap();
-    let err = format!("{:#}", native.select_camera("0").unwrap_err());
+    let err = format!(
+        "{:#}",
+        native
+            .select_camera(&CameraChoice::parse("0").unwrap())
+            .unwrap_err()
+    );
     assert!(err.contains("defines no cameras"), "{err}");
 }
 

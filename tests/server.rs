@@ -313,7 +313,7 @@ async fn cancelled_jobs_stop_and_the_server_keeps_rendering_others() {
     client.wait_for(id, "running").await;
     let r = client
         .http
-        .delete(format!("{}/api/v1/jobs/{id}", client.base))
+        .post(format!("{}/api/v1/jobs/{id}/cancel", client.base))
         .send()
         .await
         .unwrap();
@@ -324,6 +324,36 @@ async fn cancelled_jobs_stop_and_the_server_keeps_rendering_others() {
         .await;
     client.wait_for(short["id"].as_str().unwrap(), "done").await;
     assert_eq!(client.job(id).await["state"], "cancelled");
+    // A DELETE removes a job, running or ended: its id answers 404 after.
+    let running = client
+        .submit(
+            small_scene(),
+            json!({"width": 16, "height": 16, "spp": 1000000}),
+        )
+        .await;
+    let running = running["id"].as_str().unwrap();
+    client.wait_for(running, "running").await;
+    for gone in [running, id] {
+        let r = client
+            .http
+            .delete(format!("{}/api/v1/jobs/{gone}", client.base))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 204);
+        for path in ["", "/image.png", "/cancel"] {
+            let request = if path == "/cancel" {
+                client
+                    .http
+                    .post(format!("{}/api/v1/jobs/{gone}{path}", client.base))
+            } else {
+                client
+                    .http
+                    .get(format!("{}/api/v1/jobs/{gone}{path}", client.base))
+            };
+            assert_eq!(request.send().await.unwrap().status(), 404, "{path}");
+        }
+    }
     server.stop().await.unwrap();
 }
 
@@ -447,9 +477,9 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     let r = client.http.post(&url).multipart(big).send().await;
     refused_as_too_large(r, "oversized multipart");
 
-    let body = json!({ "scene": small_scene(), "settings": { "checkpoints": [4, 2] } });
+    let body = json!({ "scene": small_scene(), "settings": { "checkpoints": [4, 2, 4] } });
     let r = client.http.post(&url).json(&body).send().await.unwrap();
-    expect(422, &r, "checkpoints out of order");
+    expect(422, &r, "a checkpoint twice");
     assert_eq!(
         error_of(r.json().await.unwrap())["field"],
         "settings.checkpoints"
@@ -488,7 +518,7 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
         .send()
         .await
         .unwrap();
-    expect(400, &r, "truncated GLB");
+    expect(422, &r, "truncated GLB");
 
     let escaping = json!({
         "asset": {"version": "2.0"},

@@ -4,7 +4,9 @@
 "use strict";
 
 const api = "/api/v1";
-const token = new URLSearchParams(location.search).get("token");
+// The bearer token of a server started with --token: from the address
+// (?token=), or asked for when the server answers 401, kept for the tab.
+let token = new URLSearchParams(location.search).get("token") || sessionStorage.getItem("caustic-token");
 const $ = (id) => document.getElementById(id);
 const canvas = $("canvas");
 const denoisedCanvas = $("canvas-denoised");
@@ -45,9 +47,12 @@ async function apiError(r) {
     const e = (await r.json()).error || {};
     const err = new Error(`${r.status}: ${e.message || r.statusText}${e.field ? ` (field ${e.field})` : ""}`);
     err.field = e.field;
+    err.status = r.status;
     return err;
   } catch {
-    return new Error(`${r.status} ${r.statusText}`);
+    const err = new Error(`${r.status} ${r.statusText}`);
+    err.status = r.status;
+    return err;
   }
 }
 
@@ -568,7 +573,7 @@ function renderJobList(jobs) {
     li.title = job.error || "";
     li.querySelector(".open").onclick = () => watch(job);
     const c = li.querySelector(".cancel");
-    if (c) c.onclick = () => fetch(`${api}/jobs/${job.id}`, { method: "DELETE", headers: authHeaders() }).then(refreshJobs);
+    if (c) c.onclick = () => fetch(`${api}/jobs/${job.id}/cancel`, { method: "POST", headers: authHeaders() }).then(refreshJobs);
     list.appendChild(li);
   }
 }
@@ -579,13 +584,28 @@ async function refreshJobs() {
     const jobs = await getJson("/jobs");
     if (listBackoff > 3000) connection("");
     listBackoff = 3000;
+    $("token-form").hidden = true;
     renderJobList(jobs);
     if (!selected && jobs.length) watch(jobs[jobs.length - 1]);
   } catch (e) {
+    if (e.status === 401) {
+      // Not unreachable: it wants the token it was started with.
+      listBackoff = 3000;
+      $("token-form").hidden = false;
+      connection(token ? "the token was refused: enter the server's --token" : "this server needs its --token to be entered");
+      return;
+    }
     listBackoff = Math.min(30000, listBackoff * 2);
     connection(`server unreachable: retrying in ${listBackoff / 1000} s`);
   }
 }
+
+$("token-form").addEventListener("submit", (event) => {
+  event.preventDefault();
+  token = $("token-input").value.trim();
+  sessionStorage.setItem("caustic-token", token);
+  refreshJobs();
+});
 function pollJobs() {
   refreshJobs().finally(() => setTimeout(pollJobs, listBackoff));
 }

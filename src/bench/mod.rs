@@ -42,7 +42,7 @@ pub enum Suite {
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
     pub out: PathBuf,
-    /// Folder with the shared test data (scenes/, refs/, gltf/, meshes/).
+    /// Folder with the test data (scenes/, refs/, gltf/; the full suite also meshes/).
     pub assets: PathBuf,
     pub suite: Suite,
     /// Image side; 512 divided by a power of two.

@@ -27,6 +27,7 @@ pub use wavefront::{Wavefront, WavefrontOptions};
     clap::ValueEnum,
     serde::Serialize,
     serde::Deserialize,
+    utoipa::ToSchema,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum IntegratorKind {

@@ -25,6 +25,11 @@ use bytemuck::{Pod, Zeroable};
 pub const DEFAULT_TILE: u32 = 16;
 /// The tile sides offered: a check's workgroup is one tile.
 pub const TILE_SIDES: [u32; 2] = [8, 16];
+/// The range of `noise_threshold`, a relMSE: below the least, no tile
+/// stops before the sample budget; above the most, every tile stops at
+/// `min_spp`.
+pub const MIN_NOISE_THRESHOLD: f32 = 1e-6;
+pub const MAX_NOISE_THRESHOLD: f32 = 1.0;
 /// `listed` in the shader: pixels and tiles listed, the threshold, a pad.
 const LISTED_BYTES: u64 = 16;
 /// Samples every pixel takes before its tile may stop, unless set.
@@ -47,7 +52,17 @@ pub struct AdaptiveSettings {
 }
 
 /// What the noise threshold bounds.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum AdaptiveGoal {
     /// Every tile's estimated relMSE (Cycles' meaning: even noise). On the
@@ -73,9 +88,9 @@ impl std::str::FromStr for AdaptiveGoal {
 
 impl AdaptiveSettings {
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.noise_threshold.is_finite() && self.noise_threshold > 0.0) {
+        if !(MIN_NOISE_THRESHOLD..=MAX_NOISE_THRESHOLD).contains(&self.noise_threshold) {
             return Err(format!(
-                "noise_threshold must be a positive number, got {}",
+                "noise_threshold must be {MIN_NOISE_THRESHOLD}..={MAX_NOISE_THRESHOLD} (a relMSE), got {}",
                 self.noise_threshold
             ));
         }

@@ -20,8 +20,8 @@ pub struct RenderArgs {
     /// One of the file's cameras (glTF), by index or name [the first]; or a
     /// camera as JSON, `{"position", "look_at", "up", "vfov", ...}` (a
     /// server job's `camera`).
-    #[arg(long)]
-    pub camera: Option<String>,
+    #[arg(long, value_parser = scene::CameraChoice::parse)]
+    pub camera: Option<scene::CameraChoice>,
     /// What lights the scene: scene (the file's own light), studio (the
     /// studio environment in place of the file's environment and lights) or
     /// both [default: the file's; for glTF the loader's measured choice,
@@ -102,6 +102,137 @@ pub struct RenderArgs {
     /// raw image goes beside it as NAME.raw.png / NAME.raw.exr).
     #[arg(long, default_value = "none", value_parser = |s: &str| DenoiserKind::parse(s).map_err(|e| e.to_string()))]
     pub denoise: DenoiserKind,
+    /// Stop after this many seconds of rendering and write the image so
+    /// far (as the server's `time_limit_s`).
+    #[arg(long, value_parser = parse_seconds)]
+    pub time_limit: Option<f64>,
+}
+
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(t) if t > 0.0 && t.is_finite() => Ok(t),
+        _ => Err(format!("expected a positive number of seconds, got {s:?}")),
+    }
+}
+
+/// How often progress is printed when stderr is not a terminal.
+const PROGRESS_LINE_INTERVAL: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Renders until the target, the time limit or Ctrl-C, reporting progress
+/// as a bar on a terminal and as a line every few seconds elsewhere (a
+/// log, CI). Returns why it stopped early, if it did.
+fn render_until_stopped(
+    ctx: &GpuContext,
+    job: &mut RenderJob,
+    settings: &RenderSettings,
+    time_limit: Option<f64>,
+) -> Result<Option<&'static str>> {
+    let interrupted = interrupt::install();
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(settings.spp as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} spp  {elapsed} (eta {eta})  {msg}",
+            )
+            .expect("valid template"),
+        );
+        bar
+    });
+    let say = |line: String| match &bar {
+        Some(bar) => bar.println(line),
+        None => eprintln!("{line}"),
+    };
+    let pixels = settings.width as f64 * settings.height as f64;
+    let (mut estimated, mut last_line) = (false, std::time::Instant::now());
+    let mut stopped = None;
+    while !job.finished() {
+        let p = job.step(ctx)?;
+        let secs = p.elapsed.as_secs_f64().max(1e-9);
+        if !estimated && p.spp_done > 0 {
+            estimated = true;
+            let total = secs * p.spp_target as f64 / p.spp_done as f64;
+            say(format!(
+                "{} spp in {secs:.1} s: about {} for {} spp",
+                p.spp_done,
+                duration_words(total),
+                p.spp_target
+            ));
+        }
+        match &bar {
+            Some(bar) => {
+                bar.set_position(p.spp_done as u64);
+                bar.set_message(format!("{:.1} Mrays/s", p.rays as f64 / secs / 1e6));
+            }
+            None if last_line.elapsed() >= PROGRESS_LINE_INTERVAL => {
+                last_line = std::time::Instant::now();
+                let rate = pixels * p.spp_done as f64 / secs;
+                let left = (p.spp_target - p.spp_done) as f64 * pixels / rate.max(1e-9);
+                eprintln!(
+                    "{}/{} spp, {:.2} M samples/s, {} left",
+                    p.spp_done,
+                    p.spp_target,
+                    rate / 1e6,
+                    duration_words(left)
+                );
+            }
+            None => {}
+        }
+        let why = if interrupted.load(std::sync::atomic::Ordering::SeqCst) {
+            Some("interrupted (Ctrl-C again ends at once)")
+        } else if time_limit.is_some_and(|t| secs >= t) {
+            Some("time limit reached")
+        } else {
+            None
+        };
+        if let Some(why) = why
+            && stopped.is_none()
+        {
+            stopped = Some(why);
+            job.stop_early();
+        }
+    }
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    Ok(stopped)
+}
+
+/// "42 s", "3.5 min", "2.1 h".
+fn duration_words(seconds: f64) -> String {
+    if seconds < 90.0 {
+        format!("{seconds:.0} s")
+    } else if seconds < 5400.0 {
+        format!("{:.1} min", seconds / 60.0)
+    } else {
+        format!("{:.1} h", seconds / 3600.0)
+    }
+}
+
+/// Ctrl-C during a render: the first asks the render to stop and write what
+/// it has, the second ends the process as Ctrl-C usually does.
+mod interrupt {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    static ASKED: AtomicBool = AtomicBool::new(false);
+
+    extern "C" fn on_sigint(_: libc::c_int) {
+        if ASKED.swap(true, Ordering::SeqCst) {
+            // SAFETY: _exit is async-signal-safe.
+            unsafe { libc::_exit(130) };
+        }
+    }
+
+    pub fn install() -> &'static AtomicBool {
+        // SAFETY: the handler only touches an atomic and calls _exit, both
+        // async-signal-safe.
+        unsafe {
+            libc::signal(
+                libc::SIGINT,
+                on_sigint as extern "C" fn(libc::c_int) as libc::sighandler_t,
+            );
+        }
+        &ASKED
+    }
 }
 
 /// `dir/name.raw.ext` for `dir/name.ext`.
@@ -147,9 +278,18 @@ fn load(path: Option<&Path>) -> Result<Scene> {
     Ok(scene)
 }
 
-/// Renders `args.scene` on `adapter`, writes the images and prints the
-/// summary (what the CLI's tests and scripts read).
-pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
+/// The scene and settings a `render` command asks for, checked: what a
+/// dry run reports and a render renders.
+pub struct Plan {
+    pub scene: Scene,
+    pub settings: RenderSettings,
+    pub warnings: Vec<scene::Warning>,
+    pub load_ms: f64,
+}
+
+/// Loads the scene and applies the command's flags to it, checking both
+/// as a render would, without a GPU.
+pub fn plan(args: &RenderArgs) -> Result<Plan> {
     let load_started = std::time::Instant::now();
     let mut scene = load(args.scene.as_deref())?;
     let load_ms = load_started.elapsed().as_secs_f64() * 1e3;
@@ -223,31 +363,47 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         aspect,
         settings.environment,
     ));
+    Ok(Plan {
+        scene,
+        settings,
+        warnings,
+        load_ms,
+    })
+}
+
+/// Renders `args.scene` on `adapter`, writes the images and prints the
+/// summary (what the CLI's tests and scripts read).
+pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
+    let Plan {
+        scene,
+        settings,
+        warnings,
+        load_ms,
+    } = plan(&args)?;
     for w in &warnings {
         eprintln!("warning: {}", w.message);
     }
 
     let ctx = GpuContext::new(adapter)?;
     let mut job = RenderJob::new(&ctx, &scene, settings.clone())?;
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let bar = indicatif::ProgressBar::new(settings.spp as u64);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} spp  {elapsed} (eta {eta})  {msg}",
-            )
-            .expect("valid template"),
+    eprintln!(
+        "rendering {}x{} at {} spp (max depth {}) on {}{}",
+        settings.width,
+        settings.height,
+        settings.spp,
+        settings.max_depth,
+        ctx.adapter_name(),
+        args.time_limit
+            .map(|t| format!(", for at most {t} s"))
+            .unwrap_or_default()
+    );
+    let stopped = render_until_stopped(&ctx, &mut job, &settings, args.time_limit)?;
+    let stats = job.stats();
+    if let Some(why) = stopped {
+        eprintln!(
+            "{why}: writing the image at {} of {} spp",
+            stats.spp, settings.spp
         );
-        bar
-    });
-    let stats = job.run(&ctx, |p| {
-        if let Some(bar) = &bar {
-            bar.set_position(p.spp_done as u64);
-            let secs = p.elapsed.as_secs_f64().max(1e-9);
-            bar.set_message(format!("{:.1} Mrays/s", p.rays as f64 / secs / 1e6));
-        }
-    })?;
-    if let Some(bar) = bar {
-        bar.finish_and_clear();
     }
     if stats.non_finite > 0 {
         tracing::error!(
@@ -318,6 +474,7 @@ pub fn render(adapter: &AdapterChoice, args: RenderArgs) -> Result<()> {
         "bvh_build_ms": stats.bvh_build_time.as_secs_f64() * 1e3,
         "pipeline_ms": stats.pipeline_time.as_secs_f64() * 1e3,
         "denoise_ms": denoise_ms,
+        "stopped": stopped,
         "adaptive": stats.adaptive,
         "warnings": warnings,
     });

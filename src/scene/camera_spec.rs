@@ -46,8 +46,11 @@ impl CameraSpec {
         }
         camera.aperture_radius = self.aperture_radius;
         if let Some(f) = self.focus_distance {
-            if !(f > 0.0) {
-                bail!("camera.focus_distance must be positive, got {f}");
+            if !(f > 0.0 && f <= super::validate::MAX_FOCUS_DISTANCE) {
+                bail!(
+                    "camera.focus_distance must be positive and at most {:e}, got {f}",
+                    super::validate::MAX_FOCUS_DISTANCE
+                );
             }
             camera.focus_distance = f;
         }
@@ -86,9 +89,96 @@ impl CameraSpec {
     }
 }
 
+/// Which camera a render looks through: one of the file's (glTF), by index
+/// in its order or by name, or a camera written out (`settings.camera`,
+/// `--camera`).
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum CameraChoice {
+    Index(usize),
+    Name(String),
+    Spec(CameraSpec),
+}
+
+impl CameraChoice {
+    /// `--camera`'s text: JSON for a camera written out, digits for an
+    /// index, anything else a name.
+    pub fn parse(text: &str) -> Result<Self> {
+        if text.trim_start().starts_with('{') {
+            return Ok(CameraChoice::Spec(CameraSpec::parse(text)?));
+        }
+        Ok(match text.parse::<usize>() {
+            Ok(i) => CameraChoice::Index(i),
+            Err(_) => CameraChoice::Name(text.to_owned()),
+        })
+    }
+}
+
+impl std::fmt::Display for CameraChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CameraChoice::Index(i) => write!(f, "{i}"),
+            CameraChoice::Name(name) => write!(f, "{name}"),
+            CameraChoice::Spec(spec) => write!(f, "{}", serde_json::json!(spec)),
+        }
+    }
+}
+
+/// An index, a name, or a camera object; the text forms of records written
+/// before cameras were typed (`"1"`, `"{...}"`) read as what they meant.
+impl<'de> Deserialize<'de> for CameraChoice {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        use serde::de::Error;
+        match serde_json::Value::deserialize(d)? {
+            serde_json::Value::Number(n) => n
+                .as_u64()
+                .and_then(|i| usize::try_from(i).ok())
+                .map(CameraChoice::Index)
+                .ok_or_else(|| {
+                    D::Error::custom(format!(
+                        "a camera index is a whole number from 0, found {n}"
+                    ))
+                }),
+            serde_json::Value::String(text) => {
+                CameraChoice::parse(&text).map_err(|e| D::Error::custom(format!("{e:#}")))
+            }
+            spec @ serde_json::Value::Object(_) => CameraSpec::from_value(spec)
+                .map(CameraChoice::Spec)
+                .map_err(|e| D::Error::custom(format!("{e:#}"))),
+            other => Err(D::Error::custom(format!(
+                "expected a camera object, or the index or name of one of the scene's cameras, found {other}"
+            ))),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_camera_choice_reads_its_forms_and_writes_the_typed_one() {
+        let read = |json: &str| serde_json::from_str::<CameraChoice>(json);
+        assert_eq!(read("1").unwrap(), CameraChoice::Index(1));
+        assert_eq!(read("\"1\"").unwrap(), CameraChoice::Index(1));
+        assert_eq!(
+            read("\"Front\"").unwrap(),
+            CameraChoice::Name("Front".into())
+        );
+        let object = r#"{"position":[0,0,1],"look_at":[0,0,0],"vfov":40}"#;
+        let spec = read(object).unwrap();
+        assert!(matches!(spec, CameraChoice::Spec(_)));
+        assert_eq!(read(&serde_json::to_string(object).unwrap()).unwrap(), spec);
+        let written = serde_json::to_value(&spec).unwrap();
+        assert!(written.is_object(), "{written}");
+        assert_eq!(
+            serde_json::from_value::<CameraChoice>(written).unwrap(),
+            spec
+        );
+        assert!(read("-1").is_err() && read("true").is_err());
+        let e = read(r#"{"position":[0,0,1],"look_at":[0,0,0],"fov":40}"#).unwrap_err();
+        assert!(e.to_string().contains("fov"), "{e}");
+    }
 
     #[test]
     fn a_camera_written_out_reads_back_as_itself() {

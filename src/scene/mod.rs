@@ -6,12 +6,13 @@ pub mod assets;
 pub mod budget;
 mod camera_spec;
 pub(crate) mod cis565;
-pub use camera_spec::CameraSpec;
+pub use camera_spec::{CameraChoice, CameraSpec};
 mod environment;
 mod framing;
 pub use environment::EnvironmentMap;
 pub(crate) mod gltf;
 mod load;
+mod mesh_scene;
 pub(crate) mod native;
 pub(crate) mod obj;
 pub(crate) mod ply;
@@ -490,18 +491,17 @@ pub struct NamedCamera {
 }
 
 impl Scene {
-    /// Renders through the file's camera `which`: its index or its name, or
-    /// a camera written out as JSON (CameraSpec).
-    pub fn select_camera(&mut self, which: &str) -> anyhow::Result<()> {
-        if which.trim_start().starts_with('{') {
-            // A camera written out (a job record's `camera`).
-            self.camera = CameraSpec::parse(which)?.to_camera()?;
-            self.auto_camera = None;
-            return Ok(());
-        }
-        let found = match which.parse::<usize>() {
-            Ok(i) => self.cameras.get(i),
-            Err(_) => self.cameras.iter().find(|c| c.name == which),
+    /// Renders through the file's camera `which` (its index or its name),
+    /// or through a camera written out.
+    pub fn select_camera(&mut self, which: &CameraChoice) -> anyhow::Result<()> {
+        let found = match which {
+            CameraChoice::Spec(spec) => {
+                self.camera = spec.to_camera()?;
+                self.auto_camera = None;
+                return Ok(());
+            }
+            CameraChoice::Index(i) => self.cameras.get(*i),
+            CameraChoice::Name(name) => self.cameras.iter().find(|c| &c.name == name),
         };
         match found {
             Some(c) => {

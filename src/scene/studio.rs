@@ -19,6 +19,7 @@ use std::sync::OnceLock;
     serde::Deserialize,
     serde::Serialize,
     clap::ValueEnum,
+    utoipa::ToSchema,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum Lighting {

@@ -15,6 +15,8 @@ use glam::{DMat4, DVec3, Vec3};
 /// Largest coordinate (world units) of geometry, lights and the camera:
 /// its square and products of two such stay far inside f32's range.
 pub const MAX_COORDINATE: f64 = 1e15;
+/// The farthest two points in range are apart (a camera's focus distance).
+pub const MAX_FOCUS_DISTANCE: f64 = 4e15;
 /// Largest emitted radiance, light intensity or environment texel: the
 /// film sums squares of samples, which must stay finite over millions of
 /// samples weighted by 1 / pdf.
@@ -97,7 +99,9 @@ pub(super) fn check_camera(c: &Camera, at: &str) -> Result<()> {
             c.aperture_radius
         );
     }
-    if c.aperture_radius > 0.0 && !(c.focus_distance > 0.0 && c.focus_distance <= MAX_COORDINATE) {
+    if c.aperture_radius > 0.0
+        && !(c.focus_distance > 0.0 && c.focus_distance <= MAX_FOCUS_DISTANCE)
+    {
         bail!(
             "{at}: the focus distance must be positive and finite, got {}",
             c.focus_distance

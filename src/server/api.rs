@@ -29,11 +29,11 @@ use tokio::sync::SemaphorePermit;
         description = "A scene with its settings: JSON, or multipart with the scene as a file part (.json, .gltf, .glb), an optional `settings` JSON part and a .gltf's external files as parts named by their relative URI"),
     responses(
         (status = 201, description = "Job created (Location header)", body = JobInfo),
-        (status = 400, description = "Malformed JSON, multipart or GLB", body = ErrorBody),
+        (status = 400, description = "A body that does not parse: malformed JSON or multipart", body = ErrorBody),
         (status = 408, description = "The body did not arrive within --body-timeout-s", body = ErrorBody),
         (status = 413, description = "Upload over --max-upload-mb, or its parse over --max-parse-mb", body = ErrorBody),
         (status = 415, description = "Neither JSON nor multipart", body = ErrorBody),
-        (status = 422, description = "Invalid scene or settings; `field` names the culprit", body = ErrorBody),
+        (status = 422, description = "The body parsed, but its scene (any bytes that are no scene caustic reads, a truncated GLB, a missing file, a value out of range) or settings are invalid; `field` names the culprit", body = ErrorBody),
         (status = 503, description = "Queue full or no GPU session", body = ErrorBody)))]
 pub async fn create_job(
     State(app): State<Arc<App>>,
@@ -113,13 +113,17 @@ async fn read_and_prepare(app: &Arc<App>, request: Request) -> Result<Ready, Api
     };
     let upload = body::within_timeout(app, reading).await?;
     let _parsing = parse_permit(app, &upload).await?;
-    let job_settings: JobSettings = match upload.settings {
+    let mut job_settings: JobSettings = match upload.settings {
         None => JobSettings::default(),
         Some(v) => serde_path_to_error::deserialize(v).map_err(|e| {
             let field = format!("settings.{}", e.path());
             ApiError::invalid(format!("{field}: {}", e.inner())).with_field(field)
         })?,
     };
+    // A set of sample counts: the order they are given in does not matter.
+    if let Some(c) = &mut job_settings.checkpoints {
+        c.sort_unstable();
+    }
     check_settings(&job_settings)?;
     if app.remote.is_some() && job_settings.noise_threshold.is_some() {
         // Work units are sample ranges of every pixel, merged by range.
@@ -395,24 +399,19 @@ fn format_name(f: SceneFormat) -> &'static str {
         SceneFormat::Native => "caustic",
         SceneFormat::Cis565 => "cis565",
         SceneFormat::Gltf => "gltf",
+        SceneFormat::Mesh => "mesh",
     }
 }
 
-/// A scene that fails to load: malformed containers are 400, scenes over
-/// the memory budget 413, the rest 422.
+/// A scene that fails to load: over the memory budget 413, else 422 (the
+/// request itself parsed: a part or value that is no scene caustic reads,
+/// a truncated GLB, a missing file, a value out of range, each named).
 fn scene_error(e: anyhow::Error) -> ApiError {
     let message = format!("{e:#}");
     if message.contains("over the texture budget") {
         return ApiError::too_large(message).with_field("scene");
     }
-    let malformed = ["invalid JSON", "not UTF-8 text", "invalid glTF"]
-        .iter()
-        .any(|m| message.contains(m));
-    if malformed {
-        ApiError::bad_request(message).with_field("scene")
-    } else {
-        ApiError::invalid(message).with_field("scene")
-    }
+    ApiError::invalid(message).with_field("scene")
 }
 
 fn job_or_404(app: &App, id: &str) -> Result<Arc<Job>, ApiError> {
@@ -437,29 +436,47 @@ pub async fn get_job(
     Ok(Json(app.registry.info(&job)))
 }
 
-#[utoipa::path(delete, path = "/api/v1/jobs/{id}", tag = "jobs",
+#[utoipa::path(post, path = "/api/v1/jobs/{id}/cancel", tag = "jobs",
     params(("id" = String, Path, description = "The job's id (JobInfo.id)")),
-    responses((status = 200, description = "A queued or running job: cancelled (it stays listed, with its image so far)", body = JobInfo),
-              (status = 204, description = "A finished, failed or cancelled job: removed with its files"),
+    responses((status = 200, description = "The job is cancelled (it stays listed, with its image so far); one that had ended is as it was", body = JobInfo),
               (status = 404, body = ErrorBody),
               (status = 503, description = "The cancel could not be recorded (the server's disk); the job goes on", body = ErrorBody)))]
 pub async fn cancel_job(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
-) -> Result<Response, ApiError> {
+) -> Result<Json<JobInfo>, ApiError> {
     let job = job_or_404(&app, &id)?;
-    if job.state().is_terminal() {
-        let app = app.clone();
-        tokio::task::spawn_blocking(move || super::restore::remove_job(&app, &id))
-            .await
-            .map_err(|e| ApiError::internal(e.to_string()))?;
-        return Ok(StatusCode::NO_CONTENT.into_response());
-    }
+    cancel(&app, &job, &id).await?;
+    Ok(Json(app.registry.info(&job)))
+}
+
+#[utoipa::path(delete, path = "/api/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)")),
+    responses((status = 204, description = "The job is gone with its files (a queued or running one is cancelled first); its id answers 404 from now on"),
+              (status = 404, body = ErrorBody),
+              (status = 503, description = "The cancel could not be recorded (the server's disk); the job goes on", body = ErrorBody)))]
+pub async fn delete_job(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
+    let job = job_or_404(&app, &id)?;
+    // Recorded as cancelled first: a crash while its folder is removed
+    // leaves a cancelled job, never one that renders again.
+    cancel(&app, &job, &id).await?;
+    let app = app.clone();
+    tokio::task::spawn_blocking(move || super::restore::remove_job(&app, &id))
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// Cancels a queued or running job once its record says so (a restart
+/// must not undo a cancel the API reported); an ended job is left as it is.
+async fn cancel(app: &App, job: &Arc<Job>, id: &str) -> Result<(), ApiError> {
     let cancel = job.clone();
     let moved = tokio::task::spawn_blocking(move || cancel.cancel_recorded())
         .await
         .map_err(|e| ApiError::internal(e.to_string()))?
-        // Reported only once recorded: a restart must not undo it.
         .map_err(|e| {
             tracing::error!(job = %id, "recording the cancel: {e:#}");
             ApiError::busy(
@@ -471,10 +488,10 @@ pub async fn cancel_job(
             )
         })?;
     if moved {
-        app.registry.dequeue(&id);
-        app.send(Command::Cancel(id))?;
+        app.registry.dequeue(id);
+        app.send(Command::Cancel(id.to_owned()))?;
     }
-    Ok(Json(app.registry.info(&job)).into_response())
+    Ok(())
 }
 
 #[derive(Clone, Copy)]
@@ -564,6 +581,7 @@ fn encode(image: &crate::output::Image, kind: ImageKind) -> Result<Vec<u8>, ApiE
     params(("id" = String, Path, description = "The job's id (JobInfo.id)"),
            ("denoised" = Option<bool>, Query, description = "the newest denoised checkpoint instead")),
     responses((status = 200, description = "Current accumulation, tonemapped sRGB", content_type = "image/png"),
+              (status = 400, description = "A malformed query (`denoised` not true or false)", body = ErrorBody),
               (status = 404, body = ErrorBody), (status = 409, description = "Failed, or no image yet", body = ErrorBody)))]
 pub async fn image_png(
     State(app): State<Arc<App>>,
@@ -577,6 +595,7 @@ pub async fn image_png(
     params(("id" = String, Path, description = "The job's id (JobInfo.id)"),
            ("denoised" = Option<bool>, Query, description = "the newest denoised checkpoint instead")),
     responses((status = 200, description = "Current accumulation, linear radiance", content_type = "image/x-exr"),
+              (status = 400, description = "A malformed query (`denoised` not true or false)", body = ErrorBody),
               (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
 pub async fn image_exr(
     State(app): State<Arc<App>>,

@@ -6,7 +6,7 @@
 
 use super::App;
 use super::error::ApiError;
-use super::jobs::JobInfo;
+use super::jobs::{JobInfo, JobSettings};
 use crate::scene::CameraSpec;
 use axum::Json;
 use axum::extract::{Path, Request, State};
@@ -42,10 +42,15 @@ pub async fn patch_job(
         ));
     };
     if let Some(key) = object.keys().find(|k| *k != "camera") {
-        return Err(ApiError::invalid(format!(
-            "`{key}` cannot change once a job is submitted (only `camera` can)"
-        ))
-        .with_field(key.clone()));
+        let why = if JobSettings::KEYS.contains(&key.as_str()) {
+            format!("`{key}` cannot change once a job is submitted (only `camera` can)")
+        } else {
+            format!(
+                "unknown key `{key}`{}: the body is {{\"camera\": ...}}",
+                crate::suggest::did_you_mean(key, &["camera"])
+            )
+        };
+        return Err(ApiError::invalid(why).with_field(key.clone()));
     }
     let Some(requested) = object.get("camera") else {
         return Err(

@@ -32,23 +32,16 @@ pub struct JobSettings {
     /// Largest number of scattering events (as the CLI's --max-depth).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_depth: Option<u32>,
-    #[schema(value_type = Option<String>, example = "megakernel")]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub integrator: Option<IntegratorKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u32>,
     /// One of the scene's cameras (glTF), by index or name, or a camera
-    /// (a job record's `camera`) as an object or as JSON text; default:
-    /// the first. Kept as text.
-    #[schema(value_type = Option<Object>)]
-    #[serde(
-        default,
-        skip_serializing_if = "Option::is_none",
-        deserialize_with = "camera_text"
-    )]
-    pub camera: Option<String>,
-    /// Sample counts at which the image is denoised besides the end
-    /// (default 1, 4, 16, 64, ...; `[]`: only at the end).
+    /// written out (a job record's `camera`); default: the first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<crate::scene::CameraChoice>,
+    /// Sample counts at which the image is denoised besides the end, in
+    /// any order (default 1, 4, 16, 64, ...; `[]`: only at the end).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub checkpoints: Option<Vec<u32>>,
     /// Edge of the square PNG tiles streamed over the WebSocket (default 64).
@@ -68,7 +61,6 @@ pub struct JobSettings {
     /// What `noise_threshold` bounds: `tiles` (default: every tile's
     /// estimate, even noise) or `image` (the image's estimated relMSE,
     /// reached with the fewest samples).
-    #[schema(value_type = Option<String>, example = "image")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive_goal: Option<crate::render::adaptive::AdaptiveGoal>,
     /// Tile side of adaptive sampling in pixels: 16 (default) or 8 (saves
@@ -81,9 +73,31 @@ pub struct JobSettings {
     /// studio environment in place of the file's environment and lights)
     /// or `both`; default: the file's, and for glTF the loader's measured
     /// choice (its warning says which and why).
-    #[schema(value_type = Option<String>, example = "studio")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lighting: Option<crate::scene::Lighting>,
+}
+
+impl JobSettings {
+    /// Every key of `settings` (a test holds it to the struct), for the
+    /// errors that name a misspelt one.
+    pub const KEYS: &[&str] = &[
+        "width",
+        "height",
+        "spp",
+        "time_limit_s",
+        "max_depth",
+        "integrator",
+        "seed",
+        "camera",
+        "checkpoints",
+        "tile_size",
+        "stream_interval_ms",
+        "noise_threshold",
+        "min_spp",
+        "adaptive_goal",
+        "adaptive_tile",
+        "lighting",
+    ];
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -115,19 +129,6 @@ impl JobState {
     }
 }
 
-/// `settings.camera` as text: a string as it is, a camera object as JSON.
-fn camera_text<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<String>, D::Error> {
-    use serde::de::Error;
-    match Option::<serde_json::Value>::deserialize(d)? {
-        None | Some(serde_json::Value::Null) => Ok(None),
-        Some(serde_json::Value::String(text)) => Ok(Some(text)),
-        Some(camera @ serde_json::Value::Object(_)) => Ok(Some(camera.to_string())),
-        Some(other) => Err(D::Error::custom(format!(
-            "expected a camera object, or a string naming one of the scene's cameras, found {other}"
-        ))),
-    }
-}
-
 /// The job JSON of the API.
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct JobInfo {
@@ -151,7 +152,6 @@ pub struct JobInfo {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub denoiser: Option<String>,
     /// The integrator running the job now (`auto` settles after its trial passes).
-    #[schema(value_type = Option<String>, example = "wavefront")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator: Option<IntegratorKind>,
     /// Samples per pixel of the newest denoised checkpoint.
@@ -165,7 +165,6 @@ pub struct JobInfo {
     /// The camera the image renders from: the scene's (as settings.camera
     /// chose it, or the automatic framing), or where `PATCH` moved it. The
     /// CLI renders the same image with `--camera` and this as JSON.
-    #[schema(value_type = Option<Object>)]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<crate::scene::CameraSpec>,
     /// Camera changes applied so far: tiles and frames say which view
@@ -176,12 +175,12 @@ pub struct JobInfo {
     /// checkpoints and the frames read with their planes (convergence.rs).
     #[serde(default)]
     pub convergence: Vec<super::convergence::ConvergencePoint>,
-    /// Seconds since the Unix epoch.
     /// A finished render whose image waits in memory until the server's
     /// disk takes it: why it cannot be written yet (the state stays
     /// `running` until the files exist).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unwritten: Option<String>,
+    /// Seconds since the Unix epoch.
     pub created: f64,
     pub settings: JobSettings,
 }
@@ -658,6 +657,39 @@ pub fn encode_png(rgb: &image::RgbImage) -> anyhow::Result<Vec<u8>> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn the_settings_keys_are_the_struct_s() {
+        let every = JobSettings {
+            width: Some(1),
+            height: Some(1),
+            spp: Some(1),
+            time_limit_s: Some(1.0),
+            max_depth: Some(1),
+            integrator: Some(IntegratorKind::Megakernel),
+            seed: Some(1),
+            camera: Some(crate::scene::CameraChoice::Index(0)),
+            checkpoints: Some(vec![]),
+            tile_size: Some(16),
+            stream_interval_ms: Some(1),
+            noise_threshold: Some(0.1),
+            min_spp: Some(1),
+            adaptive_goal: Some(crate::render::adaptive::AdaptiveGoal::Image),
+            adaptive_tile: Some(16),
+            lighting: Some(crate::scene::Lighting::Studio),
+        };
+        let value = serde_json::to_value(&every).unwrap();
+        let mut keys: Vec<&str> = value
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        let mut expected = JobSettings::KEYS.to_vec();
+        keys.sort();
+        expected.sort();
+        assert_eq!(keys, expected);
+    }
 
     /// A queued 8x8 job kept in memory.
     pub(crate) fn queued_job() -> Arc<Job> {

@@ -8,7 +8,9 @@ use crate::render::adaptive::{DEFAULT_MIN_SPP, DEFAULT_TILE};
 use crate::render::{AdaptiveSettings, RenderSettings};
 
 /// The longest `time_limit_s` accepted: 30 days.
-const MAX_TIME_LIMIT_S: f64 = 30.0 * 86_400.0;
+pub(super) const MAX_TIME_LIMIT_S: f64 = 30.0 * 86_400.0;
+/// The most scattering events a job may ask for.
+pub(super) const MAX_DEPTH: u32 = 1024;
 
 fn invalid_setting(field: &str, message: String) -> ApiError {
     ApiError::invalid(format!("settings.{field}: {message}"))
@@ -66,7 +68,7 @@ pub(super) fn check_settings(s: &JobSettings) -> Result<(), ApiError> {
     {
         return bad(
             "checkpoints",
-            format!("must be increasing positive sample counts, got {c:?}"),
+            format!("must be distinct positive sample counts, got {c:?}"),
         );
     }
     if let Some(t) = s.tile_size
@@ -145,10 +147,10 @@ pub(super) fn check_render(limits: &Limits, s: &RenderSettings) -> Result<(), Ap
             format!("must be 1..={}, got {}", limits.max_spp, s.spp),
         );
     }
-    if s.max_depth > 1024 {
+    if s.max_depth > MAX_DEPTH {
         return bad(
             "max_depth",
-            format!("must be at most 1024, got {}", s.max_depth),
+            format!("must be at most {MAX_DEPTH}, got {}", s.max_depth),
         );
     }
     Ok(())

@@ -4,6 +4,7 @@
 //! (persist.rs) and the embedded web viewer (web.rs).
 
 mod api;
+mod api_doc;
 mod body;
 mod cache;
 mod camera;
@@ -38,14 +39,13 @@ use axum::extract::{Path, Query, Request, State, WebSocketUpgrade};
 use axum::http::{StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
+use axum::routing::{get, post};
 use axum::{Json, Router};
 use jobs::Registry;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-use utoipa::OpenApi;
 use worker::{Command, SessionStatus};
 
 #[derive(Clone, Debug)]
@@ -202,34 +202,6 @@ impl App {
     }
 }
 
-#[derive(OpenApi)]
-#[openapi(
-    info(title = "caustic", description = "GPU path-tracing render server"),
-    paths(
-        api::create_job,
-        api::list_jobs,
-        api::get_job,
-        api::cancel_job,
-        camera::patch_job,
-        api::image_png,
-        api::image_exr,
-        inspect::pixel,
-        stream_job
-    ),
-    components(schemas(
-        JobInfo,
-        JobSettings,
-        JobState,
-        convergence::ConvergencePoint,
-        inspect::PixelValue,
-        error::ErrorBody,
-        error::ErrorDetail,
-        upload::JsonSubmission,
-        upload::MultipartSubmission
-    ))
-)]
-struct ApiDoc;
-
 /// A running server: its address, and a way to stop it.
 pub struct Server {
     pub addr: SocketAddr,
@@ -315,6 +287,13 @@ impl Server {
         // After the restore: a report of a job not yet registered would be
         // taken for one of a job that ended.
         let report_router = remote.map(|r| tokio::spawn(r.route_reports(app.registry.clone())));
+        if app.config.initial_scene.is_some() && restored > 0 {
+            // Said where a user looks: the viewer shows the newest of them.
+            println!(
+                "the data directory {} holds {restored} jobs from before: the default scene is queued only into an empty one",
+                app.config.data_dir.display()
+            );
+        }
         if let Some(scene) = app.config.initial_scene.clone()
             && restored == 0
         {
@@ -434,9 +413,10 @@ fn router(app: Arc<App>) -> Router {
             .route(
                 "/jobs/{id}",
                 get(api::get_job)
-                    .delete(api::cancel_job)
+                    .delete(api::delete_job)
                     .patch(camera::patch_job),
             )
+            .route("/jobs/{id}/cancel", post(api::cancel_job))
             .route("/jobs/{id}/image.png", get(api::image_png))
             .route("/jobs/{id}/image.exr", get(api::image_exr))
             .route("/jobs/{id}/stream", get(stream_job))
@@ -485,8 +465,18 @@ async fn require_token(State(app): State<Arc<App>>, request: Request, next: Next
 }
 
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/stream", tag = "jobs",
-    params(("id" = String, Path, description = "The job's id (JobInfo.id)")),
-    responses((status = 101, description = "WebSocket: JSON events as text, tiles as binary messages"), (status = 404, body = error::ErrorBody)))]
+    params(("id" = String, Path, description = "The job's id (JobInfo.id)"),
+           ("view" = Option<String>, Query, description = "`raw` (default) or `denoised`"),
+           ("exposure" = Option<f32>, Query, description = "stops applied before the view transform"),
+           ("tonemap" = Option<String>, Query, description = "neutral (default), aces, agx, clamp or error"),
+           ("channel" = Option<String>, Query, description = "color (default), albedo, normal, depth or variance"),
+           ("statistics" = Option<bool>, Query, description = "also send each frame's statistics"),
+           ("window" = Option<u64>, Query, description = "bytes of tiles the viewer lets be in flight")),
+    responses((status = 101, description = "WebSocket: JSON events as text, tiles as binary messages"),
+              (status = 400, description = "Not a WebSocket upgrade request", body = error::ErrorBody),
+              (status = 404, body = error::ErrorBody),
+              (status = 422, description = "A malformed `view`, `tonemap` or `exposure`", body = error::ErrorBody),
+              (status = 503, description = "--max-viewers viewers are connected already (Retry-After)", body = error::ErrorBody)))]
 async fn stream_job(
     State(app): State<Arc<App>>,
     Path(id): Path<String>,
@@ -520,8 +510,8 @@ async fn stream_job(
     Ok(ws.on_upgrade(move |socket| stream::viewer(socket, job, app, view)))
 }
 
-async fn openapi() -> Json<utoipa::openapi::OpenApi> {
-    Json(ApiDoc::openapi())
+async fn openapi(State(app): State<Arc<App>>) -> Json<serde_json::Value> {
+    Json(api_doc::document(&app.config))
 }
 
 async fn readyz(State(app): State<Arc<App>>) -> Response {

@@ -36,10 +36,9 @@ pub struct MultipartSubmission {
     /// The job's settings as JSON text.
     #[schema(value_type = Option<JobSettings>)]
     settings: Option<String>,
-    /// A .gltf's external buffers and images, each a part named by its
-    /// relative URI (`textures/wood.png`).
-    #[schema(value_type = Option<String>, format = Binary)]
-    files: Option<Vec<u8>>,
+    // The scene's files, each a part named by its relative URI
+    // (`textures/wood.png`), are the schema's additionalProperties
+    // (api_doc.rs).
 }
 
 /// The parts of a submission before validation.

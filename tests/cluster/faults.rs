@@ -151,12 +151,7 @@ async fn a_cancel_reaches_the_workers() {
     client
         .wait_until(&id, |j| j["spp_done"].as_u64().unwrap_or(0) >= 2)
         .await;
-    let r = client
-        .http
-        .delete(client.url(&format!("/api/v1/jobs/{id}")))
-        .send()
-        .await
-        .unwrap();
+    let r = client.cancel(&id).await;
     assert!(r.status().is_success(), "{}", r.status());
     client.wait_for(&id, "cancelled").await;
     // A unit already being rendered may finish; then nothing more.

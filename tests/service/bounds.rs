@@ -234,18 +234,9 @@ async fn over_budget_textures_full_queues_and_old_results_are_refused_or_removed
     client.wait_for(&id, "done").await;
     let folder = data.path().join("jobs").join(&id);
     assert!(folder.join("image.exr").exists());
-    let r = client.cancel(&id).await;
+    let r = client.delete(&id).await;
     assert_eq!(r.status(), 204);
-    assert_eq!(
-        client
-            .http
-            .get(client.url(&format!("/api/v1/jobs/{id}")))
-            .send()
-            .await
-            .unwrap()
-            .status(),
-        404
-    );
+    assert_eq!(client.job_status(&id).await, 404);
     assert!(!folder.exists());
 
     // The retention policy keeps the two newest finished jobs.

@@ -52,21 +52,24 @@ async fn a_moved_camera_restarts_the_job_and_its_viewers_get_the_new_view() {
     let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
 
     // Malformed changes name what is wrong, and change nothing.
-    for (body, status, field) in [
+    for (body, status, field, says) in [
         (
             r#"{"camera": {"position": [0,1,3], "look_at": [0,1,3], "vfov": 40}}"#,
             422,
             "camera",
+            "differ",
         ),
         (
             r#"{"camera": {"position": [0,1,3], "look_at": [0,1,0], "fov": 40}}"#,
             422,
             "camera",
+            "fov",
         ),
-        (r#"{"spp": 4}"#, 422, "spp"),
-        (r#"{}"#, 422, "camera"),
+        (r#"{"spp": 4}"#, 422, "spp", "cannot change once"),
+        (r#"{"camra": {}}"#, 422, "camra", "did you mean `camera`"),
+        (r#"{}"#, 422, "camera", "no `camera`"),
     ] {
-        let e = expect_error(patch(&client, &id, body).await, status, "").await;
+        let e = expect_error(patch(&client, &id, body).await, status, says).await;
         assert_eq!(e["error"]["field"], field, "{body}: {e}");
     }
     expect_error(patch(&client, &id, "camera").await, 400, "not JSON").await;

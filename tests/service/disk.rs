@@ -115,8 +115,9 @@ async fn folders_without_a_record_are_cleaned_at_start() {
     server.stop().await.unwrap();
 }
 
-/// DELETE twice in a row (cancel, then remove) while the worker saves the
-/// cancelled image: the removal wins, and no folder is left behind.
+/// A DELETE of a running job (cancel, then remove) while the worker saves
+/// the cancelled image, and a cancel followed at once by a DELETE: the
+/// removal wins, the id answers 404, and no folder is left behind.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_delete_racing_a_save_leaves_no_folder() {
     let _serial = SERIAL.lock().await;
@@ -134,13 +135,11 @@ async fn a_delete_racing_a_save_leaves_no_folder() {
             .wait_until(&id, |j| j["spp_done"].as_u64() > Some(0))
             .await;
         tokio::time::sleep(Duration::from_millis(round % 7)).await;
-        for _ in 0..100 {
-            match client.cancel(&id).await.status().as_u16() {
-                200 => continue,
-                204 | 404 => break,
-                other => panic!("DELETE answered {other}"),
-            }
+        if round % 2 == 1 {
+            assert_eq!(client.cancel(&id).await.status(), 200);
         }
+        assert_eq!(client.delete(&id).await.status(), 204);
+        assert_eq!(client.job_status(&id).await, 404);
     }
     // Saves still under way have ended.
     tokio::time::sleep(Duration::from_millis(500)).await;

@@ -129,11 +129,12 @@ async fn client_loop(
                         .then(|| accepted[rng.below(accepted.len() as u64) as usize].clone())
                 };
                 if let Some(id) = id {
-                    let _ = client
-                        .http
-                        .delete(client.url(&format!("/api/v1/jobs/{id}")))
-                        .send()
-                        .await;
+                    // Cancelled (kept), or deleted (gone, cancelled first).
+                    if rng.below(2) == 0 {
+                        client.cancel(&id).await;
+                    } else {
+                        client.delete(&id).await;
+                    }
                     tally.cancels.fetch_add(1, Ordering::Relaxed);
                 }
             }
@@ -274,7 +275,7 @@ async fn soak_mixed_clients_and_a_restart() {
             })
             .await;
         if job["error"]["code"] == "not_found" {
-            // Finished, then removed by a DELETE.
+            // Removed by a DELETE.
             deleted += 1;
             continue;
         }

@@ -234,7 +234,7 @@ async fn ambiguous_or_malformed_requests_get_json_errors() {
     let declared = short.len() as u32 - 8;
     short[8..12].copy_from_slice(&declared.to_le_bytes());
     let r = post(multipart(vec![("scene", short)])).await.unwrap();
-    assert_eq!(r.status(), 400);
+    assert_eq!(r.status(), 422);
     let body: Value = r.json().await.unwrap();
     assert!(
         body["error"]["message"]

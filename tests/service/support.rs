@@ -84,8 +84,19 @@ impl Client {
             .unwrap()
     }
 
-    /// DELETE /api/v1/jobs/{id}: cancels a queued or running job.
+    /// POST /api/v1/jobs/{id}/cancel: cancels a queued or running job,
+    /// which stays listed with its image so far.
     pub async fn cancel(&self, id: &str) -> reqwest::Response {
+        self.http
+            .post(self.url(&format!("/api/v1/jobs/{id}/cancel")))
+            .send()
+            .await
+            .unwrap()
+    }
+
+    /// DELETE /api/v1/jobs/{id}: the job and its files are gone (a queued or
+    /// running one is cancelled first).
+    pub async fn delete(&self, id: &str) -> reqwest::Response {
         self.http
             .delete(self.url(&format!("/api/v1/jobs/{id}")))
             .send()
@@ -118,6 +129,17 @@ impl Client {
             .await
             .unwrap();
         r.json().await.unwrap()
+    }
+
+    /// The status GET /api/v1/jobs/{id} answers.
+    pub async fn job_status(&self, id: &str) -> u16 {
+        self.http
+            .get(self.url(&format!("/api/v1/jobs/{id}")))
+            .send()
+            .await
+            .unwrap()
+            .status()
+            .as_u16()
     }
 
     /// Polls until `done` holds for the job (at most two minutes).
