@@ -552,8 +552,8 @@ fn cis565_missing_keys_and_refusals_say_what_they_are() {
             "outside the scene's folder",
         ),
         (
-            r#"{ "TYPE": "cube", "MATERIAL": "white", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1], "FRAMES": 2 }"#,
-            "Objects[0].FRAMES: motion blur",
+            r#"{ "TYPE": "obj", "PATH": "nowhere.obj", "MATERIAL": "white", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+            "Objects[0].PATH `nowhere.obj`",
         ),
     ];
     for (object, expected) in cases {
@@ -609,9 +609,46 @@ fn cis565_environment_maps_are_tinted_by_their_color() {
     for (p, t) in plain.texels.iter().zip(tinted.texels.iter()).step_by(997) {
         assert_eq!([p[0] * 2.0, p[1], 0.0], *t);
     }
+    // A student's `HDR` key is the map too, and a missing file is named by
+    // the key that gave it.
+    let by_hdr = map_of(r#""Environment": { "HDR": "sky.hdr" }"#);
+    assert_eq!(by_hdr.texels, plain.texels);
+    let json = extended_cis565(dir.path(), "").replace(
+        r#""Environment": { "COLOR": [0.1, 0.2, 0.3] }"#,
+        r#""Environment": { "PATH": "nowhere.hdr" }"#,
+    );
+    assert!(
+        error_of(&json).contains("Environment.PATH"),
+        "{}",
+        error_of(&json)
+    );
     let json = extended_cis565(dir.path(), "").replace(
         r#""Environment": { "COLOR": [0.1, 0.2, 0.3] }"#,
         r#""Environment": {}"#,
     );
     assert!(error_of(&json).contains("Environment: missing COLOR or FILE"));
+}
+
+/// Motion blur's FRAMES renders the first frame, with a warning naming it.
+#[test]
+fn cis565_frames_render_the_first_frame_with_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scene.json");
+    std::fs::write(
+        &path,
+        extended_cis565(
+            dir.path(),
+            r#"{ "TYPE": "cube", "MATERIAL": "white", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1], "FRAMES": 2 }"#,
+        ),
+    )
+    .unwrap();
+    let (scene, _) = load_scene(&path).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(scene.shapes.len(), 1);
+    assert!(
+        scene.warnings.iter().any(|w| w
+            .message
+            .starts_with("Objects[0].FRAMES: motion blur is not rendered")),
+        "{:?}",
+        scene.warnings
+    );
 }

@@ -490,9 +490,11 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
     expect(422, &r, "a camera the scene does not have");
     let error = error_of(r.json().await.unwrap());
     assert_eq!(error["field"], "settings.camera", "{error}");
-    // A camera object is read as the native camera, and its errors named.
+    // An index or a camera object, read as the native camera; errors named.
     for (camera, says) in [
-        (json!(2), "expected a camera object"),
+        (json!(2), "defines no cameras"),
+        (json!(-1), "a whole number"),
+        (json!(true), "expected a camera object"),
         (
             json!({"position": [0, 1, 3], "look_at": [0, 1, 0], "fov": 40}),
             "fov",

@@ -4,8 +4,21 @@
 //! Geometry is bounded by the upload's size (every vertex and index comes
 //! from its bytes) and by the server's triangle limit.
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use std::cell::Cell;
+
+/// A scene that would decode more than its budget: the one loader error
+/// a server answers as "too large" (413) rather than "invalid" (422).
+#[derive(Debug)]
+pub struct OverBudget(String);
+
+impl std::fmt::Display for OverBudget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for OverBudget {}
 
 pub struct Budget {
     max_texel_bytes: u64,
@@ -38,12 +51,13 @@ impl Budget {
         let bytes = width as u64 * height as u64 * bytes_per_texel;
         let total = self.used.get().saturating_add(bytes);
         if total > self.max_texel_bytes {
-            bail!(
+            return Err(OverBudget(format!(
                 "over the texture budget: {what} is {width}x{height} ({} MiB decoded), which brings the scene to {} MiB of the {} MiB a scene may decode",
                 bytes >> 20,
                 total >> 20,
                 self.max_texel_bytes >> 20
-            );
+            ))
+            .into());
         }
         self.used.set(total);
         Ok(())

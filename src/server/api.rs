@@ -408,7 +408,9 @@ fn format_name(f: SceneFormat) -> &'static str {
 /// a truncated GLB, a missing file, a value out of range, each named).
 fn scene_error(e: anyhow::Error) -> ApiError {
     let message = format!("{e:#}");
-    if message.contains("over the texture budget") {
+    if e.downcast_ref::<crate::scene::budget::OverBudget>()
+        .is_some()
+    {
         return ApiError::too_large(message).with_field("scene");
     }
     ApiError::invalid(message).with_field("scene")

@@ -25,12 +25,12 @@ use glam::{DMat4, DVec3};
 use section::Section;
 use serde_json::Value;
 
-const MOTION_BLUR: &str = "motion blur (several frames) is not supported: give one frame";
+const MOTION_BLUR: &str = "motion blur is not rendered: the scene renders at its first frame (the transform given beside FRAMES)";
 
 pub fn parse(root: &Value, assets: &dyn Assets, budget: &Budget) -> Result<Scene> {
     let mut warnings = Vec::new();
     let mut root = Section::new("", root)?;
-    root.refuse("FRAMES", MOTION_BLUR)?;
+    root.approximate("FRAMES", MOTION_BLUR, &mut warnings);
     let (materials, names) = materials(&mut root, &mut warnings)?;
     let (camera, settings) = camera(&mut root, &mut warnings)?;
     let environment = environment(&mut root, assets, budget, &mut warnings)?;
@@ -78,7 +78,7 @@ fn camera(root: &mut Section, warnings: &mut Vec<Warning>) -> Result<(Camera, Sc
         .get("Camera")
         .context("Camera: missing (expected an object)")?;
     let mut cam = Section::new("Camera", def)?;
-    cam.refuse("FRAMES", MOTION_BLUR)?;
+    cam.approximate("FRAMES", MOTION_BLUR, warnings);
     let res = cam.ints::<2>("RES")?;
     if res.iter().any(|&r| r == 0 || r > 16384) {
         bail!(
@@ -155,12 +155,12 @@ fn environment(
             color.unwrap()
         );
     }
-    let file = env.optional_string(&["FILE", "PATH"])?;
+    // Students' files name the map FILE, PATH or HDR.
+    let file = env.optional_named_string(&["FILE", "PATH", "HDR"])?;
     let environment = match (file, color) {
         (None, None) => bail!("Environment: missing COLOR or FILE (give either or both)"),
         (None, Some(c)) => Environment::Constant(c.as_vec3()),
-        (Some(file), tint) => {
-            let at = env.key("FILE");
+        (Some((at, file)), tint) => {
             let bytes = assets.read(file).with_context(|| at.clone())?;
             let (w, h) = super::budget::image_dimensions(&bytes).with_context(|| at.clone())?;
             budget
@@ -198,6 +198,7 @@ fn objects(
         .with_context(|| format!("Objects: expected an array, got {}", section::kind(list)))?;
     for (i, def) in list.iter().enumerate() {
         let mut obj = Section::new(format!("Objects[{i}]"), def)?;
+        obj.approximate("FRAMES", MOTION_BLUR, warnings);
         object(&mut obj, names, assets, budget, scene)?;
         obj.finish(warnings);
     }
@@ -211,7 +212,6 @@ fn object(
     budget: &Budget,
     scene: &mut Scene,
 ) -> Result<()> {
-    obj.refuse("FRAMES", MOTION_BLUR)?;
     let kind = obj.string("TYPE")?;
     let lookup = |name: &str, at: &str| -> Result<usize> {
         names.iter().position(|n| n == name).with_context(|| {
@@ -248,10 +248,10 @@ fn object(
             material: needs_material()?,
         }),
         "gltf" | "obj" | "mesh" => {
-            let file = obj
-                .optional_string(&["FILE", "PATH"])?
+            let (key, file) = obj
+                .optional_named_string(&["FILE", "PATH"])?
                 .with_context(|| format!("{at}.FILE: missing (a {kind} object names its file)"))?;
-            let file_at = format!("{at}.FILE `{file}`");
+            let file_at = format!("{key} `{file}`");
             let lower = file.to_ascii_lowercase();
             let is_gltf = lower.ends_with(".gltf") || lower.ends_with(".glb");
             if kind == "gltf" && !is_gltf {

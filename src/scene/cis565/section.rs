@@ -87,6 +87,23 @@ impl<'a> Section<'a> {
         }
     }
 
+    /// The string and the full name of the alias that gave it (for messages).
+    pub fn optional_named_string(&mut self, aliases: &[&str]) -> Result<Option<(String, &'a str)>> {
+        let named = self.get_any(aliases)?.map(|(k, _)| self.key(k));
+        Ok(named.zip(self.optional_string(aliases)?))
+    }
+
+    /// A key caustic renders without (motion blur's frames): read, with a
+    /// warning saying what renders instead.
+    pub fn approximate(&mut self, key: &str, how: &str, warnings: &mut Vec<Warning>) {
+        if self.get(key).is_some() {
+            warnings.push(Warning::new(
+                WarningKind::Approximated,
+                format!("{}: {how}", self.key(key)),
+            ));
+        }
+    }
+
     pub fn number(&mut self, aliases: &[&str]) -> Result<f64> {
         let (k, v) = self.required(aliases, "a number")?;
         self.as_number(k, v)
@@ -181,14 +198,6 @@ impl<'a> Section<'a> {
             bail!(err());
         }
         Ok(DVec3::new(x[0], x[1], x[2]))
-    }
-
-    /// Refuses a key caustic cannot honour, saying why.
-    pub fn refuse(&mut self, key: &str, why: &str) -> Result<()> {
-        if self.get(key).is_some() {
-            bail!("{}: {why}", self.key(key));
-        }
-        Ok(())
     }
 
     /// Marks `key` as read, with a warning of its own (`why` it is not used).
