@@ -390,3 +390,125 @@ fn the_default_lighting_warning_goes_when_an_environment_is_given() {
         assert!(!kinds(&lit).contains(&"default_lighting".to_owned()));
     }
 }
+
+/// Off a terminal the render says what it renders, its estimate after the
+/// first sample and a progress line every few seconds; `--time-limit`
+/// writes the image it has, and says so in the summary.
+#[test]
+fn a_time_limited_render_reports_progress_and_writes_what_it_has() {
+    let dir = temp_dir("time-limit");
+    let png = dir.path().join("out.png");
+    let out = Command::new(env!("CARGO_BIN_EXE_caustic"))
+        .args([
+            "render",
+            "scenes/cornell_box.json",
+            "--spp",
+            "1000000",
+            "--width",
+            "32",
+            "--height",
+            "32",
+            "--time-limit",
+            "7",
+            "-o",
+        ])
+        .arg(&png)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        // Mesa's Wayland probe would print its XDG_RUNTIME_DIR error here.
+        .env_remove("XDG_RUNTIME_DIR")
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("rendering 32x32 at 1000000 spp"), "{err}");
+    assert!(err.contains("for at most 7 s"), "{err}");
+    assert!(err.contains("spp in ") && err.contains("for 1000000 spp"), "{err}");
+    assert!(err.contains("M samples/s") && err.contains("left"), "{err}");
+    assert!(err.contains("time limit reached: writing the image at"), "{err}");
+    assert!(!err.contains("XDG_RUNTIME_DIR"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(summary["stopped"], "time limit reached");
+    let spp = summary["spp"].as_u64().unwrap();
+    assert!(spp >= 1 && spp < 1_000_000, "{summary}");
+    assert_eq!(image::open(&png).unwrap().width(), 32);
+}
+
+/// Ctrl-C during a render writes the image so far instead of nothing.
+#[test]
+fn ctrl_c_writes_the_image_so_far() {
+    use std::io::{BufRead, BufReader};
+    let dir = temp_dir("interrupt");
+    let png = dir.path().join("out.png");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_caustic"))
+        .args([
+            "render",
+            "scenes/cornell_box.json",
+            "--spp",
+            "1000000",
+            "--width",
+            "32",
+            "--height",
+            "32",
+            "-o",
+        ])
+        .arg(&png)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // After the estimate the render is under way.
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut seen = Vec::new();
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        let estimated = line.contains("spp in ");
+        seen.push(line);
+        if estimated {
+            break;
+        }
+    }
+    // SAFETY: signalling our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    seen.extend(lines.map(|l| l.unwrap()));
+    let status = child.wait().unwrap();
+    let err = seen.join("\n");
+    assert!(status.success(), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    assert_eq!(image::open(&png).unwrap().width(), 32);
+}
+
+/// Files that are no scene caustic reads say which formats it reads and
+/// how to get there; a bare mesh renders as a scene of its own.
+#[test]
+fn other_formats_are_refused_with_the_way_there_and_meshes_render() {
+    let dir = temp_dir("formats");
+    let blend = dir.path().join("model.blend");
+    std::fs::write(&blend, b"BLENDER-v300 and more").unwrap();
+    let out = caustic(&["render", blend.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(err.contains("model.blend"), "{err}");
+    assert!(err.contains("Blender (.blend) files are not a scene"), "{err}");
+    assert!(err.contains("File > Export > glTF 2.0"), "{err}");
+    let png = dir.path().join("mesh.png");
+    let out = caustic(&[
+        "render",
+        "fuzz/seeds/ply/triangle.ply",
+        "--spp",
+        "1",
+        "--width",
+        "16",
+        "--height",
+        "16",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("studio environment"), "{}", stderr(&out));
+    let camra = dir.path().join("typo.json");
+    std::fs::write(&camra, r#"{"camra": {}, "shapes": [], "materials": {}}"#).unwrap();
+    let err = stderr(&caustic(&["render", camra.to_str().unwrap()]));
+    assert!(err.contains("`camra` (did you mean `camera`?)"), "{err}");
+}
