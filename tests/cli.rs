@@ -422,9 +422,15 @@ fn a_time_limited_render_reports_progress_and_writes_what_it_has() {
     assert!(out.status.success(), "{err}");
     assert!(err.contains("rendering 32x32 at 1000000 spp"), "{err}");
     assert!(err.contains("for at most 7 s"), "{err}");
-    assert!(err.contains("spp in ") && err.contains("for 1000000 spp"), "{err}");
+    assert!(
+        err.contains("spp in ") && err.contains("for 1000000 spp"),
+        "{err}"
+    );
     assert!(err.contains("M samples/s") && err.contains("left"), "{err}");
-    assert!(err.contains("time limit reached: writing the image at"), "{err}");
+    assert!(
+        err.contains("time limit reached: writing the image at"),
+        "{err}"
+    );
     assert!(!err.contains("XDG_RUNTIME_DIR"), "{err}");
     let summary: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
@@ -490,7 +496,10 @@ fn other_formats_are_refused_with_the_way_there_and_meshes_render() {
     assert!(!out.status.success());
     let err = stderr(&out);
     assert!(err.contains("model.blend"), "{err}");
-    assert!(err.contains("Blender (.blend) files are not a scene"), "{err}");
+    assert!(
+        err.contains("Blender (.blend) files are not a scene"),
+        "{err}"
+    );
     assert!(err.contains("File > Export > glTF 2.0"), "{err}");
     let png = dir.path().join("mesh.png");
     let out = caustic(&[
@@ -506,7 +515,11 @@ fn other_formats_are_refused_with_the_way_there_and_meshes_render() {
         png.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stderr(&out).contains("studio environment"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("studio environment"),
+        "{}",
+        stderr(&out)
+    );
     let camra = dir.path().join("typo.json");
     std::fs::write(&camra, r#"{"camra": {}, "shapes": [], "materials": {}}"#).unwrap();
     let err = stderr(&caustic(&["render", camra.to_str().unwrap()]));

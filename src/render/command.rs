@@ -360,7 +360,7 @@ pub fn plan(args: &RenderArgs) -> Result<Plan> {
     let mut warnings = scene.warnings.clone();
     warnings.extend(scene::validate::emptiness_warnings(
         &scene,
-        aspect,
+        (settings.width, settings.height),
         settings.environment,
     ));
     Ok(Plan {

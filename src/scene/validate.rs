@@ -254,9 +254,10 @@ fn check_environment(environment: &Environment) -> Result<()> {
 /// geometry in the camera's view for an image of `aspect` (width / height).
 pub fn emptiness_warnings(
     scene: &Scene,
-    aspect: f64,
+    (width, height): (u32, u32),
     env_override: Option<Vec3>,
 ) -> Vec<super::Warning> {
+    let aspect = width as f64 / height as f64;
     let empty = |message: String| super::Warning::new(super::WarningKind::RendersEmpty, message);
     let mut warnings = Vec::new();
     let environment_lit = match (env_override, &scene.environment) {
@@ -283,9 +284,33 @@ pub fn emptiness_warnings(
         Some((lo, hi)) if !box_in_view(&scene.camera, aspect, lo, hi) => warnings.push(empty(format!(
             "no geometry is in the camera's view (the scene's bounds {lo} to {hi} are outside it)"
         ))),
-        Some(_) => {}
+        Some((lo, hi)) => {
+            if let Some(pixels) = pixels_spanned(&scene.camera, height, lo, hi)
+                && pixels < MIN_PIXELS_SPANNED.min(height as f64 * 0.5)
+            {
+                warnings.push(empty(format!(
+                    "the scene's geometry spans about {pixels:.2} pixels of the {height}-pixel-high image (bounds {lo} to {hi}): it renders as a speck; check the objects' scale or the camera's distance"
+                )));
+            }
+        }
     }
     warnings
+}
+
+/// Fewer pixels than this across the whole scene (or than half the image's
+/// height, for images a few pixels high) is a speck, not a render.
+const MIN_PIXELS_SPANNED: f64 = 2.0;
+
+/// Roughly how many pixels the bounds' enclosing sphere spans vertically,
+/// seen from the camera; None with the camera inside it.
+fn pixels_spanned(c: &Camera, height: u32, lo: DVec3, hi: DVec3) -> Option<f64> {
+    let radius = (hi - lo).length() * 0.5;
+    let distance = ((lo + hi) * 0.5 - c.position).dot(c.forward.normalize());
+    if distance <= radius {
+        return None;
+    }
+    let tan_v = (c.vfov_degrees.to_radians() * 0.5).tan();
+    Some(radius / distance / tan_v * height as f64)
 }
 
 /// Whether the box may intersect the view frustum: false only when all its
@@ -330,14 +355,14 @@ mod tests {
     fn the_default_scene_passes_and_is_lit_and_in_view() {
         let scene = default_scene();
         check(&scene).unwrap();
-        assert!(emptiness_warnings(&scene, 1.0, None).is_empty());
+        assert!(emptiness_warnings(&scene, (512, 512), None).is_empty());
     }
 
     #[test]
     fn looking_away_from_everything_is_warned_about() {
         let mut scene = default_scene();
         scene.camera.forward = -scene.camera.forward;
-        let w = emptiness_warnings(&scene, 1.0, None);
+        let w = emptiness_warnings(&scene, (512, 512), None);
         assert!(
             w.iter()
                 .any(|w| w.message.contains("no geometry is in the camera's view")),
@@ -346,10 +371,30 @@ mod tests {
         // Looking sideways out of a wide image still sees the box.
         let mut sideways = default_scene();
         sideways.camera.forward = DVec3::new(1.0, 0.0, -0.2);
-        let narrow = emptiness_warnings(&sideways, 0.01, None);
+        let narrow = emptiness_warnings(&sideways, (5, 500), None);
         assert!(
             narrow.iter().any(|w| w.message.contains("view")),
             "{narrow:?}"
+        );
+    }
+
+    #[test]
+    fn a_scene_that_spans_a_pixel_is_warned_about() {
+        let mut scene = default_scene();
+        let speck = |s: &Scene| {
+            emptiness_warnings(s, (512, 512), None)
+                .iter()
+                .any(|w| w.message.contains("renders as a speck"))
+        };
+        assert!(!speck(&scene));
+        // As far off as a student's SCALE of 0.02 on a model already at
+        // 0.01 makes it small: 1/5000 of its size, seen from where it was.
+        let forward = scene.camera.forward.normalize();
+        scene.camera.position -= forward * 3.4 * 5000.0;
+        assert!(
+            speck(&scene),
+            "{:?}",
+            emptiness_warnings(&scene, (512, 512), None)
         );
     }
 
@@ -359,9 +404,9 @@ mod tests {
         for m in &mut scene.materials {
             m.emission = Vec3::ZERO;
         }
-        let w = emptiness_warnings(&scene, 1.0, None);
+        let w = emptiness_warnings(&scene, (512, 512), None);
         assert!(w.iter().any(|w| w.message.contains("no light")), "{w:?}");
-        assert!(emptiness_warnings(&scene, 1.0, Some(Vec3::ONE)).is_empty());
+        assert!(emptiness_warnings(&scene, (512, 512), Some(Vec3::ONE)).is_empty());
     }
 
     #[test]

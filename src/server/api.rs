@@ -374,7 +374,11 @@ pub fn prepare(
         .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("scene"))?;
     let aspect = settings.width as f64 / settings.height as f64;
     let mut warnings = scene.warnings.clone();
-    warnings.extend(validate::emptiness_warnings(&scene, aspect, None));
+    warnings.extend(validate::emptiness_warnings(
+        &scene,
+        (settings.width, settings.height),
+        None,
+    ));
     let unread = files.unread();
     if !unread.is_empty() {
         warnings.push(crate::scene::Warning::new(
