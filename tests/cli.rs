@@ -436,7 +436,7 @@ fn a_time_limited_render_reports_progress_and_writes_what_it_has() {
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     assert_eq!(summary["stopped"], "time limit reached");
     let spp = summary["spp"].as_u64().unwrap();
-    assert!(spp >= 1 && spp < 1_000_000, "{summary}");
+    assert!((1..1_000_000).contains(&spp), "{summary}");
     assert_eq!(image::open(&png).unwrap().width(), 32);
 }
 

@@ -652,3 +652,45 @@ fn cis565_frames_render_the_first_frame_with_a_warning() {
         scene.warnings
     );
 }
+
+/// `--assets-root`: a scene's `../...` reaches files under the root (a
+/// student's repository layout), never above it; without it, the scene's
+/// folder confines them.
+#[test]
+fn an_assets_root_lets_a_scene_reach_up_to_it_and_no_further() {
+    use caustic::scene::load_scene_rooted;
+    let root = tempfile::tempdir().unwrap();
+    let (scenes, meshes) = (root.path().join("hw/scenes"), root.path().join("hw/meshes"));
+    std::fs::create_dir_all(&scenes).unwrap();
+    std::fs::create_dir_all(&meshes).unwrap();
+    std::fs::write(
+        meshes.join("tri.obj"),
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    let object = |file: &str| {
+        format!(
+            r#"{{ "TYPE": "obj", "FILE": "{file}", "MATERIAL": "white", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }}"#
+        )
+    };
+    let path = scenes.join("scene.json");
+    std::fs::write(
+        &path,
+        extended_cis565(&scenes, &object("../meshes/tri.obj")),
+    )
+    .unwrap();
+    let refused = format!("{:#}", load_scene(&path).unwrap_err());
+    assert!(refused.contains("outside the scene's folder"), "{refused}");
+    let (scene, _) = load_scene_rooted(&path, root.path()).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(scene.shapes.len(), 1);
+    // Climbing above the root is refused, as is a scene outside it.
+    std::fs::write(&path, extended_cis565(&scenes, &object("../../../tri.obj"))).unwrap();
+    let escape = format!("{:#}", load_scene_rooted(&path, root.path()).unwrap_err());
+    assert!(escape.contains("outside the assets root"), "{escape}");
+    let elsewhere = tempfile::tempdir().unwrap();
+    let outside = format!(
+        "{:#}",
+        load_scene_rooted(&path, elsewhere.path()).unwrap_err()
+    );
+    assert!(outside.contains("is not inside --assets-root"), "{outside}");
+}

@@ -17,6 +17,11 @@ use std::path::{Path, PathBuf};
 pub struct RenderArgs {
     /// Scene file; the embedded Cornell box when omitted.
     pub scene: Option<PathBuf>,
+    /// A folder above the scene's that the files it names may reach (a
+    /// CIS 565 scene's `../scenes/...`); they may never leave it [the
+    /// scene's own folder].
+    #[arg(long)]
+    pub assets_root: Option<PathBuf>,
     /// One of the file's cameras (glTF), by index or name [the first]; or a
     /// camera as JSON, `{"position", "look_at", "up", "vfov", ...}` (a
     /// server job's `camera`).
@@ -266,10 +271,12 @@ fn parse_rgb(s: &str) -> Result<Vec3, String> {
     Ok(Vec3::from_array(v))
 }
 
-fn load(path: Option<&Path>) -> Result<Scene> {
-    let scene = match path {
-        Some(p) => scene::load_scene(p)?.0,
-        None => {
+fn load(path: Option<&Path>, assets_root: Option<&Path>) -> Result<Scene> {
+    let scene = match (path, assets_root) {
+        (Some(p), Some(root)) => scene::load_scene_rooted(p, root)?.0,
+        (Some(p), None) => scene::load_scene(p)?.0,
+        (None, Some(_)) => bail!("--assets-root applies to a scene file"),
+        (None, None) => {
             scene::load_scene_from_str(DEFAULT_SCENE, Path::new("."))
                 .context("the embedded default scene")?
                 .0
@@ -291,7 +298,7 @@ pub struct Plan {
 /// as a render would, without a GPU.
 pub fn plan(args: &RenderArgs) -> Result<Plan> {
     let load_started = std::time::Instant::now();
-    let mut scene = load(args.scene.as_deref())?;
+    let mut scene = load(args.scene.as_deref(), args.assets_root.as_deref())?;
     let load_ms = load_started.elapsed().as_secs_f64() * 1e3;
     if let Some(camera) = &args.camera {
         scene.select_camera(camera).context("--camera")?;

@@ -37,6 +37,29 @@ impl Assets for Directory {
     }
 }
 
+/// A folder whose files may name others anywhere under a root above it
+/// (`render --assets-root`: a student's `../scenes/...` in the layout of
+/// their repository), refusing paths that climb out of the root.
+pub struct Rooted {
+    pub root: PathBuf,
+    /// The scene's folder relative to the root, with its trailing `/`
+    /// (empty for the root itself).
+    pub folder: String,
+}
+
+impl Assets for Rooted {
+    fn read(&self, name: &str) -> Result<Vec<u8>> {
+        let within = confined_path(&format!("{}{name}", self.folder)).map_err(|_| {
+            anyhow::anyhow!(
+                "`{name}` points outside the assets root {}",
+                self.root.display()
+            )
+        })?;
+        let path = self.root.join(within);
+        std::fs::read(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
+    }
+}
+
 /// Uploaded files by their relative name; nothing else exists. It notes
 /// which were read, so the ones a scene never names can be reported.
 #[derive(Default)]

@@ -1,6 +1,6 @@
 //! Format detection and the one entry point every front end uses.
 
-use super::assets::{Assets, Directory};
+use super::assets::{Assets, Directory, Rooted};
 use super::budget::Budget;
 use super::mesh_scene::{self, MeshFormat};
 use super::{Scene, cis565, gltf, native, validate};
@@ -34,6 +34,43 @@ pub fn load_scene(path: &Path) -> Result<(Scene, SceneFormat)> {
         &bytes,
         extension.as_deref(),
         &Directory(base),
+        &Budget::unlimited(),
+    )
+    .with_context(|| format!("{}", path.display()))
+}
+
+/// As `load_scene`, its files allowed anywhere under `root` (a folder
+/// above the scene's), never outside it.
+pub fn load_scene_rooted(path: &Path, root: &Path) -> Result<(Scene, SceneFormat)> {
+    let root = root
+        .canonicalize()
+        .with_context(|| format!("--assets-root {}", root.display()))?;
+    let folder = path
+        .canonicalize()
+        .with_context(|| format!("cannot read {}", path.display()))?
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let Ok(inside) = folder.strip_prefix(&root) else {
+        bail!(
+            "{} is not inside --assets-root {}",
+            path.display(),
+            root.display()
+        );
+    };
+    let mut folder = inside.to_string_lossy().replace('\\', "/");
+    if !folder.is_empty() {
+        folder.push('/');
+    }
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    load_checked(
+        &bytes,
+        extension.as_deref(),
+        &Rooted { root, folder },
         &Budget::unlimited(),
     )
     .with_context(|| format!("{}", path.display()))

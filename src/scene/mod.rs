@@ -25,7 +25,8 @@ mod warning;
 pub use warning::{Warning, WarningKind};
 
 pub use load::{
-    SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str, load_scene_within,
+    SceneFormat, load_scene, load_scene_from_bytes, load_scene_from_str, load_scene_rooted,
+    load_scene_within,
 };
 
 pub use studio::{Lighting, studio_environment};

@@ -25,7 +25,7 @@ use tokio::sync::SemaphorePermit;
 #[utoipa::path(post, path = "/api/v1/jobs", tag = "jobs",
     request_body(content(
             (upload::JsonSubmission = "application/json", example = json!({"scene": {"camera": {"position": [0, 1, 3.4], "look_at": [0, 1, 0], "vfov": 40}, "materials": {"white": {"type": "diffuse", "albedo": [0.7, 0.7, 0.7]}, "light": {"type": "emissive", "emission": [10, 10, 10]}}, "shapes": [{"type": "sphere", "center": [0, 1, 0], "radius": 0.5, "material": "white"}, {"type": "quad", "corner": [-0.5, 2, -0.5], "edge_u": [1, 0, 0], "edge_v": [0, 0, 1], "material": "light"}]}, "settings": {"width": 256, "height": 256, "spp": 64}})),
-            (upload::MultipartSubmission = "multipart/form-data")),
+            (upload::MultipartSubmission = "multipart/form-data", example = json!({"scene": "(the bytes of model.gltf)", "settings": "{\"width\": 256, \"height\": 256, \"spp\": 64}", "model.bin": "(the bytes of model.bin)", "textures/wood.png": "(the bytes of textures/wood.png)"}))),
         description = "A scene with its settings: JSON, or multipart with the scene as a file part (.json, .gltf, .glb), an optional `settings` JSON part and a .gltf's external files as parts named by their relative URI"),
     responses(
         (status = 201, description = "Job created (Location header)", body = JobInfo),
@@ -372,7 +372,6 @@ pub fn prepare(
     let options = LayoutOptions::for_settings(&settings, DEFAULT_BINDING_BYTES);
     let layout = crate::render::lay_out(&scene, &options)
         .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("scene"))?;
-    let aspect = settings.width as f64 / settings.height as f64;
     let mut warnings = scene.warnings.clone();
     warnings.extend(validate::emptiness_warnings(
         &scene,
