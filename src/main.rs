@@ -78,7 +78,7 @@ struct WorkerArgs {
     unit_seconds: f64,
     /// Seconds a unit may go unacknowledged before it is delivered again
     /// (must match the front end's).
-    #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = 30)]
+    #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = caustic::cluster::ClusterConfig::new("").ack_wait.as_secs())]
     ack_wait_s: u64,
     #[command(flatten)]
     nats: NatsAuthArgs,
@@ -205,6 +205,11 @@ fn bench(adapter: &AdapterChoice, args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// The library's defaults, which the flags' defaults are (one source).
+fn serve_defaults() -> caustic::server::ServeConfig {
+    caustic::server::ServeConfig::default()
+}
+
 #[derive(Args)]
 struct ServeArgs {
     /// Address to listen on.
@@ -214,22 +219,22 @@ struct ServeArgs {
     #[arg(long, env = "CAUSTIC_DATA_DIR")]
     data_dir: Option<PathBuf>,
     /// Largest accepted upload.
-    #[arg(long, env = "CAUSTIC_MAX_UPLOAD_MB", default_value_t = 512)]
+    #[arg(long, env = "CAUSTIC_MAX_UPLOAD_MB", default_value_t = serve_defaults().max_upload_bytes >> 20)]
     max_upload_mb: usize,
     /// Require this bearer token on /api/ routes.
     #[arg(long, env = "CAUSTIC_TOKEN")]
     token: Option<String>,
     /// Largest accepted image width and height.
-    #[arg(long, env = "CAUSTIC_MAX_RESOLUTION", default_value_t = 8192)]
+    #[arg(long, env = "CAUSTIC_MAX_RESOLUTION", default_value_t = serve_defaults().limits.max_width)]
     max_resolution: u32,
     /// Largest accepted samples per pixel.
-    #[arg(long, env = "CAUSTIC_MAX_SPP", default_value_t = 1 << 20)]
+    #[arg(long, env = "CAUSTIC_MAX_SPP", default_value_t = serve_defaults().limits.max_spp)]
     max_spp: u32,
     /// Largest accepted triangle count.
-    #[arg(long, env = "CAUSTIC_MAX_TRIANGLES", default_value_t = 20_000_000)]
+    #[arg(long, env = "CAUSTIC_MAX_TRIANGLES", default_value_t = serve_defaults().limits.max_triangles)]
     max_triangles: usize,
     /// Jobs that render at once, sharing the GPU pass by pass.
-    #[arg(long, env = "CAUSTIC_MAX_RUNNING", default_value_t = 4)]
+    #[arg(long, env = "CAUSTIC_MAX_RUNNING", default_value_t = serve_defaults().max_running)]
     max_running: usize,
     /// Do not start rendering the embedded default scene.
     #[arg(long)]
@@ -248,7 +253,7 @@ struct ServeArgs {
     adapters: Option<String>,
     /// Seconds a cluster unit or report may go unacknowledged before it is
     /// delivered again.
-    #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = 30)]
+    #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = caustic::cluster::ClusterConfig::new("").ack_wait.as_secs())]
     ack_wait_s: u64,
     /// Samples per cluster work unit [default: sized by the job: at most
     /// 4096 units, each at least 64k pixel-samples].
@@ -256,38 +261,38 @@ struct ServeArgs {
     unit_spp: Option<u32>,
     /// Decoded texture memory one scene may use (images at 4 bytes a texel,
     /// environment maps at 12); larger scenes are refused with 413.
-    #[arg(long, env = "CAUSTIC_MAX_TEXTURE_MB", default_value_t = 256)]
+    #[arg(long, env = "CAUSTIC_MAX_TEXTURE_MB", default_value_t = serve_defaults().limits.max_texture_bytes >> 20)]
     max_texture_mb: u64,
     /// Memory the waiting jobs' prepared scenes may hold, in MiB.
-    #[arg(long, env = "CAUSTIC_MAX_QUEUED_MB", default_value_t = 4096)]
+    #[arg(long, env = "CAUSTIC_MAX_QUEUED_MB", default_value_t = serve_defaults().max_queued_bytes >> 20)]
     max_queued_mb: u64,
     /// Uploads parsed at once (their bodies are read first, within
     /// max-parsing uploads' worth of memory).
-    #[arg(long, env = "CAUSTIC_MAX_PARSING", default_value_t = 2)]
+    #[arg(long, env = "CAUSTIC_MAX_PARSING", default_value_t = serve_defaults().max_parsing)]
     max_parsing: usize,
     /// Memory the scenes being parsed may take together, in MiB (estimated
     /// from their bytes: JSON text costs more than binary buffers); a scene
     /// that alone needs more is refused with 413.
-    #[arg(long, env = "CAUSTIC_MAX_PARSE_MB", default_value_t = 4096)]
+    #[arg(long, env = "CAUSTIC_MAX_PARSE_MB", default_value_t = serve_defaults().max_parse_bytes >> 20)]
     max_parse_mb: u64,
     /// Open HTTP connections (capped below the process's descriptor limit).
-    #[arg(long, env = "CAUSTIC_MAX_CONNECTIONS", default_value_t = 1024)]
+    #[arg(long, env = "CAUSTIC_MAX_CONNECTIONS", default_value_t = serve_defaults().max_connections)]
     max_connections: usize,
     /// Open WebSocket viewers.
-    #[arg(long, env = "CAUSTIC_MAX_VIEWERS", default_value_t = 256)]
+    #[arg(long, env = "CAUSTIC_MAX_VIEWERS", default_value_t = serve_defaults().max_viewers)]
     max_viewers: usize,
     /// Seconds a client has to send a request's headers (and that an idle
     /// keep-alive connection stays open).
-    #[arg(long, env = "CAUSTIC_HEADER_TIMEOUT_S", default_value_t = 15)]
+    #[arg(long, env = "CAUSTIC_HEADER_TIMEOUT_S", default_value_t = serve_defaults().header_timeout.as_secs())]
     header_timeout_s: u64,
     /// Seconds a client has to send a request's body.
-    #[arg(long, env = "CAUSTIC_BODY_TIMEOUT_S", default_value_t = 120)]
+    #[arg(long, env = "CAUSTIC_BODY_TIMEOUT_S", default_value_t = serve_defaults().body_timeout.as_secs())]
     body_timeout_s: u64,
     /// Finished jobs kept (the oldest beyond are deleted with their files).
-    #[arg(long, env = "CAUSTIC_KEEP_JOBS", default_value_t = 1000)]
+    #[arg(long, env = "CAUSTIC_KEEP_JOBS", default_value_t = serve_defaults().retention.max_jobs)]
     keep_jobs: usize,
     /// Disk space finished jobs may take, in GiB.
-    #[arg(long, env = "CAUSTIC_KEEP_GB", default_value_t = 20)]
+    #[arg(long, env = "CAUSTIC_KEEP_GB", default_value_t = serve_defaults().retention.max_bytes >> 30)]
     keep_gb: u64,
     /// Days a finished job is kept [forever].
     #[arg(long, env = "CAUSTIC_KEEP_DAYS")]
