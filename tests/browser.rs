@@ -749,7 +749,7 @@ async fn the_viewer_asks_a_guarded_server_for_its_token() {
         .await;
     until(
         &mut browser,
-        "!document.getElementById('token-form').hidden",
+        "document.getElementById('token-form')?.hidden === false",
     )
     .await;
     let said = browser
