@@ -117,7 +117,7 @@ fn bad_input_fails_with_a_message_naming_the_file_and_field() {
         (vec!["render", "--spp", "0"], &["--spp"]),
         (
             vec!["render", "--noise-threshold", "0"],
-            &["--noise-threshold", "0.000001..=1"],
+            &["--noise-threshold", "..=1 (a relMSE)"],
         ),
         (vec!["render", "--min-spp", "4"], &["--noise-threshold"]),
         (

@@ -228,7 +228,10 @@ async fn the_api_holds_to_its_document_under_schemathesis() {
             max_spp: 4,
             ..Limits::default()
         },
-        max_queue: 64,
+        // Room for every job the run submits, so that a worker busy
+        // compiling a new kernel variant never turns its POSTs into 503s
+        // (the stateful phase needs created jobs to follow links from).
+        max_queue: 100_000,
         ..config(&data)
     })
     .await;

@@ -25,10 +25,10 @@ use bytemuck::{Pod, Zeroable};
 pub const DEFAULT_TILE: u32 = 16;
 /// The tile sides offered: a check's workgroup is one tile.
 pub const TILE_SIDES: [u32; 2] = [8, 16];
-/// The range of `noise_threshold`, a relMSE: below the least, no tile
-/// stops before the sample budget; above the most, every tile stops at
-/// `min_spp`.
-pub const MIN_NOISE_THRESHOLD: f32 = 1e-6;
+/// The range of `noise_threshold`, a relMSE: any positive normal f32 (a
+/// threshold no tile reaches renders the uniform image), up to 1, above
+/// which every tile would stop at `min_spp`.
+pub const MIN_NOISE_THRESHOLD: f32 = f32::MIN_POSITIVE;
 pub const MAX_NOISE_THRESHOLD: f32 = 1.0;
 /// `listed` in the shader: pixels and tiles listed, the threshold, a pad.
 const LISTED_BYTES: u64 = 16;

@@ -166,15 +166,18 @@ fn bound_settings(schema: &mut Value, config: &ServeConfig) {
     });
 }
 
-/// A camera's ranges (scene::validate::check_camera); that `look_at`
-/// differs from `position` and `up` from the view direction is the
-/// server's 422 to say.
+/// A camera's ranges (scene::validate::check_camera): `position` inside
+/// the renderable range; `look_at` and `up` only give directions (any
+/// finite numbers), and that they differ from `position` and from the view
+/// direction is the server's 422 to say.
 fn bound_camera(schema: &mut Value) {
     let max = crate::scene::validate::MAX_COORDINATE;
-    let point = json!({"type": "array", "minItems": 3, "maxItems": 3,
-                       "items": {"type": "number", "minimum": -max, "maximum": max}});
-    for key in ["position", "look_at", "up"] {
-        schema["properties"][key] = point.clone();
+    let vector =
+        |item: Value| json!({"type": "array", "minItems": 3, "maxItems": 3, "items": item});
+    schema["properties"]["position"] =
+        vector(json!({"type": "number", "minimum": -max, "maximum": max}));
+    for key in ["look_at", "up"] {
+        schema["properties"][key] = vector(json!({"type": "number"}));
     }
     schema["properties"]["vfov"] =
         json!({"type": "number", "exclusiveMinimum": 0, "exclusiveMaximum": 180});
