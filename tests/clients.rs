@@ -3,29 +3,13 @@
 //! and Schemathesis holding the server to its API document. Renders on
 //! lavapipe in CI.
 
+#[allow(dead_code)]
+#[path = "service/support.rs"]
+mod support;
+
 use caustic::server::{Limits, ServeConfig, Server};
-use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-
-/// One server at a time: each owns a GPU device, and lavapipe shares two cores.
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
-}
-
-async fn start(config: ServeConfig) -> Server {
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    Server::start(config, listener).await.unwrap()
-}
-
-fn config(data: &tempfile::TempDir) -> ServeConfig {
-    ServeConfig {
-        data_dir: data.path().to_path_buf(),
-        oidn: false,
-        ..Default::default()
-    }
-}
+use support::{SERIAL, config, repo, start};
 
 /// `caustic jobs ARGS` against `server`, run off the async runtime.
 async fn jobs(server: &Server, token: Option<&str>, args: &[&str]) -> Output {
@@ -51,7 +35,7 @@ fn text(bytes: &[u8]) -> String {
 async fn the_jobs_command_submits_watches_lists_gets_cancels_and_deletes() {
     let _serial = SERIAL.lock().await;
     let data = tempfile::tempdir().unwrap();
-    let server = start(config(&data)).await;
+    let server = start(config(data.path())).await;
     let out = data.path().join("out.png");
     let cornell = repo("scenes/cornell_box.json");
     let submitted = jobs(
@@ -174,7 +158,7 @@ async fn the_jobs_command_says_when_the_server_wants_its_token() {
     let data = tempfile::tempdir().unwrap();
     let server = start(ServeConfig {
         token: Some("s3cret".into()),
-        ..config(&data)
+        ..config(data.path())
     })
     .await;
     let refused = jobs(&server, None, &["list"]).await;
@@ -193,7 +177,7 @@ async fn the_jobs_command_says_when_the_server_wants_its_token() {
 async fn the_python_client_passes_its_tests() {
     let _serial = SERIAL.lock().await;
     let data = tempfile::tempdir().unwrap();
-    let server = start(config(&data)).await;
+    let server = start(config(data.path())).await;
     let mut command = Command::new("python3");
     command
         .args(["-m", "unittest", "discover", "-v", "-s"])
@@ -232,7 +216,7 @@ async fn the_api_holds_to_its_document_under_schemathesis() {
         // compiling a new kernel variant never turns its POSTs into 503s
         // (the stateful phase needs created jobs to follow links from).
         max_queue: 100_000,
-        ..config(&data)
+        ..config(data.path())
     })
     .await;
     let path = std::env::var("CAUSTIC_SCHEMATHESIS_PATH")

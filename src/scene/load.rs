@@ -24,19 +24,20 @@ const READS: &str = "caustic reads native JSON scenes, CIS 565 JSON scenes, glTF
 /// Loads a scene file, detecting its format from the extension and content.
 /// Errors name the file and the offending element.
 pub fn load_scene(path: &Path) -> Result<(Scene, SceneFormat)> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    load_file(path, &Directory(base))
+}
+
+/// A scene file read, its format told by its extension and content, its
+/// files from `assets`; errors name the file.
+fn load_file(path: &Path, assets: &dyn Assets) -> Result<(Scene, SceneFormat)> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    load_checked(
-        &bytes,
-        extension.as_deref(),
-        &Directory(base),
-        &Budget::unlimited(),
-    )
-    .with_context(|| format!("{}", path.display()))
+    load_checked(&bytes, extension.as_deref(), assets, &Budget::unlimited())
+        .with_context(|| format!("{}", path.display()))
 }
 
 /// As `load_scene`, its files allowed anywhere under `root` (a folder
@@ -62,18 +63,7 @@ pub fn load_scene_rooted(path: &Path, root: &Path) -> Result<(Scene, SceneFormat
     if !folder.is_empty() {
         folder.push('/');
     }
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let extension = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    load_checked(
-        &bytes,
-        extension.as_deref(),
-        &Rooted { root, folder },
-        &Budget::unlimited(),
-    )
-    .with_context(|| format!("{}", path.display()))
+    load_file(path, &Rooted { root, folder })
 }
 
 /// A scene given as text, its files relative to `base_dir`.
