@@ -9,6 +9,7 @@
 
 use caustic::cluster::accumulation::{Accumulation, CODEC, Codec};
 use caustic::cluster::merge::MergedFilm;
+use caustic::cluster::unit::RangeSet;
 use caustic::gpu::{AdapterChoice, GpuContext};
 use caustic::render::{RenderJob, RenderSettings};
 use std::time::Instant;
@@ -40,14 +41,12 @@ fn main() -> anyhow::Result<()> {
     };
     let mut job = RenderJob::new(&ctx, &scene, settings)?;
     let t = Instant::now();
-    job.begin_samples(&ctx, 0, spp)?;
-    while !job.finished() {
-        job.step(&ctx)?;
-    }
+    let (film, _) = job.render_range(&ctx, (0, spp))?;
     let render_s = t.elapsed().as_secs_f64();
+    let ranges = RangeSet::of((0, spp));
     let unit = Accumulation {
-        samples: (0, spp),
-        film: job.snapshot(&ctx)?,
+        ranges: ranges.clone(),
+        film,
     };
     let fastest = |run: &mut dyn FnMut()| {
         (0..3)
@@ -59,11 +58,16 @@ fn main() -> anyhow::Result<()> {
             .fold(f64::INFINITY, f64::min)
     };
     let mut codecs = Vec::new();
-    for codec in [Codec::Deflate, Codec::Zstd(1), Codec::Zstd(3)] {
+    for codec in [
+        Codec::Deflate,
+        Codec::Zstd(1),
+        Codec::Ranges(1),
+        Codec::Ranges(3),
+    ] {
         let bytes = unit.encode_with(codec);
         let encode_s = fastest(&mut || drop(std::hint::black_box(unit.encode_with(codec))));
         let decode_s = fastest(&mut || {
-            let decoded = Accumulation::decode(&bytes, width, height, (0, spp));
+            let decoded = Accumulation::decode(&bytes, width, height, &ranges);
             drop(std::hint::black_box(decoded.expect("decodes")));
         });
         codecs.push(serde_json::json!({
@@ -71,7 +75,7 @@ fn main() -> anyhow::Result<()> {
             "encode_s": encode_s, "decode_and_check_s": decode_s,
         }));
     }
-    let decoded = Accumulation::decode(&unit.encode(), width, height, (0, spp))?;
+    let decoded = Accumulation::decode(&unit.encode(), width, height, &ranges)?;
     let mut film = MergedFilm::new(width, height);
     // The first add also faults the new film's pages in; the second is the
     // steady cost of every later unit.

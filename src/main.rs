@@ -76,6 +76,11 @@ struct WorkerArgs {
     /// Seconds of work to take at once, at this worker's measured speed.
     #[arg(long, default_value_t = 1.0)]
     unit_seconds: f64,
+    /// Seconds of rendering kept in this worker's film before it reports
+    /// unasked (the front end asks sooner while a viewer watches, at
+    /// checkpoints and near a job's end): the most a lost worker costs.
+    #[arg(long, default_value_t = caustic::cluster::REPORT_SECONDS)]
+    report_seconds: f64,
     /// Seconds a unit may go unacknowledged before it is delivered again
     /// (must match the front end's).
     #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = caustic::cluster::ClusterConfig::new("").ack_wait.as_secs())]
@@ -514,6 +519,9 @@ fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
     if !(args.unit_seconds > 0.0 && args.unit_seconds <= 600.0) {
         bail!("--unit-seconds must be in (0, 600]");
     }
+    if !(args.report_seconds > 0.0 && args.report_seconds <= 3600.0) {
+        bail!("--report-seconds must be in (0, 3600]");
+    }
     let name = match args.name {
         Some(n) => n,
         None => {
@@ -529,6 +537,7 @@ fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
         adapter: adapter.clone(),
         name,
         unit_seconds: args.unit_seconds,
+        report_seconds: args.report_seconds,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(caustic::cluster::worker::run(options))

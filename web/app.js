@@ -509,6 +509,10 @@ function showProgress(p) {
   const parts = [];
   if (p.elapsed_ms) parts.push(`elapsed ${seconds(p.elapsed_ms / 1000)}`);
   if (p.integrator) parts.push(`integrator ${p.integrator}`);
+  if (p.workers && p.workers.length) {
+    const rate = p.workers.reduce((sum, w) => sum + w.samples_per_second, 0);
+    parts.push(`${p.workers.length} worker${p.workers.length > 1 ? "s" : ""} at ${(rate / 1e6).toFixed(2)} Msamples/s`);
+  }
   if (p.denoiser) parts.push(`denoiser ${p.denoiser}`);
   if (p.estimated_rel_mse) parts.push(`est. relMSE ${p.estimated_rel_mse.toExponential(2)}`);
   if ($("adapter").dataset.name) parts.push($("adapter").dataset.name);

@@ -35,6 +35,7 @@ config:
                 - "$JS.API.CONSUMER.MSG.NEXT.CAUSTIC_UNITS.workers"
                 - "$JS.ACK.CAUSTIC_UNITS.>"
                 - "caustic.reports.*"
+                - "caustic.claims.*"
                 - "$JS.API.DIRECT.GET.KV_caustic_jobs.>"
                 - "$JS.API.STREAM.MSG.GET.KV_caustic_jobs"
                 - "$JS.API.DIRECT.GET.OBJ_caustic_objects.>"
@@ -47,7 +48,7 @@ config:
                 - "$JS.API.DIRECT.GET.OBJ_caustic_accumulations.>"
                 - "$JS.API.STREAM.MSG.GET.OBJ_caustic_accumulations"
                 - "$JS.API.STREAM.PURGE.OBJ_caustic_accumulations"
-            subscribe: {allow: ["_INBOX.>"]}
+            subscribe: {allow: ["_INBOX.>", "caustic.flush.*"]}
 container:
   env:
     CAUSTIC_NATS_FRONT_END_PASSWORD:

@@ -1,11 +1,12 @@
-//! A work unit's result on the wire: the film's radiance sums, sums of
-//! squares and AOV sums for a range of samples, compressed (each value's
-//! bytes split into planes, then zstd: float images compress several times
-//! better that way) and checked on arrival against what the unit asked for,
-//! so a corrupted, truncated or mismatched one is refused, never merged.
-//! Version 1 (deflate) still decodes, so workers and front ends of both
-//! versions share a cluster during an upgrade.
+//! A worker's film on the wire: the radiance sums, sums of squares and AOV
+//! sums of the sample ranges it holds, compressed (each value's bytes split
+//! into planes, then zstd: float images compress several times better that
+//! way) and checked on arrival against what the report claims, so a
+//! corrupted, truncated or mismatched one is refused, never merged.
+//! Version 3 carries a set of ranges; versions 1 (deflate) and 2 (one range)
+//! still decode, so an older worker's accumulations merge during an upgrade.
 
+use super::unit::RangeSet;
 use crate::film::FilmSnapshot;
 use anyhow::{Context, Result, bail, ensure};
 use flate2::Compression;
@@ -13,27 +14,33 @@ use std::io::{Read, Write};
 
 const MAGIC_DEFLATE: &[u8; 8] = b"CAUSACC1";
 const MAGIC_ZSTD: &[u8; 8] = b"CAUSACC2";
+const MAGIC_RANGES: &[u8; 8] = b"CAUSACC3";
 const HEADER_V1: usize = 8 + 4 * 4 + 32;
 const HEADER_V2: usize = 8 + 4 * 4;
+/// Ranges one accumulation may list (a film holds at most a job's units).
+const MAX_RANGES: usize = 1 << 16;
 
 /// How an accumulation's byte planes are compressed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Codec {
     /// Version 1: deflate at its fastest level.
     Deflate,
-    /// Version 2: zstd at this level.
+    /// Version 2: zstd at this level, one range.
     Zstd(i32),
+    /// Version 3: zstd at this level, a set of ranges.
+    Ranges(i32),
 }
 
 /// What accumulations are written with: docs/benchmarks.md, "The
 /// accumulation codec", measured it against deflate on real films.
-pub const CODEC: Codec = Codec::Zstd(1);
+pub const CODEC: Codec = Codec::Ranges(1);
 
 impl Codec {
     fn magic(self) -> &'static [u8; 8] {
         match self {
             Codec::Deflate => MAGIC_DEFLATE,
             Codec::Zstd(_) => MAGIC_ZSTD,
+            Codec::Ranges(_) => MAGIC_RANGES,
         }
     }
 
@@ -42,16 +49,18 @@ impl Codec {
             Some(Codec::Deflate)
         } else if magic == MAGIC_ZSTD {
             Some(Codec::Zstd(0))
+        } else if magic == MAGIC_RANGES {
+            Some(Codec::Ranges(0))
         } else {
             None
         }
     }
 }
 
-/// The samples [first, end) of every pixel of a `width` x `height` image.
+/// The samples `ranges` of every pixel of a `width` x `height` image.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Accumulation {
-    pub samples: (u32, u32),
+    pub ranges: RangeSet,
     pub film: FilmSnapshot,
 }
 
@@ -60,6 +69,7 @@ impl Accumulation {
         self.encode_with(CODEC)
     }
 
+    /// Versions 1 and 2 hold one range: a set of several needs version 3.
     pub fn encode_with(&self, codec: Codec) -> Vec<u8> {
         let f = &self.film;
         let parts: [&[u8]; 3] = [
@@ -70,11 +80,23 @@ impl Accumulation {
         let raw_len: usize = parts.iter().map(|p| p.len()).sum();
         let mut out = Vec::with_capacity(HEADER_V1 + raw_len / 3);
         out.extend_from_slice(codec.magic());
-        for v in [f.width, f.height, self.samples.0, self.samples.1] {
-            out.extend_from_slice(&v.to_le_bytes());
+        let ranges: Vec<(u32, u32)> = self.ranges.iter().collect();
+        if let Codec::Ranges(_) = codec {
+            for v in [f.width, f.height, ranges.len() as u32] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            for (a, b) in &ranges {
+                out.extend_from_slice(&a.to_le_bytes());
+                out.extend_from_slice(&b.to_le_bytes());
+            }
+        } else {
+            assert_eq!(ranges.len(), 1, "versions 1 and 2 carry one range");
+            for v in [f.width, f.height, ranges[0].0, ranges[0].1] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
         }
-        // Version 1 carries a SHA-256 of the data; version 2 has zstd's own
-        // checksum of it (XXH64), far cheaper, in its frame.
+        // Version 1 carries a SHA-256 of the data; versions 2 and 3 have
+        // zstd's own checksum of it (XXH64), far cheaper, in its frame.
         if codec == Codec::Deflate {
             let mut digest = ring::digest::Context::new(&ring::digest::SHA256);
             for part in parts {
@@ -86,25 +108,45 @@ impl Accumulation {
         out
     }
 
-    /// Decodes `bytes`, which must hold `samples` of a `width` x `height`
+    /// Decodes `bytes`, which must hold `ranges` of a `width` x `height`
     /// image: every pixel's sample count is checked, and every value is finite.
-    pub fn decode(bytes: &[u8], width: u32, height: u32, samples: (u32, u32)) -> Result<Self> {
+    pub fn decode(bytes: &[u8], width: u32, height: u32, ranges: &RangeSet) -> Result<Self> {
         let codec = bytes
             .get(..8)
             .and_then(Codec::of_magic)
-            .filter(|&c| bytes.len() >= header_len(c))
+            .filter(|&c| bytes.len() >= header_len(c, 0))
             .with_context(|| format!("not an accumulation ({} bytes, no header)", bytes.len()))?;
         let word = |i: usize| u32::from_le_bytes(bytes[8 + 4 * i..12 + 4 * i].try_into().unwrap());
-        let (w, h, s0, s1) = (word(0), word(1), word(2), word(3));
+        let (w, h) = (word(0), word(1));
         ensure!(
             (w, h) == (width, height),
             "the accumulation is {w}x{h}, the job {width}x{height}"
         );
+        let (held, data_at) = match codec {
+            Codec::Ranges(_) => {
+                let n = word(2) as usize;
+                ensure!(n <= MAX_RANGES, "the accumulation lists {n} ranges");
+                ensure!(
+                    bytes.len() >= header_len(codec, n),
+                    "the accumulation's list of ranges is truncated"
+                );
+                let mut held = RangeSet::default();
+                for i in 0..n {
+                    let (a, b) = (word(3 + 2 * i), word(4 + 2 * i));
+                    ensure!(
+                        held.insert((a, b)),
+                        "the accumulation's ranges overlap or are empty at [{a}, {b})"
+                    );
+                }
+                (held, header_len(codec, n))
+            }
+            _ => (RangeSet::of((word(2), word(3))), header_len(codec, 1)),
+        };
         ensure!(
-            (s0, s1) == samples,
-            "the accumulation holds samples [{s0}, {s1}), the unit was [{}, {})",
-            samples.0,
-            samples.1
+            held == *ranges,
+            "the accumulation holds samples {}, the report claims {}",
+            held,
+            ranges
         );
         let pixels = width as usize * height as usize;
         let mut sum = vec![[0f32; 4]; pixels];
@@ -116,7 +158,7 @@ impl Accumulation {
                 bytemuck::cast_slice_mut(&mut sum_sq),
                 bytemuck::cast_slice_mut(&mut aov),
             ];
-            unpack_parts(&bytes[header_len(codec)..], 4, codec, &mut outs)
+            unpack_parts(&bytes[data_at..], 4, codec, &mut outs)
                 .context("the accumulation's data")?;
             if codec == Codec::Deflate {
                 let mut digest = ring::digest::Context::new(&ring::digest::SHA256);
@@ -129,12 +171,12 @@ impl Accumulation {
                 );
             }
         }
-        let n = (s1 - s0) as f32;
+        let n = ranges.total() as f32;
         if let Some(i) = sum.iter().position(|s| s[3] != n) {
             bail!(
-                "pixel {i} holds {} samples, the unit {}",
+                "pixel {i} holds {} samples, the report {}",
                 sum[i][3],
-                s1 - s0
+                ranges.total()
             );
         }
         let finite = |values: &[[f32; 4]]| values.iter().flatten().all(|v| v.is_finite());
@@ -142,7 +184,7 @@ impl Accumulation {
             bail!("the accumulation holds non-finite values");
         }
         Ok(Accumulation {
-            samples,
+            ranges: held,
             film: FilmSnapshot {
                 width,
                 height,
@@ -154,12 +196,13 @@ impl Accumulation {
     }
 }
 
-/// Bytes before the compressed data: magic, size, samples, and version 1's
-/// SHA-256.
-fn header_len(codec: Codec) -> usize {
+/// Bytes before the compressed data: magic, size, samples (version 3: a
+/// count and `ranges` pairs), and version 1's SHA-256.
+fn header_len(codec: Codec, ranges: usize) -> usize {
     match codec {
         Codec::Deflate => HEADER_V1,
         Codec::Zstd(_) => HEADER_V2,
+        Codec::Ranges(_) => 8 + 3 * 4 + 8 * ranges,
     }
 }
 
@@ -188,7 +231,7 @@ fn pack_parts(parts: &[&[u8]], width: usize, codec: Codec) -> Vec<u8> {
             encoder.write_all(&planes).expect("writing to a Vec");
             encoder.finish().expect("writing to a Vec")
         }
-        Codec::Zstd(level) => {
+        Codec::Zstd(level) | Codec::Ranges(level) => {
             let mut compressor =
                 zstd::bulk::Compressor::new(level).expect("a zstd level from CODEC");
             compressor
@@ -221,7 +264,7 @@ fn unpack_parts(packed: &[u8], width: usize, codec: Codec, outs: &mut [&mut [u8]
                 .read_to_end(&mut planes)
                 .context("corrupted compressed data")?;
         }
-        Codec::Zstd(_) => {
+        Codec::Zstd(_) | Codec::Ranges(_) => {
             zstd::stream::read::Decoder::new(packed)
                 .context("corrupted compressed data")?
                 .take(expected as u64 + 1)
@@ -251,12 +294,16 @@ fn unpack_parts(packed: &[u8], width: usize, codec: Codec, outs: &mut [&mut [u8]
 mod tests {
     use super::*;
 
-    fn sample(width: u32, height: u32, samples: (u32, u32)) -> Accumulation {
+    fn sample(width: u32, height: u32, ranges: &[(u32, u32)]) -> Accumulation {
         let n = (width * height) as usize;
-        let spp = (samples.1 - samples.0) as f32;
+        let mut set = RangeSet::default();
+        for &r in ranges {
+            assert!(set.insert(r));
+        }
+        let spp = set.total() as f32;
         let value = |i: usize, k: f32| [i as f32 * 0.37 + k, 1.5, k * 0.1, spp];
         Accumulation {
-            samples,
+            ranges: set,
             film: FilmSnapshot {
                 width,
                 height,
@@ -267,12 +314,12 @@ mod tests {
         }
     }
 
-    /// Both versions round-trip exactly: a version 1 accumulation from an
-    /// older worker still merges.
+    /// Every version round-trips exactly: an accumulation from an older
+    /// worker still merges; a set of ranges needs version 3.
     #[test]
     fn round_trips_exactly() {
-        let a = sample(7, 5, (4, 9));
-        for codec in [CODEC, Codec::Deflate, Codec::Zstd(3)] {
+        let a = sample(7, 5, &[(4, 9)]);
+        for codec in [CODEC, Codec::Deflate, Codec::Zstd(3), Codec::Ranges(3)] {
             let bytes = a.encode_with(codec);
             assert_eq!(&bytes[..8], codec.magic());
             assert!(
@@ -281,20 +328,40 @@ mod tests {
                 bytes.len()
             );
             assert_eq!(
-                Accumulation::decode(&bytes, 7, 5, (4, 9)).unwrap(),
+                Accumulation::decode(&bytes, 7, 5, &a.ranges).unwrap(),
                 a,
                 "{codec:?}"
             );
         }
+        let several = sample(7, 5, &[(0, 2), (6, 9), (20, 21)]);
+        let bytes = several.encode();
+        assert_eq!(
+            Accumulation::decode(&bytes, 7, 5, &several.ranges).unwrap(),
+            several
+        );
+        let fewer = RangeSet::of((0, 2));
+        let e = format!(
+            "{:#}",
+            Accumulation::decode(&bytes, 7, 5, &fewer).unwrap_err()
+        );
+        assert!(e.contains("the report claims [0, 2)"), "{e}");
+        // A header that lists more ranges than it carries.
+        let mut cut = bytes.clone();
+        cut[16..20].copy_from_slice(&40_000u32.to_le_bytes());
+        assert!(Accumulation::decode(&cut, 7, 5, &several.ranges).is_err());
     }
 
     /// Every way an accumulation can be wrong is refused with its reason.
     #[test]
     fn refuses_what_the_unit_did_not_ask_for() {
-        let a = sample(7, 5, (4, 9));
+        let a = sample(7, 5, &[(4, 9)]);
         let bytes = a.encode();
-        let err =
-            |b: &[u8], w, h, s| format!("{:#}", Accumulation::decode(b, w, h, s).unwrap_err());
+        let err = |b: &[u8], w, h, s: (u32, u32)| {
+            format!(
+                "{:#}",
+                Accumulation::decode(b, w, h, &RangeSet::of(s)).unwrap_err()
+            )
+        };
         assert!(err(&bytes, 8, 5, (4, 9)).contains("is 7x5, the job 8x5"));
         assert!(err(&bytes, 7, 5, (0, 9)).contains("samples [4, 9)"));
         assert!(err(&bytes[..bytes.len() - 9], 7, 5, (4, 9)).contains("the accumulation's data"));
@@ -305,11 +372,11 @@ mod tests {
         let mut flipped = v1.clone();
         flipped[30] ^= 0x40;
         assert!(err(&flipped, 7, 5, (4, 9)).contains("checksum"));
-        for at in [HEADER_V2 + 6, bytes.len() / 2, bytes.len() - 2] {
+        for at in [header_len(CODEC, 1) + 6, bytes.len() / 2, bytes.len() - 2] {
             let mut flipped = bytes.clone();
             flipped[at] ^= 0x10;
             assert!(
-                Accumulation::decode(&flipped, 7, 5, (4, 9)).is_err(),
+                Accumulation::decode(&flipped, 7, 5, &a.ranges).is_err(),
                 "a flipped bit at byte {at} of {} was taken",
                 bytes.len()
             );
@@ -320,7 +387,9 @@ mod tests {
         assert!(!err(&garbage, 7, 5, (4, 9)).is_empty());
         let mut short = a.clone();
         short.film.sum[3][3] = 4.0;
-        assert!(err(&short.encode(), 7, 5, (4, 9)).contains("pixel 3 holds 4 samples"));
+        assert!(
+            err(&short.encode(), 7, 5, (4, 9)).contains("pixel 3 holds 4 samples, the report 5")
+        );
         let mut nan = a.clone();
         nan.film.aov[1][2] = f32::NAN;
         assert!(err(&nan.encode(), 7, 5, (4, 9)).contains("non-finite"));

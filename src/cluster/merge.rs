@@ -99,7 +99,7 @@ impl MergedFilm {
         }
         let mut out = match CODEC {
             Codec::Deflate => MAGIC_DEFLATE.to_vec(),
-            Codec::Zstd(_) => MAGIC_ZSTD.to_vec(),
+            Codec::Zstd(_) | Codec::Ranges(_) => MAGIC_ZSTD.to_vec(),
         };
         out.extend_from_slice(&self.width.to_le_bytes());
         out.extend_from_slice(&self.height.to_le_bytes());

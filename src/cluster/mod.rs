@@ -29,6 +29,17 @@ const OBJECTS_BUCKET: &str = "caustic_objects";
 /// Workers' accumulations: the only objects a worker may write
 /// (deploy/nats/caustic-permissions.conf).
 const ACCUMULATIONS_BUCKET: &str = "caustic_accumulations";
+/// Core NATS subjects (no stream): workers' claims and the front end's
+/// requests to report (`caustic.flush.<job>`).
+const CLAIMS_SUBJECT: &str = "caustic.claims";
+const FLUSH_SUBJECT: &str = "caustic.flush";
+/// How often a worker says what it claims, and how long a claim stands
+/// without being said again.
+pub const CLAIM_INTERVAL: Duration = Duration::from_secs(1);
+pub const CLAIM_LIFETIME: Duration = Duration::from_secs(4);
+/// Seconds of rendering a worker holds in its film at most before it
+/// reports unasked: the most a worker's death costs (docs/cluster.md).
+pub const REPORT_SECONDS: f64 = 10.0;
 const WORKERS_CONSUMER: &str = "workers";
 const FRONT_END_CONSUMER: &str = "front_end";
 
@@ -295,6 +306,51 @@ impl Cluster {
         Ok(())
     }
 
+    /// Says what this worker holds and renders (core NATS: a lost claim
+    /// only delays).
+    pub async fn publish_claim(&self, claim: &unit::Claim) -> Result<()> {
+        let payload = serde_json::to_vec(claim)?;
+        // A host name may hold dots: the subject's token is the name made
+        // one token; the claim carries the name itself.
+        let token: String = claim
+            .worker
+            .chars()
+            .take(64)
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        let token = if token.is_empty() { "_".into() } else { token };
+        self.client
+            .publish(format!("{CLAIMS_SUBJECT}.{token}"), payload.into())
+            .await
+            .context("publishing a claim")?;
+        Ok(())
+    }
+
+    /// Every worker's claims, as they are said.
+    pub async fn claims(&self) -> Result<async_nats::Subscriber> {
+        Ok(self.client.subscribe(format!("{CLAIMS_SUBJECT}.*")).await?)
+    }
+
+    /// Asks the workers holding samples of `job` to report them now.
+    pub async fn request_reports(&self, job: &str) -> Result<()> {
+        self.client
+            .publish(format!("{FLUSH_SUBJECT}.{job}"), Default::default())
+            .await
+            .context("asking for reports")?;
+        Ok(())
+    }
+
+    /// The front end's requests to report, as job ids.
+    pub async fn report_requests(&self) -> Result<async_nats::Subscriber> {
+        Ok(self.client.subscribe(format!("{FLUSH_SUBJECT}.*")).await?)
+    }
+
     pub async fn record(&self, job: &str) -> Result<Option<JobRecord>> {
         match self.jobs.get(job).await.context("reading a job record")? {
             None => Ok(None),
@@ -394,8 +450,31 @@ pub fn scene_object(digest: &str) -> String {
 
 const ACCUMULATION_PREFIX: &str = "acc/";
 
-pub fn accumulation_object(job: &str, samples: (u32, u32)) -> String {
-    format!("{ACCUMULATION_PREFIX}{job}/{}-{}", samples.0, samples.1)
+/// The object of an accumulation of `ranges`: `acc/JOB/S0-S1` for one
+/// range, and for several their hull, count and a digest of the list.
+pub fn accumulation_object(job: &str, ranges: &unit::RangeSet) -> String {
+    let all: Vec<(u32, u32)> = ranges.iter().collect();
+    match all.as_slice() {
+        [] => format!("{ACCUMULATION_PREFIX}{job}/none"),
+        [(a, b)] => format!("{ACCUMULATION_PREFIX}{job}/{a}-{b}"),
+        [first, .., last] => {
+            let mut digest = ring::digest::Context::new(&ring::digest::SHA256);
+            for (a, b) in &all {
+                digest.update(&a.to_le_bytes());
+                digest.update(&b.to_le_bytes());
+            }
+            let hex: String = digest.finish().as_ref()[..6]
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            format!(
+                "{ACCUMULATION_PREFIX}{job}/{}-{}.{}.{hex}",
+                first.0,
+                last.1,
+                all.len()
+            )
+        }
+    }
 }
 
 /// A stream made earlier with another replica count keeps it (JetStream

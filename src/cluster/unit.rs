@@ -1,6 +1,7 @@
 //! The messages of the cluster: a work unit (a job's scene, settings and a
-//! range of samples), a worker's report of one, the job's record in the
-//! key-value bucket, and the set of sample ranges a job has merged.
+//! range of samples), a worker's report of the ranges its film holds, its
+//! claim on what it holds and renders (said every second), the job's record
+//! in the key-value bucket, and the set of sample ranges a job has merged.
 
 use crate::server::JobSettings;
 use serde::{Deserialize, Serialize};
@@ -42,22 +43,60 @@ impl Unit {
     }
 }
 
-/// A worker's answer to a run of contiguous units of one job.
+/// A worker's answer: the accumulation of every range its film of the job
+/// held, or why units cannot be rendered anywhere.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Report {
     pub job: String,
     pub worker: String,
-    pub samples: (u32, u32),
+    /// The sample ranges reported (older workers sent one as `samples`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ranges: Option<RangeSet>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<(u32, u32)>,
     /// Where the accumulation is in the object store; None with `error`.
     pub object: Option<String>,
     /// Why the units cannot be rendered anywhere (the job fails with it).
     pub error: Option<String>,
-    /// Wall time of the render, and pixel-samples per second it reached.
+    /// Wall time of the renders, and pixel-samples per second they reached.
     pub seconds: f64,
     pub samples_per_second: f64,
     /// Deliveries of the units beyond their first (redeliveries).
     pub redelivered: u32,
+}
+
+impl Report {
+    /// The ranges the report covers, in either form; empty names none.
+    pub fn ranges(&self) -> RangeSet {
+        match (&self.ranges, self.samples) {
+            (Some(r), _) => r.clone(),
+            (None, Some(s)) => RangeSet::of(s),
+            (None, None) => RangeSet::default(),
+        }
+    }
+}
+
+/// What a worker holds and renders, said every second on core NATS
+/// (`caustic.claims.<worker>`), an empty one while it idles: the front end
+/// keeps claimed units off its count of units waiting on the queue, and
+/// publishes again what a worker that has gone quiet claimed, so neither a
+/// report held back nor a lost worker holds a job up. A lost claim only
+/// delays; it never loses work.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Claim {
+    pub worker: String,
+    pub jobs: Vec<JobClaim>,
+    /// The worker's measured pixel-samples per second.
+    pub samples_per_second: f64,
+}
+
+/// The samples of one job a worker's film holds, renders now or is
+/// reporting.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobClaim {
+    pub job: String,
+    pub ranges: RangeSet,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -102,6 +141,35 @@ impl JobRecord {
 pub struct RangeSet(Vec<(u32, u32)>);
 
 impl RangeSet {
+    /// The set of one range ([a, a) is the empty set).
+    pub fn of((a, b): (u32, u32)) -> RangeSet {
+        let mut set = RangeSet::default();
+        set.insert((a, b));
+        set
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
+        self.0.iter().copied()
+    }
+
+    /// Whether any range of `other` overlaps this set.
+    pub fn overlaps_any(&self, other: &RangeSet) -> bool {
+        other.iter().any(|r| self.overlaps(r))
+    }
+
+    /// Adds every range of `other` that does not overlap the set.
+    pub fn extend(&mut self, other: &RangeSet) {
+        for r in other.iter() {
+            for part in self.missing(r) {
+                self.insert(part);
+            }
+        }
+    }
+
     pub fn total(&self) -> u32 {
         self.0.iter().map(|(a, b)| b - a).sum()
     }
@@ -151,6 +219,18 @@ impl RangeSet {
             out.push((at, b));
         }
         out
+    }
+}
+
+impl std::fmt::Display for RangeSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_empty() {
+            return write!(f, "(none)");
+        }
+        for (i, (a, b)) in self.0.iter().enumerate() {
+            write!(f, "{}[{a}, {b})", if i > 0 { " " } else { "" })?;
+        }
+        Ok(())
     }
 }
 

@@ -609,13 +609,10 @@ impl RenderJob {
         Ok(())
     }
 
-    /// Starts over on the samples [first, end) of every pixel, on a cleared
-    /// film: a cluster work unit. The scene, integrator and pass sizes stay.
-    pub fn begin_samples(&mut self, ctx: &GpuContext, first: u32, end: u32) -> Result<()> {
+    /// Goes on with the samples [first, end) of every pixel, adding them to
+    /// the film as it is.
+    fn continue_with_samples(&mut self, first: u32, end: u32) -> Result<()> {
         anyhow::ensure!(first < end, "the sample range [{first}, {end}) is empty");
-        let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        self.film.clear(&mut encoder);
-        ctx.queue.submit([encoder.finish()]);
         self.schedule.spp_done = first;
         self.schedule.rows_done = 0;
         self.schedule.spp_target = end;
@@ -623,20 +620,39 @@ impl RenderJob {
     }
 
     /// Renders samples [first, end) of every pixel on a cleared film (a
-    /// work unit of the cluster or of the device pool) and returns the
-    /// film with the non-finite samples the range dropped.
+    /// work unit of the device pool) and returns the film with the
+    /// non-finite samples the range dropped.
     pub fn render_range(
         &mut self,
         ctx: &GpuContext,
         (first, end): (u32, u32),
     ) -> Result<(FilmSnapshot, u64)> {
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.film.clear(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        let non_finite = self.add_range(ctx, (first, end))?;
+        Ok((self.snapshot(ctx)?, non_finite))
+    }
+
+    /// Renders samples [first, end) of every pixel into the film as it is
+    /// (a cluster worker's film holds many ranges between its reports) and
+    /// returns the non-finite samples the range dropped.
+    pub fn add_range(&mut self, ctx: &GpuContext, (first, end): (u32, u32)) -> Result<u64> {
         let non_finite_before = self.non_finite_samples();
-        self.begin_samples(ctx, first, end)?;
+        self.continue_with_samples(first, end)?;
         while !self.finished() {
             self.step(ctx)?;
         }
-        let non_finite = self.non_finite_samples() - non_finite_before;
-        Ok((self.snapshot(ctx)?, non_finite))
+        Ok(self.non_finite_samples() - non_finite_before)
+    }
+
+    /// The film, read back, and cleared for the ranges that follow.
+    pub fn take_film(&mut self, ctx: &GpuContext) -> Result<FilmSnapshot> {
+        let film = self.snapshot(ctx)?;
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.film.clear(&mut encoder);
+        ctx.queue.submit([encoder.finish()]);
+        Ok(film)
     }
 
     /// The current mean image.

@@ -198,6 +198,7 @@ async fn accept(app: &Arc<App>, ready: Ready) -> Result<Response, ApiError> {
         integrator: None,
         camera: Some(crate::scene::CameraSpec::of(&prepared.scene.camera)),
         camera_moves: 0,
+        workers: Vec::new(),
         convergence: Vec::new(),
         unwritten: None,
         created: unix_seconds(SystemTime::now()),

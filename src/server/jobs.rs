@@ -180,9 +180,20 @@ pub struct JobInfo {
     /// `running` until the files exist).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unwritten: Option<String>,
+    /// A cluster job's workers rendering it now, from their claims.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub workers: Vec<WorkerRate>,
     /// Seconds since the Unix epoch.
     pub created: f64,
     pub settings: JobSettings,
+}
+
+/// A cluster worker and its measured speed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct WorkerRate {
+    pub name: String,
+    /// Pixel-samples per second.
+    pub samples_per_second: f64,
 }
 
 /// What WebSocket viewers watch: state and progress with the newest frame.
@@ -320,6 +331,11 @@ impl Job {
     /// A pixel read: the planes are published for a while.
     pub fn ask_for_planes(&self) {
         *self.planes_asked.lock().unwrap() = Some(Instant::now());
+    }
+
+    /// Whether a viewer watches the job's stream now.
+    pub fn watched(&self) -> bool {
+        self.view.receiver_count() > 0
     }
 
     /// Whether the worker should read the film's planes back with the
@@ -713,6 +729,7 @@ pub(crate) mod tests {
             camera: None,
             camera_moves: 0,
             convergence: Vec::new(),
+            workers: Vec::new(),
             unwritten: None,
             created: 0.0,
             settings: JobSettings::default(),

@@ -26,6 +26,29 @@ impl Source {
         }
     }
 
+    /// Whether a viewer watches: the cluster's workers then report their
+    /// films often enough for its frames.
+    pub fn set_watched(&mut self, watched: bool) {
+        if let Source::Cluster(c) = self {
+            c.set_watched(watched);
+        }
+    }
+
+    /// The cluster's workers rendering the job now.
+    pub fn workers(&self) -> Vec<super::jobs::WorkerRate> {
+        match self {
+            Source::Cluster(c) => c
+                .workers()
+                .into_iter()
+                .map(|(name, samples_per_second)| super::jobs::WorkerRate {
+                    name,
+                    samples_per_second,
+                })
+                .collect(),
+            Source::Local(_) | Source::Spread(_) => Vec::new(),
+        }
+    }
+
     /// One pass here, or the accumulations that arrived from the cluster.
     pub fn step(&mut self, ctx: &GpuContext) -> Result<Progress> {
         match self {

@@ -211,6 +211,7 @@ async fn send_view(
         "camera_moves": info.camera_moves,
         "elapsed_ms": info.elapsed_ms,
         "samples_per_second": info.samples_per_second,
+        "workers": info.workers,
         "integrator": info.integrator,
         "denoiser": info.denoiser,
         "adaptive": info.adaptive,

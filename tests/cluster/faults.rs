@@ -6,6 +6,7 @@ use super::nats::{Nats, Worker};
 use super::support::{SERIAL, small_scene};
 use super::{assert_same_image, coverage, front_end, metric, reference, settings};
 use caustic::cluster::accumulation::Accumulation;
+use caustic::cluster::unit::RangeSet;
 use caustic::film::FilmSnapshot;
 use serde_json::{Value, json};
 use std::time::Duration;
@@ -206,7 +207,7 @@ fn film(width: u32, height: u32, samples: (u32, u32)) -> Accumulation {
     let n = (width * height) as usize;
     let s = [0.5, 0.5, 0.5, (samples.1 - samples.0) as f32];
     Accumulation {
-        samples,
+        ranges: RangeSet::of(samples),
         film: FilmSnapshot {
             width,
             height,
@@ -263,7 +264,8 @@ async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
     let scene = format!("scene/{digest}");
     inject_report_naming(&nats, &id, (10, 12), &scene, None).await;
     inject_report_naming(&nats, &id, (12, 14), &format!("acc/{id}/0-96"), None).await;
-    // A duplicate unit: rendered, and merged once.
+    // A duplicate unit: recognised by the worker holding its samples, or
+    // rendered and merged once (the image check below).
     let unit = json!({"job": id, "digest": record(&nats, &id).await.unwrap()["digest"],
         "settings": job_settings, "samples": [8, 10]});
     let publish = async_nats::jetstream::message::PublishMessage::build()
@@ -288,15 +290,6 @@ async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
     );
     let image = client.exr(&id).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
-    assert!(
-        worker
-            .rendered()
-            .iter()
-            .filter(|r| r.0 <= 8 && 10 <= r.1)
-            .count()
-            >= 2,
-        "the duplicate unit was rendered too"
-    );
     assert_eq!(units_waiting(&nats).await, 0, "every bad unit was dropped");
 
     // Units naming another scene or other settings than the job's record

@@ -171,3 +171,56 @@ async fn one_job_over_three_workers_equals_the_single_process_render() {
     drop((front, workers));
     assert_same_image(&image, &reference(&job_settings).await, 1e-5);
 }
+
+/// A worker's film stays on its GPU across the job's units: with runs of
+/// a fiftieth of a second, reports still come only when the front end asks
+/// (the job's last stretch, a viewer) or the queue runs dry, each holding
+/// many ranges, and the merged image is the single-process render's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_keeps_its_film_across_units_and_reports_it_when_asked() {
+    let _serial = SERIAL.lock().await;
+    let nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let front = front_end(&nats, data.path());
+    let worker = Worker::start_with_args(&nats, "w", logs.path(), &["--unit-seconds", "0.02"]);
+    let client = front.client();
+    let job_settings = settings(48, 40, 240);
+    let started = std::time::Instant::now();
+    let id = client.submit(small_scene(), job_settings.clone()).await;
+    let job = client.wait_for(&id, "done").await;
+    let seconds = started.elapsed().as_secs_f64();
+    assert_eq!(job["spp_done"], 240, "{job}");
+    let runs = worker.rendered().len();
+    let merges = metric(&client, "caustic_cluster_merges_total").await;
+    println!("{runs} runs, {merges} reports merged in {seconds:.1} s");
+    // Asked every 2 s at most in a job's last stretch, plus the queue's
+    // lulls: far fewer than one report a run.
+    assert!(runs >= 20, "{runs} runs: the test needs many");
+    assert!(
+        merges <= seconds / 2.0 + 4.0 && merges < runs as f64 / 4.0,
+        "{merges} reports for {runs} runs in {seconds:.1} s"
+    );
+    // The samples of each report, from the worker's log (`samples=[a, b) ...`).
+    let log = std::fs::read_to_string(&worker.log).unwrap();
+    let reported: Vec<u32> = log
+        .lines()
+        .filter(|l| l.contains("film reported"))
+        .map(|l| {
+            l.split('[')
+                .skip(1)
+                .map(|r| {
+                    let (a, b) = r.split_once(')').unwrap().0.split_once(", ").unwrap();
+                    b.parse::<u32>().unwrap() - a.parse::<u32>().unwrap()
+                })
+                .sum()
+        })
+        .collect();
+    assert_eq!(reported.iter().sum::<u32>(), 240, "{reported:?}");
+    assert!(
+        reported.iter().any(|&spp| spp >= 10 * 2),
+        "a report held ten units or more: {reported:?}"
+    );
+    let image = client.exr(&id).await;
+    drop((front, worker));
+    assert_same_image(&image, &reference(&job_settings).await, 1e-5);
+}

@@ -166,12 +166,17 @@ impl Worker {
 
     /// `start` with the consumers' ack wait in seconds.
     pub fn start_with(nats: &Nats, name: &str, logs: &Path, ack_wait_s: u32) -> Worker {
-        Self::launch(nats, name, logs, ack_wait_s, None)
+        Self::launch(nats, name, logs, ack_wait_s, None, &[])
+    }
+
+    /// `start` with more arguments of `caustic worker`.
+    pub fn start_with_args(nats: &Nats, name: &str, logs: &Path, args: &[&str]) -> Worker {
+        Self::launch(nats, name, logs, 3, None, args)
     }
 
     /// `start` as `user` (user, password): the password from the environment.
     pub fn start_as(nats: &Nats, name: &str, logs: &Path, user: (&str, &str)) -> Worker {
-        Self::launch(nats, name, logs, 3, Some(user))
+        Self::launch(nats, name, logs, 3, Some(user), &[])
     }
 
     fn launch(
@@ -180,6 +185,7 @@ impl Worker {
         logs: &Path,
         ack_wait_s: u32,
         user: Option<(&str, &str)>,
+        args: &[&str],
     ) -> Worker {
         let log = logs.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).unwrap();
@@ -192,6 +198,7 @@ impl Worker {
         let child = command
             .args(["--adapter", "cpu", "worker", "--cluster", &nats.url()])
             .args(["--name", name, "--ack-wait-s", &ack_wait_s.to_string()])
+            .args(args)
             .env("RUST_LOG", "caustic=info")
             .stdout(Stdio::null())
             .stderr(Stdio::from(file))

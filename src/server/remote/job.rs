@@ -1,12 +1,14 @@
 //! One cluster job on the front end: merging its accumulations by sample
-//! range, keeping a window of its units on the queue, committing its film
-//! and record, and what it leaves behind when it ends.
+//! range, keeping a window of its units on the queue, asking the workers
+//! for their films when something needs them (a viewer, a checkpoint, the
+//! job's end), committing its film and record, and what it leaves behind
+//! when it ends.
 
 use super::{Arrival, Delivery, MAX_UNITS, MIN_UNIT_WORK, Remote, Route};
 use crate::cluster::accumulation::Accumulation;
-use crate::cluster::checkpoint_object;
 use crate::cluster::merge::MergedFilm;
 use crate::cluster::unit::{JobRecord, RangeSet, RecordState, Unit};
+use crate::cluster::{REPORT_SECONDS, checkpoint_object};
 use crate::render::{Progress, RenderSettings, Resume};
 use crate::server::JobSettings;
 use anyhow::{Context, Result};
@@ -82,7 +84,22 @@ pub struct ClusterRender {
     /// Mean time between merges (an exponential average), in seconds.
     merge_interval: Option<f64>,
     tail_reissued: bool,
+    /// Whether a viewer watches: the workers are asked for their films
+    /// every WATCHED_REPORTS.
+    watched: bool,
+    /// When the workers were last asked for their films.
+    last_request: Option<Instant>,
+    /// When a time limit asked the job to stop: it ends with what the
+    /// workers report within STOP_GRACE.
+    stop_asked: Option<Instant>,
 }
+
+/// How often the workers are asked for their films while a viewer watches.
+const WATCHED_REPORTS: Duration = Duration::from_millis(1500);
+/// The least time between two requests for films.
+const REQUEST_SPACING: Duration = Duration::from_secs(1);
+/// How long a stopped job waits for the films its workers hold.
+const STOP_GRACE: Duration = Duration::from_secs(2);
 
 impl ClusterRender {
     /// Starts a job on the cluster, or goes on with it where its record
@@ -154,6 +171,9 @@ impl ClusterRender {
             last_merge: Instant::now(),
             merge_interval: None,
             tail_reissued: false,
+            watched: false,
+            last_request: None,
+            stop_asked: None,
         };
         let mut render = render;
         render.top_up();
@@ -172,6 +192,17 @@ impl ClusterRender {
         open
     }
 
+    /// Units published that no worker has claimed nor reported: those on
+    /// the queue (or on their way to a worker).
+    fn waiting(&self) -> usize {
+        let claimed = self.remote.claims.lock().unwrap().claimed(&self.record.job);
+        self.record
+            .units()
+            .take_while(|u| u.0 < self.published)
+            .filter(|&u| !self.merged.covers(u) && !claimed.covers(u))
+            .count()
+    }
+
     /// Units a job keeps on the queue: about two seconds of the workers'
     /// measured speed (at least two a worker), so that jobs share the
     /// workers in turn instead of one job's units queueing before another's,
@@ -187,7 +218,8 @@ impl ClusterRender {
 
     /// Publishes the next units while fewer than a window are out.
     fn top_up(&mut self) {
-        let open = self.count_in_flight();
+        self.count_in_flight();
+        let open = self.waiting();
         let window = self.window();
         if open >= window || self.published >= self.record.spp || self.finished() {
             return;
@@ -227,7 +259,7 @@ impl ClusterRender {
                 if let Err(e) = result {
                     tracing::warn!(job = %template.job, "publishing a unit: {e:#}; retrying");
                     tokio::time::sleep(Duration::from_millis(500)).await;
-                    let _ = requeue.send(Delivery::Again(samples));
+                    let _ = requeue.send(Delivery::Again(RangeSet::of(samples)));
                 }
             }
         });
@@ -316,12 +348,17 @@ impl ClusterRender {
                     } = *arrival;
                     self.merge(accumulation, message, object)
                 }
-                Delivery::Again(samples) => self.publish_again(samples),
+                Delivery::Again(ranges) => ranges.iter().for_each(|r| self.publish_again(r)),
                 Delivery::Fail(why) => anyhow::bail!(why),
             }
         }
+        self.publish_lost();
         self.top_up();
         self.reissue_tail();
+        self.ask_for_films();
+        if self.stop_asked.is_some_and(|t| t.elapsed() >= STOP_GRACE) {
+            self.target = self.merged.total().max(1).min(self.target);
+        }
         let due = self.last_commit.elapsed() >= self.remote.cluster.config.ack_wait / 3;
         if self.finished() || (due && !self.uncommitted.is_empty()) {
             self.commit(self.finished());
@@ -330,18 +367,15 @@ impl ClusterRender {
     }
 
     fn merge(&mut self, accumulation: Accumulation, message: Message, object: String) {
-        let samples = accumulation.samples;
+        let ranges = accumulation.ranges.clone();
         let job = self.record.job.clone();
-        if self.merged.overlaps(samples) {
-            // A unit rendered twice (a redelivery after its report was sent):
-            // merged once, by sample range.
-            let again = self.merged.missing(samples);
-            tracing::info!(
-                job,
-                s0 = samples.0,
-                s1 = samples.1,
-                "a duplicate accumulation: not merged"
-            );
+        if self.merged.overlaps_any(&ranges) {
+            // Samples rendered twice (a worker's claims published again
+            // after it went quiet, or a redelivery): merged once, by sample
+            // range; what the film held beyond them is rendered again.
+            let again: Vec<(u32, u32)> =
+                ranges.iter().flat_map(|r| self.merged.missing(r)).collect();
+            tracing::info!(job, samples = %ranges, "a duplicate accumulation: not merged");
             let cluster = self.remote.cluster.clone();
             self.remote.runtime.spawn(async move {
                 cluster.delete_object(&object).await;
@@ -354,7 +388,7 @@ impl ClusterRender {
         }
         let t = Instant::now();
         self.film.add(&accumulation.film);
-        self.merged.insert(samples);
+        self.merged.extend(&ranges);
         let metrics = &self.remote.metrics;
         metrics.merges.fetch_add(1, Ordering::Relaxed);
         metrics
@@ -385,11 +419,15 @@ impl ClusterRender {
         if self.last_merge.elapsed() < patience {
             return;
         }
+        let claimed = self.remote.claims.lock().unwrap().claimed(&self.record.job);
         let open: Vec<(u32, u32)> = self
             .record
             .units()
-            .filter(|&u| !self.merged.covers(u))
+            .filter(|&u| !self.merged.covers(u) && !claimed.covers(u))
             .collect();
+        if open.is_empty() {
+            return;
+        }
         tracing::info!(job = %self.record.job, units = open.len(), "the job's last units are late: published again");
         self.remote
             .metrics
@@ -399,6 +437,90 @@ impl ClusterRender {
             self.publish_again(unit);
         }
         self.tail_reissued = true;
+    }
+
+    /// What workers that went quiet claimed and nobody reported is
+    /// published again now (their units come back from JetStream only
+    /// after the ack wait; a copy rendered twice is merged once).
+    fn publish_lost(&mut self) {
+        let lost = self
+            .remote
+            .claims
+            .lock()
+            .unwrap()
+            .take_lost(&self.record.job);
+        let Some(lost) = lost else { return };
+        let again: Vec<(u32, u32)> = lost.iter().flat_map(|r| self.merged.missing(r)).collect();
+        if again.is_empty() {
+            return;
+        }
+        tracing::info!(job = %self.record.job, samples = %lost, "a worker went quiet holding samples: published again");
+        self.remote
+            .metrics
+            .reissued
+            .fetch_add(again.len() as u64, Ordering::Relaxed);
+        for part in again {
+            self.publish_again(part);
+        }
+    }
+
+    /// Asks the workers for the films they hold when something needs
+    /// them: a viewer (every WATCHED_REPORTS), a checkpoint within what
+    /// they claim, a time limit, and the job's last stretch (every quarter
+    /// of the time left, so a lost worker costs less as the end nears).
+    fn ask_for_films(&mut self) {
+        let since = self.last_request.map(|t| t.elapsed());
+        if since.is_some_and(|s| s < REQUEST_SPACING) || self.finished() {
+            return;
+        }
+        let merged = self.merged.total();
+        let claimed = self.remote.claims.lock().unwrap().claimed(&self.record.job);
+        let checkpoint = self
+            .next_checkpoint(merged)
+            .is_some_and(|c| merged + claimed.total() >= c);
+        let speed: f64 = self.remote.metrics.workers.lock().unwrap().values().sum();
+        let pixels = self.settings.width as f64 * self.settings.height as f64;
+        let left = (self.target.saturating_sub(merged)) as f64 * pixels / speed.max(1.0);
+        let end_cadence = Duration::from_secs_f64((left / 4.0).max(1.0));
+        let due = (self.watched && since.is_none_or(|s| s >= WATCHED_REPORTS))
+            || (checkpoint && !claimed.is_empty())
+            || self.stop_asked.is_some()
+            || (left < 4.0 * REPORT_SECONDS
+                && !claimed.is_empty()
+                && since.is_none_or(|s| s >= end_cadence));
+        if !due {
+            return;
+        }
+        self.last_request = Some(Instant::now());
+        let (cluster, job) = (self.remote.cluster.clone(), self.record.job.clone());
+        self.remote.runtime.spawn(async move {
+            if let Err(e) = cluster.request_reports(&job).await {
+                tracing::debug!(job, "{e:#}");
+            }
+        });
+    }
+
+    /// The first sample count past `merged` the job denoises at (the
+    /// render thread's checkpoints: the settings' list, else 1, 4, 16, ...).
+    fn next_checkpoint(&self, merged: u32) -> Option<u32> {
+        match &self.record.settings.checkpoints {
+            Some(list) => list.iter().copied().filter(|&c| c > merged).min(),
+            None => std::iter::successors(Some(1u32), |c| c.checked_mul(4)).find(|&c| c > merged),
+        }
+    }
+
+    /// Whether a viewer watches the job (set by the render thread).
+    pub fn set_watched(&mut self, watched: bool) {
+        self.watched = watched;
+    }
+
+    /// The workers rendering the job, with their pixel-samples per second.
+    pub fn workers(&self) -> Vec<(String, f64)> {
+        self.remote
+            .claims
+            .lock()
+            .unwrap()
+            .workers_on(&self.record.job)
     }
 
     fn publish_again(&self, samples: (u32, u32)) {
@@ -501,9 +623,13 @@ impl ClusterRender {
         }
     }
 
-    /// Ends the job at the samples merged so far (a time limit).
+    /// Ends the job at the samples merged once the workers have reported
+    /// what they hold (a time limit): within STOP_GRACE.
     pub fn stop_early(&mut self) {
-        self.target = self.merged.total().max(1).min(self.target);
+        if self.stop_asked.is_none() {
+            self.stop_asked = Some(Instant::now());
+            self.last_request = None;
+        }
     }
 
     /// The job was cancelled or failed: workers drop its units from now on.

@@ -2,14 +2,15 @@
 //! render is a `ClusterRender` in place of a `RenderJob`: the render thread
 //! steps it like any job (publishing frames, denoising, saving), but its
 //! samples come from workers. `Remote` routes the workers' reports to the
-//! jobs; a job merges each accumulation once (by sample range) and commits
-//! its film to the object store and its merged ranges to the job's record
-//! before the reports are acknowledged, so a restart of any process loses
-//! no finished unit and renders none twice.
+//! jobs and keeps what the workers claim (claims.rs); a job merges each
+//! accumulation once (by sample range) and commits its film to the object
+//! store and its merged ranges to the job's record before the reports are
+//! acknowledged, so a restart of any process loses no finished unit and
+//! renders none twice.
 
 use super::jobs::Registry;
 use crate::cluster::accumulation::Accumulation;
-use crate::cluster::unit::Report;
+use crate::cluster::unit::{RangeSet, Report};
 use crate::cluster::{Cluster, accumulation_object, scene_object};
 use crate::scene::assets::Uploads;
 use anyhow::Result;
@@ -40,7 +41,7 @@ struct Arrival {
 enum Delivery {
     Merge(Box<Arrival>),
     /// Samples whose accumulation was refused: render them again.
-    Again((u32, u32)),
+    Again(RangeSet),
     Fail(String),
 }
 
@@ -50,7 +51,7 @@ struct Route {
     in_flight: Arc<AtomicUsize>,
     width: u32,
     height: u32,
-    refusals: HashMap<(u32, u32), u32>,
+    refusals: HashMap<String, u32>,
 }
 
 /// What /metrics shows of the cluster.
@@ -75,6 +76,7 @@ pub struct Remote {
     pub cluster: Cluster,
     runtime: tokio::runtime::Handle,
     routes: Mutex<HashMap<String, Route>>,
+    claims: Mutex<claims::Claims>,
     pub metrics: ClusterMetrics,
 }
 
@@ -84,6 +86,7 @@ impl Remote {
             cluster,
             runtime: tokio::runtime::Handle::current(),
             routes: Mutex::new(HashMap::new()),
+            claims: Mutex::new(claims::Claims::default()),
             metrics: ClusterMetrics::default(),
         })
     }
@@ -106,8 +109,13 @@ impl Remote {
         Ok(digest)
     }
 
-    /// Hands the workers' reports to their jobs until the process ends.
+    /// Hands the workers' reports to their jobs, and keeps their claims,
+    /// until the process ends.
     pub async fn route_reports(self: Arc<Self>, registry: Arc<Registry>) {
+        tokio::join!(self.clone().route_claims(), self.reports(registry));
+    }
+
+    async fn reports(self: Arc<Self>, registry: Arc<Registry>) {
         loop {
             let consumer = match self.cluster.report_consumer().await {
                 Ok(c) => c,
@@ -156,8 +164,9 @@ impl Remote {
         // The front end touches only the object of the job and range the
         // report is for: a report naming any other (a scene bundle, another
         // job's film) is dropped before anything reads or deletes it.
+        let ranges = report.ranges();
         if let Some(object) = &report.object
-            && *object != accumulation_object(&report.job, report.samples)
+            && (ranges.is_empty() || *object != accumulation_object(&report.job, &ranges))
         {
             self.metrics.mismatched.fetch_add(1, Ordering::Relaxed);
             tracing::error!(job = %report.job, worker = %report.worker, %object, "dropping a report whose object is not its range's accumulation");
@@ -198,8 +207,8 @@ impl Remote {
         };
         if let Some(why) = report.error {
             let _ = tx.send(Delivery::Fail(format!(
-                "worker {} cannot render samples [{}, {}): {why}",
-                report.worker, report.samples.0, report.samples.1
+                "worker {} cannot render samples {ranges}: {why}",
+                report.worker
             )));
             let _ = message.ack().await;
             return;
@@ -211,10 +220,10 @@ impl Remote {
                     self.metrics
                         .accumulation_bytes
                         .fetch_add(bytes.len() as u64, Ordering::Relaxed);
-                    let samples = report.samples;
+                    let claimed = ranges.clone();
                     let t = Instant::now();
                     let decoded = tokio::task::spawn_blocking(move || {
-                        Accumulation::decode(&bytes, width, height, samples)
+                        Accumulation::decode(&bytes, width, height, &claimed)
                     })
                     .await
                     .expect("decoding does not panic");
@@ -246,22 +255,21 @@ impl Remote {
             }
             Err(e) => {
                 self.metrics.refused.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(job = %report.job, worker = %report.worker, s0 = report.samples.0, s1 = report.samples.1, "refusing an accumulation: {e:#}");
+                tracing::error!(job = %report.job, worker = %report.worker, samples = %ranges, "refusing an accumulation: {e:#}");
                 let refusals = {
                     let mut routes = self.routes.lock().unwrap();
                     routes.get_mut(&report.job).map_or(0, |r| {
-                        let n = r.refusals.entry(report.samples).or_default();
+                        let n = r.refusals.entry(ranges.to_string()).or_default();
                         *n += 1;
                         *n
                     })
                 };
                 let _ = tx.send(if refusals >= MAX_REFUSALS {
                     Delivery::Fail(format!(
-                        "the accumulation of samples [{}, {}) was refused {refusals} times, last: {e:#}",
-                        report.samples.0, report.samples.1
+                        "the accumulation of samples {ranges} was refused {refusals} times, last: {e:#}"
                     ))
                 } else {
-                    Delivery::Again(report.samples)
+                    Delivery::Again(ranges)
                 });
                 if let Some(object) = &report.object {
                     self.cluster.delete_object(object).await;
@@ -272,6 +280,7 @@ impl Remote {
     }
 }
 
+mod claims;
 mod job;
 
 pub use job::{ClusterRender, Leftovers};

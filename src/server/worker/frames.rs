@@ -10,6 +10,7 @@ use std::time::Instant;
 
 pub(super) fn update_progress(active: &Active) {
     let p = active.render.progress();
+    let workers = active.render.workers();
     active.job.update(
         |i| {
             set_progress(
@@ -17,7 +18,8 @@ pub(super) fn update_progress(active: &Active) {
                 &p,
                 active.render.settings().width,
                 active.render.settings().height,
-            )
+            );
+            i.workers = workers;
         },
         None,
     );
@@ -113,8 +115,13 @@ pub(super) fn publish(ctx: &GpuContext, active: &mut Active) -> anyhow::Result<(
     if let Some(tiles) = active.render.active_tiles() {
         active.job.publish_active_tiles(tiles);
     }
-    active
-        .job
-        .update(|i| set_progress(i, &progress, w, h), Some(frame));
+    let workers = active.render.workers();
+    active.job.update(
+        |i| {
+            set_progress(i, &progress, w, h);
+            i.workers = workers;
+        },
+        Some(frame),
+    );
     Ok(())
 }

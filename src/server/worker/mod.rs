@@ -391,6 +391,7 @@ impl Worker {
             active.first_view_frame = Some(asked);
         }
         let before = active.render.progress();
+        active.render.set_watched(active.job.watched());
         let progress = active.render.step(&self.ctx)?;
         let pixels = active.render.settings().width as u64 * active.render.settings().height as u64;
         let new_samples = (progress.spp_done - before.spp_done) as u64 * pixels;
