@@ -81,6 +81,14 @@ struct WorkerArgs {
     /// checkpoints and near a job's end): the most a lost worker costs.
     #[arg(long, default_value_t = caustic::cluster::REPORT_SECONDS)]
     report_seconds: f64,
+    /// Run this many workers on simulated GPUs instead of one on the
+    /// adapter (the fleet simulator: docs/cluster.md); the adapter renders
+    /// one sample of each job, replayed as every film's data.
+    #[arg(long, requires = "simulate_rate")]
+    simulate: Option<usize>,
+    /// Pixel-samples per second of each simulated GPU.
+    #[arg(long, requires = "simulate")]
+    simulate_rate: Option<f64>,
     /// Seconds a unit may go unacknowledged before it is delivered again
     /// (must match the front end's).
     #[arg(long, env = "CAUSTIC_ACK_WAIT_S", default_value_t = caustic::cluster::ClusterConfig::new("").ack_wait.as_secs())]
@@ -522,6 +530,18 @@ fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
     if !(args.report_seconds > 0.0 && args.report_seconds <= 3600.0) {
         bail!("--report-seconds must be in (0, 3600]");
     }
+    let simulate = match (args.simulate, args.simulate_rate) {
+        (Some(workers), Some(rate)) => {
+            if !(1..=4096).contains(&workers) {
+                bail!("--simulate must be 1 to 4096 workers");
+            }
+            if !(rate.is_finite() && rate >= 1.0) {
+                bail!("--simulate-rate must be at least 1 pixel-sample per second");
+            }
+            Some(caustic::cluster::worker::Simulation { workers, rate })
+        }
+        _ => None,
+    };
     let name = match args.name {
         Some(n) => n,
         None => {
@@ -538,6 +558,7 @@ fn worker(adapter: &AdapterChoice, args: WorkerArgs) -> Result<()> {
         name,
         unit_seconds: args.unit_seconds,
         report_seconds: args.report_seconds,
+        simulate,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(caustic::cluster::worker::run(options))

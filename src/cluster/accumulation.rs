@@ -69,6 +69,34 @@ impl Accumulation {
         self.encode_with(CODEC)
     }
 
+    /// The compressed data of `film` as `encode` writes it after the
+    /// header: the fleet simulator compresses a replayed film once.
+    pub fn encode_body(film: &FilmSnapshot) -> Vec<u8> {
+        let parts: [&[u8]; 3] = [
+            bytemuck::cast_slice(&film.sum),
+            bytemuck::cast_slice(&film.sum_sq),
+            bytemuck::cast_slice(&film.aov),
+        ];
+        pack_parts(&parts, 4, CODEC)
+    }
+
+    /// `encode` of an accumulation of `ranges` whose data `encode_body`
+    /// compressed before.
+    pub fn encode_with_body(width: u32, height: u32, ranges: &RangeSet, body: &[u8]) -> Vec<u8> {
+        let all: Vec<(u32, u32)> = ranges.iter().collect();
+        let mut out = Vec::with_capacity(header_len(CODEC, all.len()) + body.len());
+        out.extend_from_slice(CODEC.magic());
+        for v in [width, height, all.len() as u32] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        for (a, b) in &all {
+            out.extend_from_slice(&a.to_le_bytes());
+            out.extend_from_slice(&b.to_le_bytes());
+        }
+        out.extend_from_slice(body);
+        out
+    }
+
     /// Versions 1 and 2 hold one range: a set of several needs version 3.
     pub fn encode_with(&self, codec: Codec) -> Vec<u8> {
         let f = &self.film;
@@ -335,6 +363,16 @@ mod tests {
         }
         let several = sample(7, 5, &[(0, 2), (6, 9), (20, 21)]);
         let bytes = several.encode();
+        assert_eq!(
+            Accumulation::encode_with_body(
+                7,
+                5,
+                &several.ranges,
+                &Accumulation::encode_body(&several.film)
+            ),
+            bytes,
+            "a replayed body is the same accumulation"
+        );
         assert_eq!(
             Accumulation::decode(&bytes, 7, 5, &several.ranges).unwrap(),
             several

@@ -80,10 +80,24 @@ impl MergedFilm {
     }
 
     pub fn mean(&self) -> Image {
-        let pixels = self
-            .sum
-            .iter()
-            .map(|s| {
+        self.mean_with(&[])
+    }
+
+    /// The image of this film and `more` films of its size added (a
+    /// viewer's frame of films not yet merged).
+    pub fn mean_with(&self, more: &[&FilmSnapshot]) -> Image {
+        assert!(
+            more.iter()
+                .all(|f| (f.width, f.height) == (self.width, self.height))
+        );
+        let pixels = (0..self.sum.len())
+            .map(|i| {
+                let mut s = self.sum[i];
+                for film in more {
+                    for (c, v) in s.iter_mut().zip(film.sum[i]) {
+                        *c += f64::from(v);
+                    }
+                }
                 let n = s[3].max(1.0);
                 [(s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32]
             })

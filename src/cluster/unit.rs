@@ -220,6 +220,22 @@ impl RangeSet {
         }
         out
     }
+
+    /// The set less every range of `other`.
+    pub fn without(&self, other: &RangeSet) -> RangeSet {
+        let mut out = RangeSet::default();
+        for r in self.iter() {
+            for part in other.missing(r) {
+                out.insert(part);
+            }
+        }
+        out
+    }
+
+    /// Whether the set is exactly [0, end) for some end (true when empty).
+    pub fn is_prefix(&self) -> bool {
+        matches!(self.0.as_slice(), [] | [(0, _)])
+    }
 }
 
 impl std::fmt::Display for RangeSet {
@@ -253,6 +269,23 @@ mod tests {
         assert_eq!(s.missing((0, 14)), vec![(8, 10), (12, 14)]);
         assert_eq!(s.missing((9, 11)), vec![(9, 10)]);
         assert!(s.missing((0, 8)).is_empty());
+    }
+
+    #[test]
+    fn a_set_less_another_and_prefixes() {
+        let mut s = RangeSet::of((0, 10));
+        s.insert((12, 20));
+        let mut cut = RangeSet::of((2, 4));
+        cut.insert((9, 14));
+        let left = s.without(&cut);
+        assert_eq!(left.iter().collect::<Vec<_>>(), [(0, 2), (4, 9), (14, 20)]);
+        assert_eq!(left.total(), 13);
+        assert!(RangeSet::default().is_prefix());
+        assert!(RangeSet::of((0, 5)).is_prefix());
+        assert!(!RangeSet::of((1, 5)).is_prefix());
+        assert!(!s.is_prefix(), "a gap at [10, 12)");
+        s.insert((10, 12));
+        assert!(s.is_prefix());
     }
 
     #[test]

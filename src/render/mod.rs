@@ -74,6 +74,17 @@ pub struct RenderStats {
     pub adaptive: Option<AdaptiveStats>,
 }
 
+/// The first sample count past `spp` at which a job is denoised and
+/// saved: its settings' `checkpoints`, else 1, 4, 16, ... (the rule of the
+/// render thread's `Checkpoints`, which sources that render elsewhere plan
+/// their reports by).
+pub fn checkpoint_after(list: Option<&[u32]>, spp: u32) -> Option<u32> {
+    match list {
+        Some(list) => list.iter().copied().filter(|&c| c > spp).min(),
+        None => std::iter::successors(Some(1u32), |c| c.checked_mul(4)).find(|&c| c > spp),
+    }
+}
+
 /// Where a job stands, enough to go on after a restart: the film's
 /// accumulation and the schedule's place (whole sample rounds done, rows of
 /// the next). The sampler is indexed by (pixel, sample index, seed), so the

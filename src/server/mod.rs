@@ -539,6 +539,7 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
                 "adapter": d.name,
                 "lost": d.lost.load(Ordering::SeqCst),
                 "units": d.units.load(Ordering::Relaxed),
+                "films_read": d.films_read.load(Ordering::Relaxed),
                 "samples": d.samples.load(Ordering::Relaxed),
                 "samples_per_second": d.samples_per_second(),
             })
@@ -566,7 +567,7 @@ fn write_device_metrics(status: &SessionStatus, out: &mut String) {
         return;
     }
     type Figure = fn(&devices::DeviceStatus) -> f64;
-    let figures: [(&str, &str, &str, Figure); 4] = [
+    let figures: [(&str, &str, &str, Figure); 5] = [
         (
             "caustic_adapter_samples_total",
             "counter",
@@ -578,6 +579,12 @@ fn write_device_metrics(status: &SessionStatus, out: &mut String) {
             "counter",
             "Work units an adapter of the device pool rendered.",
             |d| d.units.load(Ordering::Relaxed) as f64,
+        ),
+        (
+            "caustic_adapter_films_read_total",
+            "counter",
+            "Films an adapter read back (a segment's end or a viewer's copy).",
+            |d| d.films_read.load(Ordering::Relaxed) as f64,
         ),
         (
             "caustic_adapter_samples_per_second",

@@ -26,27 +26,30 @@ impl Source {
         }
     }
 
-    /// Whether a viewer watches: the cluster's workers then report their
-    /// films often enough for its frames.
+    /// Whether a viewer watches: the cluster's workers, or the pool's
+    /// devices, then send their films often enough for its frames.
     pub fn set_watched(&mut self, watched: bool) {
-        if let Source::Cluster(c) = self {
-            c.set_watched(watched);
+        match self {
+            Source::Cluster(c) => c.set_watched(watched),
+            Source::Spread(s) => s.set_watched(watched),
+            Source::Local(_) => {}
         }
     }
 
-    /// The cluster's workers rendering the job now.
+    /// The cluster's workers, or the pool's devices, rendering the job now.
     pub fn workers(&self) -> Vec<super::jobs::WorkerRate> {
-        match self {
-            Source::Cluster(c) => c
-                .workers()
-                .into_iter()
-                .map(|(name, samples_per_second)| super::jobs::WorkerRate {
-                    name,
-                    samples_per_second,
-                })
-                .collect(),
-            Source::Local(_) | Source::Spread(_) => Vec::new(),
-        }
+        let workers = match self {
+            Source::Cluster(c) => c.workers(),
+            Source::Spread(s) => s.devices(),
+            Source::Local(_) => Vec::new(),
+        };
+        workers
+            .into_iter()
+            .map(|(name, samples_per_second)| super::jobs::WorkerRate {
+                name,
+                samples_per_second,
+            })
+            .collect()
     }
 
     /// One pass here, or the accumulations that arrived from the cluster.

@@ -224,3 +224,42 @@ async fn a_worker_keeps_its_film_across_units_and_reports_it_when_asked() {
     drop((front, worker));
     assert_same_image(&image, &reference(&job_settings).await, 1e-5);
 }
+
+/// The fleet simulator: four workers in one process on simulated GPUs
+/// take real units and publish real accumulations (one rendered sample,
+/// replayed), which the front end checks and merges as any: the job's
+/// image is that sample's, and the job lists its four workers.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn simulated_workers_publish_accumulations_the_front_end_merges_as_real_ones() {
+    let _serial = SERIAL.lock().await;
+    let nats = Nats::start();
+    let (data, logs) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let front = front_end(&nats, data.path());
+    let fleet = Worker::start_with_args(
+        &nats,
+        "sim",
+        logs.path(),
+        &["--simulate", "4", "--simulate-rate", "20000"],
+    );
+    let client = front.client();
+    let job_settings = settings(48, 40, 64);
+    let id = client.submit(small_scene(), job_settings.clone()).await;
+    let running = client
+        .wait_until(&id, |j| {
+            j["workers"].as_array().is_some_and(|w| w.len() == 4) || j["state"] == "done"
+        })
+        .await;
+    assert_eq!(
+        running["workers"].as_array().map(Vec::len),
+        Some(4),
+        "{running}"
+    );
+    let job = client.wait_for(&id, "done").await;
+    assert_eq!(job["spp_done"], 64, "{job}");
+    assert!(metric(&client, "caustic_cluster_merges_total").await >= 1.0);
+    let image = client.exr(&id).await;
+    drop((front, fleet));
+    let mut one_sample = job_settings.clone();
+    one_sample["spp"] = json!(1);
+    assert_same_image(&image, &reference(&one_sample).await, 1e-5);
+}

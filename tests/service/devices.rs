@@ -78,6 +78,18 @@ async fn two_devices_render_the_image_one_device_does() {
     }
     let samples: u64 = devices.iter().map(|d| d["samples"].as_u64().unwrap()).sum();
     assert_eq!(samples, 64 * (SIZE * SIZE) as u64, "{status}");
+    // Each device kept its film across its units: nobody watched, so the
+    // films were read only at the segments' ends (the checkpoints 1, 4, 16
+    // and 64), not once a unit.
+    for d in devices {
+        let films = d["films_read"].as_u64().unwrap();
+        assert!(films <= 4, "{status}");
+    }
+    let films: u64 = devices
+        .iter()
+        .map(|d| d["films_read"].as_u64().unwrap())
+        .sum();
+    assert!(films >= 1, "{status}");
     let metrics = reqwest::get(format!("http://{}/metrics", server.addr))
         .await
         .unwrap()

@@ -4,6 +4,7 @@
 //! later units cost no reload.
 
 use crate::cluster::bundle;
+use crate::cluster::unit::RangeSet;
 use crate::film::FilmSnapshot;
 use crate::render::{AdapterChoice, GpuContext, RenderJob};
 use crate::server::{JobSettings, Limits};
@@ -37,11 +38,19 @@ pub struct RenderRequest {
 
 pub enum GpuRequest {
     Render(Box<RenderRequest>),
-    /// Reads the job's film back and clears it.
+    /// Reads the job's film (holding `ranges`) back and clears it.
     Take {
         job: String,
-        reply: oneshot::Sender<Result<FilmSnapshot, RenderError>>,
+        ranges: RangeSet,
+        reply: oneshot::Sender<Result<Taken, RenderError>>,
     },
+}
+
+/// A film taken from a GPU.
+pub enum Taken {
+    Film(FilmSnapshot),
+    /// A simulated GPU's accumulation, encoded already (simulated.rs).
+    Encoded(Vec<u8>),
 }
 
 struct Loaded {
@@ -97,7 +106,7 @@ fn serve(ctx: &GpuContext, cache: &mut Vec<Loaded>, request: GpuRequest) {
             }
             let _ = reply.send(result);
         }
-        GpuRequest::Take { job, reply } => {
+        GpuRequest::Take { job, reply, .. } => {
             let taken = match cache.iter_mut().find(|l| l.job == job) {
                 None => Err(RenderError::Worker(format!(
                     "no film of job {job} is loaded"
@@ -109,7 +118,7 @@ fn serve(ctx: &GpuContext, cache: &mut Vec<Loaded>, request: GpuRequest) {
                     match film {
                         Ok(Ok(film)) => {
                             loaded.holds = false;
-                            Ok(film)
+                            Ok(Taken::Film(film))
                         }
                         Ok(Err(e)) => Err(RenderError::Worker(format!("{e:#}"))),
                         Err(panic) => Err(RenderError::Worker(format!(
@@ -184,7 +193,7 @@ fn render(
     Ok(())
 }
 
-fn load(
+pub(super) fn load(
     ctx: &GpuContext,
     digest: &str,
     settings: &JobSettings,

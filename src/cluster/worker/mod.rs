@@ -6,10 +6,12 @@
 //! job, the film holds `report_seconds` of rendering, the worker moves to
 //! more jobs than it keeps films for, or it stops. Until then it claims
 //! what it holds every second (held.rs), so the front end neither counts
-//! those units as waiting nor waits on a worker that has gone.
+//! those units as waiting nor waits on a worker that has gone. With
+//! `--simulate` one process runs many workers on simulated GPUs.
 
 mod gpu;
 mod held;
+mod simulated;
 
 use super::accumulation::Accumulation;
 use super::unit::{RangeSet, RecordState, Report, Unit};
@@ -19,7 +21,7 @@ use anyhow::Result;
 use async_nats::jetstream::consumer::PullConsumer;
 use async_nats::jetstream::{AckKind, Message};
 use futures_util::StreamExt;
-use gpu::{CACHED_JOBS, GpuRequest, RenderError};
+use gpu::{CACHED_JOBS, GpuRequest, RenderError, Taken};
 use held::{Film, Holdings};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -35,6 +37,16 @@ pub struct WorkerOptions {
     pub unit_seconds: f64,
     /// Rendering a film holds at most before it is reported unasked.
     pub report_seconds: f64,
+    /// Simulated GPUs in place of the adapter's (simulated.rs).
+    pub simulate: Option<Simulation>,
+}
+
+/// `--simulate WORKERS --simulate-rate RATE`.
+#[derive(Clone, Copy, Debug)]
+pub struct Simulation {
+    pub workers: usize,
+    /// Pixel-samples per second of each simulated GPU.
+    pub rate: f64,
 }
 
 /// The most units taken at once.
@@ -48,26 +60,7 @@ const HELD_JOBS: usize = CACHED_JOBS - 1;
 const DRY_WAIT: Duration = Duration::from_millis(300);
 
 pub async fn run(options: WorkerOptions) -> Result<()> {
-    let cluster = Cluster::connect(options.cluster.clone()).await?;
-    let gpu = gpu::spawn(options.adapter.clone())?;
-    let consumer = cluster.unit_consumer().await?;
-    tracing::info!(worker = %options.name, url = %options.cluster.url, "worker ready");
-    let worker = Worker {
-        cluster,
-        gpu,
-        name: options.name,
-        unit_seconds: options.unit_seconds,
-        report_seconds: options.report_seconds,
-        speed: Arc::new(Mutex::new(None)),
-        holdings: Arc::new(Mutex::new(Holdings::default())),
-        claim_now: Arc::new(Notify::new()),
-        uploads: Arc::new(tokio::sync::Semaphore::new(UPLOADS)),
-        mismatched: 0,
-    };
-    let mut worker = worker;
-    tokio::spawn(worker.claim_loop());
-    tokio::spawn(worker.report_requests());
-    // SIGTERM ends the worker between runs: the run in hand (about
+    // SIGTERM ends a worker between runs: the run in hand (about
     // `unit_seconds` of work) is finished and every film reported.
     let stopping = Arc::new(AtomicBool::new(false));
     tokio::spawn({
@@ -77,6 +70,56 @@ pub async fn run(options: WorkerOptions) -> Result<()> {
             stopping.store(true, Ordering::SeqCst);
         }
     });
+    let Some(simulation) = options.simulate else {
+        let gpu = gpu::spawn(options.adapter.clone())?;
+        return serve(&options, options.name.clone(), gpu, stopping).await;
+    };
+    let fleet = simulated::Fleet::new(&options.adapter)?;
+    let options = Arc::new(options);
+    let mut workers = tokio::task::JoinSet::new();
+    for i in 0..simulation.workers {
+        let gpu = simulated::spawn(fleet.clone(), simulation.rate)?;
+        let (options, stopping) = (options.clone(), stopping.clone());
+        workers.spawn(async move {
+            let name = format!("{}-{i}", options.name);
+            serve(&options, name, gpu, stopping).await
+        });
+    }
+    tracing::info!(
+        workers = simulation.workers,
+        rate = simulation.rate,
+        "simulated fleet started"
+    );
+    while let Some(done) = workers.join_next().await {
+        done??;
+    }
+    Ok(())
+}
+
+/// One worker's life: pull, render, report, until SIGTERM.
+async fn serve(
+    options: &WorkerOptions,
+    name: String,
+    gpu: std::sync::mpsc::Sender<GpuRequest>,
+    stopping: Arc<AtomicBool>,
+) -> Result<()> {
+    let cluster = Cluster::connect(options.cluster.clone()).await?;
+    let consumer = cluster.unit_consumer().await?;
+    tracing::info!(worker = %name, url = %options.cluster.url, "worker ready");
+    let mut worker = Worker {
+        cluster,
+        gpu,
+        name,
+        unit_seconds: options.unit_seconds,
+        report_seconds: options.report_seconds,
+        speed: Arc::new(Mutex::new(None)),
+        holdings: Arc::new(Mutex::new(Holdings::default())),
+        claim_now: Arc::new(Notify::new()),
+        uploads: Arc::new(tokio::sync::Semaphore::new(UPLOADS)),
+        mismatched: 0,
+    };
+    tokio::spawn(worker.claim_loop());
+    tokio::spawn(worker.report_requests());
     loop {
         if stopping.load(Ordering::SeqCst) {
             tracing::info!(worker = %worker.name, "worker stopping");
@@ -507,6 +550,7 @@ impl Worker {
         let (reply, answer) = oneshot::channel();
         let taken = match self.gpu.send(GpuRequest::Take {
             job: job.to_owned(),
+            ranges: film.ranges.clone(),
             reply,
         }) {
             Ok(()) => answer.await.unwrap_or_else(|_| {
@@ -516,7 +560,7 @@ impl Worker {
             }),
             Err(_) => Err(RenderError::Worker("the GPU thread has stopped".into())),
         };
-        let snapshot = match taken {
+        let taken = match taken {
             Ok(s) => s,
             Err(RenderError::Worker(why) | RenderError::Job(why)) => {
                 tracing::warn!(job, "reading the film back: {why}; its units go back");
@@ -538,10 +582,7 @@ impl Worker {
             samples_per_second: rate,
             redelivered: film.redelivered(),
         };
-        let accumulation = Accumulation {
-            ranges: film.ranges.clone(),
-            film: snapshot,
-        };
+        let ranges = film.ranges.clone();
         let permit = self
             .uploads
             .clone()
@@ -550,7 +591,7 @@ impl Worker {
             .expect("the semaphore is never closed");
         let (cluster, holdings) = (self.cluster.clone(), self.holdings.clone());
         tokio::spawn(async move {
-            publish_accumulation(&cluster, report, accumulation, &film.messages).await;
+            publish_accumulation(&cluster, report, ranges, taken, &film.messages).await;
             holdings.lock().unwrap().landed(id);
             drop(permit);
         });
@@ -571,15 +612,24 @@ impl Worker {
 async fn publish_accumulation(
     cluster: &Cluster,
     mut report: Report,
-    accumulation: Accumulation,
+    ranges: RangeSet,
+    taken: Taken,
     messages: &[Message],
 ) {
     let job = report.job.clone();
-    let ranges = accumulation.ranges.clone();
     let name = accumulation_object(&job, &ranges);
-    let bytes = tokio::task::spawn_blocking(move || accumulation.encode())
-        .await
-        .expect("encoding does not panic");
+    let bytes = match taken {
+        Taken::Encoded(bytes) => bytes,
+        Taken::Film(film) => {
+            let accumulation = Accumulation {
+                ranges: ranges.clone(),
+                film,
+            };
+            tokio::task::spawn_blocking(move || accumulation.encode())
+                .await
+                .expect("encoding does not panic")
+        }
+    };
     let sent = async {
         cluster.put_object(&name, &bytes).await?;
         report.object = Some(name);

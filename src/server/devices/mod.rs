@@ -1,14 +1,17 @@
 //! Every GPU of a host (`serve --adapters`): one device thread per adapter,
 //! each with its own wgpu device, scene uploads and pipelines, rendering
 //! work units (sample ranges of a job, as the cluster's units are) that the
-//! render thread hands out and merges into one film (spread.rs). A device
-//! that is lost (its submissions fail) hands its unit back; the others
-//! finish the job.
+//! render thread hands out (spread.rs). Each device keeps its own film of a
+//! job across the units it renders; the render thread reads it back only
+//! when something needs it (a viewer's frame, a checkpoint, the end of a
+//! segment). A device that is lost (its submissions fail) hands back its
+//! unit and the samples its film held; the others render them again.
 
 mod spread;
 
 pub use spread::SpreadRender;
 
+use crate::cluster::unit::RangeSet;
 use crate::render::SceneLayout;
 use crate::render::{AdapterChoice, GpuContext, RenderJob, RenderSettings};
 use crate::scene::Scene;
@@ -24,28 +27,68 @@ pub struct SpreadScene {
     pub scene: Scene,
     pub layout: SceneLayout,
     pub settings: RenderSettings,
+    /// The job's `checkpoints` setting: segments end at each.
+    pub checkpoints: Option<Vec<u32>>,
 }
 
-/// Samples [first, end) of every pixel of `scene`, for one device.
+/// Samples [first, end) of every pixel of `scene`, added to the film of
+/// whichever device takes it.
 struct UnitRequest {
     scene: Arc<SpreadScene>,
     samples: (u32, u32),
     reply: Sender<UnitOutcome>,
 }
 
-/// A device's answer to a unit.
+/// The render thread asks one device for its film of a job: a copy for a
+/// viewer's frame (`take` false), or the film itself, which the device
+/// then clears.
+struct FilmRequest {
+    scene: Arc<SpreadScene>,
+    take: bool,
+    reply: Sender<UnitOutcome>,
+}
+
+/// What a device thread does next: film requests come before units, so a
+/// film taken at a segment's end holds that segment's samples only.
+enum Work {
+    Film(FilmRequest),
+    Unit(UnitRequest),
+}
+
+/// A device's answers to the render thread.
 pub enum UnitOutcome {
-    Done {
+    /// The samples are in the device's film.
+    Rendered {
         samples: (u32, u32),
-        film: crate::film::FilmSnapshot,
-        /// Device time of the render and its readback.
+        device: usize,
+        /// Device time of the render.
         seconds: f64,
         integrator: crate::render::IntegratorKind,
     },
-    /// The device was lost: the unit goes to another.
-    Lost { samples: (u32, u32), device: usize },
+    /// The device's film of the job and the samples it holds.
+    Film {
+        device: usize,
+        ranges: RangeSet,
+        film: crate::film::FilmSnapshot,
+        taken: bool,
+    },
+    /// The device was lost: the samples its film held are gone, and so is
+    /// `unit` if it was rendering one of the job's.
+    Lost {
+        device: usize,
+        unit: Option<(u32, u32)>,
+    },
     /// The unit cannot render anywhere (the job fails with this).
     Failed(String),
+}
+
+/// A job as one device holds it: its uploads and its film.
+struct DeviceJob {
+    scene: Weak<SpreadScene>,
+    render: RenderJob,
+    /// Samples in the film.
+    ranges: RangeSet,
+    reply: Sender<UnitOutcome>,
 }
 
 /// What `/readyz` and `/metrics` say of one adapter.
@@ -53,6 +96,8 @@ pub struct DeviceStatus {
     pub name: String,
     pub samples: AtomicU64,
     pub units: AtomicU64,
+    /// Films read back to the render thread.
+    pub films_read: AtomicU64,
     busy_nanos: AtomicU64,
     pub lost: AtomicBool,
 }
@@ -69,9 +114,16 @@ impl DeviceStatus {
     }
 }
 
-/// The device threads and the queue of units they take from.
+/// Units for any device, and film requests for each.
+#[derive(Default)]
+struct Queues {
+    units: VecDeque<UnitRequest>,
+    films: Vec<VecDeque<FilmRequest>>,
+}
+
+/// The device threads and the queues they take from.
 pub struct DevicePool {
-    queue: Mutex<VecDeque<UnitRequest>>,
+    queue: Mutex<Queues>,
     wake: Condvar,
     pub devices: Vec<Arc<DeviceStatus>>,
     shutdown: AtomicBool,
@@ -120,7 +172,10 @@ impl DevicePool {
             failures.join("; ")
         );
         let pool = Arc::new(DevicePool {
-            queue: Mutex::new(VecDeque::new()),
+            queue: Mutex::new(Queues {
+                units: VecDeque::new(),
+                films: contexts.iter().map(|_| VecDeque::new()).collect(),
+            }),
             wake: Condvar::new(),
             devices: contexts
                 .iter()
@@ -130,6 +185,7 @@ impl DevicePool {
                         name: format!("{i}: {}", ctx.adapter_name()),
                         samples: AtomicU64::new(0),
                         units: AtomicU64::new(0),
+                        films_read: AtomicU64::new(0),
                         busy_nanos: AtomicU64::new(0),
                         lost: AtomicBool::new(false),
                     })
@@ -157,31 +213,46 @@ impl DevicePool {
     }
 
     fn submit(&self, request: UnitRequest) {
-        self.queue.lock().unwrap().push_back(request);
+        self.queue.lock().unwrap().units.push_back(request);
         self.wake.notify_one();
     }
 
-    /// Drops the queued units of `job` (it ended; units being rendered
-    /// finish and their answers go nowhere).
+    fn ask_film(&self, device: usize, request: FilmRequest) {
+        self.queue.lock().unwrap().films[device].push_back(request);
+        self.wake.notify_all();
+    }
+
+    /// Drops the queued units and film requests of `job` (it ended; units
+    /// being rendered finish and their answers go nowhere).
     pub fn forget(&self, job: &str) {
-        self.queue.lock().unwrap().retain(|u| u.scene.job != job);
+        let mut queue = self.queue.lock().unwrap();
+        queue.units.retain(|u| u.scene.job != job);
+        for films in &mut queue.films {
+            films.retain(|f| f.scene.job != job);
+        }
     }
 
     /// Stops the device threads once their units are done.
     pub fn shut_down(&self) {
         self.shutdown.store(true, Ordering::SeqCst);
-        self.queue.lock().unwrap().clear();
+        let mut queue = self.queue.lock().unwrap();
+        queue.units.clear();
+        queue.films.iter_mut().for_each(VecDeque::clear);
+        drop(queue);
         self.wake.notify_all();
     }
 
-    fn next_unit(&self) -> Option<UnitRequest> {
+    fn next_work(&self, device: usize) -> Option<Work> {
         let mut queue = self.queue.lock().unwrap();
         loop {
             if self.shutdown.load(Ordering::SeqCst) {
                 return None;
             }
-            if let Some(unit) = queue.pop_front() {
-                return Some(unit);
+            if let Some(film) = queue.films[device].pop_front() {
+                return Some(Work::Film(film));
+            }
+            if let Some(unit) = queue.units.pop_front() {
+                return Some(Work::Unit(unit));
             }
             queue = self.wake.wait(queue).unwrap();
         }
@@ -198,85 +269,146 @@ impl DevicePool {
             });
         }
         let fail_after = injected_loss(index);
-        // Jobs this device has uploaded, dropped once their job is gone.
-        let mut jobs: Vec<(Weak<SpreadScene>, RenderJob)> = Vec::new();
-        while let Some(unit) = self.next_unit() {
-            jobs.retain(|(scene, _)| scene.strong_count() > 0);
+        // Jobs this device holds, dropped once their job is gone.
+        let mut jobs: Vec<DeviceJob> = Vec::new();
+        while let Some(work) = self.next_work(index) {
+            jobs.retain(|j| j.scene.strong_count() > 0);
             if fail_after == Some(status.units.load(Ordering::SeqCst)) {
                 tracing::warn!(device = index, "CAUSTIC_FAIL_DEVICE: destroying the device");
                 ctx.device.destroy();
             }
             let started = Instant::now();
+            let (scene, unit, reply) = match &work {
+                Work::Unit(u) => (u.scene.clone(), Some(u.samples), u.reply.clone()),
+                Work::Film(f) => (f.scene.clone(), None, f.reply.clone()),
+            };
             let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                render_unit(&ctx, &mut jobs, &unit)
+                do_work(&ctx, index, &mut jobs, work)
             }))
             .unwrap_or_else(|panic| {
-                // The job may hold half-written GPU state: start it afresh.
-                jobs.retain(|(scene, _)| !Weak::ptr_eq(scene, &Arc::downgrade(&unit.scene)));
+                // The job may hold half-written GPU state: it fails.
+                jobs.retain(|j| !Weak::ptr_eq(&j.scene, &Arc::downgrade(&scene)));
                 Err(anyhow::anyhow!(
                     "internal error: {}",
                     crate::panic_message(&*panic)
                 ))
             });
-            let lost_now = lost.load(Ordering::SeqCst);
-            let answer = match outcome {
-                Ok((film, integrator)) if !lost_now => {
-                    let seconds = started.elapsed().as_secs_f64();
-                    let (a, b) = unit.samples;
-                    let pixels = film.width as u64 * film.height as u64;
-                    status
-                        .samples
-                        .fetch_add(pixels * (b - a) as u64, Ordering::Relaxed);
-                    status.units.fetch_add(1, Ordering::SeqCst);
-                    status
-                        .busy_nanos
-                        .fetch_add((seconds * 1e9) as u64, Ordering::Relaxed);
-                    UnitOutcome::Done {
-                        samples: unit.samples,
-                        film,
-                        seconds,
-                        integrator,
-                    }
+            if outcome.is_err() {
+                // A lost device's callback runs when the device is polled.
+                let _ = ctx.wait_idle();
+            }
+            if lost.load(Ordering::SeqCst) {
+                // Every job this device holds loses its film here.
+                let mut told = false;
+                for job in &jobs {
+                    let this = Weak::ptr_eq(&job.scene, &Arc::downgrade(&scene));
+                    told |= this;
+                    let _ = job.reply.send(UnitOutcome::Lost {
+                        device: index,
+                        unit: unit.filter(|_| this),
+                    });
                 }
-                _ if lost_now => UnitOutcome::Lost {
-                    samples: unit.samples,
-                    device: index,
-                },
-                Err(e) => UnitOutcome::Failed(format!("{e:#}")),
-                Ok(_) => unreachable!("a lost device's answer is Lost"),
-            };
-            let is_lost = matches!(answer, UnitOutcome::Lost { .. });
-            let _ = unit.reply.send(answer);
-            if is_lost {
+                if !told {
+                    let _ = reply.send(UnitOutcome::Lost {
+                        device: index,
+                        unit,
+                    });
+                }
                 status.lost.store(true, Ordering::SeqCst);
                 // Units queued for no device in particular stay for the others.
                 self.wake.notify_all();
                 return;
             }
+            let answer = match outcome {
+                Ok(answer) => answer,
+                Err(e) => UnitOutcome::Failed(format!("{e:#}")),
+            };
+            if let UnitOutcome::Rendered {
+                samples: (a, b), ..
+            } = answer
+            {
+                let pixels = scene.settings.width as u64 * scene.settings.height as u64;
+                status
+                    .samples
+                    .fetch_add(pixels * (b - a) as u64, Ordering::Relaxed);
+                status.units.fetch_add(1, Ordering::SeqCst);
+                status
+                    .busy_nanos
+                    .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            }
+            if let UnitOutcome::Film { .. } = answer {
+                status.films_read.fetch_add(1, Ordering::Relaxed);
+            }
+            let _ = reply.send(answer);
         }
     }
 }
 
-/// Renders `unit` on this device (uploading its scene the first time).
-fn render_unit(
+/// Renders a unit into this device's film of its job (uploading the job
+/// the first time), or reads the film back.
+fn do_work(
     ctx: &GpuContext,
-    jobs: &mut Vec<(Weak<SpreadScene>, RenderJob)>,
-    unit: &UnitRequest,
-) -> anyhow::Result<(crate::film::FilmSnapshot, crate::render::IntegratorKind)> {
-    let index = match jobs
-        .iter()
-        .position(|(scene, _)| Weak::ptr_eq(scene, &Arc::downgrade(&unit.scene)))
-    {
-        Some(i) => i,
-        None => {
-            let s = &unit.scene;
-            let job = RenderJob::from_layout(ctx, &s.scene, &s.layout, s.settings.clone())?;
-            jobs.push((Arc::downgrade(&unit.scene), job));
-            jobs.len() - 1
-        }
+    device: usize,
+    jobs: &mut Vec<DeviceJob>,
+    work: Work,
+) -> anyhow::Result<UnitOutcome> {
+    let scene = match &work {
+        Work::Unit(u) => &u.scene,
+        Work::Film(f) => &f.scene,
     };
-    let job = &mut jobs[index].1;
-    let (film, non_finite) = job.render_range(ctx, unit.samples)?;
-    anyhow::ensure!(non_finite == 0, crate::render::non_finite_error(non_finite));
-    Ok((film, job.progress().integrator))
+    let held = jobs
+        .iter()
+        .position(|j| Weak::ptr_eq(&j.scene, &Arc::downgrade(scene)));
+    match work {
+        Work::Unit(unit) => {
+            let started = Instant::now();
+            let index = match held {
+                Some(i) => i,
+                None => {
+                    let s = &unit.scene;
+                    let render =
+                        RenderJob::from_layout(ctx, &s.scene, &s.layout, s.settings.clone())?;
+                    jobs.push(DeviceJob {
+                        scene: Arc::downgrade(&unit.scene),
+                        render,
+                        ranges: RangeSet::default(),
+                        reply: unit.reply.clone(),
+                    });
+                    jobs.len() - 1
+                }
+            };
+            let job = &mut jobs[index];
+            let non_finite = job.render.add_range(ctx, unit.samples)?;
+            anyhow::ensure!(non_finite == 0, crate::render::non_finite_error(non_finite));
+            job.ranges.insert(unit.samples);
+            Ok(UnitOutcome::Rendered {
+                samples: unit.samples,
+                device,
+                seconds: started.elapsed().as_secs_f64(),
+                integrator: job.render.progress().integrator,
+            })
+        }
+        Work::Film(request) => {
+            let Some(index) = held else {
+                anyhow::bail!("internal error: device {device} was asked for a film it never held")
+            };
+            let job = &mut jobs[index];
+            let film = if request.take {
+                job.render.take_film(ctx)?
+            } else {
+                job.render.snapshot(ctx)?
+            };
+            let ranges = if request.take {
+                std::mem::take(&mut job.ranges)
+            } else {
+                job.ranges.clone()
+            };
+            Ok(UnitOutcome::Film {
+                device,
+                ranges,
+                film,
+                taken: request.take,
+            })
+        }
+    }
 }

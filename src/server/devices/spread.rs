@@ -1,22 +1,35 @@
 //! One job spread over the device pool, as the render thread sees it: its
 //! samples cut into units sized by the devices' measured speed, a window
-//! of them in flight, the answers merged into one film in sample order (so
-//! the image does not depend on which device rendered what, and a
-//! checkpoint holds exactly samples [0, spp_done)).
+//! of them in flight, each device adding its units to its own film. The
+//! job runs in segments (to its next checkpoint, or about SEGMENT_SECONDS
+//! of the pool's rendering): at a segment's end every device's film is
+//! taken and added, in f64, to the job's film, which therefore always
+//! holds exactly samples [0, merged) (so the image does not depend on
+//! which device rendered what, and a checkpoint or a restart resumes a
+//! prefix). A viewer's frame adds copies of the devices' films to it.
 
-use super::{DevicePool, SpreadScene, UnitOutcome, UnitRequest};
+use super::{DevicePool, FilmRequest, SpreadScene, UnitOutcome, UnitRequest};
 use crate::cluster::merge::MergedFilm;
+use crate::cluster::unit::RangeSet;
 use crate::film::FilmSnapshot;
 use crate::render::{IntegratorKind, Progress, RenderSettings, Resume};
 use anyhow::Result;
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
 
 /// Device time a unit aims at once the devices' speed is known: long
-/// against a unit's readback and merge, short against a job.
+/// against a unit's bookkeeping, short against a segment.
 const UNIT_SECONDS: f64 = 0.5;
+
+/// The pool's rendering a segment aims at: the most a lost device costs
+/// (its film since the last segment's end is rendered again), and how
+/// often the job's progress moves while nobody watches.
+const SEGMENT_SECONDS: f64 = 5.0;
+
+/// How often a watched job's frame gets fresh copies of the devices' films.
+const VIEWER_COPIES: Duration = Duration::from_secs(1);
 
 /// How long the render thread waits for a unit's answer in one step.
 const STEP_WAIT: Duration = Duration::from_millis(20);
@@ -25,6 +38,18 @@ const STEP_WAIT: Duration = Duration::from_millis(20);
 /// waiting, so a device never idles between units).
 const IN_FLIGHT_PER_DEVICE: usize = 2;
 
+/// What the render thread knows of one device's film of the job.
+#[derive(Default)]
+struct DeviceFilm {
+    /// Samples rendered into it (from the device's answers).
+    ranges: RangeSet,
+    /// The last copy read for a viewer.
+    copy: Option<FilmSnapshot>,
+    /// A film request is outstanding.
+    asked: bool,
+    lost: bool,
+}
+
 pub struct SpreadRender {
     pool: Arc<DevicePool>,
     scene: Arc<SpreadScene>,
@@ -32,25 +57,32 @@ pub struct SpreadRender {
     film: MergedFilm,
     /// Samples [0, merged) of every pixel are in `film`.
     merged: u32,
-    /// Answers past a gap, merged once the gap fills (at most the window).
-    waiting: BTreeMap<u32, (u32, FilmSnapshot)>,
-    /// Sample ranges handed back by lost devices, issued before new ones.
+    /// Films taken from the devices, added to `film` once with `merged`
+    /// they cover a prefix (at once, unless a device was lost mid-segment).
+    taken: Vec<(RangeSet, FilmSnapshot)>,
+    devices: Vec<DeviceFilm>,
+    /// Sample ranges lost with a device, issued before new ones.
     reissue: VecDeque<(u32, u32)>,
     /// Samples [0, issued) were handed out.
     issued: u32,
     in_flight: usize,
+    /// The current segment's end: units stay below it.
+    segment_end: u32,
     /// Samples the job ends at (lowered by a time limit).
     target: u32,
     /// Samples per second of one device, measured from the answers.
     spp_per_second: Option<f64>,
     integrator: IntegratorKind,
+    watched: bool,
+    last_copies: Option<Instant>,
     started: Instant,
     elapsed_before: Duration,
     tx: Sender<UnitOutcome>,
     rx: Receiver<UnitOutcome>,
-    /// Merge time per unit on the render thread (seconds, summed) and units.
+    /// Time the render thread spent adding films (seconds), and films.
     merge_seconds: f64,
-    units_merged: u64,
+    films_merged: u64,
+    units_rendered: u64,
 }
 
 impl SpreadRender {
@@ -82,7 +114,8 @@ impl SpreadRender {
             elapsed_before = r.elapsed;
         }
         let (tx, rx) = std::sync::mpsc::channel();
-        Ok(SpreadRender {
+        let devices = pool.devices.iter().map(|_| DeviceFilm::default()).collect();
+        let mut render = SpreadRender {
             pool,
             integrator: settings.integrator,
             target: settings.spp,
@@ -90,29 +123,59 @@ impl SpreadRender {
             scene: Arc::new(scene),
             film,
             merged,
-            waiting: BTreeMap::new(),
+            taken: Vec::new(),
+            devices,
             reissue: VecDeque::new(),
             issued: merged,
             in_flight: 0,
+            segment_end: merged,
             spp_per_second: None,
+            watched: false,
+            last_copies: None,
             started: Instant::now(),
             elapsed_before,
             tx,
             rx,
             merge_seconds: 0.0,
-            units_merged: 0,
-        })
+            films_merged: 0,
+            units_rendered: 0,
+        };
+        render.segment_end = render.next_segment_end_after(merged);
+        Ok(render)
     }
 
     pub fn finished(&self) -> bool {
         self.merged >= self.target
     }
 
-    /// Hands out units up to the window, then merges the answers that
-    /// arrive within a short wait.
+    /// Whether a viewer watches: its frames then add copies of the
+    /// devices' films every VIEWER_COPIES.
+    pub fn set_watched(&mut self, watched: bool) {
+        self.watched = watched;
+    }
+
+    /// Hands out units up to the window, merges the answers that arrive
+    /// within a short wait, and asks for the films the job needs.
     pub fn step(&mut self) -> Result<Progress> {
         let live = self.pool.live();
         anyhow::ensure!(live > 0, "every device of --adapters is lost");
+        self.issue(live);
+        let mut wait = STEP_WAIT;
+        loop {
+            match self.rx.recv_timeout(wait) {
+                Ok(outcome) => self.receive(outcome)?,
+                Err(RecvTimeoutError::Timeout) => break,
+                Err(RecvTimeoutError::Disconnected) => unreachable!("the job holds a sender"),
+            }
+            wait = Duration::ZERO;
+        }
+        self.ask_for_films();
+        // A segment that just began (its films were asked for) renders at once.
+        self.issue(live);
+        Ok(self.progress())
+    }
+
+    fn issue(&mut self, live: usize) {
         while self.in_flight < live * IN_FLIGHT_PER_DEVICE {
             let Some(samples) = self.next_range(live) else {
                 break;
@@ -124,27 +187,17 @@ impl SpreadRender {
                 reply: self.tx.clone(),
             });
         }
-        let mut wait = STEP_WAIT;
-        loop {
-            match self.rx.recv_timeout(wait) {
-                Ok(outcome) => self.receive(outcome)?,
-                Err(RecvTimeoutError::Timeout) => break,
-                Err(RecvTimeoutError::Disconnected) => unreachable!("the job holds a sender"),
-            }
-            wait = Duration::ZERO;
-        }
-        Ok(self.progress())
     }
 
-    /// The next range to render: one a lost device handed back, else new
-    /// samples, sized to UNIT_SECONDS of one device (one sample until the
-    /// speed is known, so the first image comes at once) and split evenly
-    /// over the devices at the job's end.
+    /// The next range to render: one a lost device held, else new samples
+    /// of the segment, sized to UNIT_SECONDS of one device (one sample
+    /// until the speed is known, so the first image comes at once) and
+    /// split evenly over the devices at the segment's end.
     fn next_range(&mut self, live: usize) -> Option<(u32, u32)> {
         if let Some(range) = self.reissue.pop_front() {
             return Some(range);
         }
-        let remaining = self.target.saturating_sub(self.issued);
+        let remaining = self.segment_end.saturating_sub(self.issued);
         if remaining == 0 {
             return None;
         }
@@ -158,15 +211,71 @@ impl SpreadRender {
         Some(range)
     }
 
+    /// At a segment's end (all its units rendered), takes every device's
+    /// film and begins the next segment; while a viewer watches, asks for
+    /// copies every VIEWER_COPIES.
+    fn ask_for_films(&mut self) {
+        if self.devices.iter().any(|d| d.asked) || self.finished() {
+            return;
+        }
+        let segment_rendered =
+            self.issued >= self.segment_end && self.reissue.is_empty() && self.in_flight == 0;
+        let copies_due = self.watched
+            && self
+                .last_copies
+                .is_none_or(|t| t.elapsed() >= VIEWER_COPIES);
+        if !segment_rendered && !copies_due {
+            return;
+        }
+        for (device, film) in self.devices.iter_mut().enumerate() {
+            if film.lost || film.ranges.is_empty() {
+                continue;
+            }
+            film.asked = true;
+            self.pool.ask_film(
+                device,
+                FilmRequest {
+                    scene: self.scene.clone(),
+                    take: segment_rendered,
+                    reply: self.tx.clone(),
+                },
+            );
+        }
+        if segment_rendered {
+            // Film requests come before units on each device: the next
+            // segment's units go into cleared films.
+            let ended = self.segment_end;
+            self.segment_end = self.next_segment_end_after(ended);
+        } else {
+            self.last_copies = Some(Instant::now());
+        }
+    }
+
+    /// Where the segment after samples [0, `ended`) ends: the job's end,
+    /// its next checkpoint, or SEGMENT_SECONDS of the live devices'
+    /// rendering (one sample while their speed is unknown).
+    fn next_segment_end_after(&self, ended: u32) -> u32 {
+        let live = self.pool.live().max(1) as f64;
+        let by_time = self.spp_per_second.map_or(1, |speed| {
+            (speed * live * SEGMENT_SECONDS).clamp(1.0, u32::MAX as f64) as u32
+        });
+        let checkpoint = crate::render::checkpoint_after(self.scene.checkpoints.as_deref(), ended);
+        self.target
+            .min(ended.saturating_add(by_time))
+            .min(checkpoint.unwrap_or(u32::MAX))
+            .max(ended)
+    }
+
     fn receive(&mut self, outcome: UnitOutcome) -> Result<()> {
-        self.in_flight -= 1;
         match outcome {
-            UnitOutcome::Done {
+            UnitOutcome::Rendered {
                 samples,
-                film,
+                device,
                 seconds,
                 integrator,
             } => {
+                self.in_flight -= 1;
+                self.units_rendered += 1;
                 let speed = (samples.1 - samples.0) as f64 / seconds.max(1e-6);
                 // An average that follows the devices' speed as passes settle.
                 self.spp_per_second = Some(match self.spp_per_second {
@@ -174,34 +283,68 @@ impl SpreadRender {
                     None => speed,
                 });
                 self.integrator = integrator;
-                self.waiting.insert(samples.0, (samples.1, film));
-                self.merge_in_order();
+                self.devices[device].ranges.insert(samples);
             }
-            UnitOutcome::Lost { samples, device } => {
-                tracing::warn!(job = %self.scene.job, device, ?samples, "a lost device's unit goes to the others");
-                self.reissue.push_back(samples);
+            UnitOutcome::Film {
+                device,
+                ranges,
+                film,
+                taken,
+            } => {
+                let held = &mut self.devices[device];
+                held.asked = false;
+                if taken {
+                    held.copy = None;
+                    held.ranges = held.ranges.without(&ranges);
+                    self.taken.push((ranges, film));
+                    self.merge_taken();
+                } else {
+                    held.copy = Some(film);
+                }
+            }
+            UnitOutcome::Lost { device, unit } => {
+                let held = &mut self.devices[device];
+                let lost: Vec<_> = held.ranges.iter().chain(unit).collect();
+                tracing::warn!(job = %self.scene.job, device, ?lost, "a lost device's samples go to the others");
+                if unit.is_some() {
+                    self.in_flight -= 1;
+                }
+                *held = DeviceFilm {
+                    lost: true,
+                    ..DeviceFilm::default()
+                };
+                self.reissue.extend(lost);
             }
             UnitOutcome::Failed(why) => anyhow::bail!(why),
         }
         Ok(())
     }
 
-    fn merge_in_order(&mut self) {
-        while self.merged < self.target
-            && let Some((end, film)) = self.waiting.remove(&self.merged)
-        {
-            let started = Instant::now();
-            self.film.add(&film);
-            self.merge_seconds += started.elapsed().as_secs_f64();
-            self.units_merged += 1;
-            self.merged = end;
+    /// Adds the taken films to the job's film once they and `merged`
+    /// cover a prefix of the samples.
+    fn merge_taken(&mut self) {
+        let mut covered = RangeSet::of((0, self.merged));
+        for (ranges, _) in &self.taken {
+            covered.extend(ranges);
         }
+        if !covered.is_prefix() {
+            return;
+        }
+        let end = covered.total();
+        let started = Instant::now();
+        for (_, film) in self.taken.drain(..) {
+            self.film.add(&film);
+            self.films_merged += 1;
+        }
+        self.merge_seconds += started.elapsed().as_secs_f64();
+        self.merged = end;
     }
 
-    /// Ends the job at the samples merged now (a time limit was hit), or
-    /// at its first unit's.
+    /// Ends the job with the samples handed out so far (a time limit was
+    /// hit), or at its first sample.
     pub fn stop_early(&mut self) {
-        self.target = self.merged.max(1).min(self.target);
+        self.target = self.issued.max(1).min(self.target);
+        self.segment_end = self.segment_end.min(self.target);
     }
 
     pub fn progress(&self) -> Progress {
@@ -215,6 +358,17 @@ impl SpreadRender {
         }
     }
 
+    /// The devices rendering the job, with their pixel-samples per second.
+    pub fn devices(&self) -> Vec<(String, f64)> {
+        self.pool
+            .devices
+            .iter()
+            .zip(&self.devices)
+            .filter(|(_, film)| !film.lost)
+            .map(|(status, _)| (status.name.clone(), status.samples_per_second()))
+            .collect()
+    }
+
     /// The job on one device from now on, for a camera change (its
     /// accumulation restarts; one device's passes answer a viewer sooner
     /// than the pool's units).
@@ -226,10 +380,19 @@ impl SpreadRender {
         crate::render::RenderJob::from_layout(ctx, &s.scene, &s.layout, self.settings.clone())
     }
 
+    /// The image of the merged film, with the devices' latest copies and
+    /// the films taken but not yet merged (a viewer's frame).
     pub fn mean(&self) -> crate::output::Image {
-        self.film.mean()
+        let extra: Vec<&FilmSnapshot> = self
+            .taken
+            .iter()
+            .map(|(_, film)| film)
+            .chain(self.devices.iter().filter_map(|d| d.copy.as_ref()))
+            .collect();
+        self.film.mean_with(&extra)
     }
 
+    /// The merged film: samples [0, merged), for checkpoints and restarts.
     pub fn resume_state(&self) -> Resume {
         Resume {
             film: self.film.snapshot(),
@@ -246,11 +409,12 @@ impl SpreadRender {
 impl Drop for SpreadRender {
     fn drop(&mut self) {
         self.pool.forget(&self.scene.job);
-        if self.units_merged > 0 {
+        if self.films_merged > 0 {
             tracing::info!(
                 job = %self.scene.job,
-                units = self.units_merged,
-                merge_ms_per_unit = self.merge_seconds * 1e3 / self.units_merged as f64,
+                units = self.units_rendered,
+                films = self.films_merged,
+                merge_ms_per_film = self.merge_seconds * 1e3 / self.films_merged as f64,
                 "spread job ended"
             );
         }

@@ -391,6 +391,13 @@ impl ClusterRender {
         self.merged.extend(&ranges);
         let metrics = &self.remote.metrics;
         metrics.merges.fetch_add(1, Ordering::Relaxed);
+        if let Ok(info) = message.info() {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as i128);
+            let lag = (now - info.published.unix_timestamp_nanos()).max(0) as u64;
+            metrics.merge_lag_nanos.fetch_add(lag, Ordering::Relaxed);
+        }
         metrics
             .merge_nanos
             .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
@@ -481,11 +488,11 @@ impl ClusterRender {
         let speed: f64 = self.remote.metrics.workers.lock().unwrap().values().sum();
         let pixels = self.settings.width as f64 * self.settings.height as f64;
         let left = (self.target.saturating_sub(merged)) as f64 * pixels / speed.max(1.0);
-        let end_cadence = Duration::from_secs_f64((left / 4.0).max(1.0));
+        let end_cadence = Duration::from_secs_f64((left / 4.0).max(2.0));
         let due = (self.watched && since.is_none_or(|s| s >= WATCHED_REPORTS))
             || (checkpoint && !claimed.is_empty())
             || self.stop_asked.is_some()
-            || (left < 4.0 * REPORT_SECONDS
+            || (left < 2.0 * REPORT_SECONDS
                 && !claimed.is_empty()
                 && since.is_none_or(|s| s >= end_cadence));
         if !due {
@@ -503,10 +510,7 @@ impl ClusterRender {
     /// The first sample count past `merged` the job denoises at (the
     /// render thread's checkpoints: the settings' list, else 1, 4, 16, ...).
     fn next_checkpoint(&self, merged: u32) -> Option<u32> {
-        match &self.record.settings.checkpoints {
-            Some(list) => list.iter().copied().filter(|&c| c > merged).min(),
-            None => std::iter::successors(Some(1u32), |c| c.checked_mul(4)).find(|&c| c > merged),
-        }
+        crate::render::checkpoint_after(self.record.settings.checkpoints.as_deref(), merged)
     }
 
     /// Whether a viewer watches the job (set by the render thread).

@@ -62,6 +62,8 @@ pub struct ClusterMetrics {
     pub redeliveries: AtomicU64,
     pub merges: AtomicU64,
     pub merge_nanos: AtomicU64,
+    /// From each merged report's publication to its merge, summed.
+    pub merge_lag_nanos: AtomicU64,
     pub refused: AtomicU64,
     /// Reports dropped for naming an object that is not their own range's
     /// accumulation (a peer's forgery or a bug): never read nor deleted.
@@ -332,6 +334,12 @@ impl Remote {
                 "counter",
                 "Time spent decoding, checking and adding accumulations.",
                 merge_seconds,
+            ),
+            (
+                "merge_lag_seconds_total",
+                "counter",
+                "Time from each merged report's publication to its merge, summed.",
+                m.merge_lag_nanos.load(Ordering::Relaxed) as f64 * 1e-9,
             ),
             (
                 "refused_total",

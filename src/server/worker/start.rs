@@ -95,6 +95,7 @@ impl Worker {
                 scene,
                 layout,
                 settings,
+                checkpoints: job.info().settings.checkpoints.clone(),
             };
             let render = SpreadRender::start(pool.clone(), scene, resume)?;
             if let Some(resume) = resume {
