@@ -61,7 +61,7 @@ def cpu_seconds(pid):
 def pixels(client, job, points):
     out = []
     for x, y in points:
-        out.append(client._json("GET", f"/api/v1/jobs/{job}/pixel?x={x}&y={y}")["rgb"])
+        out.append(client._json("GET", f"/jobs/{job}/pixel?x={x}&y={y}")["rgb"])
     return out
 
 
@@ -87,6 +87,7 @@ def main():
     ap.add_argument("--workers", default="8,64,256")
     ap.add_argument("--nats", default=shutil.which("nats-server") or "/usr/sbin/nats-server")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--front-end-args", default="", help="more `serve` flags, space-separated")
     ap.add_argument("--no-viewer", action="store_true")
     args = ap.parse_args()
     w, h = map(int, args.size.split("x"))
@@ -114,7 +115,8 @@ def main():
                                           stderr=subprocess.DEVNULL))
             time.sleep(0.5)
             url = f"nats://127.0.0.1:{port}"
-            front, base = start_server(args.bin, args.adapter, f"{tmp}/data{m}", ["--cluster", url])
+            front, base = start_server(args.bin, args.adapter, f"{tmp}/data{m}",
+                                       ["--cluster", url] + args.front_end_args.split())
             procs.append(front)
             procs.append(subprocess.Popen(
                 [args.bin, "--adapter", args.adapter, "worker", "--cluster", url, "--name", "sim",

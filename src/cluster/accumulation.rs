@@ -260,16 +260,101 @@ fn pack_parts(parts: &[&[u8]], width: usize, codec: Codec) -> Vec<u8> {
             encoder.finish().expect("writing to a Vec")
         }
         Codec::Zstd(level) | Codec::Ranges(level) => {
-            let mut compressor =
-                zstd::bulk::Compressor::new(level).expect("a zstd level from CODEC");
-            compressor
-                .set_parameter(zstd::zstd_safe::CParameter::ChecksumFlag(true))
-                .expect("zstd takes a checksum");
-            compressor
-                .compress(&planes)
-                .expect("compressing into a Vec")
+            // Independent frames, one per chunk, compressed on every core:
+            // their concatenation is one valid zstd stream, and each
+            // frame's header holds its size, so decoding splits it again.
+            let frames: Vec<Vec<u8>> = on_every_core(planes.chunks(FRAME_BYTES), |chunk| {
+                let mut compressor =
+                    zstd::bulk::Compressor::new(level).expect("a zstd level from CODEC");
+                compressor
+                    .set_parameter(zstd::zstd_safe::CParameter::ChecksumFlag(true))
+                    .expect("zstd takes a checksum");
+                compressor.compress(chunk).expect("compressing into a Vec")
+            });
+            frames.concat()
         }
     }
+}
+
+/// Bytes of planes per zstd frame: small enough to spread a 1080p film
+/// over many cores, large against a frame's header.
+const FRAME_BYTES: usize = 4 << 20;
+
+/// `f` of each item, on scoped threads (as many as the machine's cores),
+/// in order.
+fn on_every_core<I, T>(items: impl Iterator<Item = I>, f: impl Fn(I) -> T + Sync) -> Vec<T>
+where
+    I: Send,
+    T: Send,
+{
+    let items: Vec<I> = items.collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let per_thread = items.len().div_ceil(threads).max(1);
+    let mut items = items.into_iter().peekable();
+    std::thread::scope(|scope| {
+        let mut handles = Vec::new();
+        while items.peek().is_some() {
+            let batch: Vec<I> = items.by_ref().take(per_thread).collect();
+            let f = &f;
+            handles.push(scope.spawn(move || batch.into_iter().map(f).collect::<Vec<T>>()));
+        }
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("a codec thread does not panic"))
+            .collect()
+    })
+}
+
+/// The zstd frames of `packed` with their decompressed sizes, if every
+/// frame records its size.
+fn zstd_frames(packed: &[u8]) -> Option<Vec<(&[u8], usize)>> {
+    let mut frames = Vec::new();
+    let mut rest = packed;
+    while !rest.is_empty() {
+        let size = zstd::zstd_safe::find_frame_compressed_size(rest).ok()?;
+        let (frame, after) = rest.split_at(size.min(rest.len()));
+        let content = zstd::zstd_safe::get_frame_content_size(frame).ok()??;
+        frames.push((frame, usize::try_from(content).ok()?));
+        rest = after;
+    }
+    Some(frames)
+}
+
+/// Decompresses `packed` into `planes` (its exact size), frame by frame on
+/// every core where the frames record their sizes, else as one stream.
+fn decompress_zstd(packed: &[u8], expected: usize) -> Result<Vec<u8>> {
+    if let Some(frames) = zstd_frames(packed)
+        && frames.iter().map(|(_, n)| n).sum::<usize>() == expected
+    {
+        let mut planes = vec![0u8; expected];
+        let mut outs = Vec::with_capacity(frames.len());
+        let mut rest = planes.as_mut_slice();
+        for (frame, n) in &frames {
+            let (out, after) = rest.split_at_mut(*n);
+            outs.push((*frame, out));
+            rest = after;
+        }
+        let results = on_every_core(outs.into_iter(), |(frame, out)| {
+            let n = out.len();
+            zstd::bulk::Decompressor::new()
+                .and_then(|mut d| d.decompress_to_buffer(frame, out))
+                .ok()
+                .filter(|&written| written == n)
+        });
+        ensure!(
+            results.iter().all(Option::is_some),
+            "corrupted compressed data"
+        );
+        return Ok(planes);
+    }
+    let mut planes = Vec::with_capacity(expected);
+    // One byte past the expected size tells an overlong stream from a full one.
+    zstd::stream::read::Decoder::new(packed)
+        .context("corrupted compressed data")?
+        .take(expected as u64 + 1)
+        .read_to_end(&mut planes)
+        .context("corrupted compressed data")?;
+    Ok(planes)
 }
 
 /// Inverts `pack`; the data must decompress to exactly `expected` bytes.
@@ -292,13 +377,7 @@ fn unpack_parts(packed: &[u8], width: usize, codec: Codec, outs: &mut [&mut [u8]
                 .read_to_end(&mut planes)
                 .context("corrupted compressed data")?;
         }
-        Codec::Zstd(_) | Codec::Ranges(_) => {
-            zstd::stream::read::Decoder::new(packed)
-                .context("corrupted compressed data")?
-                .take(expected as u64 + 1)
-                .read_to_end(&mut planes)
-                .context("corrupted compressed data")?;
-        }
+        Codec::Zstd(_) | Codec::Ranges(_) => planes = decompress_zstd(packed, expected)?,
     }
     ensure!(
         planes.len() == expected,
@@ -387,6 +466,32 @@ mod tests {
         let mut cut = bytes.clone();
         cut[16..20].copy_from_slice(&40_000u32.to_le_bytes());
         assert!(Accumulation::decode(&cut, 7, 5, &several.ranges).is_err());
+    }
+
+    /// A film larger than one zstd frame is compressed as several frames
+    /// (on every core), which decode frame by frame, and as the one stream
+    /// older readers take; a flipped bit in any frame is refused.
+    #[test]
+    fn large_films_are_several_frames() {
+        let (w, h) = (512, 160);
+        let a = sample(w, h, &[(0, 3), (8, 9)]);
+        let bytes = a.encode();
+        let body = &bytes[header_len(CODEC, 2)..];
+        let frames = zstd_frames(body).expect("frames with their sizes");
+        let planes = (w * h) as usize * 64;
+        assert_eq!(frames.len(), planes.div_ceil(FRAME_BYTES));
+        assert!(frames.len() >= 2);
+        assert_eq!(Accumulation::decode(&bytes, w, h, &a.ranges).unwrap(), a);
+        let mut stream = Vec::new();
+        zstd::stream::read::Decoder::new(body)
+            .unwrap()
+            .read_to_end(&mut stream)
+            .unwrap();
+        assert_eq!(stream.len(), planes, "one zstd stream of every frame");
+        let second = frames[0].0.len() + frames[1].0.len() / 2;
+        let mut flipped = bytes.clone();
+        flipped[header_len(CODEC, 2) + second] ^= 0x08;
+        assert!(Accumulation::decode(&flipped, w, h, &a.ranges).is_err());
     }
 
     /// Every way an accumulation can be wrong is refused with its reason.

@@ -5,7 +5,6 @@
 
 use crate::cluster::bundle;
 use crate::cluster::unit::RangeSet;
-use crate::film::FilmSnapshot;
 use crate::render::{AdapterChoice, GpuContext, RenderJob};
 use crate::server::{JobSettings, Limits};
 use anyhow::Result;
@@ -48,7 +47,8 @@ pub enum GpuRequest {
 
 /// A film taken from a GPU.
 pub enum Taken {
-    Film(FilmSnapshot),
+    /// On its way back: the GPU thread renders on meanwhile.
+    Film(Box<(crate::film::PendingSnapshot, GpuContext)>),
     /// A simulated GPU's accumulation, encoded already (simulated.rs).
     Encoded(Vec<u8>),
 }
@@ -113,14 +113,13 @@ fn serve(ctx: &GpuContext, cache: &mut Vec<Loaded>, request: GpuRequest) {
                 ))),
                 Some(loaded) => {
                     let film = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        loaded.render.take_film(ctx)
+                        loaded.render.begin_take_film(ctx)
                     }));
                     match film {
-                        Ok(Ok(film)) => {
+                        Ok(film) => {
                             loaded.holds = false;
-                            Ok(Taken::Film(film))
+                            Ok(Taken::Film(Box::new((film, ctx.clone()))))
                         }
-                        Ok(Err(e)) => Err(RenderError::Worker(format!("{e:#}"))),
                         Err(panic) => Err(RenderError::Worker(format!(
                             "internal error: {}",
                             crate::panic_message(&*panic)

@@ -15,6 +15,7 @@ use super::gpu::{GpuRequest, RenderError, RenderRequest, Taken, load};
 use crate::cluster::accumulation::Accumulation;
 use crate::film::FilmSnapshot;
 use crate::render::{AdapterChoice, GpuContext};
+use crate::server::JobSettings;
 use anyhow::Result;
 use std::collections::HashMap;
 use std::sync::mpsc::Sender;
@@ -92,10 +93,16 @@ impl Fleet {
         if let Some(r) = self.jobs.lock().unwrap().get(&request.job) {
             return Ok(r.clone());
         }
+        // The replayed sample does not depend on how many follow it.
+        let sample = JobSettings {
+            spp: None,
+            checkpoints: None,
+            ..request.settings.clone()
+        };
         let content = format!(
             "{} {}",
             request.digest,
-            serde_json::to_string(&request.settings).unwrap_or_default()
+            serde_json::to_string(&sample).unwrap_or_default()
         );
         let Some(bundle) = &request.bundle else {
             return Err(RenderError::NeedScene);
