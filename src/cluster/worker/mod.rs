@@ -139,6 +139,7 @@ async fn serve(
                 continue;
             }
         };
+        tracing::debug!(units = messages.len(), "units fetched");
         let mut units = Vec::new();
         for message in messages {
             match Unit::parse(&message.payload) {

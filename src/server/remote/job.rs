@@ -83,7 +83,8 @@ pub struct ClusterRender {
     last_merge: Instant,
     /// Mean time between merges (an exponential average), in seconds.
     merge_interval: Option<f64>,
-    tail_reissued: bool,
+    /// When the tail was last published again.
+    tail_reissued: Option<Instant>,
     /// Whether a viewer watches: the workers are asked for their films
     /// every WATCHED_REPORTS.
     watched: bool,
@@ -98,6 +99,10 @@ pub struct ClusterRender {
 const WATCHED_REPORTS: Duration = Duration::from_millis(1500);
 /// The least time between two requests for films.
 const REQUEST_SPACING: Duration = Duration::from_secs(1);
+
+/// How long a job with nothing merged yet waits before its unclaimed units
+/// are published again (claimed ones are being rendered).
+const FIRST_MERGE_PATIENCE: Duration = Duration::from_secs(4);
 /// How long a stopped job waits for the films its workers hold.
 const STOP_GRACE: Duration = Duration::from_secs(2);
 
@@ -170,7 +175,7 @@ impl ClusterRender {
             requeue,
             last_merge: Instant::now(),
             merge_interval: None,
-            tail_reissued: false,
+            tail_reissued: None,
             watched: false,
             last_request: None,
             stop_asked: None,
@@ -234,6 +239,7 @@ impl ClusterRender {
         let Some(last) = units.last() else {
             return;
         };
+        tracing::debug!(job = %self.record.job, from, to = last.1, open, window, "publishing units");
         self.published = last.1;
         self.count_in_flight();
         let template = Unit {
@@ -408,21 +414,28 @@ impl ClusterRender {
         self.last_merge = Instant::now();
     }
 
-    /// Once every unit is published, units still out after four merge
-    /// intervals without a merge are published once more, so a slow or
-    /// stalled worker does not hold the job up (the idle ones take them);
+    /// Once every unit is published, units no worker claims after four
+    /// merge intervals without a merge are published again (and again
+    /// after as long, should those go astray too), so a slow or stalled
+    /// worker does not hold the job up (the idle ones take them);
     /// whichever copy arrives first is merged, the other dropped.
     fn reissue_tail(&mut self) {
-        if self.tail_reissued || self.finished() {
+        if self.finished() {
             return;
         }
-        let Some(interval) = self.merge_interval else {
-            return;
-        };
         if self.published < self.record.spp {
             return;
         }
-        let patience = Duration::from_secs_f64((4.0 * interval).max(1.0));
+        // Before its first merge a job waits FIRST_MERGE_PATIENCE: units no
+        // worker claims are then on nobody's GPU (a delivery lost on its
+        // way stays invisible until the ack wait).
+        let patience = match self.merge_interval {
+            Some(interval) => Duration::from_secs_f64((4.0 * interval).max(1.0)),
+            None => FIRST_MERGE_PATIENCE,
+        };
+        if self.tail_reissued.is_some_and(|t| t.elapsed() < patience) {
+            return;
+        }
         if self.last_merge.elapsed() < patience {
             return;
         }
@@ -443,7 +456,7 @@ impl ClusterRender {
         for unit in open {
             self.publish_again(unit);
         }
-        self.tail_reissued = true;
+        self.tail_reissued = Some(Instant::now());
     }
 
     /// What workers that went quiet claimed and nobody reported is
