@@ -662,11 +662,6 @@ impl RenderJob {
         self.begin_take_film(ctx).wait(ctx)
     }
 
-    /// `snapshot` without waiting for the readback.
-    pub fn begin_snapshot(&self, ctx: &GpuContext) -> crate::film::PendingSnapshot {
-        self.film.begin_snapshot(ctx)
-    }
-
     /// `take_film` without waiting for the readback: the film's copy is
     /// submitted before its clear, so the ranges rendered next go into the
     /// cleared film while another thread waits for the copy.

@@ -5,6 +5,7 @@
 
 use crate::cluster::bundle;
 use crate::cluster::unit::RangeSet;
+use crate::film::FilmSnapshot;
 use crate::render::{AdapterChoice, GpuContext, RenderJob};
 use crate::server::{JobSettings, Limits};
 use anyhow::Result;
@@ -47,8 +48,7 @@ pub enum GpuRequest {
 
 /// A film taken from a GPU.
 pub enum Taken {
-    /// On its way back: the GPU thread renders on meanwhile.
-    Film(Box<(crate::film::PendingSnapshot, GpuContext)>),
+    Film(FilmSnapshot),
     /// A simulated GPU's accumulation, encoded already (simulated.rs).
     Encoded(Vec<u8>),
 }
@@ -113,13 +113,14 @@ fn serve(ctx: &GpuContext, cache: &mut Vec<Loaded>, request: GpuRequest) {
                 ))),
                 Some(loaded) => {
                     let film = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        loaded.render.begin_take_film(ctx)
+                        loaded.render.take_film(ctx)
                     }));
                     match film {
-                        Ok(film) => {
+                        Ok(Ok(film)) => {
                             loaded.holds = false;
-                            Ok(Taken::Film(Box::new((film, ctx.clone()))))
+                            Ok(Taken::Film(film))
                         }
+                        Ok(Err(e)) => Err(RenderError::Worker(format!("{e:#}"))),
                         Err(panic) => Err(RenderError::Worker(format!(
                             "internal error: {}",
                             crate::panic_message(&*panic)

@@ -620,20 +620,18 @@ async fn publish_accumulation(
     let job = report.job.clone();
     let name = accumulation_object(&job, &ranges);
     let bytes = match taken {
-        Taken::Encoded(bytes) => Ok(bytes),
-        Taken::Film(pending) => {
-            let ranges = ranges.clone();
-            tokio::task::spawn_blocking(move || {
-                let (film, ctx) = *pending;
-                let film = film.wait(&ctx)?;
-                anyhow::Ok(Accumulation { ranges, film }.encode())
-            })
-            .await
-            .expect("reading back and encoding do not panic")
+        Taken::Encoded(bytes) => bytes,
+        Taken::Film(film) => {
+            let accumulation = Accumulation {
+                ranges: ranges.clone(),
+                film,
+            };
+            tokio::task::spawn_blocking(move || accumulation.encode())
+                .await
+                .expect("encoding does not panic")
         }
     };
     let sent = async {
-        let bytes = bytes.map_err(|e| e.context("reading the film back"))?;
         cluster.put_object(&name, &bytes).await?;
         report.object = Some(name);
         cluster.publish_report(&report).await

@@ -283,7 +283,7 @@ impl DevicePool {
                 Work::Film(f) => (f.scene.clone(), None, f.reply.clone()),
             };
             let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                do_work(&ctx, index, &lost, &mut jobs, work)
+                do_work(&ctx, index, &mut jobs, work)
             }))
             .unwrap_or_else(|panic| {
                 // The job may hold half-written GPU state: it fails.
@@ -320,12 +320,7 @@ impl DevicePool {
                 return;
             }
             let answer = match outcome {
-                Ok(Some(answer)) => answer,
-                // A film on its way back: its thread answers.
-                Ok(None) => {
-                    status.films_read.fetch_add(1, Ordering::Relaxed);
-                    continue;
-                }
+                Ok(answer) => answer,
                 Err(e) => UnitOutcome::Failed(format!("{e:#}")),
             };
             if let UnitOutcome::Rendered {
@@ -341,6 +336,9 @@ impl DevicePool {
                     .busy_nanos
                     .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
             }
+            if let UnitOutcome::Film { .. } = answer {
+                status.films_read.fetch_add(1, Ordering::Relaxed);
+            }
             let _ = reply.send(answer);
         }
     }
@@ -351,10 +349,9 @@ impl DevicePool {
 fn do_work(
     ctx: &GpuContext,
     device: usize,
-    lost: &Arc<AtomicBool>,
     jobs: &mut Vec<DeviceJob>,
     work: Work,
-) -> anyhow::Result<Option<UnitOutcome>> {
+) -> anyhow::Result<UnitOutcome> {
     let scene = match &work {
         Work::Unit(u) => &u.scene,
         Work::Film(f) => &f.scene,
@@ -384,52 +381,34 @@ fn do_work(
             let non_finite = job.render.add_range(ctx, unit.samples)?;
             anyhow::ensure!(non_finite == 0, crate::render::non_finite_error(non_finite));
             job.ranges.insert(unit.samples);
-            Ok(Some(UnitOutcome::Rendered {
+            Ok(UnitOutcome::Rendered {
                 samples: unit.samples,
                 device,
                 seconds: started.elapsed().as_secs_f64(),
                 integrator: job.render.progress().integrator,
-            }))
+            })
         }
         Work::Film(request) => {
             let Some(index) = held else {
                 anyhow::bail!("internal error: device {device} was asked for a film it never held")
             };
             let job = &mut jobs[index];
-            // The copy is read back on a thread of its own while this
-            // device renders on (a taken film is cleared after its copy).
-            let (pending, ranges) = if request.take {
-                (
-                    job.render.begin_take_film(ctx),
-                    std::mem::take(&mut job.ranges),
-                )
+            let film = if request.take {
+                job.render.take_film(ctx)?
             } else {
-                (job.render.begin_snapshot(ctx), job.ranges.clone())
+                job.render.snapshot(ctx)?
             };
-            let ctx = ctx.clone();
-            let lost = lost.clone();
-            std::thread::Builder::new()
-                .name(format!("caustic-device-{device}-readback"))
-                .spawn(move || {
-                    let answer = match pending.wait(&ctx) {
-                        Ok(film) => UnitOutcome::Film {
-                            device,
-                            ranges,
-                            film,
-                            taken: request.take,
-                        },
-                        Err(e) => {
-                            let _ = ctx.wait_idle();
-                            if lost.load(Ordering::SeqCst) {
-                                UnitOutcome::Lost { device, unit: None }
-                            } else {
-                                UnitOutcome::Failed(format!("reading a film back: {e:#}"))
-                            }
-                        }
-                    };
-                    let _ = request.reply.send(answer);
-                })?;
-            Ok(None)
+            let ranges = if request.take {
+                std::mem::take(&mut job.ranges)
+            } else {
+                job.ranges.clone()
+            };
+            Ok(UnitOutcome::Film {
+                device,
+                ranges,
+                film,
+                taken: request.take,
+            })
         }
     }
 }
