@@ -659,18 +659,11 @@ impl RenderJob {
 
     /// The film, read back, and cleared for the ranges that follow.
     pub fn take_film(&mut self, ctx: &GpuContext) -> Result<FilmSnapshot> {
-        self.begin_take_film(ctx).wait(ctx)
-    }
-
-    /// `take_film` without waiting for the readback: the film's copy is
-    /// submitted before its clear, so the ranges rendered next go into the
-    /// cleared film while another thread waits for the copy.
-    pub fn begin_take_film(&mut self, ctx: &GpuContext) -> crate::film::PendingSnapshot {
-        let film = self.film.begin_snapshot(ctx);
+        let film = self.snapshot(ctx)?;
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         self.film.clear(&mut encoder);
         ctx.queue.submit([encoder.finish()]);
-        film
+        Ok(film)
     }
 
     /// The current mean image.
