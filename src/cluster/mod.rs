@@ -310,21 +310,8 @@ impl Cluster {
     /// only delays).
     pub async fn publish_claim(&self, claim: &unit::Claim) -> Result<()> {
         let payload = serde_json::to_vec(claim)?;
-        // A host name may hold dots: the subject's token is the name made
-        // one token; the claim carries the name itself.
-        let token: String = claim
-            .worker
-            .chars()
-            .take(64)
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || c == '-' {
-                    c
-                } else {
-                    '_'
-                }
-            })
-            .collect();
-        let token = if token.is_empty() { "_".into() } else { token };
+        // The claim carries the name itself.
+        let token = name_token(&claim.worker);
         self.client
             .publish(format!("{CLAIMS_SUBJECT}.{token}"), payload.into())
             .await
@@ -444,19 +431,40 @@ async fn read_object(store: &object_store::ObjectStore, name: &str) -> Result<Op
     Ok(Some(bytes))
 }
 
+/// A worker's name as one subject token or path segment (a host name may
+/// hold dots): at most 64 letters, digits and dashes, others made `_`.
+fn name_token(name: &str) -> String {
+    let token: String = name
+        .chars()
+        .take(64)
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if token.is_empty() { "_".into() } else { token }
+}
+
 pub fn scene_object(digest: &str) -> String {
     format!("scene/{digest}")
 }
 
 const ACCUMULATION_PREFIX: &str = "acc/";
 
-/// The object of an accumulation of `ranges`: `acc/JOB/S0-S1` for one
-/// range, and for several their hull, count and a digest of the list.
-pub fn accumulation_object(job: &str, ranges: &unit::RangeSet) -> String {
+/// The object of `worker`'s accumulation of `ranges`: `acc/JOB/WORKER/S0-S1`
+/// for one range, and for several their hull, count and a digest of the
+/// list. Two workers given copies of the same units (a tail published
+/// again) can report the same ranges: each writes its own object, so that
+/// dropping one copy never deletes the other.
+pub fn accumulation_object(job: &str, worker: &str, ranges: &unit::RangeSet) -> String {
+    let worker = name_token(worker);
     let all: Vec<(u32, u32)> = ranges.iter().collect();
     match all.as_slice() {
-        [] => format!("{ACCUMULATION_PREFIX}{job}/none"),
-        [(a, b)] => format!("{ACCUMULATION_PREFIX}{job}/{a}-{b}"),
+        [] => format!("{ACCUMULATION_PREFIX}{job}/{worker}/none"),
+        [(a, b)] => format!("{ACCUMULATION_PREFIX}{job}/{worker}/{a}-{b}"),
         [first, .., last] => {
             let mut digest = ring::digest::Context::new(&ring::digest::SHA256);
             for (a, b) in &all {
@@ -468,7 +476,7 @@ pub fn accumulation_object(job: &str, ranges: &unit::RangeSet) -> String {
                 .map(|b| format!("{b:02x}"))
                 .collect();
             format!(
-                "{ACCUMULATION_PREFIX}{job}/{}-{}.{}.{hex}",
+                "{ACCUMULATION_PREFIX}{job}/{worker}/{}-{}.{}.{hex}",
                 first.0,
                 last.1,
                 all.len()
@@ -518,4 +526,38 @@ async fn object_store(
 /// leaves the record with the film it describes.
 pub fn checkpoint_object(job: &str, generation: u64) -> String {
     format!("film/{job}/{generation}")
+}
+
+/// Attempts at a confirmed acknowledgement.
+const ACK_ATTEMPTS: u32 = 4;
+
+/// Acknowledges `message` and waits for its consumer's leader to confirm,
+/// trying again while none answers. An unconfirmed ack can be lost while a
+/// clustered JetStream elects a leader, and the message comes back after
+/// the ack wait: a unit rendered twice, a report read again after its
+/// object was deleted. (async-nats's `double_ack` takes a no-responders
+/// status for a confirmation.)
+pub async fn acknowledge(message: &jetstream::Message) {
+    let Some(reply) = message.reply.clone() else {
+        return;
+    };
+    let mut wait = Duration::from_millis(250);
+    for attempt in 1..=ACK_ATTEMPTS {
+        let asked = message
+            .context
+            .client()
+            .request(reply.clone(), "+ACK".into())
+            .await;
+        match asked {
+            Ok(_) => return,
+            Err(e) if attempt == ACK_ATTEMPTS => {
+                tracing::warn!(subject = %message.subject, "acknowledging: {e}; it may be delivered again");
+            }
+            Err(e) => {
+                tracing::debug!(subject = %message.subject, attempt, "acknowledging: {e}; trying again");
+                tokio::time::sleep(wait).await;
+                wait *= 2;
+            }
+        }
+    }
 }

@@ -173,7 +173,7 @@ async fn a_cancel_reaches_the_workers() {
 /// A report for the job's samples `samples` pointing at `bytes`, stored
 /// under the range's own name as a worker would.
 async fn inject_report(nats: &Nats, job: &str, samples: (u32, u32), bytes: Option<Vec<u8>>) {
-    let object = format!("acc/{job}/{}-{}", samples.0, samples.1);
+    let object = format!("acc/{job}/forger/{}-{}", samples.0, samples.1);
     inject_report_naming(nats, job, samples, &object, bytes).await;
 }
 
@@ -263,7 +263,7 @@ async fn messages_that_are_not_what_they_claim_never_reach_the_image() {
         .to_owned();
     let scene = format!("scene/{digest}");
     inject_report_naming(&nats, &id, (10, 12), &scene, None).await;
-    inject_report_naming(&nats, &id, (12, 14), &format!("acc/{id}/0-96"), None).await;
+    inject_report_naming(&nats, &id, (12, 14), &format!("acc/{id}/forger/0-96"), None).await;
     // A duplicate unit: recognised by the worker holding its samples, or
     // rendered and merged once (the image check below).
     let unit = json!({"job": id, "digest": record(&nats, &id).await.unwrap()["digest"],

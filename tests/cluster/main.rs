@@ -11,6 +11,7 @@ mod support;
 mod faults;
 mod nats;
 mod permissions;
+mod replication;
 
 use futures_util::StreamExt;
 use nats::{Nats, Worker};

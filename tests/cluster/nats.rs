@@ -81,6 +81,69 @@ impl Nats {
         nats
     }
 
+    /// `count` servers of one JetStream cluster on loopback, each routed to
+    /// the others (deploy/nats/cluster.conf's shape); their logs in their
+    /// stores (`log`).
+    pub fn start_cluster(count: usize) -> Vec<Nats> {
+        let ports: Vec<(u16, u16)> = (0..count).map(|_| (free_port(), free_port())).collect();
+        let routes: Vec<String> = ports
+            .iter()
+            .map(|(_, route)| format!("nats-route://127.0.0.1:{route}"))
+            .collect();
+        let mut servers: Vec<Nats> = ports
+            .iter()
+            .enumerate()
+            .map(|(i, &(port, route))| {
+                let store = tempfile::tempdir().unwrap();
+                let config = store.path().join("nats.conf");
+                let text = format!(
+                    "server_name: n{i}\nlisten: 127.0.0.1:{port}\njetstream {{ store_dir: \"{}\" }}\ncluster {{\n  name: caustic\n  listen: 127.0.0.1:{route}\n  routes: [{}]\n}}\n",
+                    store.path().join("js").display(),
+                    routes.join(", "),
+                );
+                std::fs::write(&config, text).unwrap();
+                Nats {
+                    child: None,
+                    port,
+                    store,
+                    config: Some(config),
+                }
+            })
+            .collect();
+        servers.iter_mut().for_each(Nats::launch);
+        servers
+    }
+
+    /// Waits until JetStream answers for the account (a cluster has
+    /// elected its meta leader): a missing stream is an answer.
+    pub async fn wait_for_jetstream(&self) {
+        use async_nats::jetstream::context::GetStreamErrorKind;
+        let js = self.jetstream().await;
+        for _ in 0..400 {
+            match js.get_stream("CAUSTIC_UNITS").await {
+                Ok(_) => return,
+                Err(e) if matches!(e.kind(), GetStreamErrorKind::JetStream(j) if j.error_code() == async_nats::jetstream::ErrorCode::STREAM_NOT_FOUND) => {
+                    return;
+                }
+                Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
+            }
+        }
+        panic!("JetStream never answered on {}", self.url());
+    }
+
+    /// The server's log (servers started by `start_cluster`).
+    pub fn log(&self) -> PathBuf {
+        self.store.path().join("log")
+    }
+
+    /// kill -9, not started again.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            c.kill().unwrap();
+            c.wait().unwrap();
+        }
+    }
+
     fn launch(&mut self) {
         let mut command = Command::new(binary());
         match &self.config {
@@ -96,9 +159,10 @@ impl Nats {
                 ])
                 .arg(self.store.path()),
         };
+        let log = std::fs::File::create(self.log()).unwrap();
         let child = command
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stderr(Stdio::from(log))
             .spawn()
             .unwrap_or_else(|e| {
                 panic!(
@@ -121,10 +185,7 @@ impl Nats {
 
     /// kill -9, then the same server again on the same store and port.
     pub fn restart(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            c.kill().unwrap();
-            c.wait().unwrap();
-        }
+        self.kill();
         self.launch();
     }
 
@@ -166,21 +227,26 @@ impl Worker {
 
     /// `start` with the consumers' ack wait in seconds.
     pub fn start_with(nats: &Nats, name: &str, logs: &Path, ack_wait_s: u32) -> Worker {
-        Self::launch(nats, name, logs, ack_wait_s, None, &[])
+        Self::launch(&nats.url(), name, logs, ack_wait_s, None, &[])
     }
 
     /// `start` with more arguments of `caustic worker`.
     pub fn start_with_args(nats: &Nats, name: &str, logs: &Path, args: &[&str]) -> Worker {
-        Self::launch(nats, name, logs, 3, None, args)
+        Self::launch(&nats.url(), name, logs, 3, None, args)
     }
 
     /// `start` as `user` (user, password): the password from the environment.
     pub fn start_as(nats: &Nats, name: &str, logs: &Path, user: (&str, &str)) -> Worker {
-        Self::launch(nats, name, logs, 3, Some(user), &[])
+        Self::launch(&nats.url(), name, logs, 3, Some(user), &[])
+    }
+
+    /// `start` on the servers `urls` (comma-separated) with `args`.
+    pub fn start_on(urls: &str, name: &str, logs: &Path, args: &[&str]) -> Worker {
+        Self::launch(urls, name, logs, 3, None, args)
     }
 
     fn launch(
-        nats: &Nats,
+        urls: &str,
         name: &str,
         logs: &Path,
         ack_wait_s: u32,
@@ -196,10 +262,13 @@ impl Worker {
                 .env("CAUSTIC_CLUSTER_PASSWORD", password);
         }
         let child = command
-            .args(["--adapter", "cpu", "worker", "--cluster", &nats.url()])
+            .args(["--adapter", "cpu", "worker", "--cluster", urls])
             .args(["--name", name, "--ack-wait-s", &ack_wait_s.to_string()])
             .args(args)
-            .env("RUST_LOG", "caustic=info")
+            .env(
+                "RUST_LOG",
+                std::env::var("CAUSTIC_TEST_WORKER_LOG").unwrap_or("caustic=info".into()),
+            )
             .stdout(Stdio::null())
             .stderr(Stdio::from(file))
             .spawn()

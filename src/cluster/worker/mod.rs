@@ -58,6 +58,12 @@ const UPLOADS: usize = 2;
 const HELD_JOBS: usize = CACHED_JOBS - 1;
 /// How long an empty queue is waited on before the films are reported.
 const DRY_WAIT: Duration = Duration::from_millis(300);
+/// How long the next unit is waited for when nothing is held.
+const IDLE_WAIT: Duration = Duration::from_secs(5);
+/// How long past its expiry a pull request may go unanswered. A request
+/// that reached a consumer leader as it died (a NATS server lost) is never
+/// answered, and the client library waits for ever on one without expiry.
+const UNANSWERED_PULL: Duration = Duration::from_secs(5);
 
 pub async fn run(options: WorkerOptions) -> Result<()> {
     // SIGTERM ends a worker between runs: the run in hand (about
@@ -159,18 +165,30 @@ async fn serve(
     }
 }
 
+/// The messages of one pull request that expires after `expires`, until
+/// its end or `UNANSWERED_PULL` past its expiry. Units it delivered after
+/// that are redelivered after the ack wait.
 async fn collect<E: std::fmt::Display>(
     messages: impl futures_util::Stream<Item = Result<Message, E>>,
+    expires: Duration,
 ) -> Vec<Message> {
+    let deadline = tokio::time::Instant::now() + expires + UNANSWERED_PULL;
     let mut messages = std::pin::pin!(messages);
     let mut got = Vec::new();
-    while let Some(message) = messages.next().await {
-        match message {
-            Ok(m) => got.push(m),
-            Err(e) => tracing::warn!("receiving a unit: {e}"),
+    loop {
+        match tokio::time::timeout_at(deadline, messages.next()).await {
+            Ok(Some(Ok(m))) => got.push(m),
+            Ok(Some(Err(e))) => tracing::warn!("receiving a unit: {e}"),
+            Ok(None) => return got,
+            Err(_) => {
+                tracing::warn!(
+                    units = got.len(),
+                    "a pull for units went unanswered (a NATS server lost?): pulling again"
+                );
+                return got;
+            }
         }
     }
-    got
 }
 
 struct Worker {
@@ -212,7 +230,7 @@ impl Worker {
             .max_messages(self.batch_size())
             .messages()
             .await?;
-        let got = collect(waiting).await;
+        let got = collect(waiting, Duration::ZERO).await;
         if !got.is_empty() {
             return Ok(got);
         }
@@ -224,7 +242,7 @@ impl Worker {
                 .expires(DRY_WAIT)
                 .messages()
                 .await?;
-            let got = collect(soon).await;
+            let got = collect(soon, DRY_WAIT).await;
             if !got.is_empty() {
                 return Ok(got);
             }
@@ -233,10 +251,10 @@ impl Worker {
         let next = consumer
             .batch()
             .max_messages(1)
-            .expires(Duration::from_secs(5))
+            .expires(IDLE_WAIT)
             .messages()
             .await?;
-        Ok(collect(next).await)
+        Ok(collect(next, IDLE_WAIT).await)
     }
 
     /// Says what the worker holds every CLAIM_INTERVAL (and at once when
@@ -618,7 +636,7 @@ async fn publish_accumulation(
     messages: &[Message],
 ) {
     let job = report.job.clone();
-    let name = accumulation_object(&job, &ranges);
+    let name = accumulation_object(&job, &report.worker, &ranges);
     let bytes = match taken {
         Taken::Encoded(bytes) => bytes,
         Taken::Film(film) => {
@@ -639,9 +657,7 @@ async fn publish_accumulation(
     match sent.await {
         Ok(()) => {
             for m in messages {
-                if let Err(e) = m.double_ack().await {
-                    tracing::warn!(job, "acknowledging a unit: {e}");
-                }
+                crate::cluster::acknowledge(m).await;
             }
             tracing::info!(job, samples = %ranges, "film reported");
         }

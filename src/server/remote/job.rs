@@ -4,7 +4,7 @@
 //! job's end), committing its film and record, and what it leaves behind
 //! when it ends.
 
-use super::{Arrival, Delivery, MAX_UNITS, MIN_UNIT_WORK, Remote, Route};
+use super::{Arrival, Delivery, MAX_REFUSALS, MAX_UNITS, MIN_UNIT_WORK, Remote, Route};
 use crate::cluster::accumulation::Accumulation;
 use crate::cluster::merge::MergedFilm;
 use crate::cluster::unit::{JobRecord, RangeSet, RecordState, Unit};
@@ -14,7 +14,7 @@ use crate::server::JobSettings;
 use anyhow::{Context, Result};
 use async_nats::jetstream::Message;
 use futures_util::StreamExt;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
@@ -85,6 +85,10 @@ pub struct ClusterRender {
     merge_interval: Option<f64>,
     /// When the tail was last published again.
     tail_reissued: Option<Instant>,
+    /// The reports (stream sequences) whose accumulations were refused, by
+    /// their ranges: a report delivered again (its ack lost while JetStream
+    /// elects a leader) is not a second refusal.
+    refusals: HashMap<String, HashSet<u64>>,
     /// Whether a viewer watches: the workers are asked for their films
     /// every WATCHED_REPORTS.
     watched: bool,
@@ -127,7 +131,6 @@ impl ClusterRender {
                 in_flight: in_flight.clone(),
                 width: settings.width,
                 height: settings.height,
-                refusals: HashMap::new(),
             },
         );
         let started = remote.runtime.block_on(Self::resume_or_create(
@@ -176,6 +179,7 @@ impl ClusterRender {
             last_merge: Instant::now(),
             merge_interval: None,
             tail_reissued: None,
+            refusals: HashMap::new(),
             watched: false,
             last_request: None,
             stop_asked: None,
@@ -355,6 +359,11 @@ impl ClusterRender {
                     self.merge(accumulation, message, object)
                 }
                 Delivery::Again(ranges) => ranges.iter().for_each(|r| self.publish_again(r)),
+                Delivery::Refused {
+                    ranges,
+                    why,
+                    report,
+                } => self.refused(&ranges, why, report)?,
                 Delivery::Fail(why) => anyhow::bail!(why),
             }
         }
@@ -372,6 +381,29 @@ impl ClusterRender {
         Ok(self.progress())
     }
 
+    /// An accumulation refused: what of its samples is not merged renders
+    /// again. A late copy of a merged report (its ack lost in an election,
+    /// its object deleted since) refuses nothing new and counts for nothing.
+    fn refused(&mut self, ranges: &RangeSet, why: String, report: u64) -> Result<()> {
+        let again: Vec<(u32, u32)> = ranges.iter().flat_map(|r| self.merged.missing(r)).collect();
+        if again.is_empty() {
+            tracing::info!(job = %self.record.job, samples = %ranges, "a refused copy of merged samples: nothing to render again");
+            return Ok(());
+        }
+        let refused = self.refusals.entry(ranges.to_string()).or_default();
+        if !refused.insert(report) {
+            return Ok(());
+        }
+        if refused.len() >= MAX_REFUSALS as usize {
+            anyhow::bail!(
+                "the accumulation of samples {ranges} was refused {} times, last: {why}",
+                refused.len()
+            );
+        }
+        again.into_iter().for_each(|r| self.publish_again(r));
+        Ok(())
+    }
+
     fn merge(&mut self, accumulation: Accumulation, message: Message, object: String) {
         let ranges = accumulation.ranges.clone();
         let job = self.record.job.clone();
@@ -384,8 +416,8 @@ impl ClusterRender {
             tracing::info!(job, samples = %ranges, "a duplicate accumulation: not merged");
             let cluster = self.remote.cluster.clone();
             self.remote.runtime.spawn(async move {
+                crate::cluster::acknowledge(&message).await;
                 cluster.delete_object(&object).await;
-                let _ = message.ack().await;
             });
             for part in again {
                 self.publish_again(part);
@@ -611,7 +643,7 @@ impl ClusterRender {
                             .await;
                     }
                     for (message, object) in acks {
-                        let _ = message.ack().await;
+                        crate::cluster::acknowledge(&message).await;
                         cluster.delete_object(&object).await;
                     }
                     if last {
@@ -667,7 +699,7 @@ impl ClusterRender {
             }
             let _ = cluster.purge_units(&record.job).await;
             for (message, object) in acks {
-                let _ = message.ack().await;
+                crate::cluster::acknowledge(&message).await;
                 cluster.delete_object(&object).await;
             }
             if committed > 0 {

@@ -28,6 +28,13 @@ const MAX_UNITS: u32 = 4096;
 const MIN_UNIT_WORK: u64 = 1 << 16;
 /// Accumulations of a range refused (corrupted, wrong size) before the job fails.
 const MAX_REFUSALS: u32 = 3;
+/// The report consumer's pulls: their expiry and the server's heartbeat.
+const REPORT_PULL_EXPIRES: Duration = Duration::from_secs(5);
+const REPORT_PULL_HEARTBEAT: Duration = Duration::from_secs(1);
+/// Deliveries of a report whose accumulation is not (yet) readable before
+/// it is refused: while a clustered JetStream elects a leader, a replica
+/// behind the others may answer the read.
+const MISSING_DELIVERIES: i64 = 3;
 
 /// An accumulation checked against its unit, with its report (acknowledged
 /// once a commit holds it) and its object (deleted then).
@@ -40,8 +47,16 @@ struct Arrival {
 /// What the report router hands a job.
 enum Delivery {
     Merge(Box<Arrival>),
-    /// Samples whose accumulation was refused: render them again.
+    /// Samples whose unit failed to publish: publish them again.
     Again(RangeSet),
+    /// Samples whose accumulation was refused, why, and the report's
+    /// stream sequence: what of them is not merged renders again, until
+    /// MAX_REFUSALS reports of them were refused.
+    Refused {
+        ranges: RangeSet,
+        why: String,
+        report: u64,
+    },
     Fail(String),
 }
 
@@ -51,7 +66,6 @@ struct Route {
     in_flight: Arc<AtomicUsize>,
     width: u32,
     height: u32,
-    refusals: HashMap<String, u32>,
 }
 
 /// What /metrics shows of the cluster.
@@ -127,7 +141,17 @@ impl Remote {
                     continue;
                 }
             };
-            let messages = match consumer.messages().await {
+            // Short pulls with heartbeats: a pull held by a consumer leader
+            // that died is found out in seconds (a missed heartbeat ends the
+            // stream, and a new one pulls from the new leader), not after
+            // the default 30 s expiry.
+            let messages = match consumer
+                .stream()
+                .expires(REPORT_PULL_EXPIRES)
+                .heartbeat(REPORT_PULL_HEARTBEAT)
+                .messages()
+                .await
+            {
                 Ok(m) => m,
                 Err(e) => {
                     tracing::warn!("reading reports: {e}; retrying");
@@ -168,7 +192,8 @@ impl Remote {
         // job's film) is dropped before anything reads or deletes it.
         let ranges = report.ranges();
         if let Some(object) = &report.object
-            && (ranges.is_empty() || *object != accumulation_object(&report.job, &ranges))
+            && (ranges.is_empty()
+                || *object != accumulation_object(&report.job, &report.worker, &ranges))
         {
             self.metrics.mismatched.fetch_add(1, Ordering::Relaxed);
             tracing::error!(job = %report.job, worker = %report.worker, %object, "dropping a report whose object is not its range's accumulation");
@@ -234,9 +259,19 @@ impl Remote {
                         .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
                     decoded
                 }
-                Ok(None) => Err(anyhow::anyhow!(
-                    "the accumulation {object} is not in the store"
-                )),
+                Ok(None) => {
+                    let delivered = message.info().map_or(i64::MAX, |i| i.delivered);
+                    if delivered < MISSING_DELIVERIES {
+                        tracing::info!(%object, delivered, "an accumulation not readable yet: the report waits");
+                        let _ = message
+                            .ack_with(AckKind::Nak(Some(Duration::from_secs(1))))
+                            .await;
+                        return;
+                    }
+                    Err(anyhow::anyhow!(
+                        "the accumulation {object} is not in the store"
+                    ))
+                }
                 Err(e) => {
                     tracing::warn!("{e:#}; the report waits");
                     let _ = message
@@ -257,26 +292,16 @@ impl Remote {
             }
             Err(e) => {
                 self.metrics.refused.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(job = %report.job, worker = %report.worker, samples = %ranges, "refusing an accumulation: {e:#}");
-                let refusals = {
-                    let mut routes = self.routes.lock().unwrap();
-                    routes.get_mut(&report.job).map_or(0, |r| {
-                        let n = r.refusals.entry(ranges.to_string()).or_default();
-                        *n += 1;
-                        *n
-                    })
-                };
-                let _ = tx.send(if refusals >= MAX_REFUSALS {
-                    Delivery::Fail(format!(
-                        "the accumulation of samples {ranges} was refused {refusals} times, last: {e:#}"
-                    ))
-                } else {
-                    Delivery::Again(ranges)
+                tracing::error!(job = %report.job, worker = %report.worker, samples = %ranges, delivered = message.info().map_or(0, |i| i.delivered), "refusing an accumulation: {e:#}");
+                let _ = tx.send(Delivery::Refused {
+                    ranges,
+                    why: format!("{e:#}"),
+                    report: message.info().map_or(0, |i| i.stream_sequence),
                 });
+                crate::cluster::acknowledge(&message).await;
                 if let Some(object) = &report.object {
                     self.cluster.delete_object(object).await;
                 }
-                let _ = message.ack().await;
             }
         }
     }
