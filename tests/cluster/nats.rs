@@ -122,7 +122,8 @@ impl Nats {
         for _ in 0..400 {
             match js.get_stream("CAUSTIC_UNITS").await {
                 Ok(_) => return,
-                Err(e) if matches!(e.kind(), GetStreamErrorKind::JetStream(j) if j.error_code() == async_nats::jetstream::ErrorCode::STREAM_NOT_FOUND) => {
+                Err(e) if matches!(e.kind(), GetStreamErrorKind::JetStream(j) if j.error_code() == async_nats::jetstream::ErrorCode::STREAM_NOT_FOUND) =>
+                {
                     return;
                 }
                 Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
@@ -265,6 +266,8 @@ impl Worker {
             .args(["--adapter", "cpu", "worker", "--cluster", urls])
             .args(["--name", name, "--ack-wait-s", &ack_wait_s.to_string()])
             .args(args)
+            // CAUSTIC_TEST_WORKER_LOG: the workers' RUST_LOG, to see more
+            // when a test fails (e.g. `caustic=debug,async_nats=debug`).
             .env(
                 "RUST_LOG",
                 std::env::var("CAUSTIC_TEST_WORKER_LOG").unwrap_or("caustic=info".into()),
