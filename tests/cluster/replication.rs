@@ -29,11 +29,11 @@ async fn leader(server: &Nats, stream: &str) -> String {
     panic!("{stream} has no leader");
 }
 
-// Not in the suite yet: on nats-server 2.9.10 about one run in four still
-// ends in a livelock of duplicate films after the kill (docs/cluster.md,
+// Not in the suite yet: on nats-server 2.9.10 one run in three still ends
+// in a livelock of duplicate films after the kill (docs/cluster.md,
 // "Replication"). Run it with `cargo test --test cluster replication --
 // --ignored`.
-#[ignore = "a server lost mid-job still livelocks on duplicate films in about 1 run in 4 (docs/cluster.md)"]
+#[ignore = "a server lost mid-job still livelocks on duplicate films in some runs (docs/cluster.md)"]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_units_leader_killed_mid_job_loses_nothing() {
     let _serial = SERIAL.lock().await;

@@ -385,7 +385,7 @@ impl ClusterRender {
     /// again. A late copy of a merged report (its ack lost in an election,
     /// its object deleted since) refuses nothing new and counts for nothing.
     fn refused(&mut self, ranges: &RangeSet, why: String, report: u64) -> Result<()> {
-        let again: Vec<(u32, u32)> = ranges.iter().flat_map(|r| self.merged.missing(r)).collect();
+        let again = ranges.without(&self.merged);
         if again.is_empty() {
             tracing::info!(job = %self.record.job, samples = %ranges, "a refused copy of merged samples: nothing to render again");
             return Ok(());
@@ -400,7 +400,7 @@ impl ClusterRender {
                 refused.len()
             );
         }
-        again.into_iter().for_each(|r| self.publish_again(r));
+        again.iter().for_each(|r| self.publish_again(r));
         Ok(())
     }
 
@@ -411,15 +411,14 @@ impl ClusterRender {
             // Samples rendered twice (a worker's claims published again
             // after it went quiet, or a redelivery): merged once, by sample
             // range; what the film held beyond them is rendered again.
-            let again: Vec<(u32, u32)> =
-                ranges.iter().flat_map(|r| self.merged.missing(r)).collect();
+            let again = ranges.without(&self.merged);
             tracing::info!(job, samples = %ranges, "a duplicate accumulation: not merged");
             let cluster = self.remote.cluster.clone();
             self.remote.runtime.spawn(async move {
                 crate::cluster::acknowledge(&message).await;
                 cluster.delete_object(&object).await;
             });
-            for part in again {
+            for part in again.iter() {
                 self.publish_again(part);
             }
             return;
@@ -502,7 +501,7 @@ impl ClusterRender {
             .unwrap()
             .take_lost(&self.record.job);
         let Some(lost) = lost else { return };
-        let again: Vec<(u32, u32)> = lost.iter().flat_map(|r| self.merged.missing(r)).collect();
+        let again = lost.without(&self.merged);
         if again.is_empty() {
             return;
         }
@@ -510,8 +509,8 @@ impl ClusterRender {
         self.remote
             .metrics
             .reissued
-            .fetch_add(again.len() as u64, Ordering::Relaxed);
-        for part in again {
+            .fetch_add(again.iter().count() as u64, Ordering::Relaxed);
+        for part in again.iter() {
             self.publish_again(part);
         }
     }

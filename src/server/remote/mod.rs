@@ -292,11 +292,14 @@ impl Remote {
             }
             Err(e) => {
                 self.metrics.refused.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(job = %report.job, worker = %report.worker, samples = %ranges, delivered = message.info().map_or(0, |i| i.delivered), "refusing an accumulation: {e:#}");
+                let (delivered, report_sequence) = message
+                    .info()
+                    .map_or((0, 0), |i| (i.delivered, i.stream_sequence));
+                tracing::error!(job = %report.job, worker = %report.worker, samples = %ranges, delivered, "refusing an accumulation: {e:#}");
                 let _ = tx.send(Delivery::Refused {
                     ranges,
                     why: format!("{e:#}"),
-                    report: message.info().map_or(0, |i| i.stream_sequence),
+                    report: report_sequence,
                 });
                 crate::cluster::acknowledge(&message).await;
                 if let Some(object) = &report.object {
