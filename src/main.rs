@@ -491,6 +491,12 @@ fn dry_run(adapter: &AdapterChoice, command: Command) -> Result<()> {
                 s.max_depth,
                 args.output.display()
             );
+            if !plan.scene.variants.is_empty() {
+                println!(
+                    "material variants (--variant): {}",
+                    plan.scene.variant_names().join(", ")
+                );
+            }
         }
         Command::Jobs(_) => bail!("`jobs` asks a running server: it has no dry run"),
         Command::Compare { image, reference } => {

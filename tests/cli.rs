@@ -525,3 +525,64 @@ fn other_formats_are_refused_with_the_way_there_and_meshes_render() {
     let err = stderr(&caustic(&["render", camra.to_str().unwrap()]));
     assert!(err.contains("`camra` (did you mean `camera`?)"), "{err}");
 }
+
+/// KHR_materials_variants: `--dry-run` lists them, a render without a
+/// choice warns and keeps the grey default, `--variant` gives the cube its
+/// colour, an unknown one is refused with the names there are.
+#[test]
+fn material_variants_are_listed_chosen_and_checked() {
+    let scene = "tests/data/scenes/variants.gltf";
+    let dry = caustic(&["--dry-run", "render", scene]);
+    assert!(dry.status.success(), "{}", stderr(&dry));
+    let said = String::from_utf8_lossy(&dry.stdout).into_owned();
+    assert!(
+        said.contains("material variants (--variant): red, blue"),
+        "{said}"
+    );
+
+    let dir = temp_dir("variants");
+    let mean = |variant: Option<&str>| -> ([f32; 3], String) {
+        let exr = dir
+            .path()
+            .join(format!("{}.exr", variant.unwrap_or("default")));
+        let mut args = vec![
+            "render", scene, "--spp", "4", "--width", "16", "--height", "16", "-o",
+        ];
+        let png = dir.path().join("out.png");
+        args.extend([png.to_str().unwrap(), "--exr", exr.to_str().unwrap()]);
+        if let Some(v) = variant {
+            args.extend(["--variant", v]);
+        }
+        let out = caustic(&args);
+        assert!(out.status.success(), "{variant:?}: {}", stderr(&out));
+        let image = caustic::output::Image::read_exr(&exr).unwrap();
+        // The cube fills the middle of the frame.
+        let mut sum = [0.0f32; 3];
+        for y in 6..10 {
+            for x in 6..10 {
+                let p = image.pixels[y * 16 + x];
+                (0..3).for_each(|c| sum[c] += p[c]);
+            }
+        }
+        (sum, stderr(&out))
+    };
+    let (grey, warned) = mean(None);
+    assert!(
+        warned.contains("offers material variants (red, blue)"),
+        "{warned}"
+    );
+    assert!((grey[0] / grey[2] - 1.0).abs() < 0.2, "grey: {grey:?}");
+    let (red, said) = mean(Some("red"));
+    assert!(!said.contains("offers material variants"), "{said}");
+    assert!(red[0] > 4.0 * red[2], "red: {red:?}");
+    let (blue, _) = mean(Some("blue"));
+    assert!(blue[2] > 4.0 * blue[0], "blue: {blue:?}");
+
+    let out = caustic(&["render", scene, "--variant", "green", "-o", "/dev/null"]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(
+        e.contains("--variant") && e.contains("`green`") && e.contains("red, blue"),
+        "{e}"
+    );
+}

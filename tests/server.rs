@@ -297,6 +297,71 @@ async fn a_glb_upload_renders_and_its_exr_is_linear_radiance() {
     server.stop().await.unwrap();
 }
 
+/// A job lists its scene's material variants and renders the one its
+/// settings name; a name the scene lacks is a 422 on settings.variant.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gltf_variant_is_listed_and_chosen_by_the_settings() {
+    let data = tempfile::tempdir().unwrap();
+    let _serial = SERIAL.lock().await;
+    let server = start(config(&data)).await;
+    let client = Client::new(&server);
+    let gltf = std::fs::read(test_data("scenes/variants.gltf")).unwrap();
+    let submit = |variant: &str| {
+        let form = reqwest::multipart::Form::new()
+            .part(
+                "scene",
+                reqwest::multipart::Part::bytes(gltf.clone()).file_name("variants.gltf"),
+            )
+            .text(
+                "settings",
+                json!({"width": 16, "height": 16, "spp": 2, "variant": variant}).to_string(),
+            );
+        client
+            .http
+            .post(format!("{}/api/v1/jobs", client.base))
+            .multipart(form)
+            .send()
+    };
+    let r = submit("blue").await.unwrap();
+    assert_eq!(r.status(), 201);
+    let job: Value = r.json().await.unwrap();
+    assert_eq!(job["variants"], json!(["red", "blue"]), "{job}");
+    assert_eq!(job["settings"]["variant"], "blue", "{job}");
+    let kinds: Vec<&str> = job["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["kind"].as_str().unwrap())
+        .collect();
+    assert!(!kinds.contains(&"default_variant"), "{job}");
+    let id = job["id"].as_str().unwrap();
+    client.wait_for(id, "done").await;
+    let exr = client
+        .get(&format!("/api/v1/jobs/{id}/image.exr"))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let img = image::load_from_memory_with_format(&exr, image::ImageFormat::OpenExr)
+        .unwrap()
+        .to_rgb32f();
+    let centre = img.get_pixel(8, 8).0;
+    assert!(centre[2] > 4.0 * centre[0], "the cube is blue: {centre:?}");
+
+    let r = submit("green").await.unwrap();
+    assert_eq!(r.status(), 422, "a variant the scene lacks");
+    let body: Value = r.json().await.unwrap();
+    let error = &body["error"];
+    assert_eq!(error["field"], "settings.variant", "{error}");
+    assert!(
+        error["message"].as_str().unwrap().contains("red, blue"),
+        "{error}"
+    );
+    server.stop().await.unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancelled_jobs_stop_and_the_server_keeps_rendering_others() {
     let data = tempfile::tempdir().unwrap();

@@ -419,6 +419,7 @@ function watch(job) {
   }
   showProgress(job);
   showDownloads(job);
+  showVariants(job);
   openStreams();
   renderJobList(lastJobs);
 }
@@ -645,6 +646,16 @@ async function droppedFiles(items) {
   return out.map((f) => (top && f.name.startsWith(top) ? new File([f], f.name.slice(top.length), { type: f.type }) : f));
 }
 
+// The watched job's material variants, to render the chosen files again in
+// another one (the select keeps the job's own).
+function showVariants(job) {
+  const variants = job.variants || [];
+  const select = $("variant");
+  select.replaceChildren(new Option("default", ""), ...variants.map((v) => new Option(v, v)));
+  select.value = variants.includes(job.settings.variant) ? job.settings.variant : "";
+  $("variant-field").hidden = variants.length === 0;
+}
+
 function clearFieldErrors() {
   for (const el of document.querySelectorAll(".field-error")) el.textContent = "";
   $("error").textContent = "";
@@ -680,6 +691,7 @@ $("submit").onsubmit = async (e) => {
   const settings = {};
   for (const key of ["width", "height", "spp", "noise_threshold"]) if (form.get(key)) settings[key] = Number(form.get(key));
   if (form.get("integrator")) settings.integrator = form.get("integrator");
+  if (form.get("variant")) settings.variant = form.get("variant");
   const body = new FormData();
   body.append("scene", scene, scene.name);
   body.append("settings", new Blob([JSON.stringify(settings)], { type: "application/json" }));

@@ -27,6 +27,10 @@ pub struct RenderArgs {
     /// server job's `camera`).
     #[arg(long, value_parser = scene::CameraChoice::parse)]
     pub camera: Option<scene::CameraChoice>,
+    /// One of the file's material variants (glTF KHR_materials_variants),
+    /// by name [the primitives' default materials]; `--dry-run` lists them.
+    #[arg(long)]
+    pub variant: Option<String>,
     /// What lights the scene: scene (the file's own light), studio (the
     /// studio environment in place of the file's environment and lights) or
     /// both [default: the file's; for glTF the loader's measured choice,
@@ -302,6 +306,9 @@ pub fn plan(args: &RenderArgs) -> Result<Plan> {
     let load_ms = load_started.elapsed().as_secs_f64() * 1e3;
     if let Some(camera) = &args.camera {
         scene.select_camera(camera).context("--camera")?;
+    }
+    if let Some(variant) = &args.variant {
+        scene.select_variant(variant).context("--variant")?;
     }
     if let Some(lighting) = args.lighting {
         scene.set_lighting(lighting);

@@ -90,6 +90,7 @@ mod tests {
             cameras: Vec::new(),
             auto_camera: None,
             lighting: Default::default(),
+            variants: Vec::new(),
         }
     }
 

@@ -64,6 +64,7 @@ pub fn parse(bytes: &[u8], format: MeshFormat) -> Result<Scene> {
         cameras: Vec::new(),
         auto_camera: Some(framing::front()),
         lighting: Lighting::Scene,
+        variants: Vec::new(),
     };
     scene.set_lighting(Lighting::Studio);
     // After set_lighting, which drops an earlier note on the lighting.

@@ -20,6 +20,8 @@ mod shapes;
 pub use shapes::sphere_bounds;
 mod studio;
 mod tangents;
+mod variant;
+pub use variant::MaterialVariant;
 pub mod validate;
 mod warning;
 pub use warning::{Warning, WarningKind};
@@ -476,6 +478,9 @@ pub struct Scene {
     /// What lights it (`studio` and `both`: the studio environment is
     /// `environment`); glTF's loader chooses by measurement (src/scene/studio.rs).
     pub lighting: Lighting,
+    /// The material variants the file offers (KHR_materials_variants);
+    /// the shapes hold the default materials until `select_variant`.
+    pub variants: Vec<MaterialVariant>,
 }
 
 /// A camera's note as the warning it becomes once the camera is chosen.

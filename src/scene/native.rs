@@ -276,6 +276,7 @@ pub fn parse(text: &str, assets: &dyn Assets, budget: &Budget) -> Result<Scene> 
         cameras: Vec::new(),
         auto_camera: None,
         lighting: Default::default(),
+        variants: Vec::new(),
     };
     for (i, def) in file.shapes.iter().enumerate() {
         let at = format!("shapes[{i}]");

@@ -29,6 +29,9 @@ pub enum WarningKind {
     /// Which lighting the scene got from the loader (glTF: its own or the
     /// studio environment, by measurement), and why.
     DefaultLighting,
+    /// The file offers material variants and none was chosen: its
+    /// default materials render.
+    DefaultVariant,
     /// What the camera sees would render black or empty.
     RendersEmpty,
     /// An uploaded file the scene does not name.

@@ -192,6 +192,12 @@ async fn accept(app: &Arc<App>, ready: Ready) -> Result<Response, ApiError> {
         scene_format: format_name(prepared.format).into(),
         error: None,
         warnings: prepared.warnings.clone(),
+        variants: prepared
+            .scene
+            .variant_names()
+            .into_iter()
+            .map(str::to_owned)
+            .collect(),
         denoiser: None,
         denoised_spp: None,
         adaptive: None,
@@ -350,6 +356,11 @@ pub fn prepare(
         scene
             .select_camera(camera)
             .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("settings.camera"))?;
+    }
+    if let Some(variant) = &job_settings.variant {
+        scene
+            .select_variant(variant)
+            .map_err(|e| ApiError::invalid(format!("{e:#}")).with_field("settings.variant"))?;
     }
     if let Some(lighting) = job_settings.lighting {
         scene.set_lighting(lighting);

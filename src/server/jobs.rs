@@ -75,6 +75,11 @@ pub struct JobSettings {
     /// choice (its warning says which and why).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lighting: Option<crate::scene::Lighting>,
+    /// One of the scene's material variants (glTF KHR_materials_variants),
+    /// by name (a job's `variants` lists them); default: the primitives'
+    /// own materials.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<String>,
 }
 
 impl JobSettings {
@@ -97,6 +102,7 @@ impl JobSettings {
         "adaptive_goal",
         "adaptive_tile",
         "lighting",
+        "variant",
     ];
 }
 
@@ -148,6 +154,10 @@ pub struct JobInfo {
     pub error: Option<String>,
     /// What the scene loader approximated or skipped.
     pub warnings: Vec<crate::scene::Warning>,
+    /// The scene's material variants (glTF KHR_materials_variants), which
+    /// `settings.variant` chooses among.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub variants: Vec<String>,
     /// The denoiser run at checkpoints (settings.checkpoints and the end).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub denoiser: Option<String>,
@@ -693,6 +703,7 @@ pub(crate) mod tests {
             adaptive_goal: Some(crate::render::adaptive::AdaptiveGoal::Image),
             adaptive_tile: Some(16),
             lighting: Some(crate::scene::Lighting::Studio),
+            variant: Some("red".into()),
         };
         let value = serde_json::to_value(&every).unwrap();
         let mut keys: Vec<&str> = value
@@ -722,6 +733,7 @@ pub(crate) mod tests {
             scene_format: "native".into(),
             error: None,
             warnings: Vec::new(),
+            variants: Vec::new(),
             denoiser: None,
             integrator: None,
             denoised_spp: None,

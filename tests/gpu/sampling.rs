@@ -51,6 +51,7 @@ fn light_scene() -> Scene {
         cameras: Vec::new(),
         auto_camera: None,
         lighting: Default::default(),
+        variants: Vec::new(),
         lights: Vec::new(),
     }
 }

@@ -81,6 +81,7 @@ fn triangle_soup() -> Scene {
         cameras: Vec::new(),
         auto_camera: None,
         lighting: Default::default(),
+        variants: Vec::new(),
         lights: Vec::new(),
     }
 }

@@ -46,6 +46,7 @@ pub fn parse(root: &Value, assets: &dyn Assets, budget: &Budget) -> Result<Scene
         cameras: Vec::new(),
         auto_camera: None,
         lighting: Default::default(),
+        variants: Vec::new(),
     };
     objects(&mut root, &names, assets, budget, &mut scene, &mut warnings)?;
     root.finish(&mut warnings);

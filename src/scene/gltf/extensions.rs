@@ -16,6 +16,7 @@ pub const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_materials_transmission",
     "KHR_materials_volume",
     "KHR_materials_clearcoat",
+    "KHR_materials_variants",
     "EXT_mesh_gpu_instancing",
     "KHR_lights_punctual",
     "KHR_materials_unlit",

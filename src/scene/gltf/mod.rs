@@ -6,7 +6,8 @@
 //! The steps: `document` checks what the gltf crate would panic on and
 //! loads the buffers, `extensions` accepts the required extensions caustic
 //! implements, `texture` decodes the images, `material` maps the materials,
-//! `mesh` reads the primitives, and `parse` walks the nodes.
+//! `mesh` reads the primitives, `variants` their KHR_materials_variants
+//! mappings, and `parse` walks the nodes.
 
 mod camera;
 mod document;
@@ -16,6 +17,7 @@ mod material;
 mod mesh;
 mod meshopt;
 mod texture;
+mod variants;
 
 use super::assets::Assets;
 use super::budget::Budget;
@@ -77,6 +79,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         .or_else(|| document.scenes().next())
         .context("the file has no scene")?;
     let mut shapes = Vec::new();
+    let mut variants = variants::declared(&document);
     let mut cameras = Vec::new();
     let mut lights = Vec::new();
     let mut stack: Vec<(gltf::Node, DMat4)> = scene.nodes().map(|n| (n, DMat4::IDENTITY)).collect();
@@ -116,6 +119,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
             };
             for prim in mesh.primitives() {
                 let material = prim.material().index().unwrap_or(default_material);
+                let mappings = variants::mappings(&prim, &mesh, variants.len())?;
                 let key = GeometryKey::of(&prim);
                 let geometry = match geometries.get(&key) {
                     Some(g) => g.clone(),
@@ -145,6 +149,9 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
                     continue;
                 };
                 for m in &placements {
+                    for &(variant, material) in &mappings {
+                        variants[variant].materials.push((shapes.len(), material));
+                    }
                     shapes.push(Shape::Mesh {
                         mesh: geometry.clone(),
                         object_to_world: *m,
@@ -180,9 +187,17 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
         cameras,
         auto_camera: None,
         lighting: super::Lighting::Scene,
+        variants,
     };
     // glTF carries no environment: the studio lights a model whose own
     // light is too little for it (src/scene/studio.rs says how it is measured).
+    if !out.variants.is_empty() {
+        let names = out.variant_names().join(", ");
+        out.warnings.push(Warning::new(
+            WarningKind::DefaultVariant,
+            format!("the file offers material variants ({names}): rendering its default materials (settings.variant or --variant picks one)"),
+        ));
+    }
     let (lighting, why) = super::studio::choose(&out);
     out.set_lighting(lighting);
     out.warnings
