@@ -238,6 +238,42 @@ async fn the_viewer_uploads_a_glb_and_shows_it_converge() {
     assert_eq!(adaptive["hidden"], false, "{adaptive}");
     assert_eq!(adaptive["tiles"], 6, "{adaptive}");
     assert!(adaptive["active"].is_string(), "{adaptive}");
+
+    // Material variants: a file that has them lists them for the next
+    // render of the chosen files, and the chosen one renders.
+    let variants = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/scenes/variants.gltf");
+    choose_file(&mut browser, &variants).await;
+    browser
+        .eval(
+            "document.querySelector('[name=spp]').value = 4;
+             document.querySelector('[name=noise_threshold]').value = '';
+             document.querySelector('#submit button').click(); true",
+        )
+        .await;
+    let listed = until(
+        &mut browser,
+        "(() => { const f = document.getElementById('variant-field');
+          return !f.hidden && [...document.getElementById('variant').options].map((o) => o.value).join(','); })()",
+    )
+    .await;
+    assert_eq!(listed, ",red,blue");
+    browser
+        .eval(
+            "document.getElementById('variant').value = 'red';
+             document.querySelector('#submit button').click(); true",
+        )
+        .await;
+    // Until the new job's image is done and red (the grey one was before it).
+    let centre = until(
+        &mut browser,
+        "(() => { if (!document.getElementById('progress-text').textContent.startsWith('done')) return false;
+          const c = document.getElementById('canvas');
+          const d = c.getContext('2d').getImageData(c.width / 2, c.height / 2, 1, 1).data;
+          return d[0] > 2 * d[2] && [d[0], d[1], d[2]]; })()",
+    )
+    .await;
+    println!("the red variant's centre pixel: {centre}");
+    screenshot(&mut browser, "variants").await;
     drop(browser);
     server.stop().await.unwrap();
 }
