@@ -1,6 +1,7 @@
 //! The server end to end on a random local port, with real HTTP and
 //! WebSocket clients; renders on lavapipe in CI.
 
+use caustic::server::protocol::{StreamEvent, TileHeader};
 use caustic::server::{ServeConfig, Server};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
@@ -162,21 +163,16 @@ async fn watch_url(url: String, id: &str, width: u32, height: u32) -> Watched {
     while let Ok(Some(msg)) = tokio::time::timeout_at(deadline, ws.next()).await {
         match msg.expect("a WebSocket message") {
             Message::Binary(bytes) => {
-                let n = u32::from_le_bytes(bytes[..4].try_into().unwrap()) as usize;
-                let header: Value = serde_json::from_slice(&bytes[4..4 + n]).unwrap();
-                assert_eq!(header["job"], id);
-                if header["denoised"] == true {
+                // Decoded by the protocol's own types: a field renamed or
+                // retyped on one side fails here.
+                let (header, png) = TileHeader::split(&bytes).unwrap();
+                assert_eq!(header.job, id);
+                if header.denoised {
                     seen.denoised_tiles += 1;
                 }
-                let tile = image::load_from_memory(&bytes[4 + n..]).unwrap().to_rgb8();
-                let (x, y) = (
-                    header["x"].as_u64().unwrap() as i64,
-                    header["y"].as_u64().unwrap() as i64,
-                );
-                assert_eq!(
-                    (tile.width() as u64, tile.height() as u64),
-                    (header["w"].as_u64().unwrap(), header["h"].as_u64().unwrap())
-                );
+                let tile = image::load_from_memory(png).unwrap().to_rgb8();
+                assert_eq!((tile.width(), tile.height()), (header.w, header.h));
+                let (x, y) = (header.x as i64, header.y as i64);
                 image::imageops::replace(seen.canvas.as_mut().unwrap(), &tile, x, y);
                 seen.tiles += 1;
                 if seen.states.last().is_some_and(|s| s == "done") {
@@ -184,15 +180,19 @@ async fn watch_url(url: String, id: &str, width: u32, height: u32) -> Watched {
                 }
             }
             Message::Text(text) => {
-                let event: Value = serde_json::from_str(&text).unwrap();
-                match event["type"].as_str().unwrap() {
-                    "progress" => seen.progress_events += 1,
-                    "state" => seen
-                        .states
-                        .push(event["state"].as_str().unwrap().to_owned()),
-                    "checkpoint" => seen.checkpoints.push(event["spp"].as_u64().unwrap()),
-                    "error" => {}
-                    other => panic!("unknown event type {other}"),
+                let event: StreamEvent = serde_json::from_str(&text)
+                    .unwrap_or_else(|e| panic!("not a stream event ({e}): {text}"));
+                match event {
+                    StreamEvent::Progress(p) => {
+                        assert_eq!(p.job, id);
+                        seen.progress_events += 1
+                    }
+                    StreamEvent::State { state, .. } => {
+                        let name = serde_json::to_value(state).unwrap();
+                        seen.states.push(name.as_str().unwrap().to_owned())
+                    }
+                    StreamEvent::Checkpoint { spp, .. } => seen.checkpoints.push(spp as u64),
+                    StreamEvent::Error { .. } => {}
                 }
             }
             Message::Close(_) => break,

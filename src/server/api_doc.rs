@@ -5,7 +5,7 @@
 //! its operations. Schemathesis holds the server to it (scripts/schemathesis.sh).
 
 use super::jobs::{JobInfo, JobSettings, JobState};
-use super::{ServeConfig, api, camera, convergence, error, inspect, upload};
+use super::{ServeConfig, api, camera, convergence, error, inspect, protocol, upload};
 use serde_json::{Value, json};
 use utoipa::OpenApi;
 
@@ -25,6 +25,8 @@ use utoipa::OpenApi;
         super::stream_job
     ),
     components(schemas(
+        protocol::StreamEvent,
+        protocol::TileHeader,
         JobInfo,
         JobSettings,
         JobState,

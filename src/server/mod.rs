@@ -18,6 +18,7 @@ mod jobs;
 mod limits;
 mod memory;
 mod persist;
+pub mod protocol;
 mod remote;
 mod restore;
 mod source;
@@ -472,7 +473,7 @@ async fn require_token(State(app): State<Arc<App>>, request: Request, next: Next
            ("channel" = Option<String>, Query, description = "color (default), albedo, normal, depth or variance"),
            ("statistics" = Option<bool>, Query, description = "also send each frame's statistics"),
            ("window" = Option<u64>, Query, description = "bytes of tiles the viewer lets be in flight")),
-    responses((status = 101, description = "WebSocket. Text messages are JSON events: `{\"type\":\"progress\", \"job\", \"state\", \"spp_done\", \"spp_target\", \"camera\", \"camera_moves\", \"elapsed_ms\", \"samples_per_second\", \"integrator\", \"denoiser\", \"adaptive\", \"estimated_rel_mse\", \"active_tiles\"}`, `{\"type\":\"state\", \"job\", \"state\"}`, `{\"type\":\"checkpoint\", \"job\", \"spp\", \"denoiser\"}`, `{\"type\":\"error\", \"job\", \"message\"}`. Binary messages are tiles: a u32 little-endian length N, N bytes of JSON header `{\"job\", \"x\", \"y\", \"w\", \"h\", \"spp\", \"seq\", \"denoised\", \"view\", \"camera\"}`, then the tile's PNG. A viewer may send `{\"type\":\"view\", \"exposure\", \"tonemap\", \"channel\", \"denoised\", \"statistics\", \"window\"}` (every tile comes again in that look) and, with a window, `{\"type\":\"ack\", \"bytes\"}`. A finished job's socket closes once its tiles are sent."),
+    responses((status = 101, description = "WebSocket. Text messages are JSON events, each a `StreamEvent` (components.schemas: `progress`, `state`, `checkpoint`, `error` by `type`). Binary messages are tiles: a u32 little-endian length N, N bytes of JSON `TileHeader`, then the tile's PNG. A viewer may send `{\"type\":\"view\", \"exposure\", \"tonemap\", \"channel\", \"denoised\", \"statistics\", \"window\"}` (every tile comes again in that look) and, with a window, `{\"type\":\"ack\", \"bytes\"}`. A finished job's socket closes once its tiles are sent."),
               (status = 400, description = "Not a WebSocket upgrade request", body = error::ErrorBody),
               (status = 404, body = error::ErrorBody),
               (status = 422, description = "A malformed `view`, `tonemap` or `exposure`", body = error::ErrorBody),

@@ -1,10 +1,9 @@
 //! `GET /api/v1/jobs/{id}/stream`: the WebSocket of a job's progressive image.
 //!
-//! Text messages are JSON events (`progress`, `state`, `checkpoint`,
-//! `error`; `progress` carries the image's estimated relMSE while the
-//! frame has the film's planes); binary ones are tiles: a u32 little-endian length N, N bytes of
-//! JSON header `{"job","x","y","w","h","spp","seq","denoised","view",
-//! "camera"}` (`camera`: the camera changes before the tile's image), then
+//! Text messages are JSON events (protocol.rs's `StreamEvent`: `progress`,
+//! `state`, `checkpoint`, `error`; `progress` carries the image's estimated
+//! relMSE while the frame has the film's planes); binary ones are tiles: a
+//! u32 little-endian length N, N bytes of JSON header (`TileHeader`), then
 //! the tile's PNG. A viewer gets every tile on connecting, then only tiles
 //! that changed since its last copy. It always reads the newest frame (a
 //! `watch` channel), so a slow viewer skips stale versions and never holds
@@ -24,6 +23,7 @@ use super::App;
 use super::frame::FramePlanes;
 use super::jobs::{Frame, Job, JobView};
 use super::persist;
+use super::protocol::{ActiveTilesEvent, Progress, StreamEvent, TileHeader};
 use super::view::{ViewChoice, ViewerMessage};
 use axum::extract::ws::{Message, WebSocket};
 use std::sync::Arc;
@@ -98,8 +98,8 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
                     Ok(ViewerMessage::View(next)) => sent.pending_view = Some(next),
                     Ok(ViewerMessage::Ack(bytes)) => sent.acknowledge(bytes),
                     Err(message) => {
-                        let event = serde_json::json!({ "type": "error", "job": job.id(), "message": message });
-                        if send_text(&mut socket, &app, event.to_string()).await.is_err() {
+                        let event = StreamEvent::Error { job: job.id().to_owned(), message };
+                        if send_text(&mut socket, &app, event.to_text()).await.is_err() {
                             break;
                         }
                     }
@@ -201,31 +201,41 @@ async fn send_view(
     newer_view: &(dyn Fn() -> bool + Sync),
 ) -> Result<(), axum::Error> {
     let info = &view.info;
-    let progress = serde_json::json!({
-        "type": "progress",
-        "job": info.id,
-        "state": info.state,
-        "spp_done": info.spp_done,
-        "spp_target": info.spp_target,
-        "camera": info.camera,
-        "camera_moves": info.camera_moves,
-        "elapsed_ms": info.elapsed_ms,
-        "samples_per_second": info.samples_per_second,
-        "workers": info.workers,
-        "integrator": info.integrator,
-        "denoiser": info.denoiser,
-        "adaptive": info.adaptive,
-        "estimated_rel_mse": view.frame.as_ref().and_then(|f| f.planes.as_ref()).map(|p| p.estimated_rel_mse),
-        "active_tiles": view.active_tiles.as_ref().map(|t| serde_json::json!({
-            "tile": t.tile, "tiles_x": t.tiles_x, "tiles_y": t.tiles_y, "bits": t.hex(),
-        })),
-    });
-    send_text(socket, app, progress.to_string()).await?;
+    let progress = StreamEvent::Progress(Box::new(Progress {
+        job: info.id.clone(),
+        state: info.state,
+        spp_done: info.spp_done,
+        spp_target: info.spp_target,
+        camera: info.camera.clone(),
+        camera_moves: info.camera_moves,
+        elapsed_ms: info.elapsed_ms,
+        samples_per_second: info.samples_per_second,
+        workers: info.workers.clone(),
+        integrator: info.integrator,
+        denoiser: info.denoiser.clone(),
+        adaptive: info.adaptive,
+        estimated_rel_mse: view
+            .frame
+            .as_ref()
+            .and_then(|f| f.planes.as_ref())
+            .map(|p| p.estimated_rel_mse),
+        active_tiles: view.active_tiles.as_ref().map(|t| ActiveTilesEvent {
+            tile: t.tile,
+            tiles_x: t.tiles_x,
+            tiles_y: t.tiles_y,
+            bits: t.hex(),
+        }),
+    }));
+    send_text(socket, app, progress.to_text()).await?;
     if let Some(d) = &view.denoised
         && sent.checkpoint_spp != Some(d.spp)
     {
-        let event = serde_json::json!({ "type": "checkpoint", "job": info.id, "spp": d.spp, "denoiser": info.denoiser });
-        send_text(socket, app, event.to_string()).await?;
+        let event = StreamEvent::Checkpoint {
+            job: info.id.clone(),
+            spp: d.spp,
+            denoiser: info.denoiser.clone(),
+        };
+        send_text(socket, app, event.to_text()).await?;
         sent.checkpoint_spp = Some(d.spp);
     }
     let (chosen, denoised) = match (&view.frame, stored) {
@@ -239,9 +249,9 @@ async fn send_view(
             // A running job publishes them at its next frame; a finished
             // one read back from disk has only its estimate.
             if view.frame.is_none() && !sent.told_no_planes {
-                let event = serde_json::json!({ "type": "error", "job": info.id,
-                    "message": "this finished job's image was read back from disk without its planes (it was cancelled, or finished before planes were kept): its other channels and its error view are gone" });
-                send_text(socket, app, event.to_string()).await?;
+                let event = StreamEvent::Error { job: info.id.clone(),
+                    message: "this finished job's image was read back from disk without its planes (it was cancelled, or finished before planes were kept): its other channels and its error view are gone".into() };
+                send_text(socket, app, event.to_text()).await?;
                 sent.told_no_planes = true;
             }
         } else {
@@ -255,18 +265,18 @@ async fn send_view(
         }
     }
     if sent.state != Some(info.state) {
-        let mut event = serde_json::json!({ "type": "state", "job": info.id, "state": info.state });
+        let event = StreamEvent::State {
+            job: info.id.clone(),
+            state: info.state,
+            error: info.error.clone(),
+        };
+        send_text(socket, app, event.to_text()).await?;
         if let Some(e) = &info.error {
-            event["error"] = e.clone().into();
-        }
-        send_text(socket, app, event.to_string()).await?;
-        if let Some(e) = &info.error {
-            send_text(
-                socket,
-                app,
-                serde_json::json!({ "type": "error", "job": info.id, "message": e }).to_string(),
-            )
-            .await?;
+            let event = StreamEvent::Error {
+                job: info.id.clone(),
+                message: e.clone(),
+            };
+            send_text(socket, app, event.to_text()).await?;
         }
         sent.state = Some(info.state);
     }
@@ -378,9 +388,11 @@ async fn within_window(
                     return Ok(false);
                 }
                 Err(message) => {
-                    let event =
-                        serde_json::json!({ "type": "error", "job": job, "message": message });
-                    send_text(socket, app, event.to_string()).await?;
+                    let event = StreamEvent::Error {
+                        job: job.to_owned(),
+                        message,
+                    };
+                    send_text(socket, app, event.to_text()).await?;
                 }
             },
             Some(Ok(_)) => {}
@@ -420,15 +432,17 @@ pub fn tile_message(
     png: &[u8],
 ) -> Vec<u8> {
     let (x, y, w, h) = frame.tile_rect(tile);
-    let header = serde_json::json!({
-        "job": job, "x": x, "y": y, "w": w, "h": h,
-        "spp": frame.spp, "seq": frame.tile_versions[tile], "denoised": denoised, "view": view,
-        "camera": frame.camera_moves,
-    })
-    .to_string();
-    let mut out = Vec::with_capacity(4 + header.len() + png.len());
-    out.extend_from_slice(&(header.len() as u32).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(png);
-    out
+    TileHeader {
+        job: job.to_owned(),
+        x,
+        y,
+        w,
+        h,
+        spp: frame.spp,
+        seq: frame.tile_versions[tile],
+        denoised,
+        view,
+        camera: frame.camera_moves,
+    }
+    .message(png)
 }

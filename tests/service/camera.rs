@@ -4,6 +4,7 @@
 //! same image from the record's `camera`.
 
 use crate::support::{Client, Process, SERIAL, config, expect_error, small_scene, start};
+use caustic::server::protocol::TileHeader;
 use futures_util::StreamExt;
 use serde_json::{Value, json};
 use std::time::{Duration, Instant};
@@ -92,12 +93,11 @@ async fn a_moved_camera_restarts_the_job_and_its_viewers_get_the_new_view() {
             .unwrap()
             .unwrap();
         if let Message::Binary(bytes) = msg {
-            let n = u32::from_le_bytes(bytes[..4].try_into().unwrap()) as usize;
-            let header: Value = serde_json::from_slice(&bytes[4..4 + n]).unwrap();
-            if header["camera"] == 1 {
+            let (header, _) = TileHeader::split(&bytes).unwrap();
+            if header.camera == 1 {
                 first_tile.get_or_insert(asked.elapsed());
-                assert!(header["spp"].as_u64() <= before["spp_done"].as_u64());
-                new_tiles.insert((header["x"].as_u64(), header["y"].as_u64()));
+                assert!(Some(header.spp as u64) <= before["spp_done"].as_u64());
+                new_tiles.insert((header.x, header.y));
             }
         }
     }

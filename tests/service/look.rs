@@ -3,6 +3,7 @@
 //! and the pixel endpoint, checked against the job's EXR.
 
 use crate::support::{Client, SERIAL, config, expect_error, small_scene, start};
+use caustic::server::protocol::{StreamEvent, TileHeader};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
 use std::time::Duration;
@@ -42,21 +43,16 @@ async fn read(ws: &mut Socket, seen: &mut Stream, until: impl Fn(&Stream) -> boo
         };
         match msg.expect("a WebSocket message") {
             Message::Binary(bytes) => {
-                let n = u32::from_le_bytes(bytes[..4].try_into().unwrap()) as usize;
-                let header: Value = serde_json::from_slice(&bytes[4..4 + n]).unwrap();
-                let tile = image::load_from_memory(&bytes[4 + n..]).unwrap().to_rgb8();
-                let (x, y) = (header["x"].as_i64().unwrap(), header["y"].as_i64().unwrap());
+                let (header, png) = TileHeader::split(&bytes).unwrap();
+                let tile = image::load_from_memory(png).unwrap().to_rgb8();
+                let (x, y) = (header.x as i64, header.y as i64);
                 image::imageops::replace(seen.canvas.as_mut().unwrap(), &tile, x, y);
-                *seen
-                    .tiles_by_view
-                    .entry(header["view"].as_u64().unwrap())
-                    .or_default() += 1;
+                *seen.tiles_by_view.entry(header.view).or_default() += 1;
             }
             Message::Text(text) => {
-                let event: Value = serde_json::from_str(&text).unwrap();
-                if event["type"] == "error" {
-                    seen.errors
-                        .push(event["message"].as_str().unwrap().to_owned());
+                let event: StreamEvent = serde_json::from_str(&text).unwrap();
+                if let StreamEvent::Error { message, .. } = event {
+                    seen.errors.push(message);
                 }
             }
             Message::Close(_) => return,
