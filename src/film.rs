@@ -26,7 +26,7 @@ pub struct Film {
     pub bind_group: wgpu::BindGroup,
 }
 
-/// Counters since the last `take_stats`.
+/// Counters since the last `encode_take_stats`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct FilmStats {
     /// Every ray traced, shadow rays included.

@@ -82,7 +82,25 @@ pub struct JobSettings {
     pub variant: Option<String>,
 }
 
+/// `tile_size` unless set: the edge of the streamed PNG tiles.
+pub const DEFAULT_TILE_SIZE: u32 = 64;
+/// `stream_interval_ms` unless set.
+pub const DEFAULT_STREAM_INTERVAL_MS: u64 = 250;
+
 impl JobSettings {
+    /// The streamed tiles' edge.
+    pub fn tile_size(&self) -> u32 {
+        self.tile_size.unwrap_or(DEFAULT_TILE_SIZE)
+    }
+
+    /// The least time between two streamed versions of the image.
+    pub fn stream_interval(&self) -> std::time::Duration {
+        std::time::Duration::from_millis(
+            self.stream_interval_ms
+                .unwrap_or(DEFAULT_STREAM_INTERVAL_MS),
+        )
+    }
+
     /// Every key of `settings` (a test holds it to the struct), for the
     /// errors that name a misspelt one.
     pub const KEYS: &[&str] = &[

@@ -117,7 +117,7 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
 pub async fn stored_frame(app: &Arc<App>, job: &Job, denoised: bool) -> Option<(Arc<Frame>, bool)> {
     let dir = job.result_dir.lock().unwrap().clone()?;
     let info = job.info();
-    let tile = info.settings.tile_size.unwrap_or(64);
+    let tile = info.settings.tile_size();
     let app = app.clone();
     tokio::task::spawn_blocking(move || {
         let file = if denoised && dir.join(persist::DENOISED_EXR).exists() {

@@ -72,10 +72,10 @@ impl Submission {
             scene: prepared.scene,
             layout: prepared.layout,
             settings: prepared.settings,
-            // Bounded by check_limits, so the conversion cannot panic.
+            // Bounded by limits::check_settings, so the conversion cannot panic.
             time_limit: settings.time_limit_s.map(Duration::from_secs_f64),
-            tile_size: settings.tile_size.unwrap_or(64),
-            stream_interval: Duration::from_millis(settings.stream_interval_ms.unwrap_or(250)),
+            tile_size: settings.tile_size(),
+            stream_interval: settings.stream_interval(),
             checkpoints,
             resume,
             cluster: None,
