@@ -11,7 +11,8 @@ mkdir -p "$D"
 strip -o "$D/caustic" target/release/caustic
 strip -o "$D/accumulation_cost" target/release/examples/accumulation_cost
 gzip -f "$D/caustic" "$D/accumulation_cost"
-gzip -c "$(command -v nats-server || echo /usr/sbin/nats-server)" > "$D/nats-server.gz"
+# nats-server 2.10, as deployed and tested (scripts/nats-server.sh).
+gzip -c "$(./scripts/nats-server.sh)" > "$D/nats-server.gz"
 if ! ls .gl/libvulkan1_*.deb > /dev/null 2>&1; then
     mkdir -p .gl /tmp/amd64/partial
     o=(-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp/amd64)

@@ -2,8 +2,8 @@
 # The base images the Dockerfile and deploy/compose.yaml name, made on this
 # machine because no container registry can be reached here (CI's machines
 # are the same): Debian 12 by debootstrap from Debian's mirror, the Rust
-# image from the machine's own toolchain, the NATS image from Debian's
-# nats-server. A user with a registry pulls the real images instead; the
+# image from the machine's own toolchain, the NATS image from nats-server
+# 2.10 (scripts/nats-server.sh). A user with a registry pulls the real images instead; the
 # Dockerfile and compose.yaml are the same for both. Idempotent: an image
 # that exists is kept (--force remakes them all).
 set -euo pipefail
@@ -55,19 +55,18 @@ if ! have rust:1-bookworm; then
     echo "base images: rust:1-bookworm from $toolchain ($(rustc --version))"
 fi
 
-# nats:2.10-alpine (compose.yaml's name): Debian's nats-server (2.9, with
-# JetStream), started as the official image starts it: arguments go to
-# nats-server.
+# nats:2.10-alpine (compose.yaml's name): the official release's static
+# nats-server 2.10 on Debian, started as the official image starts it:
+# arguments go to nats-server.
 if ! have nats:2.10-alpine; then
+    nats_server=$(./scripts/nats-server.sh)
     docker rm -f caustic-base-nats >/dev/null 2>&1 || true
-    docker run --name caustic-base-nats debian:bookworm-slim sh -ec '
-        apt-get update -qq
-        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends nats-server >/dev/null
-        rm -rf /var/lib/apt/lists/*'
+    docker create --name caustic-base-nats debian:bookworm-slim >/dev/null
+    docker cp "$nats_server" caustic-base-nats:/usr/local/bin/nats-server
     docker commit \
         --change 'ENTRYPOINT ["nats-server"]' --change 'CMD ["--jetstream"]' \
         --change 'EXPOSE 4222 6222 8222' \
         caustic-base-nats nats:2.10-alpine >/dev/null
     docker rm caustic-base-nats >/dev/null
-    echo "base images: nats:2.10-alpine from Debian's nats-server"
+    echo "base images: nats:2.10-alpine from $("$nats_server" --version)"
 fi

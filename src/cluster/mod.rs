@@ -15,7 +15,7 @@ pub mod worker;
 
 use anyhow::{Context, Result};
 use async_nats::jetstream::{self, consumer, kv, object_store, stream};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::io::AsyncReadExt;
 use unit::{JobRecord, Report, Unit};
 
@@ -158,6 +158,28 @@ impl Cluster {
             .with_context(|| format!("connecting to NATS at {}", config.url))?;
         tracing::info!(url = %config.url, credentials = ?config.credentials, "connected to NATS");
         let js = jetstream::new(client.clone());
+        // A NATS cluster that is still forming (servers started together,
+        // as compose starts them) refuses streams of several replicas until
+        // enough servers have joined: that is waited out, not a failure.
+        let started = Instant::now();
+        loop {
+            match Self::open(&client, &js, &config).await {
+                Ok(opened) => return Ok(opened),
+                Err(e) if forming(&e) && started.elapsed() < CLUSTER_FORMING_PATIENCE => {
+                    tracing::warn!("JetStream is not ready for caustic's streams: {e:#}; retrying");
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    /// Creates or opens caustic's streams, bucket and object stores.
+    async fn open(
+        client: &async_nats::Client,
+        js: &jetstream::Context,
+        config: &ClusterConfig,
+    ) -> Result<Cluster> {
         let replicas = config.replicas;
         let work_queue = |name: &str, subjects: &str| stream::Config {
             name: name.to_owned(),
@@ -197,8 +219,8 @@ impl Cluster {
             .get_key_value(JOBS_BUCKET)
             .await
             .context("opening the job bucket")?;
-        let objects = object_store(&js, OBJECTS_BUCKET, replicas).await?;
-        let accumulations = object_store(&js, ACCUMULATIONS_BUCKET, replicas).await?;
+        let objects = object_store(js, OBJECTS_BUCKET, replicas).await?;
+        let accumulations = object_store(js, ACCUMULATIONS_BUCKET, replicas).await?;
         for stream in [&mut units, &mut reports] {
             warn_on_replicas(stream, replicas).await;
         }
@@ -212,14 +234,14 @@ impl Cluster {
             }
         }
         Ok(Cluster {
-            client,
-            js,
+            client: client.clone(),
+            js: js.clone(),
             jobs,
             objects,
             accumulations,
             units,
             reports,
-            config,
+            config: config.clone(),
         })
     }
 
@@ -392,22 +414,61 @@ impl Cluster {
     /// The object's bytes; None when there is no such object.
     pub async fn get_object(&self, name: &str) -> Result<Option<Vec<u8>>> {
         // async-nats's object reader unwraps the creation of its consumer,
-        // which fails while a clustered JetStream elects a stream's leader:
-        // the read runs as a task of its own, and its panic is the error it
-        // stands for (the callers retry).
+        // which fails while a clustered JetStream elects a stream's leader
+        // (and, after a server is lost, for tens of seconds more): the read
+        // runs as a task of its own, and where it fails the chunks are read
+        // again one request each, which needs no consumer.
         let store = self.store_of(name).clone();
         let owned = name.to_owned();
-        match tokio::spawn(async move { read_object(&store, &owned).await }).await {
-            Ok(read) => read,
-            Err(e) => anyhow::bail!(
-                "reading object {name}: the NATS client failed mid-read ({}); JetStream may be electing a leader",
-                if e.is_panic() {
-                    "it panicked"
-                } else {
-                    "cancelled"
-                }
-            ),
+        let failed = match tokio::spawn(async move { read_object(&store, &owned).await }).await {
+            Ok(Ok(read)) => return Ok(read),
+            Ok(Err(e)) => format!("{e:#}"),
+            Err(e) if e.is_panic() => "the NATS client panicked mid-read".to_owned(),
+            Err(_) => "the read was cancelled".to_owned(),
+        };
+        tracing::info!(object = name, "{failed}; reading its chunks one by one");
+        self.get_object_by_requests(name)
+            .await
+            .with_context(|| format!("reading object {name} ({failed}, then by requests)"))
+    }
+
+    /// The object's chunks read one request each from its stream's leader
+    /// (the next message of the object's chunk subject from a sequence on):
+    /// slower than async-nats's reader for large objects, but without a
+    /// consumer to create. What `get_object` falls back to.
+    pub async fn get_object_by_requests(&self, name: &str) -> Result<Option<Vec<u8>>> {
+        let store = self.store_of(name);
+        let info = match store.info(name).await {
+            Ok(info) if !info.deleted => info,
+            Ok(_) => return Ok(None),
+            Err(e) if e.kind() == object_store::InfoErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e.into()),
+        };
+        let stream = self
+            .js
+            .get_stream_no_info(format!("OBJ_{}", info.bucket))
+            .await?;
+        let subject = format!("$O.{}.C.{}", info.bucket, info.nuid);
+        let mut bytes = Vec::with_capacity(info.size);
+        let mut from = 1;
+        for chunk in 0..info.chunks {
+            let message = stream
+                .raw_message_builder()
+                .sequence(from)
+                .next_by_subject(subject.clone())
+                .send()
+                .await
+                .with_context(|| format!("chunk {chunk} of {}", info.chunks))?;
+            bytes.extend_from_slice(&message.payload);
+            from = message.sequence + 1;
         }
+        anyhow::ensure!(
+            bytes.len() == info.size,
+            "{} bytes in its chunks, its info says {}",
+            bytes.len(),
+            info.size
+        );
+        Ok(Some(bytes))
     }
 
     pub async fn delete_object(&self, name: &str) {
@@ -502,6 +563,29 @@ async fn warn_on_replicas(stream: &mut stream::Stream, wanted: usize) {
 
 /// The object store `bucket`, created (file storage, `replicas` copies)
 /// where missing.
+/// How long a client waits for a forming NATS cluster to take its streams.
+const CLUSTER_FORMING_PATIENCE: Duration = Duration::from_secs(30);
+
+/// Whether creating a stream failed because the NATS cluster has not formed
+/// yet (too few servers joined for the replicas, no meta leader yet, or no
+/// answer), rather than for good.
+fn forming(error: &anyhow::Error) -> bool {
+    use jetstream::ErrorCode;
+    use jetstream::context::CreateStreamErrorKind;
+    error.chain().any(|cause| {
+        cause
+            .downcast_ref::<jetstream::context::CreateStreamError>()
+            .is_some_and(|e| match e.kind() {
+                CreateStreamErrorKind::JetStream(js) => matches!(
+                    js.error_code(),
+                    ErrorCode::CLUSTER_NO_PEERS | ErrorCode::CLUSTER_NOT_AVAILABLE
+                ),
+                CreateStreamErrorKind::TimedOut => true,
+                _ => false,
+            })
+    })
+}
+
 async fn object_store(
     js: &jetstream::Context,
     bucket: &str,

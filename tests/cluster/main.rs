@@ -10,6 +10,7 @@ mod support;
 
 mod faults;
 mod nats;
+mod objects;
 mod permissions;
 mod replication;
 

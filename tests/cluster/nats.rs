@@ -27,7 +27,8 @@ fn free_port() -> u16 {
 }
 
 /// The nats-server binary: CAUSTIC_NATS_SERVER, else `nats-server` on the
-/// PATH. The cluster tests fail without it; scripts/test.sh installs it.
+/// PATH. The cluster tests fail without it; scripts/test.sh sets it to
+/// nats-server 2.10 (scripts/nats-server.sh).
 fn binary() -> PathBuf {
     if let Some(path) = std::env::var_os("CAUSTIC_NATS_SERVER") {
         return PathBuf::from(path);
@@ -167,7 +168,7 @@ impl Nats {
             .spawn()
             .unwrap_or_else(|e| {
                 panic!(
-                    "cannot start nats-server ({e}): install it (Debian: apt-get install nats-server) or set CAUSTIC_NATS_SERVER"
+                    "cannot start nats-server ({e}): set CAUSTIC_NATS_SERVER to one (scripts/nats-server.sh fetches 2.10) or put it on the PATH"
                 )
             });
         self.child = Some(child);
@@ -178,6 +179,26 @@ impl Nats {
             std::thread::sleep(Duration::from_millis(25));
         }
         panic!("nats-server did not listen on port {}", self.port);
+    }
+
+    /// Stops the server (SIGSTOP) without closing a connection: to its
+    /// peers and clients it is a server cut off by the network, answering
+    /// nothing, until `thaw`.
+    pub fn freeze(&self) {
+        self.signal("STOP");
+    }
+
+    pub fn thaw(&self) {
+        self.signal("CONT");
+    }
+
+    fn signal(&self, name: &str) {
+        let pid = self.child.as_ref().expect("a running server").id();
+        let status = Command::new("kill")
+            .args([format!("-{name}"), pid.to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success(), "kill -{name} {pid}");
     }
 
     pub fn url(&self) -> String {

@@ -1,7 +1,7 @@
 //! Three NATS servers of one JetStream cluster with caustic's streams at
 //! three replicas (docs/cluster.md, "Replication"): the server leading the
-//! work units killed mid-job, the job still ends with exactly its samples
-//! and the single-process image.
+//! work units killed, or cut off for a while, mid-job; the job still ends
+//! with exactly its samples and the single-process image.
 
 use super::nats::{Nats, Worker};
 use super::support::{Process, SERIAL, small_scene};
@@ -29,13 +29,15 @@ async fn leader(server: &Nats, stream: &str) -> String {
     panic!("{stream} has no leader");
 }
 
-// Not in the suite yet: on nats-server 2.9.10 one run in three still ends
-// in a livelock of duplicate films after the kill (docs/cluster.md,
-// "Replication"). Run it with `cargo test --test cluster replication --
-// --ignored`.
-#[ignore = "a server lost mid-job still livelocks on duplicate films in some runs (docs/cluster.md)"]
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_units_leader_killed_mid_job_loses_nothing() {
+/// A fault done to the cluster's servers mid-job, given the servers and
+/// the one leading `CAUSTIC_UNITS`.
+type Fault = fn(&mut [Nats], usize);
+
+/// Renders a job on three servers (replicas 3, a front end, two workers),
+/// does `fault` once the job is under way, and checks that the job ends
+/// with exactly its samples and the single-process image; prints every
+/// server's and worker's log when it does not end.
+async fn job_through(fault: Fault, what: &str) {
     let _serial = SERIAL.lock().await;
     let mut servers = Nats::start_cluster(3);
     let urls = urls(&servers);
@@ -65,8 +67,8 @@ async fn the_units_leader_killed_mid_job_loses_nothing() {
         .await;
     let leader = leader(&servers[0], "CAUSTIC_UNITS").await;
     let index: usize = leader.trim_start_matches('n').parse().unwrap();
-    servers[index].kill();
-    println!("killed {leader}, the units' leader");
+    fault(&mut servers, index);
+    println!("{what} ({leader} led the units)");
     let mut job = client.job(&id).await;
     for _ in 0..1800 {
         if job["state"] == "done" || job["state"] == "failed" {
@@ -85,10 +87,34 @@ async fn the_units_leader_killed_mid_job_loses_nothing() {
             let log = std::fs::read_to_string(&worker.log).unwrap_or_default();
             println!("--- {}\n{log}", worker.log.display());
         }
-        panic!("the job did not end after the units' leader was killed: {job}");
+        panic!("the job did not end after {what}: {job}");
     }
     assert_eq!(job["spp_done"], 96, "{job}");
     let image = client.exr(&id).await;
     drop((front, workers));
     assert_same_image(&image, &reference(&job_settings).await, 1e-5);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_units_leader_killed_mid_job_loses_nothing() {
+    job_through(
+        |servers, leader| servers[leader].kill(),
+        "the units' leader killed",
+    )
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_cut_off_mid_job_loses_nothing() {
+    // The units' leader answers nothing for 10 s (longer than an election
+    // and than the clients' pings), then comes back behind the others.
+    job_through(
+        |servers, leader| {
+            servers[leader].freeze();
+            std::thread::sleep(Duration::from_secs(10));
+            servers[leader].thaw();
+        },
+        "the units' leader cut off for 10 s",
+    )
+    .await;
 }

@@ -3,6 +3,9 @@
 //! claimed units as taken, not waiting on the queue; the claims of a worker
 //! that has gone quiet (killed, stopped, cut off) are handed to their jobs
 //! to publish again at once, instead of after JetStream's ack wait.
+//! Reports the front end holds but has not merged (their accumulations not
+//! readable yet, as while a clustered store elects a leader) count as in
+//! hand, so their samples are not published again meanwhile.
 
 use super::Remote;
 use crate::cluster::CLAIM_LIFETIME;
@@ -26,7 +29,25 @@ pub(super) struct Claims {
     last_any: Option<Instant>,
     /// By job, what workers that went quiet claimed.
     lost: HashMap<String, RangeSet>,
+    /// By job and stream sequence, the reports being read.
+    reported: HashMap<String, HashMap<u64, Reading>>,
 }
+
+/// A report being read: its samples, when it was first and last delivered.
+struct Reading {
+    ranges: RangeSet,
+    first: Instant,
+    last: Instant,
+}
+
+/// How long a report being read stays in hand without another delivery of
+/// it (a report waiting for its object is delivered again every second or
+/// so, or each time a read times out).
+const REPORT_IN_HAND: Duration = Duration::from_secs(15);
+/// How long a report whose object cannot be read holds its samples at all:
+/// past it they count as late (the tail publishes them again), so that a
+/// read failing for good does not hold the job for ever.
+const REPORT_HOLD_LIMIT: Duration = Duration::from_secs(20);
 
 impl Claims {
     fn note(&mut self, claim: Claim) {
@@ -72,6 +93,53 @@ impl Claims {
                 all.extend(ranges);
             }
         }
+        all
+    }
+
+    /// A delivery of a report of `job` is being read.
+    pub(super) fn note_report(&mut self, job: &str, sequence: u64, ranges: &RangeSet) {
+        let now = Instant::now();
+        self.reported
+            .entry(job.to_owned())
+            .or_default()
+            .entry(sequence)
+            .and_modify(|r| r.last = now)
+            .or_insert(Reading {
+                ranges: ranges.clone(),
+                first: now,
+                last: now,
+            });
+    }
+
+    /// The report left the front end's hands (merged, dropped or refused).
+    pub(super) fn report_done(&mut self, job: &str, sequence: u64) {
+        if let Some(reports) = self.reported.get_mut(job) {
+            reports.remove(&sequence);
+            if reports.is_empty() {
+                self.reported.remove(job);
+            }
+        }
+    }
+
+    /// Samples of `job` in the reports being read.
+    pub(super) fn reported(&mut self, job: &str) -> RangeSet {
+        let mut all = RangeSet::default();
+        if let Some(reports) = self.reported.get_mut(job) {
+            reports.retain(|_, r| r.last.elapsed() < REPORT_IN_HAND);
+            for r in reports.values() {
+                if r.first.elapsed() < REPORT_HOLD_LIMIT {
+                    all.extend(&r.ranges);
+                }
+            }
+        }
+        all
+    }
+
+    /// Samples of `job` that workers claim or reports being read hold:
+    /// none of them is late.
+    pub(super) fn in_hand(&mut self, job: &str) -> RangeSet {
+        let mut all = self.claimed(job);
+        all.extend(&self.reported(job));
         all
     }
 
@@ -179,5 +247,40 @@ mod tests {
         claims.workers.get_mut("b").unwrap().at -= CLAIM_LIFETIME;
         claims.last_any = Some(Instant::now() - CLAIM_LIFETIME);
         assert!(claims.sweep().is_empty());
+    }
+
+    #[test]
+    fn a_report_being_read_is_in_hand_until_done_or_unseen() {
+        let mut claims = Claims::default();
+        claims.note(claim("a", "j", &[(0, 2)]));
+        claims.note_report("j", 7, &RangeSet::of((4, 6)));
+        claims.note_report("j", 8, &RangeSet::of((8, 10)));
+        assert_eq!(claims.in_hand("j").to_string(), "[0, 2) [4, 6) [8, 10)");
+        assert_eq!(claims.claimed("j").to_string(), "[0, 2)");
+        assert_eq!(claims.reported("j").to_string(), "[4, 6) [8, 10)");
+        claims.report_done("j", 7);
+        assert_eq!(claims.in_hand("j").to_string(), "[0, 2) [8, 10)");
+        // A report no longer delivered (acknowledged elsewhere) lapses.
+        claims
+            .reported
+            .get_mut("j")
+            .unwrap()
+            .get_mut(&8)
+            .unwrap()
+            .last -= REPORT_IN_HAND;
+        assert_eq!(claims.in_hand("j").to_string(), "[0, 2)");
+        assert!(claims.in_hand("other").is_empty());
+        // One delivered again and again, its object never readable, holds
+        // its samples only so long.
+        claims.note_report("j", 9, &RangeSet::of((12, 14)));
+        claims
+            .reported
+            .get_mut("j")
+            .unwrap()
+            .get_mut(&9)
+            .unwrap()
+            .first -= REPORT_HOLD_LIMIT;
+        claims.note_report("j", 9, &RangeSet::of((12, 14)));
+        assert!(claims.reported("j").is_empty());
     }
 }

@@ -204,12 +204,39 @@ impl ClusterRender {
     /// Units published that no worker has claimed nor reported: those on
     /// the queue (or on their way to a worker).
     fn waiting(&self) -> usize {
-        let claimed = self.remote.claims.lock().unwrap().claimed(&self.record.job);
+        let in_hand = self.in_hand();
         self.record
             .units()
             .take_while(|u| u.0 < self.published)
-            .filter(|&u| !self.merged.covers(u) && !claimed.covers(u))
+            .filter(|&u| !self.merged.covers(u) && !in_hand.covers(u))
             .count()
+    }
+
+    /// Samples workers claim or reports being read hold.
+    fn in_hand(&self) -> RangeSet {
+        self.remote.claims.lock().unwrap().in_hand(&self.record.job)
+    }
+
+    /// Of `ranges`, what is neither merged nor in a report being read:
+    /// what renders again. (Workers' claims do not count here: the claim
+    /// of the worker whose film is being dropped may still name it.)
+    fn unaccounted(&self, ranges: &RangeSet) -> RangeSet {
+        let reported = self
+            .remote
+            .claims
+            .lock()
+            .unwrap()
+            .reported(&self.record.job);
+        ranges.without(&self.merged).without(&reported)
+    }
+
+    /// The report is no longer being read (merged, dropped or refused).
+    fn report_done(&self, report: u64) {
+        self.remote
+            .claims
+            .lock()
+            .unwrap()
+            .report_done(&self.record.job, report);
     }
 
     /// Units a job keeps on the queue: about two seconds of the workers'
@@ -385,7 +412,8 @@ impl ClusterRender {
     /// again. A late copy of a merged report (its ack lost in an election,
     /// its object deleted since) refuses nothing new and counts for nothing.
     fn refused(&mut self, ranges: &RangeSet, why: String, report: u64) -> Result<()> {
-        let again = ranges.without(&self.merged);
+        self.report_done(report);
+        let again = self.unaccounted(ranges);
         if again.is_empty() {
             tracing::info!(job = %self.record.job, samples = %ranges, "a refused copy of merged samples: nothing to render again");
             return Ok(());
@@ -407,11 +435,15 @@ impl ClusterRender {
     fn merge(&mut self, accumulation: Accumulation, message: Message, object: String) {
         let ranges = accumulation.ranges.clone();
         let job = self.record.job.clone();
+        if let Ok(info) = message.info() {
+            self.report_done(info.stream_sequence);
+        }
         if self.merged.overlaps_any(&ranges) {
             // Samples rendered twice (a worker's claims published again
             // after it went quiet, or a redelivery): merged once, by sample
-            // range; what the film held beyond them is rendered again.
-            let again = ranges.without(&self.merged);
+            // range; what the film held beyond them (and no other report
+            // being read holds) is rendered again.
+            let again = self.unaccounted(&ranges);
             tracing::info!(job, samples = %ranges, "a duplicate accumulation: not merged");
             let cluster = self.remote.cluster.clone();
             self.remote.runtime.spawn(async move {
@@ -470,11 +502,19 @@ impl ClusterRender {
         if self.last_merge.elapsed() < patience {
             return;
         }
-        let claimed = self.remote.claims.lock().unwrap().claimed(&self.record.job);
+        // While reports cannot be pulled (and for a patience after), no
+        // merge says nothing of the units: copies would only spoil films.
+        if self.remote.reports_flowing_for() < patience {
+            return;
+        }
+        // Samples of reports being read are not late: their objects may be
+        // unreadable for a while (a clustered store electing its leader),
+        // and copies of them would spoil the films they join.
+        let in_hand = self.in_hand();
         let open: Vec<(u32, u32)> = self
             .record
             .units()
-            .filter(|&u| !self.merged.covers(u) && !claimed.covers(u))
+            .filter(|&u| !self.merged.covers(u) && !in_hand.covers(u))
             .collect();
         if open.is_empty() {
             return;
@@ -501,7 +541,7 @@ impl ClusterRender {
             .unwrap()
             .take_lost(&self.record.job);
         let Some(lost) = lost else { return };
-        let again = lost.without(&self.merged);
+        let again = self.unaccounted(&lost);
         if again.is_empty() {
             return;
         }

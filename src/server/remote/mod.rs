@@ -93,6 +93,10 @@ pub struct Remote {
     runtime: tokio::runtime::Handle,
     routes: Mutex<HashMap<String, Route>>,
     claims: Mutex<claims::Claims>,
+    /// Since when reports can be pulled (None while they cannot: the
+    /// report stream's leader lost or unreachable). Jobs hearing nothing
+    /// then have not found their units late.
+    reports_since: Mutex<Option<Instant>>,
     pub metrics: ClusterMetrics,
 }
 
@@ -103,6 +107,7 @@ impl Remote {
             runtime: tokio::runtime::Handle::current(),
             routes: Mutex::new(HashMap::new()),
             claims: Mutex::new(claims::Claims::default()),
+            reports_since: Mutex::new(None),
             metrics: ClusterMetrics::default(),
         })
     }
@@ -114,6 +119,24 @@ impl Remote {
             .values()
             .map(|r| r.in_flight.load(Ordering::Relaxed))
             .sum()
+    }
+
+    /// How long reports have been pullable without a break (zero while
+    /// they are not).
+    fn reports_flowing_for(&self) -> Duration {
+        self.reports_since
+            .lock()
+            .unwrap()
+            .map_or(Duration::ZERO, |t| t.elapsed())
+    }
+
+    fn set_reports_flowing(&self, flowing: bool) {
+        let mut since = self.reports_since.lock().unwrap();
+        match (flowing, *since) {
+            (true, None) => *since = Some(Instant::now()),
+            (false, _) => *since = None,
+            (true, Some(_)) => {}
+        }
     }
 
     /// Stores a submission in the object store; returns its digest.
@@ -136,6 +159,7 @@ impl Remote {
             let consumer = match self.cluster.report_consumer().await {
                 Ok(c) => c,
                 Err(e) => {
+                    self.set_reports_flowing(false);
                     tracing::warn!("the report consumer: {e:#}; retrying");
                     tokio::time::sleep(Duration::from_secs(1)).await;
                     continue;
@@ -154,17 +178,20 @@ impl Remote {
             {
                 Ok(m) => m,
                 Err(e) => {
+                    self.set_reports_flowing(false);
                     tracing::warn!("reading reports: {e}; retrying");
                     tokio::time::sleep(Duration::from_secs(1)).await;
                     continue;
                 }
             };
+            self.set_reports_flowing(true);
             // Reports are decoded and checked on as many threads as there
             // are cores: at large images that is the front end's main cost.
             let parallel = std::thread::available_parallelism().map_or(2, |n| n.get());
             messages
                 .take_while(|m| {
                     if let Err(e) = m {
+                        self.set_reports_flowing(false);
                         tracing::warn!("reading reports: {e}");
                     }
                     std::future::ready(m.is_ok())
@@ -232,6 +259,11 @@ impl Remote {
             }
             return;
         };
+        let sequence = message.info().map_or(0, |i| i.stream_sequence);
+        self.claims
+            .lock()
+            .unwrap()
+            .note_report(&report.job, sequence, &ranges);
         if let Some(why) = report.error {
             let _ = tx.send(Delivery::Fail(format!(
                 "worker {} cannot render samples {ranges}: {why}",
