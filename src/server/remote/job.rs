@@ -408,14 +408,15 @@ impl ClusterRender {
         Ok(self.progress())
     }
 
-    /// An accumulation refused: what of its samples is not merged renders
-    /// again. A late copy of a merged report (its ack lost in an election,
-    /// its object deleted since) refuses nothing new and counts for nothing.
+    /// An accumulation refused: what of its samples is neither merged nor
+    /// in another report being read renders again. A late copy of a merged
+    /// report (its ack lost in an election, its object deleted since)
+    /// refuses nothing new and counts for nothing.
     fn refused(&mut self, ranges: &RangeSet, why: String, report: u64) -> Result<()> {
         self.report_done(report);
         let again = self.unaccounted(ranges);
         if again.is_empty() {
-            tracing::info!(job = %self.record.job, samples = %ranges, "a refused copy of merged samples: nothing to render again");
+            tracing::info!(job = %self.record.job, samples = %ranges, "a refused copy of samples merged or being read: nothing to render again");
             return Ok(());
         }
         let refused = self.refusals.entry(ranges.to_string()).or_default();
