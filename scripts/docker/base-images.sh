@@ -3,9 +3,9 @@
 # machine because no container registry can be reached here (CI's machines
 # are the same): Debian 12 by debootstrap from Debian's mirror, the Rust
 # image from the machine's own toolchain, the NATS image from nats-server
-# 2.10 (scripts/nats-server.sh). A user with a registry pulls the real images instead; the
-# Dockerfile and compose.yaml are the same for both. Idempotent: an image
-# that exists is kept (--force remakes them all).
+# 2.10 (scripts/nats-server.sh). A user with a registry pulls the real
+# images instead; the Dockerfile and compose.yaml are the same for both.
+# Idempotent: an image that exists is kept (--force remakes them all).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 

@@ -561,8 +561,6 @@ async fn warn_on_replicas(stream: &mut stream::Stream, wanted: usize) {
     }
 }
 
-/// The object store `bucket`, created (file storage, `replicas` copies)
-/// where missing.
 /// How long a client waits for a forming NATS cluster to take its streams.
 const CLUSTER_FORMING_PATIENCE: Duration = Duration::from_secs(30);
 
@@ -586,6 +584,8 @@ fn forming(error: &anyhow::Error) -> bool {
     })
 }
 
+/// The object store `bucket`, created (file storage, `replicas` copies)
+/// where missing.
 async fn object_store(
     js: &jetstream::Context,
     bucket: &str,

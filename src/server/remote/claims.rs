@@ -40,6 +40,13 @@ struct Reading {
     last: Instant,
 }
 
+impl Reading {
+    /// Still delivered: neither acknowledged elsewhere nor its job ended.
+    fn seen_lately(&self) -> bool {
+        self.last.elapsed() < REPORT_IN_HAND
+    }
+}
+
 /// How long a report being read stays in hand without another delivery of
 /// it (a report waiting for its object is delivered again every second or
 /// so, or each time a read times out).
@@ -66,6 +73,11 @@ impl Claims {
     /// Declares the workers unheard for CLAIM_LIFETIME gone (while others
     /// are heard); returns their names.
     fn sweep(&mut self) -> Vec<String> {
+        // Reports of jobs that ended are never asked about again.
+        self.reported.retain(|_, reports| {
+            reports.retain(|_, r| r.seen_lately());
+            !reports.is_empty()
+        });
         let heard = self.last_any.is_some_and(|t| t.elapsed() < CLAIM_LIFETIME);
         if !heard {
             return Vec::new();
@@ -125,7 +137,7 @@ impl Claims {
     pub(super) fn reported(&mut self, job: &str) -> RangeSet {
         let mut all = RangeSet::default();
         if let Some(reports) = self.reported.get_mut(job) {
-            reports.retain(|_, r| r.last.elapsed() < REPORT_IN_HAND);
+            reports.retain(|_, r| r.seen_lately());
             for r in reports.values() {
                 if r.first.elapsed() < REPORT_HOLD_LIMIT {
                     all.extend(&r.ranges);
@@ -282,5 +294,18 @@ mod tests {
             .first -= REPORT_HOLD_LIMIT;
         claims.note_report("j", 9, &RangeSet::of((12, 14)));
         assert!(claims.reported("j").is_empty());
+        // The sweep forgets reports no longer delivered, of any job (one
+        // that ended is never asked about again).
+        claims.note_report("ended", 3, &RangeSet::of((0, 2)));
+        claims
+            .reported
+            .get_mut("ended")
+            .unwrap()
+            .get_mut(&3)
+            .unwrap()
+            .last -= REPORT_IN_HAND;
+        claims.sweep();
+        assert!(!claims.reported.contains_key("ended"));
+        assert!(claims.reported.contains_key("j"), "still delivered");
     }
 }

@@ -212,31 +212,27 @@ impl ClusterRender {
             .count()
     }
 
+    /// What the workers claim and the reports being read, of every job.
+    fn claims(&self) -> std::sync::MutexGuard<'_, super::claims::Claims> {
+        self.remote.claims.lock().unwrap()
+    }
+
     /// Samples workers claim or reports being read hold.
     fn in_hand(&self) -> RangeSet {
-        self.remote.claims.lock().unwrap().in_hand(&self.record.job)
+        self.claims().in_hand(&self.record.job)
     }
 
     /// Of `ranges`, what is neither merged nor in a report being read:
     /// what renders again. (Workers' claims do not count here: the claim
     /// of the worker whose film is being dropped may still name it.)
     fn unaccounted(&self, ranges: &RangeSet) -> RangeSet {
-        let reported = self
-            .remote
-            .claims
-            .lock()
-            .unwrap()
-            .reported(&self.record.job);
+        let reported = self.claims().reported(&self.record.job);
         ranges.without(&self.merged).without(&reported)
     }
 
     /// The report is no longer being read (merged, dropped or refused).
     fn report_done(&self, report: u64) {
-        self.remote
-            .claims
-            .lock()
-            .unwrap()
-            .report_done(&self.record.job, report);
+        self.claims().report_done(&self.record.job, report);
     }
 
     /// Units a job keeps on the queue: about two seconds of the workers'
@@ -535,12 +531,7 @@ impl ClusterRender {
     /// published again now (their units come back from JetStream only
     /// after the ack wait; a copy rendered twice is merged once).
     fn publish_lost(&mut self) {
-        let lost = self
-            .remote
-            .claims
-            .lock()
-            .unwrap()
-            .take_lost(&self.record.job);
+        let lost = self.claims().take_lost(&self.record.job);
         let Some(lost) = lost else { return };
         let again = self.unaccounted(&lost);
         if again.is_empty() {
@@ -566,7 +557,7 @@ impl ClusterRender {
             return;
         }
         let merged = self.merged.total();
-        let claimed = self.remote.claims.lock().unwrap().claimed(&self.record.job);
+        let claimed = self.claims().claimed(&self.record.job);
         let checkpoint = self
             .next_checkpoint(merged)
             .is_some_and(|c| merged + claimed.total() >= c);
@@ -605,11 +596,7 @@ impl ClusterRender {
 
     /// The workers rendering the job, with their pixel-samples per second.
     pub fn workers(&self) -> Vec<(String, f64)> {
-        self.remote
-            .claims
-            .lock()
-            .unwrap()
-            .workers_on(&self.record.job)
+        self.claims().workers_on(&self.record.job)
     }
 
     fn publish_again(&self, samples: (u32, u32)) {

@@ -132,10 +132,10 @@ impl Remote {
 
     fn set_reports_flowing(&self, flowing: bool) {
         let mut since = self.reports_since.lock().unwrap();
-        match (flowing, *since) {
-            (true, None) => *since = Some(Instant::now()),
-            (false, _) => *since = None,
-            (true, Some(_)) => {}
+        if flowing {
+            since.get_or_insert_with(Instant::now);
+        } else {
+            *since = None;
         }
     }
 
@@ -324,14 +324,12 @@ impl Remote {
             }
             Err(e) => {
                 self.metrics.refused.fetch_add(1, Ordering::Relaxed);
-                let (delivered, report_sequence) = message
-                    .info()
-                    .map_or((0, 0), |i| (i.delivered, i.stream_sequence));
+                let delivered = message.info().map_or(0, |i| i.delivered);
                 tracing::error!(job = %report.job, worker = %report.worker, samples = %ranges, delivered, "refusing an accumulation: {e:#}");
                 let _ = tx.send(Delivery::Refused {
                     ranges,
                     why: format!("{e:#}"),
-                    report: report_sequence,
+                    report: sequence,
                 });
                 crate::cluster::acknowledge(&message).await;
                 if let Some(object) = &report.object {
