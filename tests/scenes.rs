@@ -694,3 +694,74 @@ fn an_assets_root_lets_a_scene_reach_up_to_it_and_no_further() {
     );
     assert!(outside.contains("is not inside --assets-root"), "{outside}");
 }
+
+/// A glTF file's material variants where a scene places it: a native
+/// scene keeps them (shape and material indices moved to where the file's
+/// land), a CIS 565 object whose MATERIAL replaces the file's says its
+/// variants do not apply.
+#[test]
+fn placed_gltf_files_keep_their_variants_unless_their_materials_are_replaced() {
+    let temp = tempfile::tempdir().unwrap();
+    let dir = temp.path();
+    std::fs::copy(
+        repo("tests/data/scenes/variants.gltf"),
+        dir.join("cube.gltf"),
+    )
+    .unwrap();
+    let native = dir.join("scene.json");
+    std::fs::write(
+        &native,
+        r#"{
+  "camera": { "position": [0, 1, 3], "look_at": [0, 0, 0], "vfov": 40 },
+  "materials": { "white": { "type": "diffuse", "albedo": [0.8, 0.8, 0.8] } },
+  "shapes": [
+    { "type": "quad", "corner": [-1, 0, 1], "edge_u": [2, 0, 0], "edge_v": [0, 0, -2], "material": "white" },
+    { "type": "gltf", "file": "cube.gltf" }
+  ]
+}"#,
+    )
+    .unwrap();
+    let (mut scene, _) = load_scene(&native).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(scene.variant_names(), ["red", "blue"]);
+    let offered = |s: &caustic::scene::Scene| {
+        s.warnings.iter().any(|w| {
+            w.message
+                .starts_with("cube.gltf: the file offers material variants")
+        })
+    };
+    assert!(offered(&scene), "{:?}", scene.warnings);
+    let names = |s: &caustic::scene::Scene| -> Vec<String> {
+        s.shapes
+            .iter()
+            .map(|shape| s.materials[shape.material()].name.clone())
+            .collect()
+    };
+    let before = names(&scene);
+    scene.select_variant("red").unwrap();
+    let after = names(&scene);
+    assert_eq!(
+        after[..after.len() - 1],
+        before[..before.len() - 1],
+        "the quad keeps white"
+    );
+    assert_eq!(after.last().unwrap(), "cube.gltf: red");
+    assert!(!offered(&scene));
+
+    let cis565 = dir.join("cis565.json");
+    std::fs::write(
+        &cis565,
+        extended_cis565(
+            dir,
+            r#"{ "TYPE": "gltf", "FILE": "cube.gltf", "MATERIAL": "gold", "TRANS": [0, 0, 0], "ROTAT": [0, 0, 0], "SCALE": [1, 1, 1] }"#,
+        ),
+    )
+    .unwrap();
+    let (scene, _) = load_scene(&cis565).unwrap_or_else(|e| panic!("{e:#}"));
+    assert!(scene.variants.is_empty());
+    assert!(
+        scene.warnings.iter().any(|w| w.message
+            == "cube.gltf: its material variants do not apply: the scene's material replaces the file's"),
+        "{:?}",
+        scene.warnings
+    );
+}

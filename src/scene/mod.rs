@@ -400,6 +400,12 @@ impl Shape {
             Shape::Sphere { material, .. } | Shape::Mesh { material, .. } => *material,
         }
     }
+
+    pub fn set_material(&mut self, to: usize) {
+        match self {
+            Shape::Sphere { material, .. } | Shape::Mesh { material, .. } => *material = to,
+        }
+    }
 }
 
 /// A light of zero size (KHR_lights_punctual): reached only by next-event

@@ -481,6 +481,25 @@ pub(super) fn place_gltf(
             ..l.transformed(m)
         }));
     scene.textures.extend(textures);
+    // The file's material variants apply to its shapes where they land,
+    // merged by name with those of other files; a scene material in place
+    // of the file's leaves them nothing to change.
+    let shape_base = scene.shapes.len();
+    if material.is_none() {
+        for variant in asset.variants {
+            let moved = variant
+                .materials
+                .into_iter()
+                .map(|(shape, own)| (shape + shape_base, own + material_base));
+            match scene.variants.iter_mut().find(|v| v.name == variant.name) {
+                Some(v) => v.materials.extend(moved),
+                None => scene.variants.push(super::MaterialVariant {
+                    name: variant.name,
+                    materials: moved.collect(),
+                }),
+            }
+        }
+    }
     for shape in asset.shapes {
         scene.shapes.push(match shape {
             Shape::Sphere {
@@ -513,7 +532,13 @@ pub(super) fn place_gltf(
                     super::WarningKind::DefaultLighting | super::WarningKind::DefaultCamera
                 )
             })
-            .map(|w| super::Warning::new(w.kind, format!("{name}: {}", w.message))),
+            .map(|w| match w.kind {
+                super::WarningKind::DefaultVariant if material.is_some() => super::Warning::new(
+                    super::WarningKind::Skipped,
+                    format!("{name}: its material variants do not apply: the scene's material replaces the file's"),
+                ),
+                _ => super::Warning::new(w.kind, format!("{name}: {}", w.message)),
+            }),
     );
 }
 

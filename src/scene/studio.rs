@@ -4,7 +4,7 @@
 //! is decided by measurement: the power its emissive surfaces send out
 //! against the power the studio brings onto the model's bounds.
 
-use super::{Environment, EnvironmentMap, Scene, Shape, WarningKind};
+use super::{Environment, EnvironmentMap, Scene, Shape, Warning, WarningKind};
 use glam::DVec3;
 use std::sync::OnceLock;
 
@@ -203,6 +203,16 @@ pub fn choose(scene: &Scene) -> (Lighting, String) {
 }
 
 impl Scene {
+    /// Lights a glTF scene as `choose` measures it, with the warning that
+    /// says which and why (in place of an earlier one).
+    pub(crate) fn choose_lighting(&mut self) {
+        let (lighting, why) = choose(self);
+        self.set_lighting(lighting);
+        self.forget_warnings(WarningKind::DefaultLighting);
+        self.warnings
+            .push(Warning::new(WarningKind::DefaultLighting, why));
+    }
+
     /// Lights the scene as `lighting` says. The studio replaces what the
     /// file's environment was; `scene` after the studio (a glTF default)
     /// leaves the file's own, which for glTF is none.

@@ -3,7 +3,7 @@
 //! (`settings.variant`, `render --variant`); without a choice the shapes
 //! keep their default materials, as glTF viewers open a file.
 
-use super::{Scene, Shape, Warning, WarningKind, studio};
+use super::{Scene, WarningKind};
 use anyhow::{Result, bail};
 
 #[derive(Clone, Debug, PartialEq)]
@@ -35,22 +35,14 @@ impl Scene {
         let materials = variant.materials.clone();
         self.forget_warnings(WarningKind::DefaultVariant);
         for (shape, material) in materials {
-            match &mut self.shapes[shape] {
-                Shape::Mesh { material: m, .. } | Shape::Sphere { material: m, .. } => {
-                    *m = material
-                }
-            }
+            self.shapes[shape].set_material(material);
         }
         let loader_chose = self
             .warnings
             .iter()
             .any(|w| w.kind == WarningKind::DefaultLighting);
         if loader_chose {
-            let (lighting, why) = studio::choose(self);
-            self.forget_warnings(WarningKind::DefaultLighting);
-            self.set_lighting(lighting);
-            self.warnings
-                .push(Warning::new(WarningKind::DefaultLighting, why));
+            self.choose_lighting();
         }
         Ok(())
     }

@@ -198,10 +198,7 @@ pub fn parse(bytes: &[u8], assets: &dyn Assets, budget: &Budget) -> Result<Scene
             format!("the file offers material variants ({names}): rendering its default materials (settings.variant or --variant picks one)"),
         ));
     }
-    let (lighting, why) = super::studio::choose(&out);
-    out.set_lighting(lighting);
-    out.warnings
-        .push(Warning::new(WarningKind::DefaultLighting, why));
+    out.choose_lighting();
     out.camera = match out.cameras.first() {
         Some(c) => {
             out.warnings.extend(c.note.clone().map(camera_note));
