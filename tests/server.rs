@@ -88,6 +88,18 @@ impl Client {
         r.send().await.unwrap()
     }
 
+    /// A multipart submission: the scene's part, its settings, its files.
+    async fn post_form(&self, form: reqwest::multipart::Form) -> reqwest::Response {
+        let mut r = self
+            .http
+            .post(format!("{}/api/v1/jobs", self.base))
+            .multipart(form);
+        if let Some(t) = &self.token {
+            r = r.bearer_auth(t);
+        }
+        r.send().await.unwrap()
+    }
+
     async fn job(&self, id: &str) -> Value {
         self.get(&format!("/api/v1/jobs/{id}"))
             .send()
@@ -123,6 +135,18 @@ impl Client {
         image::load_from_memory(&r.bytes().await.unwrap())
             .unwrap()
             .to_rgb8()
+    }
+
+    async fn exr(&self, id: &str) -> image::Rgb32FImage {
+        let r = self
+            .get(&format!("/api/v1/jobs/{id}/image.exr"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        image::load_from_memory_with_format(&r.bytes().await.unwrap(), image::ImageFormat::OpenExr)
+            .unwrap()
+            .to_rgb32f()
     }
 }
 
@@ -264,13 +288,7 @@ async fn a_glb_upload_renders_and_its_exr_is_linear_radiance() {
             reqwest::multipart::Part::bytes(glb).file_name("cornell_lambert.glb"),
         )
         .text("settings", r#"{"width": 32, "height": 32, "spp": 4}"#);
-    let r = client
-        .http
-        .post(format!("{}/api/v1/jobs", client.base))
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
+    let r = client.post_form(form).await;
     assert_eq!(r.status(), 201);
     let location = r.headers()["location"].to_str().unwrap().to_owned();
     let job: Value = r.json().await.unwrap();
@@ -281,17 +299,7 @@ async fn a_glb_upload_renders_and_its_exr_is_linear_radiance() {
     assert_eq!(job["scene_format"], "gltf");
     let id = job["id"].as_str().unwrap();
     client.wait_for(id, "done").await;
-    let exr = client
-        .get(&format!("/api/v1/jobs/{id}/image.exr"))
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
-    let img = image::load_from_memory_with_format(&exr, image::ImageFormat::OpenExr)
-        .unwrap()
-        .to_rgb32f();
+    let img = client.exr(id).await;
     let mean: f32 = img.pixels().map(|p| p.0[0]).sum::<f32>() / (32.0 * 32.0);
     assert!(mean > 0.2 && mean < 1.0, "mean red {mean}");
     server.stop().await.unwrap();
@@ -316,13 +324,9 @@ async fn a_gltf_variant_is_listed_and_chosen_by_the_settings() {
                 "settings",
                 json!({"width": 16, "height": 16, "spp": 2, "variant": variant}).to_string(),
             );
-        client
-            .http
-            .post(format!("{}/api/v1/jobs", client.base))
-            .multipart(form)
-            .send()
+        client.post_form(form)
     };
-    let r = submit("blue").await.unwrap();
+    let r = submit("blue").await;
     assert_eq!(r.status(), 201);
     let job: Value = r.json().await.unwrap();
     assert_eq!(job["variants"], json!(["red", "blue"]), "{job}");
@@ -336,21 +340,11 @@ async fn a_gltf_variant_is_listed_and_chosen_by_the_settings() {
     assert!(!kinds.contains(&"default_variant"), "{job}");
     let id = job["id"].as_str().unwrap();
     client.wait_for(id, "done").await;
-    let exr = client
-        .get(&format!("/api/v1/jobs/{id}/image.exr"))
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
-    let img = image::load_from_memory_with_format(&exr, image::ImageFormat::OpenExr)
-        .unwrap()
-        .to_rgb32f();
+    let img = client.exr(id).await;
     let centre = img.get_pixel(8, 8).0;
     assert!(centre[2] > 4.0 * centre[0], "the cube is blue: {centre:?}");
 
-    let r = submit("green").await.unwrap();
+    let r = submit("green").await;
     assert_eq!(r.status(), 422, "a variant the scene lacks");
     let body: Value = r.json().await.unwrap();
     let error = &body["error"];
@@ -578,13 +572,7 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
         "scene",
         reqwest::multipart::Part::bytes(glb[..glb.len() / 2].to_vec()).file_name("t.glb"),
     );
-    let r = client
-        .http
-        .post(&url)
-        .multipart(truncated)
-        .send()
-        .await
-        .unwrap();
+    let r = client.post_form(truncated).await;
     expect(422, &r, "truncated GLB");
 
     let escaping = json!({
@@ -595,7 +583,7 @@ async fn bad_input_gets_the_documented_status_and_the_server_keeps_serving() {
         "scene",
         reqwest::multipart::Part::bytes(serde_json::to_vec(&escaping).unwrap()).file_name("s.gltf"),
     );
-    let r = client.http.post(&url).multipart(form).send().await.unwrap();
+    let r = client.post_form(form).await;
     expect(422, &r, "a glTF URI escaping the upload");
     let body: Value = r.json().await.unwrap();
     assert!(

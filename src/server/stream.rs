@@ -99,7 +99,7 @@ pub async fn viewer(mut socket: WebSocket, job: Arc<Job>, app: Arc<App>, first: 
                     Ok(ViewerMessage::Ack(bytes)) => sent.acknowledge(bytes),
                     Err(message) => {
                         let event = StreamEvent::Error { job: job.id().to_owned(), message };
-                        if send_text(&mut socket, &app, event.to_text()).await.is_err() {
+                        if send_event(&mut socket, &app, &event).await.is_err() {
                             break;
                         }
                     }
@@ -226,7 +226,7 @@ async fn send_view(
             bits: t.hex(),
         }),
     }));
-    send_text(socket, app, progress.to_text()).await?;
+    send_event(socket, app, &progress).await?;
     if let Some(d) = &view.denoised
         && sent.checkpoint_spp != Some(d.spp)
     {
@@ -235,7 +235,7 @@ async fn send_view(
             spp: d.spp,
             denoiser: info.denoiser.clone(),
         };
-        send_text(socket, app, event.to_text()).await?;
+        send_event(socket, app, &event).await?;
         sent.checkpoint_spp = Some(d.spp);
     }
     let (chosen, denoised) = match (&view.frame, stored) {
@@ -251,7 +251,7 @@ async fn send_view(
             if view.frame.is_none() && !sent.told_no_planes {
                 let event = StreamEvent::Error { job: info.id.clone(),
                     message: "this finished job's image was read back from disk without its planes (it was cancelled, or finished before planes were kept): its other channels and its error view are gone".into() };
-                send_text(socket, app, event.to_text()).await?;
+                send_event(socket, app, &event).await?;
                 sent.told_no_planes = true;
             }
         } else {
@@ -270,13 +270,13 @@ async fn send_view(
             state: info.state,
             error: info.error.clone(),
         };
-        send_text(socket, app, event.to_text()).await?;
+        send_event(socket, app, &event).await?;
         if let Some(e) = &info.error {
             let event = StreamEvent::Error {
                 job: info.id.clone(),
                 message: e.clone(),
             };
-            send_text(socket, app, event.to_text()).await?;
+            send_event(socket, app, &event).await?;
         }
         sent.state = Some(info.state);
     }
@@ -392,7 +392,7 @@ async fn within_window(
                         job: job.to_owned(),
                         message,
                     };
-                    send_text(socket, app, event.to_text()).await?;
+                    send_event(socket, app, &event).await?;
                 }
             },
             Some(Ok(_)) => {}
@@ -401,7 +401,12 @@ async fn within_window(
     Ok(true)
 }
 
-async fn send_text(socket: &mut WebSocket, app: &App, text: String) -> Result<(), axum::Error> {
+async fn send_event(
+    socket: &mut WebSocket,
+    app: &App,
+    event: &StreamEvent,
+) -> Result<(), axum::Error> {
+    let text = event.to_text();
     app.bytes_streamed
         .fetch_add(text.len() as u64, Ordering::Relaxed);
     send(socket, app, Message::Text(text.into())).await
